@@ -1,9 +1,10 @@
 """The hand asset: one documented `.npz` that every part of HandTex takes instead of MANO.
 
 Conventions (owned here):
-- Metres. Canonical frame of the rest pose: wrist joint at the origin, fingers
-  pointing along +x, palm facing -y, thumb on the +z side (a right hand; the
-  same frame MANO's right-hand template uses, so HaMeR-style mean poses apply).
+- Metres. Canonical frame of the rest pose (a right hand): wrist joint at the
+  origin, fingers pointing along +x (wrist -> middle MCP), thumb on the +z side
+  (pinky MCP -> index MCP), hence, for a right hand, the palm faces +y.
+  Builders rotate their source into this frame; MANO files keep their own.
 - Faces are counter-clockwise seen from outside (normals point out of the hand).
 - UVs: u right, v up, in [0,1]^2; texture row = (1 - v) * H. UVs are per corner:
   `faces_uv[f, k]` indexes `uvs` for corner k of face f (as in OBJ), so seams
@@ -12,6 +13,7 @@ Conventions (owned here):
 - Shape space: `vertices + shapedirs @ betas`, `joints + joint_shapedirs @ betas`
   with 10 betas, unit variance for the asset's shape distribution.
 - Optional `posedirs` (V, 3, 135): MANO's pose correctives; absent for Anny.
+- Optional `nail_mask` (224, 224) bool: fingernail texels (Anny's CC0 nail map).
 """
 
 from __future__ import annotations
@@ -49,6 +51,7 @@ class HandAsset:
         tip_vertex_ids: (5,) int64 fingertip vertices (thumb, index, middle, ring, pinky).
         uv_mask: (224, 224) bool texels covered by a UV triangle (row 0 = v near 1).
         posedirs: optional (V, 3, 135) float32 pose-corrective offsets.
+        nail_mask: optional (224, 224) bool fingernail texels, same layout as `uv_mask`.
         provenance: JSON-able dict (source, version, licenses, builder command).
     """
 
@@ -65,6 +68,7 @@ class HandAsset:
     tip_vertex_ids: np.ndarray
     uv_mask: np.ndarray
     posedirs: np.ndarray | None = None
+    nail_mask: np.ndarray | None = None
     provenance: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -100,6 +104,7 @@ class HandAsset:
             ("uv_mask", self.uv_mask.shape == (UV_MASK_SIZE, UV_MASK_SIZE)),
             ("uv_mask", self.uv_mask.dtype == np.bool_),
             ("posedirs", self.posedirs is None or self.posedirs.shape[:2] == (v, 3)),
+            ("nail_mask", self.nail_mask is None or self.nail_mask.shape == self.uv_mask.shape),
         ]
         for name, ok in checks:
             if not ok:
@@ -134,7 +139,7 @@ _DTYPES = {
     "vertices": np.float32, "faces": np.int32, "uvs": np.float32, "faces_uv": np.int32,
     "lbs_weights": np.float32, "joints": np.float32, "parents": np.int64,
     "shapedirs": np.float32, "joint_shapedirs": np.float32, "tip_vertex_ids": np.int64,
-    "uv_mask": np.bool_, "posedirs": np.float32,
+    "uv_mask": np.bool_, "posedirs": np.float32, "nail_mask": np.bool_,
 }  # fmt: skip
 
 

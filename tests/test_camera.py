@@ -1,0 +1,95 @@
+"""Crop and camera conventions: round trips, HaMeR's formulas, numpy/torch agreement."""
+
+import numpy as np
+import pytest
+import torch
+
+from handtex.camera import (
+    CROP_SIZE,
+    FOCAL_LENGTH,
+    apply_affine,
+    backbone_columns,
+    bbox_to_crop,
+    cam_crop_to_full,
+    crop_matrix,
+    full_image_focal,
+    invert_affine,
+    perspective_projection,
+    warp_crop,
+    weak_perspective_to_translation,
+)
+
+
+def test_bbox_to_crop_is_square_around_centre():
+    centre, side = bbox_to_crop(np.array([10.0, 20.0, 50.0, 100.0]))
+    np.testing.assert_allclose(centre, [30.0, 60.0])
+    assert side == pytest.approx(160.0)  # 2.0 x the longer side (80)
+
+
+@pytest.mark.parametrize("flip", [False, True])
+def test_point_to_crop_and_back(flip):
+    rng = np.random.default_rng(0)
+    m = crop_matrix(np.array([321.3, 207.9]), 143.0, flip=flip)
+    pts = rng.uniform(0, 640, size=(50, 2))
+    back = apply_affine(invert_affine(m), apply_affine(m, pts))
+    np.testing.assert_allclose(back, pts, atol=1e-9)
+    # The crop square's corners land on the crop's corners.
+    corners = apply_affine(m, np.array([[321.3 - 71.5, 207.9 - 71.5], [321.3 + 71.5, 207.9 + 71.5]]))
+    expected = [[0, 0], [CROP_SIZE, CROP_SIZE]] if not flip else [[CROP_SIZE, 0], [0, CROP_SIZE]]
+    np.testing.assert_allclose(corners, expected, atol=1e-9)
+
+
+def test_warp_crop_moves_a_pixel_where_the_matrix_says():
+    image = np.zeros((300, 400, 3), np.uint8)
+    image[150:152, 100:102] = 255  # a 2x2 dot centred on pixel corner (101, 151)
+    m = crop_matrix(np.array([101.0, 151.0]), 64.0)  # 4x magnification, dot at the crop centre
+    crop = warp_crop(image, m)
+    ys, xs = np.nonzero(crop[..., 0] > 127)
+    assert abs(xs.mean() + 0.5 - CROP_SIZE / 2) < 0.75
+    assert abs(ys.mean() + 0.5 - CROP_SIZE / 2) < 0.75
+
+
+def test_backbone_columns_is_hamers_slice():
+    assert backbone_columns() == slice(32, 224)
+
+
+def test_weak_perspective_translation_projects_with_scale_s():
+    """A unit offset at depth tz projects to s * crop/2 pixels: s is scale in [-1, 1] units."""
+    cam = np.array([0.8, 0.01, -0.02])
+    t = weak_perspective_to_translation(cam)
+    assert t[2] == pytest.approx(2 * FOCAL_LENGTH / (CROP_SIZE * 0.8))
+    pts = np.array([[0.0, 0.0, 0.0], [0.001, 0.0, 0.0]]) + t
+    uv = perspective_projection(pts, FOCAL_LENGTH, [CROP_SIZE / 2, CROP_SIZE / 2])
+    assert uv[1, 0] - uv[0, 0] == pytest.approx(0.001 * 0.8 * CROP_SIZE / 2, rel=1e-6)
+
+
+def test_cam_crop_to_full_matches_the_crop_projection():
+    """A point projected in the crop camera, mapped to the full image, lands where the
+    full-image camera from cam_crop_to_full projects it."""
+    rng = np.random.default_rng(1)
+    image_size = np.array([640.0, 480.0])
+    centre, side = np.array([400.0, 150.0]), 180.0
+    cam = np.array([0.7, 0.02, -0.05])
+    points = rng.normal(scale=0.05, size=(20, 3))
+    crop_px = perspective_projection(
+        points + weak_perspective_to_translation(cam), FOCAL_LENGTH, [CROP_SIZE / 2] * 2
+    )
+    full_from_crop = apply_affine(invert_affine(crop_matrix(centre, side)), crop_px)
+    t_full = cam_crop_to_full(cam, centre, np.asarray(side), image_size)
+    full_px = perspective_projection(points + t_full, full_image_focal(image_size), image_size / 2)
+    # Weak perspective: equal up to the depth variation of the points (small at ~10 m depth
+    # for a 5000 px focal), so compare with a tolerance relative to the crop scale.
+    np.testing.assert_allclose(full_px, full_from_crop, atol=0.05 * side / CROP_SIZE * 10)
+
+
+def test_cam_crop_to_full_torch_matches_numpy_and_has_gradients():
+    cam = np.array([[0.7, 0.02, -0.05], [1.1, -0.1, 0.2]])
+    centre = np.array([[400.0, 150.0], [50.0, 60.0]])
+    side = np.array([180.0, 90.0])
+    size = np.array([[640.0, 480.0], [128.0, 256.0]])
+    ref = cam_crop_to_full(cam, centre, side, size)
+    cam_t = torch.tensor(cam, requires_grad=True)
+    out = cam_crop_to_full(cam_t, torch.tensor(centre), torch.tensor(side), torch.tensor(size))
+    np.testing.assert_allclose(out.detach().numpy(), ref, rtol=1e-12)
+    out.sum().backward()
+    assert torch.isfinite(cam_t.grad).all() and cam_t.grad.abs().sum() > 0
