@@ -24,30 +24,61 @@ def texel_centres_uv(height: int, width: int) -> np.ndarray:
     return np.stack([u, v], axis=-1)
 
 
-def uv_coverage_mask(uvs: np.ndarray, faces_uv: np.ndarray, size: int) -> np.ndarray:
-    """Texels whose centre lies inside (or on the edge of) at least one UV triangle.
+def uv_rasterize(uvs: np.ndarray, faces_uv: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rasterize the UV layout: which face covers each texel centre, and where.
+
+    Texels on a shared edge go to the later face (a deterministic, arbitrary choice).
 
     Args:
         uvs: (Vt, 2) UV points.
         faces_uv: (F, 3) corner ids into `uvs`.
         size: texture side (square).
     Returns:
-        (size, size) bool mask, row 0 at the top (v near 1).
+        face_id (size, size) int64, -1 outside every triangle, row 0 at the top (v near 1);
+        bary (size, size, 3) float64 barycentrics of the texel centre in that face.
     """
     tri = uv_to_texel(np.asarray(uvs, np.float64)[faces_uv], size, size)  # (F, 3, 2)
-    mask = np.zeros((size, size), dtype=bool)
+    face_id = np.full((size, size), -1, dtype=np.int64)
+    bary = np.zeros((size, size, 3))
     lo = np.clip(np.floor(tri.min(1) - 0.5).astype(int), 0, size - 1)
     hi = np.clip(np.ceil(tri.max(1) - 0.5).astype(int), 0, size - 1)
     eps = 1e-9
-    for (a, b, c), (x0, y0), (x1, y1) in zip(tri, lo, hi, strict=True):
-        xs, ys = np.meshgrid(np.arange(x0, x1 + 1) + 0.5, np.arange(y0, y1 + 1) + 0.5)
+    for f, ((a, b, c), (x0, y0), (x1, y1)) in enumerate(zip(tri, lo, hi, strict=True)):
         area = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
         if abs(area) < eps:
             continue
-        w0 = (b[0] - xs) * (c[1] - ys) - (b[1] - ys) * (c[0] - xs)
-        w1 = (c[0] - xs) * (a[1] - ys) - (c[1] - ys) * (a[0] - xs)
-        w2 = area - w0 - w1
-        s = np.sign(area)
-        inside = (s * w0 >= -eps) & (s * w1 >= -eps) & (s * w2 >= -eps)
-        mask[y0 : y1 + 1, x0 : x1 + 1] |= inside
-    return mask
+        xs, ys = np.meshgrid(np.arange(x0, x1 + 1) + 0.5, np.arange(y0, y1 + 1) + 0.5)
+        w0 = ((b[0] - xs) * (c[1] - ys) - (b[1] - ys) * (c[0] - xs)) / area
+        w1 = ((c[0] - xs) * (a[1] - ys) - (c[1] - ys) * (a[0] - xs)) / area
+        w2 = 1.0 - w0 - w1
+        inside = (w0 >= -eps) & (w1 >= -eps) & (w2 >= -eps)
+        rows, cols = np.nonzero(inside)
+        face_id[y0 + rows, x0 + cols] = f
+        bary[y0 + rows, x0 + cols] = np.stack([w0, w1, w2], -1)[rows, cols]
+    return face_id, bary
+
+
+def uv_attribute_map(
+    uvs: np.ndarray, faces_uv: np.ndarray, corner_values: np.ndarray, size: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Bake a per-corner attribute into texture space (e.g. 3D rest position per texel).
+
+    Args:
+        corner_values: (F, 3, C) value at each face corner.
+    Returns:
+        (size, size, C) interpolated values (0 outside), (size, size) bool coverage.
+    """
+    face_id, bary = uv_rasterize(uvs, faces_uv, size)
+    covered = face_id >= 0
+    out = np.zeros((size, size, corner_values.shape[-1]))
+    out[covered] = np.einsum("nk,nkc->nc", bary[covered], corner_values[face_id[covered]])
+    return out, covered
+
+
+def uv_coverage_mask(uvs: np.ndarray, faces_uv: np.ndarray, size: int) -> np.ndarray:
+    """Texels whose centre lies inside (or on the edge of) at least one UV triangle.
+
+    Returns:
+        (size, size) bool mask, row 0 at the top (v near 1).
+    """
+    return uv_rasterize(uvs, faces_uv, size)[0] >= 0

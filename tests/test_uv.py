@@ -1,0 +1,33 @@
+"""UV conventions: v up, texel centres, and UV-space rasterization."""
+
+import numpy as np
+
+from handtex.assets import load_asset
+from handtex.uv import texel_centres_uv, uv_attribute_map, uv_coverage_mask, uv_to_texel
+
+
+def test_v_up_means_row_zero_is_the_top():
+    np.testing.assert_allclose(uv_to_texel(np.array([[0.0, 1.0], [1.0, 0.0]]), 224, 224),
+                               [[0.0, 0.0], [224.0, 224.0]])  # fmt: skip
+    c = texel_centres_uv(4, 4)
+    np.testing.assert_allclose(c[0, 0], [0.125, 0.875])
+    np.testing.assert_allclose(uv_to_texel(c, 4, 4)[2, 3], [3.5, 2.5])
+
+
+def test_baking_the_uvs_themselves_gives_the_texel_centres():
+    """Interpolation inside UV triangles is exact for an affine attribute."""
+    asset = load_asset()
+    corner_uv = asset.uvs[asset.faces_uv]  # (F, 3, 2)
+    baked, covered = uv_attribute_map(asset.uvs, asset.faces_uv, corner_uv, 64)
+    np.testing.assert_allclose(baked[covered], texel_centres_uv(64, 64)[covered], atol=1e-9)
+    assert covered.mean() > 0.2
+
+
+def test_coverage_of_one_triangle():
+    uvs = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+    mask = uv_coverage_mask(uvs, np.array([[0, 1, 2]]), 8)
+    # Lower-left half-square: texel (row r, col c) is inside when c + 0.5 <= 8 - (r + 0.5)... in v-up.
+    rows, cols = np.indices((8, 8))
+    expected = (cols + 0.5) / 8 + (1 - (rows + 0.5) / 8) <= 1.0 + 1e-9
+    np.testing.assert_array_equal(mask, expected)
+    assert mask[7, 0] and not mask[0, 7]
