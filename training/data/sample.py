@@ -3,9 +3,12 @@
 Image-side quantities are in *crop* pixels (x right, y down, centres at +0.5) of a
 CROP_SIZE crop built with `handtex.camera.crop_matrix(box_center, box_size, flip=not right)`,
 so every sample shows a right hand (left hands are mirrored, as HaMeR trains).
-3D quantities are in the crop camera frame (OpenCV, metres; focal FOCAL_LENGTH at
-CROP_SIZE pixels, principal point at the crop centre). Missing annotations are
-`None` (arrays) or flagged by zero confidence (keypoints).
+3D quantities are in the source camera's frame (OpenCV, metres; mirrored in x for
+a left hand). A crop is a 2D similarity of the image, so this frame's rotation is
+also the crop's: losses use 3D keypoints root-relative, as HaMeR does. Where the
+source camera is known, `intrinsics` is the crop's exact pinhole matrix (the
+regressor's weak-perspective camera, f = FOCAL_LENGTH, is a separate fiction).
+Missing annotations are `None` (arrays) or flagged by zero confidence (keypoints).
 """
 
 from __future__ import annotations
@@ -30,7 +33,8 @@ class HandSample:
         right: True for a right hand (the crop is mirrored for a left one).
         global_orient: (3,) axis-angle; hand_pose: (45,) axis-angle, MANO joint order;
             betas: (10,); has_mano: whether these three are ground truth.
-        cam_t: (3,) float32 translation of the hand frame in the crop camera, or None.
+        cam_t: (3,) float32 translation of the hand frame in the camera frame, or None.
+        intrinsics: (3, 3) float32 exact pinhole matrix of the crop, or None.
         vertices: (V, 3) float32 camera-frame vertices, or None.
         texture: (224, 224, 3) float32 in [0, 1] ground-truth UV texture, or None.
         texture_mask: (224, 224) bool valid texels of `texture`, or None.
@@ -51,6 +55,7 @@ class HandSample:
     betas: np.ndarray = field(default_factory=lambda: np.zeros(10, np.float32))
     has_mano: bool = False
     cam_t: np.ndarray | None = None
+    intrinsics: np.ndarray | None = None
     vertices: np.ndarray | None = None
     texture: np.ndarray | None = None
     texture_mask: np.ndarray | None = None
