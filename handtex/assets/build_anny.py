@@ -25,6 +25,7 @@ import numpy as np
 
 from handtex.assets.format import ASSET_DIR, UV_MASK_SIZE, HandAsset, make_asset
 from handtex.assets.uv_sources import unit_square_transform
+from handtex.mesh import outward_winding
 from handtex.skeleton import FINGERTIP_ORDER, MANO_JOINT_NAMES, NUM_BETAS
 from handtex.uv import texel_centres_uv, uv_coverage_mask
 
@@ -190,7 +191,9 @@ def build_anny_asset(num_shapes: int = 2000, seed: int = 0) -> HandAsset:
     atlas_uv = model.texture_coordinates.numpy()[used]
     scale, offset = unit_square_transform(atlas_uv)
     uvs = np.clip(atlas_uv * scale + offset, 0.0, 1.0)
-    faces, faces_uv = outward_winding(v_mean, faces, faces_uv)
+    faces, flipped = outward_winding(v_mean, faces)
+    if flipped:
+        faces_uv = faces_uv[:, [0, 2, 1]]
 
     nail_path = Path(anny.__file__).parent / NAIL_TEXTURE
     from PIL import Image
@@ -232,26 +235,6 @@ def build_anny_asset(num_shapes: int = 2000, seed: int = 0) -> HandAsset:
         uv_mask=uv_coverage_mask(uvs, faces_uv, UV_MASK_SIZE),
         nail_mask=nail_mask,
     )
-
-
-def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
-    """Signed volume enclosed by a triangle mesh (positive when faces are CCW from outside).
-
-    For an open mesh (a hand open at the wrist) the sign is still reliable when
-    the hole is small compared with the surface.
-    """
-    a, b, c = (vertices[faces[:, k]] for k in range(3))
-    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
-
-
-def outward_winding(
-    vertices: np.ndarray, faces: np.ndarray, faces_uv: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Flip every face (and its UV corners) when the mesh is wound inward."""
-    centred = vertices - vertices.mean(0)
-    if signed_volume(centred, faces) < 0:
-        return faces[:, ::-1].copy(), faces_uv[:, ::-1].copy()
-    return faces, faces_uv
 
 
 def add_arguments(parser) -> None:

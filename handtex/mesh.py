@@ -1,0 +1,38 @@
+"""Mesh topology helpers shared by the asset builders: orientation of triangle meshes."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """Volume enclosed by (V, 3) / (F, 3), positive when faces are CCW from outside.
+
+    Open meshes (MANO is open at the wrist) are treated as if every boundary loop were
+    closed by a fan to one common point: using that point as the apex of the per-face
+    tetrahedra, the fans add no volume, so the sum over the real faces is the capped
+    volume, independent of where the mesh sits.
+    """
+    v = np.asarray(vertices, np.float64)
+    f = np.asarray(faces, np.int64)
+    directed = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    n = len(v)
+    codes = directed[:, 0] * n + directed[:, 1]
+    reverse = directed[:, 1] * n + directed[:, 0]
+    boundary = directed[~np.isin(reverse, codes)]
+    apex = v[np.unique(boundary)].mean(0) if len(boundary) else v.mean(0)
+    a, b, c = (v[f[:, k]] - apex for k in range(3))
+    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+
+
+def outward_winding(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Faces (F, 3) made CCW from outside (corners 1, 2 swapped if the volume is negative).
+
+    Returns the faces and whether they were flipped.
+    """
+    volume = signed_volume(vertices, faces)
+    if volume == 0.0:
+        raise ValueError("mesh encloses no volume; cannot decide its outside")
+    if volume < 0:
+        return np.asarray(faces)[:, [0, 2, 1]], True
+    return np.asarray(faces), False
