@@ -34,7 +34,9 @@ def test_point_to_crop_and_back(flip):
     back = apply_affine(invert_affine(m), apply_affine(m, pts))
     np.testing.assert_allclose(back, pts, atol=1e-9)
     # The crop square's corners land on the crop's corners.
-    corners = apply_affine(m, np.array([[321.3 - 71.5, 207.9 - 71.5], [321.3 + 71.5, 207.9 + 71.5]]))
+    corners = apply_affine(
+        m, np.array([[321.3 - 71.5, 207.9 - 71.5], [321.3 + 71.5, 207.9 + 71.5]])
+    )
     expected = [[0, 0], [CROP_SIZE, CROP_SIZE]] if not flip else [[CROP_SIZE, 0], [0, CROP_SIZE]]
     np.testing.assert_allclose(corners, expected, atol=1e-9)
 

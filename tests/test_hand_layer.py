@@ -117,7 +117,8 @@ def mirrored_asset(asset):
         vertices=mirror_points(asset.vertices), faces=mirror_faces(asset.faces),
         uvs=asset.uvs, faces_uv=mirror_faces(asset.faces_uv), lbs_weights=asset.lbs_weights,
         joints=mirror_points(asset.joints), parents=asset.parents,
-        shapedirs=asset.shapedirs * sign[:, None], joint_shapedirs=asset.joint_shapedirs * sign[:, None],
+        shapedirs=asset.shapedirs * sign[:, None],
+        joint_shapedirs=asset.joint_shapedirs * sign[:, None],
         tip_vertex_ids=asset.tip_vertex_ids, uv_mask=asset.uv_mask,
     )  # fmt: skip
 

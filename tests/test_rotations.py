@@ -15,7 +15,9 @@ from training.rotations import (
 
 def random_axis_angle(n, max_angle=math.pi - 1e-3, seed=0):
     g = torch.Generator().manual_seed(seed)
-    axis = torch.nn.functional.normalize(torch.randn(n, 3, generator=g, dtype=torch.float64), dim=-1)
+    axis = torch.nn.functional.normalize(
+        torch.randn(n, 3, generator=g, dtype=torch.float64), dim=-1
+    )
     return axis * torch.rand(n, 1, generator=g, dtype=torch.float64) * max_angle
 
 
@@ -25,14 +27,18 @@ def test_rodrigues_is_a_rotation_and_matches_known_case():
     torch.testing.assert_close(r @ r.transpose(-1, -2), eye)
     torch.testing.assert_close(torch.linalg.det(r), torch.ones(100, dtype=r.dtype))
     rz = axis_angle_to_matrix(torch.tensor([0.0, 0.0, math.pi / 2], dtype=torch.float64))
-    torch.testing.assert_close(rz @ torch.tensor([1.0, 0, 0], dtype=torch.float64),
-                               torch.tensor([0.0, 1, 0], dtype=torch.float64))
+    torch.testing.assert_close(
+        rz @ torch.tensor([1.0, 0, 0], dtype=torch.float64),
+        torch.tensor([0.0, 1, 0], dtype=torch.float64),
+    )
 
 
 @pytest.mark.parametrize("scale", [1.0, 1e-7, 0.0])
 def test_axis_angle_round_trip(scale):
     aa = random_axis_angle(200) * scale
-    torch.testing.assert_close(matrix_to_axis_angle(axis_angle_to_matrix(aa)), aa, atol=1e-7, rtol=0)
+    torch.testing.assert_close(
+        matrix_to_axis_angle(axis_angle_to_matrix(aa)), aa, atol=1e-7, rtol=0
+    )
 
 
 def test_axis_angle_round_trip_near_pi():

@@ -26,7 +26,7 @@ def test_baking_the_uvs_themselves_gives_the_texel_centres():
 def test_coverage_of_one_triangle():
     uvs = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
     mask = uv_coverage_mask(uvs, np.array([[0, 1, 2]]), 8)
-    # Lower-left half-square: texel (row r, col c) is inside when c + 0.5 <= 8 - (r + 0.5)... in v-up.
+    # The lower-left half of UV space: texel centres with u + v <= 1 (v up, row 0 on top).
     rows, cols = np.indices((8, 8))
     expected = (cols + 0.5) / 8 + (1 - (rows + 0.5) / 8) <= 1.0 + 1e-9
     np.testing.assert_array_equal(mask, expected)

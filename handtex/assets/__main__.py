@@ -1,9 +1,9 @@
 """`python -m handtex.assets`: build, inspect and preview hand assets.
 
-  build-anny   convert Anny's right hand (needs the `assets` extra) into the committed asset
-  build-mano   convert a user's MANO_RIGHT.pkl (+ UVs) into an asset (needs `assets` for xatlas)
-  info         print an asset's counts, hash and provenance
-  preview      render the hand in several poses with a checker texture (needs the `train` extra)
+build-anny   convert Anny's right hand (needs the `assets` extra) into the committed asset
+build-mano   convert a user's MANO_RIGHT.pkl (+ UVs) into an asset (needs `assets` for xatlas)
+info         print an asset's counts, hash and provenance
+preview      render the hand in several poses with a checker texture (needs the `train` extra)
 """
 
 from __future__ import annotations

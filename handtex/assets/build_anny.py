@@ -80,9 +80,7 @@ def canonical_rotation(joints: np.ndarray) -> np.ndarray:
     return np.stack([x, y, z])
 
 
-def fingertip_vertices(
-    vertices: np.ndarray, joints: np.ndarray, weights: np.ndarray
-) -> np.ndarray:
+def fingertip_vertices(vertices: np.ndarray, joints: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """The vertex at the end of each distal segment: (5,) ids in FINGERTIP_ORDER.
 
     Among vertices skinned mostly to a finger's last joint, the one farthest
@@ -146,9 +144,8 @@ def shape_space(
 
 def build_anny_asset(num_shapes: int = 2000, seed: int = 0) -> HandAsset:
     """Convert Anny's right hand into a HandAsset (takes about a minute the first time)."""
-    import torch
-
     import anny
+    import torch
 
     model = anny.Anny(rig="anny-hand.R", topology="hand.R")
     bone_to_joint = anny_bone_to_mano_joint(list(model.bone_labels))

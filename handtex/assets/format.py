@@ -100,7 +100,10 @@ class HandAsset:
             ("shapedirs", self.shapedirs.shape == (v, 3, NUM_BETAS)),
             ("joint_shapedirs", self.joint_shapedirs.shape == (NUM_JOINTS, 3, NUM_BETAS)),
             ("tip_vertex_ids", self.tip_vertex_ids.shape == (5,)),
-            ("tip_vertex_ids", (0 <= self.tip_vertex_ids).all() and (self.tip_vertex_ids < v).all()),
+            (
+                "tip_vertex_ids",
+                (0 <= self.tip_vertex_ids).all() and (self.tip_vertex_ids < v).all(),
+            ),
             ("uv_mask", self.uv_mask.shape == (UV_MASK_SIZE, UV_MASK_SIZE)),
             ("uv_mask", self.uv_mask.dtype == np.bool_),
             ("posedirs", self.posedirs is None or self.posedirs.shape[:2] == (v, 3)),

@@ -91,4 +91,6 @@ class HandLayer(nn.Module):
         vertices = skin_vertices(v_shaped, self.lbs_weights.to(dtype), transforms)
         tips = vertices[:, self.tip_vertex_ids]
         keypoints = torch.cat([joints, tips], dim=1)[:, self.openpose_index]
-        return HandOutput(vertices=vertices, joints=joints, keypoints=keypoints, transforms=transforms)
+        return HandOutput(
+            vertices=vertices, joints=joints, keypoints=keypoints, transforms=transforms
+        )

@@ -1,0 +1,162 @@
+"""Anatomically limited hand poses, shapes and global rotations for synthetic data.
+
+Joint angles are drawn in each joint's *anatomical frame* (flexion, abduction,
+twist) and converted to the axis-angle rotations the hand layer takes (MANO joint
+order, asset frame). The frame of joint j is built from the rest asset: the bone
+axis `a` (joint -> child joint, or fingertip for the last joint), the flexion axis
+`a x n` that turns the bone towards the palm normal n (+y), and the abduction axis
+n. Flexion > 0 curls towards the palm. Limits are typical active ranges of motion
+(degrees), widened a little: a prior, not a biomechanical model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from handtex.assets import HandAsset
+from handtex.skeleton import FINGERTIP_ORDER, MANO_JOINT_NAMES, MANO_PARENTS, NUM_BETAS
+
+PALM_NORMAL = np.array([0.0, 1.0, 0.0])  # the asset frame's palm direction (right hand)
+
+# (flexion, abduction, twist) ranges in degrees per joint level; the thumb has its own.
+FINGER_LIMITS = {
+    1: ((-25.0, 95.0), (-22.0, 22.0), (-8.0, 8.0)),  # MCP
+    2: ((-5.0, 110.0), (-4.0, 4.0), (-4.0, 4.0)),  # PIP
+    3: ((-10.0, 85.0), (-3.0, 3.0), (-3.0, 3.0)),  # DIP
+}
+THUMB_LIMITS = {
+    1: ((-25.0, 55.0), (-35.0, 45.0), (-25.0, 25.0)),  # CMC
+    2: ((-15.0, 65.0), (-12.0, 12.0), (-8.0, 8.0)),  # MCP
+    3: ((-20.0, 85.0), (-4.0, 4.0), (-4.0, 4.0)),  # IP
+}
+
+
+def joint_limits(name: str) -> np.ndarray:
+    """(3, 2) degree ranges (flexion, abduction, twist) of a MANO joint name."""
+    level = int(name[-1])
+    table = THUMB_LIMITS if name.startswith("thumb") else FINGER_LIMITS
+    return np.asarray(table[level])
+
+
+def anatomical_frames(asset: HandAsset) -> np.ndarray:
+    """Per non-wrist joint, the (3, 3) basis with columns (flexion, abduction, twist) axes.
+
+    Returns:
+        (15, 3, 3) in MANO order of joints 1..15.
+    """
+    children = {int(p): j for j, p in enumerate(MANO_PARENTS) if p >= 0}
+    frames = []
+    for j in range(1, 16):
+        name = MANO_JOINT_NAMES[j]
+        if j in children:
+            end = asset.joints[children[j]]
+        else:
+            finger = name.rstrip("123")
+            end = asset.vertices[asset.tip_vertex_ids[FINGERTIP_ORDER.index(finger)]]
+        a = end - asset.joints[j]
+        a /= np.linalg.norm(a)
+        normal = PALM_NORMAL
+        if name.startswith("thumb"):
+            # The thumb lies on the palm's edge and flexes across it, towards the little
+            # finger: its "palm" is the direction to the palm centre (middle MCP) side.
+            normal = asset.joints[MANO_JOINT_NAMES.index("middle1")] - asset.joints[j]
+            normal = normal - a * (normal @ a) + PALM_NORMAL * 0.5
+        flex = np.cross(a, normal)
+        flex /= np.linalg.norm(flex)
+        abd = np.cross(flex, a)
+        frames.append(np.stack([flex, abd, a], axis=1))
+    return np.asarray(frames)
+
+
+@dataclass
+class PosePrior:
+    """Draws hand poses (15, 3) axis-angle within anatomical limits.
+
+    Modes: `uniform` (independent angles inside the limits, DIP coupled to PIP),
+    `grasp` (one closure per finger with noise, the thumb opposing), `open`
+    (near-flat with noise). `mode_probs` mixes them.
+    """
+
+    frames: np.ndarray
+    limits: np.ndarray  # (15, 3, 2) radians
+    mode_probs: tuple[float, float, float] = (0.4, 0.4, 0.2)
+
+    @classmethod
+    def from_asset(cls, asset: HandAsset, **kw) -> PosePrior:
+        lim = np.stack([joint_limits(MANO_JOINT_NAMES[j]) for j in range(1, 16)])
+        return cls(anatomical_frames(asset), np.deg2rad(lim), **kw)
+
+    def angles_to_axis_angle(self, angles: np.ndarray) -> np.ndarray:
+        """Anatomical angles (..., 15, 3) (flex, abd, twist, radians) -> axis-angle (..., 15, 3).
+
+        Applied as twist, then abduction, then flexion, about the joint's fixed axes.
+        """
+        shape = angles.shape
+        ang = angles.reshape(-1, 15, 3)
+        out = np.empty_like(ang)
+        for j in range(15):
+            f = self.frames[j]
+            r = (
+                Rotation.from_rotvec(f[:, 0] * ang[:, j, 0:1])
+                * Rotation.from_rotvec(f[:, 1] * ang[:, j, 1:2])
+                * Rotation.from_rotvec(f[:, 2] * ang[:, j, 2:3])
+            )
+            out[:, j] = r.as_rotvec()
+        return out.reshape(shape)
+
+    def sample_angles(self, rng: np.random.Generator) -> np.ndarray:
+        """One pose as anatomical angles (15, 3), radians, inside the limits."""
+        lo, hi = self.limits[..., 0], self.limits[..., 1]
+        mode = rng.choice(3, p=np.asarray(self.mode_probs) / sum(self.mode_probs))
+        if mode == 0:  # uniform, with the DIP following the PIP as tendons couple them
+            ang = rng.uniform(lo, hi)
+            for base in (1, 4, 7, 10):  # joints 2/3 of each finger (0-based: pip, dip)
+                ang[base + 1, 0] = np.clip(
+                    0.66 * ang[base, 0] + rng.normal(0, 0.15), lo[base + 1, 0], hi[base + 1, 0]
+                )
+        elif mode == 1:  # grasp: one closure per finger, the thumb opposing
+            closure = np.clip(rng.uniform(0.1, 1.0) + rng.normal(0, 0.12, 5), 0, 1)
+            ang = np.zeros((15, 3))
+            for k in range(5):  # index, middle, pinky, ring, thumb blocks of 3
+                c = closure[k]
+                ang[3 * k : 3 * k + 3, 0] = lo[3 * k : 3 * k + 3, 0] * 0.2 + c * (
+                    hi[3 * k : 3 * k + 3, 0] * 0.85
+                )
+            ang[12, 1] = rng.uniform(0.2, 0.9) * hi[12, 1]  # thumb CMC abducts to oppose
+            ang += rng.normal(0, 0.06, ang.shape)
+        else:  # open hand
+            ang = rng.normal(0, 0.08, (15, 3))
+            ang[:, 1] += rng.uniform(-0.5, 0.5) * hi[:, 1]  # spread together
+        return np.clip(ang, lo, hi)
+
+    def sample(self, rng: np.random.Generator) -> np.ndarray:
+        """One hand pose as axis-angle (15, 3), MANO joint order."""
+        return self.angles_to_axis_angle(self.sample_angles(rng))
+
+
+def sample_betas(rng: np.random.Generator, scale: float = 1.0, clip: float = 3.0) -> np.ndarray:
+    """Shape (10,) from the asset's unit-variance shape space, clipped to +-clip sigma."""
+    return np.clip(rng.normal(0.0, scale, NUM_BETAS), -clip, clip)
+
+
+# Egocentric view: the camera (OpenCV: x right, y down, z forward) behind the hand, fingers
+# pointing up and away in the image, back of the hand towards the camera (palm +y -> +z).
+_EGO_BASE = Rotation.from_matrix(
+    np.stack([[0.0, -0.8, 0.6], [0.0, 0.6, 0.8], [-1.0, 0.0, 0.0]], axis=1)
+)
+
+
+def sample_global_orient(rng: np.random.Generator, egocentric_prob: float = 0.35) -> np.ndarray:
+    """Global rotation (3,) axis-angle of the hand in the camera frame.
+
+    Uniform over SO(3), or with `egocentric_prob` an egocentric view (dorsum to camera,
+    fingers up) perturbed by up to ~35 degrees and rolled in the image plane.
+    """
+    if rng.random() >= egocentric_prob:
+        return Rotation.random(random_state=rng).as_rotvec()
+    perturb = Rotation.from_rotvec(rng.normal(0.0, 0.35, 3))
+    roll = Rotation.from_rotvec([0.0, 0.0, rng.uniform(-0.8, 0.8)])
+    return (roll * _EGO_BASE * perturb).as_rotvec()
