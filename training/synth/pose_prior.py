@@ -42,7 +42,10 @@ def joint_limits(name: str) -> np.ndarray:
 
 
 def anatomical_frames(asset: HandAsset) -> np.ndarray:
-    """Per non-wrist joint, the (3, 3) basis with columns (flexion, abduction, twist) axes.
+    """Per non-wrist joint, the orthonormal (flexion, abduction, twist) axes as columns.
+
+    Abduction is about the palm normal side: > 0 turns a finger towards the little
+    finger. (The three columns form a left-handed set; each is used as an axis alone.)
 
     Returns:
         (15, 3, 3) in MANO order of joints 1..15.

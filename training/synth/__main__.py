@@ -1,0 +1,103 @@
+"""`python -m training.synth`: generate synthetic hand shards, or preview samples.
+
+  python -m training.synth --out DIR --count N --seed S [--workers W]
+  python -m training.synth preview --out FILE.png [--count 12] [--seed S]
+
+Samples are deterministic in (seed, index): the same command writes the same
+bytes whatever the worker count.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import multiprocessing as mp
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+log = logging.getLogger("training.synth")
+_engine = None
+
+
+def _init_worker(seed: int, count: int, background_folder: str | None) -> None:
+    global _engine
+    from training.synth.engine import SynthConfig, SyntheticHands
+
+    cfg = SynthConfig(count=count, background_folder=background_folder)
+    _engine = SyntheticHands(cfg, seed=seed)
+
+
+def _make(index: int):
+    return _engine[index]
+
+
+def generate(args: argparse.Namespace) -> None:
+    from training.data.shards import ShardWriter
+
+    init = (args.seed, args.count, args.backgrounds)
+    with ShardWriter(args.out, args.per_shard) as writer:
+        if args.workers <= 1:
+            _init_worker(*init)
+            samples = map(_make, range(args.count))
+            for s in tqdm(samples, total=args.count, desc="synth", unit="sample"):
+                writer.write(s)
+        else:
+            ctx = mp.get_context("spawn")  # no forked torch state: same bytes as 1 worker
+            with ctx.Pool(args.workers, _init_worker, init) as pool:
+                samples = pool.imap(_make, range(args.count), chunksize=4)
+                for s in tqdm(samples, total=args.count, desc="synth", unit="sample"):
+                    writer.write(s)
+    log.info("wrote %d samples in %d shards under %s", args.count, len(writer.paths), args.out)
+
+
+def preview(args: argparse.Namespace) -> None:
+    from training.synth.contact_sheet import contact_sheet
+
+    _init_worker(args.seed, args.count, args.backgrounds)
+    samples = [_engine[i] for i in tqdm(range(args.count), desc="preview", unit="sample")]
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    contact_sheet(samples, columns=args.columns).save(args.out)
+    vis = sum(int(s.keypoint_visible.sum()) for s in samples) / (21 * len(samples))
+    log.info("wrote %s (%d samples, %.0f%% keypoints visible)", args.out, len(samples), 100 * vis)
+
+
+def build_parser(preview_mode: bool) -> argparse.ArgumentParser:
+    if preview_mode:
+        p = argparse.ArgumentParser(
+            prog="python -m training.synth preview",
+            description="Contact sheet of synthetic samples: crops with keypoints "
+            "(green visible, red occluded) above their ground-truth UV textures.",
+        )
+        p.add_argument("--out", type=Path, required=True, help="PNG to write")
+        p.add_argument("--count", type=int, default=12, help="samples to show")
+        p.add_argument("--columns", type=int, default=6, help="samples per row")
+    else:
+        p = argparse.ArgumentParser(
+            prog="python -m training.synth",
+            description=__doc__,
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
+        p.add_argument("--out", type=Path, required=True, help="folder for the shards")
+        p.add_argument("--count", type=int, required=True, help="number of samples")
+        p.add_argument("--workers", type=int, default=1, help="generator processes")
+        p.add_argument("--per-shard", type=int, default=1000, help="samples per shard file")
+    p.add_argument("--seed", type=int, default=0, help="dataset seed")
+    p.add_argument("--backgrounds", default=None, help="optional folder of background photos")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    preview_mode = bool(argv) and argv[0] == "preview"
+    args = build_parser(preview_mode).parse_args(argv[1:] if preview_mode else argv)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    if args.count < 1:
+        raise SystemExit("--count must be at least 1")
+    (preview if preview_mode else generate)(args)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,289 @@
+"""`SyntheticHands`: rendered right hands with full ground truth, deterministic per (seed, index).
+
+Per sample: a shape and an anatomically limited pose (`pose_prior`), a procedural
+skin texture (`skin`), a full-image pinhole camera and a hand placement, a
+HaMeR-style crop around the projected keypoints (jittered), then the textured
+hand rendered straight into the 256x256 crop through the crop's exact intrinsics
+(`K_crop = A K`), lit by ambient + one diffuse light, over a background, with
+optional occluders in front. Ground truth: keypoints 2D/3D with visibility,
+vertices, pose, betas, camera, the UV texture and its mask, the hand mask.
+
+Keypoint visibility: a keypoint is visible when it lies in the crop, no occluder
+covers it, and the surface seen at its pixel belongs to it: the face there is
+skinned mostly to the keypoint's joint or a neighbouring one and lies within
+`SELF_OCCLUSION_DEPTH` in front of it (joints are inside the hand, fingertips
+on its surface).
+
+Determinism: every random draw comes from `np.random.default_rng([seed, index])`,
+and torch runs single-threaded inside `__getitem__`, so a sample's bytes do not
+depend on the process, the order, or the number of workers.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from handtex.assets import HandAsset, load_asset
+from handtex.camera import BBOX_RESCALE, CROP_SIZE, crop_matrix
+from handtex.skeleton import MANO_PARENTS, MANO_TO_OPENPOSE
+from training.data.sample import HandSample
+from training.hand import HandLayer
+from training.render import antialias, edge_neighbours, interpolate, project, rasterize, texture
+from training.synth.background import BackgroundSource
+from training.synth.occluders import Occluder, sample_occluder
+from training.synth.pose_prior import PosePrior, sample_betas, sample_global_orient
+from training.synth.skin import SkinTextureModel
+
+# How far in front of a keypoint the visible surface may be and still be "its" surface (m).
+SELF_OCCLUSION_DEPTH = {"joint": 0.03, "tip": 0.012}
+IMAGE_SIZES = ((640, 480), (480, 640), (512, 512), (1280, 720), (720, 1280))
+
+
+@dataclass
+class SynthConfig:
+    """What the engine draws. Ranges are (low, high), uniform unless stated.
+
+    Attributes:
+        count: dataset length.
+        crop_size: side of the rendered crop (HaMeR: 256).
+        fov_scale: focal length as a multiple of the full image's longer side.
+        hand_fraction: hand length (wrist to middle tip) over the image's shorter side.
+        box_rescale: crop side over the keypoint box's longer side (HaMeR: 2.0), jittered by
+            `box_scale_jitter` (multiplicative) and `box_shift_jitter` (fraction of the side).
+        occluder_prob: chance of at least one occluder; a second one with half that chance.
+        background_folder: optional user photos for backgrounds.
+        noise_std: per-pixel Gaussian noise (0-1 units), drawn in [0, noise_std].
+    """
+
+    count: int = 10000
+    crop_size: int = CROP_SIZE
+    fov_scale: tuple[float, float] = (0.7, 1.6)
+    hand_fraction: tuple[float, float] = (0.12, 0.6)
+    box_rescale: float = BBOX_RESCALE
+    box_scale_jitter: tuple[float, float] = (0.85, 1.2)
+    box_shift_jitter: float = 0.06
+    occluder_prob: float = 0.35
+    egocentric_prob: float = 0.35
+    background_folder: str | None = None
+    ambient: tuple[float, float] = (0.35, 0.75)
+    diffuse: tuple[float, float] = (0.25, 0.8)
+    noise_std: float = 0.02
+    asset: str = "anny_right"
+    extra: dict = field(default_factory=dict)
+
+
+@contextlib.contextmanager
+def single_thread():
+    """Run torch on one thread (bitwise reproducible CPU reductions), then restore."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def vertex_normals(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """Area-weighted vertex normals (B, V, 3) of meshes (B, V, 3) with faces (F, 3)."""
+    tri = verts[:, faces]
+    fn = torch.cross(tri[:, :, 1] - tri[:, :, 0], tri[:, :, 2] - tri[:, :, 0], dim=-1)
+    out = torch.zeros_like(verts)
+    for k in range(3):
+        out.index_add_(1, faces[:, k], fn)
+    return torch.nn.functional.normalize(out, dim=-1)
+
+
+def face_joints(asset: HandAsset) -> np.ndarray:
+    """(F,) the joint each face is skinned to most (mean weight of its corners)."""
+    return asset.lbs_weights[asset.faces].mean(1).argmax(1)
+
+
+def keypoint_neighbourhoods() -> list[set[int]]:
+    """For each OpenPose keypoint, the MANO joints whose faces count as its own surface."""
+    children = {j: {c for c, p in enumerate(MANO_PARENTS) if p == j} for j in range(16)}
+    out = []
+    for k, src in enumerate(MANO_TO_OPENPOSE):
+        if src >= 16:  # a fingertip: the distal segment, owned by the finger's last joint
+            last = int(MANO_TO_OPENPOSE[k - 1])
+            out.append({last})
+        else:
+            j = int(src)
+            near = {j} | children[j] | ({int(MANO_PARENTS[j])} if j else set())
+            out.append(near)
+    return out
+
+
+class SyntheticHands:
+    """Indexable synthetic dataset; `ds[i]` is a `HandSample`, the same bytes every time."""
+
+    def __init__(self, config: SynthConfig | None = None, seed: int = 0):
+        self.config = config or SynthConfig()
+        self.seed = seed
+        self.asset = load_asset(self.config.asset)
+        self.layer = HandLayer(self.asset)
+        self.faces = self.layer.faces
+        self.neighbours = edge_neighbours(self.faces)
+        self.prior = PosePrior.from_asset(self.asset)
+        self.skin = SkinTextureModel(self.asset)
+        self.backgrounds = BackgroundSource(self.config.background_folder)
+        self.face_joint = torch.as_tensor(face_joints(self.asset))
+        self.neighbourhoods = keypoint_neighbourhoods()
+        self.uv_corners = torch.as_tensor(self.asset.uvs)[
+            torch.as_tensor(self.asset.faces_uv, dtype=torch.long)
+        ][None]
+
+    def __len__(self) -> int:
+        return self.config.count
+
+    def rng(self, index: int) -> np.random.Generator:
+        return np.random.default_rng([self.seed, index])
+
+    def __getitem__(self, index: int) -> HandSample:
+        if not 0 <= index < len(self):
+            raise IndexError(f"index {index} out of range for {len(self)} samples")
+        with single_thread(), torch.no_grad():
+            return self.generate(index)
+
+    def generate(self, index: int, occluders: list[Occluder] | None = None) -> HandSample:
+        """Draw and render sample `index`; `occluders` replaces the random ones (for tests)."""
+        cfg, rng = self.config, self.rng(index)
+        s = cfg.crop_size
+        betas = sample_betas(rng)
+        hand_pose = self.prior.sample(rng).reshape(-1)
+        global_orient = sample_global_orient(rng, cfg.egocentric_prob)
+        skin = self.skin.sample(rng)
+
+        out = self.layer(
+            torch.tensor(global_orient[None], dtype=torch.float32),
+            torch.tensor(hand_pose[None], dtype=torch.float32),
+            torch.tensor(betas[None], dtype=torch.float32),
+        )
+        k_full, cam_t, image_size = self.place_camera(rng, out.vertices[0].numpy())
+        t = torch.tensor(cam_t, dtype=torch.float32)
+        verts = out.vertices + t
+        kp3d = (out.keypoints + t)[0].numpy()
+        kp_full = project_points(kp3d, k_full)
+        centre, side = self.crop_box(rng, kp_full)
+        a = crop_matrix(centre, side, s)
+        k_crop = np.vstack([a, [0.0, 0.0, 1.0]]) @ k_full
+
+        image, alpha, frags = self.render(rng, verts, skin.texture, k_crop, s)
+        kp_crop = project_points(kp3d, k_crop)
+        hand_box = np.concatenate([kp_crop.min(0), kp_crop.max(0)])
+        if occluders is None:
+            occluders = []
+            if rng.random() < cfg.occluder_prob:
+                occluders.append(sample_occluder(rng, s, hand_box))
+                if rng.random() < 0.5:
+                    occluders.append(sample_occluder(rng, s, hand_box))
+        occluded = np.zeros((s, s), bool)
+        for occ in occluders:
+            image = np.where(occ.mask[..., None], occ.rgb, image)
+            occluded |= occ.mask
+        noise = rng.uniform(0, cfg.noise_std)
+        image = image + rng.normal(0.0, 1.0, image.shape).astype(np.float32) * noise
+        image = (np.clip(image, 0, 1) * 255).round().astype(np.uint8)
+
+        visible = self.keypoint_visibility(kp_crop, kp3d[:, 2], frags, occluded)
+        ones = np.ones((21, 1), np.float32)
+        return HandSample(
+            image=image,
+            keypoints_2d=np.concatenate([kp_crop, ones], 1).astype(np.float32),
+            keypoints_3d=np.concatenate([kp3d, ones], 1).astype(np.float32),
+            keypoint_visible=visible,
+            box_center=np.asarray(centre, np.float32),
+            box_size=float(side),
+            image_size=np.asarray(image_size, np.float32),
+            right=True,
+            global_orient=global_orient.astype(np.float32),
+            hand_pose=hand_pose.astype(np.float32),
+            betas=betas.astype(np.float32),
+            has_mano=True,
+            cam_t=np.asarray(cam_t, np.float32),
+            intrinsics=k_crop.astype(np.float32),
+            vertices=verts[0].numpy().astype(np.float32),
+            texture=skin.texture.astype(np.float32),
+            texture_mask=skin.mask.copy(),
+            hand_mask=(alpha > 0.5) & ~occluded,
+            name=f"synth/{self.seed}/{index}",
+        )
+
+    def place_camera(self, rng: np.random.Generator, verts: np.ndarray):
+        """Full-image intrinsics (3, 3), hand translation (3,) and image size (W, H)."""
+        cfg = self.config
+        w, h = IMAGE_SIZES[int(rng.integers(len(IMAGE_SIZES)))]
+        f = rng.uniform(*cfg.fov_scale) * max(w, h)
+        k = np.array([[f, 0.0, w / 2], [0.0, f, h / 2], [0.0, 0.0, 1.0]])
+        length = np.linalg.norm(verts.max(0) - verts.min(0))
+        depth = f * length / (rng.uniform(*cfg.hand_fraction) * min(w, h))
+        # The hand's centre at a random pixel, away from the border by about its own size.
+        half = 0.5 * length * f / depth
+        px = rng.uniform([min(half, w / 2), min(half, h / 2)],
+                         [max(w - half, w / 2), max(h - half, h / 2)])  # fmt: skip
+        centre = np.array([(px[0] - w / 2) / f * depth, (px[1] - h / 2) / f * depth, depth])
+        return k, centre - (verts.max(0) + verts.min(0)) / 2, (w, h)
+
+    def crop_box(self, rng: np.random.Generator, kp_full: np.ndarray):
+        """HaMeR-style crop around the keypoints, jittered: centre (2,), side."""
+        cfg = self.config
+        lo, hi = kp_full.min(0), kp_full.max(0)
+        side = cfg.box_rescale * max(hi - lo) * rng.uniform(*cfg.box_scale_jitter)
+        centre = (lo + hi) / 2 + rng.normal(0.0, cfg.box_shift_jitter, 2) * side
+        return centre, side
+
+    def render(self, rng, verts, tex: np.ndarray, k_crop: np.ndarray, size: int):
+        """Shaded, antialiased hand over a background: image (S, S, 3) float, alpha (S, S)."""
+        cfg = self.config
+        screen = project(verts, torch.tensor(k_crop, dtype=torch.float32))
+        frags = rasterize(screen, self.faces, (size, size))
+        uv = interpolate(self.uv_corners, frags.face_id, frags.bary)
+        tex_t = torch.from_numpy(np.ascontiguousarray(tex.transpose(2, 0, 1)))[None]
+        albedo = texture(tex_t, uv, frags.mask)
+        normals = vertex_normals(verts, self.faces)
+        n = torch.nn.functional.normalize(
+            interpolate(normals, frags.face_id, frags.bary, self.faces), dim=-1
+        )
+        # Light from the camera's hemisphere; OpenCV z points away from the camera.
+        light = rng.normal(size=3)
+        light[2] = -abs(light[2]) - 0.5
+        light = torch.tensor(light / np.linalg.norm(light), dtype=torch.float32)
+        tint = torch.tensor(1.0 + rng.normal(0, 0.06, 3), dtype=torch.float32)
+        amb, dif = rng.uniform(*cfg.ambient), rng.uniform(*cfg.diffuse)
+        shade = amb + dif * (n @ -light).clamp_min(0.0)
+        rgb = albedo * shade[..., None] * tint
+        bg, _ = self.backgrounds.sample(rng, size)
+        bg_t = torch.from_numpy(bg)[None]
+        rgba = torch.cat([rgb, frags.mask[..., None].float()], -1)
+        rgba = antialias(rgba, frags.face_id, frags.depth, screen, self.faces, self.neighbours)
+        alpha = rgba[..., 3:].clamp(0, 1)
+        img = rgba[..., :3] + (1 - alpha) * bg_t  # rgb is premultiplied by coverage
+        return img[0].numpy(), alpha[0, ..., 0].numpy(), frags
+
+    def keypoint_visibility(self, kp_crop, kp_depth, frags, occluded: np.ndarray) -> np.ndarray:
+        """(21,) bool: in the crop, not under an occluder, and its own surface is in front."""
+        s = occluded.shape[0]
+        px = np.floor(kp_crop).astype(int)
+        inside = (px >= 0).all(1) & (px < s).all(1)
+        visible = np.zeros(21, bool)
+        face_id = frags.face_id[0].numpy()
+        depth = frags.depth[0].numpy()
+        for k in np.flatnonzero(inside):
+            x, y = px[k]
+            f = face_id[y, x]
+            if f < 0 or occluded[y, x]:
+                continue
+            kind = "tip" if MANO_TO_OPENPOSE[k] >= 16 else "joint"
+            own = int(self.face_joint[f]) in self.neighbourhoods[k]
+            visible[k] = own and kp_depth[k] - depth[y, x] < SELF_OCCLUSION_DEPTH[kind]
+        return visible
+
+
+def project_points(points: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """Camera-frame points (N, 3) -> pixels (N, 2) with intrinsics K (3, 3)."""
+    p = points @ k.T
+    return p[:, :2] / p[:, 2:3]
+
