@@ -78,10 +78,14 @@ class BackgroundSource:
             return self._photo(rng, size), "photo"
         kind = ("gradient", "noise", "clutter")[rng.choice(3, p=[0.15, 0.25, 0.6])]
         if kind == "gradient":
-            return gradient(rng, size), kind
-        if kind == "noise":
-            return smooth_noise(rng, size, int(rng.integers(2, 16))), kind
-        return clutter(rng, size), kind
+            img = gradient(rng, size)
+        elif kind == "noise":
+            img = smooth_noise(rng, size, int(rng.integers(2, 16)))
+        else:
+            img = clutter(rng, size)
+        # Uniform random colours are far more saturated than rooms are: pull towards grey.
+        grey = img.mean(-1, keepdims=True)
+        return (grey + (img - grey) * rng.uniform(0.15, 0.8)).astype(np.float32), kind
 
     def _photo(self, rng: np.random.Generator, size: int) -> np.ndarray:
         path = self.photos[int(rng.integers(len(self.photos)))]
