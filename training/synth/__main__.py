@@ -11,52 +11,23 @@ from __future__ import annotations
 
 import argparse
 import logging
-import multiprocessing as mp
 import sys
 from pathlib import Path
 
-from tqdm import tqdm
-
 log = logging.getLogger("training.synth")
-_engine = None
-
-
-def _init_worker(seed: int, count: int, background_folder: str | None) -> None:
-    global _engine
-    from training.synth.engine import SynthConfig, SyntheticHands
-
-    cfg = SynthConfig(count=count, background_folder=background_folder)
-    _engine = SyntheticHands(cfg, seed=seed)
-
-
-def _make(index: int):
-    return _engine[index]
 
 
 def generate(args: argparse.Namespace) -> None:
-    from training.data.shards import ShardWriter
+    from training.synth.generate import write_shards
 
-    init = (args.seed, args.count, args.backgrounds)
-    with ShardWriter(args.out, args.per_shard) as writer:
-        if args.workers <= 1:
-            _init_worker(*init)
-            samples = map(_make, range(args.count))
-            for s in tqdm(samples, total=args.count, desc="synth", unit="sample"):
-                writer.write(s)
-        else:
-            ctx = mp.get_context("spawn")  # no forked torch state: same bytes as 1 worker
-            with ctx.Pool(args.workers, _init_worker, init) as pool:
-                samples = pool.imap(_make, range(args.count), chunksize=4)
-                for s in tqdm(samples, total=args.count, desc="synth", unit="sample"):
-                    writer.write(s)
-    log.info("wrote %d samples in %d shards under %s", args.count, len(writer.paths), args.out)
+    write_shards(args.out, args.seed, args.count, args.workers, args.per_shard, args.backgrounds)
 
 
 def preview(args: argparse.Namespace) -> None:
     from training.synth.contact_sheet import contact_sheet
+    from training.synth.generate import iter_samples
 
-    _init_worker(args.seed, args.count, args.backgrounds)
-    samples = [_engine[i] for i in tqdm(range(args.count), desc="preview", unit="sample")]
+    samples = list(iter_samples(args.seed, args.count, 1, args.backgrounds, desc="preview"))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     contact_sheet(samples, columns=args.columns).save(args.out)
     vis = sum(int(s.keypoint_visible.sum()) for s in samples) / (21 * len(samples))

@@ -31,6 +31,7 @@ from handtex.assets import HandAsset, load_asset
 from handtex.camera import BBOX_RESCALE, CROP_SIZE, crop_matrix
 from handtex.skeleton import MANO_PARENTS, MANO_TO_OPENPOSE
 from training.data.sample import HandSample
+from training.data.shards import dequantize_texture, quantize_texture
 from training.hand import HandLayer
 from training.render import antialias, edge_neighbours, interpolate, project, rasterize, texture
 from training.synth.background import BackgroundSource
@@ -156,6 +157,8 @@ class SyntheticHands:
         hand_pose = self.prior.sample(rng).reshape(-1)
         global_orient = sample_global_orient(rng, cfg.egocentric_prob)
         skin = self.skin.sample(rng)
+        # On the uint8 grid, so a sample written to a shard reads back identical.
+        tex = dequantize_texture(quantize_texture(skin.texture))
 
         out = self.layer(
             torch.tensor(global_orient[None], dtype=torch.float32),
@@ -171,7 +174,7 @@ class SyntheticHands:
         a = crop_matrix(centre, side, s)
         k_crop = np.vstack([a, [0.0, 0.0, 1.0]]) @ k_full
 
-        image, alpha, frags = self.render(rng, verts, skin.texture, k_crop, s)
+        image, _, frags = self.render(rng, verts, tex, k_crop, s)
         kp_crop = project_points(kp3d, k_crop)
         hand_box = np.concatenate([kp_crop.min(0), kp_crop.max(0)])
         if occluders is None:
@@ -206,9 +209,9 @@ class SyntheticHands:
             cam_t=np.asarray(cam_t, np.float32),
             intrinsics=k_crop.astype(np.float32),
             vertices=verts[0].numpy().astype(np.float32),
-            texture=skin.texture.astype(np.float32),
+            texture=tex,
             texture_mask=skin.mask.copy(),
-            hand_mask=(alpha > 0.5) & ~occluded,
+            hand_mask=frags.mask[0].numpy() & ~occluded,
             name=f"synth/{self.seed}/{index}",
         )
 
