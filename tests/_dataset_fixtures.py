@@ -252,6 +252,7 @@ def check_hand_sample(sample: HandSample, crop_size: int = CROP_SIZE) -> None:
         assert all(e is None or a == e for a, e in zip(value.shape, shape, strict=True)), name
         assert np.isfinite(value).all() if value.dtype.kind == "f" else True, f"{name} not finite"
     assert isinstance(sample.box_size, float) and sample.box_size > 0
-    assert isinstance(sample.right, bool) and isinstance(sample.has_mano, bool)
+    assert isinstance(sample.right, bool) and isinstance(sample.has_pose, bool)
+    assert isinstance(sample.has_betas, bool)
     assert isinstance(sample.name, str) and sample.name
     assert not (sample.keypoint_visible & (sample.keypoints_2d[:, 2] <= 0)).any()

@@ -146,7 +146,7 @@ def test_shards_yield_samples_with_markers_on_keypoints(tmp_path):
         check_hand_sample(sample)
         _assert_marker_at_keypoint(sample)
         assert sample.right == bool(hand["right"])
-        assert sample.has_mano
+        assert sample.has_pose
         np.testing.assert_allclose(sample.box_center, hand["center"])
     assert [s.name for s in samples] == ["shard-000000/img_000/0", "shard-000000/img_001/0",
                                          "shard-000000/img_001/1"]  # fmt: skip
@@ -239,7 +239,7 @@ def test_eval_npz_yields_samples(tmp_path):
         _assert_marker_at_keypoint(sample)
         assert sample.right == row[5]
         assert sample.box_size == pytest.approx(2.0 * 200 * row[4])  # HaMeR: rescale 2
-        assert not sample.has_mano and sample.keypoints_3d.sum() == 0
+        assert not sample.has_pose and sample.keypoints_3d.sum() == 0
     left = dataset[1]
     assert not left.keypoint_visible[3]  # conf 0 -> not visible
     assert left.keypoint_visible.sum() == 20
@@ -263,7 +263,8 @@ def test_eval_npz_explicit_visibility_and_mano(tmp_path):
     dataset = HamerEvalDataset(npz, images)
     first, second = dataset[0], dataset[1]
     assert not first.keypoint_visible[MARKED] and first.keypoint_visible.sum() == 20
-    assert first.has_mano and not second.has_mano
+    assert first.has_pose and not second.has_pose
+    assert first.has_betas and second.has_betas
     np.testing.assert_allclose(first.hand_pose, pose[0, 3:])
     np.testing.assert_allclose(second.keypoints_3d[:, 0], -1.0)  # left: x mirrored
     np.testing.assert_allclose(second.betas, 1.0)
@@ -310,7 +311,7 @@ def test_freihand_yields_samples_from_projected_joints(tmp_path):
         check_hand_sample(sample)
         _assert_marker_at_keypoint(sample)
         hand = i % 2
-        assert sample.right and sample.has_mano
+        assert sample.right and sample.has_pose
         assert sample.vertices.shape == (778, 3)
         np.testing.assert_allclose(sample.keypoints_3d[:, :3], xyz[hand], rtol=1e-6)
         np.testing.assert_allclose(sample.betas, mano[hand][0][48:58], rtol=1e-6)
@@ -332,14 +333,14 @@ def test_freihand_missing_things_are_named(tmp_path):
     with pytest.raises(ValueError, match="only the 'gs' version"):
         FreiHandDataset(root, split="evaluation", versions=("hom",))
     root = write_freihand(tmp_path / "c", skip=("training_mano.json",))
-    assert not FreiHandDataset(root)[0].has_mano
+    assert not FreiHandDataset(root)[0].has_pose
 
 
 # --- one structure for every source -------------------------------------------------------
 
 REQUIRED_FIELDS = {"image", "keypoints_2d", "keypoints_3d", "keypoint_visible", "box_center",
                    "box_size", "image_size", "right", "global_orient", "hand_pose", "betas",
-                   "has_mano", "name"}  # fmt: skip
+                   "has_pose", "has_betas", "name"}  # fmt: skip
 
 
 def _signature(sample: HandSample) -> dict[str, tuple]:

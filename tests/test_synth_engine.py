@@ -37,7 +37,7 @@ def test_sample_structure(engine):
     assert s.vertices.shape == (engine.asset.num_vertices, 3)
     assert s.texture.shape == (224, 224, 3) and s.texture_mask.dtype == bool
     assert s.hand_mask.shape == (256, 256) and s.hand_mask.any()
-    assert s.has_mano and s.right
+    assert s.has_pose and s.has_betas and s.right
     # 3D keypoints project through the crop intrinsics onto the 2D keypoints.
     p = s.keypoints_3d[:, :3] @ s.intrinsics.T
     np.testing.assert_allclose(p[:, :2] / p[:, 2:], s.keypoints_2d[:, :2], atol=1e-2)

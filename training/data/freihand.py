@@ -165,7 +165,7 @@ class FreiHandDataset:
             global_orient=go,
             hand_pose=hp,
             betas=betas,
-            has_mano=self.mano is not None,
+            has_pose=self.mano is not None,
             intrinsics=self.K[hand],
             vertices=None if self.vertices is None else self.vertices[hand],
             name=f"freihand/{self.split}/{path.stem}",

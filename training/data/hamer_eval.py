@@ -161,7 +161,8 @@ class HamerEvalDataset:
             global_orient=go,
             hand_pose=hp,
             betas=betas,
-            has_mano=bool(self.has_pose[index]),
+            has_pose=bool(self.has_pose[index]),
+            has_betas=bool(self.has_betas[index]),
             name=f"{self.npz_path.stem}/{self.imgname[index]}/{index}",
             crop_size=self.crop_size,
         )

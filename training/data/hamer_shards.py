@@ -23,8 +23,8 @@ models (seen in code that mirrors HaMeR's config, not in HaMeR's repository itse
 Augmentation (HaMeR's scale/rotation/colour jitter) is the training pipeline's job.
 
 Assumed: `has_hand_pose`/`has_betas` default to 0 and `keypoints_3d` to zeros when
-absent. `HandSample` has one `has_mano` flag, so it is `has_hand_pose`, and betas are
-zeroed where `has_betas` is 0 (HaMeR's BETAS_REG: regress those shapes to the mean).
+absent. `has_pose` is `has_hand_pose`; where `has_betas` is 0 the betas are zeroed and
+flagged missing (HaMeR's BETAS_REG then regresses those shapes to the mean).
 """
 
 from __future__ import annotations
@@ -239,7 +239,7 @@ class HamerShards:
             global_orient=go,
             hand_pose=hp,
             betas=betas,
-            has_mano=has_pose,
+            has_pose=has_pose,
             name=name,
             crop_size=self.crop_size,
         )

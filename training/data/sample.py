@@ -32,7 +32,9 @@ class HandSample:
         image_size: (2,) float32 full image (W, H).
         right: True for a right hand (the crop is mirrored for a left one).
         global_orient: (3,) axis-angle; hand_pose: (45,) axis-angle, MANO joint order;
-            betas: (10,); has_mano: whether these three are ground truth.
+            betas: (10,).
+        has_pose: whether global_orient and hand_pose are ground truth (HaMeR's
+            `has_hand_pose`); has_betas: whether betas are (HaMeR's `has_betas`).
         cam_t: (3,) float32 translation of the hand frame in the camera frame, or None.
         intrinsics: (3, 3) float32 exact pinhole matrix of the crop, or None.
         vertices: (V, 3) float32 camera-frame vertices, or None.
@@ -53,7 +55,8 @@ class HandSample:
     global_orient: np.ndarray = field(default_factory=lambda: np.zeros(3, np.float32))
     hand_pose: np.ndarray = field(default_factory=lambda: np.zeros(45, np.float32))
     betas: np.ndarray = field(default_factory=lambda: np.zeros(10, np.float32))
-    has_mano: bool = False
+    has_pose: bool = False
+    has_betas: bool = False
     cam_t: np.ndarray | None = None
     intrinsics: np.ndarray | None = None
     vertices: np.ndarray | None = None
@@ -87,7 +90,7 @@ class HandSample:
         kw = dict(arrays)
         for k in ("box_size",):
             kw[k] = float(kw[k])
-        for k in ("right", "has_mano"):
+        for k in ("right", "has_pose", "has_betas"):
             if k in kw:
                 kw[k] = bool(kw[k])
         if "name" in kw:
