@@ -70,8 +70,8 @@ class SynthConfig:
     occluder_prob: float = 0.35
     egocentric_prob: float = 0.35
     background_folder: str | None = None
-    ambient: tuple[float, float] = (0.35, 0.75)
-    diffuse: tuple[float, float] = (0.25, 0.8)
+    ambient: tuple[float, float] = (0.45, 0.85)
+    diffuse: tuple[float, float] = (0.2, 0.6)
     noise_std: float = 0.02
     asset: str = "anny_right"
     extra: dict = field(default_factory=dict)
