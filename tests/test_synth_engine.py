@@ -87,3 +87,20 @@ def test_cli_bytes_do_not_depend_on_worker_count(tmp_path):
     reader = ShardReader(tmp_path / "w1")
     assert len(reader) == 6
     assert same_sample(reader[4], SyntheticHands(SynthConfig(count=6), seed=3)[4])
+
+
+def test_full_image_variant_matches_the_crop_sample(engine):
+    """The full image shows the same hand: its keypoints, taken into the crop, are the
+    crop sample's keypoints, and its bbox holds them."""
+    from handtex.camera import apply_affine, crop_matrix
+
+    full = engine.full_image(2)
+    crop = engine[2]
+    h, w = full.image.shape[:2]
+    assert (w, h) == tuple(crop.image_size.astype(int))
+    m = crop_matrix(full.crop_center, full.crop_size)
+    np.testing.assert_allclose(apply_affine(m, full.keypoints_2d), crop.keypoints_2d[:, :2],
+                               atol=1e-2)  # fmt: skip
+    x1, y1, x2, y2 = full.bbox
+    assert (full.keypoints_2d >= [x1, y1]).all() and (full.keypoints_2d <= [x2, y2]).all()
+    np.testing.assert_allclose(full.vertices, crop.vertices)

@@ -77,6 +77,40 @@ class SynthConfig:
     extra: dict = field(default_factory=dict)
 
 
+@dataclass
+class _Scene:
+    betas: np.ndarray
+    hand_pose: np.ndarray
+    global_orient: np.ndarray
+    texture: np.ndarray
+    texture_mask: np.ndarray
+    vertices: torch.Tensor  # (1, V, 3) camera frame
+    keypoints_3d: np.ndarray  # (21, 3) camera frame
+    k_full: np.ndarray
+    cam_t: np.ndarray
+    image_size: tuple[int, int]
+    centre: np.ndarray
+    side: float
+
+
+@dataclass
+class FullImage:
+    """A synthetic photo: image (H, W, 3) uint8, hand `bbox` (4,) x1 y1 x2 y2 from the
+    keypoints, keypoints_2d (21, 2) / keypoint_visible (21,) in image pixels, keypoints_3d
+    (21, 3) and vertices (V, 3) in the camera frame, intrinsics (3, 3), and the jittered
+    crop (crop_center, crop_size) that the crop sample of the same index used."""
+
+    image: np.ndarray
+    bbox: np.ndarray
+    keypoints_2d: np.ndarray
+    keypoint_visible: np.ndarray
+    keypoints_3d: np.ndarray
+    vertices: np.ndarray
+    intrinsics: np.ndarray
+    crop_center: np.ndarray
+    crop_size: float
+
+
 @contextlib.contextmanager
 def single_thread():
     """Run torch on one thread (bitwise reproducible CPU reductions), then restore."""
@@ -149,17 +183,15 @@ class SyntheticHands:
         with single_thread(), torch.no_grad():
             return self.generate(index)
 
-    def generate(self, index: int, occluders: list[Occluder] | None = None) -> HandSample:
-        """Draw and render sample `index`; `occluders` replaces the random ones (for tests)."""
-        cfg, rng = self.config, self.rng(index)
-        s = cfg.crop_size
+    def _draw_scene(self, rng: np.random.Generator) -> _Scene:
+        """Shape, pose, texture, camera and crop box: everything drawn before rendering."""
+        cfg = self.config
         betas = sample_betas(rng)
         hand_pose = self.prior.sample(rng).reshape(-1)
         global_orient = sample_global_orient(rng, cfg.egocentric_prob)
         skin = self.skin.sample(rng)
         # On the uint8 grid, so a sample written to a shard reads back identical.
         tex = dequantize_texture(quantize_texture(skin.texture))
-
         out = self.layer(
             torch.tensor(global_orient[None], dtype=torch.float32),
             torch.tensor(hand_pose[None], dtype=torch.float32),
@@ -167,14 +199,20 @@ class SyntheticHands:
         )
         k_full, cam_t, image_size = self.place_camera(rng, out.vertices[0].numpy())
         t = torch.tensor(cam_t, dtype=torch.float32)
-        verts = out.vertices + t
         kp3d = (out.keypoints + t)[0].numpy()
-        kp_full = project_points(kp3d, k_full)
-        centre, side = self.crop_box(rng, kp_full)
-        a = crop_matrix(centre, side, s)
-        k_crop = np.vstack([a, [0.0, 0.0, 1.0]]) @ k_full
+        centre, side = self.crop_box(rng, project_points(kp3d, k_full))
+        return _Scene(betas, hand_pose, global_orient, tex, skin.mask, out.vertices + t, kp3d,
+                      k_full, cam_t, image_size, centre, side)  # fmt: skip
 
-        image, _, frags = self.render(rng, verts, tex, k_crop, s)
+    def generate(self, index: int, occluders: list[Occluder] | None = None) -> HandSample:
+        """Draw and render sample `index`; `occluders` replaces the random ones (for tests)."""
+        cfg, rng = self.config, self.rng(index)
+        s = cfg.crop_size
+        sc = self._draw_scene(rng)
+        kp3d = sc.keypoints_3d
+        k_crop = np.vstack([crop_matrix(sc.centre, sc.side, s), [0.0, 0.0, 1.0]]) @ sc.k_full
+
+        image, _, frags = self.render(rng, sc.vertices, sc.texture, k_crop, (s, s))
         kp_crop = project_points(kp3d, k_crop)
         hand_box = np.concatenate([kp_crop.min(0), kp_crop.max(0)])
         if occluders is None:
@@ -198,22 +236,49 @@ class SyntheticHands:
             keypoints_2d=np.concatenate([kp_crop, ones], 1).astype(np.float32),
             keypoints_3d=np.concatenate([kp3d, ones], 1).astype(np.float32),
             keypoint_visible=visible,
-            box_center=np.asarray(centre, np.float32),
-            box_size=float(side),
-            image_size=np.asarray(image_size, np.float32),
+            box_center=np.asarray(sc.centre, np.float32),
+            box_size=float(sc.side),
+            image_size=np.asarray(sc.image_size, np.float32),
             right=True,
-            global_orient=global_orient.astype(np.float32),
-            hand_pose=hand_pose.astype(np.float32),
-            betas=betas.astype(np.float32),
+            global_orient=sc.global_orient.astype(np.float32),
+            hand_pose=sc.hand_pose.astype(np.float32),
+            betas=sc.betas.astype(np.float32),
             has_pose=True,
             has_betas=True,
-            cam_t=np.asarray(cam_t, np.float32),
+            cam_t=np.asarray(sc.cam_t, np.float32),
             intrinsics=k_crop.astype(np.float32),
-            vertices=verts[0].numpy().astype(np.float32),
-            texture=tex,
-            texture_mask=skin.mask.copy(),
+            vertices=sc.vertices[0].numpy().astype(np.float32),
+            texture=sc.texture,
+            texture_mask=sc.texture_mask.copy(),
             hand_mask=frags.mask[0].numpy() & ~occluded,
             name=f"synth/{self.seed}/{index}",
+        )
+
+    def full_image(self, index: int) -> FullImage:
+        """Sample `index` rendered into its whole camera image instead of the crop.
+
+        The same hand, camera and crop box as `self[index]` (same random draws up to the
+        crop), rendered at the full resolution over its own background, without
+        occluders: what a user's photo plus a hand box looks like.
+        """
+        with single_thread(), torch.no_grad():
+            rng = self.rng(index)
+            sc = self._draw_scene(rng)
+            w, h = sc.image_size
+            image, _, frags = self.render(rng, sc.vertices, sc.texture, sc.k_full, (h, w))
+            kp = project_points(sc.keypoints_3d, sc.k_full)
+            visible = self.keypoint_visibility(kp, sc.keypoints_3d[:, 2], frags,
+                                               np.zeros((h, w), bool))  # fmt: skip
+        return FullImage(
+            image=(np.clip(image, 0, 1) * 255).round().astype(np.uint8),
+            bbox=np.concatenate([kp.min(0), kp.max(0)]).astype(np.float32),
+            keypoints_2d=kp.astype(np.float32),
+            keypoint_visible=visible,
+            keypoints_3d=sc.keypoints_3d.astype(np.float32),
+            vertices=sc.vertices[0].numpy().astype(np.float32),
+            intrinsics=sc.k_full.astype(np.float32),
+            crop_center=np.asarray(sc.centre, np.float32),
+            crop_size=float(sc.side),
         )
 
     def place_camera(self, rng: np.random.Generator, verts: np.ndarray):
@@ -239,11 +304,14 @@ class SyntheticHands:
         centre = (lo + hi) / 2 + rng.normal(0.0, cfg.box_shift_jitter, 2) * side
         return centre, side
 
-    def render(self, rng, verts, tex: np.ndarray, k_crop: np.ndarray, size: int):
-        """Shaded, antialiased hand over a background: image (S, S, 3) float, alpha (S, S)."""
+    def render(self, rng, verts, tex: np.ndarray, k: np.ndarray, size: tuple[int, int]):
+        """Shaded, antialiased hand over a background, through intrinsics `k` (3, 3).
+
+        Returns image (H, W, 3) float, alpha (H, W) and the fragments, for size (H, W).
+        """
         cfg = self.config
-        screen = project(verts, torch.tensor(k_crop, dtype=torch.float32))
-        frags = rasterize(screen, self.faces, (size, size))
+        screen = project(verts, torch.tensor(k, dtype=torch.float32))
+        frags = rasterize(screen, self.faces, size)
         uv = interpolate(self.uv_corners, frags.face_id, frags.bary)
         tex_t = torch.from_numpy(np.ascontiguousarray(tex.transpose(2, 0, 1)))[None]
         albedo = texture(tex_t, uv, frags.mask)
@@ -259,8 +327,8 @@ class SyntheticHands:
         amb, dif = rng.uniform(*cfg.ambient), rng.uniform(*cfg.diffuse)
         shade = amb + dif * (n @ -light).clamp_min(0.0)
         rgb = albedo * shade[..., None] * tint
-        bg, _ = self.backgrounds.sample(rng, size)
-        bg_t = torch.from_numpy(bg)[None]
+        bg, _ = self.backgrounds.sample(rng, max(size))
+        bg_t = torch.from_numpy(np.ascontiguousarray(bg[: size[0], : size[1]]))[None]
         rgba = torch.cat([rgb, frags.mask[..., None].float()], -1)
         rgba = antialias(rgba, frags.face_id, frags.depth, screen, self.faces, self.neighbours)
         alpha = rgba[..., 3:].clamp(0, 1)
@@ -269,9 +337,9 @@ class SyntheticHands:
 
     def keypoint_visibility(self, kp_crop, kp_depth, frags, occluded: np.ndarray) -> np.ndarray:
         """(21,) bool: in the crop, not under an occluder, and its own surface is in front."""
-        s = occluded.shape[0]
+        h, w = occluded.shape
         px = np.floor(kp_crop).astype(int)
-        inside = (px >= 0).all(1) & (px < s).all(1)
+        inside = (px >= 0).all(1) & (px[:, 0] < w) & (px[:, 1] < h)
         visible = np.zeros(21, bool)
         face_id = frags.face_id[0].numpy()
         depth = frags.depth[0].numpy()
