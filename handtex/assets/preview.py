@@ -71,6 +71,7 @@ def render_preview(asset: HandAsset, seed: int = 0) -> np.ndarray:
 
     from training.hand import HandLayer
     from training.render import interpolate, project, rasterize, texture
+    from training.render.normals import vertex_normals
     from training.synth.pose_prior import PosePrior
 
     prior = PosePrior.from_asset(asset)
@@ -106,18 +107,6 @@ def render_preview(asset: HandAsset, seed: int = 0) -> np.ndarray:
     rows = [np.concatenate(list(tiles[i * len(POSES) : (i + 1) * len(POSES)]), axis=1)
             for i in range(len(views))]  # fmt: skip
     return np.concatenate(rows, axis=0)
-
-
-def vertex_normals(verts, faces):
-    """Area-weighted vertex normals (B, V, 3) of meshes (B, V, 3), faces (F, 3)."""
-    import torch
-
-    tri = verts[:, faces]  # (B, F, 3, 3)
-    fn = torch.cross(tri[:, :, 1] - tri[:, :, 0], tri[:, :, 2] - tri[:, :, 0], dim=-1)
-    out = torch.zeros_like(verts)
-    for k in range(3):
-        out.index_add_(1, faces[:, k], fn)
-    return torch.nn.functional.normalize(out, dim=-1)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

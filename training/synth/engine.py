@@ -34,6 +34,7 @@ from training.data.sample import HandSample
 from training.data.shards import dequantize_texture, quantize_texture
 from training.hand import HandLayer
 from training.render import antialias, edge_neighbours, interpolate, project, rasterize, texture
+from training.render.normals import vertex_normals
 from training.synth.background import BackgroundSource
 from training.synth.occluders import Occluder, sample_occluder
 from training.synth.pose_prior import PosePrior, sample_betas, sample_global_orient
@@ -120,16 +121,6 @@ def single_thread():
         yield
     finally:
         torch.set_num_threads(before)
-
-
-def vertex_normals(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
-    """Area-weighted vertex normals (B, V, 3) of meshes (B, V, 3) with faces (F, 3)."""
-    tri = verts[:, faces]
-    fn = torch.cross(tri[:, :, 1] - tri[:, :, 0], tri[:, :, 2] - tri[:, :, 0], dim=-1)
-    out = torch.zeros_like(verts)
-    for k in range(3):
-        out.index_add_(1, faces[:, k], fn)
-    return torch.nn.functional.normalize(out, dim=-1)
 
 
 def face_joints(asset: HandAsset) -> np.ndarray:
