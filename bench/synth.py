@@ -25,7 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from bench.raster import machine_info
+    from bench.machine import machine_info
     from training.synth.generate import iter_samples
     from training.synth.skin import relative_luminance
 
@@ -52,8 +52,11 @@ def run(args: argparse.Namespace) -> int:
         "note": "startup: engine construction (and worker spawn) before the first sample",
         "keypoint_visible_rate": round(float(visible.mean()), 4),
         "keypoint_visible_rate_per_keypoint": np.round(visible.mean(0), 3).tolist(),
-        "texture_mean_luminance": {"min": round(min(lum), 4), "max": round(max(lum), 4),
-                                   "median": round(float(np.median(lum)), 4)},  # fmt: skip
+        "texture_mean_luminance": {
+            "min": round(min(lum), 4),
+            "max": round(max(lum), 4),
+            "median": round(float(np.median(lum)), 4),
+        },  # fmt: skip
     }
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(result, indent=2) + "\n")

@@ -55,6 +55,7 @@ def render_textured(
     *,
     background: float | Tensor = 0.0,
     soft_edges: bool = True,
+    cull_backfaces: bool = False,
     neighbours: Tensor | None = None,
 ) -> Render:
     """Render textured meshes.
@@ -66,12 +67,13 @@ def render_textured(
         uvs: (Vt, 2) UV points; faces_uv: (F, 3) ids into `uvs` per face corner.
         background: scalar or (3,) colour behind the mesh.
         soft_edges: antialias silhouettes (needed for boundary gradients).
+        cull_backfaces: see `rasterize` (faster, same image for a closed mesh).
         neighbours: optional cached `edge_neighbours(faces)`.
     Returns:
         `Render` with (B, 3, H, W) rgb and (B, 1, H, W) alpha.
     """
     screen = project(verts_cam, intrinsics)
-    frags = rasterize(screen, faces, image_size)
+    frags = rasterize(screen, faces, image_size, cull_backfaces=cull_backfaces)
     uv_corners = uvs.to(verts_cam)[faces_uv.to(verts_cam.device, torch.long)][None]  # (1,F,3,2)
     uv = interpolate(uv_corners, frags.face_id, frags.bary)
     rgba = torch.cat([texture(tex.to(verts_cam), uv, frags.mask, background),
@@ -88,17 +90,19 @@ def render_silhouette(
     intrinsics: Tensor,
     image_size: tuple[int, int],
     *,
+    cull_backfaces: bool = False,
     neighbours: Tensor | None = None,
 ) -> Tensor:
     """Antialiased coverage, differentiable in the vertices through the silhouette edges.
 
     Args:
         verts_cam: (B, V, 3) camera-frame vertices; faces: (F, 3); intrinsics: (B|1, 3, 3).
+        cull_backfaces, neighbours: as in `render_textured`.
     Returns:
         (B, 1, H, W) alpha in [0, 1].
     """
     screen = project(verts_cam, intrinsics)
-    frags = rasterize(screen, faces, image_size)
+    frags = rasterize(screen, faces, image_size, cull_backfaces=cull_backfaces)
     mask = frags.mask[..., None].to(verts_cam.dtype)
     alpha = antialias(mask, frags.face_id, frags.depth, screen, faces, neighbours)
     return alpha.permute(0, 3, 1, 2)

@@ -17,13 +17,13 @@ def project(verts_cam: Tensor, intrinsics: Tensor) -> Tensor:
 
     Args:
         verts_cam: (B, V, 3) points in the OpenCV camera frame.
-        intrinsics: (B, 3, 3) or (3, 3) pinhole matrices K (skew allowed).
+        intrinsics: (B, 3, 3), (1, 3, 3) or (3, 3) pinhole matrices K (skew allowed).
     Returns:
         (B, V, 3) screen-space vertices.
     """
     k = intrinsics.to(verts_cam)
-    if k.dim() == 2:
-        k = k.expand(verts_cam.shape[0], 3, 3)
+    if k.dim() == 2 or k.shape[0] == 1:
+        k = k.reshape(3, 3).expand(verts_cam.shape[0], 3, 3)
     hom = torch.einsum("bij,bvj->bvi", k, verts_cam)  # (B, V, 3) = (z x_pix, z y_pix, z)
     z = verts_cam[..., 2:3]
     return torch.cat([hom[..., :2] / z, z], dim=-1)

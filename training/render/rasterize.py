@@ -26,9 +26,10 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-# Candidate (pixel, face) pairs are processed in chunks of at most this many, which bounds the
-# peak memory of the winner search (about 60 bytes per pair) whatever the mesh and batch.
-DEFAULT_CHUNK = 1 << 22
+# Candidate (pixel, face) pairs are processed in chunks of about this many (whole faces), which
+# bounds the winner search's peak memory (about 100 bytes per pair, so ~200 MB) whatever the
+# image and batch size; a 224 x 224 hand batch of 16 is about 0.7 M pairs, one chunk.
+DEFAULT_CHUNK = 1 << 21
 
 
 @dataclass
@@ -101,9 +102,14 @@ def edge_coefficients(verts: Tensor, faces: Tensor) -> tuple[Tensor, Tensor]:
         faces: (F, 3) long vertex ids.
     Returns:
         coef: (B, F, 12) as (a, b, c) for l0, l1, l2, 1/z in turn.
-        area: (B, F) signed doubled screen area (negative for clockwise-in-pixels triangles).
+        area: (B, F) signed doubled pixel area, negative for triangles seen from outside
+            (CCW in the object frame, "clockwise" in y-down pixels).
     """
-    tri = corners(verts, faces)  # (B, F, 3, 3)
+    return _edge_coefficients(corners(verts, faces))
+
+
+def _edge_coefficients(tri: Tensor) -> tuple[Tensor, Tensor]:
+    """`edge_coefficients` from the (B, F, 3, 3) corner positions."""
     x, y, z = tri.unbind(-1)  # each (B, F, 3)
     x0, x1, x2 = x.unbind(-1)
     y0, y1, y2 = y.unbind(-1)
@@ -144,45 +150,44 @@ def visible_faces(
     """
     batch, num_faces = verts.shape[0], faces.shape[0]
     device = verts.device
-    coef, area = edge_coefficients(verts, faces)
     tri = corners(verts, faces)  # (B, F, 3, 3)
-    lo = tri[..., :2].amin(dim=2)  # (B, F, 2)
-    hi = tri[..., :2].amax(dim=2)
+    coef, area = _edge_coefficients(tri)
+    xy0, xy1, xy2 = tri[..., :2].unbind(2)  # each (B, F, 2)
+    lo = torch.minimum(torch.minimum(xy0, xy1), xy2)
+    hi = torch.maximum(torch.maximum(xy0, xy1), xy2)
     # Pixel i has its centre at i + 0.5: the covered index range is [ceil(lo - .5), floor(hi - .5)].
     first = torch.ceil(lo - 0.5).clamp(min=0)
     last = torch.floor(hi - 0.5)
     last = torch.minimum(last, last.new_tensor([width - 1, height - 1]))
     span = (last - first + 1).clamp(min=0)
     drawable = (span > 0).all(-1) & (tri[..., 2] > near).all(-1) & (area != 0)
-    drawable &= torch.isfinite(coef).all(-1)
+    drawable &= torch.isfinite(coef.sum(-1))  # (an overflowing sum is as degenerate as inf)
     if cull_backfaces:
         drawable &= area < 0  # CCW from outside is negative area in y-down pixels
     flat = drawable.reshape(-1).nonzero().squeeze(1)  # global face index g = b * F + f
-    coef = coef.reshape(-1, 12).index_select(0, flat)
-    first_y = first[..., 1].reshape(-1)[flat].long()
-    rows = span[..., 1].reshape(-1)[flat].long()
-    x_min = first[..., 0].reshape(-1)[flat]
-    x_max = last[..., 0].reshape(-1)[flat]
+    table = row_bound_table(
+        coef.reshape(-1, 12).index_select(0, flat),
+        first.reshape(-1, 2).index_select(0, flat),
+        last.reshape(-1, 2).index_select(0, flat),
+    )
+    rows = span[..., 1].reshape(-1).index_select(0, flat).long()
     batch_of = torch.div(flat, num_faces, rounding_mode="floor")
     low_key = _FACE_MASK - (flat - batch_of * num_faces)
-    image_base = batch_of * (height * width)
+    first_pixel = batch_of * (height * width) + first[..., 1].reshape(-1)[flat].long() * width
 
     key_bg = torch.iinfo(torch.int64).min
     best = torch.full((batch * height * width,), key_bg, dtype=torch.int64, device=device)
     # Faces -> their bounding-box rows -> the exact run of covered pixels in each row, so every
     # candidate pair is a hit and no pixel of the box outside the triangle is ever tested.
     # Chunks of whole faces bound the memory of the pixel stage.
-    ends = torch.cumsum(rows * (x_max - x_min + 1).long(), 0)
+    ends = torch.cumsum(rows * span[..., 0].reshape(-1).index_select(0, flat).long(), 0)
     total = int(ends[-1]) if len(ends) else 0
     start_face, start_pair = 0, 0
     while start_pair < total:
         stop_face = int(torch.searchsorted(ends, start_pair + chunk, right=True))
         stop_face = max(stop_face, start_face + 1)
         sl = slice(start_face, stop_face)
-        _scatter_rows(
-            best, coef[sl], first_y[sl], rows[sl], x_min[sl], x_max[sl], low_key[sl],
-            image_base[sl], width,
-        )  # fmt: skip
+        _scatter_rows(best, table[sl], rows[sl], first_pixel[sl], low_key[sl], width)
         start_pair, start_face = int(ends[stop_face - 1]), stop_face
     face_id = torch.where(best == key_bg, -1, (_FACE_MASK - (best & _FACE_MASK)))
     return face_id.view(batch, height, width)
@@ -195,51 +200,61 @@ def visible_faces(
 _FACE_MASK = (1 << 31) - 1
 
 
+def row_bound_table(coef: Tensor, first: Tensor, last: Tensor) -> Tensor:
+    """Per-face constants that give each bounding-box row its covered run of pixel centres.
+
+    On a row with centre line y, l_k = a_k x + b_k y + c_k >= 0 bounds x from below when
+    a_k > 0 and from above when a_k < 0, by x = alpha_k y + beta_k (alpha = -b / a,
+    beta = -c / a); the box sides are a fourth bound each way. Edges with a_k = 0 are
+    horizontal, hence a top or bottom side of the box, which the row range already enforces.
+
+    Args:
+        coef: (n, 12) from `edge_coefficients`; first, last: (n, 2) box pixel index ranges.
+    Returns:
+        (n, 20): lower bounds (alpha, beta) x 4, upper bounds (alpha, beta) x 4, the 1/z map
+        (a, b, c), and the first row's centre y.
+    """
+    a, b, c = coef[:, 0:9:3], coef[:, 1:9:3], coef[:, 2:9:3]  # (n, 3) per edge
+    safe = torch.where(a != 0, a, 1.0)
+    alpha, beta = -b / safe, -c / safe
+    # A nearly horizontal edge can overflow alpha; like a horizontal one, the box bounds it.
+    usable = torch.isfinite(alpha) & torch.isfinite(beta)
+    lower, upper = (a > 0) & usable, (a < 0) & usable
+    zero = torch.zeros_like(alpha)
+    inf = torch.full_like(alpha, float("inf"))
+    lo_alpha = torch.cat([torch.where(lower, alpha, zero), zero[:, :1]], 1)
+    lo_beta = torch.cat([torch.where(lower, beta, -inf), first[:, :1] + 0.5], 1)
+    hi_alpha = torch.cat([torch.where(upper, alpha, zero), zero[:, :1]], 1)
+    hi_beta = torch.cat([torch.where(upper, beta, inf), last[:, :1] + 0.5], 1)
+    return torch.cat([lo_alpha, lo_beta, hi_alpha, hi_beta, coef[:, 9:12], first[:, 1:] + 0.5], 1)
+
+
 def _scatter_rows(
-    best: Tensor,
-    coef: Tensor,
-    first_y: Tensor,
-    rows: Tensor,
-    x_min: Tensor,
-    x_max: Tensor,
-    low_key: Tensor,
-    image_base: Tensor,
-    width: int,
+    best: Tensor, table: Tensor, rows: Tensor, first_pixel: Tensor, low_key: Tensor, width: int
 ) -> None:
     """Expand faces to rows and rows to covered pixels; fold them into the z-buffer `best`.
 
-    coef: (n, 12) affine maps (see `edge_coefficients`); the other face inputs are (n,).
+    table: (n, 20) from `row_bound_table`; rows, first_pixel (flat index of the box's first
+    row, column 0), low_key: (n,).
     """
-    device = coef.device
-    owner = torch.repeat_interleave(torch.arange(coef.shape[0], device=device), rows)
+    device = table.device
+    owner = torch.repeat_interleave(torch.arange(table.shape[0], device=device), rows)
     row_start = torch.cumsum(rows, 0) - rows
     row = torch.arange(owner.shape[0], device=device) - row_start.index_select(0, owner)
-    py = first_y.index_select(0, owner) + row
-    c = coef.index_select(0, owner)  # (R, 12)
-    yc = py.to(c.dtype) + 0.5
-    # On the row y = yc each barycentric is affine in x, l_k = a_k x + r_k; l_k >= 0 bounds x
-    # from below (a_k > 0) or above (a_k < 0); a_k = 0 keeps or empties the whole row.
-    lo = x_min.index_select(0, owner) + 0.5
-    hi = x_max.index_select(0, owner) + 0.5
-    empty = torch.zeros_like(yc, dtype=torch.bool)
-    for k in range(3):
-        a = c[:, 3 * k]
-        r = c[:, 3 * k + 1] * yc + c[:, 3 * k + 2]
-        bound = -r / torch.where(a != 0, a, 1.0)
-        lo = torch.where(a > 0, torch.maximum(lo, bound), lo)
-        hi = torch.where(a < 0, torch.minimum(hi, bound), hi)
-        empty |= (a == 0) & (r < 0)
+    t = table.index_select(0, owner)  # (R, 20)
+    yc = t[:, 19] + row.to(t.dtype)
+    lo = torch.addcmul(t[:, 4:8], t[:, 0:4], yc[:, None]).amax(1)
+    hi = torch.addcmul(t[:, 12:16], t[:, 8:12], yc[:, None]).amin(1)
     px0 = torch.ceil(lo - 0.5)
     count = (torch.floor(hi - 0.5) - px0 + 1).clamp(min=0).long()
-    count = torch.where(empty, 0, count)
-    q0 = c[:, 9] * (px0 + 0.5) + c[:, 10] * yc + c[:, 11]  # 1/z at the run's first pixel
-    row_pixel = image_base.index_select(0, owner) + py * width + px0.long()
+    q0 = t[:, 16] * (px0 + 0.5) + t[:, 17] * yc + t[:, 18]  # 1/z at the run's first pixel
+    row_pixel = first_pixel.index_select(0, owner) + row * width + px0.long()
     row_key = low_key.index_select(0, owner)
 
     pix_owner = torch.repeat_interleave(torch.arange(count.shape[0], device=device), count)
     run_start = torch.cumsum(count, 0) - count
     step = torch.arange(pix_owner.shape[0], device=device) - run_start.index_select(0, pix_owner)
-    inv_z = q0.index_select(0, pix_owner) + c[:, 9].index_select(0, pix_owner) * step.to(c.dtype)
+    inv_z = q0.index_select(0, pix_owner) + t[:, 16].index_select(0, pix_owner) * step.to(t.dtype)
     pixel = row_pixel.index_select(0, pix_owner) + step
     key = (inv_z.float().view(torch.int32).long() << 32) | row_key.index_select(0, pix_owner)
     best.scatter_reduce_(0, pixel, key, reduce="amax")
@@ -278,8 +293,9 @@ def perspective_coefficients(verts: Tensor, faces: Tensor) -> Tensor:
     Returns:
         (B, F, 9) as (a, b, c) triples of `a * x + b * y + c`.
     """
-    coef, _ = edge_coefficients(verts, faces)
-    z = corners(verts, faces)[..., 2]  # (B, F, 3)
+    tri = corners(verts, faces)  # (B, F, 3, 3)
+    coef, _ = _edge_coefficients(tri)
+    z = tri[..., 2]  # (B, F, 3)
     w = 1.0 / torch.where(z != 0, z, 1.0)
     lam0, lam1, inv_z = coef[..., 0:3], coef[..., 3:6], coef[..., 9:12]
     return torch.cat([lam0 * w[..., 0:1], lam1 * w[..., 1:2], inv_z], dim=-1)

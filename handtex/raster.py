@@ -1,0 +1,212 @@
+"""Numpy twin of the torch renderer (`training.render`) for torch-free code: one image at a time.
+
+Conventions are the torch renderer's and a test holds the two together: OpenCV camera
+(x right, y down, z forward, metres); pixels x right, y down, origin at the top-left corner,
+centres at +0.5; x_pix = fx X / Z + cx. A pixel belongs to the nearest triangle whose closed
+interior contains its centre (1/z interpolated linearly in screen space, exact depth ties to
+the smallest face id); both windings are drawn, no backface culling. UVs: u right, v up,
+texture row = (1 - v) H (handtex.uv); `sample_texture` is bilinear with texel centres at +0.5
+and border clamping, exactly torch's `grid_sample(align_corners=False, padding_mode="border")`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+# Same packed z-buffer key as the torch rasterizer: float32 bits of 1/z, then 2^31-1-face id.
+_FACE_MASK = (1 << 31) - 1
+
+
+@dataclass
+class Fragments:
+    """What `rasterize` sees at each pixel.
+
+    Attributes:
+        face_id: (H, W) int64 visible face, -1 for background.
+        bary: (H, W, 3) perspective-correct barycentrics, 0 on background.
+        depth: (H, W) camera z, 0 on background.
+    """
+
+    face_id: np.ndarray
+    bary: np.ndarray
+    depth: np.ndarray
+
+    @property
+    def mask(self) -> np.ndarray:
+        """(H, W) bool, True where a face is visible."""
+        return self.face_id >= 0
+
+
+def project(verts_cam: np.ndarray, intrinsics: np.ndarray) -> np.ndarray:
+    """Camera-frame points (V, 3) and K (3, 3) -> screen space (V, 3) = (x_pix, y_pix, z_cam)."""
+    verts_cam = np.asarray(verts_cam, np.float64)
+    hom = verts_cam @ np.asarray(intrinsics, np.float64).T
+    z = verts_cam[:, 2:3]
+    return np.concatenate([hom[:, :2] / z, z], axis=1)
+
+
+def _edge_coefficients(tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(F, 3, 3) screen triangles -> (F, 4, 3) affine maps (a, b, c) of l0, l1, l2, 1/z; area."""
+    x, y, z = tri[..., 0], tri[..., 1], tri[..., 2]
+    area = (x[:, 1] - x[:, 0]) * (y[:, 2] - y[:, 0]) - (y[:, 1] - y[:, 0]) * (x[:, 2] - x[:, 0])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv_area = np.where(area != 0, 1.0 / np.where(area != 0, area, 1.0), 0.0)
+        coef = np.empty((len(tri), 4, 3))
+        for k in range(2):
+            i, j = (k + 1) % 3, (k + 2) % 3
+            coef[:, k, 0] = (y[:, i] - y[:, j]) * inv_area
+            coef[:, k, 1] = (x[:, j] - x[:, i]) * inv_area
+            coef[:, k, 2] = (x[:, i] * y[:, j] - x[:, j] * y[:, i]) * inv_area
+        # l2 = 1 - l0 - l1, and 1/z in the same operation order as the torch rasterizer, so the
+        # two agree bit for bit in float64.
+        coef[:, 2] = -(coef[:, 0] + coef[:, 1])
+        coef[:, 2, 2] += 1.0
+        w = 1.0 / np.where(z != 0, z, 1.0)
+        w0, w1 = w[:, 0] - w[:, 2], w[:, 1] - w[:, 2]
+        coef[:, 3] = coef[:, 0] * w0[:, None] + coef[:, 1] * w1[:, None]
+        coef[:, 3, 2] += w[:, 2]
+    return coef, area
+
+
+def rasterize(
+    verts: np.ndarray,
+    faces: np.ndarray,
+    image_size: tuple[int, int],
+    near: float = 1e-6,
+    cull_backfaces: bool = False,
+) -> Fragments:
+    """Rasterize one mesh.
+
+    Args:
+        verts: (V, 3) screen-space vertices (x_pix, y_pix, z_cam), see `project`.
+        faces: (F, 3) int vertex ids.
+        image_size: (H, W).
+        near: triangles with a vertex at z <= near are not drawn.
+        cull_backfaces: skip triangles seen from behind (positive signed pixel area).
+    Returns:
+        `Fragments` with (H, W) face ids, (H, W, 3) barycentrics and (H, W) depth.
+    """
+    height, width = image_size
+    verts = np.asarray(verts, np.float64)
+    faces = np.asarray(faces, np.int64)
+    tri = verts[faces]  # (F, 3, 3)
+    coef, area = _edge_coefficients(tri)
+    lo, hi = tri[..., :2].min(1), tri[..., :2].max(1)
+    first = np.maximum(np.ceil(lo - 0.5), 0)
+    last = np.minimum(np.floor(hi - 0.5), [width - 1, height - 1])
+    span = np.maximum(last - first + 1, 0)
+    drawable = (span > 0).all(1) & (tri[..., 2] > near).all(1) & (area != 0)
+    drawable &= np.isfinite(coef).all((1, 2))
+    if cull_backfaces:
+        drawable &= area < 0  # CCW from outside is negative area in y-down pixels
+    face = np.nonzero(drawable)[0]
+
+    # Faces -> box rows -> the exact run of covered pixels per row, with the torch rasterizer's
+    # arithmetic (`row_bound_table`): on row centre y, l_k >= 0 bounds x by alpha_k y + beta_k.
+    c = coef[face]  # (n, 4, 3)
+    ea, eb, ec = c[:, :3, 0], c[:, :3, 1], c[:, :3, 2]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        safe = np.where(ea != 0, ea, 1.0)
+        alpha, beta = -eb / safe, -ec / safe
+    usable = np.isfinite(alpha) & np.isfinite(beta)
+    lower, upper = (ea > 0) & usable, (ea < 0) & usable
+    lo_alpha = np.where(lower, alpha, 0.0)
+    lo_beta = np.concatenate([np.where(lower, beta, -np.inf), first[face, :1] + 0.5], 1)
+    hi_alpha = np.where(upper, alpha, 0.0)
+    hi_beta = np.concatenate([np.where(upper, beta, np.inf), last[face, :1] + 0.5], 1)
+    lo_alpha = np.concatenate([lo_alpha, np.zeros((len(face), 1))], 1)
+    hi_alpha = np.concatenate([hi_alpha, np.zeros((len(face), 1))], 1)
+    rows = span[face, 1].astype(np.int64)
+    owner = np.repeat(np.arange(len(face)), rows)
+    row = np.arange(len(owner)) - np.repeat(np.cumsum(rows) - rows, rows)
+    yc = first[face, 1][owner] + 0.5 + row
+    lo = (lo_beta[owner] + lo_alpha[owner] * yc[:, None]).max(1)
+    hi = (hi_beta[owner] + hi_alpha[owner] * yc[:, None]).min(1)
+    px0 = np.ceil(lo - 0.5)
+    count = np.maximum(np.floor(hi - 0.5) - px0 + 1, 0).astype(np.int64)
+    cq = c[owner, 3]
+    q0 = cq[:, 0] * (px0 + 0.5) + cq[:, 1] * yc + cq[:, 2]
+    py = first[face, 1].astype(np.int64)[owner] + row
+
+    run = np.repeat(np.arange(len(count)), count)
+    step = np.arange(len(run)) - np.repeat(np.cumsum(count) - count, count)
+    inv_z = q0[run] + cq[run, 0] * step
+    pixel = (py * width + px0.astype(np.int64))[run] + step
+    key = inv_z.astype(np.float32).view(np.int32).astype(np.int64) << 32
+    key |= _FACE_MASK - face[owner][run]
+    best = np.full(height * width, np.iinfo(np.int64).min)
+    np.maximum.at(best, pixel, key)
+    face_id = np.where(best == np.iinfo(np.int64).min, -1, _FACE_MASK - (best & _FACE_MASK))
+
+    # Perspective-correct barycentrics of the winners: l_k / z_k and 1/z are affine in screen.
+    pix = np.nonzero(face_id >= 0)[0]
+    centre = np.stack([pix % width, pix // width], axis=1) + 0.5
+    cw = coef[face_id[pix]]  # (M, 4, 3)
+    lin = cw[..., 0] * centre[:, :1] + cw[..., 1] * centre[:, 1:] + cw[..., 2]  # (M, 4)
+    z = tri[face_id[pix], :, 2]
+    bary = np.zeros((height * width, 3))
+    depth = np.zeros(height * width)
+    b01 = lin[:, :2] / z[:, :2] / lin[:, 3:]
+    bary[pix] = np.concatenate([b01, 1.0 - b01.sum(1, keepdims=True)], axis=1)
+    depth[pix] = 1.0 / lin[:, 3]
+    return Fragments(
+        face_id.reshape(height, width), bary.reshape(height, width, 3), depth.reshape(height, width)
+    )
+
+
+def interpolate(
+    attr: np.ndarray, face_id: np.ndarray, bary: np.ndarray, faces: np.ndarray | None = None
+) -> np.ndarray:
+    """Barycentric interpolation of per-vertex (V, C) (needs `faces`) or per-corner (F, 3, C)
+    attributes at every pixel; returns (H, W, C), 0 on background."""
+    attr = np.asarray(attr)
+    if attr.ndim == 2:
+        if faces is None:
+            raise ValueError("per-vertex attributes (V, C) need `faces`")
+        attr = attr[np.asarray(faces)]
+    mask = face_id >= 0
+    out = np.zeros((*face_id.shape, attr.shape[-1]), np.result_type(attr, bary))
+    out[mask] = np.einsum("mk,mkc->mc", bary[mask], attr[face_id[mask]])
+    return out
+
+
+def sample_texture(tex: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Bilinear lookup of a (Ht, Wt, C) texture at UVs (..., 2) -> (..., C), border clamped."""
+    height, width = tex.shape[:2]
+    # Continuous texel coordinates with centres at +0.5 (handtex.uv.uv_to_texel), minus 0.5 to
+    # index texel centres, clamped like grid_sample's border padding.
+    x = np.clip(uv[..., 0] * width - 0.5, 0, width - 1)
+    y = np.clip((1.0 - uv[..., 1]) * height - 0.5, 0, height - 1)
+    x0 = np.floor(x).astype(np.int64)
+    y0 = np.floor(y).astype(np.int64)
+    x1, y1 = np.minimum(x0 + 1, width - 1), np.minimum(y0 + 1, height - 1)
+    fx, fy = (x - x0)[..., None], (y - y0)[..., None]
+    top = tex[y0, x0] * (1 - fx) + tex[y0, x1] * fx
+    bottom = tex[y1, x0] * (1 - fx) + tex[y1, x1] * fx
+    return top * (1 - fy) + bottom * fy
+
+
+def render_textured(
+    verts_cam: np.ndarray,
+    faces: np.ndarray,
+    intrinsics: np.ndarray,
+    image_size: tuple[int, int],
+    tex: np.ndarray,
+    uvs: np.ndarray,
+    faces_uv: np.ndarray,
+    background: float | np.ndarray = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Hard-edged textured render of one mesh (for overlays).
+
+    Args:
+        verts_cam: (V, 3) camera-frame vertices; faces: (F, 3); intrinsics: (3, 3);
+        tex: (Ht, Wt, 3) in [0, 1]; uvs: (Vt, 2); faces_uv: (F, 3).
+    Returns:
+        rgb (H, W, 3) and face_id (H, W).
+    """
+    frags = rasterize(project(verts_cam, intrinsics), faces, image_size)
+    uv = interpolate(np.asarray(uvs)[np.asarray(faces_uv)], frags.face_id, frags.bary)
+    rgb = np.where(frags.mask[..., None], sample_texture(tex, uv), background)
+    return rgb, frags.face_id
