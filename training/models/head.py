@@ -22,6 +22,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from handtex.skeleton import NUM_BETAS, NUM_JOINTS
+from training.models.vit import Mlp
 
 ROT6D_DIM = 6
 CAM_DIM = 3  # weak perspective (s, tx, ty)
@@ -83,19 +84,6 @@ class CrossAttention(nn.Module):
         return self.proj(_merge_heads(F.scaled_dot_product_attention(q, k, v)))
 
 
-class FeedForward(nn.Module):
-    """fc1 -> GELU -> fc2."""
-
-    def __init__(self, dim: int, hidden_dim: int):
-        super().__init__()
-        self.fc1 = nn.Linear(dim, hidden_dim)
-        self.act = nn.GELU()
-        self.fc2 = nn.Linear(hidden_dim, dim)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.fc2(self.act(self.fc1(x)))
-
-
 class DecoderLayer(nn.Module):
     """Pre-norm: x += self_attn(n1(x)); x += cross_attn(n2(x), context); x += mlp(n3(x))."""
 
@@ -106,7 +94,7 @@ class DecoderLayer(nn.Module):
         self.cross_norm = nn.LayerNorm(dim)
         self.cross_attn = CrossAttention(dim, context_dim, heads, dim_head)
         self.mlp_norm = nn.LayerNorm(dim)
-        self.mlp = FeedForward(dim, mlp_dim)
+        self.mlp = Mlp(dim, mlp_dim)
 
     def forward(self, x: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
         x = x + self.self_attn(self.self_norm(x))
