@@ -12,6 +12,7 @@ import importlib
 import sys
 
 BENCHES: dict[str, str] = {
+    "finetune": "bench.finetune",
     "raster": "bench.raster",
     "synth": "bench.synth",
     "texture": "bench.texture",

@@ -1,0 +1,176 @@
+"""`finetune` stage (paper sec. 3.3): backbone frozen, head trained with L_base + lambda_tex L_tex.
+
+Variants (`variant`), as in the paper's ablation:
+- `H`: the warmed-up completer, frozen (the paper's best);
+- `H&M`: the warmed-up completer, trained along with the head (`completer_lr`);
+- `H&M*`: a completer of the same architecture from scratch, trained along;
+- `control`: the same steps, data and schedule with lambda_tex = 0 (no texture path), so a
+  gain of `H` can be told apart from the extra training.
+Starts from `init` ("base": the `base` stage's `regressor.pt` next to this stage dir, or a
+path) and `completer` ("warmup": `../warmup/completer.pt`, or a path such as
+`models/texture_completer.pt`). L_tex is `training.photometric.texture_loss` on the
+predicted mesh in the crop camera. Outputs: `checkpoints/`, `tb/`, `scalars.jsonl`,
+`regressor.pt` and, for the variants that train it, `completer.pt`.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from handtex.assets import load_asset
+from training.checkpoint import seed_everything
+from training.config import from_dict, to_dict
+from training.data.torch_dataset import DataConfig
+from training.distributed import barrier, init, wrap
+from training.losses import LossWeights, base_loss
+from training.photometric import (
+    MeshTopology,
+    crop_intrinsics,
+    predicted_camera_vertices,
+    texture_loss,
+)  # fmt: skip
+from training.regressor_loop import TrainConfig, load_regressor, save_regressor, train
+from training.texture.completer import CompleterConfig, TextureCompleter
+
+log = logging.getLogger(__name__)
+
+VARIANTS = ("H", "H&M", "H&M*", "control")
+
+
+@dataclass
+class TextureConfig:
+    """The texture path: lambda_tex, the completer's input cap (`subsample`), the erosion of
+    back-projected pixels from the silhouette, antialiased edges, the completer's lr when
+    it is trained (H&M, H&M*), and whether L_tex may move the camera (`camera_grad`; off by
+    default: see `training.photometric.predicted_camera_vertices` for the collapse it allows)."""
+
+    lambda_tex: float = 0.1
+    max_samples: int = 2000
+    erode: int = 1
+    soft_edges: bool = True
+    completer_lr: float = 1e-4
+    camera_grad: bool = False
+
+
+@dataclass
+class Config:
+    """The `finetune` section of a run config."""
+
+    seed: int = 0
+    device: str = "auto"
+    variant: str = "H"
+    init: str = "base"
+    completer: str = "warmup"
+    completer_model: CompleterConfig = field(default_factory=CompleterConfig)
+    texture: TextureConfig = field(default_factory=TextureConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    loss: LossWeights = field(default_factory=LossWeights)
+    train: TrainConfig = field(default_factory=lambda: TrainConfig(lr=1e-4))
+
+
+def resolve_input(value: str, run_dir: Path, stage: str, filename: str) -> Path:
+    """`stage` (a sibling stage's output) or a path; a clear error when it does not exist."""
+    path = run_dir.parent / stage / filename if value == stage else Path(value)
+    if not path.exists():
+        hint = f"run the `{stage}` stage first (or point at a file)"
+        raise FileNotFoundError(f"finetune: {filename} not found at {path}: {hint}")
+    return path
+
+
+class FinetuneModel(nn.Module):
+    """Regressor + completer in one module (one checkpoint); `train()` keeps the frozen parts
+    in eval mode (no drop path in the backbone, no dropout in a frozen completer)."""
+
+    def __init__(self, regressor: nn.Module, completer: nn.Module | None,
+                 train_completer: bool) -> None:  # fmt: skip
+        super().__init__()
+        self.regressor, self.completer, self.train_completer = regressor, completer, train_completer
+        regressor.backbone.requires_grad_(False)
+        if completer is not None:
+            completer.requires_grad_(train_completer)
+
+    def train(self, mode: bool = True) -> FinetuneModel:
+        super().train(mode)
+        self.regressor.backbone.eval()
+        if self.completer is not None and not self.train_completer:
+            self.completer.eval()
+        return self
+
+
+def build_completer(cfg: Config, run_dir: Path) -> TextureCompleter | None:
+    """The variant's completer (None for the control)."""
+    if cfg.variant == "control":
+        return None
+    if cfg.variant == "H&M*":
+        if cfg.completer:  # same architecture as the warmed-up one, when there is one
+            try:
+                path = resolve_input(cfg.completer, run_dir, "warmup", "completer.pt")
+                state = torch.load(path, map_location="cpu", weights_only=False)
+                return TextureCompleter(from_dict(CompleterConfig, state["completer"]))
+            except FileNotFoundError:
+                log.info("H&M*: no warmed-up completer to copy the architecture from")
+        return TextureCompleter(cfg.completer_model)
+    from training.stages.warmup import load_completer
+
+    return load_completer(resolve_input(cfg.completer, run_dir, "warmup", "completer.pt"))
+
+
+def run(cfg: Config, run_dir: Path) -> dict[str, float]:
+    """Fine-tune (or resume) the head; writes run_dir/regressor.pt."""
+    from training.data.torch_dataset import build_dataset
+
+    if cfg.variant not in VARIANTS:
+        raise ValueError(f"finetune.variant must be one of {VARIANTS}, got {cfg.variant!r}")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(cfg.train.threads)
+    seed_everything(cfg.seed)
+    info = init(cfg.device)
+    base_path = resolve_input(cfg.init, run_dir, "base", "regressor.pt")
+    base_state = torch.load(base_path, map_location="cpu", weights_only=False)
+    regressor = load_regressor(base_path)
+    completer = build_completer(cfg, run_dir)
+    trains_completer = cfg.variant in ("H&M", "H&M*")
+    model = FinetuneModel(regressor, completer, trains_completer).to(info.device).train()
+    lambda_tex = 0.0 if cfg.variant == "control" else cfg.texture.lambda_tex
+    mesh = MeshTopology(load_asset(base_state["asset"])).to(info.device)
+    k = crop_intrinsics(256, info.device)
+    forward = wrap(regressor, info)
+    tc = cfg.texture
+    dataset = build_dataset(cfg.data, cfg.seed)
+    resolved = {"stage": "finetune", **to_dict(cfg)}
+
+    def loss_fn(batch: dict) -> dict:
+        out = forward(batch["image"])
+        losses = base_loss(out, batch, cfg.loss)
+        if lambda_tex > 0:
+            verts = predicted_camera_vertices(out, tc.camera_grad)
+            tex = texture_loss(batch["image"], verts, k, completer, mesh,
+                               max_samples=tc.max_samples, erode=tc.erode,
+                               soft_edges=tc.soft_edges)  # fmt: skip
+            losses["tex"] = tex.loss
+            losses["loss"] = losses["loss"] + lambda_tex * tex.loss
+        return losses
+
+    head = [p for p in regressor.parameters() if p.requires_grad]
+    groups = [{"params": head}]
+    if trains_completer:
+        groups.append({"params": list(completer.parameters()), "lr": tc.completer_lr})
+    params = [p for g in groups for p in g["params"]]
+    log.info("finetune %s: %d trainable parameters, lambda_tex=%g", cfg.variant,
+             sum(p.numel() for p in params), lambda_tex)  # fmt: skip
+    metrics = train(model, params, loss_fn, dataset, cfg.train, cfg.seed, run_dir, resolved,
+                    f"finetune[{cfg.variant}]", info, param_groups=groups)  # fmt: skip
+    if info.is_main:
+        save_regressor(run_dir / "regressor.pt", regressor, base_state["asset"], cfg.train.steps,
+                       resolved)  # fmt: skip
+        if trains_completer:
+            from training.stages.warmup import save_completer
+
+            save_completer(run_dir / "completer.pt", completer, cfg.train.steps, resolved)
+    barrier(info)  # later stages (on every rank) read what rank 0 wrote
+    return metrics

@@ -1,0 +1,240 @@
+"""`warmup` stage: train the texture completer on weakly supervised sample sets (sec. 3.1).
+
+Data: a training `TexturePool` (SyntheticHands seed `data.train_seed`) and a held-out pool
+(`data.heldout_seed`), both rendered once and cached under `data.pool_dir`; every batch is
+drawn from `np.random.default_rng([seed, step])`, so a resumed run sees exactly the batches
+an uninterrupted one would. Optimiser AdamW, linear warm-up then cosine decay.
+Outputs in the stage dir: `checkpoints/` (resumable, config next to each), `tb/`
+(TensorBoard scalars), `scalars.jsonl` (the same scalars, for scripts), `completer.pt`
+(final weights + config: what `models/texture_completer.pt` is a copy of).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from handtex.metrics import l1_255
+from training.checkpoint import load_latest, save_checkpoint, seed_everything, set_rng_state
+from training.config import to_dict
+from training.texture.completer import CompleterConfig, TextureCompleter, count_parameters
+from training.texture.losses import weak_loss
+from training.texture.samples import (
+    PerturbConfig,
+    SampleConfig,
+    TexturePool,
+    WarmupSampler,
+    cached_pool,
+    collate,
+    view_item,
+)  # fmt: skip
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class DataConfig:
+    """Attributes: pool sizes and seeds (train and held-out never share a seed), where pools
+    are cached (relative to the working directory; "" = no cache), the sampling and the
+    perturbation of the ground-truth meshes used for the "perturbed_gt" source."""
+
+    train_seed: int = 0
+    train_count: int = 1000
+    heldout_seed: int = 1_000_003
+    heldout_count: int = 32
+    pool_dir: str = "runs/pools"
+    sampling: SampleConfig = field(default_factory=SampleConfig)
+    perturb: PerturbConfig = field(default_factory=PerturbConfig)
+
+
+@dataclass
+class TrainConfig:
+    """Attributes: optimisation (steps, batch, AdamW lr / weight decay, warm-up steps, grad
+    clip), the loss weight lambda_freq, torch threads, and how often to log / evaluate /
+    checkpoint (in steps; the last step always checkpoints)."""
+
+    steps: int = 4000
+    batch_size: int = 16
+    lr: float = 2e-3
+    weight_decay: float = 0.01
+    warmup_steps: int = 200
+    grad_clip: float = 1.0
+    lambda_freq: float = 0.5
+    threads: int = 2
+    log_every: int = 20
+    eval_every: int = 250
+    checkpoint_every: int = 200
+    keep_checkpoints: int = 3
+    max_minutes: float = 0.0  # stop (with a checkpoint) after this wall time; 0 = no limit
+
+
+@dataclass
+class Config:
+    """The `warmup` section of a run config."""
+
+    seed: int = 0
+    model: CompleterConfig = field(default_factory=CompleterConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+
+def lr_lambda(cfg: TrainConfig):
+    def f(step: int) -> float:
+        if step < cfg.warmup_steps:
+            return (step + 1) / cfg.warmup_steps
+        t = (step - cfg.warmup_steps) / max(1, cfg.steps - cfg.warmup_steps)
+        return 0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * min(1.0, t)))
+
+    return f
+
+
+class ScalarLog:
+    """TensorBoard scalars when `tensorboard` is installed, and always a JSONL copy."""
+
+    def __init__(self, directory: Path) -> None:
+        self.jsonl = (directory / "scalars.jsonl").open("a")
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.tb = SummaryWriter(str(directory / "tb"))
+        except ImportError:  # optional: the `train` extra installs it
+            log.warning("tensorboard not installed: scalars only in scalars.jsonl")
+            self.tb = None
+
+    def write(self, step: int, scalars: dict[str, float]) -> None:
+        self.jsonl.write(json.dumps({"step": step, **scalars}) + "\n")
+        self.jsonl.flush()
+        if self.tb is not None:
+            for k, v in scalars.items():
+                self.tb.add_scalar(k, v, step)
+
+    def close(self) -> None:
+        self.jsonl.close()
+        if self.tb is not None:
+            self.tb.close()
+
+
+@torch.no_grad()
+def evaluate(model: TextureCompleter, pool: TexturePool, counts: list[int | None],
+             seed: int, batch: int = 8) -> dict[str, float]:  # fmt: skip
+    """Mean L1 (0-255, valid texels) against the full ground truth on the held-out views."""
+    model.eval()
+    out = {}
+    for count in counts:
+        rng = np.random.default_rng([seed, count or 0])
+        errors = []
+        for start in range(0, len(pool), batch):
+            stop = min(len(pool), start + batch)
+            items = [view_item(pool, i, count, rng) for i in range(start, stop)]
+            b = collate(items)
+            pred = model(b["uv"], b["rgb"], b["valid"]).permute(0, 2, 3, 1).numpy()
+            errors += [l1_255(p, it.texture, pool.mask) for p, it in zip(pred, items, strict=True)]
+        out[f"heldout/l1_{count or 'all'}"] = float(np.mean(errors))
+    model.train()
+    return out
+
+
+def save_completer(path: Path, model: TextureCompleter, step: int, config: dict) -> None:
+    """Weights + the completer config + provenance, the format `load_completer` reads."""
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save({"model": model.state_dict(), "completer": to_dict(model.config), "step": step,
+                "config": config}, tmp)  # fmt: skip
+    tmp.replace(path)
+
+
+def load_completer(path: str | Path) -> TextureCompleter:
+    """A `TextureCompleter` from `save_completer`'s file, in eval mode."""
+    from training.config import from_dict
+
+    state = torch.load(path, map_location="cpu", weights_only=False)
+    model = TextureCompleter(from_dict(CompleterConfig, state["completer"]))
+    model.load_state_dict(state["model"])
+    return model.eval()
+
+
+def run(cfg: Config, run_dir: Path) -> dict[str, float]:
+    """Train (or resume) the completer; returns the final held-out metrics."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    tc = cfg.train
+    torch.set_num_threads(tc.threads)
+    seed_everything(cfg.seed)
+    pool_dir = Path(cfg.data.pool_dir) if cfg.data.pool_dir else None
+    d = cfg.data
+
+    def pool(seed: int, count: int) -> TexturePool:
+        path = pool_dir / f"pool_{seed}_{count}.npz" if pool_dir else None
+        return cached_pool(path, seed, count, d.perturb)
+
+    train_pool, heldout = pool(d.train_seed, d.train_count), pool(d.heldout_seed, d.heldout_count)
+    sampler = WarmupSampler(train_pool, d.sampling)
+    model = TextureCompleter(cfg.model)
+    log.info("completer: %d parameters (%s)", count_parameters(model), cfg.model)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lr_lambda(tc))
+    resolved = {"stage": "warmup", **to_dict(cfg)}
+    ckpt_dir = run_dir / "checkpoints"
+    start = 0
+    state = load_latest(ckpt_dir)
+    if state is not None:
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        scheduler.load_state_dict(state["scheduler"])
+        set_rng_state(state["rng"])
+        start = state["step"]
+    scalars = ScalarLog(run_dir)
+    began = time.monotonic()
+
+    def checkpoint(step: int) -> None:
+        save_checkpoint(ckpt_dir, step, model, optimizer, scheduler, resolved,
+                        keep=tc.keep_checkpoints)  # fmt: skip
+
+    step = start
+    metrics: dict[str, float] = {}
+    model.train()
+    bar = tqdm(range(start, tc.steps), initial=start, total=tc.steps, desc="warmup")
+    for step in bar:
+        t0 = time.perf_counter()
+        batch = sampler.batch(np.random.default_rng([cfg.seed, step]), tc.batch_size)
+        t1 = time.perf_counter()
+        pred = model(batch["uv"], batch["rgb"], batch["valid"])
+        losses = weak_loss(pred, batch["target"], batch["mask"], tc.lambda_freq)
+        optimizer.zero_grad(set_to_none=True)
+        losses["loss"].backward()
+        grad = torch.nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip)
+        optimizer.step()
+        scheduler.step()
+        t2 = time.perf_counter()
+        done = step + 1
+        if done % tc.log_every == 0 or done == tc.steps:
+            row = {f"train/{k}": v.item() for k, v in losses.items()}
+            row.update({"train/grad_norm": grad.item(), "train/lr": scheduler.get_last_lr()[0],
+                        "time/data_s": t1 - t0, "time/step_s": t2 - t1,
+                        "train/samples_L": float(batch["uv"].shape[1])})  # fmt: skip
+            scalars.write(done, row)
+            bar.set_postfix(loss=f"{row['train/loss']:.4f}", l1=f"{row['train/l1']:.4f}")
+        if done % tc.eval_every == 0 or done == tc.steps:
+            metrics = evaluate(model, heldout, [1000, None], cfg.seed)
+            scalars.write(done, metrics)
+            log.info("step %d: %s", done, metrics)
+        out_of_time = tc.max_minutes > 0 and time.monotonic() - began > 60 * tc.max_minutes
+        if done % tc.checkpoint_every == 0 or done == tc.steps or out_of_time:
+            checkpoint(done)
+            save_completer(run_dir / "completer.pt", model, done, resolved)
+        if out_of_time:
+            log.warning("max_minutes=%.1f reached at step %d: stopped", tc.max_minutes, done)
+            break
+    bar.close()
+    scalars.close()
+    if start >= tc.steps:
+        log.info("already trained to step %d", start)
+    if not (run_dir / "completer.pt").exists() or start >= tc.steps:
+        save_completer(run_dir / "completer.pt", model, max(start, step + 1), resolved)
+    return metrics
