@@ -1,0 +1,108 @@
+"""Texture completer: size, shapes, padding invariance, degenerate inputs, overfitting."""
+
+import numpy as np
+import pytest
+import torch
+
+from training.synth.skin import SkinTextureModel
+from training.texture.completer import CompleterConfig, TextureCompleter, count_parameters
+from training.texture.losses import weak_loss
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    # One intra-op thread: on a shared, oversubscribed CPU, spinning OpenMP workers waiting at
+    # barriers made the overfit test ~5x slower than single-threaded.
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+TINY = dict(embed_exp=4, layers=2, heads=2, decoder_channels=[16, 16, 8, 8, 8])
+
+
+@pytest.fixture(params=["shared_kv", "torch"])
+def tiny(request):
+    torch.manual_seed(0)
+    return TextureCompleter(CompleterConfig(**TINY, attention=request.param)).eval()
+
+
+def test_default_size_matches_the_paper():
+    # the paper: 1.1M parameters at K = 8, embedding exponent 6 (d = 64)
+    n = count_parameters(TextureCompleter())
+    assert 0.95e6 < n < 1.2e6
+    assert "pos_embed.B" in TextureCompleter().state_dict()  # a buffer, saved but not trained
+
+
+def test_output_shape_and_range(tiny):
+    uv, rgb = torch.rand(2, 50, 2), torch.rand(2, 50, 3)
+    out = tiny(uv, rgb, torch.ones(2, 50, dtype=torch.bool))
+    assert out.shape == (2, 3, 224, 224)
+    assert out.min() >= 0 and out.max() <= 1
+
+
+def test_padding_does_not_change_the_output(tiny):
+    torch.manual_seed(1)
+    uv, rgb = torch.rand(1, 40, 2), torch.rand(1, 40, 3)
+    ref = tiny(uv, rgb, torch.ones(1, 40, dtype=torch.bool))
+    # pad with 25 garbage entries, masked out
+    uv_p = torch.cat([uv, torch.rand(1, 25, 2)], 1)
+    rgb_p = torch.cat([rgb, torch.rand(1, 25, 3)], 1)
+    valid = torch.cat([torch.ones(1, 40), torch.zeros(1, 25)], 1).bool()
+    out = tiny(uv_p, rgb_p, valid)
+    torch.testing.assert_close(out, ref, atol=1e-5, rtol=1e-5)
+    # and inside a batch whose other row is longer
+    batch_uv = torch.cat([uv_p, torch.rand(1, 65, 2)])
+    batch_rgb = torch.cat([rgb_p, torch.rand(1, 65, 3)])
+    batch_valid = torch.cat([valid, torch.ones(1, 65, dtype=torch.bool)])
+    torch.testing.assert_close(tiny(batch_uv, batch_rgb, batch_valid)[:1], ref, atol=1e-5,
+                               rtol=1e-5)
+
+
+def test_single_sample_and_all_padding_rows_are_finite(tiny):
+    uv, rgb = torch.rand(3, 1, 2), torch.rand(3, 1, 3)
+    valid = torch.tensor([[True], [False], [True]])
+    out = tiny(uv, rgb, valid)
+    assert torch.isfinite(out).all()
+    empty = tiny(torch.zeros(1, 0, 2), torch.zeros(1, 0, 3), torch.zeros(1, 0, dtype=torch.bool))
+    torch.testing.assert_close(empty[0], out[1], atol=1e-5, rtol=1e-5)  # both: prior only
+
+
+def test_a_tiny_completer_overfits_a_few_textures():
+    torch.manual_seed(0)
+    from handtex.assets import load_asset
+
+    model = SkinTextureModel(load_asset())
+    textures = [model.sample(np.random.default_rng(i)) for i in range(2)]
+    mask = torch.from_numpy(textures[0].mask)
+    target = torch.stack([torch.from_numpy(t.texture).permute(2, 0, 1) for t in textures])
+    rows, cols = np.nonzero(textures[0].mask)
+    rng = np.random.default_rng(0)
+    pick = rng.choice(len(rows), 300, replace=False)
+    uv = torch.tensor(np.stack([(cols[pick] + 0.5) / 224, 1 - (rows[pick] + 0.5) / 224], -1),
+                      dtype=torch.float32).expand(2, -1, -1)  # fmt: skip
+    rgb = target[:, :, rows[pick], cols[pick]].transpose(1, 2)
+    valid = torch.ones(2, 300, dtype=torch.bool)
+    net = TextureCompleter(CompleterConfig(embed_exp=5, layers=2, heads=2,
+                                           decoder_channels=[32, 32, 16, 16, 8]))  # fmt: skip
+    opt = torch.optim.Adam(net.parameters(), 3e-3)
+    # supervised on the whole texture: the completer must memorise both from 300 samples each
+    m = mask[None, None].float().expand(2, 1, -1, -1)
+    losses = []
+    for _ in range(160):
+        loss = weak_loss(net(uv, rgb, valid), target, m, lambda_freq=0.5)["loss"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    assert losses[-1] < losses[0] / 10, (losses[0], losses[-1])
+
+
+def test_fourier_query_init_places_queries_on_their_cells():
+    net = TextureCompleter(CompleterConfig(**TINY, query_init="fourier")).eval()
+    d, dp = net.config.width, net.pos_embed.dim
+    centre = torch.tensor([[0.5 / 7, 1 - 0.5 / 7]])  # query 0: top-left cell
+    torch.testing.assert_close(net.queries[:1, d - dp:], net.pos_embed(centre))
+    out = net(torch.rand(1, 30, 2), torch.rand(1, 30, 3), torch.ones(1, 30, dtype=torch.bool))
+    assert torch.isfinite(out).all()

@@ -1,0 +1,218 @@
+"""The texture completer T(S): a variable-length set of UV-RGB samples -> a full UV texture.
+
+Architecture (paper sec. 3.1): RGB embedded by a 1x1 Conv1d to D, UV by random Fourier
+features to D', concatenated to tokens of width d = D + D'; T = 7 x 7 learned queries attend
+to the tokens through K decoder layers (self-attention among queries, cross-attention to the
+samples, feed-forward); the 7 x 7 query grid is upsampled by 5 pixel-shuffle x2 stages to
+224 x 224 and a final 3 x 3 conv maps to RGB, squashed by a sigmoid (bounded like the
+[0, 1] textures it predicts, with a gradient everywhere, unlike a clamp).
+
+Reading of the paper's "embedding dimension" 6 / 8 (table "layers x embedding"): a width
+of 6 or 8 channels cannot carry 8 attention heads or a texture, so we read it as log2 of
+the token width, d = D + D' = 2^e, split evenly, D = D' = 2^(e-1). It is the only reading
+we found under which the paper's best row (K = 8, e = 6) lands on its stated 1.1M
+parameters with a 5-stage decoder: d = 64 gives 1.07M here (d = 128 already puts 1.3M in
+the transformer alone).
+
+Two cross-attention implementations, same shapes and masking:
+- `attention="torch"`: `nn.TransformerDecoder` (pre-norm layers), the paper's wording. Every
+  layer projects all L samples to keys and values again.
+- `attention="shared_kv"` (default): the memory is the same for every layer, so it is
+  layer-normed and projected to keys/values ONCE, and all K layers attend to that one K/V
+  (cross-layer K/V sharing, as in Brandon et al. 2024, "Cross-Layer Attention"); each layer
+  keeps its own query/output projections, self-attention and feed-forward. This removes
+  (K - 1) of the K projections of the L x d memory, which dominate the cost at large L.
+  Deviation from `nn.TransformerDecoder`: one shared K/V projection instead of K.
+
+Padding: `valid` (B, L) False entries are masked out of the attention (key padding mask)
+and contribute nothing, so extra padding leaves the output unchanged. A learned "null"
+memory token is appended to every row and never masked: a row with no valid sample then
+attends to it alone (the prior texture) instead of producing NaN from an all -inf softmax.
+Cost: linear in L (each of the 49 queries attends to L keys per layer; the K/V projection
+and the embedding are O(L d)); the decoder is independent of L.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from training.texture.fourier import FourierFeatures
+
+TEXTURE_SIZE = 224
+QUERY_GRID = 7  # 7 * 2^5 = 224
+UPSAMPLE_STAGES = 5
+
+
+@dataclass
+class CompleterConfig:
+    """Completer hyper-parameters (defaults: the paper's best row, K = 8, e = 6).
+
+    Attributes:
+        embed_exp: e, token width d = 2^e, D = D' = d / 2 (see module docstring).
+        layers: K transformer decoder layers.
+        heads: attention heads.
+        ffn_mult: feed-forward width as a multiple of d.
+        fourier_sigma: std of the random Fourier frequencies (cycles per unit UV).
+        fourier_seed: seed of the fixed frequency matrix B.
+        decoder_channels: output channels of the 5 pixel-shuffle stages (14 -> 224 px).
+        attention: "shared_kv" (fast, default) or "torch" (`nn.TransformerDecoder`).
+        dropout: attention/FFN dropout (0: the warm-up data is plentiful).
+    """
+
+    embed_exp: int = 6
+    layers: int = 8
+    heads: int = 4
+    ffn_mult: int = 4
+    fourier_sigma: float = 10.0
+    fourier_seed: int = 0
+    decoder_channels: list[int] = field(default_factory=lambda: [96, 64, 32, 16, 8])
+    attention: str = "shared_kv"
+    dropout: float = 0.0
+    query_init: str = "random"
+
+    @property
+    def width(self) -> int:
+        return 2**self.embed_exp
+
+
+class SharedKVDecoderLayer(nn.Module):
+    """Pre-norm decoder layer whose cross-attention uses precomputed keys/values.
+
+    Same structure as `nn.TransformerDecoderLayer(norm_first=True, activation="gelu")`:
+    x + SA(LN(x)), x + CA(LN(x), K, V), x + FFN(LN(x)); only the memory projection is
+    taken out (it is done once for all layers, see `TextureCompleter`).
+    """
+
+    def __init__(self, width: int, heads: int, ffn: int, dropout: float) -> None:
+        super().__init__()
+        self.heads = heads
+        self.norm1, self.norm2, self.norm3 = (nn.LayerNorm(width) for _ in range(3))
+        self.self_attn = nn.MultiheadAttention(width, heads, dropout=dropout, batch_first=True)
+        self.q = nn.Linear(width, width)
+        self.out = nn.Linear(width, width)
+        self.ffn = nn.Sequential(nn.Linear(width, ffn), nn.GELU(), nn.Dropout(dropout),
+                                 nn.Linear(ffn, width))  # fmt: skip
+        self.dropout = dropout
+
+    def forward(self, x: Tensor, key: Tensor, value: Tensor, attn_mask: Tensor) -> Tensor:
+        """x: (B, T, d); key/value: (B, h, L+1, d/h); attn_mask: (B, 1, 1, L+1) bool (True =
+        attend). Returns (B, T, d)."""
+        h = self.norm1(x)
+        x = x + self.self_attn(h, h, h, need_weights=False)[0]
+        b, t, d = x.shape
+        q = self.q(self.norm2(x)).view(b, t, self.heads, d // self.heads).transpose(1, 2)
+        p = self.dropout if self.training else 0.0
+        a = F.scaled_dot_product_attention(q, key, value, attn_mask=attn_mask, dropout_p=p)
+        x = x + self.out(a.transpose(1, 2).reshape(b, t, d))
+        return x + self.ffn(self.norm3(x))
+
+
+def upsample_decoder(width: int, channels: list[int]) -> nn.Sequential:
+    """(B, width, 7, 7) -> (B, 3, 224, 224) logits: 5 x [conv3x3 -> PixelShuffle(2) -> GELU]
+    then conv3x3 to RGB. The conv before each shuffle runs at the lower resolution, which is
+    why pixel shuffle is cheaper than conv-after-upsample."""
+    if len(channels) != UPSAMPLE_STAGES:
+        raise ValueError(f"need {UPSAMPLE_STAGES} decoder stages, got {channels}")
+    layers: list[nn.Module] = []
+    c_in = width
+    for c_out in channels:
+        layers += [nn.Conv2d(c_in, 4 * c_out, 3, padding=1), nn.PixelShuffle(2), nn.GELU()]
+        c_in = c_out
+    layers.append(nn.Conv2d(c_in, 3, 3, padding=1))
+    return nn.Sequential(*layers)
+
+
+class TextureCompleter(nn.Module):
+    """T(S): padded UV-RGB samples -> (B, 3, 224, 224) texture in [0, 1].
+
+    Inputs (the ONNX contract in ARCHITECTURE.md): uv (B, L, 2) in [0, 1]^2 (u right, v up),
+    rgb (B, L, 3) in [0, 1], valid (B, L) bool; any L >= 0.
+    """
+
+    def __init__(self, config: CompleterConfig | None = None) -> None:
+        super().__init__()
+        cfg = self.config = config or CompleterConfig()
+        d = cfg.width
+        if d % 2 or d % cfg.heads:
+            raise ValueError(f"width {d} must be even and divisible by heads={cfg.heads}")
+        self.rgb_embed = nn.Conv1d(3, d // 2, kernel_size=1)  # E_img, D = d/2
+        self.pos_embed = FourierFeatures(d - d // 2, cfg.fourier_sigma, cfg.fourier_seed)
+        self.null_token = nn.Parameter(torch.zeros(1, 1, d))
+        self.queries = nn.Parameter(torch.randn(QUERY_GRID**2, d) * 0.02)
+        ffn = cfg.ffn_mult * d
+        if cfg.attention == "torch":
+            layer = nn.TransformerDecoderLayer(d, cfg.heads, ffn, cfg.dropout, activation="gelu",
+                                               batch_first=True, norm_first=True)  # fmt: skip
+            self.transformer = nn.TransformerDecoder(layer, cfg.layers, norm=nn.LayerNorm(d))
+        elif cfg.attention == "shared_kv":
+            self.memory_norm = nn.LayerNorm(d)
+            self.kv = nn.Linear(d, 2 * d)
+            self.layers = nn.ModuleList(
+                SharedKVDecoderLayer(d, cfg.heads, ffn, cfg.dropout) for _ in range(cfg.layers)
+            )
+            self.final_norm = nn.LayerNorm(d)
+        else:
+            raise ValueError(f"attention must be 'shared_kv' or 'torch', got {cfg.attention!r}")
+        self.decoder = upsample_decoder(d, list(cfg.decoder_channels))
+        if cfg.query_init == "fourier":
+            self._fourier_query_init()
+        elif cfg.query_init != "random":
+            raise ValueError(f"query_init must be 'random' or 'fourier', got {cfg.query_init!r}")
+
+    def _fourier_query_init(self) -> None:
+        """Start each query at its grid cell: its D' positional channels hold gamma(cell
+        centre) and the positional blocks of the query/key projections start as identity, so
+        from step 0 a query's positional heads score samples by a stationary kernel of their
+        UV offset instead of uniformly (still learned queries; only the initialisation)."""
+        g = QUERY_GRID
+        rows, cols = torch.meshgrid(torch.arange(g), torch.arange(g), indexing="ij")
+        centres = torch.stack([(cols + 0.5) / g, 1.0 - (rows + 0.5) / g], -1).reshape(-1, 2)
+        d, dp = self.config.width, self.pos_embed.dim
+        with torch.no_grad():
+            self.queries[:, d - dp:] = self.pos_embed(centres.float())
+            eye = torch.eye(dp)
+            if self.config.attention == "shared_kv":
+                self.kv.weight[d - dp:d, :] = 0.0
+                self.kv.weight[d - dp:d, d - dp:] = eye
+                for layer in self.layers:
+                    layer.q.weight[d - dp:, :] = 0.0
+                    layer.q.weight[d - dp:, d - dp:] = eye
+
+    def embed(self, uv: Tensor, rgb: Tensor) -> Tensor:
+        """Tokens E = [Conv1d(rgb) || gamma(uv)]: (B, L, d)."""
+        if rgb.shape[1] == 0:  # Conv1d rejects an empty sequence; the null token remains
+            e_img = rgb.new_zeros(rgb.shape[0], 0, self.rgb_embed.out_channels)
+        else:
+            e_img = self.rgb_embed((rgb - 0.5).transpose(1, 2)).transpose(1, 2)
+        return torch.cat([e_img, self.pos_embed(uv)], dim=-1)
+
+    def encode(self, uv: Tensor, rgb: Tensor, valid: Tensor) -> Tensor:
+        """Latent Z: (B, 49, d)."""
+        b = uv.shape[0]
+        memory = torch.cat([self.embed(uv, rgb), self.null_token.expand(b, 1, -1)], dim=1)
+        keep = torch.cat([valid.bool(), valid.new_ones(b, 1, dtype=torch.bool)], dim=1)
+        queries = self.queries.expand(b, -1, -1)
+        if self.config.attention == "torch":
+            return self.transformer(queries, memory, memory_key_padding_mask=~keep)
+        d, heads = memory.shape[-1], self.config.heads
+        k, v = self.kv(self.memory_norm(memory)).view(b, -1, 2, heads, d // heads).unbind(2)
+        k, v = k.transpose(1, 2), v.transpose(1, 2)  # (B, h, L+1, d/h)
+        mask = keep[:, None, None, :]
+        x = queries
+        for layer in self.layers:
+            x = layer(x, k, v, mask)
+        return self.final_norm(x)
+
+    def forward(self, uv: Tensor, rgb: Tensor, valid: Tensor) -> Tensor:
+        z = self.encode(uv, rgb, valid)
+        grid = z.transpose(1, 2).reshape(z.shape[0], -1, QUERY_GRID, QUERY_GRID)
+        return torch.sigmoid(self.decoder(grid))
+
+
+def count_parameters(module: nn.Module) -> int:
+    """Trainable parameters (the Fourier matrix B is a buffer and not counted)."""
+    return sum(p.numel() for p in module.parameters() if p.requires_grad)

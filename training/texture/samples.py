@@ -1,0 +1,375 @@
+"""Warm-up sample sets for the completer: what it sees (a sparse UV-RGB set) and what
+weakly supervises it (a sparse map T* with mask M), paper sec. 3.1.
+
+Sources (each item records which one in `source`):
+- "view" (a): a parametric texture (`training.synth.skin`) sampled at the texels a rendered
+  view sees. Texel visibility is geometric: the texel's 3D point on the posed ground-truth
+  mesh projects inside the crop and is not behind the z-buffer there. A visibility mask
+  depends only on the view, so any pool view is paired with any pool texture.
+- "random" (a): the same textures sampled at random texels anywhere in the UV mask.
+- "perturbed_gt" (b): the synthetic image back-projected (`training.render.back_project`)
+  with a *perturbed* ground-truth mesh (pose, shape, rotation, translation, scale noise),
+  standing in for BaseNet predictions until a trained regressor exists: samples include
+  shading, background and occluder colours and misregistered UVs, as real predictions give.
+
+Weak supervision: the input is a random subset (L samples) of the observed set; T*/M hold the
+whole observed set (several samples on one texel are averaged). For the parametric sources
+the texture is known everywhere, so the observed set also includes a random fraction of all
+texels (`supervise_fraction`): that is what teaches the prior for the unseen side.
+Colour randomisation (`randomize_colors`) is applied to the texture (or to the back-projected
+colours) before sampling, so inputs and targets see the same transform.
+
+Held-out data: pools are built from `SyntheticHands(seed)`; train and held-out pools use
+different seeds, so their textures and views never coincide.
+Conventions: texel (r, c) has centre u = (c + 0.5) / S, v = 1 - (r + 0.5) / S (`handtex.uv`);
+flat texel index = r * S + c.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from handtex.assets import HandAsset, load_asset
+from handtex.uv import uv_rasterize, uv_to_texel
+from training.data.sample import HandSample
+from training.data.shards import quantize_texture
+from training.render import back_project, project, rasterize
+from training.synth.skin import randomize_colors
+
+log = logging.getLogger(__name__)
+
+TEXTURE_SIZE = 224
+SOURCES = ("view", "random", "perturbed_gt")
+
+
+@dataclass
+class PerturbConfig:
+    """Noise on the ground-truth mesh that stands in for a regressor's error (std devs).
+
+    Attributes:
+        pose: per-joint axis-angle noise (rad); orient: global rotation noise (rad);
+        betas: shape noise; translation: x/y offset (m); depth: relative z error;
+        scale: relative size error (about the mesh centroid).
+    """
+
+    pose: float = 0.08
+    orient: float = 0.05
+    betas: float = 0.3
+    translation: float = 0.004
+    depth: float = 0.02
+    scale: float = 0.03
+
+
+@dataclass
+class SampleConfig:
+    """How warm-up items are drawn.
+
+    Attributes:
+        mix: probability of each source in `SOURCES` order ("view", "random", "perturbed_gt").
+        min_samples, max_samples: L is log-uniform in this range, drawn once per batch (so a
+            batch pads little) and capped by what an item observed.
+        supervise_fraction: fraction of all texels added to the observed set of parametric
+            sources (see module docstring).
+        color_prob: chance of the paper's colour randomisation per item.
+        uv_jitter: texel-sampled UVs are jittered uniformly by this many texels, so they are
+            not all exact centres (back-projected UVs are continuous).
+    """
+
+    mix: list[float] = field(default_factory=lambda: [0.45, 0.15, 0.40])
+    min_samples: int = 150
+    max_samples: int = 6000
+    supervise_fraction: float = 0.5
+    color_prob: float = 0.7
+    uv_jitter: float = 0.5
+
+
+class TexelGeometry:
+    """Per-asset texel layout: which face and barycentrics hold each valid texel centre."""
+
+    def __init__(self, asset: HandAsset, size: int = TEXTURE_SIZE) -> None:
+        face_id, bary = uv_rasterize(asset.uvs, asset.faces_uv, size)
+        self.size = size
+        self.mask = face_id >= 0  # (S, S)
+        self.index = np.flatnonzero(self.mask)  # flat texel ids of valid texels
+        self.face = face_id.reshape(-1)[self.index]
+        self.bary = bary.reshape(-1, 3)[self.index].astype(np.float32)
+        self.faces = np.asarray(asset.faces, np.int64)
+        rows, cols = np.divmod(self.index, size)
+        self.centre_uv = np.stack([(cols + 0.5) / size, 1.0 - (rows + 0.5) / size], -1)
+
+    def positions(self, verts: np.ndarray) -> np.ndarray:
+        """(V, 3) posed vertices -> (N, 3) 3D point of every valid texel."""
+        corners = verts[self.faces[self.face]]  # (N, 3, 3)
+        return np.einsum("nk,nkc->nc", self.bary, corners)
+
+
+def texel_visibility(
+    geometry: TexelGeometry, verts: np.ndarray, faces: torch.Tensor, k: np.ndarray, size: int,
+    tol: float = 0.004,
+) -> np.ndarray:
+    """(S, S) bool texels seen by the camera: inside the crop and at most `tol` metres behind
+    the rendered depth at their pixel (several texels share one pixel, hence a tolerance)."""
+    v = torch.as_tensor(verts, dtype=torch.float32)[None]
+    kt = torch.as_tensor(k, dtype=torch.float32)
+    frags = rasterize(project(v, kt), faces, (size, size))
+    pts = geometry.positions(verts)
+    proj = pts @ k.T
+    z = proj[:, 2]
+    xy = proj[:, :2] / np.maximum(z, 1e-9)[:, None]
+    px = np.floor(xy).astype(np.int64)
+    inside = (px >= 0).all(1) & (px < size).all(1) & (z > 0)
+    depth = frags.depth[0].numpy()
+    face_id = frags.face_id[0].numpy()
+    vis = np.zeros(len(pts), bool)
+    x, y = px[inside, 0], px[inside, 1]
+    vis[inside] = (face_id[y, x] >= 0) & (z[inside] <= depth[y, x] + tol)
+    out = np.zeros(geometry.size**2, bool)
+    out[geometry.index[vis]] = True
+    return out.reshape(geometry.size, geometry.size)
+
+
+def perturbed_vertices(sample: HandSample, layer, rng: np.random.Generator,
+                       noise: PerturbConfig) -> np.ndarray:  # fmt: skip
+    """The sample's mesh with regressor-like errors: (V, 3) camera-frame vertices."""
+    go = sample.global_orient + rng.normal(0, noise.orient, 3)
+    pose = sample.hand_pose + rng.normal(0, noise.pose, 45)
+    betas = sample.betas + rng.normal(0, noise.betas, 10)
+    f = torch.float32
+    out = layer(torch.tensor(go[None], dtype=f), torch.tensor(pose[None], dtype=f),
+                torch.tensor(betas[None], dtype=f))  # fmt: skip
+    verts = out.vertices[0].numpy() + sample.cam_t
+    centre = verts.mean(0)
+    shift = np.array([*rng.normal(0, noise.translation, 2), rng.normal(0, noise.depth) * centre[2]])
+    return centre + (verts - centre) * (1.0 + rng.normal(0, noise.scale)) + shift
+
+
+@dataclass
+class TexturePool:
+    """Pre-rendered views of `SyntheticHands(seed)[0:count]`.
+
+    Attributes:
+        textures: (N, S, S, 3) uint8 ground-truth textures; mask: (S, S) bool valid texels.
+        visible: (N, S, S) bool texels seen by view i (ground-truth mesh).
+        bp_uv: (M, 2) float32, bp_rgb: (M, 3) uint8 perturbed-GT back-projected samples of all
+            views, concatenated; bp_offset: (N + 1,) int64 start of view i's samples.
+        seed: the SyntheticHands seed.
+    """
+
+    textures: np.ndarray
+    mask: np.ndarray
+    visible: np.ndarray
+    bp_uv: np.ndarray
+    bp_rgb: np.ndarray
+    bp_offset: np.ndarray
+    seed: int
+
+    def __len__(self) -> int:
+        return len(self.textures)
+
+    def back_projected(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """View i's perturbed-GT samples: uv (M, 2) float32, rgb (M, 3) float32 in [0, 1]."""
+        a, b = self.bp_offset[i], self.bp_offset[i + 1]
+        return self.bp_uv[a:b], self.bp_rgb[a:b].astype(np.float32) / 255.0
+
+    def save(self, path: Path) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez(tmp, **{k: np.asarray(v) for k, v in asdict(self).items()})
+        tmp.replace(path)
+
+    @classmethod
+    def load(cls, path: Path) -> TexturePool:
+        with np.load(path) as z:
+            return cls(**{k: (int(z[k]) if k == "seed" else z[k]) for k in z.files})
+
+
+def build_pool(seed: int, count: int, perturb: PerturbConfig | None = None,
+               asset: str = "anny_right", progress: bool = True) -> TexturePool:  # fmt: skip
+    """Render `count` synthetic hands (seed stream `seed`) into a `TexturePool` (~0.1 s each)."""
+    from training.synth.engine import SynthConfig, SyntheticHands, single_thread
+
+    perturb = perturb or PerturbConfig()
+    ds = SyntheticHands(SynthConfig(count=count, asset=asset), seed=seed)
+    hand = load_asset(asset)
+    geometry = TexelGeometry(hand)
+    uvs = torch.as_tensor(hand.uvs, dtype=torch.float32)
+    faces_uv = torch.as_tensor(hand.faces_uv, dtype=torch.long)
+    textures, visible, bp_uv, bp_rgb, offset = [], [], [], [], [0]
+    for i in tqdm(range(count), desc=f"texture pool seed={seed}", disable=not progress):
+        s = ds[i]
+        # Its own stream, so the perturbation does not depend on the engine's draws.
+        rng = np.random.default_rng([seed, i, 7])
+        with single_thread(), torch.no_grad():
+            visible.append(texel_visibility(geometry, s.vertices, ds.faces, s.intrinsics,
+                                            s.image.shape[0]))  # fmt: skip
+            verts = perturbed_vertices(s, ds.layer, rng, perturb)
+            image = torch.from_numpy(s.image).permute(2, 0, 1)[None].float() / 255.0
+            bp = back_project(image, torch.as_tensor(verts, dtype=torch.float32)[None], ds.faces,
+                              torch.as_tensor(s.intrinsics), uvs, faces_uv)  # fmt: skip
+        n = int(bp.valid[0].sum())
+        bp_uv.append(bp.uv[0, :n].numpy().astype(np.float32))
+        bp_rgb.append(quantize_texture(bp.rgb[0, :n].numpy()))
+        offset.append(offset[-1] + n)
+        textures.append(quantize_texture(s.texture))
+    return TexturePool(
+        textures=np.stack(textures), mask=geometry.mask, visible=np.stack(visible),
+        bp_uv=np.concatenate(bp_uv), bp_rgb=np.concatenate(bp_rgb),
+        bp_offset=np.asarray(offset, np.int64), seed=seed,
+    )  # fmt: skip
+
+
+def cached_pool(path: Path | None, seed: int, count: int, perturb: PerturbConfig | None = None,
+                progress: bool = True) -> TexturePool:  # fmt: skip
+    """`build_pool`, stored at `path` and reused when its seed and size match."""
+    if path is not None and path.exists():
+        pool = TexturePool.load(path)
+        if pool.seed == seed and len(pool) == count:
+            return pool
+        log.info("pool %s does not match seed=%d count=%d: rebuilding", path, seed, count)
+    pool = build_pool(seed, count, perturb, progress=progress)
+    if path is not None:
+        pool.save(path)
+    return pool
+
+
+@dataclass
+class TextureItem:
+    """One training/evaluation item.
+
+    Attributes:
+        uv: (L, 2) float32 input UVs; rgb: (L, 3) float32 input colours in [0, 1].
+        target_index: (N,) int64 flat texel ids of the observed set; target_rgb: (N, 3).
+        source: one of `SOURCES`.
+        texture: optional (S, S, 3) float32 full ground truth (evaluation only).
+    """
+
+    uv: np.ndarray
+    rgb: np.ndarray
+    target_index: np.ndarray
+    target_rgb: np.ndarray
+    source: str
+    texture: np.ndarray | None = None
+
+
+def uv_to_index(uv: np.ndarray, size: int = TEXTURE_SIZE) -> np.ndarray:
+    """(N, 2) UV -> (N,) flat id of the texel containing it (clamped to the texture)."""
+    xy = np.clip(np.floor(uv_to_texel(uv, size, size)).astype(np.int64), 0, size - 1)
+    return xy[:, 1] * size + xy[:, 0]
+
+
+def texel_uv(index: np.ndarray, rng: np.random.Generator | None, jitter: float,
+             size: int = TEXTURE_SIZE) -> np.ndarray:  # fmt: skip
+    """(N,) flat texel ids -> (N, 2) float32 UV of their centres, jittered by +-jitter texels."""
+    rows, cols = np.divmod(index, size)
+    x, y = cols + 0.5, rows + 0.5
+    if rng is not None and jitter > 0:
+        x = x + rng.uniform(-jitter, jitter, len(index)) * 0.999
+        y = y + rng.uniform(-jitter, jitter, len(index)) * 0.999
+    return np.stack([x / size, 1.0 - y / size], -1).astype(np.float32)
+
+
+def subset(n: int, k: int, rng: np.random.Generator) -> np.ndarray:
+    """k distinct positions out of n (all of them, shuffled, when k >= n)."""
+    return rng.permutation(n)[: min(k, n)]
+
+
+class WarmupSampler:
+    """Draws `TextureItem`s from a pool, deterministically from the rng it is given."""
+
+    def __init__(self, pool: TexturePool, config: SampleConfig | None = None) -> None:
+        self.pool = pool
+        self.config = config or SampleConfig()
+        self.valid_index = np.flatnonzero(pool.mask)
+        mix = np.asarray(self.config.mix, np.float64)
+        self.mix = mix / mix.sum()
+
+    def batch_length(self, rng: np.random.Generator) -> int:
+        lo, hi = self.config.min_samples, self.config.max_samples
+        return int(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+
+    def texture(self, i: int, rng: np.random.Generator) -> np.ndarray:
+        tex = self.pool.textures[i].astype(np.float32) / 255.0
+        if rng.random() < self.config.color_prob:
+            tex = randomize_colors(tex, rng, mask=self.pool.mask)
+        return tex
+
+    def draw(self, rng: np.random.Generator, length: int) -> TextureItem:
+        source = SOURCES[int(rng.choice(len(SOURCES), p=self.mix))]
+        n = len(self.pool)
+        cfg = self.config
+        if source == "perturbed_gt":
+            uv, rgb = self.pool.back_projected(int(rng.integers(n)))
+            if len(uv) == 0:  # the perturbed mesh left the crop: fall back to a view
+                source = "view"
+            else:
+                if rng.random() < cfg.color_prob:
+                    rgb = randomize_colors(rgb[:, None], rng)[:, 0]
+                pick = subset(len(uv), length, rng)
+                index, target = scatter_mean(uv_to_index(uv), rgb)
+                return TextureItem(uv[pick], rgb[pick], index, target, source)
+        tex = self.texture(int(rng.integers(n)), rng).reshape(-1, 3)
+        if source == "view":
+            observed = np.flatnonzero(self.pool.visible[int(rng.integers(n))] & self.pool.mask)
+        else:
+            frac = rng.uniform(0.02, 0.5)
+            observed = self.valid_index[subset(len(self.valid_index),
+                                               int(frac * len(self.valid_index)), rng)]  # fmt: skip
+        pick = observed[subset(len(observed), length, rng)]
+        extra = self.valid_index[rng.random(len(self.valid_index)) < cfg.supervise_fraction]
+        target_index = np.union1d(observed, extra)
+        return TextureItem(texel_uv(pick, rng, cfg.uv_jitter), tex[pick], target_index,
+                           tex[target_index], source)  # fmt: skip
+
+    def batch(self, rng: np.random.Generator, size: int) -> dict[str, torch.Tensor]:
+        length = self.batch_length(rng)
+        return collate([self.draw(rng, length) for _ in range(size)])
+
+
+def scatter_mean(index: np.ndarray, rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Average the colours that land on one texel: unique ids (N,), mean rgb (N, 3)."""
+    uniq, inverse, counts = np.unique(index, return_inverse=True, return_counts=True)
+    sums = np.stack([np.bincount(inverse, rgb[:, c], len(uniq)) for c in range(3)], -1)
+    return uniq, (sums / counts[:, None]).astype(np.float32)
+
+
+def collate(items: list[TextureItem], size: int = TEXTURE_SIZE) -> dict[str, torch.Tensor]:
+    """Pad a list of items to one batch.
+
+    Returns:
+        uv (B, L, 2), rgb (B, L, 3) float32 (0 where padded), valid (B, L) bool,
+        target (B, 3, S, S) float32 sparse map T*, mask (B, 1, S, S) float32 M.
+    """
+    b = len(items)
+    length = max([len(it.uv) for it in items] + [1])
+    uv = np.zeros((b, length, 2), np.float32)
+    rgb = np.zeros((b, length, 3), np.float32)
+    valid = np.zeros((b, length), bool)
+    target = np.zeros((b, size * size, 3), np.float32)
+    mask = np.zeros((b, size * size), np.float32)
+    for i, it in enumerate(items):
+        n = len(it.uv)
+        uv[i, :n], rgb[i, :n], valid[i, :n] = it.uv, it.rgb, True
+        target[i, it.target_index] = it.target_rgb
+        mask[i, it.target_index] = 1.0
+    return {
+        "uv": torch.from_numpy(uv), "rgb": torch.from_numpy(rgb), "valid": torch.from_numpy(valid),
+        "target": torch.from_numpy(target).view(b, size, size, 3).permute(0, 3, 1, 2).contiguous(),
+        "mask": torch.from_numpy(mask).view(b, 1, size, size),
+    }  # fmt: skip
+
+
+def view_item(pool: TexturePool, i: int, count: int | None,
+              rng: np.random.Generator | None) -> TextureItem:  # fmt: skip
+    """Evaluation item: texture i seen from its own view i, `count` visible texels (None = all),
+    exact texel-centre UVs, the full ground truth attached."""
+    tex = pool.textures[i].astype(np.float32) / 255.0
+    observed = np.flatnonzero(pool.visible[i] & pool.mask)
+    pick = observed if count is None else observed[np.sort(subset(len(observed), count, rng))]
+    flat = tex.reshape(-1, 3)
+    return TextureItem(texel_uv(pick, None, 0.0), flat[pick], pick, flat[pick], "view", tex)
