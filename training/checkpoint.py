@@ -74,3 +74,18 @@ def load_latest(directory: Path) -> dict[str, Any] | None:
         return None
     log.info("resuming from %s", path)
     return torch.load(path, map_location="cpu", weights_only=False)
+
+
+def resume(directory: Path, model, optimizer, scheduler) -> int:
+    """Restore model, optimizer, scheduler and RNG states from the latest checkpoint.
+
+    Returns the step to continue from (0 when `directory` holds no checkpoint).
+    """
+    state = load_latest(directory)
+    if state is None:
+        return 0
+    model.load_state_dict(state["model"])
+    optimizer.load_state_dict(state["optimizer"])
+    scheduler.load_state_dict(state["scheduler"])
+    set_rng_state(state["rng"])
+    return int(state["step"])

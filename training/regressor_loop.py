@@ -21,7 +21,7 @@ import torch
 from torch.utils.data import DataLoader, IterableDataset
 from tqdm import tqdm
 
-from training.checkpoint import load_latest, save_checkpoint, set_rng_state
+from training.checkpoint import resume, save_checkpoint
 from training.data.torch_dataset import collate
 from training.distributed import DistInfo, StepBatchSampler, all_reduce_mean
 from training.stages.warmup import ScalarLog, lr_lambda
@@ -87,14 +87,7 @@ def train(
                                   weight_decay=cfg.weight_decay)  # fmt: skip
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lr_lambda(cfg))
     ckpt_dir = run_dir / "checkpoints"
-    start = 0
-    state = load_latest(ckpt_dir)
-    if state is not None:
-        model.load_state_dict(state["model"])
-        optimizer.load_state_dict(state["optimizer"])
-        scheduler.load_state_dict(state["scheduler"])
-        set_rng_state(state["rng"])
-        start = state["step"]
+    start = resume(ckpt_dir, model, optimizer, scheduler)
     if start >= cfg.steps:
         log.info("%s: already trained to step %d", name, start)
         return {}

@@ -23,7 +23,7 @@ import torch
 from tqdm import tqdm
 
 from handtex.metrics import l1_255
-from training.checkpoint import load_latest, save_checkpoint, seed_everything, set_rng_state
+from training.checkpoint import resume, save_checkpoint, seed_everything
 from training.config import to_dict
 from training.texture.completer import CompleterConfig, TextureCompleter, count_parameters
 from training.texture.losses import weak_loss
@@ -181,14 +181,7 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lr_lambda(tc))
     resolved = {"stage": "warmup", **to_dict(cfg)}
     ckpt_dir = run_dir / "checkpoints"
-    start = 0
-    state = load_latest(ckpt_dir)
-    if state is not None:
-        model.load_state_dict(state["model"])
-        optimizer.load_state_dict(state["optimizer"])
-        scheduler.load_state_dict(state["scheduler"])
-        set_rng_state(state["rng"])
-        start = state["step"]
+    start = resume(ckpt_dir, model, optimizer, scheduler)
     scalars = ScalarLog(run_dir)
     began = time.monotonic()
 
