@@ -231,16 +231,15 @@ def test_fit_uvs_to_unit_square_keeps_aspect_and_centres():
 
 
 def test_xatlas_unwrap_keeps_face_order_on_a_small_mesh():
-    import trimesh
+    from _meshes import icosphere
 
-    sphere = trimesh.creation.icosphere(subdivisions=2)
-    faces = np.asarray(sphere.faces)
-    layout = uvs_from_xatlas(sphere.vertices, faces)
+    vertices, faces = icosphere(freq=4)
+    layout = uvs_from_xatlas(vertices, faces)
     assert layout.faces_uv.shape == faces.shape
     assert layout.uvs.min() >= 0 and layout.uvs.max() <= 1
     assert layout.positive_fraction > 0.5
     # mirrored input winding: the unwrap is re-oriented to stay v-up for those faces
-    assert uvs_from_xatlas(sphere.vertices, faces[:, ::-1]).positive_fraction > 0.5
+    assert uvs_from_xatlas(vertices, faces[:, ::-1]).positive_fraction > 0.5
 
 
 def test_read_obj_handles_polygons_and_negative_indices(tmp_path):
