@@ -14,6 +14,7 @@ import sys
 BENCHES: dict[str, str] = {
     "finetune": "bench.finetune",
     "raster": "bench.raster",
+    "runtime": "bench.runtime",
     "synth": "bench.synth",
     "texture": "bench.texture",
 }

@@ -44,6 +44,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--metrics", type=Path, help="JSON file of metrics for the provenance")
     p.add_argument("--opset", type=int, default=DEFAULT_OPSET, help="ONNX opset (>= 17)")
     p.add_argument("--no-parity", action="store_true", help="skip the onnxruntime check")
+    p.add_argument("--precision", nargs="+", choices=["fp16", "int8"], default=[],
+                   help="also write <name>.<precision>.onnx variants, with their accuracy "
+                   "delta against fp32 (export.precision)")
     p.add_argument("--quiet", action="store_true", help="warnings only")
     args = p.parse_args(argv)
     if args.model == "all" and args.checkpoint is not None:
@@ -93,6 +96,16 @@ def export_completer_checkpoint(
     return row
 
 
+def _variant(row: dict, precision: str) -> dict:
+    """Write the `precision` variant of `row`'s fp32 graph; its path and accuracy delta."""
+    from export.precision import completer_delta, convert, regressor_delta
+
+    src = Path(row["path"])
+    out = convert(src, src.with_name(f"{src.stem}.{precision}.onnx"), precision)
+    delta = (regressor_delta if row["model"] == "regressor" else completer_delta)(src, out)
+    return {"precision": precision, "path": str(out), "accuracy_vs_fp32": delta}
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO,
@@ -109,6 +122,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for fn, ckpt in jobs:
             rows.append(fn(ckpt, args.out, metrics, args.opset, not args.no_parity))
+            for precision in args.precision:
+                rows[-1].setdefault("variants", []).append(_variant(rows[-1], precision))
     except (FileNotFoundError, ParityError, ValueError) as err:
         log.error("%s", err)
         return 1

@@ -1,0 +1,278 @@
+"""Inference latency: onnxruntime against torch eager for the regressor and the texture completer.
+
+Exports both graphs into a temporary directory (`export.onnx_export`) and times each model in
+onnxruntime (CPUExecutionProvider, graph optimisation ORT_ENABLE_ALL, `--threads` intra-op
+threads, 1 inter-op thread) and in torch eager (`torch.set_num_threads(--threads)`,
+`torch.inference_mode`) on the same inputs: the `default` regressor preset with random
+weights (no trained regressor exists yet) at each `--batch`, the completer from
+`--completer` at each `--lengths` (B = 1), and the `hamer-h` preset (random weights) in torch
+eager only at B = 1 (its ONNX export needs external data and minutes, so it is skipped).
+Writes p50/p90 per row, with the machine description, to bench/results/runtime.json and a
+short table to runtime.md. `--precision` adds fp16 / int8 (dynamic quantisation) onnxruntime
+rows with their accuracy delta against fp32 (`export.precision`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+RESULTS = Path(__file__).resolve().parent / "results"
+DEFAULT_COMPLETER = Path("models/texture_completer.pt")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--threads", type=int, default=2, help="torch and ORT intra-op threads")
+    parser.add_argument("--repeats", type=int, default=20, help="timed runs per row")
+    parser.add_argument("--warmup", type=int, default=3, help="untimed runs first")
+    parser.add_argument("--batch", type=int, nargs="+", default=[1, 8], help="regressor B")
+    parser.add_argument("--lengths", type=int, nargs="+", default=[200, 1000, 5000, 20000],
+                        help="completer sample counts L (B = 1)")  # fmt: skip
+    parser.add_argument("--completer", type=Path, default=DEFAULT_COMPLETER,
+                        help="completer checkpoint (save_completer's file)")  # fmt: skip
+    parser.add_argument("--hamer-repeats", type=int, default=3,
+                        help="timed torch runs of hamer-h at B=1 (0 skips it)")  # fmt: skip
+    parser.add_argument("--precision", nargs="*", default=[], choices=["fp16", "int8"],
+                        help="extra onnxruntime variants, with accuracy delta vs fp32")  # fmt: skip
+    parser.add_argument("--quick", action="store_true",
+                        help="5 repeats, 1 warmup, L 200 and 1000, B = 1, no hamer-h")  # fmt: skip
+    parser.add_argument("--output", type=Path, default=RESULTS / "runtime.json",
+                        help="JSON to write (and a .md beside it)")  # fmt: skip
+
+
+def ort_session(path: Path, threads: int):
+    """An onnxruntime CPU session: ORT_ENABLE_ALL, `threads` intra-op, 1 inter-op thread."""
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    opts.intra_op_num_threads = threads
+    opts.inter_op_num_threads = 1
+    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+
+
+def time_fn(fn: Callable[[], object], repeats: int, warmup: int) -> dict[str, float]:
+    """p50/p90 (ms) of `repeats` timed calls of `fn` after `warmup` untimed ones."""
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - start) * 1e3)
+    return {"p50_ms": round(float(np.percentile(times, 50)), 3),
+            "p90_ms": round(float(np.percentile(times, 90)), 3)}  # fmt: skip
+
+
+def _row(model: str, runtime: str, batch: int, samples: int | None, t: dict, **extra) -> dict:
+    row = {"model": model, "runtime": runtime, "batch": batch, "samples": samples, **t, **extra}
+    print(json.dumps(row), flush=True)
+    return row
+
+
+def bench_regressor(args, tmp: Path, rows: list[dict]) -> dict:
+    import torch
+
+    from export.onnx_export import export_regressor
+    from export.parity import random_crops
+    from training.models.regressor import ONNX_INPUT_NAME, ExportableRegressor, Regressor
+
+    torch.manual_seed(0)
+    model = Regressor("default").eval()
+    path = export_regressor(model, tmp / "regressor.onnx")
+    sess = ort_session(path, args.threads)
+    wrapped = ExportableRegressor(model).eval()
+    for b in args.batch:
+        crops = random_crops(b, seed=b)
+        x = torch.from_numpy(crops)
+        t_ort = time_fn(lambda: sess.run(None, {ONNX_INPUT_NAME: crops}), args.repeats,  # noqa: B023
+                        args.warmup)  # fmt: skip
+        rows.append(_row("regressor-default", "onnxruntime", b, None, t_ort, precision="fp32"))
+        with torch.inference_mode():
+            t_torch = time_fn(lambda: wrapped(x), args.repeats, args.warmup)  # noqa: B023
+        rows.append(_row("regressor-default", "torch", b, None, t_torch, precision="fp32"))
+    n_params = sum(p.numel() for p in model.parameters())
+    return {"model": model, "path": path, "params": n_params}
+
+
+def bench_completer(args, tmp: Path, rows: list[dict]) -> dict:
+    import torch
+
+    from export.onnx_export import export_completer
+    from export.parity import padded_samples
+    from training.stages.warmup import load_completer
+
+    model = load_completer(args.completer)
+    path = export_completer(model, tmp / "texture_completer.onnx")
+    sess = ort_session(path, args.threads)
+    for length in args.lengths:
+        uv, rgb, valid, _ = padded_samples(1, length, seed=length)
+        feeds = {"uv": uv, "rgb": rgb, "valid": valid}
+        tensors = [torch.from_numpy(a) for a in (uv, rgb, valid)]
+        t_ort = time_fn(lambda: sess.run(None, feeds), args.repeats, args.warmup)  # noqa: B023
+        rows.append(_row("texture_completer", "onnxruntime", 1, length, t_ort, precision="fp32"))
+        with torch.inference_mode():
+            t_torch = time_fn(lambda: model(*tensors), args.repeats, args.warmup)  # noqa: B023
+        rows.append(_row("texture_completer", "torch", 1, length, t_torch, precision="fp32"))
+    n_params = sum(p.numel() for p in model.parameters())
+    return {"model": model, "path": path, "params": n_params}
+
+
+def bench_hamer(args, rows: list[dict]) -> dict | None:
+    if args.hamer_repeats <= 0:
+        return None
+    import torch
+
+    from export.parity import random_crops
+    from training.models.regressor import ExportableRegressor, Regressor
+
+    start = time.perf_counter()
+    torch.manual_seed(0)
+    model = ExportableRegressor(Regressor("hamer-h").eval()).eval()
+    build_s = time.perf_counter() - start
+    x = torch.from_numpy(random_crops(1, seed=1))
+    with torch.inference_mode():
+        t = time_fn(lambda: model(x), args.hamer_repeats, 1)
+    rows.append(_row("regressor-hamer-h", "torch", 1, None, t, precision="fp32"))
+    n_params = sum(p.numel() for p in model.parameters())
+    return {"params": n_params, "build_s": round(build_s, 1)}
+
+
+def bench_precision(args, reg: dict, comp: dict, tmp: Path, rows: list[dict]) -> None:
+    from export.parity import padded_samples, random_crops
+    from export.precision import completer_delta, convert, regressor_delta
+    from training.models.regressor import ONNX_INPUT_NAME
+
+    for precision in args.precision:
+        for info, name in ((reg, "regressor-default"), (comp, "texture_completer")):
+            out = convert(info["path"], tmp / f"{Path(info['path']).stem}.{precision}.onnx",
+                          precision)  # fmt: skip
+            sess = ort_session(out, args.threads)
+            if name == "regressor-default":
+                delta = regressor_delta(info["path"], out, threads=args.threads)
+                for b in args.batch:
+                    crops = random_crops(b, seed=b)
+                    t = time_fn(lambda: sess.run(None, {ONNX_INPUT_NAME: crops}),  # noqa: B023
+                                args.repeats, args.warmup)  # fmt: skip
+                    rows.append(_row(name, "onnxruntime", b, None, t, precision=precision,
+                                     accuracy_vs_fp32=delta))  # fmt: skip
+            else:
+                delta = completer_delta(info["path"], out, threads=args.threads)
+                for length in args.lengths:
+                    uv, rgb, valid, _ = padded_samples(1, length, seed=length)
+                    feeds = {"uv": uv, "rgb": rgb, "valid": valid}
+                    t = time_fn(lambda: sess.run(None, feeds), args.repeats,  # noqa: B023
+                                args.warmup)  # fmt: skip
+                    rows.append(_row(name, "onnxruntime", 1, length, t, precision=precision,
+                                     accuracy_vs_fp32=delta))  # fmt: skip
+
+
+def speedups(rows: list[dict]) -> list[dict]:
+    """torch p50 / onnxruntime p50 for each fp32 (model, batch, samples)."""
+    out = []
+    fp32 = [r for r in rows if r.get("precision", "fp32") == "fp32"]
+    for r in fp32:
+        if r["runtime"] != "onnxruntime":
+            continue
+        for t in fp32:
+            key = ("model", "batch", "samples")
+            if t["runtime"] == "torch" and all(t[k] == r[k] for k in key):
+                out.append({**{k: r[k] for k in key},
+                            "torch_over_ort_p50": round(t["p50_ms"] / r["p50_ms"], 3)})  # fmt: skip
+    return out
+
+
+def write_markdown(result: dict, path: Path) -> None:
+    lines = [
+        "# Runtime latency (generated by `python -m bench runtime`)", "",
+        f"Machine: {result['machine']['cpu']}, {result['machine']['cores']} cores; "
+        f"threads {result['threads']}; {result['repeats']} repeats.", "",
+        "| model | runtime | precision | B | L | p50 ms | p90 ms |",
+        "|---|---|---|---|---|---|---|",
+    ]  # fmt: skip
+    for r in result["rows"]:
+        samples = "" if r["samples"] is None else r["samples"]
+        lines.append(f"| {r['model']} | {r['runtime']} | {r.get('precision', 'fp32')} | "
+                     f"{r['batch']} | {samples} | {r['p50_ms']} | {r['p90_ms']} |")  # fmt: skip
+    lines += ["", "Speed-up (torch p50 / onnxruntime p50, > 1 = onnxruntime faster):", ""]
+    for s in result["speedups"]:
+        lines.append(f"- {s['model']} B={s['batch']} L={s['samples']}: "
+                     f"{s['torch_over_ort_p50']}")  # fmt: skip
+    lines += ["", "Notes:", ""] + [f"- {n}" for n in result["notes"]]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def run(args: argparse.Namespace) -> int:
+    import onnxruntime as ort
+    import torch
+
+    from bench.machine import machine_info
+
+    if args.quick:
+        args.repeats, args.warmup, args.hamer_repeats = 5, 1, 0
+        args.lengths, args.batch = [200, 1000], [1]
+    torch.set_num_threads(args.threads)
+    torch.set_num_interop_threads(1)
+    start = time.perf_counter()
+    rows: list[dict] = []
+    with tempfile.TemporaryDirectory(prefix="bench-runtime-") as tmp_dir:
+        tmp = Path(tmp_dir)
+        reg = bench_regressor(args, tmp, rows)
+        comp = bench_completer(args, tmp, rows)
+        if args.precision:
+            bench_precision(args, reg, comp, tmp, rows)
+    hamer = bench_hamer(args, rows)
+    cmd = (f"python -m bench runtime --threads {args.threads} --repeats {args.repeats} "
+           f"--warmup {args.warmup}" + (" --quick" if args.quick else ""))  # fmt: skip
+    if args.precision:
+        cmd += " --precision " + " ".join(args.precision)
+    notes = [
+        "regressor-default: preset `default` with RANDOM weights (no trained regressor "
+        "exists yet); latency does not depend on the weights",
+        "regressor rows include the hand layer (ExportableRegressor in torch, the same graph "
+        "exported to ONNX); input uint8 (B, 256, 256, 3)",
+        f"texture_completer: {args.completer}, B = 1, all L samples valid",
+        "regressor-hamer-h: random weights, torch eager only, B = 1; ONNX export skipped "
+        "(~670M params needs external data and minutes to export)",
+        "onnxruntime: CPUExecutionProvider, ORT_ENABLE_ALL, intra_op_num_threads = threads, "
+        "inter_op_num_threads = 1, sequential; torch: set_num_threads(threads), "
+        "set_num_interop_threads(1), inference_mode",
+        "ORT vs torch, completer (profiled at L=5000, ORT profiler): the exported "
+        "F.scaled_dot_product_attention with a bool mask becomes MatMul -> Add(mask) -> "
+        "Softmax -> IsNaN -> Where(isnan, 0, p) per layer, two extra passes over the "
+        "(B, 4, 49, L+1) attention matrix (Where + IsNaN = 39% of kernel time), while "
+        "torch eager runs a fused SDPA kernel; ORT_ENABLE_ALL does not fuse this pattern "
+        "into an Attention op; threads are equal (2). Removing the 8 NaN-guard Where nodes "
+        "(safe: the never-masked null token means no row is fully masked; output identical, "
+        "max diff 0.0) took ORT from 13.4 to 9.5 ms at L=1000 (torch 13.0) and 34.5 to "
+        "26.7 ms at L=5000 (torch 22.0): not applied to the exported graph here",
+    ]
+    result = {
+        "machine": machine_info(),
+        "onnxruntime": ort.__version__,
+        "command": cmd,
+        "threads": args.threads,
+        "repeats": args.repeats,
+        "warmup": args.warmup,
+        "params": {"regressor-default": reg["params"], "texture_completer": comp["params"],
+                   **({"regressor-hamer-h": hamer["params"]} if hamer else {})},  # fmt: skip
+        "random_weights": ["regressor-default", "regressor-hamer-h"],
+        "rows": rows,
+        "speedups": speedups(rows),
+        "notes": notes,
+        "wall_s": round(time.perf_counter() - start, 1),
+    }
+    if hamer:
+        result["hamer_build_s"] = hamer["build_s"]
+    args.output.parent.mkdir(parents=True, exist_ok=True)
+    args.output.write_text(json.dumps(result, indent=2) + "\n")
+    write_markdown(result, args.output.with_suffix(".md"))
+    print(json.dumps(result["speedups"], indent=2))
+    return 0
