@@ -249,10 +249,10 @@ def run(args: argparse.Namespace) -> int:
         "Softmax -> IsNaN -> Where(isnan, 0, p) per layer, two extra passes over the "
         "(B, 4, 49, L+1) attention matrix (Where + IsNaN = 39% of kernel time), while "
         "torch eager runs a fused SDPA kernel; ORT_ENABLE_ALL does not fuse this pattern "
-        "into an Attention op; threads are equal (2). Removing the 8 NaN-guard Where nodes "
-        "(safe: the never-masked null token means no row is fully masked; output identical, "
-        "max diff 0.0) took ORT from 13.4 to 9.5 ms at L=1000 (torch 13.0) and 34.5 to "
-        "26.7 ms at L=5000 (torch 22.0): not applied to the exported graph here",
+        "into an Attention op; threads are equal (2). The exporter now removes those "
+        "guards (export/graph_passes.py; safe because the never-masked null token means no "
+        "row is fully masked; parity unchanged): before that pass ORT took 12.8 ms at "
+        "L=1000 vs torch 11.5 ms, and 37.3 vs 16.9 ms at L=5000",
     ]
     result = {
         "machine": machine_info(),

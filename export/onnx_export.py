@@ -193,10 +193,11 @@ def _export(
     metadata: dict[str, str],
     opset: int,
     output_shapes: dict[str, list[int | str]] | None = None,
+    graph_pass=None,
 ) -> Path:
     """Trace-export `module` to `path`, add `metadata`, declare `output_shapes` (the tracer
-    leaves some static sizes symbolic), save (external data if large), run `onnx.checker`.
-    Returns `path`."""
+    leaves some static sizes symbolic), apply `graph_pass(model)` if given, save (external
+    data if large), run `onnx.checker`. Returns `path`."""
     import onnx
 
     path = Path(path)
@@ -213,6 +214,8 @@ def _export(
         finally:
             torch.backends.mha.set_fastpath_enabled(fastpath)
         model = onnx.load(str(raw))  # pulls in external data if the exporter wrote any
+        if graph_pass is not None:
+            log.info("%s: %s rewrote %d nodes", path.name, graph_pass.__name__, graph_pass(model))
         del model.metadata_props[:]
         for key, value in metadata.items():
             model.metadata_props.add(key=key, value=value)
@@ -281,6 +284,7 @@ def export_completer(
         prov: `provenance(...)` for the metadata.
         opset: ONNX opset (>= 17).
     """
+    from export.graph_passes import drop_softmax_nan_guards
     from training.texture.completer import TEXTURE_SIZE
 
     if opset < 17:
@@ -295,4 +299,5 @@ def export_completer(
             "texture": {0: "B"}}  # fmt: skip
     return _export(model, (uv, rgb, valid), Path(path), COMPLETER_INPUT_NAMES,
                    COMPLETER_OUTPUT_NAMES, axes, completer_metadata(model.config, asset, prov),
-                   opset, {"texture": ["B", 3, TEXTURE_SIZE, TEXTURE_SIZE]})  # fmt: skip
+                   opset, {"texture": ["B", 3, TEXTURE_SIZE, TEXTURE_SIZE]},
+                   drop_softmax_nan_guards)  # fmt: skip
