@@ -1,9 +1,12 @@
-"""What a timing depends on: the machine, the libraries, and how busy it was."""
+"""What a timing depends on (the machine, the libraries, how busy it was) and the one timing loop
+every benchmark uses."""
 
 from __future__ import annotations
 
 import os
 import platform
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 
@@ -33,3 +36,15 @@ def machine_info() -> dict:
         # Timings on a shared machine are only as good as its idleness: record it.
         info["loadavg_1_5_15"] = [round(x, 2) for x in os.getloadavg()]
     return info
+
+
+def timed_runs(fn: Callable[[], object], repeats: int, warmup: int) -> list[float]:
+    """Milliseconds of each of `repeats` calls of `fn`, after `warmup` untimed calls."""
+    for _ in range(warmup):
+        fn()
+    runs = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        runs.append(1000.0 * (time.perf_counter() - start))
+    return runs

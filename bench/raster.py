@@ -12,14 +12,13 @@ import argparse
 import json
 import os
 import statistics
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from bench.machine import machine_info
+from bench.machine import machine_info, timed_runs
 
 if TYPE_CHECKING:  # torch is imported lazily so that `--help` stays instant
     import torch
@@ -98,13 +97,7 @@ def place_camera(verts: np.ndarray, faces: np.ndarray, coverage: float) -> np.nd
 
 
 def _median_ms(fn: Callable[[], None], repeats: int, warmup: int) -> tuple[float, list[float]]:
-    for _ in range(warmup):
-        fn()
-    runs = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        runs.append(1000 * (time.perf_counter() - start))
+    runs = timed_runs(fn, repeats, warmup)
     return statistics.median(runs), [round(r, 2) for r in runs]
 
 

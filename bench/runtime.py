@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.machine import timed_runs
+
 RESULTS = Path(__file__).resolve().parent / "results"
 DEFAULT_COMPLETER = Path("models/texture_completer.pt")
 
@@ -60,13 +62,7 @@ def ort_session(path: Path, threads: int):
 
 def time_fn(fn: Callable[[], object], repeats: int, warmup: int) -> dict[str, float]:
     """p50/p90 (ms) of `repeats` timed calls of `fn` after `warmup` untimed ones."""
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append((time.perf_counter() - start) * 1e3)
+    times = timed_runs(fn, repeats, warmup)
     return {"p50_ms": round(float(np.percentile(times, 50)), 3),
             "p90_ms": round(float(np.percentile(times, 90)), 3)}  # fmt: skip
 

@@ -21,6 +21,8 @@ import sys
 import time
 from pathlib import Path
 
+from bench.machine import timed_runs
+
 DENSITIES: list[int | None] = [200, 500, 1000, 2000, None]
 METHODS = ["completer", "mean_texture", "mean_color", "nearest", "inpaint"]
 TABLE = [(6, 6), (8, 8), (4, 6), (4, 8), (6, 8), (8, 6)]  # (layers, embedding exponent)
@@ -114,15 +116,15 @@ def step_time(config, batch: int, length: int, repeats: int) -> dict:
     valid = torch.ones(batch, length, dtype=torch.bool)
     target = torch.rand(batch, 3, 224, 224)
     mask = (torch.rand(batch, 1, 224, 224) > 0.5).float()
-    times = []
-    for _ in range(repeats + 1):  # the first step warms up allocators and kernels
-        t = time.perf_counter()
+
+    def step() -> None:
         loss = weak_loss(model(uv, rgb, valid), target, mask, 0.5)["loss"]
         opt.zero_grad()
         loss.backward()
         opt.step()
-        times.append(time.perf_counter() - t)
-    times = sorted(times[1:])
+
+    # One untimed step first: it warms up allocators and kernels.
+    times = sorted(ms / 1000.0 for ms in timed_runs(step, repeats, warmup=1))
     return {"params": count_parameters(model), "min_s": times[0],
             "median_s": times[len(times) // 2]}  # fmt: skip
 
@@ -135,13 +137,7 @@ def inference_time(model, lengths: list[int]) -> dict:
         for n in lengths:
             uv, rgb = torch.rand(1, n, 2), torch.rand(1, n, 3)
             valid = torch.ones(1, n, dtype=torch.bool)
-            model(uv, rgb, valid)
-            ts = []
-            for _ in range(3):
-                t = time.perf_counter()
-                model(uv, rgb, valid)
-                ts.append(time.perf_counter() - t)
-            out[str(n)] = min(ts)
+            out[str(n)] = min(timed_runs(lambda: model(uv, rgb, valid), 3, warmup=1)) / 1000.0  # noqa: B023
     return out
 
 

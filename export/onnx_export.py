@@ -200,6 +200,8 @@ def _export(
     data if large), run `onnx.checker`. Returns `path`."""
     import onnx
 
+    if opset < 17:
+        raise ValueError(f"opset must be >= 17, got {opset}")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     large = _parameter_bytes(module) > EXTERNAL_DATA_THRESHOLD
@@ -258,8 +260,6 @@ def export_regressor(
     from handtex.assets.format import load_asset
     from training.models.regressor import ONNX_INPUT_NAME, ONNX_OUTPUT_NAMES, ExportableRegressor
 
-    if opset < 17:
-        raise ValueError(f"opset must be >= 17, got {opset}")
     asset = load_asset() if asset is None else asset
     wrapped = ExportableRegressor(model.eval()).eval()
     dummy = torch.randint(0, 256, (2, CROP_SIZE, CROP_SIZE, 3), dtype=torch.uint8)
@@ -287,8 +287,6 @@ def export_completer(
     from export.graph_passes import drop_softmax_nan_guards
     from training.texture.completer import TEXTURE_SIZE
 
-    if opset < 17:
-        raise ValueError(f"opset must be >= 17, got {opset}")
     model = model.eval()
     g = torch.Generator().manual_seed(0)
     b, length = 2, 16  # L > 1 so the tracer cannot specialise the sample axis to 1
