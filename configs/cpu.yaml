@@ -11,7 +11,7 @@
 # `data: {source: shards, paths: [DIR]}`) take the rendering out of the loop.
 run_dir: runs/cpu
 seed: 0
-stages: [base, warmup, finetune, evaluate]
+stages: [base, finetune, evaluate]   # the committed completer (models/) stands in for warmup
 base:
   model: {preset: default, asset: anny_right}
   data:
@@ -20,19 +20,21 @@ base:
     count: 50000
     augment: {scale_factor: 0.3, rot_factor: 30.0, rot_prob: 0.6, trans_factor: 0.02,
               color_scale: 0.2}
+  # HaMeR's weights + our camera term (training.losses: from scratch, the 2D term alone
+  # shrinks the hand and the scale never recovers in a CPU budget)
   loss: {keypoints_2d: 0.01, keypoints_3d: 0.05, global_orient: 0.001, hand_pose: 0.001,
-         betas: 0.0005}
+         betas: 0.0005, camera: 0.05}
   train:
-    steps: 1500
+    steps: 3000
     batch_size: 16
-    lr: 0.0003
+    lr: 0.0005
     weight_decay: 0.0001
     warmup_steps: 100
     threads: 2
     num_workers: 1
     log_every: 20
     checkpoint_every: 100
-    max_minutes: 115
+    max_minutes: 80
 warmup:   # the same section as configs/warmup_cpu.yaml (the paper's best completer, ~1.02M)
   model:
     embed_exp: 6
@@ -68,15 +70,17 @@ warmup:   # the same section as configs/warmup_cpu.yaml (the paper's best comple
 finetune:
   variant: H              # the paper's best; H&M, H&M* or control for the ablation
   init: base              # runs/cpu/base/regressor.pt
-  completer: warmup       # runs/cpu/warmup/completer.pt (or models/texture_completer.pt)
+  completer: models/texture_completer.pt   # or `warmup` (runs/cpu/warmup/completer.pt)
   texture: {lambda_tex: 0.1, max_samples: 2000, erode: 1, soft_edges: true,
             completer_lr: 0.0001}
   data:
     source: synthetic
     seed: 0
     count: 50000
+  loss: {keypoints_2d: 0.01, keypoints_3d: 0.05, global_orient: 0.001, hand_pose: 0.001,
+         betas: 0.0005, camera: 0.05}
   train:
-    steps: 2000
+    steps: 800
     batch_size: 8
     lr: 0.0001
     weight_decay: 0.0001
@@ -85,7 +89,7 @@ finetune:
     num_workers: 1
     log_every: 20
     checkpoint_every: 100
-    max_minutes: 115
+    max_minutes: 40
 evaluate:
   regressor: finetune
   heldout_seed: 2000003   # no training stage uses it

@@ -185,4 +185,25 @@ def test_ief_iterations_add_the_residuals_each_pass(crops):
     with torch.no_grad():
         a, b = one(crops[:1]), three(crops[:1])
     init = one.head.init_cam
-    torch.testing.assert_close(b.cam - init, 3 * (a.cam - init), atol=1e-5, rtol=1e-5)
+    # tiny reads the scale in log space (`HandHead` cam_scale): residuals add to log s
+    torch.testing.assert_close(b.cam[:, 1:] - init[:, 1:], 3 * (a.cam[:, 1:] - init[:, 1:]),
+                               atol=1e-5, rtol=1e-5)  # fmt: skip
+    log_ratio = (a.cam[:, 0] / init[:, 0]).log()
+    torch.testing.assert_close((b.cam[:, 0] / init[:, 0]).log(), 3 * log_ratio, atol=1e-5,
+                               rtol=1e-4)  # fmt: skip
+
+
+def test_linear_camera_scale_is_hamers_and_log_scale_stays_positive(crops):
+    torch.manual_seed(4)
+    lin = Regressor(dataclasses.replace(PRESETS["tiny"], cam_scale="linear")).eval()
+    log = Regressor("tiny").eval()
+    log.load_state_dict(lin.state_dict())
+    with torch.no_grad():
+        lin.head.dec_cam.bias.fill_(0.0)
+        lin.head.dec_cam.bias[0] = -100.0  # a scale residual no linear camera survives
+        log.head.dec_cam.bias.copy_(lin.head.dec_cam.bias)
+        a, b = lin(crops[:1]), log(crops[:1])
+    assert a.cam[0, 0] < 0  # HaMeR's additive scale: the mesh flips behind the camera
+    assert 0 < b.cam[0, 0] < 1e-6  # multiplicative: shrinks, never crosses zero
+    with pytest.raises(ValueError, match="cam_scale"):
+        Regressor(dataclasses.replace(PRESETS["tiny"], cam_scale="exp"))

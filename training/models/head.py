@@ -9,6 +9,15 @@ of the 16 MANO joints (global orient first, HaMeR's 6D layout, `training.rotatio
 residuals are added that many times: HaMeR's IEF loop feeds the same zero token on each
 pass, so its decoder output repeats (its code defaults to one pass).
 
+`cam_scale="log"` (our from-scratch presets) reads the scale residual multiplicatively,
+s = s0 * exp(sum of residuals), instead of HaMeR's s = s0 + residuals ("linear", kept for
+its checkpoints). Why: a hand at f = 5000 needs s ~ 5-10, and a 2D keypoint moves only
+~6 px per unit of s, so with Adam's ~lr-sized steps a randomly initialised head takes
+thousands of steps to move s, while the L1 2D loss shrinks the hand (s -> 1-2) during the
+first steps, when the pose is still wrong (measured: a tiny model overfitting 16 crops
+kept s ~ 2 and 1/3 of the true keypoint spread after 300 steps). In log space a step
+changes the size by the same fraction at any scale.
+
 Names are our own; `training.models.hamer_checkpoint` maps HaMeR's
 `mano_head.transformer.transformer.layers.i.{0,1,2}.{norm,fn}` onto them.
 """
@@ -117,6 +126,7 @@ class HandHead(nn.Module):
         ief_iters: HaMeR's IEF passes (each adds the residuals once more).
         init_rot6d (1, 96), init_betas (1, 10), init_cam (1, 3): mean parameters
             (identity pose, zero betas, cam (1, 0, 0) when not given).
+        cam_scale: "linear" (HaMeR: s = s0 + residual) or "log" (s = s0 * exp(residual)).
     """
 
     def __init__(
@@ -131,10 +141,14 @@ class HandHead(nn.Module):
         init_rot6d: torch.Tensor | None = None,
         init_betas: torch.Tensor | None = None,
         init_cam: torch.Tensor | None = None,
+        cam_scale: str = "linear",
     ):
         super().__init__()
         if ief_iters < 1:
             raise ValueError(f"ief_iters must be >= 1, got {ief_iters}")
+        if cam_scale not in ("linear", "log"):
+            raise ValueError(f"cam_scale must be 'linear' or 'log', got {cam_scale!r}")
+        self.cam_scale = cam_scale
         self.ief_iters = ief_iters
         self.token_embed = nn.Linear(TOKEN_DIM, dim)
         self.query_pos = nn.Parameter(torch.randn(1, 1, dim))  # HaMeR: randn, one token
@@ -174,4 +188,7 @@ class HandHead(nn.Module):
         d_pose, d_betas, d_cam = self.dec_pose(feat), self.dec_betas(feat), self.dec_cam(feat)
         for _ in range(self.ief_iters):  # a constant count: unrolled by tracing
             pose, betas, cam = pose + d_pose, betas + d_betas, cam + d_cam
+        if self.cam_scale == "log":  # cam[:, 0] - s0 is then the summed log-scale residual
+            s0 = self.init_cam[:, :1]
+            cam = torch.cat([s0 * torch.exp(cam[:, :1] - s0), cam[:, 1:]], dim=1)
         return HeadOutput(rot6d=pose.reshape(b, NUM_JOINTS, ROT6D_DIM), betas=betas, cam=cam)

@@ -88,6 +88,8 @@ class RegressorPreset:
         head_dim, head_depth, head_heads, head_dim_head, head_mlp_dim: decoder width,
             layers, heads, per-head width, MLP width (context width = embed_dim).
         ief_iters: HaMeR's IEF passes. drop_path: stochastic depth (training only).
+        cam_scale: how the head reads the camera scale residual (`HandHead`): "linear"
+            (HaMeR's, for its checkpoints) or "log" (trains from scratch much faster).
     """
 
     name: str
@@ -102,6 +104,7 @@ class RegressorPreset:
     mlp_ratio: float = 4.0
     ief_iters: int = 1
     drop_path: float = 0.0
+    cam_scale: str = "linear"
 
 
 PRESETS: dict[str, RegressorPreset] = {
@@ -116,12 +119,12 @@ PRESETS: dict[str, RegressorPreset] = {
     # the next sizes up (320-d x 8, 384-d x 6, ~12M params) fell to ~30 and under at B=1.
     "default": RegressorPreset(
         "default", embed_dim=256, depth=8, num_heads=4, head_dim=256, head_depth=2,
-        head_heads=8, head_dim_head=32, head_mlp_dim=512, drop_path=0.1,
+        head_heads=8, head_dim_head=32, head_mlp_dim=512, drop_path=0.1, cam_scale="log",
     ),
     # Tests: a few hundred thousand parameters, same layout.
     "tiny": RegressorPreset(
         "tiny", embed_dim=64, depth=2, num_heads=4, head_dim=64, head_depth=2,
-        head_heads=4, head_dim_head=16, head_mlp_dim=128,
+        head_heads=4, head_dim_head=16, head_mlp_dim=128, cam_scale="log",
     ),
 }  # fmt: skip
 
@@ -246,7 +249,8 @@ class Regressor(nn.Module):
         self.head = HandHead(
             context_dim=p.embed_dim, dim=p.head_dim, depth=p.head_depth, heads=p.head_heads,
             dim_head=p.head_dim_head, mlp_dim=p.head_mlp_dim, ief_iters=p.ief_iters,
-            init_rot6d=identity_rot6d(), init_cam=torch.as_tensor(mean_camera(asset, offset)),
+            cam_scale=p.cam_scale, init_rot6d=identity_rot6d(),
+            init_cam=torch.as_tensor(mean_camera(asset, offset)),
         )  # fmt: skip
         self.hand = HandLayer(asset)
 
