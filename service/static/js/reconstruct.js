@@ -223,7 +223,7 @@ export function setupReconstruct({ onTexture }) {
       if (result.overlay_png) {
         await showImage($("overlay"), $("overlay-placeholder"), pngDataUrl(result.overlay_png));
         drawKeypoints($("keypoints"), result);
-        $("keypoints").hidden = !$("show-keypoints").checked;
+        $("keypoints-layer").hidden = !$("show-keypoints").checked;
       }
       if (textureUrl) {
         await showImage($("texture"), $("texture-placeholder"), textureUrl);
@@ -286,7 +286,7 @@ export function setupReconstruct({ onTexture }) {
   $("reset-view").addEventListener("click", () => viewer.resetView());
   $("show-wireframe").addEventListener("change", (e) => viewer.setWireframe(e.target.checked));
   $("show-keypoints").addEventListener("change", (e) => {
-    $("keypoints").hidden = !e.target.checked || $("overlay").hidden;
+    $("keypoints-layer").hidden = !e.target.checked || $("overlay").hidden;
   });
 
   return { viewer };
