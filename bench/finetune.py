@@ -35,12 +35,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--train-count", type=int, default=256)
     parser.add_argument("--heldout-seed", type=int, default=2_000_003)
     parser.add_argument("--heldout-count", type=int, default=128)
+    parser.add_argument("--base-init", default="",
+                        help="start from this trained regressor.pt (e.g. runs/cpu/base/"
+                             "regressor.pt from configs/cpu.yaml) instead of training a base")
     parser.add_argument("--base-steps", type=int, default=800)
     parser.add_argument("--finetune-steps", type=int, default=300)
     parser.add_argument("--batch-size", type=int, default=8)
     parser.add_argument("--base-lr", type=float, default=1e-3)
     parser.add_argument("--finetune-lr", type=float, default=1e-4)
     parser.add_argument("--lambda-tex", type=float, default=0.1)
+    parser.add_argument("--camera-weight", type=float, default=0.05,
+                        help="weight of our camera term (training.losses) in base and "
+                             "fine-tuning; 0 = HaMeR's losses only")
     parser.add_argument("--max-samples", type=int, default=2000)
     parser.add_argument("--variants", default=",".join(VARIANTS))
     parser.add_argument("--ablations", default="",
@@ -175,12 +181,19 @@ def run(args: argparse.Namespace) -> int:
     data = {"source": "shards", "paths": [str(shards)], "cache": True}
     train = {"batch_size": args.batch_size, "threads": args.threads, "log_every": 5,
              "checkpoint_every": 100}  # fmt: skip
+    loss = {"camera": args.camera_weight}
     t0 = time.monotonic()
-    base_cfg = from_dict(base.Config, {
-        "model": {"preset": args.preset}, "data": data,
-        "train": {**train, "steps": args.base_steps, "lr": args.base_lr, "warmup_steps": 50},
-    })  # fmt: skip
-    base.run(base_cfg, work / "base")
+    base_path = Path(args.base_init) if args.base_init else work / "base/regressor.pt"
+    if not args.base_init:
+        base_cfg = from_dict(base.Config, {
+            "model": {"preset": args.preset}, "data": data, "loss": loss,
+            "train": {**train, "steps": args.base_steps, "lr": args.base_lr,
+                      "warmup_steps": 50},
+        })  # fmt: skip
+        base.run(base_cfg, work / "base")
+    elif load_regressor(base_path).preset.name != args.preset:
+        raise SystemExit(f"--base-init {base_path} is not a {args.preset!r} regressor: "
+                         "pass the matching --preset")  # fmt: skip
     base_minutes = (time.monotonic() - t0) / 60
     heldout_ds = SyntheticHands(SynthConfig(count=args.heldout_count), args.heldout_seed)
     heldout = [heldout_ds[i] for i in range(args.heldout_count)]
@@ -191,14 +204,14 @@ def run(args: argparse.Namespace) -> int:
     runs = [(v, {}) for v in args.variants.split(",") if v]
     for spec in filter(None, args.ablations.split(";")):
         runs.append((f"H[{spec}]", dict(kv.split("=") for kv in spec.split(","))))
-    rows = [{"variant": "base", **r} for r in evaluate(work / "base/regressor.pt")]
+    rows = [{"variant": "base", **r} for r in evaluate(base_path)]
     ablations, minutes, times = [], {"base": base_minutes}, {}
     for name, tex in runs:
         variant = name if not tex else "H"
         texture = {"lambda_tex": args.lambda_tex, "max_samples": args.max_samples}
         texture.update({k: json.loads(v) for k, v in tex.items()})
         cfg = from_dict(finetune.Config, {
-            "variant": variant, "init": str(work / "base/regressor.pt"),
+            "variant": variant, "init": str(base_path), "loss": loss,
             "completer": str(completer), "texture": texture, "data": data,
             "train": {**train, "steps": args.finetune_steps, "lr": args.finetune_lr,
                       "warmup_steps": 20},
@@ -218,7 +231,7 @@ def run(args: argparse.Namespace) -> int:
     probe = collate([to_tensors(s) for s in heldout[: args.batch_size]])
     timing = {p: time_steps(p, completer, probe, args.timing_steps, args.max_samples)
               for p in dict.fromkeys([args.preset, "default"])}  # fmt: skip
-    models = {"base": load_regressor(work / "base/regressor.pt")}
+    models = {"base": load_regressor(base_path)}
     if (work / "H/finetune/regressor.pt").exists():
         models["H"] = load_regressor(work / "H/finetune/regressor.pt")
     RESULTS.mkdir(exist_ok=True)
@@ -227,7 +240,9 @@ def run(args: argparse.Namespace) -> int:
     result = {
         "scale": {"regressor_preset": args.preset, "train_samples": args.train_count,
                   "heldout_samples": args.heldout_count, "heldout_seed": args.heldout_seed,
-                  "base_steps": args.base_steps, "finetune_steps": args.finetune_steps,
+                  "base_steps": args.base_steps if not args.base_init else None,
+                  "base_init": args.base_init or None, "camera_weight": args.camera_weight,
+                  "finetune_steps": args.finetune_steps,
                   "batch_size": args.batch_size, "base_lr": args.base_lr,
                   "finetune_lr": args.finetune_lr, "lambda_tex": args.lambda_tex,
                   "max_samples": args.max_samples, "completer": str(completer),
@@ -248,11 +263,17 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def base_text(scale: dict) -> str:
+    if scale.get("base_init"):
+        return f"`{scale['base_init']}`"
+    return f"{scale['base_steps']} steps"
+
+
 def markdown(res: dict) -> str:
     s = res["scale"]
     lines = ["# Texture-guided fine-tuning (reduced scale)", "",
              f"Regressor `{s['regressor_preset']}`, {s['train_samples']} synthetic training "
-             f"hands, base {s['base_steps']} steps, fine-tuning {s['finetune_steps']} steps at "
+             f"hands, base {base_text(s)}, fine-tuning {s['finetune_steps']} steps at "
              f"batch {s['batch_size']}, lambda_tex {s['lambda_tex']}, completer "
              f"`{s['completer']}` (step {s['completer_step']}); {s['heldout_samples']} held-out "
              f"hands (seed {s['heldout_seed']}).", "",
