@@ -87,7 +87,7 @@ export function setupReconstruct({ onTexture }) {
   const errorBox = $("error");
   const viewer = new MeshViewer($("viewer"));
 
-  const state = { file: null, photo: null, bbox: null, drag: null, busy: false };
+  const state = { file: null, photo: null, photoUrl: null, bbox: null, drag: null, busy: false };
   const setState = (s) => (panel.dataset.state = s); // idle | running | done | error (tests)
   setState("idle");
 
@@ -133,7 +133,9 @@ export function setupReconstruct({ onTexture }) {
     state.photo = null;
     hideError(errorBox);
     $("drop-hint").textContent = `${file.name} (${(file.size / 1024).toFixed(0)} KB): drop or click to change`;
+    if (state.photoUrl) URL.revokeObjectURL(state.photoUrl);
     const url = URL.createObjectURL(file);
+    state.photoUrl = url;
     const img = new Image();
     try {
       img.src = url;
