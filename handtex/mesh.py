@@ -1,4 +1,7 @@
-"""Mesh topology helpers shared by the asset builders: orientation of triangle meshes."""
+"""Mesh helpers: orientation of triangle meshes (asset builders), vertex normals (shading).
+
+Numpy twin of `training.render.normals` for `vertex_normals`; a test holds them together.
+"""
 
 from __future__ import annotations
 
@@ -36,3 +39,21 @@ def outward_winding(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray
     if volume < 0:
         return np.asarray(faces)[:, [0, 2, 1]], True
     return np.asarray(faces), False
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals (V, 3) of (V, 3) / (F, 3), outward for CCW faces.
+
+    Same definition as the torch `training.render.normals.vertex_normals`; a vertex in no
+    face gets a zero normal.
+    """
+    v = np.asarray(vertices, np.float64)
+    f = np.asarray(faces, np.int64)
+    tri = v[f]
+    # The cross product's length is twice the area: area weighting for free.
+    face_normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    out = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(out, f[:, k], face_normals)
+    length = np.linalg.norm(out, axis=-1, keepdims=True)
+    return np.divide(out, length, out=np.zeros_like(out), where=length > 0)

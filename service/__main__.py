@@ -1,0 +1,80 @@
+"""`python -m service`: serve the HandTex API with uvicorn (torch-free).
+
+Settings come from the environment (HANDTEX_HOST, HANDTEX_PORT, HANDTEX_MODEL_DIR,
+HANDTEX_THREADS, HANDTEX_CONCURRENCY, HANDTEX_MAX_BYTES, HANDTEX_MAX_PIXELS,
+HANDTEX_MAX_SAMPLES, HANDTEX_TEXTURE_SAMPLES, HANDTEX_RENDER_MAX_SIDE, HANDTEX_API_KEY,
+HANDTEX_LOG_LEVEL); the options below override them. The model folder must hold
+regressor.onnx and texture_completer.onnx (`python -m export all --out DIR` writes them).
+Once up: the demo page at /, the API reference at /docs, readiness at /readyz.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+from service.config import Settings
+from service.models import ModelError, load_models
+
+log = logging.getLogger("service")
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m service", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p.add_argument("--host", help="interface to bind (default HANDTEX_HOST or 127.0.0.1)")
+    p.add_argument("--port", type=int, help="TCP port (default HANDTEX_PORT or 8000)")
+    p.add_argument("--model-dir", type=Path, help="folder with the two ONNX models "
+                   "(default HANDTEX_MODEL_DIR or the checkout's models/)")  # fmt: skip
+    p.add_argument("--threads", type=int, help="onnxruntime intra-op threads per model")
+    p.add_argument("--log-level", choices=["critical", "error", "warning", "info", "debug"],
+                   help="log level (default HANDTEX_LOG_LEVEL or info)")  # fmt: skip
+    p.add_argument("--check", action="store_true", help="load and warm up the models, print "
+                   "their description as JSON and exit (0 if they can be served)")  # fmt: skip
+    return p.parse_args(argv)
+
+
+def settings_from(args: argparse.Namespace) -> Settings:
+    """Environment settings with the command line's overrides."""
+    overrides = {k: v for k, v in vars(args).items() if v is not None and k != "check"}
+    return Settings(**overrides)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    settings = settings_from(args)
+    logging.basicConfig(level=settings.log_level.upper(),
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")  # fmt: skip
+    if args.check:
+        try:
+            models = load_models(settings.model_dir, settings.threads)
+            models.warm_up()
+        except ModelError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 1
+        print(json.dumps(models.describe(), indent=2, default=str))
+        return 0
+    # Fail before binding the port when the models are plainly absent: the most likely
+    # first-run mistake, and /readyz would only say it later.
+    for name in ("regressor.onnx", "texture_completer.onnx"):
+        if not (settings.model_dir / name).is_file():
+            print(f"error: {settings.model_dir / name} not found; export the models with "
+                  "`python -m export all --out DIR` or set HANDTEX_MODEL_DIR",
+                  file=sys.stderr)  # fmt: skip
+            return 2
+    import uvicorn
+
+    from service.app import create_app
+
+    log.info("serving %s on http://%s:%d (docs at /docs)", settings.model_dir, settings.host,
+             settings.port)  # fmt: skip
+    uvicorn.run(create_app(settings), host=settings.host, port=settings.port,
+                log_level=settings.log_level)  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,361 @@
+"""The HTTP API: `create_app(settings)` builds the FastAPI app (ARCHITECTURE.md section 7).
+
+Routes only parse and check input, call `service.pipeline`, and encode the result; every
+refusal is a 4xx `{"detail": "..."}` that says what to fix (`service.errors`). Models load
+and warm up in a background thread when the app starts, so /healthz answers at once and
+/readyz turns 200 when the models are ready (requests before that get 503 + Retry-After).
+Compute routes are plain `def`s: FastAPI runs them in its thread pool, the pipeline admits
+`HANDTEX_CONCURRENCY` at a time, and onnxruntime sessions are shared (thread-safe).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import secrets
+import threading
+from contextlib import asynccontextmanager
+from typing import Annotated, Literal
+
+import numpy as np
+from fastapi import Depends, FastAPI, File, Form, UploadFile
+from fastapi.responses import JSONResponse, Response
+from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
+
+import handtex
+from service import errors
+from service.config import Settings, env_name
+from service.encode import TopologyCache, b64, png_bytes, reconstruction_json, server_timing
+from service.errors import RequestError
+from service.glb import reconstruction_glb
+from service.images import ACCEPTED_TEXT, decode_image
+from service.limits import BodyLimitMiddleware, too_large_message
+from service.metrics import Metrics, MetricsMiddleware
+from service.models import ModelError, load_models
+from service.pipeline import Pipeline, StageTimer
+from service.schemas import (
+    CompleteTextureRequest,
+    Health,
+    Problem,
+    ReconstructResponse,
+    TextureResponse,
+)
+
+log = logging.getLogger(__name__)
+
+INCLUDE_CHOICES = ("texture", "overlay")
+GLB_MEDIA_TYPE = "model/gltf-binary"
+DESCRIPTION = """\
+Monocular 3D hand reconstruction with a learned texture prior, served by onnxruntime.
+
+* `POST /reconstruct`: a photo (and optionally the hand's box and side) -> mesh in the
+  camera frame, joints, 2D keypoints, camera, MANO-compatible parameters, the completed UV
+  texture and an overlay; `format=glb` returns a textured glTF binary instead.
+* `POST /complete-texture`: sparse (UV, RGB) samples -> a full 224x224 UV texture.
+
+Conventions: OpenCV camera (x right, y down, z forward, metres); image pixels x right,
+y down, pixel centres at +0.5; UV u right, v up. Errors are `{"detail": "..."}`.
+"""
+
+
+def _errors(*codes: int) -> dict:
+    text = {
+        401: "API key missing or wrong", 413: "too large", 415: "unsupported image",
+        422: "malformed input", 503: "models not ready yet",
+    }  # fmt: skip
+    return {c: {"model": Problem, "description": text[c]} for c in codes}
+
+
+def parse_bbox(text: str | None) -> np.ndarray | None:
+    """Text "x1,y1,x2,y2" -> (4,) float64, None for absent/empty. Range checks: pipeline."""
+    if text is None or not text.strip():
+        return None
+    parts = [p.strip() for p in text.replace(";", ",").split(",")]
+    shown = text if len(text) <= 60 else text[:57] + "..."
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        values = []
+    if len(values) != 4:
+        raise RequestError(
+            422, f"bbox: expected 4 comma-separated numbers x1,y1,x2,y2, got {shown!r}"
+        )
+    if not all(math.isfinite(v) for v in values):
+        raise RequestError(422, f"bbox: numbers must be finite, got {shown!r}")
+    return np.array(values)
+
+
+def parse_include(text: str | None) -> set[str]:
+    """Comma list "texture,overlay" -> the set; absent (or empty: a form cannot tell the
+    two apart) means both, "none" neither."""
+    if text is None or not text.strip():
+        return set(INCLUDE_CHOICES)
+    items = {p.strip().lower() for p in text.split(",") if p.strip()}
+    if items == {"none"}:
+        return set()
+    unknown = sorted(items - set(INCLUDE_CHOICES))
+    if unknown:
+        raise RequestError(
+            422, f"include: unknown item(s) {', '.join(map(repr, unknown))}; use a comma "
+            f"list of {' and '.join(INCLUDE_CHOICES)}, or none",
+        )  # fmt: skip
+    return items
+
+
+def sample_array(rows: list[list[float]], name: str, width: int) -> np.ndarray:
+    """A JSON list of `width`-number samples -> (L, width) float64, or 422 naming the row."""
+    for i, row in enumerate(rows):
+        if len(row) != width:
+            raise RequestError(422, f"{name}[{i}]: expected {width} numbers, got {len(row)}")
+    array = np.asarray(rows, np.float64).reshape(len(rows), width)
+    bad = ~np.isfinite(array).all(1)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise RequestError(422, f"{name}[{i}]: NaN or infinity in {rows[i]}; send finite numbers")
+    return array
+
+
+def check_samples(req: CompleteTextureRequest, max_samples: int) -> tuple[np.ndarray, np.ndarray]:
+    """The request's (L, 2) uv and (L, 3) rgb in [0, 1], or the 413/422 that says why not."""
+    n_uv, n_rgb = len(req.uv), len(req.rgb)
+    if n_uv == 0 or n_rgb == 0:
+        raise RequestError(422, "uv and rgb are empty; send at least one sample")
+    if max(n_uv, n_rgb) > max_samples:
+        raise RequestError(413, f"{max(n_uv, n_rgb)} samples; the limit is {max_samples} "
+                                f"({env_name('max_samples')}): subsample them")  # fmt: skip
+    if n_uv != n_rgb:
+        raise RequestError(422, f"uv has {n_uv} samples but rgb has {n_rgb}; send one rgb "
+                                "per uv")  # fmt: skip
+    uv = sample_array(req.uv, "uv", 2)
+    rgb = sample_array(req.rgb, "rgb", 3)
+    outside = ((uv < 0) | (uv > 1)).any(1)
+    if outside.any():
+        i = int(np.argmax(outside))
+        raise RequestError(422, f"uv[{i}] = {req.uv[i]} is outside [0, 1]; UVs are u right, "
+                                "v up, both in [0, 1]")  # fmt: skip
+    top = 1.0 if req.rgb_range == "0-1" else 255.0
+    outside = ((rgb < 0) | (rgb > top)).any(1)
+    if outside.any():
+        i = int(np.argmax(outside))
+        hint = ' (use rgb_range "0-255" for 8-bit colours)' if top == 1.0 else ""
+        raise RequestError(422, f"rgb[{i}] = {req.rgb[i]} is outside [0, {top:g}] for "
+                                f"rgb_range {req.rgb_range!r}{hint}")  # fmt: skip
+    return uv, rgb / top
+
+
+class ServiceState:
+    """What the routes share: settings, metrics, and the pipeline once models are ready."""
+
+    def __init__(self, settings: Settings, metrics: Metrics):
+        self.settings = settings
+        self.metrics = metrics
+        self.pipeline: Pipeline | None = None
+        self.error: str | None = None
+        self.ready = threading.Event()
+        self.topology = TopologyCache()
+        self._thread: threading.Thread | None = None
+
+    def start_loading(self) -> None:
+        if self._thread is None:
+            self._thread = threading.Thread(target=self.load, name="handtex-load", daemon=True)
+            self._thread.start()
+
+    def load(self) -> None:
+        """Load and warm up the models (runs in a background thread)."""
+        s = self.settings
+        try:
+            models = load_models(s.model_dir, s.threads)
+            ms = models.warm_up()
+        except ModelError as err:
+            self.error = str(err)
+            log.error("models not loaded: %s", err)
+            return
+        pipeline = Pipeline(models, s.texture_samples, s.render_max_side, s.overlay_alpha,
+                            s.concurrency)  # fmt: skip
+        # One whole request's worth of work, so the first user does not pay for lazy imports
+        # (trimesh alone takes ~0.3 s) and first-touch allocations.
+        rec = pipeline.reconstruct(np.full((256, 256, 3), 128, np.uint8))
+        reconstruction_glb(rec.vertices, rec.faces, rec.uvs, rec.faces_uv, rec.texture)
+        png_bytes(rec.overlay)
+        self.pipeline = pipeline
+        self.ready.set()
+        self.metrics.ready.set(1)
+        log.info("ready: warm-up %s ms", {k: round(v) for k, v in ms.items()})
+
+    def wait_ready(self, timeout: float | None = None) -> bool:
+        return self.ready.wait(timeout)
+
+    def require_pipeline(self) -> Pipeline:
+        if self.pipeline is None:
+            why = self.error or "the models are still loading; retry when GET /readyz is 200"
+            raise _NotReady(why)
+        return self.pipeline
+
+
+class _NotReady(RequestError):
+    def __init__(self, why: str):
+        super().__init__(503, why, headers={"Retry-After": "1"})
+
+
+def _api_key_dependency(settings: Settings):
+    """A dependency that answers 401 unless the request carries the configured API key."""
+    header = APIKeyHeader(name="X-API-Key", auto_error=False,
+                          description="the key set in HANDTEX_API_KEY")  # fmt: skip
+    bearer = HTTPBearer(auto_error=False, description="alternatively: Authorization: Bearer")
+    expected = settings.api_key.get_secret_value().encode() if settings.api_key else b""
+
+    # Defaults, not Annotated: the annotations are strings (future import) and could not
+    # see these closure variables.
+    def require_api_key(
+        key: str | None = Depends(header),  # noqa: B008
+        auth: HTTPAuthorizationCredentials | None = Depends(bearer),  # noqa: B008
+    ) -> None:
+        supplied = key or (auth.credentials if auth else None)
+        if not supplied:
+            raise RequestError(401, "missing API key: send it in the X-API-Key header (or "
+                                    "Authorization: Bearer <key>)")  # fmt: skip
+        if not secrets.compare_digest(supplied.encode(), expected):
+            raise RequestError(401, "wrong API key: check the X-API-Key header against the "
+                                    "server's HANDTEX_API_KEY")  # fmt: skip
+
+    return require_api_key
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """The service app. Models load in the background when the app starts (its lifespan)."""
+    settings = settings or Settings()
+    metrics = Metrics()
+    state = ServiceState(settings, metrics)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        state.start_loading()
+        yield
+
+    app = FastAPI(title="HandTex", version=handtex.__version__, description=DESCRIPTION,
+                  lifespan=lifespan)  # fmt: skip
+    app.state.service = state
+    errors.install(app)
+    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_bytes)
+    app.add_middleware(MetricsMiddleware, metrics=metrics, router=app.router)
+    guarded = [Depends(_api_key_dependency(settings))] if settings.api_key else []
+
+    @app.post(
+        "/reconstruct", response_model=ReconstructResponse, dependencies=guarded,
+        summary="Photo -> 3D hand mesh, camera, MANO parameters, texture and overlay",
+        responses={
+            200: {"content": {GLB_MEDIA_TYPE: {"schema": {"type": "string",
+                                                          "format": "binary"}}},
+                  "description": "JSON, or with format=glb a textured glTF binary"},
+            **_errors(401, 413, 415, 422, 503),
+        },
+    )  # fmt: skip
+    def reconstruct(
+        image: Annotated[UploadFile, File(description=f"the photo: {ACCEPTED_TEXT}")],
+        bbox: Annotated[str | None, Form(
+            description="hand box 'x1,y1,x2,y2' in pixels; without it the photo itself is "
+            "the crop (HaMeR's: the hand should span about half of it)",
+            examples=["120,80,360,330"])] = None,
+        side: Annotated[Literal["right", "left"], Form(description="which hand")] = "right",
+        include: Annotated[str | None, Form(
+            description="comma list of texture,overlay to include (default both); 'none' "
+            "skips the texture completion", examples=["texture,overlay"])] = None,
+        output_format: Annotated[Literal["json", "glb"], Form(
+            alias="format", description="json, or glb: a textured glTF binary")] = "json",
+    ) -> Response:  # fmt: skip
+        """Reconstruct the hand in `image` (module docstring of service.pipeline)."""
+        timer = StageTimer()
+        pipeline = state.require_pipeline()
+        box = parse_bbox(bbox)
+        wanted = parse_include(include)
+        if output_format == "glb":
+            wanted = {"texture"}  # a GLB is always textured; no overlay in it
+        with timer.stage("decode"):
+            data = image.file.read(settings.max_bytes + 1)
+            if len(data) > settings.max_bytes:
+                raise RequestError(413, too_large_message(None, settings.max_bytes, "image"))
+            photo = decode_image(data, settings.max_pixels)
+        with pipeline.slot(timer):
+            rec = pipeline.reconstruct(photo, side, box, texture="texture" in wanted,
+                                       overlay="overlay" in wanted, timer=timer)  # fmt: skip
+        with timer.stage("encode"):
+            if output_format == "glb":
+                body = reconstruction_glb(rec.vertices, rec.faces, rec.uvs, rec.faces_uv,
+                                          rec.texture)  # fmt: skip
+            else:
+                tex = png_bytes(rec.texture) if "texture" in wanted else None
+                over = png_bytes(rec.overlay) if rec.overlay is not None else None
+        timings = timer.total()
+        metrics.observe_stages(timings)
+        if rec.texture is not None:
+            metrics.samples.observe(rec.samples)
+        headers = {"Server-Timing": server_timing(timings)}
+        if output_format == "glb":
+            headers["Content-Disposition"] = 'attachment; filename="hand.glb"'
+            return Response(body, media_type=GLB_MEDIA_TYPE, headers=headers)
+        body = reconstruction_json(rec, state.topology, tex, over, timings)
+        return Response(body, media_type="application/json", headers=headers)
+
+    @app.post(
+        "/complete-texture", dependencies=guarded,
+        summary="Sparse UV-RGB samples -> full UV texture (PNG, or JSON with base64)",
+        responses={
+            200: {"content": {"image/png": {"schema": {"type": "string", "format": "binary"}},
+                              "application/json": {"schema": TextureResponse.model_json_schema(
+                                  ref_template="#/components/schemas/{model}")}},
+                  "description": "the texture, row 0 at v = 1"},
+            **_errors(401, 413, 422, 503),
+        },
+    )  # fmt: skip
+    def complete_texture(req: CompleteTextureRequest) -> Response:
+        """Complete a texture from samples (uv in [0, 1]^2, v up; rgb in `rgb_range`)."""
+        timer = StageTimer()
+        pipeline = state.require_pipeline()
+        with timer.stage("validate"):
+            uv, rgb = check_samples(req, settings.max_samples)
+        with pipeline.slot(timer), timer.stage("completer"):
+            texture = pipeline.complete(uv, rgb)
+        with timer.stage("encode"):
+            png = png_bytes(texture)
+        timings = timer.total()
+        metrics.observe_stages(timings)
+        headers = {"Server-Timing": server_timing(timings)}
+        if req.format == "png":
+            return Response(png, media_type="image/png", headers=headers)
+        body = {"texture_png": b64(png), "size": int(texture.shape[0]), "samples": len(uv),
+                "timings_ms": timings}  # fmt: skip
+        return JSONResponse(body, headers=headers)
+
+    @app.get("/healthz", response_model=Health, summary="Liveness: the process answers")
+    def healthz() -> dict:
+        return {"status": "ok"}
+
+    @app.get("/readyz", response_model=Health, responses=_errors(503),
+             summary="Readiness: models loaded and warmed up")  # fmt: skip
+    def readyz() -> Response:
+        if state.ready.is_set():
+            return JSONResponse({"status": "ready"})
+        detail = state.error or "the models are loading"
+        return JSONResponse({"detail": detail}, status_code=503, headers={"Retry-After": "1"})
+
+    @app.get("/v1/info", summary="Service version, limits and model metadata")
+    def info() -> dict:
+        pipeline = state.pipeline
+        return {
+            "service": "handtex", "version": handtex.__version__,
+            "ready": state.ready.is_set(), "error": state.error,
+            "limits": settings.limits(), "api_key_required": settings.api_key is not None,
+            "texture_samples": settings.texture_samples,
+            "render_max_side": settings.render_max_side, "concurrency": settings.concurrency,
+            "models": pipeline.models.describe() if pipeline else None,
+        }  # fmt: skip
+
+    @app.get("/metrics", summary="Prometheus metrics", response_class=Response,
+             responses={200: {"content": {"text/plain": {}}}})  # fmt: skip
+    def prometheus() -> Response:
+        return Response(metrics.exposition(), media_type=metrics.content_type)
+
+    from service.demo import router as demo_router
+
+    app.include_router(demo_router)
+    return app

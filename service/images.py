@@ -1,0 +1,110 @@
+"""Uploaded photos -> (H, W, 3) uint8 RGB arrays, refusing what should be refused.
+
+Accepted: JPEG, PNG and WebP (`ACCEPTED_FORMATS`). The pixel count is checked from the
+header, before any pixel is decoded, so a decompression bomb costs nothing. Then the photo
+is turned the way a person sees it (EXIF orientation applied) and converted to 8-bit RGB:
+grayscale is replicated, 16-bit is scaled (65535 -> 255, not clipped), palette is expanded,
+CMYK converted, and transparency is composited over white, as an image viewer shows it.
+Errors are `ImageError` with the HTTP status (413 too large, 415 unsupported or undecodable)
+and a message that says what to send instead.
+"""
+
+from __future__ import annotations
+
+import io
+import warnings
+
+import numpy as np
+from PIL import Image, ImageOps
+
+from service.errors import RequestError
+
+ACCEPTED_FORMATS = ("JPEG", "PNG", "WEBP")
+ACCEPTED_TEXT = "JPEG, PNG or WebP"
+_SIXTEEN_BIT = {"I;16", "I;16B", "I;16L", "I;16N"}
+_ALPHA = {"RGBA", "LA", "PA", "La", "RGBa"}
+
+
+class ImageError(RequestError):
+    """A photo the service will not process: `status` (413 or 415) and the message."""
+
+
+def _megapixels(pixels: int) -> str:
+    return f"{pixels / 1e6:.1f} MP"
+
+
+def open_image(data: bytes, max_pixels: int) -> Image.Image:
+    """Identify `data` and check its size from the header, without decoding pixels.
+
+    Raises:
+        ImageError: 415 if not a JPEG/PNG/WebP, 413 if more than `max_pixels` pixels.
+    """
+    if not data:
+        raise ImageError(415, f"the image file is empty; send a {ACCEPTED_TEXT} file")
+    try:
+        with warnings.catch_warnings():
+            # Our own limit is checked below; Pillow's warning would only be noise.
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            image = Image.open(io.BytesIO(data))
+    except Image.DecompressionBombError as err:
+        raise ImageError(413, f"the image is too large to decode ({err}); "
+                         f"the limit is {_megapixels(max_pixels)}") from err  # fmt: skip
+    except Exception as err:  # noqa: BLE001 - whatever Pillow trips on, the bytes are bad
+        raise ImageError(
+            415, f"could not read the upload as an image; send a {ACCEPTED_TEXT} file"
+        ) from err
+    if image.format not in ACCEPTED_FORMATS:
+        raise ImageError(
+            415, f"{image.format or 'this'} images are not supported; send a {ACCEPTED_TEXT} file"
+        )
+    width, height = image.size
+    if width < 1 or height < 1:
+        raise ImageError(415, f"the image has no pixels ({width}x{height})")
+    if width * height > max_pixels:
+        raise ImageError(
+            413,
+            f"the image is {width}x{height} ({_megapixels(width * height)}); the limit is "
+            f"{_megapixels(max_pixels)} (HANDTEX_MAX_PIXELS): downscale it or crop the hand",
+        )
+    return image
+
+
+def to_rgb8(image: Image.Image) -> np.ndarray:
+    """A decoded Pillow image in any mode -> (H, W, 3) uint8 RGB (see the module docstring)."""
+    mode = image.mode
+    if mode in _SIXTEEN_BIT or mode in ("I", "F"):
+        values = np.asarray(image).astype(np.float64)
+        # 16-bit data arrives as I;16 or as 32-bit I holding 0..65535; scale, do not clip.
+        if mode in _SIXTEEN_BIT or (mode == "I" and values.max(initial=0) > 255):
+            values = values / 257.0
+        grey = np.clip(np.round(values), 0, 255).astype(np.uint8)
+        return np.repeat(grey[..., None], 3, axis=-1)
+    if mode == "P" and "transparency" in image.info:
+        image = image.convert("RGBA")
+    elif mode in ("LA", "La", "PA"):
+        image = image.convert("RGBA")
+    if image.mode in _ALPHA:
+        image = image.convert("RGBA")
+        white = Image.new("RGBA", image.size, (255, 255, 255, 255))
+        image = Image.alpha_composite(white, image)
+    return np.asarray(image.convert("RGB"))
+
+
+def decode_image(data: bytes, max_pixels: int) -> np.ndarray:
+    """Bytes of a JPEG/PNG/WebP -> (H, W, 3) uint8 RGB as the photo is meant to be seen.
+
+    Raises:
+        ImageError: 413 (too many pixels) or 415 (unsupported, corrupt or truncated).
+    """
+    image = open_image(data, max_pixels)
+    try:
+        image.load()
+        image = ImageOps.exif_transpose(image)
+        return to_rgb8(image)
+    except Image.DecompressionBombError as err:
+        raise ImageError(413, f"the image is too large to decode: {err}") from err
+    except Exception as err:  # noqa: BLE001 - a decoder failing on user bytes is bad input
+        raise ImageError(
+            415, f"the {image.format} file is truncated or corrupt ({err}); send a complete "
+            f"{ACCEPTED_TEXT} file",
+        ) from err  # fmt: skip

@@ -1,0 +1,370 @@
+"""Photo + hand box -> mesh, camera, MANO parameters, completed texture and overlay (numpy only).
+
+The steps, each timed (`StageTimer`), each one of `handtex`'s documented conventions:
+
+1. crop: HaMeR's square crop around the box (`handtex.camera.bbox_to_crop`, side 2 x the
+   box's longer side), warped to the regressor's input size. Without a box the photo itself
+   is the crop (its centred square, side max(W, H)); the box reported back is then the one
+   whose HaMeR crop is that square, so `bbox_to_crop(bbox)` always gives the crop used.
+   Left hands: the crop is mirrored (`crop_matrix(flip=True)`), the regressor sees a right
+   hand, and its outputs are mirrored back (`handtex.mirror`: points x -> -x, rotations
+   M R M, face winding reversed, weak-perspective tx -> -tx).
+2. regressor (ONNX). Its `vertices`/`joints` are not translated; the translation for the
+   full photo comes from its weak-perspective camera by `cam_crop_to_full`, with HaMeR's
+   full-image camera (focal 5000 / 256 x max(W, H), principal point at the image centre).
+   `keypoints_2d` are `joints_3d` projected through that camera, in full-image pixels, so
+   they agree with the returned mesh and camera (the regressor's own crop-pixel keypoints
+   differ from these only by the weak-perspective approximation of `cam_crop_to_full`).
+3. rasterize (`handtex.raster`) the mesh in the photo, downscaled to `render_max_side`
+   (pixel coordinates and the intrinsics scale together; edges at 0 and W stay put), inside
+   the window of the projected mesh only, so a 50 MP photo costs what its hand costs.
+4. back-project: each visible pixel more than one pixel inside the silhouette gives a
+   (u, v, r, g, b) sample (`handtex.back_project`'s definition, from the same fragments),
+   uniformly subsampled to `texture_samples` (the completer was warmed up on 150-6000).
+5. completer (ONNX) -> (T, T, 3) texture in [0, 1], row 0 at v = 1. No visible pixel (the
+   hand left the photo): one padding sample, so the completer returns its prior.
+6. overlay: the textured mesh, Lambert-shaded from the camera so its shape stays visible
+   on top of the very colours it was textured with, blended over the (downscaled) photo.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import numpy as np
+from PIL import Image
+from scipy.spatial.transform import Rotation
+
+from handtex.back_project import visible_mask
+from handtex.camera import (
+    BBOX_RESCALE,
+    bbox_to_crop,
+    cam_crop_to_full,
+    crop_matrix,
+    full_image_focal,
+    intrinsics,
+    perspective_projection,
+    warp_crop,
+)
+from handtex.mesh import vertex_normals
+from handtex.mirror import mirror_faces, mirror_points, mirror_rotmat
+from handtex.raster import Fragments, project, rasterize, sample_texture
+from service.errors import RequestError
+from service.models import Models
+
+SIDES = ("right", "left")
+ERODE = 1  # the fine-tuning loss's choice (training.photometric): edge pixels mix colours
+NEAR = 1e-3  # metres; vertices closer than this to the camera are not drawn
+AMBIENT, DIFFUSE = 0.55, 0.45
+BBOX_MAX_SCALE = 8.0  # a box more than this many photo sides across is not a hand box
+
+
+class StageTimer:
+    """Wall-clock milliseconds per named stage, in the order they ran."""
+
+    def __init__(self) -> None:
+        self.ms: dict[str, float] = {}
+        self._start = time.perf_counter()
+
+    @contextmanager
+    def stage(self, name: str) -> Iterator[None]:
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.ms[name] = self.ms.get(name, 0.0) + 1000.0 * (time.perf_counter() - start)
+
+    def total(self) -> dict[str, float]:
+        """Stages plus `total` (since construction), rounded to 0.01 ms."""
+        out = {k: round(v, 2) for k, v in self.ms.items()}
+        out["total"] = round(1000.0 * (time.perf_counter() - self._start), 2)
+        return out
+
+
+@dataclass
+class Reconstruction:
+    """One hand. Shapes: V vertices, F faces, Vt UV points; camera frame = OpenCV, metres.
+
+    Attributes:
+        side: "right" or "left". image_size: (W, H). bbox: (4,) hand box x1, y1, x2, y2.
+        vertices: (V, 3) camera frame. faces, faces_uv: (F, 3), CCW from outside (mirrored
+            winding for left hands). uvs: (Vt, 2), v up.
+        joints: (21, 3) camera frame, OpenPose order. keypoints_2d: (21, 2) image pixels.
+        focal_length: (fx, fy); principal_point: (cx, cy); translation: (3,) added to the
+            model-frame mesh to place it in the camera.
+        global_orient: (3,) axis-angle; hand_pose: (15, 3) axis-angle, MANO order; betas (10,).
+        texture: (T, T, 3) float in [0, 1] or None. overlay: (h, w, 3) uint8 or None.
+        samples: visible pixels given to the completer.
+    """
+
+    side: str
+    image_size: tuple[int, int]
+    bbox: np.ndarray
+    vertices: np.ndarray
+    faces: np.ndarray
+    uvs: np.ndarray
+    faces_uv: np.ndarray
+    joints: np.ndarray
+    keypoints_2d: np.ndarray
+    focal_length: tuple[float, float]
+    principal_point: tuple[float, float]
+    translation: np.ndarray
+    global_orient: np.ndarray
+    hand_pose: np.ndarray
+    betas: np.ndarray
+    texture: np.ndarray | None = None
+    overlay: np.ndarray | None = None
+    samples: int = 0
+
+
+def check_bbox(bbox: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
+    """A hand box (4,) that makes sense for a (W, H) photo, as float64.
+
+    Raises:
+        RequestError: 422 if not finite, empty, absurdly large, or outside the photo.
+    """
+    bbox = np.asarray(bbox, np.float64).reshape(-1)
+    text = ",".join(f"{v:g}" for v in bbox)
+    if bbox.shape != (4,) or not np.isfinite(bbox).all():
+        raise RequestError(422, f"bbox: expected 4 finite numbers x1,y1,x2,y2, got {text!r}")
+    x1, y1, x2, y2 = bbox
+    if x2 - x1 < 1 or y2 - y1 < 1:
+        raise RequestError(422, f"bbox: x2 must exceed x1 and y2 exceed y1 by at least one "
+                                f"pixel (x1,y1,x2,y2 = {text})")  # fmt: skip
+    w, h = image_size
+    if x2 <= 0 or y2 <= 0 or x1 >= w or y1 >= h:
+        raise RequestError(422, f"bbox {text} lies outside the {w}x{h} image; give the hand's "
+                                "box in the image's pixels (x right, y down)")  # fmt: skip
+    if max(x2 - x1, y2 - y1) > BBOX_MAX_SCALE * max(w, h):
+        raise RequestError(422, f"bbox {text} is more than {BBOX_MAX_SCALE:g} times larger "
+                                f"than the {w}x{h} image; give the hand's box")  # fmt: skip
+    return bbox
+
+
+def hand_box(bbox: np.ndarray | None, image_size: tuple[int, int]) -> np.ndarray:
+    """The box whose HaMeR crop is used: `bbox`, or, without one, the box whose crop is the
+    photo's own centred square (side max(W, H))."""
+    if bbox is not None:
+        return check_bbox(bbox, image_size)
+    w, h = image_size
+    half = max(w, h) / (2.0 * BBOX_RESCALE)
+    return np.array([w / 2 - half, h / 2 - half, w / 2 + half, h / 2 + half])
+
+
+def rotmat_to_axis_angle(rotmat: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotation matrices -> (..., 3) axis-angle (nearest rotation if not exact)."""
+    flat = np.asarray(rotmat, np.float64).reshape(-1, 3, 3)
+    return Rotation.from_matrix(flat).as_rotvec().reshape(*rotmat.shape[:-2], 3)
+
+
+def subsample(count: int, keep: int, seed: int = 0) -> np.ndarray:
+    """Indices of `keep` of `count` items, uniform without replacement, in ascending order
+    (deterministic: the same photo gives the same texture). keep <= 0 keeps all."""
+    if keep <= 0 or count <= keep:
+        return np.arange(count)
+    return np.sort(np.random.default_rng(seed).choice(count, keep, replace=False))
+
+
+@dataclass
+class RenderView:
+    """The downscaled photo the texture and overlay are made in, and where the mesh is.
+
+    Attributes:
+        image: (h, w, 3) uint8 photo at the render scale. k: (3, 3) its intrinsics.
+        window: (x0, y0, x1, y1) pixel window of the projected mesh (may be empty).
+        frags: fragments of the mesh inside the window (None if it is empty).
+        scale: (sx, sy) render pixels per photo pixel.
+    """
+
+    image: np.ndarray
+    k: np.ndarray
+    window: tuple[int, int, int, int]
+    frags: Fragments | None
+    scale: tuple[float, float]
+
+
+class Pipeline:
+    """Everything /reconstruct and /complete-texture compute, given loaded `Models`."""
+
+    def __init__(self, models: Models, texture_samples: int = 4000, render_max_side: int = 1280,
+                 overlay_alpha: float = 0.8, concurrency: int = 2):  # fmt: skip
+        self.models = models
+        self.texture_samples = texture_samples
+        self.render_max_side = render_max_side
+        self.overlay_alpha = overlay_alpha
+        self._slots = threading.BoundedSemaphore(concurrency)
+        asset = models.asset
+        self._topology = {
+            "right": (asset.faces.astype(np.int64), asset.faces_uv.astype(np.int64)),
+            "left": (mirror_faces(asset.faces.astype(np.int64)),
+                     mirror_faces(asset.faces_uv.astype(np.int64))),
+        }  # fmt: skip
+        self.uvs = asset.uvs.astype(np.float64)
+
+    @contextmanager
+    def slot(self, timer: StageTimer) -> Iterator[None]:
+        """Hold one of the `concurrency` compute slots (time spent waiting: stage `queue`)."""
+        with timer.stage("queue"):
+            self._slots.acquire()
+        try:
+            yield
+        finally:
+            self._slots.release()
+
+    def topology(self, side: str) -> tuple[np.ndarray, np.ndarray]:
+        """(faces, faces_uv) for `side`, (F, 3) int64."""
+        return self._topology[side]
+
+    # -- /reconstruct ------------------------------------------------------------------------
+
+    def reconstruct(
+        self, image: np.ndarray, side: str = "right", bbox: np.ndarray | None = None,
+        texture: bool = True, overlay: bool = True, timer: StageTimer | None = None,
+    ) -> Reconstruction:  # fmt: skip
+        """Run the module docstring's steps on an (H, W, 3) uint8 RGB photo.
+
+        Args:
+            side: "right" or "left". bbox: (4,) x1, y1, x2, y2 pixels, or None.
+            texture, overlay: what to compute (an overlay needs the texture).
+        """
+        if side not in SIDES:
+            raise RequestError(422, f"side: expected 'right' or 'left', got {side!r}")
+        timer = timer or StageTimer()
+        height, width = image.shape[:2]
+        size = np.array([width, height], np.float64)
+        models = self.models
+        left = side == "left"
+        with timer.stage("crop"):
+            box = hand_box(bbox, (width, height))
+            centre, crop_side = bbox_to_crop(box)
+            matrix = crop_matrix(centre, crop_side, models.crop_size, flip=left)
+            crop = warp_crop(image, matrix, models.crop_size)
+        with timer.stage("regressor"):
+            out = models.regress(crop[None])
+        with timer.stage("camera"):
+            verts, joints = out["vertices"][0], out["joints"][0]
+            cam = out["cam"][0].copy()
+            orient, pose = out["global_orient"][0], out["hand_pose"][0]
+            if left:
+                verts, joints = mirror_points(verts), mirror_points(joints)
+                orient, pose = mirror_rotmat(orient), mirror_rotmat(pose)
+                cam[1] = -cam[1]
+            focal = float(full_image_focal(size, models.focal_length, models.crop_size))
+            translation = cam_crop_to_full(cam, np.asarray(centre, np.float64),
+                                           np.float64(crop_side), size, focal)  # fmt: skip
+            verts_cam, joints_cam = verts + translation, joints + translation
+            principal = (width / 2.0, height / 2.0)
+            keypoints = perspective_projection(joints_cam, np.float64(focal), np.array(principal))
+            faces, faces_uv = self.topology(side)
+        result = Reconstruction(
+            side=side, image_size=(width, height), bbox=box, vertices=verts_cam, faces=faces,
+            uvs=self.uvs, faces_uv=faces_uv, joints=joints_cam, keypoints_2d=keypoints,
+            focal_length=(focal, focal), principal_point=principal, translation=translation,
+            global_orient=rotmat_to_axis_angle(orient).reshape(3),
+            hand_pose=rotmat_to_axis_angle(pose), betas=out["betas"][0],
+        )  # fmt: skip
+        if not (texture or overlay):
+            return result
+        with timer.stage("rasterize"):
+            view = self.render_view(image, verts_cam, faces, intrinsics(focal, principal))
+        with timer.stage("back_project"):
+            uv, rgb = self.samples(view, faces_uv)
+        result.samples = len(uv)
+        with timer.stage("completer"):
+            result.texture = self.complete(uv, rgb)
+        if overlay:
+            with timer.stage("overlay"):
+                result.overlay = self.overlay(view, verts_cam, faces, faces_uv, result.texture)
+        return result
+
+    def render_view(self, image: np.ndarray, verts_cam: np.ndarray, faces: np.ndarray,
+                    k_full: np.ndarray) -> RenderView:  # fmt: skip
+        """Downscale the photo to `render_max_side` and rasterize the mesh in its window."""
+        height, width = image.shape[:2]
+        longest = max(width, height)
+        scale = 1.0 if self.render_max_side <= 0 else min(1.0, self.render_max_side / longest)
+        w, h = max(1, round(width * scale)), max(1, round(height * scale))
+        if (w, h) != (width, height):
+            image = np.asarray(Image.fromarray(image).resize((w, h), Image.Resampling.BILINEAR))
+        sx, sy = w / width, h / height
+        k = k_full.copy()
+        k[0] *= sx
+        k[1] *= sy
+        screen = project(verts_cam, k)
+        front = (verts_cam[:, 2] > NEAR) & np.isfinite(screen).all(1)
+        empty = RenderView(image, k, (0, 0, 0, 0), None, (sx, sy))
+        if not front.any():
+            return empty
+        # A margin of background around the silhouette, so that eroding it inside the window
+        # gives what eroding it in the whole image gives (outside the window is foreground
+        # to `visible_mask`, as outside the image is).
+        lo = screen[front, :2].min(0) - (ERODE + 1)
+        hi = screen[front, :2].max(0) + (ERODE + 1)
+        x0, y0 = (int(max(0, math.floor(v))) for v in lo)
+        x1, y1 = int(min(w, math.ceil(hi[0]) + 1)), int(min(h, math.ceil(hi[1]) + 1))
+        if x1 <= x0 or y1 <= y0:
+            return empty
+        screen[:, 0] -= x0
+        screen[:, 1] -= y0
+        frags = rasterize(screen, faces, (y1 - y0, x1 - x0), near=NEAR)
+        return RenderView(image, k, (x0, y0, x1, y1), frags, (sx, sy))
+
+    def samples(self, view: RenderView, faces_uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(L, 2) uv and (L, 3) rgb in [0, 1] of the visible pixels (`back_project`'s
+        definition: row-major, eroded by ERODE), subsampled to `texture_samples`."""
+        if view.frags is None:
+            return np.zeros((0, 2)), np.zeros((0, 3))
+        x0, y0, x1, y1 = view.window
+        frags = view.frags
+        ys, xs = np.nonzero(visible_mask(frags.face_id, ERODE))
+        keep = subsample(len(ys), self.texture_samples)
+        ys, xs = ys[keep], xs[keep]
+        corners = self.uvs[faces_uv[frags.face_id[ys, xs]]]  # (L, 3, 2)
+        uv = np.einsum("lk,lkc->lc", frags.bary[ys, xs], corners)
+        rgb = view.image[y0:y1, x0:x1][ys, xs].astype(np.float64) / 255.0
+        return uv, rgb
+
+    # -- the completer -----------------------------------------------------------------------
+
+    def complete(self, uv: np.ndarray, rgb: np.ndarray) -> np.ndarray:
+        """(L, 2) uv in [0, 1]^2 and (L, 3) rgb in [0, 1] -> (T, T, 3) texture in [0, 1].
+
+        L = 0 sends one padding sample: the completer's null token alone, i.e. its prior."""
+        if len(uv) == 0:
+            uv, rgb, valid = np.full((1, 2), 0.5), np.zeros((1, 3)), np.zeros(1, bool)
+        else:
+            valid = np.ones(len(uv), bool)
+        texture = self.models.complete(uv[None], rgb[None], valid[None])[0]
+        return np.clip(texture.transpose(1, 2, 0), 0.0, 1.0)
+
+    # -- the overlay -------------------------------------------------------------------------
+
+    def overlay(self, view: RenderView, verts_cam: np.ndarray, faces: np.ndarray,
+                faces_uv: np.ndarray, texture: np.ndarray) -> np.ndarray:  # fmt: skip
+        """(h, w, 3) uint8: the render-scale photo with the shaded, textured mesh on top."""
+        out = view.image.copy()
+        if view.frags is None or not view.frags.mask.any():
+            return out
+        x0, y0, x1, y1 = view.window
+        frags = view.frags
+        mask = frags.mask
+        ys, xs = np.nonzero(mask)
+        ids = frags.face_id[ys, xs]
+        bary = frags.bary[ys, xs]
+        uv = np.einsum("lk,lkc->lc", bary, self.uvs[faces_uv[ids]])
+        colour = sample_texture(texture, uv)
+        n = np.einsum("lk,lkc->lc", bary, vertex_normals(verts_cam, faces)[faces[ids]])
+        n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
+        # Light from the camera: the surface faces it where n points towards -z.
+        shade = AMBIENT + DIFFUSE * np.clip(-n[:, 2], 0.0, 1.0)
+        lit = np.clip(colour * shade[:, None], 0.0, 1.0) * 255.0
+        region = out[y0:y1, x0:x1]
+        behind = region[ys, xs].astype(np.float64)
+        a = self.overlay_alpha
+        region[ys, xs] = np.round(a * lit + (1.0 - a) * behind).astype(np.uint8)
+        return out

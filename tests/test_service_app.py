@@ -1,0 +1,386 @@
+"""The API through httpx (FastAPI's TestClient) on tiny models: the JSON contract, GLB, the
+texture endpoint, health/readiness/info/metrics, the API key, and every bad input of
+issue 7 item 3 with its status code and message, the server serving on after each."""
+
+import base64
+import io
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from _service_models import tiny_model_dir
+from fastapi.testclient import TestClient
+from PIL import Image
+from test_service_images import bomb_png, encode, gradient, noise
+
+from service.app import create_app
+from service.config import Settings
+
+DATA = Path(__file__).parent / "data"
+PHOTO = (DATA / "hand.jpg").read_bytes()
+BBOX = ",".join(str(v) for v in json.loads((DATA / "hand.json").read_text())["bbox"])
+CONTRACT_KEYS = [
+    "side", "image_size", "bbox", "vertices", "faces", "uv", "faces_uv", "joints_3d",
+    "keypoints_2d", "camera", "mano", "texture_samples", "texture_png", "overlay_png",
+    "timings_ms",
+]  # fmt: skip
+
+
+def started(settings: Settings) -> TestClient:
+    client = TestClient(create_app(settings))
+    client.__enter__()
+    deadline = time.monotonic() + 60
+    while client.get("/readyz").status_code != 200:
+        assert time.monotonic() < deadline, client.get("/readyz").json()
+        time.sleep(0.02)
+    return client
+
+
+@pytest.fixture(scope="module")
+def model_dir(tmp_path_factory):
+    return tiny_model_dir(tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def client(model_dir):
+    c = started(Settings(model_dir=model_dir))
+    yield c
+    c.__exit__(None, None, None)
+
+
+@pytest.fixture(scope="module")
+def limited(model_dir):
+    """Small limits, so that the 413s are cheap to provoke."""
+    c = started(Settings(model_dir=model_dir, max_bytes=100_000, max_pixels=400_000,
+                         max_samples=50))  # fmt: skip
+    yield c
+    c.__exit__(None, None, None)
+
+
+@pytest.fixture(scope="module")
+def keyed(model_dir):
+    c = started(Settings(model_dir=model_dir, api_key="s3cret-key"))
+    yield c
+    c.__exit__(None, None, None)
+
+
+def post_photo(client, data=PHOTO, filename="hand.jpg", mime="image/jpeg", **fields):
+    return client.post("/reconstruct", files={"image": (filename, data, mime)}, data=fields)
+
+
+def png_of(b64: str) -> np.ndarray:
+    return np.asarray(Image.open(io.BytesIO(base64.b64decode(b64))))
+
+
+def samples(n=20, seed=0):
+    rng = np.random.default_rng(seed)
+    return {"uv": rng.random((n, 2)).tolist(), "rgb": rng.random((n, 3)).tolist()}
+
+
+# -- what works ------------------------------------------------------------------------------
+
+
+def test_reconstruct_json_contract(client):
+    r = post_photo(client, bbox=BBOX)
+    assert r.status_code == 200, r.text
+    body = r.json()
+    assert list(body) == CONTRACT_KEYS
+    assert body["side"] == "right" and body["image_size"] == [640, 480]
+    assert np.allclose(body["bbox"], [float(v) for v in BBOX.split(",")])
+    v, f = np.array(body["vertices"]), np.array(body["faces"])
+    assert v.shape == (1609, 3) and f.shape == (3196, 3) and f.max() == 1608
+    assert np.array(body["uv"]).shape[1] == 2
+    assert np.array(body["faces_uv"]).shape == (3196, 3)
+    assert np.array(body["joints_3d"]).shape == (21, 3)
+    assert np.array(body["keypoints_2d"]).shape == (21, 2)
+    cam = body["camera"]
+    assert cam["principal_point"] == [320.0, 240.0] and len(cam["translation"]) == 3
+    assert cam["focal_length"][0] == pytest.approx(5000 / 256 * 640)
+    assert v[:, 2].min() > 0  # in front of the camera
+    mano = body["mano"]
+    assert [len(mano[k]) for k in ("global_orient", "hand_pose", "betas")] == [3, 45, 10]
+    assert png_of(body["texture_png"]).shape == (224, 224, 3)
+    assert png_of(body["overlay_png"]).shape == (480, 640, 3)
+    assert body["texture_samples"] > 100
+    stages = body["timings_ms"]
+    assert {"decode", "crop", "regressor", "completer", "overlay", "encode", "total"} <= set(stages)
+    assert stages["total"] >= stages["regressor"] > 0
+    assert "regressor;dur=" in r.headers["server-timing"]
+
+
+def test_reconstruct_include_and_side(client):
+    body = post_photo(client, bbox=BBOX, include="texture", side="left").json()
+    assert body["side"] == "left" and body["overlay_png"] is None and body["texture_png"]
+    body = post_photo(client, include="none").json()
+    assert body["texture_samples"] == 0
+    assert body["texture_png"] is None and body["overlay_png"] is None
+    assert "completer" not in body["timings_ms"]
+    body = post_photo(client, include="overlay").json()
+    assert body["texture_png"] is None and body["overlay_png"]
+    body = post_photo(client, include="").json()  # an empty form field is an absent one
+    assert body["texture_png"] and body["overlay_png"]
+
+
+def test_reconstruct_glb(client):
+    r = post_photo(client, bbox=BBOX, format="glb")
+    assert r.status_code == 200
+    assert r.headers["content-type"] == "model/gltf-binary"
+    assert r.content[:4] == b"glTF"
+
+
+@pytest.mark.parametrize(
+    "name, data, mime",
+    [
+        ("grey.png", encode(Image.fromarray(gradient(64, 48)[..., 0]), "PNG"), "image/png"),
+        (
+            "rgba.png",
+            encode(
+                Image.fromarray(
+                    np.dstack([gradient(64, 48), np.full((48, 64), 128, np.uint8)]), "RGBA"
+                ),
+                "PNG",
+            ),
+            "image/png",
+        ),  # fmt: skip
+        (
+            "deep.png",
+            encode(Image.fromarray(gradient(64, 48)[..., 0].astype(np.uint16) * 257), "PNG"),
+            "image/png",
+        ),  # fmt: skip
+        ("photo.webp", encode(Image.fromarray(gradient(64, 48)), "WEBP"), "image/webp"),
+        ("any.bin", PHOTO, "application/octet-stream"),  # the bytes decide, not the label
+    ],
+    ids=["grayscale", "rgba", "16-bit", "webp", "mislabelled-jpeg"],
+)
+def test_valid_image_kinds(client, name, data, mime):
+    r = post_photo(client, data, name, mime, include="none")
+    assert r.status_code == 200, r.text
+    assert r.json()["image_size"][0] in (64, 640)
+
+
+def test_exif_rotated_photo(client):
+    exif = Image.Exif()
+    exif[0x0112] = 6
+    data = encode(Image.fromarray(gradient(64, 48)), "JPEG", exif=exif)
+    body = post_photo(client, data, include="none").json()
+    assert body["image_size"] == [48, 64]  # as displayed, not as stored
+
+
+def test_complete_texture_png_and_json(client):
+    r = client.post("/complete-texture", json=samples())
+    assert r.status_code == 200 and r.headers["content-type"] == "image/png"
+    assert np.asarray(Image.open(io.BytesIO(r.content))).shape == (224, 224, 3)
+    body = client.post("/complete-texture", json={**samples(), "format": "json"}).json()
+    assert body["size"] == 224 and body["samples"] == 20
+    assert png_of(body["texture_png"]).shape == (224, 224, 3)
+    assert body["timings_ms"]["total"] >= body["timings_ms"]["completer"]
+    # 0-255 input is the same texture as the 0-1 input it scales to.
+    s = samples()
+    eight_bit = {"uv": s["uv"], "rgb": (np.array(s["rgb"]) * 255).tolist(), "format": "json",
+                 "rgb_range": "0-255"}  # fmt: skip
+    other = client.post("/complete-texture", json=eight_bit).json()
+    assert np.abs(png_of(other["texture_png"]).astype(int)
+                  - png_of(body["texture_png"])).max() <= 1  # fmt: skip
+
+
+def test_health_ready_info_metrics(client):
+    assert client.get("/healthz").json() == {"status": "ok"}
+    assert client.get("/readyz").json() == {"status": "ready"}
+    info = client.get("/v1/info").json()
+    assert info["ready"] and info["limits"] == {
+        "max_bytes": 20_000_000,
+        "max_pixels": 50_000_000,
+        "max_samples": 100_000,
+    }
+    models = info["models"]
+    assert models["asset"]["num_vertices"] == 1609 and models["crop_size"] == 256
+    assert models["regressor"]["metadata"]["model"] == "regressor"
+    assert len(models["texture_completer"]["sha256"]) == 64
+    post_photo(client, b"junk")
+    text = client.get("/metrics").text
+    assert 'handtex_requests_total{endpoint="/reconstruct",method="POST",status="200"}' in text
+    assert 'handtex_errors_total{endpoint="/reconstruct",status="415"}' in text
+    assert 'handtex_request_duration_seconds_bucket{endpoint="/reconstruct"' in text
+    assert 'handtex_stage_duration_seconds_count{stage="regressor"}' in text
+    assert "handtex_models_ready 1.0" in text
+    client.get("/no/such/page")
+    assert 'endpoint="other"' in client.get("/metrics").text
+
+
+def test_openapi_documents_the_contract(client):
+    spec = client.get("/openapi.json").json()
+    assert {"/reconstruct", "/complete-texture", "/healthz", "/readyz", "/v1/info",
+            "/metrics"} <= set(spec["paths"])  # fmt: skip
+    props = spec["components"]["schemas"]["ReconstructResponse"]["properties"]
+    assert set(CONTRACT_KEYS) <= set(props)
+    assert client.get("/docs").status_code == 200
+
+
+def test_demo_page_is_mounted(client):
+    assert client.get("/").status_code == 200
+
+
+def test_not_ready_is_503(tmp_path):
+    with TestClient(create_app(Settings(model_dir=tmp_path))) as c:  # no models there
+        time.sleep(0.2)
+        r = c.get("/readyz")
+        assert r.status_code == 503 and "regressor.onnx" in r.json()["detail"]
+        r = post_photo(c)
+        assert r.status_code == 503 and "python -m export" in r.json()["detail"]
+        assert c.get("/healthz").status_code == 200
+
+
+# -- bad input: status code and a message that says what to fix ------------------------------
+
+TOO_LARGE_PHOTO = encode(Image.fromarray(noise(400, 300)), "PNG")  # ~360 kB, 120 kP
+BAD_PHOTOS = [
+    ({"data": b"\x89PNG\r\n\x1a\n garbage"}, 415, "could not read the upload as an image"),
+    ({"data": b""}, 415, "empty"),
+    (
+        {"data": encode(Image.fromarray(gradient()), "GIF"), "mime": "image/gif"},
+        415,
+        "GIF images are not supported; send a JPEG, PNG or WebP",
+    ),
+    ({"data": PHOTO[: len(PHOTO) // 2]}, 415, "truncated or corrupt"),
+    ({"data": bomb_png(10_000, 6_000)}, 413, "10000x6000 (60.0 MP); the limit is 50.0 MP"),
+    ({"data": bomb_png(40_000, 40_000)}, 413, "too large"),
+    ({"bbox": "abc"}, 422, "bbox: expected 4 comma-separated numbers x1,y1,x2,y2, got 'abc'"),
+    ({"bbox": "1,2,3"}, 422, "expected 4 comma-separated numbers"),
+    ({"bbox": "1,2,3,4,5"}, 422, "expected 4 comma-separated numbers"),
+    ({"bbox": "10,nan,50,60"}, 422, "bbox: numbers must be finite"),
+    ({"bbox": "10,10,inf,60"}, 422, "bbox: numbers must be finite"),
+    ({"bbox": "50,50,40,60"}, 422, "x2 must exceed x1"),
+    ({"bbox": "5000,5000,5100,5100"}, 422, "lies outside the 640x480 image"),
+    ({"bbox": "-1e9,-1e9,1e9,1e9"}, 422, "larger than the 640x480 image"),
+    ({"side": "middle"}, 422, "side: Input should be 'right' or 'left', got 'middle'"),
+    ({"side": "Right "}, 422, "side: Input should be 'right' or 'left', got 'Right '"),
+    ({"include": "texture,mesh"}, 422, "include: unknown item(s) 'mesh'"),
+    ({"include": "none,texture"}, 422, "include: unknown item(s) 'none'"),
+    ({"format": "obj"}, 422, "format: Input should be 'json' or 'glb', got 'obj'"),
+]
+
+
+@pytest.mark.parametrize("case, status, message", BAD_PHOTOS,
+                         ids=[f"{i}-{c[2][:24]}" for i, c in enumerate(BAD_PHOTOS)])  # fmt: skip
+def test_bad_reconstruct_input(client, case, status, message):
+    case = dict(case)
+    data = case.pop("data", PHOTO)
+    mime = case.pop("mime", "image/jpeg")
+    r = post_photo(client, data, mime=mime, **case)
+    assert r.status_code == status, r.text
+    assert message in r.json()["detail"]
+    assert post_photo(client, include="none").status_code == 200  # still serving
+
+
+def test_missing_image_and_wrong_body(client):
+    r = client.post("/reconstruct", data={"side": "left"})
+    assert r.status_code == 422
+    assert r.json()["detail"] == ("image: required; send the photo as the multipart/form-data "
+                                  "file field 'image'")  # fmt: skip
+    r = client.post("/reconstruct", json={"image": "x"})
+    assert r.status_code == 422 and "image: required" in r.json()["detail"]
+
+
+BAD_SAMPLES = [
+    ({"uv": [], "rgb": []}, 422, "uv and rgb are empty; send at least one sample"),
+    ({"uv": [[0.5, 0.5]], "rgb": []}, 422, "empty"),
+    ({"uv": [[0.5, 0.5], [0.1, 0.1]], "rgb": [[1, 1, 1]]}, 422, "uv has 2 samples but rgb has 1"),
+    ({"uv": [[0.5, 1.5]], "rgb": [[1, 1, 1]]}, 422, "uv[0] = [0.5, 1.5] is outside [0, 1]"),
+    ({"uv": [[0.5, 0.5], [-0.1, 0.5]], "rgb": [[1, 1, 1]] * 2}, 422, "uv[1]"),
+    ({"uv": [[0.5, 0.5]], "rgb": [[1, 2, 1]]}, 422, 'use rgb_range "0-255"'),
+    ({"uv": [[0.5, 0.5]], "rgb": [[1, 256, 1]], "rgb_range": "0-255"}, 422, "outside [0, 255]"),
+    ({"uv": [[0.5]], "rgb": [[1, 1, 1]]}, 422, "uv[0]: expected 2 numbers, got 1"),
+    ({"uv": [[0.5, 0.5]], "rgb": [[1, 1]]}, 422, "rgb[0]: expected 3 numbers, got 2"),
+    ({"uv": [[0.5, "a"]], "rgb": [[1, 1, 1]]}, 422, "uv.0.1: Input should be a valid number"),
+    ({"uv": "nope", "rgb": [[1, 1, 1]]}, 422, "uv: Input should be a valid list"),
+    ({"rgb": [[1, 1, 1]]}, 422, "uv: required"),
+    (
+        {"uv": [[0.5, 0.5]], "rgb": [[1, 1, 1]], "rgb_range": "0-100"},
+        422,
+        "rgb_range: Input should be '0-1' or '0-255'",
+    ),
+    ({"uv": [[0.5, 0.5]], "rgb": [[1, 1, 1]], "format": "jpeg"}, 422, "format:"),
+]
+
+
+@pytest.mark.parametrize("body, status, message", BAD_SAMPLES,
+                         ids=[f"{i}-{c[2][:24]}" for i, c in enumerate(BAD_SAMPLES)])  # fmt: skip
+def test_bad_complete_texture_input(client, body, status, message):
+    r = client.post("/complete-texture", json=body)
+    assert r.status_code == status, r.text
+    assert message in r.json()["detail"]
+    assert client.post("/complete-texture", json=samples()).status_code == 200
+
+
+@pytest.mark.parametrize(
+    "raw, message",
+    [
+        (b'{"uv": [[NaN, 0.5]], "rgb": [[1, 1, 1]]}', "uv[0]: NaN or infinity"),
+        (b'{"uv": [[0.5, 0.5]], "rgb": [[1, Infinity, 1]]}', "rgb[0]: NaN or infinity"),
+        (b'{"uv": [[0.5, 1e999]], "rgb": [[1, 1, 1]]}', "uv[0]: NaN or infinity"),
+        (b'{"uv": [[0.5, 0.5]', "JSON decode error"),
+        (b"[1, 2, 3]", "send a JSON object"),
+    ],
+    ids=["nan", "infinity", "overflow", "truncated-json", "not-an-object"],
+)
+def test_non_finite_and_malformed_json(client, raw, message):
+    r = client.post("/complete-texture", content=raw, headers={"content-type": "application/json"})
+    assert r.status_code == 422, r.text
+    assert message in r.json()["detail"]
+
+
+def test_limits_are_413(limited):
+    r = post_photo(limited, TOO_LARGE_PHOTO, mime="image/png")
+    assert r.status_code == 413
+    assert "the limit is 0.1 MB (HANDTEX_MAX_BYTES)" in r.json()["detail"]
+    big = encode(Image.fromarray(gradient(800, 600)), "PNG")  # small file, 480 kP
+    r = post_photo(limited, big, mime="image/png")
+    assert r.status_code == 413 and "HANDTEX_MAX_PIXELS" in r.json()["detail"]
+    r = limited.post("/complete-texture", json=samples(51))
+    assert r.status_code == 413
+    assert r.json()["detail"] == "51 samples; the limit is 50 (HANDTEX_MAX_SAMPLES): subsample them"
+    assert limited.post("/complete-texture", json=samples(50)).status_code == 200
+    assert post_photo(limited, include="none").status_code == 200
+
+
+def test_body_over_the_limit_is_refused_before_reading(limited):
+    huge = b"x" * 1_300_000  # past max_bytes + the form allowance
+    r = limited.post(
+        "/complete-texture", content=huge, headers={"content-type": "application/json"}
+    )
+    assert r.status_code == 413 and "HANDTEX_MAX_BYTES" in r.json()["detail"]
+
+    def chunks():  # no Content-Length: counted as it streams
+        for _ in range(30):
+            yield b"y" * 50_000
+
+    r = limited.post("/complete-texture", content=chunks(),
+                     headers={"content-type": "application/json"})  # fmt: skip
+    assert r.status_code == 413 and "HANDTEX_MAX_BYTES" in r.json()["detail"]
+    assert limited.get("/healthz").status_code == 200
+
+
+def test_api_key(keyed):
+    r = post_photo(keyed, include="none")
+    assert r.status_code == 401 and "missing API key" in r.json()["detail"]
+    assert "X-API-Key" in r.json()["detail"]
+    r = keyed.post("/reconstruct", files={"image": ("a.jpg", PHOTO)}, data={"include": ""},
+                   headers={"X-API-Key": "guess"})  # fmt: skip
+    assert r.status_code == 401 and "wrong API key" in r.json()["detail"]
+    r = keyed.post("/complete-texture", json=samples())
+    assert r.status_code == 401
+    # 401 comes before looking at the body: no hints for someone without the key.
+    r = keyed.post("/complete-texture", json={"uv": []})
+    assert r.status_code == 401
+    ok = keyed.post("/reconstruct", files={"image": ("a.jpg", PHOTO)}, data={"include": ""},
+                    headers={"X-API-Key": "s3cret-key"})  # fmt: skip
+    assert ok.status_code == 200
+    bearer = keyed.post("/complete-texture", json=samples(),
+                        headers={"Authorization": "Bearer s3cret-key"})  # fmt: skip
+    assert bearer.status_code == 200
+    # Probes and metrics stay open (orchestrators call them without credentials).
+    for path in ("/healthz", "/readyz", "/metrics", "/v1/info"):
+        assert keyed.get(path).status_code == 200
+    assert keyed.get("/v1/info").json()["api_key_required"] is True

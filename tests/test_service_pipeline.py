@@ -1,0 +1,158 @@
+"""service.pipeline on tiny ONNX models: left hands by mirroring, the camera and keypoints,
+back-projection equal to handtex's, window rasterization equal to full-image rasterization,
+the numpy vertex normals equal to torch's, and the GLB."""
+
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+from _service_models import tiny_model_dir
+from PIL import Image
+
+from handtex.back_project import back_project
+from handtex.camera import apply_affine, bbox_to_crop, crop_matrix, intrinsics, invert_affine
+from handtex.mesh import vertex_normals
+from handtex.mirror import mirror_axis_angle, mirror_points, mirror_rotmat
+from handtex.raster import project, rasterize
+from service.glb import OPENCV_TO_GLTF, reconstruction_glb, split_seams
+from service.models import load_models
+from service.pipeline import Pipeline, rotmat_to_axis_angle
+from training.render.normals import vertex_normals as vertex_normals_torch
+
+DATA = Path(__file__).parent / "data"
+
+
+@pytest.fixture(scope="module")
+def models(tmp_path_factory):
+    return load_models(tiny_model_dir(tmp_path_factory))
+
+
+@pytest.fixture(scope="module")
+def photo():
+    image = np.asarray(Image.open(DATA / "hand.jpg").convert("RGB"))
+    bbox = np.array(json.loads((DATA / "hand.json").read_text())["bbox"])
+    return image, bbox
+
+
+def test_left_hand_is_the_mirrored_right_hand(models, photo):
+    image, bbox = photo
+    width = image.shape[1]
+    pipe = Pipeline(models)
+    left = pipe.reconstruct(image, "left", bbox)
+    mirrored_box = np.array([width - bbox[2], bbox[1], width - bbox[0], bbox[3]])
+    right = pipe.reconstruct(np.ascontiguousarray(image[:, ::-1]), "right", mirrored_box)
+    # The regressor saw the same crop both times; mirroring its outputs back is exact.
+    np.testing.assert_allclose(left.vertices, mirror_points(right.vertices), atol=1e-5)
+    np.testing.assert_allclose(left.joints, mirror_points(right.joints), atol=1e-5)
+    kp = right.keypoints_2d.copy()
+    kp[:, 0] = width - kp[:, 0]
+    np.testing.assert_allclose(left.keypoints_2d, kp, atol=1e-2)
+    np.testing.assert_allclose(left.global_orient, mirror_axis_angle(right.global_orient),
+                               atol=1e-5)  # fmt: skip
+    np.testing.assert_allclose(left.hand_pose, mirror_axis_angle(right.hand_pose), atol=1e-5)
+    np.testing.assert_allclose(left.betas, right.betas)
+    assert (left.faces == right.faces[:, [0, 2, 1]]).all()
+    assert (left.faces_uv == right.faces_uv[:, [0, 2, 1]]).all()
+    # Both see the same hand pixels, so both complete (nearly) the same texture.
+    assert left.samples > 100 and abs(left.samples - right.samples) < 0.05 * right.samples
+
+
+def test_axis_angle_of_mirrored_rotations():
+    rotations = torch.linalg.qr(torch.randn(8, 3, 3, dtype=torch.float64))[0]
+    rotations = rotations * torch.det(rotations)[:, None, None]  # det +1
+    r = rotations.numpy()
+    np.testing.assert_allclose(rotmat_to_axis_angle(mirror_rotmat(r)),
+                               mirror_axis_angle(rotmat_to_axis_angle(r)), atol=1e-9)  # fmt: skip
+
+
+def test_keypoints_are_joints_through_the_camera_and_match_the_crop(models, photo):
+    image, bbox = photo
+    rec = Pipeline(models).reconstruct(image, "right", bbox, texture=False, overlay=False)
+    k = intrinsics(rec.focal_length[0], rec.principal_point)
+    np.testing.assert_allclose(rec.keypoints_2d, project(rec.joints, k)[:, :2], atol=1e-6)
+    # The regressor's own crop-pixel keypoints, carried back to the photo, agree up to the
+    # weak-perspective approximation of cam_crop_to_full.
+    crop = models.regress(np.zeros((1, 256, 256, 3), np.uint8))  # input-independent head
+    centre, side = bbox_to_crop(bbox)
+    back = apply_affine(invert_affine(crop_matrix(centre, side)), crop["keypoints_2d"][0])
+    assert np.abs(back - rec.keypoints_2d).max() < 0.02 * side
+    # The hand is where the box said (the tiny model predicts the framed mean hand).
+    mid = rec.keypoints_2d.mean(0)
+    assert bbox[0] - side / 4 < mid[0] < bbox[2] + side / 4
+
+
+def test_without_a_box_the_photo_is_the_crop(models, photo):
+    image, _ = photo
+    rec = Pipeline(models).reconstruct(image, texture=False, overlay=False)
+    centre, side = bbox_to_crop(rec.bbox)
+    np.testing.assert_allclose(centre, [320, 240])
+    assert side == pytest.approx(640)
+
+
+def test_samples_are_handtex_back_projection(models, photo):
+    image, bbox = photo
+    pipe = Pipeline(models, texture_samples=0, render_max_side=0)
+    rec = pipe.reconstruct(image, "right", bbox, texture=False, overlay=False)
+    k = intrinsics(rec.focal_length[0], rec.principal_point)
+    view = pipe.render_view(image, rec.vertices, rec.faces, k)
+    uv, rgb = pipe.samples(view, rec.faces_uv)
+    want = back_project(image, rec.vertices, rec.faces, k, rec.uvs, rec.faces_uv, erode=1)
+    assert len(uv) == len(want.uv) > 500
+    np.testing.assert_allclose(uv, want.uv, atol=1e-9)
+    np.testing.assert_allclose(rgb, want.rgb / 255.0)
+    # ... and the window's fragments are the full image's, cut out.
+    x0, y0, x1, y1 = view.window
+    full = rasterize(project(rec.vertices, k), rec.faces, image.shape[:2], near=1e-3)
+    assert (full.face_id[y0:y1, x0:x1] == view.frags.face_id).all()
+    assert (full.face_id >= 0).sum() == (view.frags.face_id >= 0).sum()
+
+
+def test_subsampling_and_downscaling(models, photo):
+    image, bbox = photo
+    full = Pipeline(models, texture_samples=0, render_max_side=0)
+    small = Pipeline(models, texture_samples=300, render_max_side=320)
+    a = full.reconstruct(image, "right", bbox)
+    b = small.reconstruct(image, "right", bbox)
+    np.testing.assert_allclose(a.vertices, b.vertices)  # geometry never depends on it
+    assert a.overlay.shape == (480, 640, 3) and b.overlay.shape == (240, 320, 3)
+    assert b.samples == 300 < a.samples
+    assert a.texture.shape == b.texture.shape == (224, 224, 3)
+    assert 0 <= a.texture.min() and a.texture.max() <= 1
+    # The overlay changed the hand's pixels only.
+    changed = (a.overlay != image).any(-1)
+    ys, xs = np.nonzero(changed)
+    assert changed.mean() < 0.2 and bbox[0] - 60 < xs.mean() < bbox[2] + 60
+
+
+def test_no_visible_pixel_gives_the_prior(models):
+    texture = Pipeline(models).complete(np.zeros((0, 2)), np.zeros((0, 3)))
+    assert texture.shape == (224, 224, 3) and np.isfinite(texture).all()
+
+
+def test_numpy_vertex_normals_match_torch(models):
+    asset = models.asset
+    verts = asset.vertices.astype(np.float64) + np.random.default_rng(0).normal(0, 1e-3, (1, 3))
+    want = vertex_normals_torch(torch.from_numpy(verts)[None], torch.from_numpy(
+        asset.faces.astype(np.int64)))[0].numpy()  # fmt: skip
+    np.testing.assert_allclose(vertex_normals(verts, asset.faces), want, atol=1e-12)
+
+
+def test_glb_round_trip(models, photo):
+    image, bbox = photo
+    rec = Pipeline(models).reconstruct(image, "left", bbox, overlay=False)
+    data = reconstruction_glb(rec.vertices, rec.faces, rec.uvs, rec.faces_uv, rec.texture)
+    assert data[:4] == b"glTF"
+    scene = trimesh.load(io.BytesIO(data), file_type="glb", process=False)
+    (mesh,) = scene.geometry.values()
+    vid, tid, faces = split_seams(rec.faces, rec.faces_uv)
+    assert len(mesh.vertices) == len(vid) and (mesh.faces == faces).all()
+    np.testing.assert_allclose(mesh.vertices, rec.vertices[vid] @ OPENCV_TO_GLTF.T, atol=1e-6)
+    np.testing.assert_allclose(mesh.visual.uv, rec.uvs[tid], atol=1e-6)
+    assert np.asarray(mesh.visual.material.baseColorTexture).shape[:2] == (224, 224)
+    # Split faces index the same corners as the originals.
+    np.testing.assert_array_equal(vid[faces], rec.faces)
+    np.testing.assert_array_equal(tid[faces], rec.faces_uv)
