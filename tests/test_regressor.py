@@ -207,3 +207,15 @@ def test_linear_camera_scale_is_hamers_and_log_scale_stays_positive(crops):
     assert 0 < b.cam[0, 0] < 1e-6  # multiplicative: shrinks, never crosses zero
     with pytest.raises(ValueError, match="cam_scale"):
         Regressor(dataclasses.replace(PRESETS["tiny"], cam_scale="exp"))
+
+
+def test_a_fresh_head_predicts_close_to_the_mean_parameters(crops):
+    # HaMeR's read-out init (gain 0.01): training starts from the mean hand and camera
+    torch.manual_seed(5)
+    model = Regressor("default").eval()
+    with torch.no_grad():
+        out = model(crops[:2])
+    init = model.head.init_cam
+    assert (out.cam[:, 0] / init[:, 0] - 1).abs().max() < 0.15
+    assert (out.cam[:, 1:] - init[:, 1:]).abs().max() < 0.05  # metres
+    assert out.betas.abs().max() < 0.3

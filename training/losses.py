@@ -9,15 +9,11 @@
 - Camera (ours, not HaMeR's; weight 0 = off, as HaMeR): L1 between the predicted weak
   perspective and the one that best explains the ground truth (`fit_weak_perspective`:
   least squares of the 2D keypoints against the root-relative 3D ones, hung on the
-  predicted root). Why: trained from scratch, the L1 2D term shrinks the hand (s -> ~1,
-  a fifth of the true scale) while the pose is still wrong, and nothing pulls it back
-  quickly (measured on a tiny model overfitting 16 crops: 3D error fell to 4 mm a
-  coordinate while the 2D error stayed at ~18 px, with the best camera for those very
-  joints at a third of that). HaMeR starts from a pretrained ViTPose and never meets this.
-Each term is summed over joints and coordinates like HaMeR's, but averaged over the batch
-(HaMeR sums it), so a weight means the same at any batch size; with Adam only the ratios of
-the weights matter. Default weights are HaMeR's (KEYPOINTS_3D 0.05, KEYPOINTS_2D 0.01,
-GLOBAL_ORIENT 0.001, HAND_POSE 0.001, BETAS 0.0005; no adversarial term here).
+  predicted root). Why: trained from scratch, the L1 2D term alone is slow to find the
+  camera (it first shrinks the hand while the pose is still wrong); HaMeR starts from a
+  pretrained ViTPose and never meets this. Measured, a tiny model overfitting 16 crops for
+  300 steps: 2D term 1.87 without, 1.01 with weight 0.05 (3.46 before the head's read-outs
+  had HaMeR's small init).
 """
 
 from __future__ import annotations

@@ -14,9 +14,8 @@ s = s0 * exp(sum of residuals), instead of HaMeR's s = s0 + residuals ("linear",
 its checkpoints). Why: a hand at f = 5000 needs s ~ 5-10, and a 2D keypoint moves only
 ~6 px per unit of s, so with Adam's ~lr-sized steps a randomly initialised head takes
 thousands of steps to move s, while the L1 2D loss shrinks the hand (s -> 1-2) during the
-first steps, when the pose is still wrong (measured: a tiny model overfitting 16 crops
-kept s ~ 2 and 1/3 of the true keypoint spread after 300 steps). In log space a step
-changes the size by the same fraction at any scale.
+first steps, when the pose is still wrong. In log space a step changes the size by the
+same fraction at any scale.
 
 Names are our own; `training.models.hamer_checkpoint` maps HaMeR's
 `mano_head.transformer.transformer.layers.i.{0,1,2}.{norm,fn}` onto them.
@@ -158,6 +157,12 @@ class HandHead(nn.Module):
         self.dec_pose = nn.Linear(dim, NUM_JOINTS * ROT6D_DIM)
         self.dec_betas = nn.Linear(dim, NUM_BETAS)
         self.dec_cam = nn.Linear(dim, CAM_DIM)
+        # HaMeR's read-out init (xavier, gain 0.01): the first predictions are the mean
+        # parameters. With PyTorch's default init a random default-preset head started at
+        # s = 12.8, tx = -0.75 m (the mean camera: s = 5.3, tx = 0), i.e. off the crop.
+        for read_out in (self.dec_pose, self.dec_betas, self.dec_cam):
+            nn.init.xavier_uniform_(read_out.weight, gain=0.01)
+            nn.init.zeros_(read_out.bias)
         f = torch.float32
         init_rot6d = identity_rot6d() if init_rot6d is None else init_rot6d
         init_betas = torch.zeros(1, NUM_BETAS) if init_betas is None else init_betas
