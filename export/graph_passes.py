@@ -46,8 +46,12 @@ def drop_softmax_nan_guards(model: onnx.ModelProto) -> int:
             removed.append(isnan)
     for n in removed:
         model.graph.node.remove(n)
-    # The guards' zero constants are left without a consumer: drop them too.
-    used = {name for n in model.graph.node for name in n.input}
+    # The guards' zero constants (initializers or Constant nodes) are left without a
+    # consumer: drop them too, or onnxruntime warns about each at every session start.
+    used = {name for n in model.graph.node for name in n.input} | graph_outputs
     for init in [i for i in model.graph.initializer if i.name not in used]:
         model.graph.initializer.remove(init)
+    for const in [n for n in model.graph.node
+                  if n.op_type == "Constant" and not set(n.output) & used]:  # fmt: skip
+        model.graph.node.remove(const)
     return sum(1 for n in removed if n.op_type == "Where")
