@@ -1,13 +1,14 @@
-# The default models trained on this 2-core CPU: base -> warmup -> finetune -> evaluate.
+# The default regressor trained on this 2-core CPU: base -> finetune (H) -> evaluate, with
+# the committed texture completer (models/texture_completer.pt, from configs/warmup_cpu.yaml)
+# standing in for the warmup stage (add `warmup` to `stages` and set finetune.completer:
+# warmup to retrain it, ~2 h more).
 #   nohup .venv/bin/python -m training.run --config configs/cpu.yaml > runs/cpu.log 2>&1 &
-# Each stage is capped at ~2 h (`max_minutes`; it checkpoints and stops there) and re-running
-# the same command resumes every unfinished stage from its last checkpoint (finished stages
-# are skipped). Step counts are estimates: measured (default preset, 2 threads, machine at
-# load ~4 with a benchmark beside it) base 3.1 s/step at batch 4, finetune with L_tex
-# 0.94 s/step at batch 2; on a loaded machine `max_minutes` is what bounds a stage (the
-# cosine schedule then stops before it has decayed).
-# Synthetic data is rendered on the fly by one DataLoader worker (~35 ms a hand) while the
-# other core trains; pre-rendered shards (`python -m training.synth --out DIR ...`, then
+# Re-running the same command resumes every unfinished stage from its last checkpoint
+# (finished stages are skipped); `max_minutes` caps a stage (it checkpoints and stops).
+# Measured here (default preset, 2 threads, the machine shared with other work): base
+# 1.4-2.9 s/step at batch 16, i.e. 2000 steps in ~60 min; finetune with L_tex ~1 s/step at
+# batch 8. Synthetic data is rendered on the fly by one DataLoader worker (~35 ms a hand);
+# pre-rendered shards (`python -m training.synth --out DIR ...`, then
 # `data: {source: shards, paths: [DIR]}`) take the rendering out of the loop.
 run_dir: runs/cpu
 seed: 0
@@ -25,7 +26,7 @@ base:
   loss: {keypoints_2d: 0.01, keypoints_3d: 0.05, global_orient: 0.001, hand_pose: 0.001,
          betas: 0.0005, camera: 0.05}
   train:
-    steps: 3000
+    steps: 2000
     batch_size: 16
     lr: 0.0005
     weight_decay: 0.0001
