@@ -250,6 +250,13 @@ def run(args: argparse.Namespace) -> int:
         "row is fully masked; parity unchanged): before that pass ORT took 12.8 ms at "
         "L=1000 vs torch 11.5 ms, and 37.3 vs 16.9 ms at L=5000",
     ]
+    if "fp16" in args.precision:
+        notes.append(
+            "fp16 (export.precision): CPUExecutionProvider has no fp16 kernel for most ops and "
+            "wraps them in casts (fp32 compute), so fp16 rows are expected to be slower than "
+            "fp32 here; the variant halves the file and weight memory (a GPU provider is "
+            "where fp16 pays); its texture error is mostly the Fourier encoding of UV in fp16"
+        )  # fmt: skip
     result = {
         "machine": machine_info(),
         "onnxruntime": ort.__version__,

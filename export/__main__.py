@@ -46,7 +46,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--no-parity", action="store_true", help="skip the onnxruntime check")
     p.add_argument("--precision", nargs="+", choices=["fp16", "int8"], default=[],
                    help="also write <name>.<precision>.onnx variants, with their accuracy "
-                   "delta against fp32 (export.precision)")
+                   "delta against fp32 (export.precision; fp16 halves the file but runs "
+                   "somewhat slower than fp32 on onnxruntime's CPU provider)")
     p.add_argument("--quiet", action="store_true", help="warnings only")
     args = p.parse_args(argv)
     if args.model == "all" and args.checkpoint is not None:

@@ -1,13 +1,31 @@
 """Reduced-precision variants of the exported fp32 graphs, and their accuracy against fp32.
 
 - `fp16`: weights and activations in float16 (`onnxruntime.transformers.float16`,
-  `keep_io_types=True`: the inputs and outputs keep the fp32 contract's types).
+  `keep_io_types=True`: the inputs and outputs keep the fp32 contract's types), every op
+  converted (no block list), then the nodes re-sorted topologically (the converter appends
+  its input casts after their consumers; `_toposort`).
 - `int8`: dynamic quantisation (`onnxruntime.quantization.quantize_dynamic`, int8 weights,
   activations quantised per call); MatMul/Gemm-type ops only, the rest stays fp32.
 
 Both keep the source's metadata properties and add `handtex.precision`. Accuracy deltas
 are measured in onnxruntime against the fp32 graph on the same random inputs: texture L1
-in 0-255 units for the completer, per-vertex Euclidean error in metres for the regressor.
+in 0-255 units for the completer, per-vertex Euclidean error in metres (and the 2D keypoint
+error in crop pixels) for the regressor.
+
+fp16 on onnxruntime's CPUExecutionProvider: most ops have no fp16 CPU kernel, so the session
+wraps them in casts and computes in fp32; the variant halves the file and the weights'
+memory but runs somewhat slower than fp32 on CPU (a GPU provider is where it pays). The
+precision it loses is then mostly the weights' and constants' storage in fp16. In the
+completer that is dominated (~97% of the texture error) by the Fourier encoding of UV:
+phases 2 pi B uv reach ~190 rad at sigma = 10, where fp16 spacing is 0.125 rad. Keeping
+that encoding in fp32 (`node_block_list`) would cut the texture error ~35x, but every such
+mixed graph (and a plain fp16 Transpose -> MatMul, as in the attention layers, in
+isolation) segfaults onnxruntime 1.32 at session creation under ORT_ENABLE_ALL (in its
+NchwcTransformer; disabling ConstantSharing or FuseFp16InitializerToFp32NodeTransformer
+avoids it, which a model cannot ask for), while the plain converted graphs load. At
+~0.5 / 255 mean and ~2 / 255 max texture error (the committed completer), the plain
+conversion is kept. A crash here shows up at export time: `python -m export --precision
+fp16` opens the variant for its accuracy delta.
 """
 
 from __future__ import annotations
@@ -36,15 +54,22 @@ def _set_metadata(model, meta: dict[str, str], precision: str) -> None:
 
 
 def _toposort(graph) -> None:
-    """Sort `graph.node` topologically (the fp16 converter appends its input casts last)."""
+    """Sort `graph.node` topologically (the fp16 converter appends its input casts last).
+
+    Stable: repeated passes over the pending nodes, each node emitted exactly once (the
+    pass decides ready / not ready per node as it goes, so a node made ready earlier in
+    the same pass is emitted then and not carried over to the next pass as well).
+    """
     ready = {i.name for i in graph.input} | {t.name for t in graph.initializer} | {""}
     pending, ordered = list(graph.node), []
     while pending:
-        rest = [n for n in pending if not all(i in ready for i in n.input)]
+        rest = []
         for n in pending:
             if all(i in ready for i in n.input):
                 ordered.append(n)
                 ready.update(n.output)
+            else:
+                rest.append(n)
         if len(rest) == len(pending):
             raise ValueError("graph has a cycle or an undefined input")
         pending = rest
@@ -88,7 +113,11 @@ def _session(path: Path, threads: int | None):
 
 
 def completer_delta(
-    fp32: str | Path, other: str | Path, batch: int = 2, length: int = 1000, seed: int = 0,
+    fp32: str | Path,
+    other: str | Path,
+    batch: int = 2,
+    length: int = 1000,
+    seed: int = 0,
     threads: int | None = None,
 ) -> dict[str, float]:
     """Texture difference of `other` against `fp32` in 0-255 units: mean L1 and max abs."""
@@ -104,14 +133,21 @@ def completer_delta(
 
 
 def regressor_delta(
-    fp32: str | Path, other: str | Path, batch: int = 2, seed: int = 0,
+    fp32: str | Path,
+    other: str | Path,
+    batch: int = 2,
+    seed: int = 0,
     threads: int | None = None,
 ) -> dict[str, float]:
-    """Vertex error of `other` against `fp32` (metres): mean and max per-vertex distance."""
+    """Vertex error of `other` against `fp32` (metres): mean and max per-vertex distance;
+    and the max 2D keypoint distance (crop pixels)."""
     from export.parity import random_crops
 
     feeds = {"image": random_crops(batch, seed)}
-    a = _session(Path(fp32), threads).run(["vertices"], feeds)[0].astype(np.float64)
-    b = _session(Path(other), threads).run(["vertices"], feeds)[0].astype(np.float64)
-    err = np.linalg.norm(a - b, axis=-1)
-    return {"vertex_mean_m": float(f"{err.mean():.3g}"), "vertex_max_m": float(f"{err.max():.3g}")}
+    names = ["vertices", "keypoints_2d"]
+    a = [x.astype(np.float64) for x in _session(Path(fp32), threads).run(names, feeds)]
+    b = [x.astype(np.float64) for x in _session(Path(other), threads).run(names, feeds)]
+    err = np.linalg.norm(a[0] - b[0], axis=-1)
+    kp = np.linalg.norm(a[1] - b[1], axis=-1)
+    return {"vertex_mean_m": float(f"{err.mean():.3g}"), "vertex_max_m": float(f"{err.max():.3g}"),
+            "keypoints_2d_max_px": float(f"{kp.max():.3g}")}  # fmt: skip
