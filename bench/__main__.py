@@ -15,6 +15,7 @@ BENCHES: dict[str, str] = {
     "finetune": "bench.finetune",
     "raster": "bench.raster",
     "runtime": "bench.runtime",
+    "service": "bench.service",
     "synth": "bench.synth",
     "texture": "bench.texture",
 }

@@ -60,8 +60,8 @@ y down, pixel centres at +0.5; UV u right, v up. Errors are `{"detail": "..."}`.
 
 def _errors(*codes: int) -> dict:
     text = {
-        401: "API key missing or wrong", 413: "too large", 415: "unsupported image",
-        422: "malformed input", 503: "models not ready yet",
+        400: "body cannot be parsed", 401: "API key missing or wrong", 413: "too large",
+        415: "unsupported image", 422: "malformed input", 503: "models not ready yet",
     }  # fmt: skip
     return {c: {"model": Problem, "description": text[c]} for c in codes}
 
@@ -161,22 +161,27 @@ class ServiceState:
             self._thread.start()
 
     def load(self) -> None:
-        """Load and warm up the models (runs in a background thread)."""
+        """Load and warm up the models (runs in a background thread). A failure is kept in
+        `error`, which /readyz and the compute routes report."""
         s = self.settings
         try:
             models = load_models(s.model_dir, s.threads)
             ms = models.warm_up()
+            pipeline = Pipeline(models, s.texture_samples, s.render_max_side,
+                                s.overlay_alpha, s.concurrency)  # fmt: skip
+            # One whole request's worth of work, so the first user does not pay for lazy
+            # imports (trimesh alone takes ~0.3 s) and first-touch allocations.
+            rec = pipeline.reconstruct(np.full((256, 256, 3), 128, np.uint8))
+            reconstruction_glb(rec.vertices, rec.faces, rec.uvs, rec.faces_uv, rec.texture)
+            png_bytes(rec.overlay)
         except ModelError as err:
             self.error = str(err)
             log.error("models not loaded: %s", err)
             return
-        pipeline = Pipeline(models, s.texture_samples, s.render_max_side, s.overlay_alpha,
-                            s.concurrency)  # fmt: skip
-        # One whole request's worth of work, so the first user does not pay for lazy imports
-        # (trimesh alone takes ~0.3 s) and first-touch allocations.
-        rec = pipeline.reconstruct(np.full((256, 256, 3), 128, np.uint8))
-        reconstruction_glb(rec.vertices, rec.faces, rec.uvs, rec.faces_uv, rec.texture)
-        png_bytes(rec.overlay)
+        except Exception as err:  # noqa: BLE001 - a dead loader thread would hang /readyz
+            self.error = f"warm-up failed ({type(err).__name__}: {err}); see the server log"
+            log.exception("warm-up failed")
+            return
         self.pipeline = pipeline
         self.ready.set()
         self.metrics.ready.set(1)
@@ -247,7 +252,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             200: {"content": {GLB_MEDIA_TYPE: {"schema": {"type": "string",
                                                           "format": "binary"}}},
                   "description": "JSON, or with format=glb a textured glTF binary"},
-            **_errors(401, 413, 415, 422, 503),
+            **_errors(400, 401, 413, 415, 422, 503),
         },
     )  # fmt: skip
     def reconstruct(
@@ -304,7 +309,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                               "application/json": {"schema": TextureResponse.model_json_schema(
                                   ref_template="#/components/schemas/{model}")}},
                   "description": "the texture, row 0 at v = 1"},
-            **_errors(401, 413, 422, 503),
+            **_errors(400, 401, 413, 422, 503),
         },
     )  # fmt: skip
     def complete_texture(req: CompleteTextureRequest) -> Response:

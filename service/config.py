@@ -26,7 +26,8 @@ def default_model_dir() -> Path:
 class Settings(BaseSettings):
     """What `python -m service` serves and how; each field is `HANDTEX_<NAME>` in the env."""
 
-    model_config = SettingsConfigDict(env_prefix=ENV_PREFIX, extra="ignore")
+    # An empty variable (compose's `${HANDTEX_API_KEY:-}`) counts as unset, not as "".
+    model_config = SettingsConfigDict(env_prefix=ENV_PREFIX, extra="ignore", env_ignore_empty=True)
 
     host: str = Field("127.0.0.1", description="interface to bind (0.0.0.0 in a container)")
     port: int = Field(8000, ge=0, le=65535, description="TCP port")

@@ -16,7 +16,7 @@ from PIL import Image
 
 from service.pipeline import Reconstruction
 
-PNG_COMPRESS_LEVEL = 3  # zlib level: ~2x faster than Pillow's 6 for a few % more bytes
+PNG_COMPRESS_LEVEL = 1  # zlib level: 3x faster than Pillow's default 6 for ~30% more bytes
 
 
 def png_bytes(image: np.ndarray, compress_level: int = PNG_COMPRESS_LEVEL) -> bytes:

@@ -26,6 +26,13 @@ _FIELD_HINTS = {
 }
 
 
+BODY_HINTS = {
+    "/reconstruct": "send multipart/form-data with the photo as file field 'image' "
+    "(curl -F image=@hand.jpg)",
+    "/complete-texture": 'send a JSON object {"uv": [[u, v], ...], "rgb": [[r, g, b], ...]}',
+}
+
+
 class RequestError(Exception):
     """Bad input: the HTTP `status` and a message that says what to fix."""
 
@@ -75,6 +82,12 @@ async def validation_handler(request: Request, exc: RequestValidationError) -> J
 
 async def http_error_handler(request: Request, exc: StarletteHTTPException) -> JSONResponse:
     detail = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
+    if exc.status_code == 400:
+        # Starlette's "Invalid multipart data." / FastAPI's "error parsing the body" name no
+        # fix; the content type the client sent tells which one to suggest.
+        sent = request.headers.get("content-type", "none").split(";")[0]
+        detail = (f"could not parse the request body ({detail.rstrip('.')}; content type "
+                  f"{sent}): {BODY_HINTS.get(request.url.path, 'check the body')}")  # fmt: skip
     return JSONResponse({"detail": detail}, status_code=exc.status_code, headers=exc.headers)
 
 

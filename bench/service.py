@@ -1,0 +1,298 @@
+"""The HTTP service end to end: latency, throughput and where /reconstruct's time goes.
+
+Starts `python -m service` in a subprocess (torch blocked, as users run it) on a free port
+of 127.0.0.1 with the models of `--model-dir`, then, for each endpoint and each client count
+in `--clients`, sends `--requests` requests from that many concurrent clients (threads, one
+HTTP connection each) after `--warmup` untimed ones, and records p50/p90 latency (client
+side) and requests per second (requests / wall time). /reconstruct sends the committed
+example photo (tests/data/hand.jpg, 640x480, with its hand box) and returns everything
+(texture and overlay); /complete-texture sends `--samples` random UV-RGB samples and gets a
+PNG back. The server's own stage timings (`timings_ms`) give the share of /reconstruct time
+spent outside the two ONNX models (at one client, so no queueing is counted). Writes
+bench/results/service.json and a table in service.md beside it.
+
+Clients and server share the CPU: on a 2-core machine the client threads take a little of
+it, so these are lower bounds of what the server alone would do.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+RESULTS = Path(__file__).resolve().parent / "results"
+ROOT = Path(__file__).resolve().parents[1]
+PHOTO = ROOT / "tests" / "data" / "hand.jpg"
+PHOTO_META = ROOT / "tests" / "data" / "hand.json"
+ONNX_STAGES = ("regressor", "completer")
+# The service process, with torch made unimportable: a stray import fails loudly. A finder
+# that refuses it, not sys.modules["torch"] = None, which breaks scipy's "is this a torch
+# array?" probes (they look torch up in sys.modules).
+BLOCK_TORCH = """
+import sys
+class _NoTorch:
+    def find_spec(self, name, path=None, target=None):
+        if name == "torch" or name.startswith("torch."):
+            raise ImportError(f"{name} is blocked: the service must not import torch")
+sys.meta_path.insert(0, _NoTorch())
+"""
+BOOT = BLOCK_TORCH + "from service.__main__ import main\nsys.exit(main())\n"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class LiveServer:
+    """`python -m service` in a subprocess on 127.0.0.1, ready when the context is entered.
+
+    Attributes:
+        url: base URL; process: the Popen; log: its stdout+stderr file.
+    """
+
+    def __init__(self, model_dir: str | Path, env: dict[str, str] | None = None,
+                 ready_timeout: float = 120.0):  # fmt: skip
+        self.model_dir = Path(model_dir)
+        self.extra_env = env or {}
+        self.ready_timeout = ready_timeout
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.process: subprocess.Popen | None = None
+        self._log = tempfile.NamedTemporaryFile("w+", prefix="handtex-serve-", suffix=".log")
+
+    def __enter__(self) -> LiveServer:
+        env = {**os.environ, "HANDTEX_MODEL_DIR": str(self.model_dir),
+               "HANDTEX_HOST": "127.0.0.1", "HANDTEX_PORT": str(self.port),
+               "HANDTEX_LOG_LEVEL": "warning", **self.extra_env}  # fmt: skip
+        self.process = subprocess.Popen([sys.executable, "-c", BOOT], env=env, cwd=ROOT,
+                                        stdout=self._log, stderr=subprocess.STDOUT)  # fmt: skip
+        try:
+            self.wait_ready()
+        except BaseException:
+            self.stop()
+            raise
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def wait_ready(self) -> None:
+        import httpx
+
+        deadline = time.monotonic() + self.ready_timeout
+        while time.monotonic() < deadline:
+            if self.process.poll() is not None:
+                raise RuntimeError(f"service exited ({self.process.returncode}):\n{self.log()}")
+            try:
+                if httpx.get(self.url + "/readyz", timeout=2).status_code == 200:
+                    return
+            except httpx.HTTPError:
+                pass
+            time.sleep(0.1)
+        raise TimeoutError(f"service not ready after {self.ready_timeout} s:\n{self.log()}")
+
+    def log(self) -> str:
+        self._log.flush()
+        return Path(self._log.name).read_text()[-4000:]
+
+    def rss_bytes(self) -> int:
+        """Resident memory of the server process (Linux /proc)."""
+        for line in Path(f"/proc/{self.process.pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) * 1024
+        raise RuntimeError("no VmRSS")
+
+    def stop(self) -> None:
+        if self.process is not None and self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        self._log.close()
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--model-dir", type=Path, default=ROOT / "models",
+                        help="folder with regressor.onnx and texture_completer.onnx")  # fmt: skip
+    parser.add_argument("--requests", type=int, default=40, help="timed requests per row")
+    parser.add_argument("--warmup", type=int, default=4, help="untimed requests per row")
+    parser.add_argument("--clients", type=int, nargs="+", default=[1, 4],
+                        help="concurrent clients")  # fmt: skip
+    parser.add_argument("--samples", type=int, default=4000,
+                        help="UV-RGB samples per /complete-texture request")  # fmt: skip
+    parser.add_argument("--threads", type=int, default=None,
+                        help="HANDTEX_THREADS for the server (default: all cores)")  # fmt: skip
+    parser.add_argument("--note", action="append", default=[],
+                        help="a note for the results, e.g. what the models are")  # fmt: skip
+    parser.add_argument("--output", type=Path, default=RESULTS / "service.json",
+                        help="JSON file to write (and a .md beside it)")  # fmt: skip
+
+
+def _percentile(values: list[float], q: float) -> float:
+    return round(float(np.percentile(values, q)), 2)
+
+
+def run_clients(send, clients: int, requests: int, warmup: int) -> dict:
+    """`send(http_client) -> server timings or None`, from `clients` threads -> a row."""
+    import httpx
+
+    latencies: list[float] = []
+    server: list[dict] = []
+    errors: list[str] = []
+    lock = threading.Lock()
+    todo = iter(range(requests))
+
+    def worker() -> None:
+        with httpx.Client(timeout=120) as http:
+            while True:
+                with lock:
+                    if next(todo, None) is None:
+                        return
+                start = time.perf_counter()
+                try:
+                    timings = send(http)
+                except Exception as err:  # noqa: BLE001 - counted, reported
+                    with lock:
+                        errors.append(repr(err))
+                    continue
+                ms = 1000 * (time.perf_counter() - start)
+                with lock:
+                    latencies.append(ms)
+                    if timings:
+                        server.append(timings)
+
+    with httpx.Client(timeout=120) as http:
+        for _ in range(warmup):
+            send(http)
+    start = time.perf_counter()
+    threads = [threading.Thread(target=worker) for _ in range(clients)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    wall = time.perf_counter() - start
+    row = {
+        "clients": clients, "requests": len(latencies), "errors": len(errors),
+        "p50_ms": _percentile(latencies, 50), "p90_ms": _percentile(latencies, 90),
+        "mean_ms": round(statistics.fmean(latencies), 2),
+        "req_per_s": round(len(latencies) / wall, 2),
+    }  # fmt: skip
+    if errors:
+        row["first_error"] = errors[0]
+    if server:
+        stages = sorted({k for t in server for k in t})
+        row["server_ms_median"] = {k: round(statistics.median(t.get(k, 0.0) for t in server), 2)
+                                   for k in stages}  # fmt: skip
+        totals = [t["total"] for t in server]
+        onnx = [sum(t.get(k, 0.0) for k in ONNX_STAGES) for t in server]
+        row["outside_onnx_share"] = round(1 - sum(onnx) / sum(totals), 3)
+    return row
+
+
+def run(args: argparse.Namespace) -> int:
+    from bench.machine import machine_info
+
+    for name in ("regressor.onnx", "texture_completer.onnx"):
+        if not (args.model_dir / name).is_file():
+            print(f"error: {args.model_dir / name} not found (--model-dir)", file=sys.stderr)
+            return 2
+    photo = PHOTO.read_bytes()
+    bbox = ",".join(str(v) for v in json.loads(PHOTO_META.read_text())["bbox"])
+    rng = np.random.default_rng(0)
+    payload = json.dumps({"uv": np.round(rng.random((args.samples, 2)), 5).tolist(),
+                          "rgb": np.round(rng.random((args.samples, 3)), 5).tolist()})  # fmt: skip
+
+    def reconstruct(http):
+        r = http.post(url + "/reconstruct", files={"image": ("hand.jpg", photo, "image/jpeg")},
+                      data={"bbox": bbox})  # fmt: skip
+        r.raise_for_status()
+        return r.json()["timings_ms"]
+
+    def complete(http):
+        r = http.post(url + "/complete-texture", content=payload,
+                      headers={"content-type": "application/json"})  # fmt: skip
+        r.raise_for_status()
+        return None
+
+    env = {"HANDTEX_THREADS": str(args.threads)} if args.threads else {}
+    rows = []
+    with LiveServer(args.model_dir, env) as server:
+        url = server.url
+        with __import__("httpx").Client() as http:
+            info = http.get(url + "/v1/info").json()
+        for endpoint, send in (("/reconstruct", reconstruct), ("/complete-texture", complete)):
+            for clients in args.clients:
+                row = {"endpoint": endpoint,
+                       **run_clients(send, clients, args.requests, args.warmup)}  # fmt: skip
+                print(json.dumps(row), flush=True)
+                rows.append(row)
+        rss = server.rss_bytes()
+    single = next(r for r in rows if r["endpoint"] == "/reconstruct" and r["clients"] == 1)
+    models = info["models"]
+    result = {
+        "machine": machine_info(),
+        "command": "python -m bench service " + " ".join(sys.argv[2:]),
+        "models": {
+            "dir": str(args.model_dir),
+            "regressor": {k: models["regressor"][k] for k in ("file", "size_bytes", "sha256")}
+            | {"provenance": models["regressor"]["metadata"].get("provenance")},
+            "texture_completer": {k: models["texture_completer"][k]
+                                  for k in ("file", "size_bytes", "sha256")},
+        },  # fmt: skip
+        "server": {"threads": models["threads"], "concurrency": info["concurrency"],
+                   "texture_samples": info["texture_samples"],
+                   "render_max_side": info["render_max_side"], "rss_mb_after": round(rss / 2**20)},
+        "photo": {"file": str(PHOTO.relative_to(ROOT)), "size": [640, 480], "bbox": bbox},
+        "complete_texture_samples": args.samples,
+        "rows": rows,
+        "reconstruct_outside_onnx_share": single.get("outside_onnx_share"),
+        "notes": args.note,
+    }  # fmt: skip
+    args.output.parent.mkdir(parents=True, exist_ok=True)
+    args.output.write_text(json.dumps(result, indent=2) + "\n")
+    args.output.with_suffix(".md").write_text(markdown(result))
+    print(f"wrote {args.output} and {args.output.with_suffix('.md')}")
+    return 0
+
+
+def markdown(result: dict) -> str:
+    m = result["machine"]
+    lines = [
+        "# Service latency (generated by `python -m bench service`)", "",
+        f"Machine: {m['cpu']}, {m['cores']} cores, load {m.get('loadavg_1_5_15')}; server "
+        f"threads {result['server']['threads'] or 'all'}, concurrency "
+        f"{result['server']['concurrency']}; clients share the CPU.", "",
+        "| endpoint | clients | p50 ms | p90 ms | req/s | errors |",
+        "|---|---|---|---|---|---|",
+    ]  # fmt: skip
+    for r in result["rows"]:
+        lines.append(f"| {r['endpoint']} | {r['clients']} | {r['p50_ms']} | {r['p90_ms']} | "
+                     f"{r['req_per_s']} | {r['errors']} |")  # fmt: skip
+    single = next(r for r in result["rows"]
+                  if r["endpoint"] == "/reconstruct" and r["clients"] == 1)  # fmt: skip
+    lines += ["", "/reconstruct, one client, server-side median ms per stage:", ""]
+    lines += [f"- {k}: {v}" for k, v in single.get("server_ms_median", {}).items()]
+    share = result["reconstruct_outside_onnx_share"]
+    lines += ["", f"Share of /reconstruct server time outside the two ONNX models: "
+                  f"{share:.1%} (one client).", ""]  # fmt: skip
+    lines += ["Notes:", ""] + [f"- {n}" for n in result["notes"]] + [
+        f"- photo {result['photo']['file']} ({result['photo']['size'][0]}x"
+        f"{result['photo']['size'][1]}), texture and overlay included; /complete-texture: "
+        f"{result['complete_texture_samples']} random samples, PNG answer",
+    ]  # fmt: skip
+    return "\n".join(lines) + "\n"
