@@ -24,6 +24,7 @@ venv: $(VENV)/.installed-test
 
 test: $(VENV)/.installed-test
 	$(BIN)/ruff check .
+	sh scripts/install_browser.sh
 	$(BIN)/python -m pytest
 
 lint: $(VENV)/.installed-test
