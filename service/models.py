@@ -11,7 +11,6 @@ does not pay for onnxruntime's lazy initialisation.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import time
@@ -21,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from handtex.assets import HandAsset, load_asset
+from handtex.files import file_sha256
 
 log = logging.getLogger(__name__)
 
@@ -65,13 +65,6 @@ class ModelFile:
         }  # fmt: skip
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
 
 def _session(path: Path, threads: int | None):
     import onnxruntime as ort
@@ -92,7 +85,7 @@ def _session(path: Path, threads: int | None):
 def _describe(path: Path, sess) -> ModelFile:
     meta = dict(sess.get_modelmeta().custom_metadata_map)
     return ModelFile(
-        path=path, size_bytes=path.stat().st_size, sha256=_sha256(path), metadata=meta,
+        path=path, size_bytes=path.stat().st_size, sha256=file_sha256(path), metadata=meta,
         inputs={i.name: list(i.shape) for i in sess.get_inputs()},
         outputs={o.name: list(o.shape) for o in sess.get_outputs()},
     )  # fmt: skip

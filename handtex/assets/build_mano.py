@@ -27,7 +27,6 @@ finger axis-angles first.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import logging
 from collections.abc import Sequence
 from pathlib import Path
@@ -37,6 +36,7 @@ import numpy as np
 from handtex.assets.format import UV_MASK_SIZE, HandAsset, make_asset
 from handtex.assets.safe_pickle import safe_load
 from handtex.assets.uv_sources import load_uv_source
+from handtex.files import file_sha256
 from handtex.mesh import outward_winding
 from handtex.skeleton import MANO_FINGERTIP_VERTEX_IDS, MANO_PARENTS, NUM_BETAS, NUM_JOINTS
 from handtex.uv import uv_coverage_mask
@@ -99,13 +99,6 @@ def parents_from_kintree(kintree_table: np.ndarray) -> np.ndarray:
         raise ValueError(f"kintree_table leaves joints {np.flatnonzero(parents == -2)} unset")
     return parents
 
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _check_shapes(d: dict[str, np.ndarray], path: Path) -> None:
@@ -190,7 +183,7 @@ def build_mano_asset(
     provenance = {
         "source": "MANO",
         "source_file": path.name,
-        "source_sha256": _sha256(path),
+        "source_sha256": file_sha256(path),
         "license": MANO_LICENSE_NOTE,
         "builder": "handtex.assets.build_mano",
         "builder_version": BUILDER_VERSION,

@@ -17,7 +17,6 @@ v-down layout from a deliberately mirrored one.
 
 from __future__ import annotations
 
-import hashlib
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from handtex.assets.safe_pickle import safe_load
+from handtex.files import file_sha256
 
 __all__ = [
     "UVLayout",
@@ -126,7 +126,7 @@ def _file_source(kind: str, path: Path) -> dict:
     return {
         "kind": kind,
         "file": path.name,
-        "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+        "sha256": file_sha256(path),
     }
 
 
