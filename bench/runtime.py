@@ -3,8 +3,8 @@
 Exports both graphs into a temporary directory (`export.onnx_export`) and times each model in
 onnxruntime (CPUExecutionProvider, graph optimisation ORT_ENABLE_ALL, `--threads` intra-op
 threads, 1 inter-op thread) and in torch eager (`torch.set_num_threads(--threads)`,
-`torch.inference_mode`) on the same inputs: the `default` regressor preset with random
-weights (no trained regressor exists yet) at each `--batch`, the completer from
+`torch.inference_mode`) on the same inputs: the `default` regressor from `--regressor`
+(random weights if that file is missing) at each `--batch`, the completer from
 `--completer` at each `--lengths` (B = 1), and the `hamer-h` preset (random weights) in torch
 eager only at B = 1 (its ONNX export needs external data and minutes, so it is skipped).
 Writes p50/p90 per row, with the machine description, to bench/results/runtime.json and a
@@ -27,6 +27,7 @@ from bench.machine import timed_runs
 
 RESULTS = Path(__file__).resolve().parent / "results"
 DEFAULT_COMPLETER = Path("models/texture_completer.pt")
+DEFAULT_REGRESSOR = Path("models/regressor.pt")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -36,6 +37,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batch", type=int, nargs="+", default=[1, 8], help="regressor B")
     parser.add_argument("--lengths", type=int, nargs="+", default=[200, 1000, 5000, 20000],
                         help="completer sample counts L (B = 1)")  # fmt: skip
+    parser.add_argument("--regressor", type=Path, default=DEFAULT_REGRESSOR,
+                        help="trained `default` regressor (save_regressor's file); random "
+                             "weights when it does not exist (latency does not depend on "
+                             "them, the fp16/int8 accuracy deltas do)")
     parser.add_argument("--completer", type=Path, default=DEFAULT_COMPLETER,
                         help="completer checkpoint (save_completer's file)")  # fmt: skip
     parser.add_argument("--hamer-repeats", type=int, default=3,
@@ -81,7 +86,15 @@ def bench_regressor(args, tmp: Path, rows: list[dict]) -> dict:
     from training.models.regressor import ONNX_INPUT_NAME, ExportableRegressor, Regressor
 
     torch.manual_seed(0)
-    model = Regressor("default").eval()
+    if args.regressor.exists():
+        from training.regressor_loop import load_regressor
+
+        model = load_regressor(args.regressor)
+        if model.preset.name != "default":
+            raise SystemExit(f"--regressor {args.regressor} is a {model.preset.name!r} "
+                             "regressor; this bench times the `default` preset")  # fmt: skip
+    else:
+        model = Regressor("default").eval()
     path = export_regressor(model, tmp / "regressor.onnx")
     sess = ort_session(path, args.threads)
     wrapped = ExportableRegressor(model).eval()
@@ -229,9 +242,11 @@ def run(args: argparse.Namespace) -> int:
            f"--warmup {args.warmup}" + (" --quick" if args.quick else ""))  # fmt: skip
     if args.precision:
         cmd += " --precision " + " ".join(args.precision)
+    trained = args.regressor.exists()
     notes = [
-        "regressor-default: preset `default` with RANDOM weights (no trained regressor "
-        "exists yet); latency does not depend on the weights",
+        (f"regressor-default: {args.regressor} (trained)" if trained else
+         "regressor-default: preset `default` with RANDOM weights (no trained regressor "
+         f"at {args.regressor})") + "; latency does not depend on the weights",
         "regressor rows include the hand layer (ExportableRegressor in torch, the same graph "
         "exported to ONNX); input uint8 (B, 256, 256, 3)",
         f"texture_completer: {args.completer}, B = 1, all L samples valid",
@@ -266,7 +281,7 @@ def run(args: argparse.Namespace) -> int:
         "warmup": args.warmup,
         "params": {"regressor-default": reg["params"], "texture_completer": comp["params"],
                    **({"regressor-hamer-h": hamer["params"]} if hamer else {})},  # fmt: skip
-        "random_weights": ["regressor-default", "regressor-hamer-h"],
+        "random_weights": ["regressor-hamer-h"] + ([] if trained else ["regressor-default"]),
         "rows": rows,
         "speedups": speedups(rows),
         "notes": notes,
