@@ -50,3 +50,18 @@ def test_pck_thresholds_and_subsets():
     assert table["occluded"]["pck@0.05"] == 0.0 and table["occluded"]["pck@0.10"] == 1.0
     assert table["visible"]["pck@0.10"] == pytest.approx(19 / 20)
     assert table["occluded"]["count"] == 2
+
+
+def test_mean_regressor_reference_is_evaluated_without_a_checkpoint(tmp_path):
+    import json
+
+    from training.config import from_dict
+    from training.stages import evaluate
+
+    cfg = from_dict(evaluate.Config, {"regressor": "mean:tiny", "heldout_count": 4,
+                                      "batch_size": 4, "threads": 1})  # fmt: skip
+    flat = evaluate.run(cfg, tmp_path / "evaluate")
+    table = json.loads((tmp_path / "evaluate/metrics.json").read_text())["synthetic"]
+    assert [r["subset"] for r in table] == ["all", "visible", "occluded"]
+    assert 0.0 <= flat["synthetic/all/pck@0.10"] <= 1.0
+    assert flat["synthetic/all/pa_mpjpe_mm"] > 0  # the mean hand is not every held-out pose

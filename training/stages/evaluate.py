@@ -46,7 +46,9 @@ class EvalSet:
 @dataclass
 class Config:
     """The `evaluate` section: which regressor ("finetune" / "base": that stage's output next
-    to this one, or a path), the synthetic held-out set (seed, count; count 0 skips it), HaMeR
+    to this one, a path, or "mean:<preset>": an untrained regressor of that preset, whose
+    head starts at the mean hand and camera (HaMeR's read-out init), i.e. the floor a
+    trained model has to beat), the synthetic held-out set (seed, count; count 0 skips it), HaMeR
     `.npz` sets, batch size and threads."""
 
     seed: int = 0
@@ -160,7 +162,13 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
         return {}
     run_dir.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(cfg.threads)
-    model = load_regressor(resolve_regressor(cfg.regressor, run_dir))
+    if cfg.regressor.startswith("mean:"):
+        from training.models.regressor import Regressor
+
+        torch.manual_seed(cfg.seed)
+        model = Regressor(cfg.regressor.removeprefix("mean:")).eval()
+    else:
+        model = load_regressor(resolve_regressor(cfg.regressor, run_dir))
     results: dict[str, list] = {}
     if cfg.heldout_count > 0:
         rows = predict(model, heldout_samples(cfg.heldout_seed, cfg.heldout_count),

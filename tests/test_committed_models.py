@@ -1,0 +1,76 @@
+"""The committed default models (models/): they load in onnxruntime, carry the metadata the
+service configures itself from, match their committed checkpoints in torch, and match a fresh
+re-export of those checkpoints (ONNX contract: ARCHITECTURE.md section 7)."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from export.__main__ import export_completer_checkpoint, export_regressor_checkpoint
+from export.parity import (
+    REGRESSOR_ATOL,
+    TEXTURE_ATOL,
+    completer_parity,
+    padded_samples,
+    random_crops,
+    regressor_parity,
+    session,
+)
+from handtex.assets.format import load_asset
+from handtex.camera import CROP_SIZE, FOCAL_LENGTH
+
+MODELS = Path(__file__).resolve().parents[1] / "models"
+REGRESSOR = MODELS / "regressor.onnx"
+COMPLETER = MODELS / "texture_completer.onnx"
+
+
+def _meta(path: Path) -> dict[str, str]:
+    from export.onnx_export import read_metadata
+
+    return read_metadata(path)
+
+
+@pytest.mark.parametrize("path", [REGRESSOR, COMPLETER], ids=lambda p: p.name)
+def test_committed_model_has_the_service_metadata(path):
+    assert path.exists(), f"{path} is part of the product: re-export it (models/MODEL_CARD.md)"
+    meta = _meta(path)
+    asset = load_asset()
+    assert meta["handtex.crop_size"] == str(CROP_SIZE)
+    assert float(meta["handtex.focal_length"]) == FOCAL_LENGTH
+    assert meta["handtex.asset_name"] == asset.name
+    assert meta["handtex.asset_sha256"] == asset.sha256  # the layout the service rasterises
+    assert json.loads(meta["handtex.imagenet_mean"]) and json.loads(meta["handtex.imagenet_std"])
+    prov = json.loads(meta["handtex.provenance"])
+    assert prov["checkpoint"] and prov["config"] and prov["commit"] and prov["metrics"]
+
+
+def test_committed_regressor_matches_its_checkpoint_and_a_re_export(tmp_path):
+    from training.regressor_loop import load_regressor
+
+    model = load_regressor(MODELS / "regressor.pt")
+    regressor_parity(model, REGRESSOR, batches=(1, 3))  # raises past the tolerances
+    fresh = export_regressor_checkpoint(MODELS / "regressor.pt", tmp_path, None, 17, False)
+    crops = random_crops(2, seed=7)
+    names = list(REGRESSOR_ATOL)
+    a = session(REGRESSOR).run(names, {"image": crops})
+    b = session(fresh["path"]).run(names, {"image": crops})
+    for name, x, y in zip(names, a, b, strict=True):
+        assert np.abs(x - y).max() <= REGRESSOR_ATOL[name], name
+    assert _meta(REGRESSOR)["handtex.model"] == "regressor"
+
+
+def test_committed_completer_matches_its_checkpoint_and_a_re_export(tmp_path):
+    from training.stages.warmup import load_completer
+
+    model = load_completer(MODELS / "texture_completer.pt")
+    completer_parity(model, COMPLETER, batches=(1, 3), lengths=(1, 37, 1000))
+    fresh = export_completer_checkpoint(MODELS / "texture_completer.pt", tmp_path, None, 17,
+                                        False)  # fmt: skip
+    uv, rgb, valid, _ = padded_samples(2, 500, seed=3)
+    feeds = {"uv": uv, "rgb": rgb, "valid": valid}
+    a = session(COMPLETER).run(None, feeds)[0]
+    b = session(fresh["path"]).run(None, feeds)[0]
+    assert a.shape == (2, 3, 224, 224)
+    assert np.abs(a - b).max() <= TEXTURE_ATOL
