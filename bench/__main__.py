@@ -13,6 +13,7 @@ import sys
 
 BENCHES: dict[str, str] = {
     "finetune": "bench.finetune",
+    "overlay": "bench.overlay",
     "raster": "bench.raster",
     "runtime": "bench.runtime",
     "service": "bench.service",
