@@ -78,6 +78,10 @@ finetune:
     source: synthetic
     seed: 0
     count: 50000
+  # Tried (finetune.loss.betas=0.05, 100 x HaMeR's): the base shrinks the hand through the
+  # size direction of the shape space (wrist-tip extent 6 cm predicted, 15-28 cm true); the
+  # stronger betas term restored 13 cm but cost PA-MPJPE (21.4 -> 29.0 mm, PCK@0.10 equal),
+  # so the committed model keeps HaMeR's weight (models/MODEL_CARD.md).
   loss: {keypoints_2d: 0.01, keypoints_3d: 0.05, global_orient: 0.001, hand_pose: 0.001,
          betas: 0.0005, camera: 0.05}
   train:
