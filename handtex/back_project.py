@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import maximum_filter
 
-from handtex.raster import interpolate, project, rasterize
+from handtex.raster import interpolate_at, project, rasterize
 
 
 @dataclass
@@ -63,6 +63,6 @@ def back_project(
     """
     height, width = image.shape[:2]
     frags = rasterize(project(verts_cam, intrinsics), faces, (height, width))
-    uv = interpolate(np.asarray(uvs)[np.asarray(faces_uv)], frags.face_id, frags.bary)
     ys, xs = np.nonzero(visible_mask(frags.face_id, erode))
-    return UVSamples(uv=uv[ys, xs], rgb=image[ys, xs], pixel=np.stack([xs, ys], axis=1) + 0.5)
+    uv = interpolate_at(np.asarray(uvs)[np.asarray(faces_uv)], frags.face_id, frags.bary, ys, xs)
+    return UVSamples(uv=uv, rgb=image[ys, xs], pixel=np.stack([xs, ys], axis=1) + 0.5)

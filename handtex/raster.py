@@ -156,19 +156,29 @@ def rasterize(
     )
 
 
-def interpolate(
-    attr: np.ndarray, face_id: np.ndarray, bary: np.ndarray, faces: np.ndarray | None = None
-) -> np.ndarray:
+def interpolate_at(
+    attr: np.ndarray, face_id: np.ndarray, bary: np.ndarray, ys: np.ndarray, xs: np.ndarray,
+    faces: np.ndarray | None = None,
+) -> np.ndarray:  # fmt: skip
     """Barycentric interpolation of per-vertex (V, C) (needs `faces`) or per-corner (F, 3, C)
-    attributes at every pixel; returns (H, W, C), 0 on background."""
+    attributes at the foreground pixels (ys, xs) only (L,) -> (L, C): what `interpolate`
+    gives there, without interpolating pixels that are then dropped."""
     attr = np.asarray(attr)
     if attr.ndim == 2:
         if faces is None:
             raise ValueError("per-vertex attributes (V, C) need `faces`")
         attr = attr[np.asarray(faces)]
-    mask = face_id >= 0
-    out = np.zeros((*face_id.shape, attr.shape[-1]), np.result_type(attr, bary))
-    out[mask] = np.einsum("mk,mkc->mc", bary[mask], attr[face_id[mask]])
+    return np.einsum("mk,mkc->mc", bary[ys, xs], attr[face_id[ys, xs]])
+
+
+def interpolate(
+    attr: np.ndarray, face_id: np.ndarray, bary: np.ndarray, faces: np.ndarray | None = None
+) -> np.ndarray:
+    """`interpolate_at` every foreground pixel; returns (H, W, C), 0 on background."""
+    ys, xs = np.nonzero(face_id >= 0)
+    at = interpolate_at(attr, face_id, bary, ys, xs, faces)
+    out = np.zeros((*face_id.shape, at.shape[-1]), at.dtype)
+    out[ys, xs] = at
     return out
 
 

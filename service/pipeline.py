@@ -53,7 +53,7 @@ from handtex.camera import (
 )
 from handtex.mesh import vertex_normals
 from handtex.mirror import mirror_faces, mirror_points, mirror_rotmat
-from handtex.raster import Fragments, project, rasterize, sample_texture
+from handtex.raster import Fragments, interpolate_at, project, rasterize, sample_texture
 from service.errors import RequestError
 from service.models import Models
 
@@ -340,8 +340,7 @@ class Pipeline:
         ys, xs = np.nonzero(visible_mask(frags.face_id, ERODE))
         keep = subsample(len(ys), self.texture_samples)
         ys, xs = ys[keep], xs[keep]
-        corners = self.uvs[faces_uv[frags.face_id[ys, xs]]]  # (L, 3, 2)
-        uv = np.einsum("lk,lkc->lc", frags.bary[ys, xs], corners)
+        uv = interpolate_at(self.uvs[faces_uv], frags.face_id, frags.bary, ys, xs)
         rgb = view.image[y0:y1, x0:x1][ys, xs].astype(np.float64) / 255.0
         return uv, rgb
 
@@ -370,11 +369,10 @@ class Pipeline:
         frags = view.frags
         mask = frags.mask
         ys, xs = np.nonzero(mask)
-        ids = frags.face_id[ys, xs]
-        bary = frags.bary[ys, xs]
-        uv = np.einsum("lk,lkc->lc", bary, self.uvs[faces_uv[ids]])
+        uv = interpolate_at(self.uvs[faces_uv], frags.face_id, frags.bary, ys, xs)
         colour = sample_texture(texture, uv)
-        n = np.einsum("lk,lkc->lc", bary, vertex_normals(verts_cam, faces)[faces[ids]])
+        n = interpolate_at(vertex_normals(verts_cam, faces), frags.face_id, frags.bary, ys, xs,
+                           faces)  # fmt: skip
         n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
         # Light from the camera: the surface faces it where n points towards -z.
         shade = AMBIENT + DIFFUSE * np.clip(-n[:, 2], 0.0, 1.0)
