@@ -86,7 +86,8 @@ def bench_regressor(args, tmp: Path, rows: list[dict]) -> dict:
     from training.models.regressor import ONNX_INPUT_NAME, ExportableRegressor, Regressor
 
     torch.manual_seed(0)
-    if args.regressor.exists():
+    trained = args.regressor.exists()
+    if trained:
         from training.regressor_loop import load_regressor
 
         model = load_regressor(args.regressor)
@@ -108,7 +109,7 @@ def bench_regressor(args, tmp: Path, rows: list[dict]) -> dict:
             t_torch = time_fn(lambda: wrapped(x), args.repeats, args.warmup)  # noqa: B023
         rows.append(_row("regressor-default", "torch", b, None, t_torch, precision="fp32"))
     n_params = sum(p.numel() for p in model.parameters())
-    return {"model": model, "path": path, "params": n_params}
+    return {"model": model, "path": path, "params": n_params, "trained": trained}
 
 
 def bench_completer(args, tmp: Path, rows: list[dict]) -> dict:
@@ -242,7 +243,7 @@ def run(args: argparse.Namespace) -> int:
            f"--warmup {args.warmup}" + (" --quick" if args.quick else ""))  # fmt: skip
     if args.precision:
         cmd += " --precision " + " ".join(args.precision)
-    trained = args.regressor.exists()
+    trained = reg["trained"]
     notes = [
         (f"regressor-default: {args.regressor} (trained)" if trained else
          "regressor-default: preset `default` with RANDOM weights (no trained regressor "

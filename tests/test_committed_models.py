@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from export.__main__ import export_completer_checkpoint, export_regressor_checkpoint
+from export.onnx_export import read_metadata
 from export.parity import (
     REGRESSOR_ATOL,
     TEXTURE_ATOL,
@@ -26,16 +27,10 @@ REGRESSOR = MODELS / "regressor.onnx"
 COMPLETER = MODELS / "texture_completer.onnx"
 
 
-def _meta(path: Path) -> dict[str, str]:
-    from export.onnx_export import read_metadata
-
-    return read_metadata(path)
-
-
 @pytest.mark.parametrize("path", [REGRESSOR, COMPLETER], ids=lambda p: p.name)
 def test_committed_model_has_the_service_metadata(path):
     assert path.exists(), f"{path} is part of the product: re-export it (models/MODEL_CARD.md)"
-    meta = _meta(path)
+    meta = read_metadata(path)
     asset = load_asset()
     assert meta["handtex.crop_size"] == str(CROP_SIZE)
     assert float(meta["handtex.focal_length"]) == FOCAL_LENGTH
@@ -58,7 +53,7 @@ def test_committed_regressor_matches_its_checkpoint_and_a_re_export(tmp_path):
     b = session(fresh["path"]).run(names, {"image": crops})
     for name, x, y in zip(names, a, b, strict=True):
         assert np.abs(x - y).max() <= REGRESSOR_ATOL[name], name
-    assert _meta(REGRESSOR)["handtex.model"] == "regressor"
+    assert read_metadata(REGRESSOR)["handtex.model"] == "regressor"
 
 
 def test_committed_completer_matches_its_checkpoint_and_a_re_export(tmp_path):
