@@ -191,20 +191,21 @@ def run(args: argparse.Namespace) -> int:
                       "warmup_steps": 50},
         })  # fmt: skip
         base.run(base_cfg, work / "base")
-    elif load_regressor(base_path).preset.name != args.preset:
+    base_model = load_regressor(base_path)
+    if base_model.preset.name != args.preset:
         raise SystemExit(f"--base-init {base_path} is not a {args.preset!r} regressor: "
                          "pass the matching --preset")  # fmt: skip
     base_minutes = (time.monotonic() - t0) / 60
     heldout_ds = SyntheticHands(SynthConfig(count=args.heldout_count), args.heldout_seed)
     heldout = [heldout_ds[i] for i in range(args.heldout_count)]
 
-    def evaluate(path: Path) -> list[dict]:
-        return pose_metrics(predict(load_regressor(path), heldout, 16))
+    def evaluate(model) -> list[dict]:
+        return pose_metrics(predict(model, heldout, 16))
 
     runs = [(v, {}) for v in args.variants.split(",") if v]
     for spec in filter(None, args.ablations.split(";")):
         runs.append((f"H[{spec}]", dict(kv.split("=") for kv in spec.split(","))))
-    rows = [{"variant": "base", **r} for r in evaluate(base_path)]
+    rows = [{"variant": "base", **r} for r in evaluate(base_model)]
     ablations, minutes, times = [], {"base": base_minutes}, {}
     for name, tex in runs:
         variant = name if not tex else "H"
@@ -221,7 +222,8 @@ def run(args: argparse.Namespace) -> int:
         finetune.run(cfg, run_dir)
         minutes[name] = (time.monotonic() - t0) / 60
         times[name] = float(np.median(step_times(run_dir)))
-        table = [{"variant": variant, **r} for r in evaluate(run_dir / "regressor.pt")]
+        tuned = load_regressor(run_dir / "regressor.pt")
+        table = [{"variant": variant, **r} for r in evaluate(tuned)]
         if tex:
             ablations += [{**r, "texture": texture} for r in table]
         else:
@@ -231,7 +233,7 @@ def run(args: argparse.Namespace) -> int:
     probe = collate([to_tensors(s) for s in heldout[: args.batch_size]])
     timing = {p: time_steps(p, completer, probe, args.timing_steps, args.max_samples)
               for p in dict.fromkeys([args.preset, "default"])}  # fmt: skip
-    models = {"base": load_regressor(base_path)}
+    models = {"base": base_model}
     if (work / "H/finetune/regressor.pt").exists():
         models["H"] = load_regressor(work / "H/finetune/regressor.pt")
     RESULTS.mkdir(exist_ok=True)
