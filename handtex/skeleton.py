@@ -44,6 +44,11 @@ MANO_TO_OPENPOSE = np.array(
     [0, 13, 14, 15, 16, 1, 2, 3, 17, 4, 5, 6, 18, 10, 11, 12, 19, 7, 8, 9, 20], dtype=np.int64
 )
 
+# The 20 bones of the OpenPose keypoints as (parent, child): each finger chains from the wrist.
+OPENPOSE_BONES: tuple[tuple[int, int], ...] = tuple(
+    (0 if j == 0 else 4 * f + j, 4 * f + j + 1) for f in range(5) for j in range(4)
+)
+
 # MANO's own fingertip vertex ids (thumb, index, middle, ring, pinky), as HaMeR uses.
 MANO_FINGERTIP_VERTEX_IDS = np.array([745, 317, 444, 556, 673], dtype=np.int64)
 

@@ -18,3 +18,37 @@ def test_handtex_imports_without_torch():
     blocker = "import sys; sys.modules['torch'] = None\n"
     result = subprocess.run([sys.executable, "-c", blocker + CODE], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
+
+
+def _imported_packages(path) -> set[str]:
+    """Top-level packages a Python file imports (absolute imports, at any depth)."""
+    import ast
+
+    tree = ast.parse(path.read_text(), str(path))
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(alias.name.split(".")[0] for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names.add(node.module.split(".")[0])
+    return names
+
+
+def test_import_direction():
+    """ARCHITECTURE.md section 1: service -> handtex and export -> training -> handtex;
+    handtex imports neither, and the service never imports training, export or torch (even
+    lazily, inside a function: the AST walk sees every import statement). handtex's asset
+    builders may import torch lazily (Anny is a torch model); plain imports are the test above.
+    """
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    forbidden = {"handtex": {"training", "export", "service", "bench"},
+                 "service": {"training", "export", "bench", "torch"}}  # fmt: skip
+    offenders = []
+    for package, banned in forbidden.items():
+        for path in sorted((root / package).rglob("*.py")):
+            bad = _imported_packages(path) & banned
+            if bad:
+                offenders.append(f"{path.relative_to(root)} imports {', '.join(sorted(bad))}")
+    assert not offenders, offenders

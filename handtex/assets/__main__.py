@@ -1,9 +1,10 @@
-"""`python -m handtex.assets`: build, inspect and preview hand assets.
+"""`python -m handtex.assets`: build and inspect hand assets and the front-end models.
 
 build-anny   convert Anny's right hand (needs the `assets` extra) into the committed asset
 build-mano   convert a user's MANO_RIGHT.pkl (+ UVs) into an asset (needs `assets` for xatlas)
 info         print an asset's counts, hash and provenance
-preview      render the hand in several poses with a checker texture (needs the `train` extra)
+
+(To look at an asset posed and rendered: `python -m training.render.preview`, with torch.)
 """
 
 from __future__ import annotations
@@ -21,7 +22,6 @@ from handtex.assets.format import DEFAULT_ASSET, load_asset
 COMMANDS = {
     "build-anny": ("handtex.assets.build_anny", "build the open default asset from Anny"),
     "build-mano": ("handtex.assets.build_mano", "build an asset from a user's MANO_RIGHT.pkl"),
-    "preview": ("handtex.assets.preview", "render the hand in several poses to a PNG"),
 }
 
 
@@ -60,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     if getattr(args, "missing", None):
         parser.exit(2, f"{args.command}: a dependency is missing ({args.missing}); install the "
-                    "`assets` extra for builders, `train` for preview\n")  # fmt: skip
+                    "`assets` extra for the hand builders\n")  # fmt: skip
     if hasattr(args, "func"):
         args.func(args)
     else:

@@ -5,31 +5,20 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from PIL import Image, ImageDraw
+from PIL import Image
 
+from handtex.draw import draw_skeleton
 from training.data.sample import HandSample
 
 VISIBLE = (40, 230, 60)
 OCCLUDED = (235, 40, 40)
-BONE = (255, 255, 255)
-# OpenPose bones: each finger chains from the wrist.
-BONES = [(0, 1), (1, 2), (2, 3), (3, 4)] + [
-    (a, b) for f in range(1, 5) for a, b in [(0, 4 * f + 1), (4 * f + 1, 4 * f + 2),
-                                            (4 * f + 2, 4 * f + 3), (4 * f + 3, 4 * f + 4)]
-]  # fmt: skip
 
 
 def draw_keypoints(sample: HandSample, radius: float = 2.5) -> Image.Image:
     """The sample's crop with its skeleton; green = visible, red = occluded."""
     img = Image.fromarray(sample.image).convert("RGB")
-    draw = ImageDraw.Draw(img)
-    kp = sample.keypoints_2d[:, :2]
-    for a, b in BONES:
-        draw.line([tuple(kp[a]), tuple(kp[b])], fill=BONE, width=1)
-    for (x, y), vis in zip(kp, sample.keypoint_visible, strict=True):
-        colour = VISIBLE if vis else OCCLUDED
-        draw.ellipse([x - radius, y - radius, x + radius, y + radius], fill=colour)
-    return img
+    colours = [VISIBLE if vis else OCCLUDED for vis in sample.keypoint_visible]
+    return draw_skeleton(img, sample.keypoints_2d[:, :2], radius=radius, colours=colours)
 
 
 def contact_sheet(samples: Sequence[HandSample], columns: int = 6, texture: bool = True):

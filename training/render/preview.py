@@ -1,15 +1,16 @@
-"""`python -m handtex.assets preview`: the hand in several poses, checker-textured, shaded.
+"""`python -m training.render.preview`: a hand asset in several poses, checker-textured, shaded.
 
 For people to look at an asset: the checker shows the UV layout (seams, stretch),
 the shading shows the geometry and the skinning. Palm views on the top row, the
-back of the hand below. Needs the `train` extra (torch hand layer and renderer);
-imported lazily so the rest of `handtex` stays torch-free.
+back of the hand below. It lives in `training` because it poses and renders the asset
+with the torch hand layer and renderer (`handtex` never imports `training`).
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -118,12 +119,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> None:
     from PIL import Image
 
-    try:
-        sheet = render_preview(load_asset(args.asset), args.seed)
-    except ImportError as exc:
-        raise SystemExit(f"preview needs the `train` extra (torch): {exc}") from exc
+    sheet = render_preview(load_asset(args.asset), args.seed)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     Image.fromarray(sheet).save(args.out)
     log.info(
         "wrote %s (%s: %s; top: palm view, bottom: back)", args.out, ", ".join(POSES), args.asset
     )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m training.render.preview", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_arguments(parser)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    run(parser.parse_args(argv))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
