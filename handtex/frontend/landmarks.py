@@ -1,0 +1,75 @@
+"""MediaPipe hand landmark network: its outputs carried from the crop to the image.
+
+The network (`hand_landmark_full`) takes a 224 x 224 RGB crop (uint8 into our ONNX graph,
+which scales to [0, 1] as hand_landmark_cpu.pbtxt's ImageToTensorCalculator does) and
+returns, per crop:
+- `landmarks` (21, 3): x, y in crop pixels, z a relative depth (wrist near 0) in crop
+  pixels before MediaPipe's extra `normalize_z: 0.4` (TensorsToLandmarksCalculator);
+- `presence` (): probability that a hand is in the crop; MediaPipe keeps a hand when it is
+  above 0.5 (ThresholdingCalculator in hand_landmark_cpu.pbtxt);
+- `handedness` (): the score of label 0, "Left", of handedness.txt (TensorsToClassification
+  with binary_classification: label 1 "Right" gets 1 - score). MediaPipe's labels assume a
+  mirrored selfie image (docs/solutions/hands.md: "If it is not the case, please swap the
+  handedness output"), so for an ordinary, unmirrored crop the score is the probability of a
+  *right* hand; for a crop that was mirrored it is the probability of a left hand in the
+  photo (`right_hand_score`);
+- `world_landmarks` (21, 3): metres, hand-centred, axes of the crop (x right, y down);
+  WorldLandmarkProjectionCalculator turns x, y by the crop's rotation, z unchanged.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from handtex.camera import invert_affine
+
+LANDMARK_INPUT_SIZE = 224
+NUM_LANDMARKS = 21
+NORMALIZE_Z = 0.4  # TensorsToLandmarksCalculator's normalize_z, hand_landmark_cpu.pbtxt
+PRESENCE_THRESHOLD = 0.5
+
+
+def crop_scale(matrix: np.ndarray) -> float:
+    """Image pixels per crop pixel of an image->crop affine (2, 3) (geometric mean)."""
+    return float(1.0 / np.sqrt(abs(np.linalg.det(np.asarray(matrix)[:, :2]))))
+
+
+def landmarks_to_image(landmarks: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """Crop landmarks (..., 21, 3) -> image landmarks (..., 21, 3) for one crop's matrix.
+
+    x, y go through the inverse of `matrix` (image -> crop, (2, 3)); z is scaled like x
+    (LandmarkProjectionCalculator) and divided by NORMALIZE_Z, so it is in image pixels at
+    MediaPipe's depth scale.
+    """
+    lm = np.asarray(landmarks, dtype=np.float64)
+    inv = invert_affine(np.asarray(matrix, dtype=np.float64))
+    xy = lm[..., :2] @ inv[:, :2].T + inv[:, 2]
+    z = lm[..., 2:3] * crop_scale(matrix) / NORMALIZE_Z
+    return np.concatenate([xy, z], axis=-1)
+
+
+def world_landmarks_to_image(world: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """World landmarks (..., 21, 3) in the crop's axes -> the image's axes, metres.
+
+    x, y turn by the crop's rotation and are un-mirrored when the crop was mirrored (the
+    orthonormal part of the crop -> image map); z is unchanged.
+    """
+    w = np.asarray(world, dtype=np.float64)
+    linear = invert_affine(np.asarray(matrix, dtype=np.float64))[:, :2]
+    linear = linear / np.sqrt(abs(np.linalg.det(linear)))
+    return np.concatenate([w[..., :2] @ linear.T, w[..., 2:3]], axis=-1)
+
+
+def is_mirrored(matrix: np.ndarray) -> bool:
+    """Whether an image->crop affine (2, 3) mirrors (negative determinant)."""
+    return bool(np.linalg.det(np.asarray(matrix)[:, :2]) < 0.0)
+
+
+def right_hand_score(handedness, mirrored):
+    """The network's handedness score(s) -> probability of a right hand in the photo.
+
+    Unmirrored crop: the score itself (MediaPipe's "Left" assumes a selfie mirror, see the
+    module docstring); mirrored crop: 1 - score. Works elementwise on arrays.
+    """
+    h = np.asarray(handedness, dtype=np.float64)
+    return np.where(np.asarray(mirrored), 1.0 - h, h)
