@@ -2,6 +2,8 @@
 
 build-anny   convert Anny's right hand (needs the `assets` extra) into the committed asset
 build-mano   convert a user's MANO_RIGHT.pkl (+ UVs) into an asset (needs `assets` for xatlas)
+build-mediapipe  convert MediaPipe's palm detector and hand landmark network from the pinned
+             wheel into models/mediapipe/*.onnx (needs `mediapipe-build`)
 info         print an asset's counts, hash and provenance
 
 (To look at an asset posed and rendered: `python -m training.render.preview`, with torch.)
@@ -22,6 +24,10 @@ from handtex.assets.format import DEFAULT_ASSET, load_asset
 COMMANDS = {
     "build-anny": ("handtex.assets.build_anny", "build the open default asset from Anny"),
     "build-mano": ("handtex.assets.build_mano", "build an asset from a user's MANO_RIGHT.pkl"),
+    "build-mediapipe": (
+        "handtex.assets.build_mediapipe",
+        "convert MediaPipe's hand networks (pinned wheel) to ONNX under models/mediapipe",
+    ),
 }
 
 

@@ -1,0 +1,590 @@
+"""Convert a float TFLite graph (MediaPipe's hand networks) into an ONNX graph.
+
+The job: read a `.tflite` flatbuffer (through the `tflite` schema package), fold its
+constants (fp16 or int8 weights behind DEQUANTIZE become fp32 initializers) and write the
+same computation as ONNX opset 17 nodes, with a uint8 image input and outputs named by what
+they are. Written for the op set of MediaPipe's `palm_detection_full` and
+`hand_landmark_full` (CONV_2D, DEPTHWISE_CONV_2D, PRELU, ADD, MAX_POOL_2D, PAD,
+RESIZE_BILINEAR, RESHAPE, CONCATENATION, MEAN, FULLY_CONNECTED, LOGISTIC, DEQUANTIZE) plus a
+few trivial element-wise ones; any other op is refused with its name, never guessed.
+
+Convention: TFLite is NHWC, ONNX convolutions are NCHW. The image `[B, H, W, 3]` uint8 RGB is
+scaled to the model's float range and transposed to NCHW once; every 4D tensor then stays
+NCHW, and the layout-sensitive ops are remapped explicitly (PAD paddings, CONCATENATION and
+MEAN axes, PRELU/ADD constants) or see the tensor transposed back to NHWC first (RESHAPE,
+FULLY_CONNECTED, graph outputs), so every non-4D tensor and every output has TFLite's
+layout. TF's SAME padding is written as explicit, possibly asymmetric pads
+(`same_padding`). The batch is the symbolic dimension `B`: reshapes take it from their input
+(-1 or 0), so one call runs several crops.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+CONVERTER_NAME = "handtex.assets.tflite_onnx"
+CONVERTER_VERSION = "1"
+OPSET = 17
+# IR 8 is the oldest that carries opset 17: the widest range of onnxruntime versions loads it.
+IR_VERSION = 8
+NHWC_TO_NCHW = (0, 3, 1, 2)
+NCHW_TO_NHWC = (0, 2, 3, 1)
+# An NHWC axis -> the same axis of the NCHW tensor.
+NHWC_AXIS_IN_NCHW = (0, 2, 3, 1)
+
+# TFLite TensorType -> numpy dtype (the ones a float model's constants use).
+_TFLITE_DTYPES = {
+    0: np.float32,
+    1: np.float16,
+    2: np.int32,
+    3: np.uint8,
+    4: np.int64,
+    9: np.int8,
+}
+
+
+@dataclass(frozen=True)
+class OutputSpec:
+    """One graph output: which TFLite output it is and what the ONNX graph calls it.
+
+    `shape` is the ONNX output's shape with the batch first as "B" (e.g. `("B", 21, 3)`); the
+    TFLite tensor (batch 1) is reshaped to it, so its element count per batch item must match.
+    """
+
+    tflite_name: str
+    name: str
+    shape: tuple[int | str, ...]
+    doc: str
+
+
+def same_padding(in_size: int, kernel: int, stride: int, dilation: int = 1) -> tuple[int, int]:
+    """TF's SAME padding along one axis: (before, after) in pixels.
+
+    The output has ceil(in / stride) samples; the total padding is what that needs, and TF
+    puts the odd pixel *after* (unlike a symmetric ONNX `auto_pad` guess on stride 2).
+    """
+    out = -(-in_size // stride)
+    effective = (kernel - 1) * dilation + 1
+    total = max((out - 1) * stride + effective - in_size, 0)
+    return total // 2, total - total // 2
+
+
+class UnsupportedTFLite(ValueError):
+    """The graph uses an op, option or tensor type this converter does not handle."""
+
+
+def _op_names() -> dict[int, str]:
+    import tflite
+
+    ops = tflite.BuiltinOperator
+    return {v: k for k, v in vars(ops).items() if not k.startswith("_") and isinstance(v, int)}
+
+
+class _Converter:
+    """One conversion: the TFLite subgraph 0 walked in order, ONNX nodes appended."""
+
+    def __init__(self, tflite_bytes: bytes):
+        import tflite
+
+        self.tfl = tflite
+        self.buf = tflite_bytes
+        self.model = tflite.Model.GetRootAsModel(tflite_bytes, 0)
+        if self.model.SubgraphsLength() != 1:
+            raise UnsupportedTFLite("only single-subgraph models are supported")
+        self.g = self.model.Subgraphs(0)
+        self.op_names = _op_names()
+        self.nodes: list = []
+        self.initializers: list = []
+        self.consts: dict[int, np.ndarray] = {}  # tensor index -> folded value
+        self.onnx_name: dict[int, str] = {}  # tensor index -> ONNX value name
+        self.layout: dict[int, str] = {}  # tensor index -> "NCHW" or "NHWC" (TFLite's)
+        self._cache: dict[tuple, str] = {}
+        self._counter = 0
+
+    # -- tensors -------------------------------------------------------------------------
+    def shape(self, t: int) -> list[int]:
+        tensor = self.g.Tensors(t)
+        return [int(d) for d in tensor.ShapeAsNumpy()] if tensor.ShapeLength() else []
+
+    def tensor_name(self, t: int) -> str:
+        return self.g.Tensors(t).Name().decode()
+
+    def buffer_value(self, t: int) -> np.ndarray | None:
+        """The constant data stored for tensor t, or None when it is computed."""
+        tensor = self.g.Tensors(t)
+        buffer = self.model.Buffers(tensor.Buffer())
+        if buffer.DataLength():
+            raw = buffer.DataAsNumpy().tobytes()
+        elif buffer.Offset() > 1:  # large models keep data after the flatbuffer
+            raw = self.buf[buffer.Offset() : buffer.Offset() + buffer.Size()]
+        else:
+            return None
+        if tensor.Type() not in _TFLITE_DTYPES:
+            raise UnsupportedTFLite(f"tensor {self.tensor_name(t)!r}: type {tensor.Type()}")
+        return np.frombuffer(raw, dtype=_TFLITE_DTYPES[tensor.Type()]).reshape(self.shape(t))
+
+    def const(self, t: int) -> np.ndarray | None:
+        if t in self.consts:
+            return self.consts[t]
+        return self.buffer_value(t)
+
+    def fresh(self, prefix: str) -> str:
+        self._counter += 1
+        return f"{prefix}_{self._counter}"
+
+    def add_initializer(self, value: np.ndarray, prefix: str = "c") -> str:
+        from onnx import numpy_helper
+
+        name = self.fresh(prefix)
+        self.initializers.append(numpy_helper.from_array(np.ascontiguousarray(value), name))
+        return name
+
+    def const_input(self, t: int, transform: str = "", fn=None) -> str:
+        """An initializer for constant tensor t (optionally transformed, cached per form)."""
+        key = (t, transform)
+        if key not in self._cache:
+            value = self.const(t)
+            if value is None:
+                raise UnsupportedTFLite(f"{self.tensor_name(t)!r} must be a constant here")
+            value = fn(value) if fn is not None else value
+            if value.dtype in (np.float16, np.float64):
+                value = value.astype(np.float32)
+            self._cache[key] = self.add_initializer(value, f"w{t}")
+        return self._cache[key]
+
+    def scalar(self, value: float) -> str:
+        """A float32 scalar initializer, one per value."""
+        key = ("scalar", float(value))
+        if key not in self._cache:
+            self._cache[key] = self.add_initializer(np.float32(value), "k")
+        return self._cache[key]
+
+    def node(self, op_type: str, inputs: Sequence[str], output: str | None = None, **attrs) -> str:
+        from onnx import helper
+
+        output = output or self.fresh(op_type.lower())
+        self.nodes.append(
+            helper.make_node(op_type, list(inputs), [output], name=self.fresh(op_type), **attrs)
+        )
+        return output
+
+    def value(self, t: int, layout: str) -> str:
+        """ONNX name of computed tensor t in the asked layout ("NCHW" applies to 4D only)."""
+        if t not in self.onnx_name:
+            if self.const(t) is not None:
+                raise UnsupportedTFLite(
+                    f"constant {self.tensor_name(t)!r} used as an activation is not supported"
+                )
+            raise UnsupportedTFLite(f"tensor {self.tensor_name(t)!r} is used before it is made")
+        have = self.layout[t]
+        if have == layout or len(self.shape(t)) != 4:
+            return self.onnx_name[t]
+        key = (t, layout)
+        if key not in self._cache:
+            perm = NHWC_TO_NCHW if layout == "NCHW" else NCHW_TO_NHWC
+            self._cache[key] = self.node("Transpose", [self.onnx_name[t]], perm=list(perm))
+        return self._cache[key]
+
+    def produce(self, t: int, name: str, layout: str) -> None:
+        self.onnx_name[t] = name
+        self.layout[t] = layout if len(self.shape(t)) == 4 else "NHWC"
+
+    def aligned_const(self, t: int, rank_of_other: int, other_layout: str) -> str:
+        """A constant operand broadcast against an activation, moved into its layout.
+
+        NumPy broadcasting aligns trailing axes, so the constant is first padded on the left
+        to the activation's rank; an NHWC 4D shape is then transposed like the activation.
+        """
+        value = self.const(t)
+        if value is None:
+            raise UnsupportedTFLite(f"{self.tensor_name(t)!r} must be a constant here")
+        if rank_of_other == 4 and other_layout == "NCHW":
+
+            def to_nchw(v: np.ndarray) -> np.ndarray:
+                v = v.reshape((1,) * (4 - v.ndim) + v.shape)
+                return v.transpose(NHWC_TO_NCHW)
+
+            return self.const_input(t, "nchw", to_nchw)
+        return self.const_input(t)
+
+    # -- activations ---------------------------------------------------------------------
+    def fused(self, name: str, activation: int) -> str:
+        """Apply a TFLite fused activation (ActivationFunctionType) to an ONNX value."""
+        if activation == 0:  # NONE
+            return name
+        if activation == 1:  # RELU
+            return self.node("Relu", [name])
+        if activation in (2, 3):  # RELU_N1_TO_1, RELU6
+            lo, hi = (-1.0, 1.0) if activation == 2 else (0.0, 6.0)
+            return self.node("Clip", [name, self.scalar(lo), self.scalar(hi)])
+        if activation == 4:  # TANH
+            return self.node("Tanh", [name])
+        raise UnsupportedTFLite(f"fused activation {activation}")
+
+    # -- ops -----------------------------------------------------------------------------
+    def options(self, op, cls_name: str):
+        table = op.BuiltinOptions()
+        if table is None:
+            return None
+        opts = getattr(self.tfl, cls_name)()
+        opts.Init(table.Bytes, table.Pos)
+        return opts
+
+    def spatial_pads(self, in_shape_nhwc, kernel, strides, dilations, padding) -> list[int]:
+        """ONNX `pads` [top, left, bottom, right] for TFLite's SAME (0) or VALID (1)."""
+        if padding == self.tfl.Padding.VALID:
+            return [0, 0, 0, 0]
+        top, bottom = same_padding(in_shape_nhwc[1], kernel[0], strides[0], dilations[0])
+        left, right = same_padding(in_shape_nhwc[2], kernel[1], strides[1], dilations[1])
+        return [top, left, bottom, right]
+
+    def convert_conv(self, op, depthwise: bool) -> None:
+        x, w, *rest = (int(i) for i in op.InputsAsNumpy())
+        bias = rest[0] if rest and rest[0] >= 0 else None
+        o = self.options(op, "DepthwiseConv2DOptions" if depthwise else "Conv2DOptions")
+        strides = [o.StrideH(), o.StrideW()]
+        dilations = [o.DilationHFactor(), o.DilationWFactor()]
+        w_shape = self.shape(w)
+        kernel = w_shape[1:3]
+        if depthwise:
+            # [1, KH, KW, C*M] -> [C*M, 1, KH, KW], one group per input channel: TFLite's
+            # output channel c*M + m reads input channel c, as ONNX's grouped conv does.
+            weights = self.const_input(w, "oihw", lambda v: v.transpose(3, 0, 1, 2))
+            group = self.shape(x)[3]
+        else:
+            weights = self.const_input(w, "oihw", lambda v: v.transpose(0, 3, 1, 2))
+            group = 1
+        inputs = [self.value(x, "NCHW"), weights]
+        if bias is not None:
+            inputs.append(self.const_input(bias))
+        out = self.node(
+            "Conv",
+            inputs,
+            kernel_shape=kernel,
+            strides=strides,
+            dilations=dilations,
+            pads=self.spatial_pads(self.shape(x), kernel, strides, dilations, o.Padding()),
+            group=group,
+        )
+        self.finish(op, self.fused(out, o.FusedActivationFunction()), "NCHW")
+
+    def convert_pool(self, op, onnx_op: str) -> None:
+        x = int(op.Inputs(0))
+        o = self.options(op, "Pool2DOptions")
+        kernel = [o.FilterHeight(), o.FilterWidth()]
+        strides = [o.StrideH(), o.StrideW()]
+        attrs = {}
+        if onnx_op == "AveragePool":
+            attrs["count_include_pad"] = 0  # TF averages over the valid pixels only
+        out = self.node(
+            onnx_op,
+            [self.value(x, "NCHW")],
+            kernel_shape=kernel,
+            strides=strides,
+            pads=self.spatial_pads(self.shape(x), kernel, strides, [1, 1], o.Padding()),
+            **attrs,
+        )
+        self.finish(op, self.fused(out, o.FusedActivationFunction()), "NCHW")
+
+    def convert_binary(self, op, onnx_op: str, options: str) -> None:
+        a, b = (int(i) for i in op.InputsAsNumpy())
+        names, layout = [], "NCHW"
+        activations = [t for t in (a, b) if self.const(t) is None]
+        if not activations:
+            raise UnsupportedTFLite(f"{onnx_op} of two constants is not folded")
+        rank = max(len(self.shape(t)) for t in activations)
+        if any(len(self.shape(t)) != rank for t in activations):
+            # mixed-rank activations would need their own layout rule; none in our graphs
+            raise UnsupportedTFLite(f"{onnx_op} of activations of different ranks")
+        for t in (a, b):
+            if self.const(t) is None:
+                names.append(self.value(t, layout))
+            else:
+                names.append(self.aligned_const(t, rank, layout))
+        o = self.options(op, options)
+        act = o.FusedActivationFunction() if o is not None else 0
+        self.finish(op, self.fused(self.node(onnx_op, names), act), layout)
+
+    def convert_prelu(self, op) -> None:
+        x, alpha = (int(i) for i in op.InputsAsNumpy())
+        slope = self.aligned_const(alpha, len(self.shape(x)), "NCHW")
+        x_name = self.value(x, "NCHW")
+        # relu(x) - slope * relu(-x): bit-identical to PRelu (negation is exact, one of the two
+        # terms is 0), and on onnxruntime's CPU provider much faster: its PRelu with a
+        # per-channel slope was 40 % of the palm detector's time.
+        positive = self.node("Relu", [x_name])
+        negative = self.node("Relu", [self.node("Neg", [x_name])])
+        out = self.node("Sub", [positive, self.node("Mul", [negative, slope])])
+        self.finish(op, out, "NCHW")
+
+    def convert_pad(self, op) -> None:
+        x, paddings = (int(i) for i in op.InputsAsNumpy()[:2])
+        pads = np.asarray(self.const(paddings), dtype=np.int64)  # [rank, 2] NHWC order
+        if len(self.shape(x)) == 4:
+            pads = pads[list(NHWC_TO_NCHW)]
+        pads_name = self.add_initializer(np.concatenate([pads[:, 0], pads[:, 1]]), "pads")
+        self.finish(op, self.node("Pad", [self.value(x, "NCHW"), pads_name]), "NCHW")
+
+    def convert_resize_bilinear(self, op) -> None:
+        x, size = (int(i) for i in op.InputsAsNumpy())
+        o = self.options(op, "ResizeBilinearOptions")
+        if o.AlignCorners():
+            mode = "align_corners"
+        elif o.HalfPixelCenters():
+            # TF's half-pixel bilinear clamps source coordinates below 0 to 0, as
+            # onnxruntime's linear Resize does; the parity tests pin it.
+            mode = "half_pixel"
+        else:
+            mode = "asymmetric"
+        x_name = self.value(x, "NCHW")
+        # sizes = [B, C] of the input + the constant [H, W]: the batch stays symbolic.
+        shape = self.node("Shape", [x_name], end=2)
+        hw = self.add_initializer(np.asarray(self.const(size), dtype=np.int64), "hw")
+        sizes = self.node("Concat", [shape, hw], axis=0)
+        out = self.node(
+            "Resize",
+            [x_name, "", "", sizes],
+            mode="linear",
+            coordinate_transformation_mode=mode,
+        )
+        self.finish(op, out, "NCHW")
+
+    def convert_reshape(self, op) -> None:
+        inputs = [int(i) for i in op.InputsAsNumpy()]
+        x = inputs[0]
+        if len(inputs) > 1 and inputs[1] >= 0 and self.const(inputs[1]) is not None:
+            new_shape = [int(d) for d in self.const(inputs[1])]
+        else:
+            new_shape = [int(d) for d in self.options(op, "ReshapeOptions").NewShapeAsNumpy()]
+        in_shape = self.shape(x)
+        if not in_shape or in_shape[0] != 1 or new_shape[0] not in (1, -1):
+            # the batch rule below needs the batch leading on both sides
+            raise UnsupportedTFLite(f"RESHAPE {in_shape} -> {new_shape}: batch not leading")
+        new_shape[0] = 0  # ONNX 0: copy the input's (symbolic) batch
+        if -1 not in new_shape[1:] and 0 in new_shape[1:]:
+            raise UnsupportedTFLite("RESHAPE with a zero-sized dimension")
+        shape_name = self.add_initializer(np.asarray(new_shape, dtype=np.int64), "shape")
+        # The element order a reshape sees is TFLite's, so the input goes back to NHWC first.
+        self.finish(op, self.node("Reshape", [self.value(x, "NHWC"), shape_name]), "NHWC")
+
+    def convert_concat(self, op) -> None:
+        inputs = [int(i) for i in op.InputsAsNumpy()]
+        o = self.options(op, "ConcatenationOptions")
+        rank = len(self.shape(inputs[0]))
+        axis = o.Axis() % rank
+        all_nchw = rank == 4 and all(
+            self.const(t) is None and self.layout[t] == "NCHW" for t in inputs
+        )
+        layout = "NCHW" if all_nchw else "NHWC"
+        if layout == "NCHW":
+            axis = NHWC_AXIS_IN_NCHW[axis]
+        names = [
+            self.value(t, layout) if self.const(t) is None else self.const_input(t) for t in inputs
+        ]
+        out = self.node("Concat", names, axis=axis)
+        self.finish(op, self.fused(out, o.FusedActivationFunction()), layout)
+
+    def convert_mean(self, op) -> None:
+        x, axes_t = (int(i) for i in op.InputsAsNumpy())
+        keep = bool(self.options(op, "ReducerOptions").KeepDims())
+        rank = len(self.shape(x))
+        axes = sorted({int(a) % rank for a in np.atleast_1d(self.const(axes_t))})
+        kept = [a for a in range(rank) if a not in axes]
+        # Reducing the NCHW tensor gives TFLite's result when it stays 4D (keepdims) or when
+        # the axes it keeps come in the same order in both layouts (e.g. a global pool,
+        # [B, H, W, C] -> [B, C]); otherwise reduce the NHWC tensor.
+        if (
+            rank == 4
+            and self.layout[x] == "NCHW"
+            and (keep or kept == sorted(kept, key=lambda a: NHWC_AXIS_IN_NCHW[a]))
+        ):
+            x_name, layout = self.value(x, "NCHW"), "NCHW"
+            axes = [NHWC_AXIS_IN_NCHW[a] for a in axes]
+        else:
+            x_name, layout = self.value(x, "NHWC"), "NHWC"
+        out = self.node("ReduceMean", [x_name], axes=sorted(axes), keepdims=int(keep))
+        self.finish(op, out, layout)
+
+    def convert_fully_connected(self, op) -> None:
+        x, w, *rest = (int(i) for i in op.InputsAsNumpy())
+        bias = rest[0] if rest and rest[0] >= 0 else None
+        o = self.options(op, "FullyConnectedOptions")
+        if o.WeightsFormat() != 0:
+            raise UnsupportedTFLite("FULLY_CONNECTED with shuffled weights")
+        x_name = self.value(x, "NHWC")
+        in_features = self.shape(w)[1]
+        if len(self.shape(x)) != 2:
+            if o.KeepNumDims():
+                raise UnsupportedTFLite("FULLY_CONNECTED keep_num_dims on a rank > 2 input")
+            flat = self.add_initializer(np.asarray([-1, in_features], dtype=np.int64), "shape")
+            x_name = self.node("Reshape", [x_name, flat])
+        inputs = [x_name, self.const_input(w)]
+        if bias is not None:
+            inputs.append(self.const_input(bias))
+        out = self.node("Gemm", inputs, transB=1)  # y = x W^T + b, W is [out, in]
+        self.finish(op, self.fused(out, o.FusedActivationFunction()), "NHWC")
+
+    def convert_unary(self, op, onnx_op: str) -> None:
+        x = int(op.Inputs(0))
+        layout = self.layout[x]
+        self.finish(op, self.node(onnx_op, [self.value(x, layout)]), layout)
+
+    def convert_relu6(self, op) -> None:
+        x = int(op.Inputs(0))
+        layout = self.layout[x]
+        self.finish(op, self.fused(self.value(x, layout), 3), layout)
+
+    def fold_dequantize(self, op) -> None:
+        """DEQUANTIZE of a constant becomes a float32 constant (no node)."""
+        src, dst = int(op.Inputs(0)), int(op.Outputs(0))
+        value = self.buffer_value(src)
+        if value is None:
+            raise UnsupportedTFLite("DEQUANTIZE of an activation (a quantized model)")
+        if value.dtype == np.float16:
+            self.consts[dst] = value.astype(np.float32)
+            return
+        q = self.g.Tensors(src).Quantization()
+        scale, zero = q.ScaleAsNumpy(), q.ZeroPointAsNumpy()
+        axis = q.QuantizedDimension()
+        bshape = [1] * value.ndim
+        if np.size(scale) > 1:
+            bshape[axis] = -1
+        self.consts[dst] = (
+            (value.astype(np.float32) - np.reshape(zero, bshape)) * np.reshape(scale, bshape)
+        ).astype(np.float32)
+
+    def finish(self, op, name: str, layout: str) -> None:
+        self.produce(int(op.Outputs(0)), name, layout)
+
+    def convert_op(self, op) -> None:
+        code = self.model.OperatorCodes(op.OpcodeIndex())
+        # Schema 3 moved builtin codes past 127 into `builtin_code`; older files only fill
+        # `deprecated_builtin_code`. The larger of the two is the real one in both cases.
+        name = self.op_names.get(max(code.BuiltinCode(), code.DeprecatedBuiltinCode()), "?")
+        if op.OutputsLength() != 1:
+            raise UnsupportedTFLite(f"{name} with {op.OutputsLength()} outputs")
+        handlers = {
+            "DEQUANTIZE": self.fold_dequantize,
+            "CONV_2D": lambda o: self.convert_conv(o, depthwise=False),
+            "DEPTHWISE_CONV_2D": lambda o: self.convert_conv(o, depthwise=True),
+            "MAX_POOL_2D": lambda o: self.convert_pool(o, "MaxPool"),
+            "AVERAGE_POOL_2D": lambda o: self.convert_pool(o, "AveragePool"),
+            "ADD": lambda o: self.convert_binary(o, "Add", "AddOptions"),
+            "MUL": lambda o: self.convert_binary(o, "Mul", "MulOptions"),
+            "PRELU": self.convert_prelu,
+            "PAD": self.convert_pad,
+            "RESIZE_BILINEAR": self.convert_resize_bilinear,
+            "RESHAPE": self.convert_reshape,
+            "CONCATENATION": self.convert_concat,
+            "MEAN": self.convert_mean,
+            "FULLY_CONNECTED": self.convert_fully_connected,
+            "LOGISTIC": lambda o: self.convert_unary(o, "Sigmoid"),
+            "TANH": lambda o: self.convert_unary(o, "Tanh"),
+            "RELU": lambda o: self.convert_unary(o, "Relu"),
+            "RELU6": self.convert_relu6,
+        }
+        if name not in handlers:
+            raise UnsupportedTFLite(f"TFLite op {name} is not supported by {CONVERTER_NAME}")
+        out = int(op.Outputs(0))
+        if name != "DEQUANTIZE" and self.g.Tensors(out).Type() != 0:
+            raise UnsupportedTFLite(f"{name} output {self.tensor_name(out)!r} is not float32")
+        handlers[name](op)
+
+
+TensorList = list[tuple[str, list[int]]]
+
+
+def tflite_io(tflite_bytes: bytes) -> tuple[TensorList, TensorList]:
+    """The (name, shape) of a TFLite model's inputs and outputs, in the model's order."""
+    conv = _Converter(tflite_bytes)
+    ins = [(conv.tensor_name(int(t)), conv.shape(int(t))) for t in conv.g.InputsAsNumpy()]
+    outs = [(conv.tensor_name(int(t)), conv.shape(int(t))) for t in conv.g.OutputsAsNumpy()]
+    return ins, outs
+
+
+def convert_tflite(
+    tflite_bytes: bytes,
+    outputs: Sequence[OutputSpec],
+    *,
+    input_name: str = "image",
+    input_range: tuple[float, float] = (0.0, 1.0),
+    graph_name: str = "converted",
+    metadata: dict[str, str] | None = None,
+):
+    """Convert a float TFLite image model to an `onnx.ModelProto` with a uint8 input.
+
+    Args:
+        tflite_bytes: the `.tflite` file's contents; one float32 input [1, H, W, C] NHWC.
+        outputs: one `OutputSpec` per TFLite output (all of them, any order: the ONNX graph
+            lists them in this order).
+        input_name: the ONNX input, uint8 [B, H, W, C] (RGB for MediaPipe's models).
+        input_range: the float range the model expects: pixel p becomes
+            lo + p * (hi - lo) / 255, as MediaPipe's ImageToTensorCalculator maps it.
+        metadata: written as the model's `metadata_props`.
+    Returns:
+        onnx.ModelProto, opset 17, fp32 weights, batch dimension "B"; `onnx.checker`-clean.
+    """
+    import onnx
+    from onnx import TensorProto, helper
+
+    conv = _Converter(tflite_bytes)
+    g = conv.g
+    if g.InputsLength() != 1:
+        raise UnsupportedTFLite("exactly one image input is supported")
+    t_in = int(g.Inputs(0))
+    in_shape = conv.shape(t_in)
+    if len(in_shape) != 4 or in_shape[0] != 1 or g.Tensors(t_in).Type() != 0:
+        raise UnsupportedTFLite(f"input {in_shape} is not a float32 [1, H, W, C] image")
+
+    # uint8 NHWC -> the model's float range -> NCHW, once.
+    lo, hi = input_range
+    x = conv.node("Cast", [input_name], to=TensorProto.FLOAT)
+    x = conv.node("Mul", [x, conv.add_initializer(np.float32((hi - lo) / 255.0), "scale")])
+    if lo != 0.0:
+        x = conv.node("Add", [x, conv.add_initializer(np.float32(lo), "offset")])
+    x = conv.node("Transpose", [x], perm=list(NHWC_TO_NCHW))
+    conv.produce(t_in, x, "NCHW")
+
+    for i in range(g.OperatorsLength()):
+        conv.convert_op(g.Operators(i))
+
+    by_name = {conv.tensor_name(int(t)): int(t) for t in g.OutputsAsNumpy()}
+    missing = set(by_name) - {s.tflite_name for s in outputs}
+    unknown = {s.tflite_name for s in outputs} - set(by_name)
+    if missing or unknown:
+        raise ValueError(f"output specs: unmapped TFLite outputs {sorted(missing)}, "
+                         f"unknown names {sorted(unknown)}")  # fmt: skip
+    graph_outputs = []
+    for spec in outputs:
+        t = by_name[spec.tflite_name]
+        per_item = int(np.prod(conv.shape(t)[1:]))
+        if spec.shape[0] != "B" or int(np.prod(spec.shape[1:])) != per_item:
+            raise ValueError(f"{spec.name}: shape {spec.shape} does not fit {conv.shape(t)}")
+        target = conv.add_initializer(np.asarray([-1, *spec.shape[1:]], dtype=np.int64), "shape")
+        conv.node("Reshape", [conv.value(t, "NHWC"), target], output=spec.name)
+        graph_outputs.append(
+            helper.make_tensor_value_info(spec.name, TensorProto.FLOAT, list(spec.shape), spec.doc)
+        )
+
+    graph_input = helper.make_tensor_value_info(
+        input_name, TensorProto.UINT8, ["B", *in_shape[1:]],
+        f"uint8 RGB [B, {in_shape[1]}, {in_shape[2]}, {in_shape[3]}]; scaled to "
+        f"[{lo:g}, {hi:g}] inside the graph",
+    )  # fmt: skip
+    graph = helper.make_graph(
+        conv.nodes, graph_name, [graph_input], graph_outputs, initializer=conv.initializers
+    )
+    model = helper.make_model(
+        graph,
+        opset_imports=[helper.make_opsetid("", OPSET)],
+        producer_name=CONVERTER_NAME,
+        producer_version=CONVERTER_VERSION,
+        ir_version=IR_VERSION,
+    )
+    for key, value in (metadata or {}).items():
+        model.metadata_props.add(key=key, value=value)
+    onnx.checker.check_model(model, full_check=True)
+    return model
