@@ -342,14 +342,18 @@ def onnx_session(path_or_bytes, threads: int = 2):
     return ort.InferenceSession(path_or_bytes, opts, providers=["CPUExecutionProvider"])
 
 
-def _median_ms(fn, repeats: int) -> float:
-    fn()  # warm-up: first calls allocate
-    times = []
+def _interleaved_median_ms(fns: dict, repeats: int) -> dict[str, float]:
+    """Median ms of each callable, timed in turn each round, so that a load change on this
+    shared machine hits all of them alike."""
+    for fn in fns.values():
+        fn()  # warm-up: first calls allocate
+    times: dict[str, list[float]] = {k: [] for k in fns}
     for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return float(np.median(times) * 1e3)
+        for key, fn in fns.items():
+            start = time.perf_counter()
+            fn()
+            times[key].append(time.perf_counter() - start)
+    return {k: float(np.median(v) * 1e3) for k, v in times.items()}
 
 
 def time_crops(tflite_bytes: bytes, session, images: np.ndarray, threads: int, repeats: int):
@@ -366,16 +370,16 @@ def time_crops(tflite_bytes: bytes, session, images: np.ndarray, threads: int, r
         interp.set_tensor(index, x)
         interp.invoke()
 
-    return {
-        "onnxruntime_b1_ms_per_crop": _median_ms(
-            lambda: session.run(None, {"image": one}), repeats
-        ),
-        "onnxruntime_b8_ms_per_crop": _median_ms(
-            lambda: session.run(None, {"image": eight}), repeats
-        )
-        / 8,
-        "litert_b1_ms_per_crop": _median_ms(run_litert, repeats),
-    }
+    ms = _interleaved_median_ms(
+        {
+            "onnxruntime_b1_ms_per_crop": lambda: session.run(None, {"image": one}),
+            "onnxruntime_b8_ms_per_crop": lambda: session.run(None, {"image": eight}),
+            "litert_b1_ms_per_crop": run_litert,
+        },
+        repeats,
+    )
+    ms["onnxruntime_b8_ms_per_crop"] /= 8
+    return ms
 
 
 def measure(wheel: Path, out: Path = MODELS_DIR, threads: int = 2, repeats: int = 30) -> dict:
