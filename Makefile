@@ -8,6 +8,11 @@ BIN := $(VENV)/bin
 TORCH ?= torch==2.13.0
 SERVE_VENV ?= .venv-serve
 SERVE_BIN := $(SERVE_VENV)/bin
+# The pinned MediaPipe wheel (35 MB) that models/mediapipe/ is converted from: fetched once
+# into $(VENV)/wheels for the parity tests against its .tflite originals
+# (tests/test_mediapipe_models.py; they skip without it, or take $HANDTEX_MEDIAPIPE_WHEEL).
+MEDIAPIPE ?= mediapipe==0.10.21
+WHEELS := $(VENV)/wheels
 
 .PHONY: test lint venv run serve-venv serve-smoke clean
 
@@ -18,6 +23,8 @@ $(BIN)/python:
 $(VENV)/.installed-test: $(BIN)/python pyproject.toml
 	$(BIN)/pip install -q $(TORCH)
 	$(BIN)/pip install -q -e '.[train,dev]'
+	ls $(WHEELS)/$(subst ==,-,$(MEDIAPIPE))-*.whl >/dev/null 2>&1 || \
+		$(BIN)/pip download -q --no-deps --only-binary=:all: '$(MEDIAPIPE)' -d $(WHEELS)
 	touch $@
 
 venv: $(VENV)/.installed-test
