@@ -32,6 +32,7 @@ COPY service service
 RUN pip install ".[serve]"
 RUN useradd --create-home --uid 10001 handtex
 COPY models/regressor.onnx models/texture_completer.onnx models/MODEL_CARD.md models/
+COPY models/mediapipe models/mediapipe/
 USER handtex
 EXPOSE 8000
 HEALTHCHECK --interval=15s --timeout=5s --start-period=60s --retries=3 \
