@@ -122,15 +122,19 @@ def perspective_projection(points, focal_length, principal_point):
     return points[..., :2] / points[..., 2:3] * f[..., None, None] + c[..., None, :]
 
 
-def warp_crop(image: np.ndarray, matrix: np.ndarray, crop_size: int = CROP_SIZE) -> np.ndarray:
+def warp_crop(image, matrix: np.ndarray, crop_size: int = CROP_SIZE) -> np.ndarray:
     """Warp an (H, W, C) uint8 image with a `crop_matrix` into (crop, crop, C), bilinear.
 
-    Outside the image is black, as in HaMeR's crops.
+    Outside the image is black, as in HaMeR's crops. `image` may also be a PIL image: several
+    crops of one large photo then share one conversion (a copy of the whole photo each).
     """
     from PIL import Image
 
     inv = invert_affine(matrix)  # PIL asks, for each output pixel, where to read
-    pil = Image.fromarray(np.ascontiguousarray(image))
+    if isinstance(image, Image.Image):
+        pil = image
+    else:
+        pil = Image.fromarray(np.ascontiguousarray(image))
     out = pil.transform(
         (crop_size, crop_size), Image.Transform.AFFINE, inv.reshape(-1).tolist(),
         resample=Image.Resampling.BILINEAR,

@@ -11,10 +11,15 @@ import math
 import numpy as np
 import pytest
 
-from handtex.camera import invert_affine
+from handtex.camera import apply_affine, invert_affine
 from handtex.frontend.anchors import ssd_anchors
 from handtex.frontend.palm import PALM_INPUT_SIZE, letterbox_matrix
-from handtex.frontend.pipeline import FrontEndSettings, HandFrontEnd, keypoints_in_crop
+from handtex.frontend.pipeline import (
+    FrontEndSettings,
+    HandFrontEnd,
+    detector_views,
+    keypoints_in_crop,
+)
 from handtex.frontend.roi import landmarks_rotation
 
 # An upright right hand (palm to the camera: thumb on the image's left), image pixels.
@@ -102,9 +107,13 @@ class FakePalm:
         self.calls = 0
 
     def __call__(self, images):
-        assert images.dtype == np.uint8 and images.shape == (1, 192, 192, 3)
+        """The detection in the first view (the letterboxed photo) only."""
+        assert images.dtype == np.uint8 and images.shape[1:] == (192, 192, 3)
         self.calls += 1
-        return self.raw[None], self.logits[None]
+        self.batch = len(images)
+        logits = np.full((len(images), 2016), -20.0, np.float32)
+        logits[0] = self.logits
+        return np.repeat(self.raw[None], len(images), axis=0), logits
 
 
 def _palm_for(points):
@@ -118,18 +127,23 @@ def _palm_for(points):
 
 
 @pytest.mark.parametrize("angle_deg", [0.0, 90.0, 200.0])
-@pytest.mark.parametrize("mirror_trial", [False, True])
-def test_landmarks_in_box_returns_the_painted_keypoints(angle_deg, mirror_trial):
+@pytest.mark.parametrize(
+    "mirror_first,mirror_second", [(False, False), (True, False), (False, True)]
+)
+def test_landmarks_in_box_returns_the_painted_keypoints(angle_deg, mirror_first, mirror_second):
     image, pts = paint(rotate(HAND, math.radians(angle_deg)))
     fake = FakeLandmarks()
-    settings = FrontEndSettings(box_scale=1.4, mirror_trial=mirror_trial, box_second_passes=1)
+    settings = FrontEndSettings(
+        box_scale=1.4, mirror_first_pass=mirror_first, box_second_passes=1,
+        mirror_second_pass=mirror_second,
+    )  # fmt: skip
     front = HandFrontEnd(None, fake, settings)
     bbox = np.r_[pts.min(0), pts.max(0)]
     hand = front.landmarks_in_box(image, bbox)
     np.testing.assert_allclose(hand.keypoints, pts, atol=1.0)
-    # Two calls, batched: all first passes at once, then the one second pass.
-    assert fake.batches == [settings.box_first_pass_crops(), 1]
-    assert hand.crops == settings.box_crops() == fake.batches[0] + 1
+    # Two calls, batched: all first passes at once, then the second pass(es).
+    assert fake.batches == [4 * (1 + mirror_first), 1 + mirror_second]
+    assert hand.crops == settings.box_crops() == sum(fake.batches)
     # The second pass is upright from the keypoints: presence near 1, rotation matches.
     assert hand.presence > 0.95
     assert hand.rect.rotation == pytest.approx(landmarks_rotation(pts), abs=0.02)
@@ -148,7 +162,11 @@ def test_landmarks_in_box_returns_the_painted_keypoints(angle_deg, mirror_trial)
 def test_landmarks_in_box_side_given_and_all_second_passes():
     image, _ = paint(HAND)
     fake = FakeLandmarks()
-    front = HandFrontEnd(None, fake, FrontEndSettings(mirror_trial=True, box_second_passes=8))
+    front = HandFrontEnd(
+        None,
+        fake,
+        FrontEndSettings(mirror_first_pass=True, box_second_passes=8, mirror_second_pass=False),
+    )
     hand = front.landmarks_in_box(image, np.r_[HAND.min(0), HAND.max(0)], side="left")
     assert fake.batches == [8, 8] and hand.crops == 16
     assert hand.side == "left" and hand.handedness_score == pytest.approx(0.1)
@@ -160,7 +178,7 @@ def test_landmarks_in_box_side_given_and_all_second_passes():
 def test_landmarks_in_box_first_pass_only_picks_the_upright_rotation():
     image, pts = paint(rotate(HAND, math.radians(90)))  # fingers to the right
     fake = FakeLandmarks()
-    settings = FrontEndSettings(mirror_trial=False, box_second_passes=0)
+    settings = FrontEndSettings(box_second_passes=0)
     hand = HandFrontEnd(None, fake, settings).landmarks_in_box(image, np.r_[pts.min(0), pts.max(0)])
     assert fake.batches == [4] and hand.crops == 4
     assert hand.rect.rotation == pytest.approx(math.pi / 2)  # the 90-degree crop stood it up
@@ -179,7 +197,7 @@ def test_detect_hands_from_one_palm(angle_deg):
     np.testing.assert_allclose(palms.boxes[0], box, atol=1e-3)
     np.testing.assert_allclose(palms.keypoints[0, [0, 2]], kp[[0, 2]], atol=1e-3)
     hands = front.detect_hands(image)
-    assert palm.calls == 2 and fake.batches == [1, 1]
+    assert palm.calls == 2 and fake.batches == [1, 2]  # second pass: plain and mirrored
     assert len(hands) == 1
     h = hands[0]
     np.testing.assert_allclose(h.keypoints, pts, atol=1.0)
@@ -203,7 +221,7 @@ def test_detect_hands_merges_duplicates_and_drops_absent_hands():
     )  # fmt: skip
     fake = FakeLandmarks()
     hands = HandFrontEnd(palm, fake).detect_hands(image)
-    assert fake.batches == [3, 3]
+    assert fake.batches == [3, 6]
     assert len(hands) == 1
     np.testing.assert_allclose(hands[0].keypoints, HAND + 0.5, atol=1.0)
 
@@ -221,9 +239,39 @@ def test_detect_without_palm_model():
 
 
 def test_settings_crop_counts():
-    assert FrontEndSettings().box_first_pass_crops() == 8
-    s = FrontEndSettings(mirror_trial=False, box_second_passes=2)
-    assert (s.box_first_pass_crops(), s.box_crops()) == (4, 6)
-    assert FrontEndSettings(box_second_passes=20).box_crops() == 16
+    s = FrontEndSettings()  # the default: 4 rotations, best one upright plain and mirrored
+    assert (s.box_first_pass_crops(), s.box_second_pass_crops(), s.box_crops()) == (4, 2, 6)
+    s = FrontEndSettings(mirror_first_pass=True, box_second_passes=2)
+    assert (s.box_first_pass_crops(), s.box_crops()) == (8, 12)
+    s = FrontEndSettings(mirror_first_pass=True, box_second_passes=20, mirror_second_pass=False)
+    assert s.box_crops() == 16
     inv = invert_affine(letterbox_matrix(640, 480))
     assert inv[0, 0] == pytest.approx(640 / 192)
+
+
+def test_detector_views():
+    full, mirrored, *tiles = detector_views(640, 480, mirror=True, tiles=2)
+    np.testing.assert_allclose(full, letterbox_matrix(640, 480))
+    np.testing.assert_allclose(apply_affine(mirrored, np.array([[0.0, 240.0]])), [[192, 96]])
+    # 2 x 2 tiles of side 0.75 x 640 = 480 over the letterboxed 640 x 640 square.
+    assert len(tiles) == 4
+    np.testing.assert_allclose(
+        apply_affine(tiles[0], np.array([[0.0, -80], [480, 400]])), [[0, 0], [192, 192]]
+    )  # noqa: E501
+    np.testing.assert_allclose(apply_affine(tiles[3], np.array([[160.0, 80]])), [[0, 0]])
+    assert len(detector_views(640, 480)) == 1
+
+
+def test_detect_hands_with_all_views_in_one_call_and_a_pil_photo():
+    from PIL import Image
+
+    image, pts = paint(HAND)
+    box, kp = _palm_for(pts)
+    palm = FakePalm((640, 480), [box], [kp], [3.0])
+    front = HandFrontEnd(
+        palm, FakeLandmarks(), FrontEndSettings(detector_mirror=True, detector_tiles=2)
+    )
+    hands = front.detect_hands(Image.fromarray(image))
+    assert palm.calls == 1 and palm.batch == 6
+    assert len(hands) == 1
+    np.testing.assert_allclose(hands[0].keypoints, pts, atol=1.0)

@@ -55,12 +55,22 @@ class PalmDetections:
         return PalmDetections(self.boxes[index], self.keypoints[index], self.scores[index])
 
     def transformed(self, matrix: np.ndarray) -> PalmDetections:
-        """The detections carried by an affine (2, 3) without rotation (a scale and shift).
+        """The detections carried by an affine (2, 3) that scales, shifts or mirrors the axes.
 
-        Boxes map corner by corner, so a rotation would not keep them boxes.
+        Boxes map corner by corner (then re-ordered, for a mirror), so a rotation would not
+        keep them boxes.
         """
-        corners = apply_affine(matrix, self.boxes.reshape(-1, 2, 2)).reshape(-1, 4)
-        return PalmDetections(corners, apply_affine(matrix, self.keypoints), self.scores.copy())
+        corners = apply_affine(matrix, self.boxes.reshape(-1, 2, 2))
+        boxes = np.concatenate([corners.min(1), corners.max(1)], axis=-1)
+        return PalmDetections(boxes, apply_affine(matrix, self.keypoints), self.scores.copy())
+
+    @staticmethod
+    def concatenate(parts: list[PalmDetections]) -> PalmDetections:
+        return PalmDetections(
+            np.concatenate([p.boxes for p in parts]),
+            np.concatenate([p.keypoints for p in parts]),
+            np.concatenate([p.scores for p in parts]),
+        )
 
 
 def letterbox_matrix(width: int, height: int, size: int = PALM_INPUT_SIZE) -> np.ndarray:

@@ -8,16 +8,27 @@ service and the benchmark wrap onnxruntime sessions; tests pass fakes):
 - `landmark_model(images)`: uint8 (B, 224, 224, 3) RGB -> dict with `landmarks`
   (B, 21, 3) crop pixels, `presence` (B,), `handedness` (B,), `world_landmarks` (B, 21, 3).
 
-Two paths:
-- `detect_hands(image)`: MediaPipe's own chain (palm -> hand rect -> landmarks), then a
-  second landmark pass on the upright rect from the first pass's landmarks. One detector
-  call, then two landmark calls of one crop per detected hand each.
-- `landmarks_in_box(image, bbox)`: the caller's axis-aligned hand box. The first pass tries
-  several crop rotations (and the mirrored photo), all in one landmark call; the upright
-  second pass re-crops from the best first passes (one more call) and the hand with the
-  highest presence wins. `FrontEndSettings` says how many crops each step runs.
+Two paths, each network call batched:
+- `detect_hands(image)`: MediaPipe's chain (letterboxed photo -> palms -> hand rects ->
+  landmarks), then a second landmark pass on the upright rect from the first pass's
+  landmarks, cropped plain and mirrored, the more present kept. One detector call (B = 1),
+  then two landmark calls: 1 + 2 crops per candidate palm (at most `max_hands`).
+- `landmarks_in_box(image, bbox)`: the caller's axis-aligned hand box. First pass: the box
+  at 0, 90, 180 and 270 degrees in one call; second pass: the most present first pass
+  re-cropped upright from its own keypoints, plain and mirrored, in one more call; the
+  more present wins. 6 crops.
 
-Every call batches its crops: the landmark network costs about 5 ms per crop at B = 1.
+Why these defaults (2026-12-15, the 18 annotated hands of realhands-dev, PCK@0.10 given the
+boxes; onnxruntime, 2 threads, about 3.4 ms per landmark crop whatever the batch):
+one upright pass 0.557 (1 crop); two upright passes 0.683 (2); 4 rotations, first pass only
+0.803 (4); 4 rotations + mirrored, first pass only 0.812 (8); 4 rotations + mirrored, the
+best one's second pass 0.837 (9), all eight second passes 0.812 (16); the default 0.834 (6).
+Three rotations (no 180) score the same on these photos but drop to 0.69 with the photos
+turned by 270 degrees; four rotations give 0.837 at every quarter turn. The mirrored
+trial is test-time augmentation: the network is not equally sure of both chiralities.
+Detector, without boxes: MediaPipe's score threshold 0.5 finds 16 of the 18 hands (IoU >=
+0.3), 0.3 finds 17, 0.2 all 18, and no false hand shows on the 22 unlabelled photos: every
+candidate must also pass the landmark network's presence; hence DETECTION_CANDIDATE_SCORE.
 """
 
 from __future__ import annotations
@@ -28,6 +39,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from PIL import Image
 
 from handtex.camera import apply_affine, invert_affine, warp_crop
 from handtex.frontend.anchors import ssd_anchors
@@ -40,11 +52,10 @@ from handtex.frontend.landmarks import (
 )
 from handtex.frontend.nms import NMS_IOU_THRESHOLD, box_iou, weighted_nms
 from handtex.frontend.palm import (
-    MIN_SCORE,
     PALM_INPUT_SIZE,
     PalmDetections,
     decode_palm_detections,
-    letterbox,
+    letterbox_matrix,
 )
 from handtex.frontend.roi import (
     RotatedRect,
@@ -56,8 +67,12 @@ from handtex.frontend.roi import (
 
 log = logging.getLogger(__name__)
 
+# Lower than MediaPipe's MIN_SCORE (0.5): see the module docstring.
+DETECTION_CANDIDATE_SCORE = 0.2
 MIN_RECT_SIDE = 4.0  # pixels; a landmark rect smaller than this is not a hand
 
+# (H, W, 3) uint8 RGB array, or the same photo as an RGB PIL image.
+ImageLike = np.ndarray | Image.Image
 PalmModel = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 LandmarkModel = Callable[[np.ndarray], dict[str, np.ndarray]]
 
@@ -68,10 +83,18 @@ class FrontEndSettings:
 
     box_scale: crop side / longer side of a given box (first pass).
     box_rotations_deg: first-pass crop rotations for a given box (clockwise on screen).
-    mirror_trial: also run the first pass on the mirrored crops of a given box.
+    mirror_first_pass: also run the first pass on the mirrored crops of a given box.
     box_second_passes: how many of the best first passes (by presence) get an upright
         second pass; 0 keeps the best first pass as it is.
-    min_detection_score, nms_iou: the palm detector's thresholds (palm_detection_cpu.pbtxt).
+    mirror_second_pass: each second pass crops its upright rect both plain and mirrored
+        (else with the mirroring of the first pass it comes from).
+    detector_mirror: the detector also sees the mirrored photo.
+    detector_tiles: n > 1 adds an n x n grid of overlapping square tiles of the photo, for
+        small hands (each tile 1.5 / n of the photo's longer side). All views go through one
+        detector call and one NMS.
+    min_detection_score: palm candidates kept before NMS. MediaPipe's 0.5 misses hands
+        that its landmark network then finds; candidates are verified by presence anyway.
+    nms_iou: the palm detector's NMS threshold (palm_detection_cpu.pbtxt).
     presence_threshold: a detected hand is kept above it (hand_landmark_cpu.pbtxt).
     max_hands: detections that get landmark crops, best first.
     duplicate_iou: two detected hands whose keypoint boxes overlap more are one hand.
@@ -79,21 +102,27 @@ class FrontEndSettings:
 
     box_scale: float = 1.4
     box_rotations_deg: tuple[float, ...] = (0.0, 90.0, 180.0, 270.0)
-    mirror_trial: bool = True
+    mirror_first_pass: bool = False
     box_second_passes: int = 1
-    min_detection_score: float = MIN_SCORE
+    mirror_second_pass: bool = True
+    detector_mirror: bool = False
+    detector_tiles: int = 1
+    min_detection_score: float = DETECTION_CANDIDATE_SCORE
     nms_iou: float = NMS_IOU_THRESHOLD
     presence_threshold: float = PRESENCE_THRESHOLD
     max_hands: int = 4
     duplicate_iou: float = 0.5
 
     def box_first_pass_crops(self) -> int:
-        return len(self.box_rotations_deg) * (2 if self.mirror_trial else 1)
+        return len(self.box_rotations_deg) * (2 if self.mirror_first_pass else 1)
+
+    def box_second_pass_crops(self) -> int:
+        n = min(self.box_second_passes, self.box_first_pass_crops())
+        return n * (2 if self.mirror_second_pass else 1)
 
     def box_crops(self) -> int:
         """Landmark crops `landmarks_in_box` runs in all."""
-        first = self.box_first_pass_crops()
-        return first + min(self.box_second_passes, first)
+        return self.box_first_pass_crops() + self.box_second_pass_crops()
 
 
 @dataclass
@@ -158,85 +187,97 @@ class HandFrontEnd:
         self.anchors = ssd_anchors()
 
     # -- detector -------------------------------------------------------------------------
-    def detect_palms(self, image: np.ndarray) -> PalmDetections:
+    def detect_palms(self, image: ImageLike) -> PalmDetections:
         """Palm detections in image pixels, best first, after weighted NMS.
 
         Args:
-            image: (H, W, 3) uint8 RGB.
+            image: (H, W, 3) uint8 RGB (or an RGB PIL image).
         """
         if self.palm_model is None:
             raise ValueError("this front end has no palm model")
-        tensor, matrix = letterbox(image, PALM_INPUT_SIZE)
-        box_regressors, score_logits = self.palm_model(tensor[None])
         s = self.settings
-        det = decode_palm_detections(
-            np.asarray(box_regressors)[0], np.asarray(score_logits)[0], self.anchors,
-            min_score=s.min_detection_score,
-        )  # fmt: skip
-        det = weighted_nms(det, s.nms_iou)
-        # Normalised input -> input pixels -> image pixels.
-        to_image = invert_affine(matrix)
-        to_image[:, :2] *= PALM_INPUT_SIZE
-        return det.transformed(to_image)
+        photo = _as_pil(image)
+        views = detector_views(*photo.size, s.detector_mirror, s.detector_tiles)
+        batch = np.stack([warp_crop(photo, m, PALM_INPUT_SIZE) for m in views])
+        box_regressors, score_logits = self.palm_model(batch)
+        parts = []
+        for i, view in enumerate(views):
+            det = decode_palm_detections(
+                np.asarray(box_regressors)[i], np.asarray(score_logits)[i], self.anchors,
+                min_score=s.min_detection_score,
+            )  # fmt: skip
+            # Normalised input -> input pixels -> image pixels.
+            to_image = invert_affine(view)
+            to_image[:, :2] *= PALM_INPUT_SIZE
+            parts.append(det.transformed(to_image))
+        # IoU does not change under the views' scale and shift, so NMS in image pixels is
+        # MediaPipe's NMS in its normalised frame.
+        return weighted_nms(PalmDetections.concatenate(parts), s.nms_iou)
 
-    def detect_hands(self, image: np.ndarray, side: str | None = None) -> list[Hand]:
+    def detect_hands(self, image: ImageLike, side: str | None = None) -> list[Hand]:
         """Every hand the detector finds, by decreasing presence.
 
         Args:
-            image: (H, W, 3) uint8 RGB.
+            image: (H, W, 3) uint8 RGB (or an RGB PIL image).
             side: "right"/"left" to impose a side on every hand, None to take the network's.
         """
         _check_side(side)
+        image = _as_pil(image)
         palms = self.detect_palms(image)
         palms = palms.take(np.arange(min(len(palms), self.settings.max_hands)))
         if not len(palms):
             return []
         rects = [palm_to_hand_rect(b, k) for b, k in zip(palms.boxes, palms.keypoints, strict=True)]
         first = self._landmarks(image, rects, [False] * len(rects))
-        second = self._landmarks(image, [_next_rect(c) for c in first], [False] * len(first))
-        hands = [
-            self._hand(c, side, 2, palms.boxes[i], float(palms.scores[i]))
-            for i, c in enumerate(second)
-            if c.presence > self.settings.presence_threshold
-        ]
+        flips = (False, True) if self.settings.mirror_second_pass else (False,)
+        second = self._landmarks(
+            image, [_next_rect(c) for c in first for _ in flips], [f for _ in first for f in flips]
+        )  # fmt: skip
+        per_hand = len(flips)
+        hands = []
+        for i in range(len(first)):
+            best = max(second[i * per_hand : (i + 1) * per_hand], key=lambda c: c.presence)
+            if best.presence > self.settings.presence_threshold:
+                hands.append(self._hand(best, side, 1 + per_hand, palms.boxes[i], palms.scores[i]))
         return self._drop_duplicates(hands)
 
     # -- given box ------------------------------------------------------------------------
-    def landmarks_in_box(self, image: np.ndarray, bbox, side: str | None = None) -> Hand:
+    def landmarks_in_box(self, image: ImageLike, bbox, side: str | None = None) -> Hand:
         """The hand in an axis-aligned box [x1, y1, x2, y2] (image pixels).
 
-        First pass: one crop per rotation in `box_rotations_deg` (x2 with `mirror_trial`),
-        one landmark call; second pass: the `box_second_passes` best first passes re-cropped
-        upright from their own keypoints, one more call. The crop with the highest presence
+        First pass: one crop per rotation in `box_rotations_deg` (x2 with
+        `mirror_first_pass`), one landmark call; second pass: the `box_second_passes` best
+        first passes re-cropped upright from their own keypoints (plain and mirrored with
+        `mirror_second_pass`), one more call. The second-pass crop with the highest presence
         wins. The hand is returned even when its presence is low: the caller said it is there.
         """
         _check_side(side)
+        image = _as_pil(image)
         s = self.settings
-        flips = [False, True] if s.mirror_trial else [False]
+        flips = [False, True] if s.mirror_first_pass else [False]
         rects, mirrored = [], []
         for flip in flips:
             for deg in s.box_rotations_deg:
                 rects.append(bbox_to_rect(bbox, s.box_scale, math.radians(deg)))
                 mirrored.append(flip)
         first = self._landmarks(image, rects, mirrored)
+        crops = s.box_crops()
         n_second = min(s.box_second_passes, len(first))
-        crops = len(first) + n_second
         if n_second == 0:
-            best = max(first, key=lambda c: c.presence)
-            return self._hand(best, side, crops)
+            return self._hand(max(first, key=lambda c: c.presence), side, crops)
         order = np.argsort([-c.presence for c in first], kind="stable")[:n_second]
-        chosen = [first[i] for i in order]
-        second = self._landmarks(
-            image,
-            [_next_rect(c) for c in chosen],
-            [c.mirrored for c in chosen],
-        )
-        best = max(second, key=lambda c: c.presence)
-        return self._hand(best, side, crops)
+        rects, mirrored = [], []
+        for i in order:
+            rect = _next_rect(first[i])
+            for flip in (False, True) if s.mirror_second_pass else (first[i].mirrored,):
+                rects.append(rect)
+                mirrored.append(flip)
+        second = self._landmarks(image, rects, mirrored)
+        return self._hand(max(second, key=lambda c: c.presence), side, crops)
 
     # -- shared ---------------------------------------------------------------------------
     def _landmarks(
-        self, image: np.ndarray, rects: Sequence[RotatedRect], mirrored: Sequence[bool]
+        self, image: Image.Image, rects: Sequence[RotatedRect], mirrored: Sequence[bool]
     ) -> list[_Crop]:
         """One batched landmark call over the crops of `rects` -> outputs in image pixels."""
         size = LANDMARK_INPUT_SIZE
@@ -273,7 +314,7 @@ class HandFrontEnd:
             rect=crop.rect,
             mirrored=crop.mirrored,
             detection_box=None if box is None else np.asarray(box, dtype=np.float64),
-            detection_score=score,
+            detection_score=None if score is None else float(score),
             crops=crops,
         )
 
@@ -292,6 +333,36 @@ class HandFrontEnd:
                 continue
             kept.append(hand)
         return kept
+
+
+def detector_views(
+    width: int, height: int, mirror: bool = False, tiles: int = 1
+) -> list[np.ndarray]:
+    """Image -> detector input affines (2, 3): the letterboxed photo, its mirror, and tiles.
+
+    Tiles are squares of side 1.5 / tiles x the longer side, spread evenly over the
+    letterboxed square (so neighbours overlap by half a tile for tiles = 2), black outside.
+    """
+    size = PALM_INPUT_SIZE
+    full = letterbox_matrix(width, height, size)
+    views = [full]
+    if mirror:
+        views.append(np.array([[-1.0, 0.0, size], [0.0, 1.0, 0.0]]) @ np.vstack([full, [0, 0, 1]]))
+    if tiles > 1:
+        long_side = float(max(width, height))
+        side = min(1.5 / tiles, 1.0) * long_side
+        origin = np.array([width, height]) / 2.0 - long_side / 2.0
+        for row in range(tiles):
+            for col in range(tiles):
+                corner = origin + np.array([col, row]) * (long_side - side) / (tiles - 1)
+                k = size / side
+                views.append(np.array([[k, 0.0, -k * corner[0]], [0.0, k, -k * corner[1]]]))
+    return views
+
+
+def _as_pil(image: ImageLike) -> Image.Image:
+    """The photo as a PIL image, converted once for all its crops."""
+    return image if isinstance(image, Image.Image) else Image.fromarray(np.ascontiguousarray(image))
 
 
 def _check_side(side: str | None) -> None:
