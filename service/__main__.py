@@ -3,8 +3,10 @@
 Settings come from the environment (HANDTEX_HOST, HANDTEX_PORT, HANDTEX_MODEL_DIR,
 HANDTEX_THREADS, HANDTEX_CONCURRENCY, HANDTEX_MAX_BYTES, HANDTEX_MAX_PIXELS,
 HANDTEX_MAX_SAMPLES, HANDTEX_TEXTURE_SAMPLES, HANDTEX_RENDER_MAX_SIDE, HANDTEX_API_KEY,
-HANDTEX_LOG_LEVEL); the options below override them. The model folder must hold
-regressor.onnx and texture_completer.onnx (`python -m export all --out DIR` writes them).
+HANDTEX_LOG_LEVEL, HANDTEX_FRONTEND_DIR); the options below override them. The model
+folder must hold regressor.onnx and texture_completer.onnx (`python -m export all --out DIR`
+writes them); the hand detector and landmark network (MediaPipe's, as ONNX) come from
+models/mediapipe unless HANDTEX_FRONTEND_DIR says otherwise.
 Once up: the demo page at /, the API reference at /docs, readiness at /readyz.
 """
 
@@ -29,6 +31,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--port", type=int, help="TCP port (default HANDTEX_PORT or 8000)")
     p.add_argument("--model-dir", type=Path, help="folder with the two ONNX models "
                    "(default HANDTEX_MODEL_DIR or the checkout's models/)")  # fmt: skip
+    p.add_argument("--frontend-dir", type=Path, help="folder with the palm detector and landmark "
+                   "ONNX models (default HANDTEX_FRONTEND_DIR or models/mediapipe)")  # fmt: skip
     p.add_argument("--threads", type=int, help="onnxruntime intra-op threads per model")
     p.add_argument("--log-level", choices=["critical", "error", "warning", "info", "debug"],
                    help="log level (default HANDTEX_LOG_LEVEL or info)")  # fmt: skip
@@ -50,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")  # fmt: skip
     if args.check:
         try:
-            models = load_models(settings.model_dir, settings.threads)
+            models = load_models(settings.model_dir, settings.threads, settings.frontend_dir)
             models.warm_up()
         except ModelError as err:
             print(f"error: {err}", file=sys.stderr)

@@ -25,9 +25,16 @@ from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBea
 import handtex
 from service import errors
 from service.config import Settings, env_name
-from service.encode import TopologyCache, b64, png_bytes, reconstruction_json, server_timing
+from service.encode import (
+    TopologyCache,
+    b64,
+    hands_json,
+    png_bytes,
+    reconstruction_json,
+    server_timing,
+)
 from service.errors import RequestError
-from service.glb import reconstruction_glb
+from service.glb import hands_glb, reconstruction_glb
 from service.images import ACCEPTED_TEXT, decode_image
 from service.limits import BodyLimitMiddleware, too_large_message
 from service.metrics import Metrics, MetricsMiddleware
@@ -35,6 +42,7 @@ from service.models import ModelError, load_models
 from service.pipeline import Pipeline, StageTimer
 from service.schemas import (
     CompleteTextureRequest,
+    HandsResponse,
     Health,
     Problem,
     ReconstructResponse,
@@ -48,9 +56,11 @@ GLB_MEDIA_TYPE = "model/gltf-binary"
 DESCRIPTION = """\
 Monocular 3D hand reconstruction with a learned texture prior, served by onnxruntime.
 
-* `POST /reconstruct`: a photo (and optionally the hand's box and side) -> mesh in the
-  camera frame, joints, 2D keypoints, camera, MANO-compatible parameters, the completed UV
-  texture and an overlay; `format=glb` returns a textured glTF binary instead.
+* `POST /reconstruct`: a photo (optionally the hand's box and side) -> per hand a mesh in
+  the camera frame, joints, 2D keypoints, the landmark network's keypoints, camera,
+  MANO-compatible parameters, the completed UV texture, and an overlay; hands are found by
+  MediaPipe's palm detector unless a box is given (`hands=all`: every hand);
+  `format=glb` returns a textured glTF binary instead.
 * `POST /complete-texture`: sparse (UV, RGB) samples -> a full 224x224 UV texture.
 
 Conventions: OpenCV camera (x right, y down, z forward, metres); image pixels x right,
@@ -165,13 +175,16 @@ class ServiceState:
         `error`, which /readyz and the compute routes report."""
         s = self.settings
         try:
-            models = load_models(s.model_dir, s.threads)
+            models = load_models(s.model_dir, s.threads, s.frontend_dir)
             ms = models.warm_up()
             pipeline = Pipeline(models, s.texture_samples, s.render_max_side,
                                 s.overlay_alpha, s.concurrency)  # fmt: skip
             # One whole request's worth of work, so the first user does not pay for lazy
             # imports (trimesh alone takes ~0.3 s) and first-touch allocations.
-            rec = pipeline.reconstruct(np.full((256, 256, 3), 128, np.uint8))
+            grey = np.full((256, 256, 3), 128, np.uint8)
+            pipeline.find_hands(grey, hands="all")
+            pipeline.find_hands(grey, np.array([64.0, 64.0, 192.0, 192.0]))
+            rec = pipeline.reconstruct(grey)
             reconstruction_glb(rec.vertices, rec.faces, rec.uvs, rec.faces_uv, rec.texture)
             png_bytes(rec.overlay)
         except ModelError as err:
@@ -246,29 +259,35 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     guarded = [Depends(_api_key_dependency(settings))] if settings.api_key else []
 
     @app.post(
-        "/reconstruct", response_model=ReconstructResponse, dependencies=guarded,
-        summary="Photo -> 3D hand mesh, camera, MANO parameters, texture and overlay",
+        "/reconstruct", response_model=ReconstructResponse | HandsResponse, dependencies=guarded,
+        summary="Photo -> 3D hand meshes, cameras, MANO parameters, textures and overlay",
         responses={
             200: {"content": {GLB_MEDIA_TYPE: {"schema": {"type": "string",
                                                           "format": "binary"}}},
-                  "description": "JSON, or with format=glb a textured glTF binary"},
+                  "description": "JSON (one hand's object for hands=one, {image_size, hands, "
+                                 "overlay_png, timings_ms} for hands=all), or with format=glb "
+                                 "a textured glTF binary with one mesh per hand"},
             **_errors(400, 401, 413, 415, 422, 503),
         },
     )  # fmt: skip
     def reconstruct(
         image: Annotated[UploadFile, File(description=f"the photo: {ACCEPTED_TEXT}")],
         bbox: Annotated[str | None, Form(
-            description="hand box 'x1,y1,x2,y2' in pixels; without it the photo itself is "
-            "the crop (HaMeR's: the hand should span about half of it)",
-            examples=["120,80,360,330"])] = None,
-        side: Annotated[Literal["right", "left"], Form(description="which hand")] = "right",
+            description="hand box 'x1,y1,x2,y2' in pixels; without it the hand detector "
+            "finds the hands", examples=["120,80,360,330"])] = None,
+        side: Annotated[Literal["auto", "right", "left"], Form(
+            description="which hand: auto (the landmark network's handedness), or right/left "
+            "for every hand")] = "auto",
+        hands: Annotated[Literal["one", "all"], Form(
+            description="one: the hand in bbox, or the most confident detected hand (422 if "
+            "none); all: every detected hand, answered as {image_size, hands: [...]}")] = "one",
         include: Annotated[str | None, Form(
             description="comma list of texture,overlay to include (default both); 'none' "
             "skips the texture completion", examples=["texture,overlay"])] = None,
         output_format: Annotated[Literal["json", "glb"], Form(
             alias="format", description="json, or glb: a textured glTF binary")] = "json",
     ) -> Response:  # fmt: skip
-        """Reconstruct the hand in `image` (module docstring of service.pipeline)."""
+        """Reconstruct the hands in `image` (module docstring of service.pipeline)."""
         timer = StageTimer()
         pipeline = state.require_pipeline()
         box = parse_bbox(bbox)
@@ -281,24 +300,39 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 raise RequestError(413, too_large_message(None, settings.max_bytes, "image"))
             photo = decode_image(data, settings.max_pixels)
         with pipeline.slot(timer):
-            rec = pipeline.reconstruct(photo, side, box, texture="texture" in wanted,
-                                       overlay="overlay" in wanted, timer=timer)  # fmt: skip
+            result = pipeline.reconstruct_hands(
+                photo, side, box, hands, texture="texture" in wanted,
+                overlay="overlay" in wanted, timer=timer,
+            )  # fmt: skip
+        if output_format == "glb" and not result.hands:
+            raise RequestError(422, "no hand found in the photo, so there is no mesh for a "
+                                    "GLB; send a photo with a visible hand or give its "
+                                    "bbox")  # fmt: skip
         with timer.stage("encode"):
             if output_format == "glb":
-                body = reconstruction_glb(rec.vertices, rec.faces, rec.uvs, rec.faces_uv,
-                                          rec.texture)  # fmt: skip
+                body = hands_glb([
+                    (f"hand_{i}_{rec.side}",
+                     (rec.vertices, rec.faces, rec.uvs, rec.faces_uv, rec.texture))
+                    for i, rec in enumerate(result.hands)
+                ])  # fmt: skip
             else:
-                tex = png_bytes(rec.texture) if "texture" in wanted else None
-                over = png_bytes(rec.overlay) if rec.overlay is not None else None
+                texs = [png_bytes(r.texture) if "texture" in wanted else None
+                        for r in result.hands]  # fmt: skip
+                over = png_bytes(result.overlay) if result.overlay is not None else None
         timings = timer.total()
         metrics.observe_stages(timings)
-        if rec.texture is not None:
-            metrics.samples.observe(rec.samples)
+        for rec in result.hands:
+            if rec.texture is not None:
+                metrics.samples.observe(rec.samples)
         headers = {"Server-Timing": server_timing(timings)}
         if output_format == "glb":
-            headers["Content-Disposition"] = 'attachment; filename="hand.glb"'
+            name = "hands.glb" if hands == "all" else "hand.glb"
+            headers["Content-Disposition"] = f'attachment; filename="{name}"'
             return Response(body, media_type=GLB_MEDIA_TYPE, headers=headers)
-        body = reconstruction_json(rec, state.topology, tex, over, timings)
+        if hands == "all":
+            body = hands_json(result, state.topology, texs, over, timings)
+        else:
+            body = reconstruction_json(result.hands[0], state.topology, texs[0], over, timings)
         return Response(body, media_type="application/json", headers=headers)
 
     @app.post(

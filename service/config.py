@@ -35,6 +35,11 @@ class Settings(BaseSettings):
         default_factory=default_model_dir,
         description="folder with regressor.onnx and texture_completer.onnx",
     )
+    frontend_dir: Path | None = Field(
+        None,
+        description="folder with MediaPipe's palm_detection_full.onnx and hand_landmark_full.onnx "
+        "(default: model_dir/mediapipe if it has them, else the committed models/mediapipe)",
+    )
     threads: int | None = Field(
         None, ge=1, description="onnxruntime intra-op threads per model (default: all cores)"
     )

@@ -14,7 +14,7 @@ import json
 import numpy as np
 from PIL import Image
 
-from service.pipeline import Reconstruction
+from service.pipeline import HandsResult, Reconstruction
 
 PNG_COMPRESS_LEVEL = 1  # zlib level: 3x faster than Pillow's default 6 for ~30% more bytes
 
@@ -54,11 +54,45 @@ class TopologyCache:
         return self._text[key]
 
 
+def _optional(value: float | None, decimals: int = 6) -> float | None:
+    return None if value is None else round(float(value), decimals)
+
+
+def handedness_score(rec: Reconstruction) -> float | None:
+    """The landmark network's probability that `rec` is the side it was reconstructed as."""
+    if rec.hand is None:
+        return None
+    right = float(rec.hand.right_score)
+    return right if rec.side == "right" else 1.0 - right
+
+
 def reconstruction_json(
     rec: Reconstruction, cache: TopologyCache, texture_png: bytes | None,
     overlay_png: bytes | None, timings_ms: dict[str, float],
 ) -> bytes:  # fmt: skip
     """The /reconstruct body (schemas.ReconstructResponse, keys in the contract's order)."""
+    return _hand_text(rec, cache, texture_png, overlay_png, timings_ms).encode()
+
+
+def hands_json(
+    result: HandsResult, cache: TopologyCache, texture_pngs: list[bytes | None],
+    overlay_png: bytes | None, timings_ms: dict[str, float],
+) -> bytes:  # fmt: skip
+    """The /reconstruct body for hands=all (schemas.HandsResponse)."""
+    hands = [_hand_text(rec, cache, tex, None, rec.timings_ms)
+             for rec, tex in zip(result.hands, texture_pngs, strict=True)]  # fmt: skip
+    w, h = result.image_size
+    tail = {"overlay_png": b64(overlay_png) if overlay_png is not None else None,
+            "timings_ms": timings_ms}  # fmt: skip
+    return (f'{{"image_size": [{int(w)}, {int(h)}], "hands": [{", ".join(hands)}], '
+            + json.dumps(tail, allow_nan=False)[1:]).encode()  # fmt: skip
+
+
+def _hand_text(
+    rec: Reconstruction, cache: TopologyCache, texture_png: bytes | None,
+    overlay_png: bytes | None, timings_ms: dict[str, float],
+) -> str:  # fmt: skip
+    hand = rec.hand
     head = {
         "side": rec.side,
         "image_size": [int(rec.image_size[0]), int(rec.image_size[1])],
@@ -68,6 +102,10 @@ def reconstruction_json(
     tail = {
         "joints_3d": _rounded(rec.joints, 6),
         "keypoints_2d": _rounded(rec.keypoints_2d, 3),
+        "landmarks_2d": _rounded(hand.keypoints, 3) if hand is not None else None,
+        "presence": _optional(hand.presence) if hand is not None else None,
+        "handedness_score": _optional(handedness_score(rec)),
+        "detection_score": _optional(hand.detection_score) if hand is not None else None,
         "camera": {
             "focal_length": _rounded(rec.focal_length, 3),
             "principal_point": _rounded(rec.principal_point, 3),
@@ -85,9 +123,8 @@ def reconstruction_json(
     }
     topology = cache.text(rec.side, rec.faces, rec.uvs, rec.faces_uv)
     # allow_nan=False: a non-finite number would make the body invalid JSON; fail loudly.
-    text = (json.dumps(head, allow_nan=False)[:-1] + ", " + topology + ", "
+    return (json.dumps(head, allow_nan=False)[:-1] + ", " + topology + ", "
             + json.dumps(tail, allow_nan=False)[1:])  # fmt: skip
-    return text.encode()
 
 
 def server_timing(timings_ms: dict[str, float]) -> str:

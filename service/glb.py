@@ -29,11 +29,11 @@ def split_seams(
     return unique[:, 0], unique[:, 1], inverse.reshape(-1, 3)
 
 
-def reconstruction_glb(
+def textured_mesh(
     vertices: np.ndarray, faces: np.ndarray, uvs: np.ndarray, faces_uv: np.ndarray,
     texture: np.ndarray,
-) -> bytes:  # fmt: skip
-    """GLB bytes of a textured mesh.
+):  # fmt: skip
+    """A trimesh.Trimesh in glTF's frame with one UV per vertex and the texture attached.
 
     Args:
         vertices: (V, 3) OpenCV camera frame, metres. faces, faces_uv: (F, 3).
@@ -50,6 +50,30 @@ def reconstruction_glb(
         vertices=np.asarray(vertices, np.float64)[vid] @ OPENCV_TO_GLTF.T,
         faces=split_faces, visual=visual, process=False, validate=False,
     )  # fmt: skip
+    return mesh
+
+
+def reconstruction_glb(
+    vertices: np.ndarray, faces: np.ndarray, uvs: np.ndarray, faces_uv: np.ndarray,
+    texture: np.ndarray,
+) -> bytes:  # fmt: skip
+    """GLB bytes of one textured mesh (`textured_mesh`'s arguments)."""
     buffer = io.BytesIO()
-    mesh.export(buffer, file_type="glb")
+    textured_mesh(vertices, faces, uvs, faces_uv, texture).export(buffer, file_type="glb")
+    return buffer.getvalue()
+
+
+def hands_glb(meshes: list[tuple[str, tuple]]) -> bytes:
+    """GLB bytes of a scene with one textured mesh per hand, all in the photo's camera frame.
+
+    Args:
+        meshes: (name, `textured_mesh` arguments) per hand, e.g. ("hand_0_right", (...)).
+    """
+    import trimesh
+
+    scene = trimesh.Scene()
+    for name, args in meshes:
+        scene.add_geometry(textured_mesh(*args), node_name=name, geom_name=name)
+    buffer = io.BytesIO()
+    scene.export(buffer, file_type="glb")
     return buffer.getvalue()

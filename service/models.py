@@ -7,6 +7,12 @@ from what the regressor was exported with (the mesh would be garbage). Sessions 
 `ORT_ENABLE_ALL`, `threads` intra-op threads; `InferenceSession.run` is thread-safe, so one
 `Models` serves concurrent requests. `warm_up()` runs each graph once so the first request
 does not pay for onnxruntime's lazy initialisation.
+
+The real-world front end (ARCHITECTURE.md section 5b) is MediaPipe's palm detector and hand
+landmark network, converted to ONNX and committed under `models/mediapipe/`
+(`python -m handtex.assets build-mediapipe`); `load_frontend` opens them and checks their
+`handtex.*` metadata. They live apart from the regressor and completer so that a user's own
+`HANDTEX_MODEL_DIR` still gets the committed front end (`HANDTEX_FRONTEND_DIR` overrides).
 """
 
 from __future__ import annotations
@@ -29,6 +35,14 @@ COMPLETER_FILE = "texture_completer.onnx"
 REGRESSOR_OUTPUTS = (
     "vertices", "joints", "keypoints_2d", "cam", "global_orient", "hand_pose", "betas",
 )  # fmt: skip
+PALM_FILE = "palm_detection_full.onnx"
+LANDMARK_FILE = "hand_landmark_full.onnx"
+LANDMARK_OUTPUTS = ("landmarks", "presence", "handedness", "world_landmarks")
+PALM_OUTPUTS = ("box_regressors", "score_logits")
+FRONTEND_HINT = (
+    "rebuild them with `python -m handtex.assets build-mediapipe --out DIR` (needs the "
+    "mediapipe-build extra) or point HANDTEX_FRONTEND_DIR at the committed models/mediapipe"
+)
 EXPORT_HINT = (
     "export them with `python -m export all --out DIR` (needs the train and export extras) "
     "or point HANDTEX_MODEL_DIR at a folder that has them"
@@ -66,7 +80,7 @@ class ModelFile:
 
 
 
-def _session(path: Path, threads: int | None):
+def _session(path: Path, threads: int | None, hint: str | None = None):
     import onnxruntime as ort
 
     opts = ort.SessionOptions()
@@ -79,7 +93,8 @@ def _session(path: Path, threads: int | None):
     try:
         return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
     except Exception as err:  # noqa: BLE001 - onnxruntime raises its own exception types
-        raise ModelError(f"{path}: onnxruntime cannot load it ({err}); {EXPORT_HINT}") from err
+        why = f"{path}: onnxruntime cannot load it ({err}); {hint or EXPORT_HINT}"
+        raise ModelError(why) from err
 
 
 def _describe(path: Path, sess) -> ModelFile:
@@ -102,6 +117,88 @@ def _meta(file: ModelFile, key: str) -> str:
 
 
 @dataclass
+class FrontEndModels:
+    """MediaPipe's two networks as plain callables (`handtex.frontend` takes callables, so the
+    numpy core never sees onnxruntime). Inputs are uint8 RGB crops; scaling is in the graphs.
+
+    Attributes:
+        palm_size, landmark_size: input sides (192 and 224 for the *full* models).
+    """
+
+    palm_session: object
+    landmark_session: object
+    palm_file: ModelFile
+    landmark_file: ModelFile
+    palm_size: int
+    landmark_size: int
+
+    def palm(self, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(B, 192, 192, 3) uint8 letterboxed photos -> raw (B, 2016, 18) box regressors and
+        (B, 2016) score logits."""
+        boxes, logits = self.palm_session.run(list(PALM_OUTPUTS), {"image": images})
+        return boxes.astype(np.float64), logits.reshape(len(images), -1).astype(np.float64)
+
+    def landmarks(self, images: np.ndarray) -> dict[str, np.ndarray]:
+        """(B, 224, 224, 3) uint8 crops -> landmarks (B, 21, 3) crop pixels, presence (B,),
+        handedness (B,), world_landmarks (B, 21, 3) metres (float64)."""
+        outs = self.landmark_session.run(list(LANDMARK_OUTPUTS), {"image": images})
+        return {n: o.astype(np.float64) for n, o in zip(LANDMARK_OUTPUTS, outs, strict=True)}
+
+    def warm_up(self) -> dict[str, float]:
+        start = time.perf_counter()
+        self.palm(np.zeros((1, self.palm_size, self.palm_size, 3), np.uint8))
+        mid = time.perf_counter()
+        self.landmarks(np.zeros((1, self.landmark_size, self.landmark_size, 3), np.uint8))
+        end = time.perf_counter()
+        return {"palm_detector": 1000 * (mid - start), "landmarks": 1000 * (end - mid)}
+
+    def describe(self) -> dict:
+        return {"palm_detector": self.palm_file.describe(),
+                "hand_landmarks": self.landmark_file.describe()}  # fmt: skip
+
+
+def default_frontend_dir(model_dir: Path) -> Path:
+    """`model_dir/mediapipe` when it has the front end, else the checkout's models/mediapipe."""
+    own = Path(model_dir) / "mediapipe"
+    if (own / PALM_FILE).is_file():
+        return own
+    return Path(__file__).resolve().parents[1] / "models" / "mediapipe"
+
+
+def load_frontend(frontend_dir: str | Path, threads: int | None = None) -> FrontEndModels:
+    """Open the palm detector and the landmark network in `frontend_dir`.
+
+    Raises:
+        ModelError: a file is missing or unreadable, or its metadata is not HandTex's.
+    """
+    frontend_dir = Path(frontend_dir)
+    paths = {name: frontend_dir / name for name in (PALM_FILE, LANDMARK_FILE)}
+    missing = [str(p) for p in paths.values() if not p.is_file()]
+    if missing:
+        raise ModelError(f"missing front-end model(s): {', '.join(missing)}; {FRONTEND_HINT}")
+    sessions = {n: _session(p, threads, FRONTEND_HINT) for n, p in paths.items()}
+    files = {n: _describe(paths[n], sessions[n]) for n in paths}
+    sizes = {}
+    for name, outputs in ((PALM_FILE, PALM_OUTPUTS), (LANDMARK_FILE, LANDMARK_OUTPUTS)):
+        file = files[name]
+        lacking = sorted(set(outputs) - set(file.outputs)) + sorted({"image"} - set(file.inputs))
+        if lacking:
+            raise ModelError(f"{file.path}: no {', '.join(lacking)} in the graph; it is not "
+                             f"HandTex's conversion; {FRONTEND_HINT}")  # fmt: skip
+        expected = name.removesuffix(".onnx")
+        if file.metadata.get("handtex.model") != expected:
+            raise ModelError(f"{file.path}: metadata says it is a "
+                             f"{file.metadata.get('handtex.model')!r}, expected {expected!r}; "
+                             f"{FRONTEND_HINT}")  # fmt: skip
+        sizes[name] = int(file.inputs["image"][1])
+    return FrontEndModels(
+        palm_session=sessions[PALM_FILE], landmark_session=sessions[LANDMARK_FILE],
+        palm_file=files[PALM_FILE], landmark_file=files[LANDMARK_FILE],
+        palm_size=sizes[PALM_FILE], landmark_size=sizes[LANDMARK_FILE],
+    )  # fmt: skip
+
+
+@dataclass
 class Models:
     """Loaded sessions plus what their metadata says.
 
@@ -119,6 +216,7 @@ class Models:
     focal_length: float
     texture_size: int
     threads: int | None
+    frontend: FrontEndModels
     warmup_ms: dict[str, float] = field(default_factory=dict)
 
     def regress(self, crops: np.ndarray) -> dict[str, np.ndarray]:
@@ -143,7 +241,8 @@ class Models:
         mid = time.perf_counter()
         self.complete(np.full((1, 64, 2), 0.5), np.full((1, 64, 3), 0.5), np.ones((1, 64), bool))
         end = time.perf_counter()
-        self.warmup_ms = {"regressor": 1000 * (mid - start), "completer": 1000 * (end - mid)}
+        self.warmup_ms = {"regressor": 1000 * (mid - start), "completer": 1000 * (end - mid),
+                          **self.frontend.warm_up()}  # fmt: skip
         return self.warmup_ms
 
     def describe(self) -> dict:
@@ -153,6 +252,7 @@ class Models:
         return {
             "regressor": self.regressor_file.describe(),
             "texture_completer": self.completer_file.describe(),
+            **self.frontend.describe(),
             "asset": {
                 "name": self.asset.name, "sha256": self.asset.sha256,
                 "num_vertices": self.asset.num_vertices, "num_faces": self.asset.num_faces,
@@ -165,8 +265,10 @@ class Models:
         }  # fmt: skip
 
 
-def load_models(model_dir: str | Path, threads: int | None = None) -> Models:
-    """Open both graphs in `model_dir` and check that they fit together and fit the asset.
+def load_models(model_dir: str | Path, threads: int | None = None,
+                frontend_dir: str | Path | None = None) -> Models:  # fmt: skip
+    """Open both graphs in `model_dir` and check that they fit together and fit the asset;
+    open the front end in `frontend_dir` (default: `default_frontend_dir(model_dir)`).
 
     Raises:
         ModelError: a file is missing, unreadable, lacks HandTex metadata, or the models
@@ -209,6 +311,7 @@ def load_models(model_dir: str | Path, threads: int | None = None) -> Models:
         regressor_session=reg_sess, completer_session=com_sess, regressor_file=reg,
         completer_file=com, asset=asset, crop_size=crop,
         focal_length=float(_meta(reg, "focal_length")), texture_size=texture, threads=threads,
+        frontend=load_frontend(frontend_dir or default_frontend_dir(model_dir), threads),
     )  # fmt: skip
     log.info("loaded %s and %s (asset %s, crop %d, texture %d)", reg.path, com.path,
              asset_name, crop, texture)  # fmt: skip

@@ -1,7 +1,14 @@
-"""Photo + hand box -> mesh, camera, MANO parameters, completed texture and overlay (numpy only).
+"""Photo (+ hand box) -> hands: mesh, camera, MANO parameters, completed texture, overlay.
 
-The steps, each timed (`StageTimer`), each one of `handtex`'s documented conventions:
+Numpy only. The steps, each timed (`StageTimer`), each one of `handtex`'s documented
+conventions:
 
+0. hands (`find_hands`, ARCHITECTURE.md section 5b): without a box, MediaPipe's palm
+   detector finds every hand and its landmark network gives each one's 21 keypoints,
+   handedness and presence (`handtex.frontend`); with a box, the landmark network reads the
+   hand inside it. The side is the landmark network's call unless the caller gives one, and
+   the hand box is the box of the 21 keypoints (HaMeR's demo crops around its keypoint
+   detector's box the same way) or the caller's box.
 1. crop: HaMeR's square crop around the box (`handtex.camera.bbox_to_crop`, side 2 x the
    box's longer side), warped to the regressor's input size. Without a box the photo itself
    is the crop (its centred square, side max(W, H)); the box reported back is then the one
@@ -24,7 +31,8 @@ The steps, each timed (`StageTimer`), each one of `handtex`'s documented convent
 5. completer (ONNX) -> (T, T, 3) texture in [0, 1], row 0 at v = 1. No visible pixel (the
    hand left the photo): one padding sample, so the completer returns its prior.
 6. overlay: the textured mesh, Lambert-shaded from the camera so its shape stays visible
-   on top of the very colours it was textured with, blended over the (downscaled) photo.
+   on top of the very colours it was textured with, blended over the (downscaled) photo;
+   several hands share one overlay, drawn far to near.
 """
 
 from __future__ import annotations
@@ -34,7 +42,7 @@ import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from PIL import Image
@@ -51,6 +59,7 @@ from handtex.camera import (
     perspective_projection,
     warp_crop,
 )
+from handtex.frontend.pipeline import Hand, HandFrontEnd
 from handtex.mesh import vertex_normals
 from handtex.mirror import mirror_faces, mirror_points, mirror_rotmat
 from handtex.raster import Fragments, interpolate_at, project, rasterize, sample_texture
@@ -58,6 +67,8 @@ from service.errors import RequestError
 from service.models import Models
 
 SIDES = ("right", "left")
+SIDE_CHOICES = ("auto", *SIDES)  # auto: the landmark network's handedness
+HANDS_CHOICES = ("one", "all")  # one: the given box or the most confident hand
 ERODE = 1  # the fine-tuning loss's choice (training.photometric): edge pixels mix colours
 NEAR = 1e-3  # metres; vertices closer than this to the camera are not drawn
 AMBIENT, DIFFUSE = 0.55, 0.45
@@ -100,6 +111,9 @@ class Reconstruction:
         global_orient: (3,) axis-angle; hand_pose: (15, 3) axis-angle, MANO order; betas (10,).
         texture: (T, T, 3) float in [0, 1] or None. overlay: (h, w, 3) uint8 or None.
         samples: visible pixels given to the completer.
+        hand: what the front end saw (landmarks, presence, handedness), None without it.
+        view: where the mesh is in the downscaled photo (for a shared overlay), or None.
+        timings_ms: this hand's stages.
     """
 
     side: str
@@ -120,6 +134,23 @@ class Reconstruction:
     texture: np.ndarray | None = None
     overlay: np.ndarray | None = None
     samples: int = 0
+    hand: Hand | None = None
+    view: RenderView | None = field(default=None, repr=False)
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class HandsResult:
+    """Every hand reconstructed from one photo (`Pipeline.reconstruct_hands`).
+
+    Attributes:
+        image_size: (W, H). hands: most confident first. overlay: (h, w, 3) uint8 with all
+            hands drawn, or None when not asked for.
+    """
+
+    image_size: tuple[int, int]
+    hands: list[Reconstruction]
+    overlay: np.ndarray | None = None
 
 
 def check_bbox(bbox: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
@@ -205,6 +236,7 @@ class Pipeline:
                      mirror_faces(asset.faces_uv.astype(np.int64))),
         }  # fmt: skip
         self.uvs = asset.uvs.astype(np.float64)
+        self.frontend = HandFrontEnd(models.frontend.palm, models.frontend.landmarks)
 
     @contextmanager
     def slot(self, timer: StageTimer) -> Iterator[None]:
@@ -222,15 +254,89 @@ class Pipeline:
 
     # -- /reconstruct ------------------------------------------------------------------------
 
+    def find_hands(self, image: np.ndarray, bbox: np.ndarray | None = None, hands: str = "one",
+                   timer: StageTimer | None = None) -> list[Hand]:  # fmt: skip
+        """Step 0: the hands in an (H, W, 3) uint8 photo, most confident first.
+
+        With `bbox` (4,): the one hand in it. Without: every hand the detector finds, or for
+        `hands="one"` the most confident (a 422 when there is none: nothing to reconstruct).
+        """
+        if hands not in HANDS_CHOICES:
+            raise RequestError(422, f"hands: expected 'one' or 'all', got {hands!r}")
+        timer = timer or StageTimer()
+        height, width = image.shape[:2]
+        if bbox is not None:
+            box = check_bbox(bbox, (width, height))
+            with timer.stage("landmarks"):
+                return [self.frontend.landmarks_in_box(image, box)]
+        with timer.stage("detect"):
+            found = self.frontend.detect_hands(image)
+        if not found and hands == "one":
+            raise RequestError(422, f"no hand found in the {width}x{height} photo; send a photo "
+                                    "where a hand is visible, or give its box in bbox "
+                                    "(x1,y1,x2,y2)")  # fmt: skip
+        return found[:1] if hands == "one" else found
+
+    def reconstruct_hands(
+        self, image: np.ndarray, side: str = "auto", bbox: np.ndarray | None = None,
+        hands: str = "one", texture: bool = True, overlay: bool = True,
+        timer: StageTimer | None = None,
+    ) -> HandsResult:  # fmt: skip
+        """Steps 0-6 for every hand `find_hands` gives (one overlay with all of them).
+
+        Args:
+            side: "auto" (each hand's handedness), "right" or "left" (every hand).
+            bbox: (4,) the hand's box x1, y1, x2, y2 in pixels, or None to detect.
+            hands: "one" or "all". texture, overlay: what to compute.
+        """
+        if side not in SIDE_CHOICES:
+            raise RequestError(422, f"side: expected 'auto', 'right' or 'left', got {side!r}")
+        timer = timer or StageTimer()
+        height, width = image.shape[:2]
+        found = self.find_hands(image, bbox, hands, timer)
+        small = None
+        if (texture or overlay) and found:
+            with timer.stage("downscale"):
+                small = self.downscale(image)
+        recs = []
+        for hand in found:
+            own = StageTimer()
+            box = bbox if bbox is not None else hand.bbox
+            rec = self.reconstruct(image, hand.side if side == "auto" else side, box,
+                                   texture=texture or overlay, overlay=False, timer=own,
+                                   small=small)  # fmt: skip
+            rec.hand = hand
+            rec.timings_ms = own.total()
+            for name, ms in own.ms.items():
+                timer.ms[name] = timer.ms.get(name, 0.0) + ms
+            recs.append(rec)
+        result = HandsResult((width, height), recs)
+        if overlay:
+            with timer.stage("overlay"):
+                canvas = (small if small is not None else self.downscale(image)).copy()
+                # Far to near, so a nearer hand covers a farther one where they overlap.
+                for rec in sorted(recs, key=lambda r: -float(r.translation[2])):
+                    self.draw_overlay(canvas, rec.view, rec.vertices, rec.faces, rec.faces_uv,
+                                      rec.texture)  # fmt: skip
+                result.overlay = canvas
+            if len(recs) == 1:
+                recs[0].overlay = canvas
+        if not texture:
+            for rec in recs:
+                rec.texture = None
+        return result
+
     def reconstruct(
         self, image: np.ndarray, side: str = "right", bbox: np.ndarray | None = None,
         texture: bool = True, overlay: bool = True, timer: StageTimer | None = None,
+        small: np.ndarray | None = None,
     ) -> Reconstruction:  # fmt: skip
-        """Run the module docstring's steps on an (H, W, 3) uint8 RGB photo.
+        """Steps 1-6 for one hand of known side and box on an (H, W, 3) uint8 RGB photo.
 
         Args:
-            side: "right" or "left". bbox: (4,) x1, y1, x2, y2 pixels, or None.
-            texture, overlay: what to compute (an overlay needs the texture).
+            side: "right" or "left". bbox: (4,) x1, y1, x2, y2 pixels, or None (the photo's
+                centred square is the crop). texture, overlay: what to compute (an overlay
+                needs the texture). small: the photo already `downscale`d, if at hand.
         """
         if side not in SIDES:
             raise RequestError(422, f"side: expected 'right' or 'left', got {side!r}")
@@ -270,11 +376,13 @@ class Pipeline:
         )  # fmt: skip
         if not (texture or overlay):
             return result
-        with timer.stage("downscale"):
-            small = self.downscale(image)
+        if small is None:
+            with timer.stage("downscale"):
+                small = self.downscale(image)
         with timer.stage("rasterize"):
             view = self.render_view(small, verts_cam, faces, intrinsics(focal, principal),
                                     (width, height))  # fmt: skip
+        result.view = view
         with timer.stage("back_project"):
             uv, rgb = self.samples(view, faces_uv)
         result.samples = len(uv)
@@ -363,8 +471,14 @@ class Pipeline:
                 faces_uv: np.ndarray, texture: np.ndarray) -> np.ndarray:  # fmt: skip
         """(h, w, 3) uint8: the render-scale photo with the shaded, textured mesh on top."""
         out = view.image.copy()
+        self.draw_overlay(out, view, verts_cam, faces, faces_uv, texture)
+        return out
+
+    def draw_overlay(self, out: np.ndarray, view: RenderView, verts_cam: np.ndarray,
+                     faces: np.ndarray, faces_uv: np.ndarray, texture: np.ndarray) -> None:
+        """Blend the shaded, textured mesh of `view` into `out` (h, w, 3) uint8, in place."""
         if view.frags is None or not view.frags.mask.any():
-            return out
+            return
         x0, y0, x1, y1 = view.window
         frags = view.frags
         mask = frags.mask
@@ -381,4 +495,3 @@ class Pipeline:
         behind = region[ys, xs].astype(np.float64)
         a = self.overlay_alpha
         region[ys, xs] = np.round(a * lit + (1.0 - a) * behind).astype(np.uint8)
-        return out

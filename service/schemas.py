@@ -39,9 +39,12 @@ class Mano(BaseModel):
 
 
 class ReconstructResponse(BaseModel):
-    """One hand reconstructed from one photo."""
+    """One hand reconstructed from one photo (`hands=one`; also each of `hands=all`'s)."""
 
-    side: Literal["right", "left"]
+    side: Literal["right", "left"] = Field(
+        description="the hand reconstructed: the caller's `side`, or with side=auto the "
+        "landmark network's handedness"
+    )
     image_size: list[int] = Field(description="[W, H] of the photo after EXIF rotation")
     bbox: list[float] = Field(
         description="[x1, y1, x2, y2] hand box used; HaMeR's crop is 2x its longer side"
@@ -53,6 +56,20 @@ class ReconstructResponse(BaseModel):
     joints_3d: list[Vec3] = Field(description="(21, 3) OpenPose-order joints, camera frame")
     keypoints_2d: list[Vec2] = Field(
         description="(21, 2) joints_3d projected through `camera`, image pixels"
+    )
+    landmarks_2d: list[Vec2] | None = Field(
+        description="(21, 2) the landmark network's keypoints (MediaPipe hand_landmark_full), "
+        "OpenPose order, image pixels; null if the front end did not run"
+    )
+    presence: float | None = Field(
+        description="the landmark network's probability that its crop holds a hand"
+    )
+    handedness_score: float | None = Field(
+        description="the landmark network's probability that this is the returned `side` "
+        "(low when a given side disagrees with it)"
+    )
+    detection_score: float | None = Field(
+        description="the palm detector's score; null when the hand's box was given"
     )
     camera: Camera
     mano: Mano
@@ -67,6 +84,23 @@ class ReconstructResponse(BaseModel):
     )
     timings_ms: dict[str, float] = Field(
         description="milliseconds per pipeline stage, and `total` (server side)"
+    )
+
+
+class HandsResponse(BaseModel):
+    """Every hand found in one photo (`hands=all`), most confident first."""
+
+    image_size: list[int] = Field(description="[W, H] of the photo after EXIF rotation")
+    hands: list[ReconstructResponse] = Field(
+        description="one object per hand (their overlay_png is null: the overlay is shared); "
+        "empty when the photo has no hand"
+    )
+    overlay_png: str | None = Field(
+        description="base64 PNG, every hand's textured mesh over the photo; null when not "
+        "included"
+    )
+    timings_ms: dict[str, float] = Field(
+        description="milliseconds per stage summed over hands, and `total` (server side)"
     )
 
 

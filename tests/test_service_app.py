@@ -21,11 +21,14 @@ from service.config import Settings
 DATA = Path(__file__).parent / "data"
 PHOTO = (DATA / "hand.jpg").read_bytes()
 BBOX = ",".join(str(v) for v in json.loads((DATA / "hand.json").read_text())["bbox"])
+META = json.loads((DATA / "hand.json").read_text())
 CONTRACT_KEYS = [
     "side", "image_size", "bbox", "vertices", "faces", "uv", "faces_uv", "joints_3d",
-    "keypoints_2d", "camera", "mano", "texture_samples", "texture_png", "overlay_png",
-    "timings_ms",
+    "keypoints_2d", "landmarks_2d", "presence", "handedness_score", "detection_score",
+    "camera", "mano", "texture_samples", "texture_png", "overlay_png", "timings_ms",
 ]  # fmt: skip
+HANDS_KEYS = ["image_size", "hands", "overlay_png", "timings_ms"]
+BLANK = encode(Image.fromarray(np.full((480, 640, 3), 200, np.uint8)), "PNG")
 
 
 def started(settings: Settings) -> TestClient:
@@ -105,9 +108,55 @@ def test_reconstruct_json_contract(client):
     assert png_of(body["overlay_png"]).shape == (480, 640, 3)
     assert body["texture_samples"] > 100
     stages = body["timings_ms"]
-    assert {"decode", "crop", "regressor", "completer", "overlay", "encode", "total"} <= set(stages)
+    assert {"decode", "landmarks", "crop", "regressor", "completer", "overlay", "encode",
+            "total"} <= set(stages)  # fmt: skip
+    assert "detect" not in stages  # the box was given: no detector
     assert stages["total"] >= stages["regressor"] > 0
     assert "regressor;dur=" in r.headers["server-timing"]
+    # The landmark network reads the hand in the box (a synthetic render, hand.json's truth).
+    landmarks = np.array(body["landmarks_2d"])
+    error = np.linalg.norm(landmarks - np.array(META["keypoints_2d"])[:, :2], axis=1)
+    assert landmarks.shape == (21, 2) and np.median(error) < 0.1 * 127  # box side 127 px
+    assert body["presence"] > 0.5 and body["handedness_score"] > 0.5  # side auto: right
+    assert body["detection_score"] is None
+
+
+def test_reconstruct_finds_the_hand_without_a_box(client):
+    body = post_photo(client, include="none").json()
+    assert list(body) == CONTRACT_KEYS and body["side"] == "right"
+    assert 0.5 < body["detection_score"] <= 1 and "detect" in body["timings_ms"]
+    # The box reported is the box of the landmark keypoints, around the true hand.
+    box, truth = np.array(body["bbox"]), np.array(META["bbox"])
+    assert np.allclose(box, [*np.min(body["landmarks_2d"], 0), *np.max(body["landmarks_2d"], 0)])
+    overlap = np.minimum(box[2:], truth[2:]) - np.maximum(box[:2], truth[:2])
+    inter = np.prod(np.clip(overlap, 0, None))
+    union = np.prod(box[2:] - box[:2]) + np.prod(truth[2:] - truth[:2]) - inter
+    assert inter / union > 0.6
+
+
+def test_reconstruct_all_hands(client):
+    r = post_photo(client, hands="all")
+    assert r.status_code == 200, r.text
+    body = r.json()
+    assert list(body) == HANDS_KEYS and body["image_size"] == [640, 480]
+    assert len(body["hands"]) == 1
+    hand = body["hands"][0]
+    assert list(hand) == CONTRACT_KEYS and hand["overlay_png"] is None and hand["texture_png"]
+    assert {"crop", "regressor", "total"} <= set(hand["timings_ms"])
+    assert png_of(body["overlay_png"]).shape == (480, 640, 3)
+    assert {"detect", "regressor", "encode", "total"} <= set(body["timings_ms"])
+    # A photo with no hand: an empty list, not an error.
+    body = post_photo(client, BLANK, "blank.png", "image/png", hands="all").json()
+    assert body["hands"] == [] and body["image_size"] == [640, 480]
+    assert png_of(body["overlay_png"]).shape == (480, 640, 3)  # the photo itself
+
+
+def test_given_side_overrides_handedness(client):
+    body = post_photo(client, bbox=BBOX, side="left", include="none").json()
+    assert body["side"] == "left" and body["handedness_score"] < 0.5  # the network: right
+    right = post_photo(client, bbox=BBOX, side="right", include="none").json()
+    assert body["handedness_score"] == pytest.approx(1 - right["handedness_score"], abs=1e-5)
+    assert body["landmarks_2d"] == right["landmarks_2d"]  # the side does not change them
 
 
 def test_reconstruct_include_and_side(client):
@@ -128,6 +177,18 @@ def test_reconstruct_glb(client):
     assert r.status_code == 200
     assert r.headers["content-type"] == "model/gltf-binary"
     assert r.content[:4] == b"glTF"
+    assert 'filename="hand.glb"' in r.headers["content-disposition"]
+
+
+def test_reconstruct_glb_all_hands(client):
+    import trimesh
+
+    r = post_photo(client, hands="all", format="glb")
+    assert r.status_code == 200 and 'filename="hands.glb"' in r.headers["content-disposition"]
+    scene = trimesh.load(io.BytesIO(r.content), file_type="glb")
+    assert list(scene.geometry) == ["hand_0_right"]
+    r = post_photo(client, BLANK, "blank.png", "image/png", hands="all", format="glb")
+    assert r.status_code == 422 and "no hand found" in r.json()["detail"]
 
 
 @pytest.mark.parametrize(
@@ -155,7 +216,7 @@ def test_reconstruct_glb(client):
     ids=["grayscale", "rgba", "16-bit", "webp", "mislabelled-jpeg"],
 )
 def test_valid_image_kinds(client, name, data, mime):
-    r = post_photo(client, data, name, mime, include="none")
+    r = post_photo(client, data, name, mime, include="none", hands="all")
     assert r.status_code == 200, r.text
     assert r.json()["image_size"][0] in (64, 640)
 
@@ -164,7 +225,7 @@ def test_exif_rotated_photo(client):
     exif = Image.Exif()
     exif[0x0112] = 6
     data = encode(Image.fromarray(gradient(64, 48)), "JPEG", exif=exif)
-    body = post_photo(client, data, include="none").json()
+    body = post_photo(client, data, include="none", hands="all").json()
     assert body["image_size"] == [48, 64]  # as displayed, not as stored
 
 
@@ -197,6 +258,9 @@ def test_health_ready_info_metrics(client):
     models = info["models"]
     assert models["asset"]["num_vertices"] == 1609 and models["crop_size"] == 256
     assert models["regressor"]["metadata"]["model"] == "regressor"
+    for name, size in (("palm_detector", 192), ("hand_landmarks", 224)):
+        assert models[name]["inputs"]["image"][1:] == [size, size, 3]
+        assert models[name]["metadata"]["license"] == "Apache-2.0"
     assert len(models["texture_completer"]["sha256"]) == 64
     post_photo(client, b"junk")
     text = client.get("/metrics").text
@@ -254,8 +318,13 @@ BAD_PHOTOS = [
     ({"bbox": "50,50,40,60"}, 422, "x2 must exceed x1"),
     ({"bbox": "5000,5000,5100,5100"}, 422, "lies outside the 640x480 image"),
     ({"bbox": "-1e9,-1e9,1e9,1e9"}, 422, "larger than the 640x480 image"),
-    ({"side": "middle"}, 422, "side: Input should be 'right' or 'left', got 'middle'"),
-    ({"side": "Right "}, 422, "side: Input should be 'right' or 'left', got 'Right '"),
+    ({"side": "middle"}, 422, "side: Input should be 'auto', 'right' or 'left', got 'middle'"),
+    ({"side": "Right "}, 422, "side: Input should be 'auto', 'right' or 'left', got 'Right '"),
+    ({"hands": "two"}, 422, "hands: Input should be 'one' or 'all', got 'two'"),
+    ({"data": BLANK}, 422, "no hand found in the 640x480 photo; send a photo where a hand"),
+    ({"data": encode(Image.fromarray(np.zeros((1, 1, 3), np.uint8)), "PNG")}, 422,
+     "no hand found in the 1x1 photo"),
+    ({"data": BLANK, "bbox": "700,10,800,100"}, 422, "lies outside the 640x480 image"),
     ({"include": "texture,mesh"}, 422, "include: unknown item(s) 'mesh'"),
     ({"include": "none,texture"}, 422, "include: unknown item(s) 'none'"),
     ({"format": "obj"}, 422, "format: Input should be 'json' or 'glb', got 'obj'"),

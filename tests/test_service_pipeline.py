@@ -156,3 +156,68 @@ def test_glb_round_trip(models, photo):
     # Split faces index the same corners as the originals.
     np.testing.assert_array_equal(vid[faces], rec.faces)
     np.testing.assert_array_equal(tid[faces], rec.faces_uv)
+
+
+class _TwoHands:
+    """A front end that 'finds' two hands at known places: a far left one and a near right
+    one (the tiny regressor's mean hand fills whatever box it is given)."""
+
+    def __init__(self, hands):
+        self.hands = hands
+
+    def detect_hands(self, image):
+        return list(self.hands)
+
+    def landmarks_in_box(self, image, bbox):
+        raise AssertionError("no box was given")
+
+
+def _hand(box, side, score):
+    from handtex.frontend.pipeline import Hand
+    from handtex.frontend.roi import bbox_to_rect
+
+    x1, y1, x2, y2 = box
+    kp = np.stack(np.meshgrid(np.linspace(x1, x2, 7), np.linspace(y1, y2, 3)), -1).reshape(21, 2)
+    return Hand(keypoints=kp, landmarks=np.c_[kp, np.zeros(21)], world_landmarks=np.zeros((21, 3)),
+                presence=0.9, right_score=1.0 if side == "right" else 0.0, side=side,
+                rect=bbox_to_rect(box), detection_score=score)  # fmt: skip
+
+
+def test_all_hands_share_one_overlay_and_keep_their_sides(models, photo):
+    image = np.full((240, 480, 3), 90, np.uint8)
+    pipe = Pipeline(models)
+    pipe.frontend = _TwoHands([_hand((40, 60, 160, 180), "left", 0.9),
+                               _hand((300, 40, 460, 200), "right", 0.8)])  # fmt: skip
+    result = pipe.reconstruct_hands(image, "auto", None, "all")
+    assert [r.side for r in result.hands] == ["left", "right"]
+    changed = np.abs(result.overlay.astype(int) - image).sum(-1) > 0
+    assert changed[:, :240].any() and changed[:, 240:].any()  # both hands drawn
+    for rec in result.hands:  # each hand alone draws only inside its own half
+        alone = pipe.overlay(rec.view, rec.vertices, rec.faces, rec.faces_uv, rec.texture)
+        mine = np.abs(alone.astype(int) - image).sum(-1) > 0
+        assert (changed | ~mine).all()
+        half = slice(0, 240) if rec.side == "left" else slice(240, 480)
+        assert mine[:, half].sum() == mine.sum()
+    assert all(r.overlay is None for r in result.hands)  # shared, not per hand
+    # side given: every hand takes it; hands="one": the most confident only.
+    forced = pipe.reconstruct_hands(image, "right", None, "all", texture=False, overlay=False)
+    assert [r.side for r in forced.hands] == ["right", "right"]
+    one = pipe.reconstruct_hands(image, "auto", None, "one", texture=False, overlay=False)
+    assert len(one.hands) == 1 and one.hands[0].hand.detection_score == 0.9
+    assert one.hands[0].texture is None and one.overlay is None
+
+
+def test_no_hand_found_is_a_422_for_one_and_empty_for_all(models):
+    from service.errors import RequestError
+
+    pipe = Pipeline(models)
+    pipe.frontend = _TwoHands([])
+    image = np.zeros((50, 60, 3), np.uint8)
+    assert pipe.reconstruct_hands(image, "auto", None, "all").hands == []
+    with pytest.raises(RequestError, match="no hand found in the 60x50 photo") as err:
+        pipe.reconstruct_hands(image, "auto", None, "one")
+    assert err.value.status == 422
+    with pytest.raises(RequestError, match="hands: expected 'one' or 'all'"):
+        pipe.reconstruct_hands(image, "auto", None, "both")
+    with pytest.raises(RequestError, match="side: expected 'auto', 'right' or 'left'"):
+        pipe.reconstruct_hands(image, "up", None, "all")
