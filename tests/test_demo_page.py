@@ -2,12 +2,15 @@
 
 Headless Chromium (Debian `chromium` + `chromedriver`, driven by Selenium) against a real
 `python -m service` process on 127.0.0.1, serving tiny models exported to a temporary
-folder: a synthetic photo goes in with a drawn hand box, and the overlay, the UV texture, the
-WebGL mesh, the timings and the GLB download must come out; a text file, an inconsistent
-samples file, a dropped network and a missing API key must each show their message,
-verbatim; the key entered in the page must then be sent. The page's JS conventions (UV
-texels, per-corner geometry, the camera-frame flip) are checked against handtex in the
-browser.
+folder and the committed MediaPipe front end (models/mediapipe): a synthetic photo goes in
+with a drawn hand box, and one hand's card, the overlay, the UV texture, the WebGL mesh, the
+timings and the GLB download must come out. Without a box the page asks for every hand
+(hands=all) and shows a card per hand the service found, or, when it found none, the
+message that says to draw a box; the side select and a drawn box are sent as the API's
+`side`, `bbox` and `hands=one`. A text file, an inconsistent samples file, a dropped network
+and a missing API key must each show their message, verbatim; the key entered in the page
+must then be sent. The page's JS conventions (UV texels, per-corner geometry, the
+camera-frame flip) are checked against handtex in the browser.
 
 `make test` installs the browser first (scripts/install_browser.sh); without it these tests
 skip and say so. Two environment variables serve the README, not the test:
@@ -40,6 +43,10 @@ from PIL import Image
 
 ROOT = Path(__file__).resolve().parents[1]
 STATIC = ROOT / "service" / "static"
+DATA = ROOT / "tests" / "data"
+BOX_PHOTO = DATA / "hand.jpg"  # with its box in hand.json: the one-hand path
+DETECT_PHOTO = DATA / "DETECT_FIXTURE"  # a photo in which the palm detector finds hands
+NO_HAND_MESSAGE = "No hand found — draw a box around the hand and try again."
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMEDRIVER = Path("/usr/bin/chromedriver")
 THREE_VERSION = "0.185.0"
@@ -324,6 +331,50 @@ def _canvas_pixels(driver, canvas_id: str) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(base64.b64decode(url.split(",", 1)[1]))).convert("RGB"))
 
 
+def _record_requests(driver) -> None:
+    """Wrap the page's fetch so that every multipart request's text fields are kept."""
+    driver.execute_script(
+        """
+        if (window.__sent) return;
+        window.__sent = [];
+        const original = window.fetch.bind(window);
+        window.fetch = (url, init = {}) => {
+          if (init.body instanceof FormData) {
+            const fields = {};
+            for (const [k, v] of init.body.entries()) if (typeof v === "string") fields[k] = v;
+            window.__sent.push(fields);
+          }
+          return original(url, init);
+        };
+        """
+    )
+
+
+def _last_sent(driver) -> dict[str, str]:
+    sent = driver.execute_script("return window.__sent")
+    assert sent, "the page sent no multipart request"
+    return sent[-1]
+
+
+def _cards(driver) -> list:
+    return driver.find_elements("css selector", "#hands .hand-card")
+
+
+def _card_field(card, field: str) -> str:
+    return card.find_element("css selector", f'[data-field="{field}"]').text
+
+
+def _choose_side(driver, side: str) -> None:
+    from selenium.webdriver.support.ui import Select
+
+    Select(_by_id(driver, "side")).select_by_value(side)
+
+
+def _run(driver) -> None:
+    _by_id(driver, "run").click()
+    _wait(driver, _finished("panel-reconstruct"), "the reconstruction")
+
+
 @pytest.fixture(scope="module")
 def photo(tmp_path_factory):
     """A synthetic photo with one hand, and its hand box."""
@@ -340,14 +391,16 @@ def reconstructed(browser, service_url, photo):
     """The page after one reconstruction: the photo, a drawn hand box, side right, Run."""
     path, (width, height), bbox = photo
     _open(browser, service_url)
+    _record_requests(browser)
     _by_id(browser, "image-input").send_keys(str(path))
     _wait(browser, lambda d: _by_id(d, "run").is_enabled(), "the Run button")
     _drag(browser, _by_id(browser, "photo-canvas"), bbox[:2], bbox[2:], (width, height))
+    _choose_side(browser, "right")
     t0 = time.monotonic()
     _by_id(browser, "run").click()
     _wait(browser, _finished("panel-reconstruct"), "the reconstruction")
     _wait(browser, lambda d: _by_id(d, "mesh-canvas").is_displayed(), "the 3D canvas")
-    return {"seconds": time.monotonic() - t0, "bbox": bbox}
+    return {"seconds": time.monotonic() - t0, "bbox": bbox, "sent": _last_sent(browser)}
 
 
 def test_reconstruct_shows_overlay_texture_mesh_and_timings(browser, reconstructed, tmp_path):
@@ -376,6 +429,17 @@ def test_reconstruct_shows_overlay_texture_mesh_and_timings(browser, reconstruct
 
     stages = [r.text.split() for r in browser.find_elements("css selector", "#timings tbody tr")]
     assert any(r[0] == "total" for r in stages) and all(float(r[-1]) >= 0 for r in stages)
+
+    # A drawn box: that hand alone, asked for with hands=one, shown as a one-hand list.
+    sent = reconstructed["sent"]
+    assert sent["hands"] == "one" and sent["side"] == "right", sent
+    assert np.allclose([float(v) for v in sent["bbox"].split(",")], reconstructed["bbox"], atol=3)
+    cards = _cards(browser)
+    assert len(cards) == 1 and cards[0].get_attribute("aria-selected") == "true"
+    assert _card_field(cards[0], "side") == "right"
+    assert _card_field(cards[0], "detection_score").startswith("—")  # no detector: box given
+    assert cards[0].find_element("css selector", "img.hand-texture").get_attribute("src")
+    assert not _by_id(browser, "no-hands").is_displayed()
 
     shot = tmp_path / "demo_page.png"
     browser.save_screenshot(str(shot))
@@ -409,7 +473,7 @@ def test_download_glb(browser, reconstructed, downloads, photo):
     _by_id(browser, "tab-reconstruct").click()  # the other tests may have left tab 2
     _by_id(browser, "download-glb").click()
     _wait(browser, lambda d: "Downloaded" in _by_id(d, "status").text, "the GLB download")
-    name = f"{photo[0].stem}_right.glb"
+    name = f"{photo[0].stem}_right.glb"  # one hand (the drawn box), side right
     _wait(browser, lambda d: (downloads / name).exists(), f"{name} on disk", timeout=10)
     assert (downloads / name).read_bytes()[:4] == b"glTF"
 
@@ -471,7 +535,7 @@ def test_text_file_and_network_errors_are_shown(browser, service_url, tmp_path):
         text = tmp_path / "notes.txt"
         text.write_text("this is not a photo\n")
         body, headers = _multipart(
-            {"side": "right", "format": "json", "include": "texture,overlay"},
+            {"side": "auto", "hands": "all", "format": "json", "include": "texture,overlay"},
             {"image": (text.name, text.read_bytes(), "text/plain")},
         )
         expected = _api_detail(_http(service_url + "reconstruct", body, headers))
@@ -495,6 +559,105 @@ def test_text_file_and_network_errors_are_shown(browser, service_url, tmp_path):
             )
         finally:
             _set_offline(browser, False)
+
+
+def test_box_and_side_are_sent_and_one_hand_is_shown(browser, service_url):
+    """hand.jpg with its box drawn, side left: bbox, side=left, hands=one; one left hand."""
+    bbox = json.loads((DATA / "hand.json").read_text())["bbox"]
+    with Image.open(BOX_PHOTO) as im:
+        size = im.size
+    with _fresh_tab(browser, service_url):
+        _record_requests(browser)
+        _by_id(browser, "image-input").send_keys(str(BOX_PHOTO))
+        _wait(browser, lambda d: _by_id(d, "run").is_enabled(), "the Run button")
+        _drag(browser, _by_id(browser, "photo-canvas"), bbox[:2], bbox[2:], size)
+        _choose_side(browser, "left")
+        _run(browser)
+        assert _state(browser, "panel-reconstruct") == "done", _by_id(browser, "error").text
+        sent = _last_sent(browser)
+        assert sent["side"] == "left" and sent["hands"] == "one", sent
+        assert np.allclose([float(v) for v in sent["bbox"].split(",")], bbox, atol=3), sent
+        cards = _cards(browser)
+        assert len(cards) == 1
+        assert _by_id(browser, "panel-reconstruct").get_attribute("data-hands") == "1"
+        assert _card_field(cards[0], "side") == "left"  # the given side overrides
+        assert float(_card_field(cards[0], "presence")) >= 0
+
+        # The keypoint layer: the mesh's and the landmark network's keypoints, with a legend.
+        _by_id(browser, "show-keypoints").click()
+        layer = _by_id(browser, "keypoints-layer")
+        assert layer.is_displayed() and _by_id(browser, "keypoints-legend").is_displayed()
+        groups = browser.execute_script(
+            "return [...document.querySelectorAll('#keypoints g.hand')].map(g => "
+            "[g.querySelectorAll('.kp.mesh circle').length, "
+            "g.querySelectorAll('.kp.landmarks circle').length])"
+        )
+        assert groups == [[21, 21]], groups
+        assert not _js_errors(browser)
+
+
+def test_photo_without_a_hand_shows_the_message(browser, service_url, tmp_path):
+    """No box and nothing detected: hands=all answers an empty list; the page says so."""
+    blank = tmp_path / "blank.png"
+    Image.fromarray(np.full((240, 320, 3), 200, np.uint8)).save(blank)
+    body, headers = _multipart(
+        {"side": "auto", "hands": "all", "include": "none"},
+        {"image": (blank.name, blank.read_bytes(), "image/png")},
+    )
+    status, _, answer = _http(service_url + "reconstruct", body, headers)
+    assert status == 200 and json.loads(answer)["hands"] == [], answer[:200]
+    with _fresh_tab(browser, service_url):
+        _record_requests(browser)
+        _by_id(browser, "image-input").send_keys(str(blank))
+        _wait(browser, lambda d: _by_id(d, "run").is_enabled(), "the Run button")
+        _run(browser)
+        assert _state(browser, "panel-reconstruct") == "done", _by_id(browser, "error").text
+        sent = _last_sent(browser)
+        assert sent["hands"] == "all" and sent["side"] == "auto" and "bbox" not in sent, sent
+        assert not _by_id(browser, "error").is_displayed()
+        assert _by_id(browser, "no-hands").is_displayed()
+        assert _by_id(browser, "no-hands").text == NO_HAND_MESSAGE
+        assert _cards(browser) == []
+        assert not _js_errors(browser)
+
+
+def test_detected_hands_are_listed(browser, service_url):
+    """No box: a card per hand the service finds (hands=all), the first one selected."""
+    if not DETECT_PHOTO.is_file():
+        pytest.skip(f"no {DETECT_PHOTO.relative_to(ROOT)}: the detector-path photo fixture")
+    body, headers = _multipart(
+        {"side": "auto", "hands": "all", "include": "none"},
+        {"image": (DETECT_PHOTO.name, DETECT_PHOTO.read_bytes(), "image/jpeg")},
+    )
+    status, _, answer = _http(service_url + "reconstruct", body, headers)
+    assert status == 200, answer[:200]
+    expected = json.loads(answer)["hands"]
+    assert expected, f"the detector finds no hand in {DETECT_PHOTO.name}"
+    with _fresh_tab(browser, service_url):
+        _record_requests(browser)
+        _by_id(browser, "image-input").send_keys(str(DETECT_PHOTO))
+        _wait(browser, lambda d: _by_id(d, "run").is_enabled(), "the Run button")
+        _run(browser)
+        assert _state(browser, "panel-reconstruct") == "done", _by_id(browser, "error").text
+        sent = _last_sent(browser)
+        assert sent["hands"] == "all" and sent["side"] == "auto" and "bbox" not in sent, sent
+        cards = _cards(browser)
+        assert len(cards) == len(expected)
+        assert [_card_field(c, "side") for c in cards] == [h["side"] for h in expected]
+        assert [c.get_attribute("aria-selected") for c in cards][0] == "true"
+        assert not _by_id(browser, "no-hands").is_displayed()
+        natural = browser.execute_script("return document.getElementById('overlay').naturalWidth")
+        assert natural > 0, "the shared overlay did not decode"
+        boxes = browser.find_elements("css selector", "#keypoints g.hand .hand-box")
+        assert len(boxes) == len(expected)
+        if len(cards) > 1:  # clicking a card selects that hand
+            cards[1].click()
+            assert cards[1].get_attribute("aria-selected") == "true"
+            assert cards[0].get_attribute("aria-selected") == "false"
+            assert "hand 2 of" in _by_id(browser, "viewer-hand").text
+            _by_id(browser, "show-all-hands").click()  # the viewer: every hand at once
+            assert _by_id(browser, "viewer-hand").text == f"all {len(cards)} hands"
+        assert not _js_errors(browser)
 
 
 def test_page_conventions_match_handtex(browser, service_url):

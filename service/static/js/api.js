@@ -88,19 +88,38 @@ async function json(response) {
 }
 
 /**
- * POST /reconstruct.
- * @param {{image: File|Blob, bbox: number[]|null, side: string, format?: "json"|"glb"}} input
- * @returns {Promise<object|Blob>} the JSON result, or the GLB as a Blob
+ * POST /reconstruct. Without a box the service's hand detector finds the hands (`hands`
+ * "all": every one); with a box it reconstructs the hand inside it (`hands` "one").
+ * @param {{image: File|Blob, bbox: number[]|null, side: "auto"|"right"|"left",
+ *          hands?: "one"|"all", format?: "json"|"glb"}} input
+ * @returns {Promise<object|Blob>} the JSON result (one hand's object for hands=one,
+ *   {image_size, hands, overlay_png, timings_ms} for hands=all), or the GLB as a Blob
  */
-export async function reconstruct({ image, bbox, side, format = "json" }) {
+export async function reconstruct({ image, bbox, side, hands = "one", format = "json" }) {
   const form = new FormData();
   form.append("image", image, image.name || "image");
   if (bbox) form.append("bbox", bbox.map((x) => Math.round(x)).join(","));
   form.append("side", side);
+  form.append("hands", hands);
   form.append("format", format);
   if (format === "json") form.append("include", "texture,overlay");
   const response = await request("reconstruct", { method: "POST", body: form });
   return format === "glb" ? response.blob() : json(response);
+}
+
+/**
+ * A /reconstruct JSON answer as a list of hands, whichever `hands` mode produced it: a
+ * hands=one object becomes a one-hand list, so one code path renders both.
+ * @returns {{image_size: number[], hands: object[], overlay_png: string|null, timings_ms: object}}
+ */
+export function asHandList(result) {
+  if (Array.isArray(result.hands)) return result;
+  return {
+    image_size: result.image_size,
+    hands: [result],
+    overlay_png: result.overlay_png ?? null,
+    timings_ms: result.timings_ms || {},
+  };
 }
 
 /**

@@ -48,3 +48,10 @@ export async function showImage(img, placeholder, url) {
   placeholder.hidden = true;
 }
 
+
+/** Hide `img` and show its placeholder again (a result without that image). */
+export function hideImage(img, placeholder) {
+  img.hidden = true;
+  img.removeAttribute("src");
+  placeholder.hidden = false;
+}

@@ -1,4 +1,6 @@
-// The 3D viewer: the reconstructed hand as a textured three.js mesh with orbit and zoom.
+// The 3D viewer: the reconstructed hands as textured three.js meshes with orbit and zoom.
+// One photo may give several hands; the viewer holds a mesh per hand and shows either the
+// selected one or all of them, framed from where the photo was taken.
 //
 // The API's mesh is in the OpenCV camera frame (x right, y down, z forward, metres);
 // three.js looks down -z with y up, so every point becomes (x, -y, -z). Negating two axes is a
@@ -76,9 +78,16 @@ export class MeshViewer {
   constructor(container) {
     this.container = container;
     this.renderer = null;
-    this.mesh = null;
-    this.texture = null;
+    this.meshes = []; // one THREE.Mesh per hand, in the API's order
+    this.selected = 0; // the hand shown alone, and the one setTexture changes
+    this.showAll = false;
+    this.wireframe = false;
     this.home = null;
+  }
+
+  /** The selected hand's mesh, or null before the first result. */
+  get mesh() {
+    return this.meshes[this.selected] || null;
   }
 
   /** Create the WebGL context on first use; throws with a readable message without WebGL. */
@@ -127,51 +136,88 @@ export class MeshViewer {
   }
 
   /**
-   * Show a /reconstruct result. Resolves once the mesh (and its texture, when there is one)
-   * has been drawn.
-   * @param {object} result the API's JSON (vertices, faces, uv, faces_uv)
-   * @param {string|null} textureUrl URL of the UV texture image
+   * Show the hands of one /reconstruct result (the first selected, alone). Resolves once the
+   * meshes (and their textures, where there are any) have been drawn.
+   * @param {{mesh: object, textureUrl: string|null}[]} hands per hand the API's object
+   *   (vertices, faces, uv, faces_uv) and the URL of its UV texture image
    */
-  async show(result, textureUrl) {
+  async show(hands) {
     this._ensureRenderer();
     this.clear();
-    const arrays = handGeometryArrays(result.vertices, result.faces, result.uv, result.faces_uv);
-    const geometry = new THREE.BufferGeometry();
-    geometry.setAttribute("position", new THREE.BufferAttribute(arrays.position, 3));
-    geometry.setAttribute("normal", new THREE.BufferAttribute(arrays.normal, 3));
-    if (arrays.uv) geometry.setAttribute("uv", new THREE.BufferAttribute(arrays.uv, 2));
-    geometry.computeBoundingSphere();
+    for (const { mesh } of hands) {
+      const arrays = handGeometryArrays(mesh.vertices, mesh.faces, mesh.uv, mesh.faces_uv);
+      const geometry = new THREE.BufferGeometry();
+      geometry.setAttribute("position", new THREE.BufferAttribute(arrays.position, 3));
+      geometry.setAttribute("normal", new THREE.BufferAttribute(arrays.normal, 3));
+      if (arrays.uv) geometry.setAttribute("uv", new THREE.BufferAttribute(arrays.uv, 2));
+      geometry.computeBoundingSphere();
+      const material = new THREE.MeshStandardMaterial({
+        color: SKIN,
+        roughness: 0.75,
+        metalness: 0,
+        wireframe: this.wireframe,
+        side: THREE.DoubleSide, // a left hand or a thin finger seen from inside still shows
+      });
+      const m = new THREE.Mesh(geometry, material);
+      this.meshes.push(m);
+      this.scene.add(m);
+    }
+    await Promise.all(
+      hands.map(({ textureUrl }, i) =>
+        textureUrl && this.meshes[i].geometry.getAttribute("uv")
+          ? this._applyTexture(this.meshes[i], textureUrl)
+          : null,
+      ),
+    );
+    this.selected = 0;
+    this._showSelection();
+  }
 
-    const material = new THREE.MeshStandardMaterial({
-      color: SKIN,
-      roughness: 0.75,
-      metalness: 0,
-      side: THREE.DoubleSide, // a left hand or a thin finger seen from inside still shows
+  /**
+   * Which hands are drawn: the hand at `index` alone, or (`all`) every hand; the view is
+   * framed on what is drawn.
+   */
+  select(index, all = this.showAll) {
+    if (index >= 0 && index < this.meshes.length) this.selected = index;
+    this.showAll = all;
+    this._showSelection();
+  }
+
+  _showSelection() {
+    if (!this.meshes.length) {
+      this.render();
+      return;
+    }
+    const shown = this.meshes.filter((m, i) => {
+      m.visible = this.showAll || i === this.selected;
+      return m.visible;
     });
-    this.mesh = new THREE.Mesh(geometry, material);
-    this.scene.add(this.mesh);
-    this._frame(geometry.boundingSphere);
-    if (textureUrl && arrays.uv) await this.setTexture(textureUrl);
+    const box = new THREE.Box3();
+    for (const m of shown) box.expandByObject(m);
+    this._frame(box.getBoundingSphere(new THREE.Sphere()));
     this.render();
   }
 
-  /** Replace the mesh's texture (e.g. with one completed in the second tab). */
-  async setTexture(url) {
-    if (!this.mesh) return;
+  async _applyTexture(mesh, url) {
     const texture = await new THREE.TextureLoader().loadAsync(url);
     texture.colorSpace = THREE.SRGBColorSpace;
     texture.flipY = true; // PNG row 0 is v = 1 (see uv.js)
-    if (this.texture) this.texture.dispose();
-    this.texture = texture;
-    this.mesh.material.map = texture;
-    this.mesh.material.color.set(0xffffff);
-    this.mesh.material.needsUpdate = true;
+    if (mesh.material.map) mesh.material.map.dispose();
+    mesh.material.map = texture;
+    mesh.material.color.set(0xffffff);
+    mesh.material.needsUpdate = true;
+  }
+
+  /** Replace the selected hand's texture (e.g. with one completed in the second tab). */
+  async setTexture(url) {
+    if (!this.mesh) return;
+    await this._applyTexture(this.mesh, url);
     this.render();
   }
 
   /**
-   * Look at the hand from where the photo was taken (the camera at the origin), close enough
-   * that the bounding sphere fills the view.
+   * Look at the hands from where the photo was taken (the camera at the origin), close
+   * enough that the bounding sphere fills the view.
    */
   _frame(sphere) {
     const centre = sphere.center.clone();
@@ -201,21 +247,22 @@ export class MeshViewer {
   }
 
   setWireframe(on) {
-    if (!this.mesh) return;
-    this.mesh.material.wireframe = on;
+    this.wireframe = on;
+    for (const m of this.meshes) m.material.wireframe = on;
     this.render();
   }
 
+  /** Remove every mesh (the canvas then shows the background only). */
   clear() {
-    if (this.mesh) {
-      this.scene.remove(this.mesh);
-      this.mesh.geometry.dispose();
-      this.mesh.material.dispose();
-      this.mesh = null;
+    for (const m of this.meshes) {
+      this.scene.remove(m);
+      m.geometry.dispose();
+      if (m.material.map) m.material.map.dispose();
+      m.material.dispose();
     }
-    if (this.texture) {
-      this.texture.dispose();
-      this.texture = null;
-    }
+    this.meshes = [];
+    this.selected = 0;
+    this.home = null;
+    this.render();
   }
 }
