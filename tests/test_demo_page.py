@@ -621,8 +621,16 @@ def test_photo_without_a_hand_shows_the_message(browser, service_url, tmp_path):
         assert not _js_errors(browser)
 
 
-def test_detected_hands_are_listed(browser, service_url):
-    """No box: a card per hand the service finds (hands=all), the first one selected."""
+def _glb_meshes(glb: bytes) -> int:
+    """How many meshes a GLB's JSON chunk (right after the 12-byte header) lists."""
+    assert glb[:4] == b"glTF"
+    length = int.from_bytes(glb[12:16], "little")
+    return len(json.loads(glb[20 : 20 + length])["meshes"])
+
+
+def test_detected_hands_are_listed(browser, service_url, downloads):
+    """No box: a card per hand the service finds (hands=all), the first one selected; the
+    GLB download has a mesh per hand."""
     if not DETECT_PHOTO.is_file():
         pytest.skip(f"no {DETECT_PHOTO.relative_to(ROOT)}: the detector-path photo fixture")
     body, headers = _multipart(
@@ -657,6 +665,12 @@ def test_detected_hands_are_listed(browser, service_url):
             assert "hand 2 of" in _by_id(browser, "viewer-hand").text
             _by_id(browser, "show-all-hands").click()  # the viewer: every hand at once
             assert _by_id(browser, "viewer-hand").text == f"all {len(cards)} hands"
+
+        _by_id(browser, "download-glb").click()
+        _wait(browser, lambda d: "Downloaded" in _by_id(d, "status").text, "the GLB download")
+        glb = downloads / f"{DETECT_PHOTO.stem}_hands.glb"
+        _wait(browser, lambda d: glb.exists(), f"{glb.name} on disk", timeout=10)
+        assert _glb_meshes(glb.read_bytes()) == len(expected)
         assert not _js_errors(browser)
 
 
