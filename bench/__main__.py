@@ -15,6 +15,7 @@ BENCHES: dict[str, str] = {
     "finetune": "bench.finetune",
     "overlay": "bench.overlay",
     "raster": "bench.raster",
+    "real": "bench.real",
     "runtime": "bench.runtime",
     "service": "bench.service",
     "synth": "bench.synth",

@@ -5,11 +5,12 @@ of 127.0.0.1 with the models of `--model-dir`, then, for each endpoint and each 
 in `--clients`, sends `--requests` requests from that many concurrent clients (threads, one
 HTTP connection each) after `--warmup` untimed ones, and records p50/p90 latency (client
 side) and requests per second (requests / wall time). /reconstruct sends the committed
-example photo (tests/data/hand.jpg, 640x480, with its hand box) and returns everything
-(texture and overlay); /complete-texture sends `--samples` random UV-RGB samples and gets a
-PNG back. The server's own stage timings (`timings_ms`) give the share of /reconstruct time
-spent outside the two ONNX models (at one client, so no queueing is counted). Writes
-bench/results/service.json and a table in service.md beside it.
+example photo (tests/data/hand.jpg, 640x480) with its hand box (the detector skipped) and
+without (the palm detector finds the hand), and returns everything (texture and overlay);
+/complete-texture sends `--samples` random UV-RGB samples and gets a PNG back. The server's
+own stage timings (`timings_ms`) give the share of /reconstruct time spent outside the ONNX
+models (regressor, completer, palm detector, landmark network; at one client, so no
+queueing is counted). Writes bench/results/service.json and a table in service.md beside it.
 
 Clients and server share the CPU: on a 2-core machine the client threads take a little of
 it, so these are lower bounds of what the server alone would do.
@@ -35,7 +36,7 @@ RESULTS = Path(__file__).resolve().parent / "results"
 ROOT = Path(__file__).resolve().parents[1]
 PHOTO = ROOT / "tests" / "data" / "hand.jpg"
 PHOTO_META = ROOT / "tests" / "data" / "hand.json"
-ONNX_STAGES = ("regressor", "completer")
+ONNX_STAGES = ("regressor", "completer", "palm_detector", "landmark_network")
 # The service process, with torch made unimportable: a stray import fails loudly. A finder
 # that refuses it, not sys.modules["torch"] = None, which breaks scipy's "is this a torch
 # array?" probes (they look torch up in sys.modules).
@@ -217,11 +218,17 @@ def run(args: argparse.Namespace) -> int:
     payload = json.dumps({"uv": np.round(rng.random((args.samples, 2)), 5).tolist(),
                           "rgb": np.round(rng.random((args.samples, 3)), 5).tolist()})  # fmt: skip
 
-    def reconstruct(http):
+    def reconstruct(http, fields):
         r = http.post(url + "/reconstruct", files={"image": ("hand.jpg", photo, "image/jpeg")},
-                      data={"bbox": bbox})  # fmt: skip
+                      data=fields)  # fmt: skip
         r.raise_for_status()
         return r.json()["timings_ms"]
+
+    def with_box(http):
+        return reconstruct(http, {"bbox": bbox})
+
+    def without_box(http):
+        return reconstruct(http, {})
 
     def complete(http):
         r = http.post(url + "/complete-texture", content=payload,
@@ -235,7 +242,8 @@ def run(args: argparse.Namespace) -> int:
         url = server.url
         with __import__("httpx").Client() as http:
             info = http.get(url + "/v1/info").json()
-        for endpoint, send in (("/reconstruct", reconstruct), ("/complete-texture", complete)):
+        for endpoint, send in (("/reconstruct", with_box), ("/reconstruct (no box)", without_box),
+                               ("/complete-texture", complete)):  # fmt: skip
             for clients in args.clients:
                 row = {"endpoint": endpoint,
                        **run_clients(send, clients, args.requests, args.warmup)}  # fmt: skip
@@ -243,6 +251,8 @@ def run(args: argparse.Namespace) -> int:
                 rows.append(row)
         rss = server.rss_bytes()
     single = next(r for r in rows if r["endpoint"] == "/reconstruct" and r["clients"] == 1)
+    no_box = next(r for r in rows
+                  if r["endpoint"] == "/reconstruct (no box)" and r["clients"] == 1)  # fmt: skip
     models = info["models"]
     result = {
         "machine": machine_info(),
@@ -261,6 +271,8 @@ def run(args: argparse.Namespace) -> int:
         "complete_texture_samples": args.samples,
         "rows": rows,
         "reconstruct_outside_onnx_share": single.get("outside_onnx_share"),
+        "reconstruct_no_box_outside_onnx_share": no_box.get("outside_onnx_share"),
+        "frontend": {k: models[k]["file"] for k in ("palm_detector", "hand_landmarks")},
         "notes": args.note,
     }  # fmt: skip
     args.output.parent.mkdir(parents=True, exist_ok=True)
@@ -283,13 +295,19 @@ def markdown(result: dict) -> str:
     for r in result["rows"]:
         lines.append(f"| {r['endpoint']} | {r['clients']} | {r['p50_ms']} | {r['p90_ms']} | "
                      f"{r['req_per_s']} | {r['errors']} |")  # fmt: skip
-    single = next(r for r in result["rows"]
-                  if r["endpoint"] == "/reconstruct" and r["clients"] == 1)  # fmt: skip
-    lines += ["", "/reconstruct, one client, server-side median ms per stage:", ""]
-    lines += [f"- {k}: {v}" for k, v in single.get("server_ms_median", {}).items()]
-    share = result["reconstruct_outside_onnx_share"]
-    lines += ["", f"Share of /reconstruct server time outside the two ONNX models: "
-                  f"{share:.1%} (one client).", ""]  # fmt: skip
+    for endpoint, key in (("/reconstruct", "reconstruct_outside_onnx_share"),
+                          ("/reconstruct (no box)", "reconstruct_no_box_outside_onnx_share")):
+        single = next((r for r in result["rows"]
+                       if r["endpoint"] == endpoint and r["clients"] == 1), None)  # fmt: skip
+        if single is None:
+            continue
+        lines += ["", f"{endpoint}, one client, server-side median ms per stage:", ""]
+        lines += [f"- {k}: {v}" for k, v in single.get("server_ms_median", {}).items()]
+        share = result.get(key)
+        if share is not None:
+            lines += ["", f"Share of {endpoint} server time outside the ONNX models "
+                          f"({', '.join(ONNX_STAGES)}): {share:.1%} (one client)."]  # fmt: skip
+    lines.append("")
     lines += ["Notes:", ""] + [f"- {n}" for n in result["notes"]] + [
         f"- photo {result['photo']['file']} ({result['photo']['size'][0]}x"
         f"{result['photo']['size'][1]}), texture and overlay included; /complete-texture: "

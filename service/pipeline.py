@@ -236,7 +236,12 @@ class Pipeline:
                      mirror_faces(asset.faces_uv.astype(np.int64))),
         }  # fmt: skip
         self.uvs = asset.uvs.astype(np.float64)
-        self.frontend = HandFrontEnd(models.frontend.palm, models.frontend.landmarks)
+        # The networks' own time is its own stage (palm_detector, landmark_network), apart
+        # from the front end's numpy work around them (stage frontend), so the stages stay
+        # disjoint. Each request computes in one thread: the timer is thread-local.
+        self._local = threading.local()
+        self.frontend = HandFrontEnd(self._timed("palm_detector", models.frontend.palm),
+                                     self._timed("landmark_network", models.frontend.landmarks))
 
     @contextmanager
     def slot(self, timer: StageTimer) -> Iterator[None]:
@@ -247,6 +252,18 @@ class Pipeline:
             yield
         finally:
             self._slots.release()
+
+    def _timed(self, stage: str, model):
+        """`model` (a callable) timed as `stage` on the calling thread's request timer."""
+
+        def call(images):
+            timer = getattr(self._local, "timer", None)
+            if timer is None:
+                return model(images)
+            with timer.stage(stage):
+                return model(images)
+
+        return call
 
     def topology(self, side: str) -> tuple[np.ndarray, np.ndarray]:
         """(faces, faces_uv) for `side`, (F, 3) int64."""
@@ -265,12 +282,23 @@ class Pipeline:
             raise RequestError(422, f"hands: expected 'one' or 'all', got {hands!r}")
         timer = timer or StageTimer()
         height, width = image.shape[:2]
-        if bbox is not None:
-            box = check_bbox(bbox, (width, height))
-            with timer.stage("landmarks"):
-                return [self.frontend.landmarks_in_box(image, box)]
-        with timer.stage("detect"):
-            found = self.frontend.detect_hands(image)
+        box = None if bbox is None else check_bbox(bbox, (width, height))
+        networks = StageTimer()
+        self._local.timer = networks
+        start = time.perf_counter()
+        try:
+            if box is not None:
+                found = [self.frontend.landmarks_in_box(image, box)]
+            else:
+                found = self.frontend.detect_hands(image)
+        finally:
+            self._local.timer = None
+        spent = 1000.0 * (time.perf_counter() - start)
+        timer.ms["frontend"] = timer.ms.get("frontend", 0.0) + spent - sum(networks.ms.values())
+        for name, ms in networks.ms.items():
+            timer.ms[name] = timer.ms.get(name, 0.0) + ms
+        if box is not None:
+            return found
         if not found and hands == "one":
             raise RequestError(422, f"no hand found in the {width}x{height} photo; send a photo "
                                     "where a hand is visible, or give its box in bbox "

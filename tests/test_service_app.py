@@ -108,9 +108,9 @@ def test_reconstruct_json_contract(client):
     assert png_of(body["overlay_png"]).shape == (480, 640, 3)
     assert body["texture_samples"] > 100
     stages = body["timings_ms"]
-    assert {"decode", "landmarks", "crop", "regressor", "completer", "overlay", "encode",
-            "total"} <= set(stages)  # fmt: skip
-    assert "detect" not in stages  # the box was given: no detector
+    assert {"decode", "frontend", "landmark_network", "crop", "regressor", "completer",
+            "overlay", "encode", "total"} <= set(stages)  # fmt: skip
+    assert "palm_detector" not in stages  # the box was given: no detector
     assert stages["total"] >= stages["regressor"] > 0
     assert "regressor;dur=" in r.headers["server-timing"]
     # The landmark network reads the hand in the box (a synthetic render, hand.json's truth).
@@ -124,7 +124,7 @@ def test_reconstruct_json_contract(client):
 def test_reconstruct_finds_the_hand_without_a_box(client):
     body = post_photo(client, include="none").json()
     assert list(body) == CONTRACT_KEYS and body["side"] == "right"
-    assert 0.5 < body["detection_score"] <= 1 and "detect" in body["timings_ms"]
+    assert 0.5 < body["detection_score"] <= 1 and "palm_detector" in body["timings_ms"]
     # The box reported is the box of the landmark keypoints, around the true hand.
     box, truth = np.array(body["bbox"]), np.array(META["bbox"])
     assert np.allclose(box, [*np.min(body["landmarks_2d"], 0), *np.max(body["landmarks_2d"], 0)])
@@ -144,7 +144,9 @@ def test_reconstruct_all_hands(client):
     assert list(hand) == CONTRACT_KEYS and hand["overlay_png"] is None and hand["texture_png"]
     assert {"crop", "regressor", "total"} <= set(hand["timings_ms"])
     assert png_of(body["overlay_png"]).shape == (480, 640, 3)
-    assert {"detect", "regressor", "encode", "total"} <= set(body["timings_ms"])
+    assert {"palm_detector", "landmark_network", "regressor", "encode", "total"} <= set(
+        body["timings_ms"]
+    )
     # A photo with no hand: an empty list, not an error.
     body = post_photo(client, BLANK, "blank.png", "image/png", hands="all").json()
     assert body["hands"] == [] and body["image_size"] == [640, 480]

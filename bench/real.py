@@ -1,0 +1,405 @@
+"""Real photos: the front end's keypoints, the detector's recall and the mesh's keypoints.
+
+Reads a folder in the format of `../shared/realhands-dev` (its README: `INDEX.json` with
+entries `image`, `keypoints_2d` (21 x [x, y, conf]) or null, `bbox` [x1, y1, x2, y2] or
+null, `side`). The photos are research-licensed: they are read where they are and never
+copied; the pictures made from them go to bench/results/ and are git-ignored.
+
+On the annotated hands, PCK@0.05/0.10/0.15 (HaMeR's protocol, `handtex.pose_metrics.pck`:
+threshold x the annotated box's longer side, keypoints with conf > 0.5, averaged per joint):
+1. the landmark network given the annotated box, for several crop strategies (one pass,
+   two passes re-cropped upright, the default search over crop rotations and the mirrored
+   photo), with how many crops each runs and its time;
+2. the detector path without boxes: recall (a detected hand whose keypoint box has
+   IoU >= 0.3 with the annotated box), then PCK of the matched hands, and PCK counting a
+   missed hand's keypoints as wrong;
+3. the mesh's projected keypoints (`/reconstruct`'s `keypoints_2d`) with the box given and
+   the side from the landmark network, beside the previous default (the regressor on the box
+   alone, side right, no front end);
+and per-stage p50 milliseconds of the service pipeline (texture and overlay included) with
+and without the box. On the unlabelled photos: a contact sheet with every detected hand
+drawn (rotated crop rect, keypoints, side and score) and one with the service's overlays.
+Writes bench/results/<output>.{json,md} and bench/results/<output>_*.png (git-ignored).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+
+RESULTS = Path(__file__).resolve().parent / "results"
+THRESHOLDS = (0.05, 0.10, 0.15)
+MATCH_IOU = 0.3
+log = logging.getLogger("bench.real")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--root", type=Path, default=Path("../shared/realhands-dev"),
+                        help="folder with INDEX.json and the photos")  # fmt: skip
+    parser.add_argument("--model-dir", type=Path, default=Path("models"))
+    parser.add_argument("--frontend-dir", type=Path, default=None,
+                        help="palm detector + landmark ONNX (default: models/mediapipe)")
+    parser.add_argument("--threads", type=int, default=None, help="onnxruntime threads")
+    parser.add_argument("--repeat", type=int, default=3,
+                        help="timed repetitions per photo for the stage timings")
+    parser.add_argument("--tile", type=int, default=360, help="contact sheet tile height")
+    parser.add_argument("--output", default="real", help="results file stem")
+
+
+def frontend_variants():
+    """The crop strategies compared on the annotated boxes (name -> FrontEndSettings)."""
+    from handtex.frontend.pipeline import FrontEndSettings
+
+    default = FrontEndSettings()
+    return {
+        "one pass": FrontEndSettings(box_rotations_deg=(0.0,), box_second_passes=0),
+        "two passes (upright)": FrontEndSettings(box_rotations_deg=(0.0,),
+                                                 mirror_second_pass=False),  # fmt: skip
+        "4 rotations, two passes": FrontEndSettings(mirror_second_pass=False),
+        "default": default,
+        "4 rotations x mirror, two passes x mirror": FrontEndSettings(mirror_first_pass=True),
+        "default at 1.6x": FrontEndSettings(box_scale=1.6),
+    }
+
+
+# -- data -------------------------------------------------------------------------------------
+
+
+def load_index(root: Path) -> list[dict]:
+    """The entries of `root/INDEX.json`, each with `path` resolved; a readable error if the
+    folder is not in the expected format."""
+    index = root / "INDEX.json"
+    if not index.is_file():
+        raise SystemExit(f"{index} not found: --root must be a folder in the format of "
+                         "../shared/realhands-dev (INDEX.json + photos)")  # fmt: skip
+    entries = json.loads(index.read_text())["entries"]
+    for e in entries:
+        e["path"] = root / e["image"]
+    return entries
+
+
+def read_photo(path: Path) -> np.ndarray:
+    """(H, W, 3) uint8 RGB, EXIF orientation applied (as the service does)."""
+    from PIL import Image, ImageOps
+
+    with Image.open(path) as img:
+        return np.asarray(ImageOps.exif_transpose(img).convert("RGB"))
+
+
+def source_of(entry: dict) -> str:
+    return entry.get("source_dir") or entry["image"].split("/")[0]
+
+
+# -- scoring ----------------------------------------------------------------------------------
+
+
+def box_iou(a: np.ndarray, b: np.ndarray) -> float:
+    """IoU of two [x1, y1, x2, y2] boxes."""
+    lo, hi = np.maximum(a[:2], b[:2]), np.minimum(a[2:], b[2:])
+    inter = float(np.prod(np.clip(hi - lo, 0.0, None)))
+    union = float(np.prod(a[2:] - a[:2]) + np.prod(b[2:] - b[:2])) - inter
+    return inter / union if union > 0 else 0.0
+
+
+def pck_table(preds: list[np.ndarray | None], hands: list[dict]) -> dict:
+    """PCK at THRESHOLDS over `hands` (None predictions score every keypoint wrong), overall
+    and per source."""
+    from handtex.pose_metrics import pck
+
+    def score(idx: list[int]) -> dict[str, float]:
+        gt = np.stack([hands[i]["keypoints"] for i in idx])
+        pred = np.stack([preds[i] if preds[i] is not None else np.full((21, 2), 1e9)
+                         for i in idx])  # fmt: skip
+        norm = np.array([hands[i]["norm"] for i in idx])
+        out = pck(pred, gt[..., :2], gt[..., 2], norm, THRESHOLDS)
+        return {f"pck@{t:.2f}": round(v, 4) for t, v in out.items()}
+
+    table = {"all": score(list(range(len(hands)))), "hands": len(hands)}
+    for src in sorted({h["source"] for h in hands}):
+        table[src] = score([i for i, h in enumerate(hands) if h["source"] == src])
+    return table
+
+
+def p50(values: list[float]) -> float:
+    return round(float(np.median(values)), 2) if values else float("nan")
+
+
+# -- the runs ---------------------------------------------------------------------------------
+
+
+def run(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    from tqdm import tqdm
+
+    from handtex.frontend.pipeline import HandFrontEnd
+    from service.models import load_models
+    from service.pipeline import Pipeline, StageTimer
+
+    entries = load_index(args.root)
+    labelled = [e for e in entries if e["keypoints_2d"] is not None and e["bbox"] is not None]
+    unlabelled = [e for e in entries if e["keypoints_2d"] is None]
+    models = load_models(args.model_dir, args.threads, args.frontend_dir)
+    models.warm_up()
+    pipeline = Pipeline(models)
+    photos = {str(e["path"]): read_photo(e["path"]) for e in tqdm(entries, desc="read")}
+    hands = [{"keypoints": np.asarray(e["keypoints_2d"], np.float64),
+              "box": np.asarray(e["bbox"], np.float64), "source": source_of(e),
+              "norm": float(np.max(np.subtract(e["bbox"][2:], e["bbox"][:2]))),
+              "photo": photos[str(e["path"])], "image": e["image"]}
+             for e in labelled]  # fmt: skip
+    report: dict = {"root": str(args.root), "annotated_hands": len(hands),
+                    "unlabelled_photos": len(unlabelled)}  # fmt: skip
+
+    # 1. the landmark network given the boxes, per crop strategy
+    variants = {}
+    for name, settings in frontend_variants().items():
+        frontend = HandFrontEnd(models.frontend.palm, models.frontend.landmarks, settings)
+        counter = _CountingModel(models.frontend.landmarks)
+        frontend_counted = HandFrontEnd(models.frontend.palm, counter, settings)
+        preds, ms = [], []
+        for h in tqdm(hands, desc=f"landmarks {name}"):
+            start = time.perf_counter()
+            hand = frontend.landmarks_in_box(h["photo"], h["box"])
+            ms.append(1000.0 * (time.perf_counter() - start))
+            preds.append(hand.keypoints)
+        frontend_counted.landmarks_in_box(hands[0]["photo"], hands[0]["box"])
+        variants[name] = {**pck_table(preds, hands), "crops_per_hand": counter.crops,
+                          "landmark_calls_per_hand": counter.calls, "ms_p50": p50(ms),
+                          "settings": dataclasses.asdict(settings)}  # fmt: skip
+    report["landmarks_given_box"] = variants
+
+    # 2. the detector without boxes
+    detected, ious, det_ms = [], [], []
+    for h in tqdm(hands, desc="detector"):
+        start = time.perf_counter()
+        found = pipeline.find_hands(h["photo"], hands="all")
+        det_ms.append(1000.0 * (time.perf_counter() - start))
+        best = max(found, key=lambda f: box_iou(f.bbox, h["box"]), default=None)
+        iou = box_iou(best.bbox, h["box"]) if best is not None else 0.0
+        ious.append(round(iou, 3))
+        detected.append(best.keypoints if best is not None and iou >= MATCH_IOU else None)
+    matched = [i for i, d in enumerate(detected) if d is not None]
+    report["detector"] = {
+        "recall@iou0.3": round(len(matched) / len(hands), 4), "ious": ious,
+        "pck_matched": pck_table([detected[i] for i in matched], [hands[i] for i in matched])
+        if matched else None,
+        "pck_missed_as_wrong": pck_table(detected, hands), "ms_p50": p50(det_ms),
+    }  # fmt: skip
+
+    # 3. the mesh's keypoints: the new pipeline with the box, and the previous default
+    mesh_new, mesh_old, mesh_detect = [], [], []
+    for h in tqdm(hands, desc="mesh"):
+        res = pipeline.reconstruct_hands(h["photo"], "auto", h["box"], "one",
+                                         texture=False, overlay=False)  # fmt: skip
+        mesh_new.append(res.hands[0].keypoints_2d)
+        old = pipeline.reconstruct(h["photo"], "right", h["box"], texture=False, overlay=False)
+        mesh_old.append(old.keypoints_2d)
+        res = pipeline.reconstruct_hands(h["photo"], "auto", None, "all", texture=False,
+                                         overlay=False)  # fmt: skip
+        best = max(res.hands, key=lambda r: box_iou(r.bbox, h["box"]), default=None)
+        ok = best is not None and box_iou(best.bbox, h["box"]) >= MATCH_IOU
+        mesh_detect.append(best.keypoints_2d if ok else None)
+    report["mesh_keypoints"] = {
+        "given_box_side_auto": pck_table(mesh_new, hands),
+        "previous_default_box_side_right": pck_table(mesh_old, hands),
+        "detector_no_box": pck_table(mesh_detect, hands),
+        "regressor": models.regressor_file.describe()["metadata"].get("preset", "?"),
+    }  # fmt: skip
+
+    # 4. per-stage timings of the service pipeline (texture and overlay included)
+    report["timings_ms_p50"] = {}
+    for label, with_box in (("with_box", True), ("without_box", False)):
+        stages: dict[str, list[float]] = {}
+        for h in tqdm(hands, desc=f"timing {label}"):
+            for _ in range(args.repeat):
+                timer = StageTimer()
+                try:
+                    pipeline.reconstruct_hands(h["photo"], "auto", h["box"] if with_box else None,
+                                               "one", timer=timer)  # fmt: skip
+                except Exception as err:  # noqa: BLE001 - a missed hand is a 422 here
+                    if getattr(err, "status", None) != 422:
+                        raise
+                    continue
+                for k, v in timer.total().items():
+                    stages.setdefault(k, []).append(v)
+        report["timings_ms_p50"][label] = {k: p50(v) for k, v in stages.items()}
+
+    # 5. pictures of the unlabelled photos (and the annotated ones), git-ignored
+    sheets = write_sheets(pipeline, unlabelled, photos, hands, mesh_new, args)
+    report["pictures"] = sheets
+    report["machine"] = _machine()
+    report["command"] = (f"python -m bench real --root {args.root}"
+                         + (f" --threads {args.threads}" if args.threads else ""))  # fmt: skip
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / f"{args.output}.json").write_text(json.dumps(report, indent=1, default=float))
+    (RESULTS / f"{args.output}.md").write_text(markdown(report))
+    log.info("wrote %s and %s", RESULTS / f"{args.output}.json", RESULTS / f"{args.output}.md")
+    return 0
+
+
+class _CountingModel:
+    """A landmark model wrapper that counts calls and crops (to report each strategy's cost)."""
+
+    def __init__(self, model):
+        self.model, self.calls, self.crops = model, 0, 0
+
+    def __call__(self, images):
+        self.calls += 1
+        self.crops += len(images)
+        return self.model(images)
+
+
+def _machine() -> dict:
+    import os
+    import platform
+
+    import onnxruntime as ort
+
+    cpu = platform.processor() or "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "onnxruntime": ort.__version__,
+            "loadavg_1_5_15": [round(x, 2) for x in os.getloadavg()]}  # fmt: skip
+
+
+# -- pictures ---------------------------------------------------------------------------------
+
+
+def _fit_height(image: np.ndarray, height: int) -> np.ndarray:
+    from PIL import Image
+
+    h, w = image.shape[:2]
+    return np.asarray(Image.fromarray(image).resize((max(1, round(w * height / h)), height)))
+
+
+def _rows(tiles: list[np.ndarray], width: int = 1800) -> np.ndarray:
+    """Tiles of equal height packed left to right into rows of at most `width` pixels."""
+    rows, row, used = [], [], 0
+    for t in tiles:
+        if row and used + t.shape[1] > width:
+            rows.append(row)
+            row, used = [], 0
+        row.append(t)
+        used += t.shape[1]
+    if row:
+        rows.append(row)
+    height = tiles[0].shape[0]
+    out = np.full((height * len(rows), width, 3), 255, np.uint8)
+    for r, row in enumerate(rows):
+        x = 0
+        for t in row:
+            w = min(t.shape[1], width - x)
+            out[r * height:(r + 1) * height, x:x + w] = t[:, :w]
+            x += w
+    return out
+
+
+def write_sheets(pipeline, unlabelled, photos, hands, mesh_new, args) -> dict:
+    """Detected hands on the unlabelled photos, the service's overlays on them, and the
+    annotated hands (truth white, landmark network coloured); returns what was found."""
+    from PIL import Image
+
+    from handtex.draw import draw_box, draw_polygon, draw_skeleton
+
+    found_tiles, overlay_tiles, found = [], [], {}
+    for e in unlabelled:
+        photo = photos[str(e["path"])]
+        res = pipeline.reconstruct_hands(photo, "auto", None, "all")
+        img = Image.fromarray(photo.copy())
+        width = max(2, round(max(photo.shape[:2]) / 400))
+        for rec in res.hands:
+            hand = rec.hand
+            draw_polygon(img, hand.rect.corners(), (255, 220, 0), width)
+            draw_skeleton(img, hand.keypoints, radius=1.5 * width, width=width)
+            draw_box(img, rec.bbox, (0, 200, 255),
+                     f"{rec.side} p{hand.presence:.2f} d{hand.detection_score:.2f}", width)
+        found[e["image"]] = [{"side": r.side, "presence": round(float(r.hand.presence), 3),
+                              "detection_score": round(float(r.hand.detection_score), 3),
+                              "bbox": np.round(r.bbox, 1).tolist()} for r in res.hands]
+        found_tiles.append(_fit_height(np.asarray(img), args.tile))
+        if res.overlay is not None:
+            overlay_tiles.append(_fit_height(res.overlay, args.tile))
+    ann_tiles = []
+    for h, mesh in zip(hands, mesh_new, strict=True):
+        img = Image.fromarray(h["photo"].copy())
+        width = max(1, round(max(h["photo"].shape[:2]) / 400))
+        hand = pipeline.frontend.landmarks_in_box(h["photo"], h["box"])
+        draw_skeleton(img, h["keypoints"][:, :2], radius=1.5 * width, width=width,
+                      colours=[(255, 255, 255)] * 21, bone=(128, 128, 128))  # fmt: skip
+        draw_skeleton(img, hand.keypoints, radius=1.5 * width, width=width)
+        draw_skeleton(img, mesh, radius=width, width=width, colours=[(0, 0, 0)] * 21,
+                      bone=(0, 0, 0))  # fmt: skip
+        draw_box(img, h["box"], (255, 255, 255), None, width)
+        ann_tiles.append(_fit_height(np.asarray(img), args.tile // 2))
+    out = {}
+    for name, tiles in (("detected", found_tiles), ("overlays", overlay_tiles),
+                        ("annotated", ann_tiles)):  # fmt: skip
+        if tiles:
+            path = RESULTS / f"{args.output}_{name}.png"
+            RESULTS.mkdir(exist_ok=True)
+            Image.fromarray(_rows(tiles)).save(path)
+            out[name] = str(path.relative_to(RESULTS.parent.parent))
+    out["found_on_unlabelled"] = found
+    return out
+
+
+def markdown(report: dict) -> str:
+    """The human-readable summary."""
+    lines = ["# Real photos (generated by `python -m bench real`)", "",
+             f"Command: `{report['command']}`", "",
+             f"Machine: {report['machine']['cpu']}, {report['machine']['cores']} cores, "
+             f"onnxruntime {report['machine']['onnxruntime']}, load "
+             f"{report['machine']['loadavg_1_5_15']}.", "",
+             f"{report['annotated_hands']} annotated hands, "
+             f"{report['unlabelled_photos']} unlabelled photos. PCK: HaMeR's protocol "
+             "(threshold x the annotated box's longer side).", ""]  # fmt: skip
+    sources = sorted(k for k in report["landmarks_given_box"]["default"]
+                     if k.startswith("mmpose") or k.endswith("images"))  # fmt: skip
+
+    def row(label: str, table: dict, extra: str = "") -> str:
+        cells = [f"{table['all'][f'pck@{t:.2f}']:.3f}" for t in THRESHOLDS]
+        cells += [f"{table[s]['pck@0.10']:.3f}" if s in table else "" for s in sources]
+        return f"| {label} | " + " | ".join(cells) + f" | {extra} |"
+
+    head = ("| keypoints | PCK@0.05 | PCK@0.10 | PCK@0.15 | "
+            + " | ".join(f"{s} @0.10" for s in sources) + " | cost |")  # fmt: skip
+    lines += [head, "|" + "---|" * (5 + len(sources))]
+    for name, v in report["landmarks_given_box"].items():
+        lines.append(row(f"landmarks, box given, {name}", v,
+                         f"{v['crops_per_hand']} crops in {v['landmark_calls_per_hand']} "
+                         f"calls, {v['ms_p50']} ms"))  # fmt: skip
+    det = report["detector"]
+    if det["pck_matched"]:
+        lines.append(row("landmarks, detector (matched hands)", det["pck_matched"],
+                         f"{det['ms_p50']} ms"))  # fmt: skip
+    lines.append(row("landmarks, detector (missed = wrong)", det["pck_missed_as_wrong"]))
+    mesh = report["mesh_keypoints"]
+    lines.append(row("mesh, box given, side auto", mesh["given_box_side_auto"]))
+    lines.append(row("mesh, detector, side auto (missed = wrong)", mesh["detector_no_box"]))
+    lines.append(row("mesh, previous default (box, side right)",
+                     mesh["previous_default_box_side_right"]))  # fmt: skip
+    lines += ["", f"Detector recall at IoU >= {MATCH_IOU}: {det['recall@iou0.3']:.3f} "
+              f"(IoUs: {det['ious']}).", "", "Service pipeline p50 ms per stage "
+              "(texture and overlay included, no HTTP):", ""]  # fmt: skip
+    for label, stages in report["timings_ms_p50"].items():
+        lines.append(f"- {label}: " + ", ".join(f"{k} {v}" for k, v in stages.items()))
+    lines += ["", "Hands found on the unlabelled photos:", ""]
+    for image, found in report["pictures"]["found_on_unlabelled"].items():
+        desc = "; ".join(f"{f['side']} (presence {f['presence']}, detector {f['detection_score']})"
+                         for f in found) or "none"  # fmt: skip
+        lines.append(f"- {image}: {len(found)}: {desc}")
+    pics = {k: v for k, v in report["pictures"].items() if k != "found_on_unlabelled"}
+    lines += ["", "Pictures (git-ignored: the photos are research-licensed): "
+              + ", ".join(f"`{v}`" for v in pics.values()), ""]  # fmt: skip
+    return "\n".join(lines)
