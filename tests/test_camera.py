@@ -49,6 +49,11 @@ def test_warp_crop_moves_a_pixel_where_the_matrix_says():
     ys, xs = np.nonzero(crop[..., 0] > 127)
     assert abs(xs.mean() + 0.5 - CROP_SIZE / 2) < 0.75
     assert abs(ys.mean() + 0.5 - CROP_SIZE / 2) < 0.75
+    # A PIL image of the same photo (the front end converts a photo once for all its crops)
+    # gives the very same crop.
+    from PIL import Image
+
+    np.testing.assert_array_equal(warp_crop(Image.fromarray(image), m), crop)
 
 
 def test_backbone_columns_is_hamers_slice():
