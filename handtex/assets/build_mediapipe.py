@@ -342,18 +342,24 @@ def onnx_session(path_or_bytes, threads: int = 2):
     return ort.InferenceSession(path_or_bytes, opts, providers=["CPUExecutionProvider"])
 
 
-def _interleaved_median_ms(fns: dict, repeats: int) -> dict[str, float]:
-    """Median ms of each callable, timed in turn each round, so that a load change on this
-    shared machine hits all of them alike."""
-    for fn in fns.values():
+def _median_ms(fns: dict, repeats: int) -> dict[str, float]:
+    """Median ms of each callable over `repeats` calls, one callable after the other.
+
+    Not interleaved: calls of one runtime right after the other's compete with its worker
+    threads, which keep spinning for a while after a run (that doubled LiteRT's times here).
+    A pause before each series lets them stop. On a shared machine, run it when it is idle.
+    """
+    out = {}
+    for key, fn in fns.items():
+        time.sleep(0.2)
         fn()  # warm-up: first calls allocate
-    times: dict[str, list[float]] = {k: [] for k in fns}
-    for _ in range(repeats):
-        for key, fn in fns.items():
+        times = []
+        for _ in range(repeats):
             start = time.perf_counter()
             fn()
-            times[key].append(time.perf_counter() - start)
-    return {k: float(np.median(v) * 1e3) for k, v in times.items()}
+            times.append(time.perf_counter() - start)
+        out[key] = float(np.median(times) * 1e3)
+    return out
 
 
 def time_crops(tflite_bytes: bytes, session, images: np.ndarray, threads: int, repeats: int):
@@ -370,7 +376,7 @@ def time_crops(tflite_bytes: bytes, session, images: np.ndarray, threads: int, r
         interp.set_tensor(index, x)
         interp.invoke()
 
-    ms = _interleaved_median_ms(
+    ms = _median_ms(
         {
             "onnxruntime_b1_ms_per_crop": lambda: session.run(None, {"image": one}),
             "onnxruntime_b8_ms_per_crop": lambda: session.run(None, {"image": eight}),
@@ -382,7 +388,7 @@ def time_crops(tflite_bytes: bytes, session, images: np.ndarray, threads: int, r
     return ms
 
 
-def measure(wheel: Path, out: Path = MODELS_DIR, threads: int = 2, repeats: int = 30) -> dict:
+def measure(wheel: Path, out: Path = MODELS_DIR, threads: int = 2, repeats: int = 100) -> dict:
     """Parity (max |diff| per output on `parity_inputs`) and ms per crop, ONNX vs LiteRT."""
     report = {"threads": threads, "repeats": repeats, "models": {}}
     for model in MODELS:
