@@ -45,7 +45,9 @@ ROOT = Path(__file__).resolve().parents[1]
 STATIC = ROOT / "service" / "static"
 DATA = ROOT / "tests" / "data"
 BOX_PHOTO = DATA / "hand.jpg"  # with its box in hand.json: the one-hand path
-DETECT_PHOTO = DATA / "DETECT_FIXTURE"  # a photo in which the palm detector finds hands
+# A photo in which the palm detector finds hands without a box (hand.jpg: one, as the
+# serve smoke check also relies on); a photo with several hands also runs the selection part.
+DETECT_PHOTO = DATA / "hand.jpg"
 NO_HAND_MESSAGE = "No hand found — draw a box around the hand and try again."
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMEDRIVER = Path("/usr/bin/chromedriver")
@@ -631,8 +633,6 @@ def _glb_meshes(glb: bytes) -> int:
 def test_detected_hands_are_listed(browser, service_url, downloads):
     """No box: a card per hand the service finds (hands=all), the first one selected; the
     GLB download has a mesh per hand."""
-    if not DETECT_PHOTO.is_file():
-        pytest.skip(f"no {DETECT_PHOTO.relative_to(ROOT)}: the detector-path photo fixture")
     body, headers = _multipart(
         {"side": "auto", "hands": "all", "include": "none"},
         {"image": (DETECT_PHOTO.name, DETECT_PHOTO.read_bytes(), "image/jpeg")},
