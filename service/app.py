@@ -279,8 +279,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             description="which hand: auto (the landmark network's handedness), or right/left "
             "for every hand")] = "auto",
         hands: Annotated[Literal["one", "all"], Form(
-            description="one: the hand in bbox, or the most confident detected hand (422 if "
-            "none); all: every detected hand, answered as {image_size, hands: [...]}")] = "one",
+            description="one: the hand in bbox, or the detected hand of highest presence (422 "
+            "if none); all: every detected hand, answered as {image_size, hands: [...]}")] = "one",
         include: Annotated[str | None, Form(
             description="comma list of texture,overlay to include (default both); 'none' "
             "skips the texture completion", examples=["texture,overlay"])] = None,

@@ -144,7 +144,7 @@ class HandsResult:
     """Every hand reconstructed from one photo (`Pipeline.reconstruct_hands`).
 
     Attributes:
-        image_size: (W, H). hands: most confident first. overlay: (h, w, 3) uint8 with all
+        image_size: (W, H). hands: by decreasing presence. overlay: (h, w, 3) uint8 with all
             hands drawn, or None when not asked for.
     """
 
@@ -273,7 +273,7 @@ class Pipeline:
 
     def find_hands(self, image: np.ndarray, bbox: np.ndarray | None = None, hands: str = "one",
                    timer: StageTimer | None = None) -> list[Hand]:  # fmt: skip
-        """Step 0: the hands in an (H, W, 3) uint8 photo, most confident first.
+        """Step 0: the hands in an (H, W, 3) uint8 photo, by decreasing presence.
 
         With `bbox` (4,): the one hand in it. Without: every hand the detector finds, or for
         `hands="one"` the most confident (a 422 when there is none: nothing to reconstruct).

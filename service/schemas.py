@@ -88,7 +88,8 @@ class ReconstructResponse(BaseModel):
 
 
 class HandsResponse(BaseModel):
-    """Every hand found in one photo (`hands=all`), most confident first."""
+    """Every hand found in one photo (`hands=all`), by decreasing `presence` (the landmark
+    network's confidence that it is a hand)."""
 
     image_size: list[int] = Field(description="[W, H] of the photo after EXIF rotation")
     hands: list[ReconstructResponse] = Field(
