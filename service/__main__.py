@@ -47,11 +47,37 @@ def settings_from(args: argparse.Namespace) -> Settings:
     return Settings(**overrides)
 
 
+M_ARENA_MAX = -8  # glibc's mallopt parameter number (malloc.h)
+MALLOC_ARENAS = 2
+
+
+def limit_malloc_arenas(arenas: int = MALLOC_ARENAS) -> bool:
+    """Cap glibc's malloc arenas (what MALLOC_ARENA_MAX=2 does), unless the environment set it.
+
+    glibc gives each new thread that allocates concurrently its own arena (up to 8 per core);
+    the server computes in a pool of threads, each arena keeps the memory of the photos and
+    crops it once held, and resident memory climbs in steps for a long while. Two arenas keep
+    it level at no measured cost. Returns whether the cap was applied (False off glibc).
+    """
+    import ctypes
+    import os
+
+    if "MALLOC_ARENA_MAX" in os.environ:
+        return False
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        return bool(libc.mallopt(M_ARENA_MAX, arenas))
+    except (OSError, AttributeError):
+        return False
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     settings = settings_from(args)
     logging.basicConfig(level=settings.log_level.upper(),
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")  # fmt: skip
+    if limit_malloc_arenas():
+        log.debug("malloc arenas capped at %d", MALLOC_ARENAS)
     if args.check:
         try:
             models = load_models(settings.model_dir, settings.threads, settings.frontend_dir)

@@ -3,6 +3,7 @@ good and bad ones, all answered as they should be, and resident memory that stop
 
 import concurrent.futures as futures
 import json
+import os
 from pathlib import Path
 
 import httpx
@@ -15,7 +16,7 @@ from tests._service_models import tiny_model_dir
 DATA = Path(__file__).parent / "data"
 PHOTO = (DATA / "hand.jpg").read_bytes()
 BBOX = ",".join(map(str, json.loads((DATA / "hand.json").read_text())["bbox"]))
-REQUESTS, CLIENTS, ROUNDS = 200, 8, 4
+REQUESTS, CLIENTS, ROUNDS = 200, 8, 5
 RNG = np.random.default_rng(0)
 SAMPLES = {"uv": RNG.random((2000, 2)).tolist(), "rgb": RNG.random((2000, 3)).tolist()}
 
@@ -62,10 +63,35 @@ def test_load_200_requests_8_concurrent(server):
         for c in clients:
             c.close()
     mb = [x / 2**20 for x in rss]
-    # Allocators and caches fill during the first round; after it, memory must level off
-    # (seen: +4 MB over the last 150 requests; a 100 kB-per-request leak would be +15 MB).
-    assert mb[-1] - mb[1] < 12.0, f"RSS MB per round: {mb}"
+    # Allocators and caches fill during the first two rounds (onnxruntime's arenas grow the
+    # first times two requests' front-end passes coincide, in steps of a few MB); after them
+    # memory must stay near level (seen: +2 to +8 MB over the last 120 requests). This only
+    # catches a gross leak (> 200 kB per request); test_pipeline_does_not_leak below is the
+    # fine, single-threaded check.
+    assert mb[-1] - mb[2] < 25.0, f"RSS MB per round: {mb}"
     with httpx.Client(base_url=server.url) as http:
         assert http.get("/healthz").status_code == 200
         metrics = http.get("/metrics").text
     assert 'handtex_errors_total{endpoint="/reconstruct",status="500"}' not in metrics
+
+
+def test_pipeline_does_not_leak(tmp_path_factory):
+    """200 reconstructions (front end, regressor, texture, overlay) after 60 to warm up, in
+    one thread: resident memory must not grow (seen: < 1 MB; 15 kB per call would be 3 MB)."""
+    from PIL import Image
+
+    from service.models import load_models
+    from service.pipeline import Pipeline
+
+    def rss_mb() -> float:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+    pipeline = Pipeline(load_models(tiny_model_dir(tmp_path_factory)))
+    image = np.asarray(Image.open(DATA / "hand.jpg").convert("RGB"))
+    box = np.array([float(v) for v in BBOX.split(",")])
+    for i in range(260):
+        if i == 60:
+            start = rss_mb()
+        pipeline.reconstruct_hands(image, "auto", box if i % 2 else None, "one")
+    assert rss_mb() - start < 3.0, (start, rss_mb())
