@@ -168,9 +168,12 @@ def run(args: argparse.Namespace) -> int:
             hand = frontend.landmarks_in_box(h["photo"], h["box"])
             ms.append(1000.0 * (time.perf_counter() - start))
             preds.append(hand.keypoints)
-        frontend_counted.landmarks_in_box(hands[0]["photo"], hands[0]["box"])
-        variants[name] = {**pck_table(preds, hands), "crops_per_hand": counter.crops,
-                          "landmark_calls_per_hand": counter.calls, "ms_p50": p50(ms),
+        for h in hands:
+            frontend_counted.landmarks_in_box(h["photo"], h["box"])
+        variants[name] = {**pck_table(preds, hands),
+                          "crops_per_hand": round(counter.crops / len(hands), 2),
+                          "landmark_calls_per_hand": round(counter.calls / len(hands), 2),
+                          "ms_p50": p50(ms),
                           "settings": dataclasses.asdict(settings)}  # fmt: skip
     report["landmarks_given_box"] = variants
 

@@ -14,6 +14,8 @@ Every function takes numpy or torch (see `handtex.array_api`) and keeps it.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from handtex.array_api import asarray_like, namespace
@@ -122,24 +124,56 @@ def perspective_projection(points, focal_length, principal_point):
     return points[..., :2] / points[..., 2:3] * f[..., None, None] + c[..., None, :]
 
 
-def warp_crop(image, matrix: np.ndarray, crop_size: int = CROP_SIZE) -> np.ndarray:
-    """Warp an (H, W, C) uint8 image with a `crop_matrix` into (crop, crop, C), bilinear.
+ANTIALIAS_BELOW = 0.5  # crop pixels per image pixel under which the source is area-averaged
 
-    Outside the image is black, as in HaMeR's crops. `image` may also be a PIL image: several
-    crops of one large photo then share one conversion (a copy of the whole photo each).
+
+def warp_crop(image: np.ndarray, matrix: np.ndarray, crop_size: int = CROP_SIZE) -> np.ndarray:
+    """Warp an (H, W[, C]) image with a (2, 3) image->crop affine into (crop, crop[, C]).
+
+    Bilinear (OpenCV's `warpAffine`); outside the image is black, as in HaMeR's crops. OpenCV
+    puts pixel centres at integer coordinates, handtex at +0.5: the matrix is conjugated by
+    that half-pixel shift here, once. When the crop shrinks the photo more than 2x (a palm
+    detector's 192 px view of a 12 MP photo), bilinear sampling would skip pixels and alias,
+    so the source region is first area-averaged (`INTER_AREA`) down to 2 image pixels per
+    crop pixel; only the region the crop sees is touched, so a large photo costs what its
+    crop costs.
     """
-    from PIL import Image
+    import cv2
 
-    inv = invert_affine(matrix)  # PIL asks, for each output pixel, where to read
-    if isinstance(image, Image.Image):
-        pil = image
-    else:
-        pil = Image.fromarray(np.ascontiguousarray(image))
-    out = pil.transform(
-        (crop_size, crop_size), Image.Transform.AFFINE, inv.reshape(-1).tolist(),
-        resample=Image.Resampling.BILINEAR,
-    )  # fmt: skip
-    return np.asarray(out)
+    image = np.asarray(image)
+    m = np.asarray(matrix, np.float64)
+    scale = math.sqrt(abs(np.linalg.det(m[:, :2])))
+    if 0.0 < scale < ANTIALIAS_BELOW:
+        image, m = _area_prefilter(image, m, crop_size, scale)
+    a = m.copy()
+    a[:, 2] += a[:, :2].sum(1) * 0.5 - 0.5  # +0.5 centres in, +0.5 centres out
+    if not image.flags.c_contiguous:
+        image = np.ascontiguousarray(image)
+    return cv2.warpAffine(image, a, (crop_size, crop_size), flags=cv2.INTER_LINEAR,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)  # fmt: skip
+
+
+def _area_prefilter(image: np.ndarray, m: np.ndarray, crop_size: int, scale: float):
+    """The region of `image` the crop `m` sees, area-averaged to 1 / (2 scale) of its size,
+    and the matrix from that smaller image to the crop (both unchanged if the crop sees none
+    of the photo: it is then black either way)."""
+    import cv2
+
+    height, width = image.shape[:2]
+    corners = np.array([[0, 0], [crop_size, 0], [0, crop_size], [crop_size, crop_size]], float)
+    src = apply_affine(invert_affine(m), corners)
+    x0, y0 = (max(0, math.floor(v) - 1) for v in src.min(0))
+    x1, y1 = min(width, math.ceil(src[:, 0].max()) + 1), min(height, math.ceil(src[:, 1].max()) + 1)
+    if x1 <= x0 or y1 <= y0:
+        return image, m
+    w2 = max(1, round((x1 - x0) * 2 * scale))
+    h2 = max(1, round((y1 - y0) * 2 * scale))
+    small = cv2.resize(np.ascontiguousarray(image[y0:y1, x0:x1]), (w2, h2),
+                       interpolation=cv2.INTER_AREA)  # fmt: skip
+    sx, sy = w2 / (x1 - x0), h2 / (y1 - y0)
+    # crop = m @ image = m @ S^-1 @ small, with small = S @ image = (image - (x0, y0)) * (sx, sy)
+    s_inv = np.array([[1 / sx, 0.0, x0], [0.0, 1 / sy, y0], [0.0, 0.0, 1.0]])
+    return small, m @ s_inv
 
 
 def intrinsics(focal_length: float, principal_point) -> np.ndarray:

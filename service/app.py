@@ -30,6 +30,7 @@ from service.encode import (
     b64,
     hands_json,
     png_bytes,
+    png_many,
     reconstruction_json,
     server_timing,
 )
@@ -316,9 +317,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                     for i, rec in enumerate(result.hands)
                 ])  # fmt: skip
             else:
-                texs = [png_bytes(r.texture) if "texture" in wanted else None
-                        for r in result.hands]  # fmt: skip
-                over = png_bytes(result.overlay) if result.overlay is not None else None
+                *texs, over = png_many([r.texture if "texture" in wanted else None
+                                        for r in result.hands] + [result.overlay])  # fmt: skip
         timings = timer.total()
         metrics.observe_stages(timings)
         for rec in result.hands:

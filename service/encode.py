@@ -8,25 +8,59 @@ same for every request of a side and their JSON text is built once (`TopologyCac
 from __future__ import annotations
 
 import base64
-import io
 import json
+import struct
+import zlib
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
-from PIL import Image
 
 from service.pipeline import HandsResult, Reconstruction
 
-PNG_COMPRESS_LEVEL = 1  # zlib level: 3x faster than Pillow's default 6 for ~30% more bytes
+PNG_COMPRESS_LEVEL = 1  # zlib level: the fastest; level 2 is 35% slower for 4% fewer bytes
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+PNG_FILTER_UP = 2  # each byte minus the byte above it (PNG spec, section 9)
+PNG_COLOUR_TYPES = {1: 0, 3: 2, 4: 6}  # channels -> greyscale, RGB, RGBA
+
+
+def _png_chunk(tag: bytes, data: bytes) -> bytes:
+    return (struct.pack(">I", len(data)) + tag + data
+            + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF))  # fmt: skip
 
 
 def png_bytes(image: np.ndarray, compress_level: int = PNG_COMPRESS_LEVEL) -> bytes:
-    """(H, W, 3) uint8, or float in [0, 1], -> PNG file bytes."""
+    """(H, W) or (H, W, 1|3|4) uint8, or float in [0, 1], -> PNG file bytes (8-bit).
+
+    Written here rather than by Pillow: every row is filtered with PNG's "Up" filter in one
+    numpy subtraction and the whole image deflated at zlib level 1. Pillow tries its filters
+    row by row; for a 640 x 480 overlay that took 16 ms against 7 ms here, for a slightly
+    smaller file (photos are smooth from row to row).
+    """
     image = np.asarray(image)
     if image.dtype != np.uint8:
         image = np.round(np.clip(image, 0.0, 1.0) * 255.0).astype(np.uint8)
-    buffer = io.BytesIO()
-    Image.fromarray(image).save(buffer, format="PNG", compress_level=compress_level)
-    return buffer.getvalue()
+    if image.ndim == 2:
+        image = image[..., None]
+    height, width, channels = image.shape
+    rows = image.reshape(height, width * channels)
+    filtered = np.empty((height, width * channels + 1), np.uint8)
+    filtered[:, 0] = PNG_FILTER_UP
+    filtered[0, 1:] = rows[0]  # the row above the first is zeros
+    np.subtract(rows[1:], rows[:-1], out=filtered[1:, 1:])  # modulo 256, as the spec says
+    header = struct.pack(">IIBBBBB", width, height, 8, PNG_COLOUR_TYPES[channels], 0, 0, 0)
+    return (PNG_SIGNATURE + _png_chunk(b"IHDR", header)
+            + _png_chunk(b"IDAT", zlib.compress(filtered.tobytes(), compress_level))
+            + _png_chunk(b"IEND", b""))  # fmt: skip
+
+
+# zlib releases the GIL: the texture and the overlay encode side by side on two cores.
+_PNG_POOL = ThreadPoolExecutor(max_workers=2, thread_name_prefix="handtex-png")
+
+
+def png_many(images: list[np.ndarray | None]) -> list[bytes | None]:
+    """`png_bytes` of each image (None stays None), all at once in a small thread pool."""
+    jobs = [None if im is None else _PNG_POOL.submit(png_bytes, im) for im in images]
+    return [None if job is None else job.result() for job in jobs]
 
 
 def b64(data: bytes) -> str:

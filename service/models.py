@@ -89,6 +89,10 @@ def _session(path: Path, threads: int | None, hint: str | None = None):
         opts.intra_op_num_threads = threads
     opts.inter_op_num_threads = 1
     opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    # A request runs four sessions one after another; a session's pool threads that spin-wait
+    # after its run steal the cores from the next one (measured: /reconstruct's models 135 ->
+    # 87 ms on 2 cores without spinning, the regressor alone 36 -> 24 ms).
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
     opts.log_severity_level = 3  # unused-initializer notices are the exporter's, not ours
     try:
         return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])

@@ -49,11 +49,32 @@ def test_warp_crop_moves_a_pixel_where_the_matrix_says():
     ys, xs = np.nonzero(crop[..., 0] > 127)
     assert abs(xs.mean() + 0.5 - CROP_SIZE / 2) < 0.75
     assert abs(ys.mean() + 0.5 - CROP_SIZE / 2) < 0.75
-    # A PIL image of the same photo (the front end converts a photo once for all its crops)
-    # gives the very same crop.
-    from PIL import Image
 
-    np.testing.assert_array_equal(warp_crop(Image.fromarray(image), m), crop)
+
+def test_warp_crop_matches_a_bilinear_reference_and_antialiases_big_reductions():
+    """Against a direct bilinear reference (pixel centres at +0.5, black outside), and a
+    fine checkerboard shrunk 8x comes out as its mean grey, not as aliasing stripes."""
+    rng = np.random.default_rng(0)
+    image = rng.integers(0, 256, (60, 80, 3), dtype=np.uint8)
+    m = np.array([[1.3, 0.4, -5.0], [-0.3, 1.1, 7.0]])  # rotation, scale and shift
+    crop = warp_crop(image, m, 48).astype(float)
+    inv = invert_affine(m)
+    ys, xs = np.mgrid[0:48, 0:48] + 0.5
+    src = np.stack([xs, ys], -1) @ inv[:, :2].T + inv[:, 2] - 0.5  # integer-centred source
+    x0, y0 = np.floor(src[..., 0]).astype(int), np.floor(src[..., 1]).astype(int)
+    fx, fy = (src[..., 0] - x0)[..., None], (src[..., 1] - y0)[..., None]
+    padded = np.pad(image.astype(float), ((1, 2), (1, 2), (0, 0)))
+
+    def at(y, x):
+        return padded[np.clip(y + 1, 0, 62), np.clip(x + 1, 0, 82)]
+
+    ref = ((1 - fy) * ((1 - fx) * at(y0, x0) + fx * at(y0, x0 + 1))
+           + fy * ((1 - fx) * at(y0 + 1, x0) + fx * at(y0 + 1, x0 + 1)))  # fmt: skip
+    inside = (src[..., 0] > 0) & (src[..., 0] < 79) & (src[..., 1] > 0) & (src[..., 1] < 59)
+    assert np.abs(crop - ref)[inside].max() <= 1.0  # OpenCV's fixed-point weights
+    checker = ((np.indices((800, 800)).sum(0) % 2) * 255).astype(np.uint8)
+    small = warp_crop(checker, crop_matrix(np.array([400.0, 400.0]), 800.0, 100), 100)
+    assert abs(small.astype(float).mean() - 127.5) < 2 and small.std() < 3
 
 
 def test_backbone_columns_is_hamers_slice():

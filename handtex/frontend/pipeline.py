@@ -196,8 +196,8 @@ class HandFrontEnd:
         if self.palm_model is None:
             raise ValueError("this front end has no palm model")
         s = self.settings
-        photo = _as_pil(image)
-        views = detector_views(*photo.size, s.detector_mirror, s.detector_tiles)
+        photo = _as_array(image)
+        views = detector_views(photo.shape[1], photo.shape[0], s.detector_mirror, s.detector_tiles)
         batch = np.stack([warp_crop(photo, m, PALM_INPUT_SIZE) for m in views])
         box_regressors, score_logits = self.palm_model(batch)
         parts = []
@@ -222,7 +222,7 @@ class HandFrontEnd:
             side: "right"/"left" to impose a side on every hand, None to take the network's.
         """
         _check_side(side)
-        image = _as_pil(image)
+        image = _as_array(image)
         palms = self.detect_palms(image)
         palms = palms.take(np.arange(min(len(palms), self.settings.max_hands)))
         if not len(palms):
@@ -252,7 +252,7 @@ class HandFrontEnd:
         wins. The hand is returned even when its presence is low: the caller said it is there.
         """
         _check_side(side)
-        image = _as_pil(image)
+        image = _as_array(image)
         s = self.settings
         flips = [False, True] if s.mirror_first_pass else [False]
         rects, mirrored = [], []
@@ -266,9 +266,9 @@ class HandFrontEnd:
         if n_second == 0:
             return self._hand(max(first, key=lambda c: c.presence), side, crops)
         order = np.argsort([-c.presence for c in first], kind="stable")[:n_second]
+        upright = [_next_rect(first[i]) for i in order]
         rects, mirrored = [], []
-        for i in order:
-            rect = _next_rect(first[i])
+        for i, rect in zip(order, upright, strict=True):
             for flip in (False, True) if s.mirror_second_pass else (first[i].mirrored,):
                 rects.append(rect)
                 mirrored.append(flip)
@@ -277,7 +277,7 @@ class HandFrontEnd:
 
     # -- shared ---------------------------------------------------------------------------
     def _landmarks(
-        self, image: Image.Image, rects: Sequence[RotatedRect], mirrored: Sequence[bool]
+        self, image: np.ndarray, rects: Sequence[RotatedRect], mirrored: Sequence[bool]
     ) -> list[_Crop]:
         """One batched landmark call over the crops of `rects` -> outputs in image pixels."""
         size = LANDMARK_INPUT_SIZE
@@ -360,9 +360,9 @@ def detector_views(
     return views
 
 
-def _as_pil(image: ImageLike) -> Image.Image:
-    """The photo as a PIL image, converted once for all its crops."""
-    return image if isinstance(image, Image.Image) else Image.fromarray(np.ascontiguousarray(image))
+def _as_array(image: ImageLike) -> np.ndarray:
+    """The photo as a C-contiguous (H, W, 3) uint8 array (crops read it in place)."""
+    return np.ascontiguousarray(np.asarray(image))
 
 
 def _check_side(side: str | None) -> None:
