@@ -338,7 +338,8 @@ def write_sheets(pipeline, unlabelled, photos, hands, mesh_new, args) -> dict:
         img = Image.fromarray(h["photo"].copy())
         width = max(1, round(max(h["photo"].shape[:2]) / 400))
         hand = pipeline.frontend.landmarks_in_box(h["photo"], h["box"])
-        draw_skeleton(img, h["keypoints"][:, :2], radius=1.5 * width, width=width,
+        truth = np.where(h["keypoints"][:, 2:] > 0.5, h["keypoints"][:, :2], np.nan)
+        draw_skeleton(img, truth, radius=1.5 * width, width=width,
                       colours=[(255, 255, 255)] * 21, bone=(128, 128, 128))  # fmt: skip
         draw_skeleton(img, hand.keypoints, radius=1.5 * width, width=width)
         draw_skeleton(img, mesh, radius=width, width=width, colours=[(0, 0, 0)] * 21,

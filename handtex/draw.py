@@ -24,16 +24,20 @@ def draw_skeleton(image: Image.Image, keypoints: np.ndarray, radius: float = 2.5
     """Draw (21, 2) OpenPose-order keypoints on `image` in place (and return it).
 
     Args:
+        keypoints: a NaN keypoint (e.g. one not annotated) is skipped with its bones.
         colours: one RGB per keypoint; default: the wrist white, each finger its colour.
     """
     kp = np.asarray(keypoints, np.float64)[:, :2]
+    ok = np.isfinite(kp).all(1)
     if colours is None:
         colours = [BONE] + [FINGER_COLOURS[i // 4] for i in range(20)]
     draw = ImageDraw.Draw(image)
     for a, b in OPENPOSE_BONES:
-        draw.line([tuple(kp[a]), tuple(kp[b])], fill=bone, width=width)
-    for (x, y), colour in zip(kp, colours, strict=True):
-        draw.ellipse([x - radius, y - radius, x + radius, y + radius], fill=tuple(colour))
+        if ok[a] and ok[b]:
+            draw.line([tuple(kp[a]), tuple(kp[b])], fill=bone, width=width)
+    for (x, y), colour, valid in zip(kp, colours, ok, strict=True):
+        if valid:
+            draw.ellipse([x - radius, y - radius, x + radius, y + radius], fill=tuple(colour))
     return image
 
 

@@ -26,6 +26,9 @@ def test_skeleton_draws_joints_in_finger_colours_and_bones_between():
     assert tuple(out[70, 90]) == FINGER_COLOURS[4]  # pinky joint 1 at (90, 70)
     assert tuple(out[48, 30]) == (255, 255, 255)  # on the index bone between 55 and 40
     assert out[5, 50].sum() == 0  # nothing far from the hand
+    kp[8] = np.nan  # index tip not annotated: neither it nor its bone is drawn
+    out = np.asarray(draw_skeleton(Image.new("RGB", (100, 100)), kp, radius=2))
+    assert out[25, 30].sum() == 0 and out[48, 30].sum() > 0
 
 
 def test_box_and_polygon_outline_only():
