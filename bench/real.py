@@ -100,11 +100,10 @@ def source_of(entry: dict) -> str:
 
 
 def box_iou(a: np.ndarray, b: np.ndarray) -> float:
-    """IoU of two [x1, y1, x2, y2] boxes."""
-    lo, hi = np.maximum(a[:2], b[:2]), np.minimum(a[2:], b[2:])
-    inter = float(np.prod(np.clip(hi - lo, 0.0, None)))
-    union = float(np.prod(a[2:] - a[:2]) + np.prod(b[2:] - b[:2])) - inter
-    return inter / union if union > 0 else 0.0
+    """IoU of two [x1, y1, x2, y2] boxes (handtex.frontend.nms's, for one pair)."""
+    from handtex.frontend.nms import box_iou as ious
+
+    return float(ious(np.asarray(a, np.float64), np.asarray(b, np.float64)[None])[0])
 
 
 def pck_table(preds: list[np.ndarray | None], hands: list[dict]) -> dict:
