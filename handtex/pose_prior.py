@@ -1,4 +1,4 @@
-"""Anatomically limited hand poses, shapes and global rotations for synthetic data.
+"""Anatomically limited hand poses, shapes and global rotations (numpy: synthetic data, fit).
 
 Joint angles are drawn in each joint's *anatomical frame* (flexion, abduction,
 twist) and converted to the axis-angle rotations the hand layer takes (MANO joint
@@ -147,9 +147,9 @@ def sample_betas(rng: np.random.Generator, scale: float = 1.0, clip: float = 3.0
 
 # Egocentric view: the camera (OpenCV: x right, y down, z forward) behind the hand, fingers
 # pointing up and away in the image, back of the hand towards the camera (palm +y -> +z).
-_EGO_BASE = Rotation.from_matrix(
-    np.stack([[0.0, -0.8, 0.6], [0.0, 0.6, 0.8], [-1.0, 0.0, 0.0]], axis=1)
-)
+# (A matrix, made a Rotation when used: scipy's Rotation at import time trips over a
+# blocked torch module, see tests/test_no_torch.py.)
+_EGO_BASE = np.stack([[0.0, -0.8, 0.6], [0.0, 0.6, 0.8], [-1.0, 0.0, 0.0]], axis=1)
 
 
 def sample_global_orient(rng: np.random.Generator, egocentric_prob: float = 0.35) -> np.ndarray:
@@ -162,4 +162,4 @@ def sample_global_orient(rng: np.random.Generator, egocentric_prob: float = 0.35
         return Rotation.random(random_state=rng).as_rotvec()
     perturb = Rotation.from_rotvec(rng.normal(0.0, 0.35, 3))
     roll = Rotation.from_rotvec([0.0, 0.0, rng.uniform(-0.8, 0.8)])
-    return (roll * _EGO_BASE * perturb).as_rotvec()
+    return (roll * Rotation.from_matrix(_EGO_BASE) * perturb).as_rotvec()

@@ -6,7 +6,7 @@ import sys
 CODE = """
 import sys
 import handtex, handtex.camera, handtex.mirror, handtex.skeleton, handtex.uv
-import handtex.raster, handtex.back_project
+import handtex.raster, handtex.back_project, handtex.hand_layer, handtex.pose_prior
 asset = handtex.load_asset()
 assert asset.num_vertices > 0
 assert sys.modules.get('torch') is None, 'handtex imported torch'

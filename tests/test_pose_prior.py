@@ -4,8 +4,8 @@ import numpy as np
 import torch
 
 from handtex.assets import load_asset
+from handtex.pose_prior import PosePrior, sample_betas, sample_global_orient
 from training.hand import HandLayer
-from training.synth.pose_prior import PosePrior, sample_betas, sample_global_orient
 
 
 def test_frames_are_orthonormal_and_flexion_curls_towards_the_palm():

@@ -70,10 +70,10 @@ def render_preview(asset: HandAsset, seed: int = 0) -> np.ndarray:
     import torch
     from scipy.spatial.transform import Rotation
 
+    from handtex.pose_prior import PosePrior
     from training.hand import HandLayer
     from training.render import interpolate, project, rasterize, texture
     from training.render.normals import vertex_normals
-    from training.synth.pose_prior import PosePrior
 
     prior = PosePrior.from_asset(asset)
     rng = np.random.default_rng(seed)

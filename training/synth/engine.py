@@ -29,6 +29,7 @@ import torch
 
 from handtex.assets import HandAsset, load_asset
 from handtex.camera import BBOX_RESCALE, CROP_SIZE, crop_matrix
+from handtex.pose_prior import PosePrior, sample_betas, sample_global_orient
 from handtex.skeleton import MANO_PARENTS, MANO_TO_OPENPOSE
 from training.data.sample import HandSample
 from training.data.shards import dequantize_texture, quantize_texture
@@ -37,7 +38,6 @@ from training.render import antialias, edge_neighbours, interpolate, project, ra
 from training.render.normals import vertex_normals
 from training.synth.background import BackgroundSource
 from training.synth.occluders import Occluder, sample_occluder
-from training.synth.pose_prior import PosePrior, sample_betas, sample_global_orient
 from training.synth.skin import SkinTextureModel
 
 # How far in front of a keypoint the visible surface may be and still be "its" surface (m).
