@@ -54,6 +54,11 @@ class Settings(BaseSettings):
         description="visible pixels /reconstruct feeds the completer (uniform subsample; "
         "0 = all); the completer was warmed up on 150-6000",
     )  # fmt: skip
+    keep_observed: bool = Field(
+        True,
+        description="/reconstruct's texture keeps the texels the photo shows (completed only "
+        "where unseen, blended at the border); false returns the completer's output as is",
+    )
     render_max_side: int = Field(
         1280, ge=0,
         description="back-projection and the overlay use the photo downscaled to this longer "

@@ -27,9 +27,12 @@ conventions:
    the window of the projected mesh only, so a 50 MP photo costs what its hand costs.
 4. back-project: each visible pixel more than one pixel inside the silhouette gives a
    (u, v, r, g, b) sample (`handtex.back_project`'s definition, from the same fragments),
-   uniformly subsampled to `texture_samples` (the completer was warmed up on 150-6000).
+   uniformly subsampled to `texture_samples` for the completer (warmed up on 150-6000).
 5. completer (ONNX) -> (T, T, 3) texture in [0, 1], row 0 at v = 1. No visible pixel (the
-   hand left the photo): one padding sample, so the completer returns its prior.
+   hand left the photo): one padding sample, so the completer returns its prior. Then the
+   texels the photo shows are put back (`handtex.observed_texture.keep_observed`, from all
+   visible pixels): the texture is the photo's where seen, completed only where unseen,
+   blended over a few texels at the border.
 6. overlay: the textured mesh, Lambert-shaded from the camera so its shape stays visible
    on top of the very colours it was textured with, blended over the (downscaled) photo;
    several hands share one overlay, drawn far to near.
@@ -62,6 +65,7 @@ from handtex.camera import (
 from handtex.frontend.pipeline import Hand, HandFrontEnd
 from handtex.mesh import vertex_normals
 from handtex.mirror import mirror_faces, mirror_points, mirror_rotmat
+from handtex.observed_texture import keep_observed
 from handtex.raster import Fragments, interpolate_at, project, rasterize, sample_texture
 from service.errors import RequestError
 from service.models import Models
@@ -223,8 +227,10 @@ class Pipeline:
     """Everything /reconstruct and /complete-texture compute, given loaded `Models`."""
 
     def __init__(self, models: Models, texture_samples: int = 4000, render_max_side: int = 1280,
-                 overlay_alpha: float = 0.8, concurrency: int = 2):  # fmt: skip
+                 overlay_alpha: float = 0.8, concurrency: int = 2,
+                 keep_observed: bool = True):  # fmt: skip
         self.models = models
+        self.keep_observed = keep_observed
         self.texture_samples = texture_samples
         self.render_max_side = render_max_side
         self.overlay_alpha = overlay_alpha
@@ -236,6 +242,7 @@ class Pipeline:
                      mirror_faces(asset.faces_uv.astype(np.int64))),
         }  # fmt: skip
         self.uvs = asset.uvs.astype(np.float64)
+        self.uv_mask = None if asset.uv_mask.shape[0] != models.texture_size else asset.uv_mask
         # The networks' own time is its own stage (palm_detector, landmark_network), apart
         # from the front end's numpy work around them (stage frontend), so the stages stay
         # disjoint. Each request computes in one thread: the timer is thread-local.
@@ -413,9 +420,13 @@ class Pipeline:
         result.view = view
         with timer.stage("back_project"):
             uv, rgb = self.samples(view, faces_uv)
-        result.samples = len(uv)
+            keep = subsample(len(uv), self.texture_samples)
+        result.samples = len(keep)
         with timer.stage("completer"):
-            result.texture = self.complete(uv, rgb)
+            result.texture = self.complete(uv[keep], rgb[keep])
+        if self.keep_observed:
+            with timer.stage("keep_observed"):
+                result.texture = keep_observed(result.texture, uv, rgb, self.uv_mask)
         if overlay:
             with timer.stage("overlay"):
                 result.overlay = self.overlay(view, verts_cam, faces, faces_uv, result.texture)
@@ -467,15 +478,13 @@ class Pipeline:
         return RenderView(image, k, (x0, y0, x1, y1), frags, (sx, sy))
 
     def samples(self, view: RenderView, faces_uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(L, 2) uv and (L, 3) rgb in [0, 1] of the visible pixels (`back_project`'s
-        definition: row-major, eroded by ERODE), subsampled to `texture_samples`."""
+        """(L, 2) uv and (L, 3) rgb in [0, 1] of every visible pixel (`back_project`'s
+        definition: row-major, eroded by ERODE)."""
         if view.frags is None:
             return np.zeros((0, 2)), np.zeros((0, 3))
         x0, y0, x1, y1 = view.window
         frags = view.frags
         ys, xs = np.nonzero(visible_mask(frags.face_id, ERODE))
-        keep = subsample(len(ys), self.texture_samples)
-        ys, xs = ys[keep], xs[keep]
         uv = interpolate_at(self.uvs[faces_uv], frags.face_id, frags.bary, ys, xs)
         rgb = view.image[y0:y1, x0:x1][ys, xs].astype(np.float64) / 255.0
         return uv, rgb

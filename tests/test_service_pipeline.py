@@ -221,3 +221,22 @@ def test_no_hand_found_is_a_422_for_one_and_empty_for_all(models):
         pipe.reconstruct_hands(image, "auto", None, "both")
     with pytest.raises(RequestError, match="side: expected 'auto', 'right' or 'left'"):
         pipe.reconstruct_hands(image, "up", None, "all")
+
+
+def test_texture_keeps_the_texels_the_photo_shows(models, photo):
+    from handtex.observed_texture import splat_texels
+
+    image, bbox = photo
+    kept = Pipeline(models).reconstruct(image, "right", bbox, overlay=False)
+    raw = Pipeline(models, keep_observed=False).reconstruct(image, "right", bbox, overlay=False)
+    view = kept.view
+    uv, rgb = Pipeline(models).samples(view, kept.faces_uv)
+    colour, count = splat_texels(uv, rgb, kept.texture.shape[0])
+    seen = count > 0
+    mean = colour[seen] / count[seen][:, None]
+    assert seen.sum() > 100
+    err_kept = np.abs(kept.texture[seen] - mean).mean()
+    err_raw = np.abs(raw.texture[seen] - mean).mean()
+    assert err_kept < 0.02 < err_raw  # the random tiny completer does not know the photo
+    far = ~Pipeline(models).uv_mask  # outside the layout the completer's output is kept
+    np.testing.assert_allclose(kept.texture[far], raw.texture[far])

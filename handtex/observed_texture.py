@@ -1,0 +1,84 @@
+"""The texels a photo shows, kept in a completed texture: seen where seen, completed elsewhere.
+
+The texture completer predicts a whole UV texture from a subsample of the visible pixels; its
+output is smooth and does not reproduce the samples exactly. What the photo shows should not
+be replaced by a guess, so the returned texture is
+
+    texture = c * observed + (1 - c) * completed
+
+where `observed` is the mean colour of the visible pixels that fall in each texel, and in
+the small gaps between such texels their neighbours' (normalised convolution: a
+Gaussian-blurred sum of colours over a Gaussian-blurred count), and the confidence `c` in
+[0, 1] is 1 where the photo covers the texture densely, falls to 0 within a few texels of
+where it stops (a blend at the border of what was seen, no seam), and is 0 where nothing
+was seen. UV convention: `handtex.uv`
+(u right, v up, row 0 at v = 1).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.ndimage import gaussian_filter
+
+from handtex.uv import uv_to_texel
+
+FILL_SIGMA = 1.0  # texels: the gap between splats that is filled from neighbours
+DENSE_FRACTION = 0.5  # a neighbourhood with this share of texels hit counts as fully seen
+
+
+def splat_texels(uv: np.ndarray, rgb: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sum of colours and number of samples per texel.
+
+    Args:
+        uv: (L, 2) in [0, 1]^2, v up. rgb: (L, 3). size: texture side T.
+    Returns:
+        colour_sum (T, T, 3) float64, count (T, T) float64.
+    """
+    xy = np.floor(uv_to_texel(np.asarray(uv, np.float64), size, size)).astype(np.int64)
+    xy = np.clip(xy, 0, size - 1)
+    flat = xy[:, 1] * size + xy[:, 0]
+    count = np.bincount(flat, minlength=size * size).astype(np.float64)
+    colour = np.stack([np.bincount(flat, np.asarray(rgb, np.float64)[:, c], size * size)
+                       for c in range(3)], -1)  # fmt: skip
+    return colour.reshape(size, size, 3), count.reshape(size, size)
+
+
+def observed_texture(uv: np.ndarray, rgb: np.ndarray, size: int,
+                     sigma: float = FILL_SIGMA) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """The photo's texture and its confidence (module docstring).
+
+    Args:
+        uv: (L, 2) visible pixels' UVs, rgb: (L, 3) their colours. size: T.
+    Returns:
+        observed (T, T, 3) colours (0 where nothing is near), confidence (T, T) in [0, 1].
+    """
+    if len(uv) == 0:
+        return np.zeros((size, size, 3)), np.zeros((size, size))
+    colour, count = splat_texels(uv, rgb, size)
+    hit = count > 0
+    # A texel with samples keeps their mean (the photo's detail); a gap between splats takes
+    # its neighbours' (normalised convolution).
+    blurred = gaussian_filter(colour, (sigma, sigma, 0), mode="nearest")
+    weight = gaussian_filter(count, sigma, mode="nearest")
+    observed = np.where(hit[..., None], colour / np.maximum(count, 1.0)[..., None],
+                        blurred / np.maximum(weight, 1e-12)[..., None])  # fmt: skip
+    observed[weight < 1e-9] = 0.0
+    density = gaussian_filter(hit.astype(np.float64), sigma, mode="nearest")
+    confidence = np.clip(density / DENSE_FRACTION, 0.0, 1.0)
+    return observed, confidence
+
+
+def keep_observed(completed: np.ndarray, uv: np.ndarray, rgb: np.ndarray,
+                  uv_mask: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+    """`completed` (T, T, 3) with the texels the samples show put back (module docstring).
+
+    Args:
+        uv, rgb: (L, 2) and (L, 3) every visible pixel (not a subsample: density matters).
+        uv_mask: (T, T) bool, texels inside the UV layout; outside it the completer's output
+            is kept (there is no surface there to have been seen).
+    """
+    observed, confidence = observed_texture(uv, rgb, completed.shape[0])
+    if uv_mask is not None:
+        confidence = confidence * uv_mask
+    c = confidence[..., None]
+    return c * observed + (1.0 - c) * completed
