@@ -18,7 +18,6 @@ was seen. UV convention: `handtex.uv`
 from __future__ import annotations
 
 import numpy as np
-from scipy.ndimage import gaussian_filter
 
 from handtex.uv import uv_to_texel
 
@@ -32,14 +31,16 @@ def splat_texels(uv: np.ndarray, rgb: np.ndarray, size: int) -> tuple[np.ndarray
     Args:
         uv: (L, 2) in [0, 1]^2, v up. rgb: (L, 3). size: texture side T.
     Returns:
-        colour_sum (T, T, 3) float64, count (T, T) float64.
+        colour_sum (T, T, 3) float32, count (T, T) float32.
     """
     xy = np.floor(uv_to_texel(np.asarray(uv, np.float64), size, size)).astype(np.int64)
     xy = np.clip(xy, 0, size - 1)
     flat = xy[:, 1] * size + xy[:, 0]
-    count = np.bincount(flat, minlength=size * size).astype(np.float64)
-    colour = np.stack([np.bincount(flat, np.asarray(rgb, np.float64)[:, c], size * size)
-                       for c in range(3)], -1)  # fmt: skip
+    count = np.bincount(flat, minlength=size * size).astype(np.float32)
+    rgb = np.asarray(rgb, np.float64)
+    colour = np.empty((size * size, 3), np.float32)
+    for c in range(3):
+        colour[:, c] = np.bincount(flat, rgb[:, c], size * size)
     return colour.reshape(size, size, 3), count.reshape(size, size)
 
 
@@ -53,17 +54,24 @@ def observed_texture(uv: np.ndarray, rgb: np.ndarray, size: int,
         observed (T, T, 3) colours (0 where nothing is near), confidence (T, T) in [0, 1].
     """
     if len(uv) == 0:
-        return np.zeros((size, size, 3)), np.zeros((size, size))
+        return np.zeros((size, size, 3), np.float32), np.zeros((size, size), np.float32)
     colour, count = splat_texels(uv, rgb, size)
     hit = count > 0
+
+    def blur(a: np.ndarray) -> np.ndarray:  # Gaussian, edges replicated (cv2: 20x scipy's)
+        import cv2
+
+        out = cv2.GaussianBlur(a, (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
+        return out.reshape(a.shape)
+
     # A texel with samples keeps their mean (the photo's detail); a gap between splats takes
     # its neighbours' (normalised convolution).
-    blurred = gaussian_filter(colour, (sigma, sigma, 0), mode="nearest")
-    weight = gaussian_filter(count, sigma, mode="nearest")
-    observed = np.where(hit[..., None], colour / np.maximum(count, 1.0)[..., None],
-                        blurred / np.maximum(weight, 1e-12)[..., None])  # fmt: skip
+    blurred = blur(colour)
+    weight = blur(count)
+    divisor = np.where(hit, count, np.maximum(weight, 1e-12))
+    observed = np.where(hit[..., None], colour, blurred) / divisor[..., None]
     observed[weight < 1e-9] = 0.0
-    density = gaussian_filter(hit.astype(np.float64), sigma, mode="nearest")
+    density = blur(hit.astype(np.float32))
     confidence = np.clip(density / DENSE_FRACTION, 0.0, 1.0)
     return observed, confidence
 
