@@ -65,22 +65,35 @@ def rigid_transforms(
     posed = np.empty((b, j, 3))
     rot[:, 0] = rotmats[:, 0]
     posed[:, 0] = joints[:, 0]
-    for i in range(1, j):
-        p = parents[i]
-        rot[:, i] = rot[:, p] @ rotmats[:, i]
-        rel = joints[:, i] - joints[:, p]
-        posed[:, i] = posed[:, p] + np.einsum("brc,bc->br", rot[:, p], rel)
-    trans = posed - np.einsum("bjrc,bjc->bjr", rot, joints)
+    # Joints at the same depth of the tree move together (a hand: three steps, not fifteen).
+    for ids, par in joint_levels(tuple(int(p) for p in parents)):
+        rot[:, ids] = rot[:, par] @ rotmats[:, ids]
+        rel = joints[:, ids] - joints[:, par]
+        posed[:, ids] = posed[:, par] + (rot[:, par] @ rel[..., None])[..., 0]
+    trans = posed - (rot @ joints[..., None])[..., 0]
     return posed, rot, trans
+
+
+@lru_cache(maxsize=16)
+def joint_levels(parents: tuple[int, ...]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Non-root joints grouped by depth in the tree: [(ids, their parents), ...], root first."""
+    depth = [0] * len(parents)
+    for i in range(1, len(parents)):
+        depth[i] = depth[parents[i]] + 1
+    out = []
+    for d in range(1, max(depth) + 1):
+        ids = np.array([i for i in range(len(parents)) if depth[i] == d])
+        out.append((ids, np.array([parents[i] for i in ids])))
+    return out
 
 
 def skin_vertices(
     vertices: np.ndarray, weights: np.ndarray, rot: np.ndarray, trans: np.ndarray
 ) -> np.ndarray:
     """LBS: vertices (B, V, 3), weights (V, J), transforms (B, J, 3, 3) + (B, J, 3) -> (B, V, 3)."""
-    r = np.einsum("vj,bjrc->bvrc", weights, rot)
-    t = np.einsum("vj,bjr->bvr", weights, trans)
-    return np.einsum("bvrc,bvc->bvr", r, vertices) + t
+    b, j = rot.shape[:2]
+    r = (weights @ rot.reshape(b, j, 9)).reshape(b, -1, 3, 3)
+    return (r @ vertices[..., None])[..., 0] + weights @ trans
 
 
 def pose_feature(rotmats: np.ndarray) -> np.ndarray:

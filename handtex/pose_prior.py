@@ -51,27 +51,33 @@ def anatomical_frames(asset: HandAsset) -> np.ndarray:
         (15, 3, 3) in MANO order of joints 1..15.
     """
     children = {int(p): j for j, p in enumerate(MANO_PARENTS) if p >= 0}
+    joints, vertices = asset.joints.astype(np.float64), asset.vertices.astype(np.float64)
     frames = []
     for j in range(1, 16):
         name = MANO_JOINT_NAMES[j]
         if j in children:
-            end = asset.joints[children[j]]
+            end = joints[children[j]]
         else:
             finger = name.rstrip("123")
-            end = asset.vertices[asset.tip_vertex_ids[FINGERTIP_ORDER.index(finger)]]
-        a = end - asset.joints[j]
+            end = vertices[asset.tip_vertex_ids[FINGERTIP_ORDER.index(finger)]]
+        a = end - joints[j]
         a /= np.linalg.norm(a)
         normal = PALM_NORMAL
         if name.startswith("thumb"):
             # The thumb lies on the palm's edge and flexes across it, towards the little
             # finger: its "palm" is the direction to the palm centre (middle MCP) side.
-            normal = asset.joints[MANO_JOINT_NAMES.index("middle1")] - asset.joints[j]
+            normal = joints[MANO_JOINT_NAMES.index("middle1")] - joints[j]
             normal = normal - a * (normal @ a) + PALM_NORMAL * 0.5
         flex = np.cross(a, normal)
         flex /= np.linalg.norm(flex)
         abd = np.cross(flex, a)
         frames.append(np.stack([flex, abd, a], axis=1))
     return np.asarray(frames)
+
+
+def _stack3(*entries: np.ndarray) -> np.ndarray:
+    """Nine (...) arrays, row-major -> (..., 3, 3)."""
+    return np.stack(entries, axis=-1).reshape(*entries[0].shape, 3, 3)
 
 
 @dataclass
@@ -92,23 +98,56 @@ class PosePrior:
         lim = np.stack([joint_limits(MANO_JOINT_NAMES[j]) for j in range(1, 16)])
         return cls(anatomical_frames(asset), np.deg2rad(lim), **kw)
 
-    def angles_to_axis_angle(self, angles: np.ndarray) -> np.ndarray:
-        """Anatomical angles (..., 15, 3) (flex, abd, twist, radians) -> axis-angle (..., 15, 3).
+    def angles_to_rotmats(self, angles: np.ndarray) -> np.ndarray:
+        """Anatomical angles (..., 15, 3) (flex, abd, twist, radians) -> rotations (..., 15, 3, 3).
 
-        Applied as twist, then abduction, then flexion, about the joint's fixed axes.
+        Applied as twist, then abduction, then flexion, about the joint's fixed axes:
+        R = R(flex axis, f) R(abd axis, a) R(bone axis, t). In the right-handed basis
+        B = [flex, abd, -bone] of the joint this is B Rx(f) Ry(a) Rz(-t) B^T.
         """
-        shape = angles.shape
-        ang = angles.reshape(-1, 15, 3)
-        out = np.empty_like(ang)
-        for j in range(15):
-            f = self.frames[j]
-            r = (
-                Rotation.from_rotvec(f[:, 0] * ang[:, j, 0:1])
-                * Rotation.from_rotvec(f[:, 1] * ang[:, j, 1:2])
-                * Rotation.from_rotvec(f[:, 2] * ang[:, j, 2:3])
-            )
-            out[:, j] = r.as_rotvec()
-        return out.reshape(shape)
+        ang = np.asarray(angles, np.float64)
+        c, s = np.cos(ang), np.sin(ang)
+        c0, c1, cg = c[..., 0], c[..., 1], c[..., 2]
+        s0, s1, sg = s[..., 0], s[..., 1], -s[..., 2]  # g = -twist (see above)
+        m = np.stack([
+            c1 * cg, -c1 * sg, s1,
+            c0 * sg + s0 * s1 * cg, c0 * cg - s0 * s1 * sg, -s0 * c1,
+            s0 * sg - c0 * s1 * cg, s0 * cg + c0 * s1 * sg, c0 * c1,
+        ], axis=-1).reshape(*ang.shape[:-1], 3, 3)  # fmt: skip
+        return self.bases @ m @ self.bases_t
+
+    def rotmats_to_angles(self, rotmats: np.ndarray) -> np.ndarray:
+        """Inverse of `angles_to_rotmats` (..., 15, 3, 3) -> (..., 15, 3), |abduction| < 90 deg.
+
+        Not clipped to the limits: a rotation outside them gives angles outside them.
+        """
+        m = self.bases_t @ np.asarray(rotmats, np.float64) @ self.bases
+        flex = np.arctan2(-m[..., 1, 2], m[..., 2, 2])
+        abd = np.arcsin(np.clip(m[..., 0, 2], -1.0, 1.0))
+        twist = -np.arctan2(-m[..., 0, 1], m[..., 0, 0])
+        return np.stack([flex, abd, twist], axis=-1)
+
+    def bone_direction_angles(self, directions: np.ndarray, joints=slice(None)) -> np.ndarray:
+        """Flexion and abduction (..., n, 2) that turn each joint's rest bone onto a unit
+        direction (..., n, 3) given in the joint's parent-posed frame (twist left at 0).
+
+        `joints`: which of the 15 joints (0-based, MANO order 1..15) the n directions are
+        for; all 15 by default.
+        """
+        d = np.einsum("jck,...jc->...jk", self.bases[joints], directions)  # joint basis
+        abd = np.arcsin(np.clip(-d[..., 0], -1.0, 1.0))
+        flex = np.arctan2(d[..., 1], -d[..., 2])
+        return np.stack([flex, abd], axis=-1)
+
+    def __post_init__(self) -> None:
+        # Right-handed joint bases [flex, abd, -bone] as columns (rotations), (15, 3, 3).
+        self.bases = np.asarray(self.frames, np.float64) * np.array([1.0, 1.0, -1.0])
+        self.bases_t = np.swapaxes(self.bases, -1, -2)
+
+    def angles_to_axis_angle(self, angles: np.ndarray) -> np.ndarray:
+        """Anatomical angles (..., 15, 3) -> axis-angle (..., 15, 3) (`angles_to_rotmats`)."""
+        r = self.angles_to_rotmats(angles)
+        return Rotation.from_matrix(r.reshape(-1, 3, 3)).as_rotvec().reshape(r.shape[:-1])
 
     def sample_angles(self, rng: np.random.Generator) -> np.ndarray:
         """One pose as anatomical angles (15, 3), radians, inside the limits."""

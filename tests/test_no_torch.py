@@ -6,7 +6,7 @@ import sys
 CODE = """
 import sys
 import handtex, handtex.camera, handtex.mirror, handtex.skeleton, handtex.uv
-import handtex.raster, handtex.back_project, handtex.hand_layer, handtex.pose_prior
+import handtex.raster, handtex.back_project, handtex.hand_layer, handtex.pose_prior, handtex.fit
 asset = handtex.load_asset()
 assert asset.num_vertices > 0
 assert sys.modules.get('torch') is None, 'handtex imported torch'

@@ -45,3 +45,24 @@ def test_betas_and_global_orient():
     fingers = Rotation.from_rotvec(go).apply([1.0, 0.0, 0.0])
     # Egocentric: palm away from the camera (+z), fingers upward in the image (-y) mostly.
     assert (palm[:, 2] > 0).mean() > 0.9 and (fingers[:, 1] < 0).mean() > 0.8
+
+
+def test_angles_to_rotmats_composes_twist_abduction_flexion_and_inverts():
+    from scipy.spatial.transform import Rotation
+
+    prior = PosePrior.from_asset(load_asset())
+    rng = np.random.default_rng(3)
+    angles = np.stack([prior.sample_angles(rng) for _ in range(20)])
+    r = prior.angles_to_rotmats(angles)
+    f = prior.frames
+    for j in (0, 5, 12):  # index MCP, middle DIP, thumb CMC: explicit composition
+        ref = (Rotation.from_rotvec(f[j][:, 0] * angles[:, j, 0:1])
+               * Rotation.from_rotvec(f[j][:, 1] * angles[:, j, 1:2])
+               * Rotation.from_rotvec(f[j][:, 2] * angles[:, j, 2:3])).as_matrix()  # fmt: skip
+        np.testing.assert_allclose(r[:, j], ref, atol=1e-12)
+    np.testing.assert_allclose(prior.rotmats_to_angles(r), angles, atol=1e-10)
+    # Bone-direction IK: the direction a pose gives its bone is undone to (flex, abd).
+    no_twist = angles.copy()
+    no_twist[..., 2] = 0.0
+    bones = np.einsum("bjrc,jc->bjr", prior.angles_to_rotmats(no_twist), -prior.bases[:, :, 2])
+    np.testing.assert_allclose(prior.bone_direction_angles(bones), no_twist[..., :2], atol=1e-10)

@@ -1,0 +1,432 @@
+"""Fit the hand to 2D keypoints (and metric 3D landmarks): a few Levenberg-Marquardt steps.
+
+The unknowns are the camera translation t (3, metres), the global orientation (a rotation,
+updated by left increments exp(w) R), the 15 finger joints as anatomical angles (flexion,
+abduction, twist; `handtex.pose_prior`) kept inside the prior's joint limits, and the 10
+betas. The energy, in the camera frame of a full-image pinhole camera K (OpenCV, metres,
+pixel centres at +0.5; the service's K: `handtex.camera.intrinsics(focal, principal)`):
+
+    sum_k w_k rho_2d(|pi(K, X_k + t) - u_k| / (sigma_2d * box))          2D keypoints
+  + lambda_3d sum_k rho_3d(|(X_k - mean X) - (W_k - mean W)| / sigma_3d)  3D landmarks
+  + lambda_pose sum ((angle - 0) / half-range)^2 + lambda_shape |betas|^2  the prior
+
+X: the model's 21 keypoints (OpenPose order) posed in the camera's axes, u: the given 2D
+keypoints, w: their confidences (0 ignores a keypoint), box: the hand box's longer side in
+pixels, W: MediaPipe's world landmarks (metric, hand-centred, in the image's axes = the
+camera's axes). rho is Cauchy's robust loss, c^2 log(1 + s^2 / c^2). Why the prior is
+the joint limits (hard bounds) plus a weak Gaussian ridge rather than a PCA of prior
+samples: the prior's sampler is a hand-made mixture (uniform, grasp, open), not a density
+of real hands; a PCA of its samples would encode the sampler's modes. Limits are the part
+of the prior that is anatomical, and the ridge only decides what the evidence leaves open
+(twist mostly, whose ranges are a few degrees).
+
+The Jacobian is by forward differences, all 61 perturbations in one batched call of the
+numpy hand layer's keypoint-only path (`handtex.hand_layer.forward(skin=False)`); the
+robust loss enters the Gauss-Newton steps as iteratively reweighted least squares, and a
+step is kept only when the true robust energy drops (LM damping otherwise).
+
+Left hands compose with the service as the regressor does: the service mirrors a left
+hand into a right one (x -> -x, `handtex.mirror`). `fit(..., side="left")` takes and
+returns everything in the photo's own frame (left-hand mesh, un-mirrored rotations, as
+`service.pipeline.Reconstruction` holds them) and mirrors inside: keypoints about the
+principal point (u -> 2 cx - u, the camera-frame reflection x -> -x), world landmarks
+x -> -x, the init's rotations M R M and translation x -> -x.
+
+Joint definitions, measured (2026-12-15, realhands-dev, 18 hands, both terms; world minus
+fitted keypoints after removing centroids): MediaPipe's world landmarks sit 7.5 mm from our
+asset's keypoints on average; per keypoint (mm) wrist 14.1, thumb CMC/MCP/IP/tip
+10.4/8.2/6.8/13.0, index MCP..tip 7.3/8.0/6.2/6.9, middle 5.2/5.6/4.1/10.0, ring
+6.2/4.6/3.7/6.6, pinky 8.1/6.6/8.3/8.4. The systematic part is the palm: the asset's wrist
+joint lies proximal of MediaPipe's wrist (mean offset +5.0, -4.7, -8.2 mm along the asset's
+fingers, palm normal, thumb side) and its palm is larger (rest shape: wrist to index /
+middle / pinky MCP 114 / 110 / 102 mm against MediaPipe's median 102 / 97 / 85, index-pinky
+MCP width 70 against 61) while finger bones agree to ~3 mm. So the 2D residual the fit
+leaves on real photos (median 2.7 % of the box side) is largest at the MCPs and the wrist.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from handtex.assets import HandAsset
+from handtex.hand_layer import axis_angle_to_matrix, forward, joint_levels, matrix_to_axis_angle
+from handtex.mirror import mirror_points, mirror_rotmat
+from handtex.pose_prior import PosePrior
+from handtex.skeleton import MANO_TO_OPENPOSE, NUM_BETAS
+
+# OpenPose keypoints of the palm (wrist and the four finger MCPs): rigid enough for Kabsch.
+PALM_KEYPOINTS = (0, 5, 9, 13, 17)
+NUM_PARAMS = 3 + 3 + 45 + NUM_BETAS
+BETA_LIMIT = 3.0  # the shape space is unit-variance; the fit stays within +-3 sigma
+MIN_DEPTH = 0.02  # metres; the fit keeps the wrist at least this far in front of the camera
+# The OpenPose keypoint of each MANO joint (its child keypoint is the next one: OpenPose
+# lists each finger's chain in order, ending at the tip).
+_JOINT_KEYPOINTS = np.argsort(MANO_TO_OPENPOSE)[:16]  # MANO joint j -> keypoint index
+
+
+@dataclass(frozen=True)
+class FitSettings:
+    """Weights and scales of the energy (see the module docstring) and the solver's budget.
+
+    sigma_2d: 2D noise as a fraction of the box side; robust_2d: Cauchy's c in sigmas.
+    sigma_3d: 3D landmark noise, metres; robust_3d: its c; world_weight: lambda_3d.
+    pose_prior_weight, shape_prior_weight: lambda_pose, lambda_shape.
+    max_iterations: LM iterations; tolerance: stop when the energy drops by less (relative).
+    """
+
+    sigma_2d: float = 0.01
+    robust_2d: float = 3.0
+    sigma_3d: float = 0.006
+    robust_3d: float = 3.0
+    world_weight: float = 1.0
+    pose_prior_weight: float = 0.5
+    shape_prior_weight: float = 1.0
+    max_iterations: int = 8
+    tolerance: float = 1e-5
+    fd_step: float = 1e-6
+
+
+@dataclass
+class HandParams:
+    """A hand in the camera frame of one side: rotations as matrices, translation in metres.
+
+    global_orient (3, 3); hand_pose (15, 3, 3), MANO order; betas (10,); translation (3,)
+    added to the model-frame hand (wrist at the origin). Axis-angle is accepted on input.
+    """
+
+    global_orient: np.ndarray
+    hand_pose: np.ndarray
+    betas: np.ndarray
+    translation: np.ndarray
+
+    def __post_init__(self) -> None:
+        go = np.asarray(self.global_orient, np.float64)
+        hp = np.asarray(self.hand_pose, np.float64)
+        self.global_orient = go.reshape(3, 3) if go.size == 9 else axis_angle_to_matrix(go)
+        self.hand_pose = hp.reshape(15, 3, 3) if hp.size == 135 else axis_angle_to_matrix(
+            hp.reshape(15, 3))
+        self.betas = np.asarray(self.betas, np.float64).reshape(NUM_BETAS)
+        self.translation = np.asarray(self.translation, np.float64).reshape(3)
+
+    def mirrored(self) -> HandParams:
+        """The same hand reflected x -> -x (left <-> right)."""
+        return HandParams(mirror_rotmat(self.global_orient), mirror_rotmat(self.hand_pose),
+                          self.betas.copy(), mirror_points(self.translation))  # fmt: skip
+
+
+@dataclass
+class FitResult:
+    """The fitted hand, in the photo's own frame for `side` (left: the mirrored mesh).
+
+    global_orient (3,) axis-angle and global_orient_rotmat (3, 3); hand_pose (15, 3)
+    axis-angle and hand_pose_rotmat (15, 3, 3); angles (15, 3) anatomical (flex, abd,
+    twist) radians of the right hand fitted; betas (10,); translation (3,); vertices (V, 3)
+    and keypoints (21, 3) in the camera frame; keypoints_2d (21, 2) pixels.
+    residual_px_before/after: the confidence-weighted mean 2D distance (pixels) between
+    the model's and the given keypoints; residual_box_*: the same / box side.
+    iterations: LM iterations run; ms: wall time of `fit`; side: "right" or "left".
+    """
+
+    global_orient: np.ndarray
+    global_orient_rotmat: np.ndarray
+    hand_pose: np.ndarray
+    hand_pose_rotmat: np.ndarray
+    angles: np.ndarray
+    betas: np.ndarray
+    translation: np.ndarray
+    vertices: np.ndarray
+    keypoints: np.ndarray
+    keypoints_2d: np.ndarray
+    residual_px_before: float
+    residual_px_after: float
+    residual_box_before: float
+    residual_box_after: float
+    iterations: int
+    ms: float
+    side: str = "right"
+    params: HandParams | None = field(default=None, repr=False)
+
+
+def project(points: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """Camera-frame points (..., N, 3) -> pixels (..., N, 2) through intrinsics K (3, 3)."""
+    z = points[..., 2:3]
+    return np.stack([k[0, 0] * points[..., 0], k[1, 1] * points[..., 1]], -1) / z + k[:2, 2]
+
+
+def kabsch(source: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Rotation R (3, 3) minimising |R (s - mean s) - (t - mean t)|^2 over points (N, 3)."""
+    s = source - source.mean(0)
+    t = target - target.mean(0)
+    u, _, vt = np.linalg.svd(t.T @ s)
+    d = np.sign(np.linalg.det(u @ vt))
+    return u @ np.diag([1.0, 1.0, d]) @ vt
+
+
+def solve_translation(model: np.ndarray, keypoints_2d: np.ndarray, k: np.ndarray,
+                      weights: np.ndarray) -> np.ndarray:  # fmt: skip
+    """Translation t (3,) placing model points (N, 3) (camera axes) on pixels (N, 2).
+
+    The pinhole equations fx (X + tx) = (u - cx)(Z + tz) (and the same in y) are linear in
+    t: weighted linear least squares, exact for exact keypoints.
+    """
+    du = keypoints_2d - k[:2, 2]
+    sw = np.sqrt(np.repeat(weights, 2))
+    a = np.zeros((2 * len(model), 3))
+    a[0::2, 0], a[1::2, 1] = k[0, 0], k[1, 1]
+    a[0::2, 2], a[1::2, 2] = -du[:, 0], -du[:, 1]
+    b = np.empty(2 * len(model))
+    b[0::2] = du[:, 0] * model[:, 2] - k[0, 0] * model[:, 0]
+    b[1::2] = du[:, 1] * model[:, 2] - k[1, 1] * model[:, 1]
+    t = np.linalg.lstsq(a * sw[:, None], b * sw, rcond=None)[0]
+    if t[2] + model[0, 2] < MIN_DEPTH:  # degenerate: from the keypoints' spread instead
+        spread2d = np.sqrt(np.average(((keypoints_2d - np.average(keypoints_2d, 0, weights))
+                                       ** 2).sum(1), weights=weights))  # fmt: skip
+        spread3d = np.sqrt(((model[:, :2] - model[:, :2].mean(0)) ** 2).sum(1).mean())
+        tz = k[0, 0] * spread3d / max(spread2d, 1e-6)
+        centre = np.average(keypoints_2d, 0, weights)
+        t = np.array([*((centre - k[:2, 2]) * tz / np.diag(k)[:2] - model[:, :2].mean(0)), tz])
+    return t
+
+
+class HandFitter:
+    """Fits one asset's hand; holds the prior and the energy's constants."""
+
+    def __init__(self, asset: HandAsset, settings: FitSettings | None = None):
+        self.asset = asset
+        self.settings = settings or FitSettings()
+        self.prior = PosePrior.from_asset(asset)
+        lo, hi = self.prior.limits[..., 0], self.prior.limits[..., 1]
+        self.angle_lo, self.angle_hi = lo.reshape(-1), hi.reshape(-1)
+        self.angle_sigma = (hi - lo).reshape(-1) / 2.0
+        big = np.full(6, np.inf)
+        self.lower = np.concatenate([-big, self.angle_lo, np.full(NUM_BETAS, -BETA_LIMIT)])
+        self.upper = np.concatenate([big, self.angle_hi, np.full(NUM_BETAS, BETA_LIMIT)])
+
+    # -- initialisation ------------------------------------------------------------------
+    def init_from_landmarks(self, world: np.ndarray, keypoints_2d: np.ndarray, k: np.ndarray,
+                            weights: np.ndarray | None = None, side: str = "right",
+                            ) -> HandParams:  # fmt: skip
+        """A regressor-free start from MediaPipe's outputs, in the photo's frame for `side`.
+
+        Global orientation: Kabsch of the world landmarks' palm points (wrist, four MCPs)
+        onto the rest hand's; fingers: bone-direction IK down each chain (flexion and
+        abduction that turn each rest bone onto the landmarks' bone, within the limits,
+        twist 0); translation: linear least squares of the 2D keypoints (`solve_translation`).
+
+        Args:
+            world: (21, 3) metric landmarks, hand-centred, camera axes. keypoints_2d:
+                (21, 2) pixels. k: (3, 3) intrinsics. weights: (21,) confidences.
+        """
+        world, kp2d, k, weights = self._inputs(world, keypoints_2d, k, weights, side)
+        params = self._init_right(world, kp2d, k, weights)
+        return params.mirrored() if side == "left" else params
+
+    def _init_right(self, world, kp2d, k, weights) -> HandParams:
+        betas = np.zeros(NUM_BETAS)
+        rest = forward(self.asset, np.eye(3), np.zeros((15, 3)), betas, skin=False)
+        r = kabsch(rest.keypoints[list(PALM_KEYPOINTS)], world[list(PALM_KEYPOINTS)])
+        angles = np.zeros((15, 3))
+        rot = np.empty((16, 3, 3))  # posed joint frames, down the tree a level at a time
+        rot[0] = r
+        lo, hi = self.prior.limits[..., 0], self.prior.limits[..., 1]
+        for ids, par in joint_levels(tuple(int(p) for p in self.asset.parents)):
+            kp = _JOINT_KEYPOINTS[ids]
+            d = world[kp + 1] - world[kp]
+            d /= np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-9)
+            d_local = np.einsum("jcr,jc->jr", rot[par], d)  # parent^T d
+            angles[ids - 1, :2] = self.prior.bone_direction_angles(d_local, ids - 1)
+            angles[ids - 1] = np.clip(angles[ids - 1], lo[ids - 1], hi[ids - 1])
+            rot[ids] = rot[par] @ self.prior.angles_to_rotmats(angles)[ids - 1]
+        hand_pose = self.prior.angles_to_rotmats(angles)
+        posed = forward(self.asset, r, hand_pose, betas, skin=False).keypoints
+        t = solve_translation(posed, kp2d, k, weights)
+        return HandParams(r, hand_pose, betas, t)
+
+    # -- the fit -------------------------------------------------------------------------
+    def fit(self, keypoints_2d: np.ndarray, k: np.ndarray, weights: np.ndarray | None = None,
+            world: np.ndarray | None = None, init: HandParams | None = None,
+            side: str = "right", box_side: float | None = None) -> FitResult:  # fmt: skip
+        """LM on translation, global orientation, finger angles and betas.
+
+        Args:
+            keypoints_2d: (21, 2) pixels, OpenPose order, in the photo.
+            k: (3, 3) intrinsics of the full-image camera.
+            weights: (21,) per-keypoint confidences (default ones; 0 ignores a keypoint).
+            world: optional (21, 3) metric world landmarks (hand-centred, camera axes).
+            init: start (e.g. the regressor's output), in the photo's frame for `side`;
+                default `init_from_landmarks` (needs `world`).
+            side: "right" or "left" (see the module docstring).
+            box_side: the hand box's longer side, pixels (default: the keypoints' box).
+        """
+        start = time.perf_counter()
+        if side not in ("right", "left"):
+            raise ValueError(f"side: expected 'right' or 'left', got {side!r}")
+        world_r, kp2d, k, weights = self._inputs(world, keypoints_2d, k, weights, side)
+        if init is None:
+            if world_r is None:
+                raise ValueError("fit: give `init` (e.g. the regressor's) or `world` landmarks")
+            init_r = self._init_right(world_r, kp2d, k, weights)
+        else:
+            init_r = init.mirrored() if side == "left" else init
+        if box_side is None:
+            seen = kp2d[weights > 0] if (weights > 0).any() else kp2d
+            box_side = float(np.max(seen.max(0) - seen.min(0)))
+        box_side = max(float(box_side), 1.0)
+        problem = _Problem(self, kp2d, k, weights, world_r, box_side, init_r.global_orient)
+        x = np.concatenate([init_r.translation, np.zeros(3),
+                            self.prior.rotmats_to_angles(init_r.hand_pose).reshape(-1),
+                            init_r.betas])  # fmt: skip
+        x = np.clip(x, self.lower, self.upper)
+        before = problem.residual_px(x)
+        x, iterations = problem.solve(x)
+        params = problem.params(x)
+        out = forward(self.asset, params.global_orient, params.hand_pose, params.betas)
+        verts = out.vertices + params.translation
+        kps = out.keypoints + params.translation
+        after = problem.residual_px(x)
+        if side == "left":
+            params, verts, kps = params.mirrored(), mirror_points(verts), mirror_points(kps)
+        ms = 1000.0 * (time.perf_counter() - start)
+        return FitResult(
+            global_orient=matrix_to_axis_angle(params.global_orient),
+            global_orient_rotmat=params.global_orient,
+            hand_pose=matrix_to_axis_angle(params.hand_pose), hand_pose_rotmat=params.hand_pose,
+            angles=x[6:51].reshape(15, 3), betas=params.betas, translation=params.translation,
+            vertices=verts, keypoints=kps, keypoints_2d=project(kps, k),
+            residual_px_before=before, residual_px_after=after,
+            residual_box_before=before / box_side, residual_box_after=after / box_side,
+            iterations=iterations, ms=ms, side=side, params=params,
+        )  # fmt: skip
+
+    def _inputs(self, world, keypoints_2d, k, weights, side):
+        """Inputs as float64, mirrored into right-hand space for a left hand."""
+        kp2d = np.asarray(keypoints_2d, np.float64).reshape(21, 2).copy()
+        k = np.asarray(k, np.float64).reshape(3, 3)
+        weights = np.ones(21) if weights is None else np.asarray(weights, np.float64).reshape(21)
+        weights = np.clip(np.nan_to_num(weights), 0.0, None)
+        world = None if world is None else np.asarray(world, np.float64).reshape(21, 3)
+        if side == "left":
+            kp2d[:, 0] = 2.0 * k[0, 2] - kp2d[:, 0]
+            world = None if world is None else mirror_points(world)
+        return world, kp2d, k, weights
+
+
+class _Problem:
+    """One fit's energy over x = [t (3), w (3), angles (45), betas (10)] (right hand)."""
+
+    def __init__(self, fitter: HandFitter, kp2d, k, weights, world, box_side, rot_ref):
+        self.f = fitter
+        self.s = fitter.settings
+        self.kp2d, self.k, self.w = kp2d, k, weights
+        self.world = None if world is None else world - world.mean(0)
+        self.scale_2d = self.s.sigma_2d * box_side
+        self.rot_ref = rot_ref.copy()
+
+    def params(self, x: np.ndarray) -> HandParams:
+        go = axis_angle_to_matrix(x[3:6]) @ self.rot_ref
+        return HandParams(go, self.f.prior.angles_to_rotmats(x[6:51].reshape(15, 3)),
+                          x[51:], x[:3])  # fmt: skip
+
+    def keypoints(self, xs: np.ndarray) -> np.ndarray:
+        """(B, 61) -> model keypoints (B, 21, 3) in camera axes, before translation."""
+        go = axis_angle_to_matrix(xs[:, 3:6]) @ self.rot_ref
+        hp = self.f.prior.angles_to_rotmats(xs[:, 6:51].reshape(-1, 15, 3))
+        return forward(self.f.asset, go, hp, xs[:, 51:], skin=False).keypoints
+
+    def errors(self, xs: np.ndarray):
+        """Per-keypoint data errors in sigmas: 2D (B, 21, 2), 3D (B, 21, 3) or None; and the
+        prior residuals (B, 55)."""
+        kp = self.keypoints(xs)
+        cam = kp + xs[:, None, :3]
+        cam_z = np.maximum(cam[..., 2:3], 1e-6)
+        proj = np.concatenate([self.k[0, 0] * cam[..., 0:1], self.k[1, 1] * cam[..., 1:2]], -1)
+        e2d = (proj / cam_z + self.k[:2, 2] - self.kp2d) / self.scale_2d
+        e3d = None
+        if self.world is not None:
+            e3d = (kp - kp.mean(1, keepdims=True) - self.world) / self.s.sigma_3d
+        prior = np.concatenate([
+            np.sqrt(self.s.pose_prior_weight) * xs[:, 6:51] / self.f.angle_sigma,
+            np.sqrt(self.s.shape_prior_weight) * xs[:, 51:],
+        ], axis=1)  # fmt: skip
+        return e2d, e3d, prior
+
+    def energy(self, e2d, e3d, prior) -> np.ndarray:
+        """Robust energy (B,)."""
+        c2 = self.s.robust_2d**2
+        out = (self.w * c2 * np.log1p((e2d**2).sum(-1) / c2)).sum(-1)
+        if e3d is not None:
+            c3 = self.s.robust_3d**2
+            out = out + self.s.world_weight * (c3 * np.log1p((e3d**2).sum(-1) / c3)).sum(-1)
+        return out + (prior**2).sum(-1)
+
+    def weighted_residuals(self, e2d, e3d, prior, irls2d, irls3d) -> np.ndarray:
+        """(B, M) residuals whose squares the Gauss-Newton model sums (IRLS weights fixed)."""
+        parts = [(e2d * np.sqrt(self.w * irls2d)[:, None]).reshape(e2d.shape[0], -1)]
+        if e3d is not None:
+            parts.append((e3d * np.sqrt(self.s.world_weight * irls3d)[:, None]).reshape(
+                e3d.shape[0], -1))  # fmt: skip
+        parts.append(prior)
+        return np.concatenate(parts, axis=1)
+
+    def solve(self, x: np.ndarray) -> tuple[np.ndarray, int]:
+        s = self.s
+        lower, upper = self.f.lower.copy(), self.f.upper.copy()
+        lam = 1e-3
+        errs = self.errors(x[None])
+        cost = float(self.energy(*errs)[0])
+        eye = np.eye(NUM_PARAMS)
+        iterations = 0
+        while iterations < s.max_iterations:
+            iterations += 1
+            e2d, e3d, _ = errs
+            irls2d = 1.0 / (1.0 + (e2d[0] ** 2).sum(-1) / s.robust_2d**2)
+            irls3d = None if e3d is None else 1.0 / (1.0 + (e3d[0] ** 2).sum(-1) / s.robust_3d**2)
+            xs = np.repeat(x[None], NUM_PARAMS + 1, axis=0)
+            xs[1:] += eye * s.fd_step
+            res = self.weighted_residuals(*self.errors(xs), irls2d, irls3d)
+            r0 = res[0]
+            jac = (res[1:] - r0).T / s.fd_step  # (M, P)
+            a = jac.T @ jac
+            g = jac.T @ r0
+            # Bounds (joint limits, betas): a parameter on its bound that the gradient pushes
+            # outwards is held there this iteration (projected steps on it would stall LM).
+            free = ~(((x <= lower) & (g > 0)) | ((x >= upper) & (g < 0)))
+            a, g = a[np.ix_(free, free)], g[free]
+            diag = np.diag(a).copy() + 1e-9
+            improved = False
+            while lam < 1e10:
+                step = np.zeros(NUM_PARAMS)
+                step[free] = np.linalg.solve(a + lam * np.diag(diag), -g)
+                x_new = np.clip(x + step, lower, upper)
+                x_new[2] = max(x_new[2], MIN_DEPTH)
+                errs_new = self.errors(x_new[None])
+                cost_new = float(self.energy(*errs_new)[0])
+                if cost_new < cost:
+                    improved = True
+                    lam = max(lam / 5.0, 1e-7)
+                    break
+                lam *= 5.0
+            if not improved:
+                break
+            drop = (cost - cost_new) / max(cost, 1e-12)
+            x, errs, cost = x_new, errs_new, cost_new
+            # Re-base the orientation so the increment stays small (w back to 0).
+            self.rot_ref = axis_angle_to_matrix(x[3:6]) @ self.rot_ref
+            x[3:6] = 0.0
+            if drop < s.tolerance:
+                break
+        return x, iterations
+
+    def residual_px(self, x: np.ndarray) -> float:
+        """Confidence-weighted mean 2D distance (pixels) of the model's keypoints."""
+        e2d = self.errors(x[None])[0][0]
+        dist = np.linalg.norm(e2d, axis=-1) * self.scale_2d
+        return float(np.sum(self.w * dist) / max(np.sum(self.w), 1e-12))
+
+
+def fit_hand(asset: HandAsset, keypoints_2d: np.ndarray, k: np.ndarray, **kwargs) -> FitResult:
+    """`HandFitter(asset).fit(...)` (builds the fitter each call; keep one to fit many)."""
+    return HandFitter(asset).fit(keypoints_2d, k, **kwargs)
