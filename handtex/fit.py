@@ -32,16 +32,16 @@ returns everything in the photo's own frame (left-hand mesh, un-mirrored rotatio
 principal point (u -> 2 cx - u, the camera-frame reflection x -> -x), world landmarks
 x -> -x, the init's rotations M R M and translation x -> -x.
 
-Joint definitions, measured (2026-12-15, realhands-dev, 18 hands, both terms; world minus
-fitted keypoints after removing centroids): MediaPipe's world landmarks sit 7.5 mm from our
-asset's keypoints on average; per keypoint (mm) wrist 14.1, thumb CMC/MCP/IP/tip
-10.4/8.2/6.8/13.0, index MCP..tip 7.3/8.0/6.2/6.9, middle 5.2/5.6/4.1/10.0, ring
-6.2/4.6/3.7/6.6, pinky 8.1/6.6/8.3/8.4. The systematic part is the palm: the asset's wrist
-joint lies proximal of MediaPipe's wrist (mean offset +5.0, -4.7, -8.2 mm along the asset's
+Joint definitions, measured (2026-12-15, realhands-dev, 18 hands, default settings; world
+minus fitted keypoints after removing centroids): MediaPipe's world landmarks sit 6.6 mm
+from our asset's keypoints on average; per keypoint (mm) wrist 11.4, thumb CMC/MCP/IP/tip
+9.3/6.5/6.2/10.7, index MCP..tip 6.4/7.3/5.8/5.9, middle 4.5/4.4/3.6/8.8, ring
+5.7/3.9/3.1/5.9, pinky 8.7/6.1/7.1/7.0. The systematic part is the palm: the asset's wrist
+joint lies proximal of MediaPipe's wrist (mean offset +3.4, -3.6, -6.3 mm along the asset's
 fingers, palm normal, thumb side) and its palm is larger (rest shape: wrist to index /
 middle / pinky MCP 114 / 110 / 102 mm against MediaPipe's median 102 / 97 / 85, index-pinky
 MCP width 70 against 61) while finger bones agree to ~3 mm. So the 2D residual the fit
-leaves on real photos (median 2.7 % of the box side) is largest at the MCPs and the wrist.
+leaves on real photos (median 2.8 % of the box side) is largest at the MCPs and the wrist.
 """
 
 from __future__ import annotations
@@ -81,9 +81,9 @@ class FitSettings:
     robust_2d: float = 3.0
     sigma_3d: float = 0.006
     robust_3d: float = 3.0
-    world_weight: float = 1.0
+    world_weight: float = 2.0
     pose_prior_weight: float = 0.5
-    shape_prior_weight: float = 1.0
+    shape_prior_weight: float = 0.2
     max_iterations: int = 8
     tolerance: float = 1e-5
     fd_step: float = 1e-6
