@@ -10,7 +10,8 @@ without (the palm detector finds the hand), and returns everything (texture and 
 /complete-texture sends `--samples` random UV-RGB samples and gets a PNG back. The server's
 own stage timings (`timings_ms`) give the share of /reconstruct time spent outside the ONNX
 models (regressor, completer, palm detector, landmark network; at one client, so no
-queueing is counted). Writes bench/results/service.json and a table in service.md beside it.
+queueing is counted; the fit counts as inside). Writes bench/results/service.json and a
+table in service.md beside it.
 
 Clients and server share the CPU: on a 2-core machine the client threads take a little of
 it, so these are lower bounds of what the server alone would do.
@@ -37,6 +38,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PHOTO = ROOT / "tests" / "data" / "hand.jpg"
 PHOTO_META = ROOT / "tests" / "data" / "hand.json"
 ONNX_STAGES = ("regressor", "completer", "palm_detector", "landmark_network")
+MODEL_STAGES = (*ONNX_STAGES, "fit")  # the models and the fitting: the issue's "inside" share
 # The service process, with torch made unimportable: a stray import fails loudly. A finder
 # that refuses it, not sys.modules["torch"] = None, which breaks scipy's "is this a torch
 # array?" probes (they look torch up in sys.modules).
@@ -200,7 +202,7 @@ def run_clients(send, clients: int, requests: int, warmup: int) -> dict:
         row["server_ms_median"] = {k: round(statistics.median(t.get(k, 0.0) for t in server), 2)
                                    for k in stages}  # fmt: skip
         totals = [t["total"] for t in server]
-        onnx = [sum(t.get(k, 0.0) for k in ONNX_STAGES) for t in server]
+        onnx = [sum(t.get(k, 0.0) for k in MODEL_STAGES) for t in server]
         row["outside_onnx_share"] = round(1 - sum(onnx) / sum(totals), 3)
     return row
 
@@ -305,8 +307,8 @@ def markdown(result: dict) -> str:
         lines += [f"- {k}: {v}" for k, v in single.get("server_ms_median", {}).items()]
         share = result.get(key)
         if share is not None:
-            lines += ["", f"Share of {endpoint} server time outside the ONNX models "
-                          f"({', '.join(ONNX_STAGES)}): {share:.1%} (one client)."]  # fmt: skip
+            lines += ["", f"Share of {endpoint} server time outside the models and the fit "
+                          f"({', '.join(MODEL_STAGES)}): {share:.1%} (one client)."]  # fmt: skip
     lines.append("")
     lines += ["Notes:", ""] + [f"- {n}" for n in result["notes"]] + [
         f"- photo {result['photo']['file']} ({result['photo']['size'][0]}x"

@@ -179,7 +179,8 @@ class ServiceState:
             models = load_models(s.model_dir, s.threads, s.frontend_dir)
             ms = models.warm_up()
             pipeline = Pipeline(models, s.texture_samples, s.render_max_side,
-                                s.overlay_alpha, s.concurrency, s.keep_observed)  # fmt: skip
+                                s.overlay_alpha, s.concurrency, s.keep_observed,
+                                s.mesh)  # fmt: skip
             # One whole request's worth of work, so the first user does not pay for lazy
             # imports (trimesh alone takes ~0.3 s) and first-touch allocations.
             grey = np.full((256, 256, 3), 128, np.uint8)
@@ -385,7 +386,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             "ready": state.ready.is_set(), "error": state.error,
             "limits": settings.limits(), "api_key_required": settings.api_key is not None,
             "texture_samples": settings.texture_samples,
-            "keep_observed": settings.keep_observed,
+            "keep_observed": settings.keep_observed, "mesh": settings.mesh,
             "render_max_side": settings.render_max_side, "concurrency": settings.concurrency,
             "models": pipeline.models.describe() if pipeline else None,
         }  # fmt: skip

@@ -8,6 +8,7 @@ messages name the variable that raises it. `HANDTEX_MODEL_DIR` defaults to the c
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -54,6 +55,12 @@ class Settings(BaseSettings):
         description="visible pixels /reconstruct feeds the completer (uniform subsample; "
         "0 = all); the completer was warmed up on 150-6000",
     )  # fmt: skip
+    mesh: Literal["fit", "regressor"] = Field(
+        "fit",
+        description="how /reconstruct makes each hand's mesh: fit (our hand fitted to the "
+        "landmark network's keypoints and world landmarks) or regressor (regressor.onnx on "
+        "HaMeR's crop of the hand's box, no fitting)",
+    )
     keep_observed: bool = Field(
         True,
         description="/reconstruct's texture keeps the texels the photo shows (completed only "

@@ -140,6 +140,11 @@ def _hand_text(
         "presence": _optional(hand.presence) if hand is not None else None,
         "handedness_score": _optional(handedness_score(rec)),
         "detection_score": _optional(hand.detection_score) if hand is not None else None,
+        "fit": None if rec.fit is None else {
+            "residual_px_before": round(float(rec.fit.residual_px_before), 3),
+            "residual_px_after": round(float(rec.fit.residual_px_after), 3),
+            "iterations": int(rec.fit.iterations),
+        },
         "camera": {
             "focal_length": _rounded(rec.focal_length, 3),
             "principal_point": _rounded(rec.principal_point, 3),

@@ -9,19 +9,23 @@ conventions:
    hand inside it. The side is the landmark network's call unless the caller gives one, and
    the hand box is the box of the 21 keypoints (HaMeR's demo crops around its keypoint
    detector's box the same way) or the caller's box.
-1. crop: HaMeR's square crop around the box (`handtex.camera.bbox_to_crop`, side 2 x the
-   box's longer side), warped to the regressor's input size. Without a box the photo itself
-   is the crop (its centred square, side max(W, H)); the box reported back is then the one
-   whose HaMeR crop is that square, so `bbox_to_crop(bbox)` always gives the crop used.
-   Left hands: the crop is mirrored (`crop_matrix(flip=True)`), the regressor sees a right
-   hand, and its outputs are mirrored back (`handtex.mirror`: points x -> -x, rotations
-   M R M, face winding reversed, weak-perspective tx -> -tx).
-2. regressor (ONNX). Its `vertices`/`joints` are not translated; the translation for the
-   full photo comes from its weak-perspective camera by `cam_crop_to_full`, with HaMeR's
-   full-image camera (focal 5000 / 256 x max(W, H), principal point at the image centre).
-   `keypoints_2d` are `joints_3d` projected through that camera, in full-image pixels, so
-   they agree with the returned mesh and camera (the regressor's own crop-pixel keypoints
-   differ from these only by the weak-perspective approximation of `cam_crop_to_full`).
+1-2 (default, `mesh="fit"`): our hand model fitted to the front end's 21 keypoints and
+   metric world landmarks by a few Levenberg-Marquardt steps under the pose prior
+   (`handtex.fit`, initialised from the landmarks by Kabsch and bone-direction IK), in
+   HaMeR's full-image camera below; left hands are mirrored inside the fit.
+1. (`mesh="regressor"`) crop: HaMeR's square crop around the box
+   (`handtex.camera.bbox_to_crop`, side 2 x the box's longer side), warped to the
+   regressor's input size. (`reconstruct` without a box, kept for callers that want it,
+   takes the photo's centred square, side max(W, H), and reports the box whose HaMeR crop it
+   is.) Left hands: the crop is mirrored (`crop_matrix(flip=True)`), the regressor sees a
+   right hand, and its outputs are mirrored back (`handtex.mirror`: points x -> -x,
+   rotations M R M, face winding reversed, weak-perspective tx -> -tx).
+2. (`mesh="regressor"`) regressor (ONNX). Its `vertices`/`joints` are not translated; the
+   translation for the full photo comes from its weak-perspective camera by
+   `cam_crop_to_full`, with HaMeR's full-image camera (focal 5000 / 256 x max(W, H),
+   principal point at the image centre), the camera the fit uses too. `keypoints_2d` are
+   `joints_3d` projected through that camera, in full-image pixels, so they agree with the
+   returned mesh and camera.
 3. rasterize (`handtex.raster`) the mesh in the photo, downscaled to `render_max_side`
    (pixel coordinates and the intrinsics scale together; edges at 0 and W stay put), inside
    the window of the projected mesh only, so a 50 MP photo costs what its hand costs.
@@ -62,6 +66,7 @@ from handtex.camera import (
     perspective_projection,
     warp_crop,
 )
+from handtex.fit import FitResult, HandFitter
 from handtex.frontend.pipeline import Hand, HandFrontEnd
 from handtex.mesh import vertex_normals
 from handtex.mirror import mirror_faces, mirror_points, mirror_rotmat
@@ -73,6 +78,9 @@ from service.models import Models
 SIDES = ("right", "left")
 SIDE_CHOICES = ("auto", *SIDES)  # auto: the landmark network's handedness
 HANDS_CHOICES = ("one", "all")  # one: the given box or the most confident hand
+# How the mesh is made from a found hand: "fit" our hand model to the front end's keypoints
+# and world landmarks (handtex.fit), or "regressor": regressor.onnx on HaMeR's crop alone.
+MESH_CHOICES = ("fit", "regressor")
 ERODE = 1  # the fine-tuning loss's choice (training.photometric): edge pixels mix colours
 NEAR = 1e-3  # metres; vertices closer than this to the camera are not drawn
 AMBIENT, DIFFUSE = 0.55, 0.45
@@ -116,6 +124,7 @@ class Reconstruction:
         texture: (T, T, 3) float in [0, 1] or None. overlay: (h, w, 3) uint8 or None.
         samples: visible pixels given to the completer.
         hand: what the front end saw (landmarks, presence, handedness), None without it.
+        fit: the fit's result (residuals, iterations) when the mesh was fitted.
         view: where the mesh is in the downscaled photo (for a shared overlay), or None.
         timings_ms: this hand's stages.
     """
@@ -139,6 +148,7 @@ class Reconstruction:
     overlay: np.ndarray | None = None
     samples: int = 0
     hand: Hand | None = None
+    fit: FitResult | None = field(default=None, repr=False)
     view: RenderView | None = field(default=None, repr=False)
     timings_ms: dict[str, float] = field(default_factory=dict)
 
@@ -228,9 +238,13 @@ class Pipeline:
 
     def __init__(self, models: Models, texture_samples: int = 4000, render_max_side: int = 1280,
                  overlay_alpha: float = 0.8, concurrency: int = 2,
-                 keep_observed: bool = True):  # fmt: skip
+                 keep_observed: bool = True, mesh: str = "fit"):  # fmt: skip
+        if mesh not in MESH_CHOICES:
+            raise ValueError(f"mesh: expected one of {MESH_CHOICES}, got {mesh!r}")
         self.models = models
         self.keep_observed = keep_observed
+        self.mesh = mesh
+        self.fitter = HandFitter(models.asset)
         self.texture_samples = texture_samples
         self.render_max_side = render_max_side
         self.overlay_alpha = overlay_alpha
@@ -336,10 +350,15 @@ class Pipeline:
         recs = []
         for hand in found:
             own = StageTimer()
-            box = bbox if bbox is not None else hand.bbox
-            rec = self.reconstruct(image, hand.side if side == "auto" else side, box,
-                                   texture=texture or overlay, overlay=False, timer=own,
-                                   small=small)  # fmt: skip
+            hand_side = hand.side if side == "auto" else side
+            if self.mesh == "fit":
+                rec = self.reconstruct_fitted(image, hand, hand_side, bbox,
+                                              texture=texture or overlay, overlay=False,
+                                              timer=own, small=small)  # fmt: skip
+            else:
+                rec = self.reconstruct(image, hand_side, bbox if bbox is not None else hand.bbox,
+                                       texture=texture or overlay, overlay=False, timer=own,
+                                       small=small)  # fmt: skip
             rec.hand = hand
             rec.timings_ms = own.total()
             for name, ms in own.ms.items():
@@ -409,14 +428,59 @@ class Pipeline:
             global_orient=rotmat_to_axis_angle(orient).reshape(3),
             hand_pose=rotmat_to_axis_angle(pose), betas=out["betas"][0],
         )  # fmt: skip
+        return self.texture_and_overlay(result, image, texture, overlay, timer, small)
+
+    def reconstruct_fitted(
+        self, image: np.ndarray, hand: Hand, side: str, bbox: np.ndarray | None = None,
+        texture: bool = True, overlay: bool = True, timer: StageTimer | None = None,
+        small: np.ndarray | None = None,
+    ) -> Reconstruction:  # fmt: skip
+        """Steps 1-2 by fitting instead of regressing (`HANDTEX_MESH=fit`): our hand fitted to
+        the front end's 2D keypoints and metric world landmarks (`handtex.fit`, initialised
+        from the landmarks), in HaMeR's full-image camera; then steps 3-6.
+
+        Args:
+            hand: the front end's hand. side: "right" or "left". bbox: the box reported (the
+                caller's, or None for the keypoints' box).
+        """
+        if side not in SIDES:
+            raise RequestError(422, f"side: expected 'right' or 'left', got {side!r}")
+        timer = timer or StageTimer()
+        height, width = image.shape[:2]
+        box = check_bbox(bbox, (width, height)) if bbox is not None else hand.bbox
+        focal = float(full_image_focal(np.array([width, height], np.float64),
+                                       self.models.focal_length, self.models.crop_size))
+        principal = (width / 2.0, height / 2.0)
+        k = intrinsics(focal, principal)
+        with timer.stage("fit"):
+            fitted = self.fitter.fit(hand.keypoints, k, world=hand.world_landmarks, side=side,
+                                     box_side=float(np.max(hand.bbox[2:] - hand.bbox[:2])))
+        faces, faces_uv = self.topology(side)
+        result = Reconstruction(
+            side=side, image_size=(width, height), bbox=box, vertices=fitted.vertices,
+            faces=faces, uvs=self.uvs, faces_uv=faces_uv, joints=fitted.keypoints,
+            keypoints_2d=fitted.keypoints_2d, focal_length=(focal, focal),
+            principal_point=principal, translation=fitted.translation,
+            global_orient=fitted.global_orient.reshape(3), hand_pose=fitted.hand_pose,
+            betas=fitted.betas, hand=hand, fit=fitted,
+        )  # fmt: skip
+        return self.texture_and_overlay(result, image, texture, overlay, timer, small)
+
+    def texture_and_overlay(self, result: Reconstruction, image: np.ndarray, texture: bool,
+                            overlay: bool, timer: StageTimer,
+                            small: np.ndarray | None = None) -> Reconstruction:  # fmt: skip
+        """Steps 3-6 for a placed mesh: rasterize, back-project, complete, keep the observed
+        texels, overlay (what `texture`/`overlay` ask; an overlay needs the texture)."""
         if not (texture or overlay):
             return result
+        width, height = result.image_size
+        verts_cam, faces, faces_uv = result.vertices, result.faces, result.faces_uv
         if small is None:
             with timer.stage("downscale"):
                 small = self.downscale(image)
         with timer.stage("rasterize"):
-            view = self.render_view(small, verts_cam, faces, intrinsics(focal, principal),
-                                    (width, height))  # fmt: skip
+            k = intrinsics(result.focal_length[0], result.principal_point)
+            view = self.render_view(small, verts_cam, faces, k, (width, height))
         result.view = view
         with timer.stage("back_project"):
             uv, rgb = self.samples(view, faces_uv)

@@ -38,6 +38,15 @@ class Mano(BaseModel):
     betas: list[float] = Field(description="(10,) shape coefficients of the hand asset")
 
 
+class FitReport(BaseModel):
+    """The Levenberg-Marquardt fit of the hand to the landmark keypoints (handtex.fit)."""
+
+    residual_px_before: float = Field(description="mean 2D distance, mesh keypoints to "
+                                      "landmarks, at the initialisation (pixels)")
+    residual_px_after: float = Field(description="the same after the fit (pixels)")
+    iterations: int = Field(description="LM iterations run")
+
+
 class ReconstructResponse(BaseModel):
     """One hand reconstructed from one photo (`hands=one`; also each of `hands=all`'s)."""
 
@@ -70,6 +79,10 @@ class ReconstructResponse(BaseModel):
     )
     detection_score: float | None = Field(
         description="the palm detector's score; null when the hand's box was given"
+    )
+    fit: FitReport | None = Field(
+        description="how well the mesh meets the landmark keypoints, before and after the "
+        "fit; null when the mesh came from the regressor alone (HANDTEX_MESH=regressor)"
     )
     camera: Camera
     mano: Mano

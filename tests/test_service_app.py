@@ -24,7 +24,7 @@ BBOX = ",".join(str(v) for v in json.loads((DATA / "hand.json").read_text())["bb
 META = json.loads((DATA / "hand.json").read_text())
 CONTRACT_KEYS = [
     "side", "image_size", "bbox", "vertices", "faces", "uv", "faces_uv", "joints_3d",
-    "keypoints_2d", "landmarks_2d", "presence", "handedness_score", "detection_score",
+    "keypoints_2d", "landmarks_2d", "presence", "handedness_score", "detection_score", "fit",
     "camera", "mano", "texture_samples", "texture_png", "overlay_png", "timings_ms",
 ]  # fmt: skip
 HANDS_KEYS = ["image_size", "hands", "overlay_png", "timings_ms"]
@@ -108,17 +108,35 @@ def test_reconstruct_json_contract(client):
     assert png_of(body["overlay_png"]).shape == (480, 640, 3)
     assert body["texture_samples"] > 100
     stages = body["timings_ms"]
-    assert {"decode", "frontend", "landmark_network", "crop", "regressor", "completer",
+    assert {"decode", "frontend", "landmark_network", "fit", "completer", "keep_observed",
             "overlay", "encode", "total"} <= set(stages)  # fmt: skip
     assert "palm_detector" not in stages  # the box was given: no detector
-    assert stages["total"] >= stages["regressor"] > 0
-    assert "regressor;dur=" in r.headers["server-timing"]
+    assert "regressor" not in stages  # HANDTEX_MESH=fit (the default): the mesh is fitted
+    assert stages["total"] >= stages["fit"] > 0
+    assert "fit;dur=" in r.headers["server-timing"]
     # The landmark network reads the hand in the box (a synthetic render, hand.json's truth).
     landmarks = np.array(body["landmarks_2d"])
     error = np.linalg.norm(landmarks - np.array(META["keypoints_2d"])[:, :2], axis=1)
     assert landmarks.shape == (21, 2) and np.median(error) < 0.1 * 127  # box side 127 px
     assert body["presence"] > 0.5 and body["handedness_score"] > 0.5  # side auto: right
     assert body["detection_score"] is None
+    # The mesh is fitted to those landmarks: its keypoints meet them.
+    fit = body["fit"]
+    assert fit["residual_px_after"] < fit["residual_px_before"] and fit["iterations"] >= 1
+    mesh_to_landmarks = np.linalg.norm(np.array(body["keypoints_2d"]) - landmarks, axis=1)
+    assert np.median(mesh_to_landmarks) < 0.05 * 127
+    assert np.isclose(np.mean(mesh_to_landmarks), fit["residual_px_after"], rtol=0.05)
+
+
+def test_regressor_mesh_mode(model_dir):
+    c = started(Settings(model_dir=model_dir, mesh="regressor"))
+    try:
+        body = post_photo(c, bbox=BBOX, include="none").json()
+        assert body["fit"] is None and "regressor" in body["timings_ms"]
+        assert np.array(body["landmarks_2d"]).shape == (21, 2)  # the front end still runs
+        assert c.get("/v1/info").json()["mesh"] == "regressor"
+    finally:
+        c.__exit__(None, None, None)
 
 
 def test_reconstruct_finds_the_hand_without_a_box(client):
@@ -142,9 +160,9 @@ def test_reconstruct_all_hands(client):
     assert len(body["hands"]) == 1
     hand = body["hands"][0]
     assert list(hand) == CONTRACT_KEYS and hand["overlay_png"] is None and hand["texture_png"]
-    assert {"crop", "regressor", "total"} <= set(hand["timings_ms"])
+    assert {"fit", "completer", "total"} <= set(hand["timings_ms"])
     assert png_of(body["overlay_png"]).shape == (480, 640, 3)
-    assert {"palm_detector", "landmark_network", "regressor", "encode", "total"} <= set(
+    assert {"palm_detector", "landmark_network", "fit", "encode", "total"} <= set(
         body["timings_ms"]
     )
     # A photo with no hand: an empty list, not an error.
@@ -269,7 +287,7 @@ def test_health_ready_info_metrics(client):
     assert 'handtex_requests_total{endpoint="/reconstruct",method="POST",status="200"}' in text
     assert 'handtex_errors_total{endpoint="/reconstruct",status="415"}' in text
     assert 'handtex_request_duration_seconds_bucket{endpoint="/reconstruct"' in text
-    assert 'handtex_stage_duration_seconds_count{stage="regressor"}' in text
+    assert 'handtex_stage_duration_seconds_count{stage="fit"}' in text
     assert "handtex_models_ready 1.0" in text
     client.get("/no/such/page")
     assert 'endpoint="other"' in client.get("/metrics").text

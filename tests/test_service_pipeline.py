@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 import trimesh
+from scipy.spatial.transform import Rotation
 from _service_models import tiny_model_dir
 from PIL import Image
 
@@ -185,7 +186,8 @@ def _hand(box, side, score):
 
 def test_all_hands_share_one_overlay_and_keep_their_sides(models, photo):
     image = np.full((240, 480, 3), 90, np.uint8)
-    pipe = Pipeline(models)
+    # The regressor's mean hand fills whatever box it gets: the halves are known.
+    pipe = Pipeline(models, mesh="regressor")
     pipe.frontend = _TwoHands([_hand((40, 60, 160, 180), "left", 0.9),
                                _hand((300, 40, 460, 200), "right", 0.8)])  # fmt: skip
     result = pipe.reconstruct_hands(image, "auto", None, "all")
@@ -240,3 +242,40 @@ def test_texture_keeps_the_texels_the_photo_shows(models, photo):
     assert err_kept < 0.02 < err_raw  # the random tiny completer does not know the photo
     far = ~Pipeline(models).uv_mask  # outside the layout the completer's output is kept
     np.testing.assert_allclose(kept.texture[far], raw.texture[far])
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_fitted_mesh_meets_the_front_end_keypoints(models, side):
+    """HANDTEX_MESH=fit: a hand whose keypoints and world landmarks come from our own hand
+    layer (a left hand: the right one mirrored in the photo) is fitted to within a pixel."""
+    from handtex.camera import full_image_focal
+    from handtex.frontend.pipeline import Hand
+    from handtex.frontend.roi import bbox_to_rect
+    from handtex.hand_layer import forward
+    from handtex.pose_prior import PosePrior
+
+    width, height = 640, 480
+    rng = np.random.default_rng(3)
+    prior = PosePrior.from_asset(models.asset)
+    pose = prior.angles_to_rotmats(prior.sample_angles(rng))
+    orient = Rotation.from_euler("xyz", [170, 10, 20], degrees=True).as_matrix()
+    out = forward(models.asset, orient, pose, np.zeros(10))
+    focal = float(full_image_focal(np.array([width, height], float), models.focal_length,
+                                   models.crop_size))  # fmt: skip
+    k = intrinsics(focal, (width / 2, height / 2))
+    joints = out.keypoints + np.array([0.0, 0.0, focal * 0.2 / 150])  # ~150 px across
+    uv = joints @ k.T
+    uv = uv[:, :2] / uv[:, 2:]
+    world = joints - joints.mean(0)
+    if side == "left":
+        uv[:, 0] = width - uv[:, 0]
+        world[:, 0] = -world[:, 0]
+    box = np.concatenate([uv.min(0), uv.max(0)])
+    hand = Hand(keypoints=uv, landmarks=np.c_[uv, np.zeros(21)], world_landmarks=world,
+                presence=0.99, right_score=float(side == "right"), side=side,
+                rect=bbox_to_rect(box))  # fmt: skip
+    rec = Pipeline(models).reconstruct_fitted(np.zeros((height, width, 3), np.uint8), hand, side,
+                                              texture=False, overlay=False)  # fmt: skip
+    assert np.abs(rec.keypoints_2d - uv).max() < 1.0
+    assert rec.fit.residual_px_after < 0.5 and rec.side == side
+    assert rec.vertices[:, 2].min() > 0  # in front of the camera
