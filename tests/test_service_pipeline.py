@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import torch
 import trimesh
-from scipy.spatial.transform import Rotation
 from _service_models import tiny_model_dir
 from PIL import Image
+from scipy.spatial.transform import Rotation
 
 from handtex.back_project import back_project
 from handtex.camera import apply_affine, bbox_to_crop, crop_matrix, intrinsics, invert_affine
