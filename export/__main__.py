@@ -1,6 +1,8 @@
-"""`python -m export regressor|completer|all --checkpoint ... --out DIR`: write the ONNX
-graphs of ARCHITECTURE.md section 7 (`regressor.onnx`, `texture_completer.onnx`) and check
-onnxruntime against torch on the same inputs before declaring success (exit 1 if not)."""
+"""`python -m export regressor|completer|keypoint-regressor|all --checkpoint ... --out DIR`:
+write the ONNX graphs of ARCHITECTURE.md section 7 (`regressor.onnx`,
+`texture_completer.onnx`) and the keypoint regressor (`keypoint_regressor.onnx`, contract in
+`export.keypoint_export`), and check onnxruntime against torch on the same inputs before
+declaring success (exit 1 if not). `all` is the two image-side graphs."""
 
 from __future__ import annotations
 
@@ -26,6 +28,7 @@ log = logging.getLogger("export")
 
 DEFAULT_REGRESSOR = Path("models/regressor.pt")
 DEFAULT_COMPLETER = Path("models/texture_completer.pt")
+DEFAULT_KEYPOINT_REGRESSOR = Path("models/keypoint_regressor.pt")
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -33,7 +36,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         prog="python -m export", description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )  # fmt: skip
-    p.add_argument("model", choices=["regressor", "completer", "all"], help="what to export")
+    p.add_argument("model", choices=["regressor", "completer", "keypoint-regressor", "all"],
+                   help="what to export")
     p.add_argument("--checkpoint", type=Path, help="checkpoint of the one model exported "
                    "(regressor: save_regressor's file; completer: save_completer's file)")
     p.add_argument("--regressor-checkpoint", type=Path, default=DEFAULT_REGRESSOR,
@@ -53,7 +57,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     if args.model == "all" and args.checkpoint is not None:
         p.error("`all` takes --regressor-checkpoint and --completer-checkpoint, not --checkpoint")
     if args.model != "all" and args.checkpoint is None:
-        args.checkpoint = DEFAULT_REGRESSOR if args.model == "regressor" else DEFAULT_COMPLETER
+        args.checkpoint = {"regressor": DEFAULT_REGRESSOR, "completer": DEFAULT_COMPLETER,
+                           "keypoint-regressor": DEFAULT_KEYPOINT_REGRESSOR}[args.model]
+    if args.model == "keypoint-regressor" and args.precision:
+        p.error("--precision is for the image-side graphs (the keypoint regressor is 9 MB)")
     return args
 
 
@@ -119,6 +126,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.model in ("completer", "all"):
         ckpt = args.checkpoint if args.model == "completer" else args.completer_checkpoint
         jobs.append((export_completer_checkpoint, ckpt))
+    if args.model == "keypoint-regressor":
+        from export.keypoint_export import export_keypoint_regressor_checkpoint
+
+        jobs.append((export_keypoint_regressor_checkpoint, args.checkpoint))
     rows = []
     try:
         for fn, ckpt in jobs:

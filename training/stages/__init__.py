@@ -17,6 +17,7 @@ STAGES: dict[str, str] = {
     "base": "training.stages.base",
     "finetune": "training.stages.finetune",
     "evaluate": "training.stages.evaluate",
+    "keypoints": "training.stages.keypoints",
 }
 
 
