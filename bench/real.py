@@ -194,12 +194,34 @@ def run(args: argparse.Namespace) -> int:
         "pck_missed_as_wrong": pck_table(detected, hands), "ms_p50": p50(det_ms),
     }  # fmt: skip
 
-    # 3. the mesh's keypoints: the new pipeline with the box, and the previous default
-    mesh_new, mesh_old, mesh_detect = [], [], []
+    # 3. the mesh's keypoints: fitted (the default), before the fit (its initialisation from
+    # the landmarks), the regressor alone, and the previous default
+    from handtex.camera import intrinsics
+    from handtex.fit import project
+    from handtex.hand_layer import forward
+
+    mesh_fit, mesh_init, mesh_reg, mesh_old, mesh_detect = [], [], [], [], []
+    residuals, fit_ms = [], []
+    regressor_only = Pipeline(models, mesh="regressor")
     for h in tqdm(hands, desc="mesh"):
         res = pipeline.reconstruct_hands(h["photo"], "auto", h["box"], "one",
                                          texture=False, overlay=False)  # fmt: skip
-        mesh_new.append(res.hands[0].keypoints_2d)
+        rec = res.hands[0]
+        mesh_fit.append(rec.keypoints_2d)
+        residuals.append((rec.fit.residual_box_before, rec.fit.residual_box_after))
+        fit_ms.append(rec.fit.ms)
+        k = intrinsics(rec.focal_length[0], rec.principal_point)
+        init = pipeline.fitter.init_from_landmarks(rec.hand.world_landmarks, rec.hand.keypoints,
+                                                   k, side=rec.side)  # fmt: skip
+        right = init.mirrored() if rec.side == "left" else init  # the right-hand model's
+        kps = forward(models.asset, right.global_orient, right.hand_pose, right.betas,
+                      skin=False).keypoints + right.translation  # fmt: skip
+        if rec.side == "left":
+            kps = kps * np.array([-1.0, 1.0, 1.0])
+        mesh_init.append(project(kps, k))
+        reg = regressor_only.reconstruct_hands(h["photo"], "auto", h["box"], "one",
+                                               texture=False, overlay=False)  # fmt: skip
+        mesh_reg.append(reg.hands[0].keypoints_2d)
         old = pipeline.reconstruct(h["photo"], "right", h["box"], texture=False, overlay=False)
         mesh_old.append(old.keypoints_2d)
         res = pipeline.reconstruct_hands(h["photo"], "auto", None, "all", texture=False,
@@ -207,10 +229,15 @@ def run(args: argparse.Namespace) -> int:
         best = max(res.hands, key=lambda r: box_iou(r.bbox, h["box"]), default=None)
         ok = best is not None and box_iou(best.bbox, h["box"]) >= MATCH_IOU
         mesh_detect.append(best.keypoints_2d if ok else None)
+    residuals = np.array(residuals)
     report["mesh_keypoints"] = {
-        "given_box_side_auto": pck_table(mesh_new, hands),
+        "fitted_box_side_auto": pck_table(mesh_fit, hands),
+        "before_fit_init_from_landmarks": pck_table(mesh_init, hands),
+        "regressor_box_side_auto": pck_table(mesh_reg, hands),
         "previous_default_box_side_right": pck_table(mesh_old, hands),
-        "detector_no_box": pck_table(mesh_detect, hands),
+        "fitted_detector_no_box": pck_table(mesh_detect, hands),
+        "fit_residual_box_median_before_after": np.round(np.median(residuals, 0), 4).tolist(),
+        "fit_ms_p50": p50(fit_ms),
         "regressor": models.regressor_file.describe()["metadata"].get("preset", "?"),
     }  # fmt: skip
 
@@ -233,7 +260,7 @@ def run(args: argparse.Namespace) -> int:
         report["timings_ms_p50"][label] = {k: p50(v) for k, v in stages.items()}
 
     # 5. pictures of the unlabelled photos (and the annotated ones), git-ignored
-    sheets = write_sheets(pipeline, unlabelled, photos, hands, mesh_new, args)
+    sheets = write_sheets(pipeline, unlabelled, photos, hands, mesh_fit, args)
     report["pictures"] = sheets
     report["machine"] = _machine()
     report["command"] = (f"python -m bench real --root {args.root}"
@@ -307,7 +334,7 @@ def _rows(tiles: list[np.ndarray], width: int = 1800) -> np.ndarray:
     return out
 
 
-def write_sheets(pipeline, unlabelled, photos, hands, mesh_new, args) -> dict:
+def write_sheets(pipeline, unlabelled, photos, hands, meshes, args) -> dict:
     """Detected hands on the unlabelled photos, the service's overlays on them, and the
     annotated hands (truth white, landmark network coloured); returns what was found."""
     from PIL import Image
@@ -333,7 +360,7 @@ def write_sheets(pipeline, unlabelled, photos, hands, mesh_new, args) -> dict:
         if res.overlay is not None:
             overlay_tiles.append(_fit_height(res.overlay, args.tile))
     ann_tiles = []
-    for h, mesh in zip(hands, mesh_new, strict=True):
+    for h, mesh in zip(hands, meshes, strict=True):
         img = Image.fromarray(h["photo"].copy())
         width = max(1, round(max(h["photo"].shape[:2]) / 400))
         hand = pipeline.frontend.landmarks_in_box(h["photo"], h["box"])
@@ -388,9 +415,17 @@ def markdown(report: dict) -> str:
                          f"{det['ms_p50']} ms"))  # fmt: skip
     lines.append(row("landmarks, detector (missed = wrong)", det["pck_missed_as_wrong"]))
     mesh = report["mesh_keypoints"]
-    lines.append(row("mesh, box given, side auto", mesh["given_box_side_auto"]))
-    lines.append(row("mesh, detector, side auto (missed = wrong)", mesh["detector_no_box"]))
-    lines.append(row("mesh, previous default (box, side right)",
+    before, after = mesh["fit_residual_box_median_before_after"]
+    lines.append(row("mesh fitted (default), box given, side auto", mesh["fitted_box_side_auto"],
+                     f"fit {mesh['fit_ms_p50']} ms; residual {before:.3f} -> {after:.3f} "
+                     "of the box"))  # fmt: skip
+    lines.append(row("mesh before the fit (init from the landmarks)",
+                     mesh["before_fit_init_from_landmarks"]))  # fmt: skip
+    lines.append(row("mesh fitted, detector, side auto (missed = wrong)",
+                     mesh["fitted_detector_no_box"]))  # fmt: skip
+    lines.append(row("mesh, regressor.onnx alone (HANDTEX_MESH=regressor), box, side auto",
+                     mesh["regressor_box_side_auto"]))  # fmt: skip
+    lines.append(row("mesh, previous default (box, side right, regressor)",
                      mesh["previous_default_box_side_right"]))  # fmt: skip
     lines += ["", f"Detector recall at IoU >= {MATCH_IOU}: {det['recall@iou0.3']:.3f} "
               f"(IoUs: {det['ious']}).", "", "Service pipeline p50 ms per stage "
