@@ -13,6 +13,7 @@ import sys
 
 BENCHES: dict[str, str] = {
     "finetune": "bench.finetune",
+    "fit": "bench.fit",
     "overlay": "bench.overlay",
     "raster": "bench.raster",
     "real": "bench.real",
