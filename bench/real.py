@@ -313,7 +313,9 @@ def _fit_height(image: np.ndarray, height: int) -> np.ndarray:
 
 
 def _rows(tiles: list[np.ndarray], width: int = 1800) -> np.ndarray:
-    """Tiles of equal height packed left to right into rows of at most `width` pixels."""
+    """Tiles of equal height packed left to right into rows of at most `width` pixels (or
+    the widest tile)."""
+    width = max(width, max(t.shape[1] for t in tiles))
     rows, row, used = [], [], 0
     for t in tiles:
         if row and used + t.shape[1] > width:
@@ -358,7 +360,11 @@ def write_sheets(pipeline, unlabelled, photos, hands, meshes, args) -> dict:
                               "bbox": np.round(r.bbox, 1).tolist()} for r in res.hands]
         found_tiles.append(_fit_height(np.asarray(img), args.tile))
         if res.overlay is not None:
-            overlay_tiles.append(_fit_height(res.overlay, args.tile))
+            # photo | overlay | each hand's texture (the photo's texels kept, the rest completed)
+            parts = [_fit_height(photo, args.tile), _fit_height(res.overlay, args.tile)]
+            parts += [_fit_height((np.clip(r.texture, 0, 1) * 255).astype(np.uint8), args.tile)
+                      for r in res.hands if r.texture is not None]  # fmt: skip
+            overlay_tiles.append(np.concatenate(parts, 1))
     ann_tiles = []
     for h, mesh in zip(hands, meshes, strict=True):
         img = Image.fromarray(h["photo"].copy())
