@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -101,3 +102,21 @@ def test_cli(tmp_path, capsys):
     assert json.loads(meta["handtex.noise_model"]) == {"a": 1}
     assert export_main(["keypoint-regressor", "--checkpoint", str(tmp_path / "no.pt"),
                         "--out", str(out), "--quiet"]) == 1  # fmt: skip
+
+
+MODELS = Path(__file__).resolve().parents[1] / "models"
+
+
+@pytest.mark.skipif(not (MODELS / "keypoint_regressor.onnx").is_file(), reason="not committed")
+def test_committed_model_matches_its_checkpoint():
+    from training.keypoints.model import load_keypoint_regressor
+
+    model, state = load_keypoint_regressor(MODELS / "keypoint_regressor.pt")
+    asset = load_asset(state["asset"])
+    meta = read_metadata(MODELS / "keypoint_regressor.onnx")
+    assert meta["handtex.model"] == "keypoint_regressor"
+    assert meta["handtex.asset_sha256"] == asset.sha256
+    prov = json.loads(meta["handtex.provenance"])
+    assert prov["step"] == state["step"]
+    worst = keypoint_regressor_parity(model, asset, MODELS / "keypoint_regressor.onnx")
+    assert worst["joints"] < 1e-5

@@ -34,7 +34,7 @@ MIDDLE_TIP = 12  # OpenPose index of the middle fingertip
 log = logging.getLogger("training.keypoints.evaluate")
 
 
-def kinematic(model, state: dict, count: int, seed: int) -> dict:
+def kinematic(model, state: dict, count: int, seed: int, data: dict | None = None) -> dict:
     from handtex.assets import load_asset
     from handtex.pose_metrics import pa_mpjpe
     from training.config import from_dict
@@ -42,7 +42,8 @@ def kinematic(model, state: dict, count: int, seed: int) -> dict:
     from training.keypoints.model import crop_normalise, project_crop
     from training.keypoints.noise import NoiseConfig
 
-    data = (state.get("config") or {}).get("data") or {}
+    if data is None:
+        data = (state.get("config") or {}).get("data") or {}
     sampler = KinematicSampler(load_asset(state["asset"]),
                                from_dict(NoiseConfig, data.get("noise")),
                                from_dict(CameraConfig, data.get("camera")))  # fmt: skip
@@ -127,9 +128,16 @@ def real(model, root: Path, model_dir: Path) -> dict:
         out = pck(np.stack(pred), gt[..., :2], gt[..., 2], norm, THRESHOLDS)
         return {f"pck@{t:.2f}": round(v, 4) for t, v in out.items()}
 
+    ok = gt[..., 2] > 0.5
+    dist = lambda a, b: np.linalg.norm(np.stack(a) - b, axis=-1) / norm[:, None]  # noqa: E731
     return {"hands": len(entries), "called_left": int(lefts),
             "landmarks": score(lm_kp), "mesh_full_image_camera": score(mesh_kp),
-            "mesh_crop_camera": score(crop_kp)}  # fmt: skip
+            "mesh_crop_camera": score(crop_kp),
+            "median_error_box_sides": {
+                "landmarks_vs_truth": round(float(np.median(dist(lm_kp, gt[..., :2])[ok])), 4),
+                "mesh_vs_truth": round(float(np.median(dist(mesh_kp, gt[..., :2])[ok])), 4),
+                "mesh_vs_landmarks": round(float(np.median(dist(mesh_kp, np.stack(lm_kp)))), 4),
+            }}  # fmt: skip
 
 
 def markdown(report: dict) -> str:
@@ -137,7 +145,8 @@ def markdown(report: dict) -> str:
              "", f"Command: `{report['command']}`", "",
              "Before any fitting (the LM fit in `handtex.fit` refines this). Issue 13's targets"
              " after fitting: PA-MPJPE <= 8 mm, PA-MPVPE <= 8 mm, length within 10 % for 90 %.",
-             "", "## Kinematic held-out (noise model of the checkpoint's config)", "",
+             "", "## Kinematic held-out (noise model: "
+             f"{report.get('data_config', 'each checkpoint config')})", "",
              "| model | hands | PA-MPJPE mm (p90) | PA-MPVPE mm | length within 10 % | length "
              "ratio 10/50/90 % | 2D error (box sides, median) | world landmarks in, "
              "PA-MPJPE mm |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
@@ -170,8 +179,11 @@ def markdown(report: dict) -> str:
         lines += [
             "",
             f"{first['hands']} hands; the front end called {first['called_left']} of "
-            "them left (mirrored in and out).",
+            "them left (mirrored in and out). Median 2D distances, annotated box sides:",
         ]
+        for name, r in reals.items():
+            dists = r["median_error_box_sides"].items()
+            lines.append(f"- {name}: " + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in dists))
     return "\n".join(lines) + "\n"
 
 
@@ -198,9 +210,17 @@ def main(argv: list[str] | None = None) -> int:
         default=Path("models"),
         help="where the front end's models are (service.models.load_models)",
     )
+    p.add_argument(
+        "--data-config",
+        type=Path,
+        default=None,
+        help="run config whose keypoints.data (noise, camera) draws the kinematic "
+        "held-out for every row (default: each checkpoint's own)",
+    )
     p.add_argument("--output", default="keypoint_regressor_eval", help="results file stem")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO)
+    from training.config import load_config
     from training.keypoints.model import load_keypoint_regressor
 
     torch.set_num_threads(2)
@@ -209,11 +229,15 @@ def main(argv: list[str] | None = None) -> int:
     argv_text = " ".join(argv if argv is not None else sys.argv[1:])
     report = {"command": f"python -m training.keypoints.evaluate {argv_text}".strip(),
               "models": {}}  # fmt: skip
+    data = None
+    if args.data_config is not None:
+        data = load_config(args.data_config)["keypoints"]["data"]
+        report["data_config"] = str(args.data_config)
     for name, path in runs.items():
         model, state = load_keypoint_regressor(path)
         row = {"checkpoint": str(path), "step": state.get("step"),
                "config": state.get("regressor"),
-               "kinematic": kinematic(model, state, args.count, args.seed)}  # fmt: skip
+               "kinematic": kinematic(model, state, args.count, args.seed, data)}  # fmt: skip
         if (args.root / "INDEX.json").is_file():
             row["real"] = real(model, args.root, args.model_dir)
         report["models"][name] = row
