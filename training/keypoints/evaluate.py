@@ -76,7 +76,7 @@ def kinematic(model, state: dict, count: int, seed: int, data: dict | None = Non
     }  # fmt: skip
 
 
-def real(model, root: Path, model_dir: Path) -> dict:
+def real(model, root: Path, model_dir: Path, offset_mm: list | None = None) -> dict:
     from bench.real import load_index, read_photo
     from handtex.camera import cam_crop_to_full, full_image_focal, perspective_projection
     from handtex.frontend.pipeline import HandFrontEnd
@@ -89,7 +89,7 @@ def real(model, root: Path, model_dir: Path) -> dict:
     frontend = HandFrontEnd(models.frontend.palm, models.frontend.landmarks)
     layer = HandLayer()
     entries = [e for e in load_index(root) if e["keypoints_2d"] is not None and e["bbox"]]
-    gts, norms, lm_kp, mesh_kp, crop_kp, lefts = [], [], [], [], [], 0
+    gts, norms, lm_kp, mesh_kp, crop_kp, mp_kp, lefts = [], [], [], [], [], [], 0
     for e in entries:
         photo = read_photo(e["path"])
         h, w = photo.shape[:2]
@@ -103,10 +103,14 @@ def real(model, root: Path, model_dir: Path) -> dict:
             p = model(torch.tensor(kp[None], dtype=torch.float32),
                       torch.tensor(world[None], dtype=torch.float32))  # fmt: skip
             joints = layer(p.global_orient, p.hand_pose, p.betas).keypoints[0].double().numpy()
+        # the same joints moved to MediaPipe's definitions (the noise model's offset)
+        offset = np.asarray(offset_mm or np.zeros((21, 3))) / 1000.0
+        joints_mp = joints + offset @ p.global_orient[0, 0].double().numpy().T
         size = np.array([w, h], np.float64)
         cam_t = cam_crop_to_full(p.cam[0].double().numpy(), p.crop_center[0].double().numpy(),
                                  float(p.crop_size[0]), size)  # fmt: skip
         px = perspective_projection(joints + cam_t, full_image_focal(size), size / 2)
+        px_mp = perspective_projection(joints_mp + cam_t, full_image_focal(size), size / 2)
         from training.keypoints.model import crop_to_image, project_crop
 
         with torch.no_grad():
@@ -117,11 +121,13 @@ def real(model, root: Path, model_dir: Path) -> dict:
             )[0].numpy()
         if left:
             px, cpx = mirror_keypoints_2d(px, w), mirror_keypoints_2d(cpx, w)
+            px_mp = mirror_keypoints_2d(px_mp, w)
         gts.append(np.asarray(e["keypoints_2d"], np.float64))
         norms.append(float(np.max(np.subtract(e["bbox"][2:], e["bbox"][:2]))))
         lm_kp.append(hand.keypoints)
         mesh_kp.append(px)
         crop_kp.append(cpx)
+        mp_kp.append(px_mp)
     gt, norm = np.stack(gts), np.asarray(norms)
 
     def score(pred) -> dict:
@@ -133,6 +139,7 @@ def real(model, root: Path, model_dir: Path) -> dict:
     return {"hands": len(entries), "called_left": int(lefts),
             "landmarks": score(lm_kp), "mesh_full_image_camera": score(mesh_kp),
             "mesh_crop_camera": score(crop_kp),
+            "mesh_with_mediapipe_offset": score(mp_kp),
             "median_error_box_sides": {
                 "landmarks_vs_truth": round(float(np.median(dist(lm_kp, gt[..., :2])[ok])), 4),
                 "mesh_vs_truth": round(float(np.median(dist(mesh_kp, gt[..., :2])[ok])), 4),
@@ -172,7 +179,11 @@ def markdown(report: dict) -> str:
                      f"{lm['pck@0.15']} |")  # fmt: skip
         for name, r in reals.items():
             for key, label in (("mesh_full_image_camera", "full-image camera"),
-                               ("mesh_crop_camera", "crop camera")):  # fmt: skip
+                               ("mesh_crop_camera", "crop camera"),
+                               ("mesh_with_mediapipe_offset",
+                                "full-image camera, + MediaPipe definition offset")):  # fmt: skip
+                if key not in r:
+                    continue
                 s = r[key]
                 lines.append(f"| {name}: mesh, {label} | {s['pck@0.05']} | {s['pck@0.10']} | "
                              f"{s['pck@0.15']} |")  # fmt: skip
@@ -239,7 +250,8 @@ def main(argv: list[str] | None = None) -> int:
                "config": state.get("regressor"),
                "kinematic": kinematic(model, state, args.count, args.seed, data)}  # fmt: skip
         if (args.root / "INDEX.json").is_file():
-            row["real"] = real(model, args.root, args.model_dir)
+            noise = ((state.get("config") or {}).get("data") or {}).get("noise") or {}
+            row["real"] = real(model, args.root, args.model_dir, noise.get("offset_mm"))
         report["models"][name] = row
         log.info("%s: %s", name, json.dumps(row["kinematic"]))
     RESULTS.mkdir(parents=True, exist_ok=True)
