@@ -194,51 +194,62 @@ def run(args: argparse.Namespace) -> int:
         "pck_missed_as_wrong": pck_table(detected, hands), "ms_p50": p50(det_ms),
     }  # fmt: skip
 
-    # 3. the mesh's keypoints: fitted (the default), before the fit (its initialisation from
-    # the landmarks), the regressor alone, and the previous default
+    # 3. the mesh's keypoints: fitted (the default, started from the keypoint regressor),
+    # fitted from the landmarks alone, each start before its fit, the image regressor alone,
+    # and the previous default
     from handtex.camera import intrinsics
     from handtex.fit import project
     from handtex.hand_layer import forward
 
-    mesh_fit, mesh_init, mesh_reg, mesh_old, mesh_detect = [], [], [], [], []
+    def start_keypoints(params, side: str, k: np.ndarray) -> np.ndarray:
+        """(21, 2) pixels of a fit's start (HandParams in the photo's frame for `side`)."""
+        right = params.mirrored() if side == "left" else params  # the right-hand model's
+        kps = forward(models.asset, right.global_orient, right.hand_pose, right.betas,
+                      skin=False).keypoints + right.translation  # fmt: skip
+        if side == "left":
+            kps = kps * np.array([-1.0, 1.0, 1.0])
+        return project(kps, k)
+
+    mesh = {name: [] for name in ("fitted", "fitted_from_landmarks", "keypoint_regressor",
+                                  "landmark_init", "image_regressor", "previous_default",
+                                  "fitted_detector")}  # fmt: skip
     residuals, fit_ms = [], []
     regressor_only = Pipeline(models, mesh="regressor")
+    landmarks_only = Pipeline(dataclasses.replace(models, keypoint_session=None))
     for h in tqdm(hands, desc="mesh"):
         res = pipeline.reconstruct_hands(h["photo"], "auto", h["box"], "one",
                                          texture=False, overlay=False)  # fmt: skip
         rec = res.hands[0]
-        mesh_fit.append(rec.keypoints_2d)
+        mesh["fitted"].append(rec.keypoints_2d)
         residuals.append((rec.fit.residual_box_before, rec.fit.residual_box_after))
         fit_ms.append(rec.fit.ms)
         k = intrinsics(rec.focal_length[0], rec.principal_point)
+        w, h_ = rec.image_size
+        if models.keypoint_session is not None:
+            init = pipeline.keypoint_init(rec.hand, rec.side, (w, h_), rec.focal_length[0])
+            mesh["keypoint_regressor"].append(start_keypoints(init, rec.side, k))
         init = pipeline.fitter.init_from_landmarks(rec.hand.world_landmarks, rec.hand.keypoints,
                                                    k, side=rec.side)  # fmt: skip
-        right = init.mirrored() if rec.side == "left" else init  # the right-hand model's
-        kps = forward(models.asset, right.global_orient, right.hand_pose, right.betas,
-                      skin=False).keypoints + right.translation  # fmt: skip
-        if rec.side == "left":
-            kps = kps * np.array([-1.0, 1.0, 1.0])
-        mesh_init.append(project(kps, k))
+        mesh["landmark_init"].append(start_keypoints(init, rec.side, k))
+        alt = landmarks_only.reconstruct_hands(h["photo"], "auto", h["box"], "one",
+                                               texture=False, overlay=False)  # fmt: skip
+        mesh["fitted_from_landmarks"].append(alt.hands[0].keypoints_2d)
         reg = regressor_only.reconstruct_hands(h["photo"], "auto", h["box"], "one",
                                                texture=False, overlay=False)  # fmt: skip
-        mesh_reg.append(reg.hands[0].keypoints_2d)
+        mesh["image_regressor"].append(reg.hands[0].keypoints_2d)
         old = pipeline.reconstruct(h["photo"], "right", h["box"], texture=False, overlay=False)
-        mesh_old.append(old.keypoints_2d)
+        mesh["previous_default"].append(old.keypoints_2d)
         res = pipeline.reconstruct_hands(h["photo"], "auto", None, "all", texture=False,
                                          overlay=False)  # fmt: skip
         best = max(res.hands, key=lambda r: box_iou(r.bbox, h["box"]), default=None)
         ok = best is not None and box_iou(best.bbox, h["box"]) >= MATCH_IOU
-        mesh_detect.append(best.keypoints_2d if ok else None)
+        mesh["fitted_detector"].append(best.keypoints_2d if ok else None)
     residuals = np.array(residuals)
     report["mesh_keypoints"] = {
-        "fitted_box_side_auto": pck_table(mesh_fit, hands),
-        "before_fit_init_from_landmarks": pck_table(mesh_init, hands),
-        "regressor_box_side_auto": pck_table(mesh_reg, hands),
-        "previous_default_box_side_right": pck_table(mesh_old, hands),
-        "fitted_detector_no_box": pck_table(mesh_detect, hands),
+        **{name: pck_table(v, hands) for name, v in mesh.items() if v},
         "fit_residual_box_median_before_after": np.round(np.median(residuals, 0), 4).tolist(),
         "fit_ms_p50": p50(fit_ms),
-        "regressor": models.regressor_file.describe()["metadata"].get("preset", "?"),
+        "keypoint_regressor_file": models.keypoint_file.path.name if models.keypoint_file else None,
     }  # fmt: skip
 
     # 4. per-stage timings of the service pipeline (texture and overlay included)
@@ -260,7 +271,7 @@ def run(args: argparse.Namespace) -> int:
         report["timings_ms_p50"][label] = {k: p50(v) for k, v in stages.items()}
 
     # 5. pictures of the unlabelled photos (and the annotated ones), git-ignored
-    sheets = write_sheets(pipeline, unlabelled, photos, hands, mesh_fit, args)
+    sheets = write_sheets(pipeline, unlabelled, photos, hands, mesh["fitted"], args)
     report["pictures"] = sheets
     report["machine"] = _machine()
     report["command"] = (f"python -m bench real --root {args.root}"
@@ -422,17 +433,20 @@ def markdown(report: dict) -> str:
     lines.append(row("landmarks, detector (missed = wrong)", det["pck_missed_as_wrong"]))
     mesh = report["mesh_keypoints"]
     before, after = mesh["fit_residual_box_median_before_after"]
-    lines.append(row("mesh fitted (default), box given, side auto", mesh["fitted_box_side_auto"],
-                     f"fit {mesh['fit_ms_p50']} ms; residual {before:.3f} -> {after:.3f} "
-                     "of the box"))  # fmt: skip
-    lines.append(row("mesh before the fit (init from the landmarks)",
-                     mesh["before_fit_init_from_landmarks"]))  # fmt: skip
-    lines.append(row("mesh fitted, detector, side auto (missed = wrong)",
-                     mesh["fitted_detector_no_box"]))  # fmt: skip
-    lines.append(row("mesh, regressor.onnx alone (HANDTEX_MESH=regressor), box, side auto",
-                     mesh["regressor_box_side_auto"]))  # fmt: skip
-    lines.append(row("mesh, previous default (box, side right, regressor)",
-                     mesh["previous_default_box_side_right"]))  # fmt: skip
+    labels = {
+        "fitted": ("mesh fitted (default: from the keypoint regressor), box, side auto",
+                   f"fit {mesh['fit_ms_p50']} ms; residual {before:.3f} -> {after:.3f} of the "
+                   "box"),
+        "keypoint_regressor": ("mesh of the keypoint regressor alone (the fit's start)", ""),
+        "fitted_from_landmarks": ("mesh fitted from the landmarks alone (no regressor)", ""),
+        "landmark_init": ("mesh of the landmark initialisation alone (Kabsch + IK)", ""),
+        "fitted_detector": ("mesh fitted, detector, side auto (missed = wrong)", ""),
+        "image_regressor": ("mesh of regressor.onnx alone (HANDTEX_MESH=regressor)", ""),
+        "previous_default": ("mesh, previous default (box, side right, regressor.onnx)", ""),
+    }  # fmt: skip
+    for name, (label, extra) in labels.items():
+        if name in mesh:
+            lines.append(row(label, mesh[name], extra))
     lines += ["", f"Detector recall at IoU >= {MATCH_IOU}: {det['recall@iou0.3']:.3f} "
               f"(IoUs: {det['ious']}).", "", "Service pipeline p50 ms per stage "
               "(texture and overlay included, no HTTP):", ""]  # fmt: skip

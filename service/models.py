@@ -35,6 +35,8 @@ COMPLETER_FILE = "texture_completer.onnx"
 REGRESSOR_OUTPUTS = (
     "vertices", "joints", "keypoints_2d", "cam", "global_orient", "hand_pose", "betas",
 )  # fmt: skip
+KEYPOINT_REGRESSOR_FILE = "keypoint_regressor.onnx"
+KEYPOINT_OUTPUTS = ("cam", "crop_center", "crop_size", "global_orient", "hand_pose", "betas")
 PALM_FILE = "palm_detection_full.onnx"
 LANDMARK_FILE = "hand_landmark_full.onnx"
 LANDMARK_OUTPUTS = ("landmarks", "presence", "handedness", "world_landmarks")
@@ -221,7 +223,20 @@ class Models:
     texture_size: int
     threads: int | None
     frontend: FrontEndModels
+    keypoint_session: object | None = None
+    keypoint_file: ModelFile | None = None
     warmup_ms: dict[str, float] = field(default_factory=dict)
+
+    def regress_keypoints(self, keypoints_2d: np.ndarray, world: np.ndarray
+                          ) -> dict[str, np.ndarray]:  # fmt: skip
+        """The keypoint regressor (`keypoint_regressor.onnx`, contract in
+        export/keypoint_export.py) on a *right* hand: keypoints_2d (B, 21, 2) image pixels,
+        world (B, 21, 3) metres -> cam, crop_center, crop_size, global_orient, hand_pose,
+        betas (float64)."""
+        feed = {"keypoints_2d": np.ascontiguousarray(keypoints_2d, np.float32),
+                "world_landmarks": np.ascontiguousarray(world, np.float32)}  # fmt: skip
+        outs = self.keypoint_session.run(list(KEYPOINT_OUTPUTS), feed)
+        return {n: o.astype(np.float64) for n, o in zip(KEYPOINT_OUTPUTS, outs, strict=True)}
 
     def regress(self, crops: np.ndarray) -> dict[str, np.ndarray]:
         """(B, crop, crop, 3) uint8 RGB crops -> the regressor's outputs by name (float64)."""
@@ -247,6 +262,10 @@ class Models:
         end = time.perf_counter()
         self.warmup_ms = {"regressor": 1000 * (mid - start), "completer": 1000 * (end - mid),
                           **self.frontend.warm_up()}  # fmt: skip
+        if self.keypoint_session is not None:
+            start = time.perf_counter()
+            self.regress_keypoints(np.zeros((1, 21, 2)), np.zeros((1, 21, 3)))
+            self.warmup_ms["keypoint_regressor"] = 1000 * (time.perf_counter() - start)
         return self.warmup_ms
 
     def describe(self) -> dict:
@@ -257,6 +276,7 @@ class Models:
             "regressor": self.regressor_file.describe(),
             "texture_completer": self.completer_file.describe(),
             **self.frontend.describe(),
+            "keypoint_regressor": self.keypoint_file.describe() if self.keypoint_file else None,
             "asset": {
                 "name": self.asset.name, "sha256": self.asset.sha256,
                 "num_vertices": self.asset.num_vertices, "num_faces": self.asset.num_faces,
@@ -311,11 +331,23 @@ def load_models(model_dir: str | Path, threads: int | None = None,
     if int(_meta(reg, "texture_size")) != texture:
         raise ModelError(f"texture size: regressor metadata {_meta(reg, 'texture_size')}, "
                          f"completer {texture}")  # fmt: skip
+    kp_sess, kp_file = None, None
+    kp_path = model_dir / KEYPOINT_REGRESSOR_FILE
+    if kp_path.is_file():  # optional: without it the fit starts from the landmarks alone
+        kp_sess = _session(kp_path, threads)
+        kp_file = _describe(kp_path, kp_sess)
+        if _meta(kp_file, "asset_sha256") != asset.sha256:
+            raise ModelError(f"{kp_path} was exported for a different hand asset; re-export "
+                             "it from this checkout (python -m export keypoint-regressor)")
+        lacking = sorted(set(KEYPOINT_OUTPUTS) - set(kp_file.outputs))
+        if lacking:
+            raise ModelError(f"{kp_path}: no {', '.join(lacking)} outputs; re-export it")
     models = Models(
         regressor_session=reg_sess, completer_session=com_sess, regressor_file=reg,
         completer_file=com, asset=asset, crop_size=crop,
         focal_length=float(_meta(reg, "focal_length")), texture_size=texture, threads=threads,
         frontend=load_frontend(frontend_dir or default_frontend_dir(model_dir), threads),
+        keypoint_session=kp_sess, keypoint_file=kp_file,
     )  # fmt: skip
     log.info("loaded %s and %s (asset %s, crop %d, texture %d)", reg.path, com.path,
              asset_name, crop, texture)  # fmt: skip

@@ -11,8 +11,10 @@ conventions:
    detector's box the same way) or the caller's box.
 1-2 (default, `mesh="fit"`): our hand model fitted to the front end's 21 keypoints and
    metric world landmarks by a few Levenberg-Marquardt steps under the pose prior
-   (`handtex.fit`, initialised from the landmarks by Kabsch and bone-direction IK), in
-   HaMeR's full-image camera below; left hands are mirrored inside the fit.
+   (`handtex.fit`), started from the keypoint regressor (`keypoint_regressor.onnx`: the
+   front end's outputs -> pose, shape, camera) or, without that model, from the landmarks
+   by Kabsch and bone-direction IK; in HaMeR's full-image camera below; left hands are
+   mirrored into right ones for the regressor and inside the fit.
 1. (`mesh="regressor"`) crop: HaMeR's square crop around the box
    (`handtex.camera.bbox_to_crop`, side 2 x the box's longer side), warped to the
    regressor's input size. (`reconstruct` without a box, kept for callers that want it,
@@ -66,7 +68,7 @@ from handtex.camera import (
     perspective_projection,
     warp_crop,
 )
-from handtex.fit import FitResult, HandFitter
+from handtex.fit import FitResult, HandFitter, HandParams
 from handtex.frontend.pipeline import Hand, HandFrontEnd
 from handtex.mesh import vertex_normals
 from handtex.mirror import mirror_faces, mirror_points, mirror_rotmat
@@ -452,8 +454,13 @@ class Pipeline:
                                        self.models.focal_length, self.models.crop_size))
         principal = (width / 2.0, height / 2.0)
         k = intrinsics(focal, principal)
+        init = None
+        if self.models.keypoint_session is not None:
+            with timer.stage("keypoint_regressor"):
+                init = self.keypoint_init(hand, side, (width, height), focal)
         with timer.stage("fit"):
             fitted = self.fitter.fit(hand.keypoints, k, world=hand.world_landmarks, side=side,
+                                     init=init,
                                      box_side=float(np.max(hand.bbox[2:] - hand.bbox[:2])))
         faces, faces_uv = self.topology(side)
         result = Reconstruction(
@@ -465,6 +472,26 @@ class Pipeline:
             betas=fitted.betas, hand=hand, fit=fitted,
         )  # fmt: skip
         return self.texture_and_overlay(result, image, texture, overlay, timer, small)
+
+    def keypoint_init(self, hand: Hand, side: str, image_size: tuple[int, int],
+                      focal: float) -> HandParams:  # fmt: skip
+        """The fit's start from the keypoint regressor, in the photo's frame for `side`.
+
+        The regressor reads a right hand: a left one is mirrored in the photo first
+        (keypoints x -> W - x, world x -> -x), which is the fit's own mirror about the
+        principal point, so its answer is the right-hand start that the fit mirrors back."""
+        width, height = image_size
+        keypoints, world = hand.keypoints.copy(), hand.world_landmarks.copy()
+        if side == "left":
+            keypoints[:, 0] = width - keypoints[:, 0]
+            world = mirror_points(world)
+        out = self.models.regress_keypoints(keypoints[None], world[None])
+        translation = cam_crop_to_full(out["cam"][0], out["crop_center"][0],
+                                       out["crop_size"][0], np.array([width, height], float),
+                                       focal)  # fmt: skip
+        right = HandParams(out["global_orient"][0].reshape(3, 3), out["hand_pose"][0],
+                           out["betas"][0], translation)  # fmt: skip
+        return right.mirrored() if side == "left" else right
 
     def texture_and_overlay(self, result: Reconstruction, image: np.ndarray, texture: bool,
                             overlay: bool, timer: StageTimer,

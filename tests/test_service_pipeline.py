@@ -244,10 +244,28 @@ def test_texture_keeps_the_texels_the_photo_shows(models, photo):
     np.testing.assert_allclose(kept.texture[far], raw.texture[far])
 
 
+@pytest.fixture(scope="module")
+def models_with_keypoint_regressor(tmp_path_factory):
+    """The tiny models plus the committed keypoint regressor (same hand asset)."""
+    import shutil
+
+    folder = tmp_path_factory.mktemp("with_keypoint_regressor")
+    for path in tiny_model_dir(tmp_path_factory).glob("*.onnx"):
+        shutil.copy(path, folder / path.name)
+    shutil.copy(Path(__file__).parents[1] / "models" / "keypoint_regressor.onnx", folder)
+    return load_models(folder)
+
+
+@pytest.mark.parametrize("start", ["landmarks", "keypoint_regressor"])
 @pytest.mark.parametrize("side", ["right", "left"])
-def test_fitted_mesh_meets_the_front_end_keypoints(models, side):
+def test_fitted_mesh_meets_the_front_end_keypoints(models, models_with_keypoint_regressor,
+                                                    side, start):  # fmt: skip
     """HANDTEX_MESH=fit: a hand whose keypoints and world landmarks come from our own hand
-    layer (a left hand: the right one mirrored in the photo) is fitted to within a pixel."""
+    layer (a left hand: the right one mirrored in the photo) is fitted to within a pixel,
+    started from the landmarks or from the keypoint regressor (left: on the mirrored hand)."""
+    from service.pipeline import StageTimer
+
+    models = models_with_keypoint_regressor if start == "keypoint_regressor" else models
     from handtex.camera import full_image_focal
     from handtex.frontend.pipeline import Hand
     from handtex.frontend.roi import bbox_to_rect
@@ -274,8 +292,17 @@ def test_fitted_mesh_meets_the_front_end_keypoints(models, side):
     hand = Hand(keypoints=uv, landmarks=np.c_[uv, np.zeros(21)], world_landmarks=world,
                 presence=0.99, right_score=float(side == "right"), side=side,
                 rect=bbox_to_rect(box))  # fmt: skip
-    rec = Pipeline(models).reconstruct_fitted(np.zeros((height, width, 3), np.uint8), hand, side,
-                                              texture=False, overlay=False)  # fmt: skip
+    timer = StageTimer()
+    pipe = Pipeline(models)
+    rec = pipe.reconstruct_fitted(np.zeros((height, width, 3), np.uint8), hand, side,
+                                  texture=False, overlay=False, timer=timer)  # fmt: skip
+    assert ("keypoint_regressor" in timer.ms) == (start == "keypoint_regressor")
     assert np.abs(rec.keypoints_2d - uv).max() < 1.0
     assert rec.fit.residual_px_after < 0.5 and rec.side == side
+    if start == "keypoint_regressor":  # its start is already near the hand, for either side
+        init = pipe.keypoint_init(hand, side, (width, height), focal)
+        assert abs(init.translation[2] - joints[0, 2]) < 0.25 * joints[0, 2]
+        wrist = k @ init.translation  # the model's wrist is at its origin
+        side_px = np.ptp(uv, axis=0).max()
+        assert np.linalg.norm(wrist[:2] / wrist[2] - uv[0]) < 0.2 * side_px
     assert rec.vertices[:, 2].min() > 0  # in front of the camera
