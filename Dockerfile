@@ -31,7 +31,8 @@ COPY handtex handtex
 COPY service service
 RUN pip install ".[serve]"
 RUN useradd --create-home --uid 10001 handtex
-COPY models/regressor.onnx models/texture_completer.onnx models/MODEL_CARD.md models/
+COPY models/regressor.onnx models/texture_completer.onnx models/keypoint_regressor.onnx \
+     models/MODEL_CARD.md models/
 COPY models/mediapipe models/mediapipe/
 USER handtex
 EXPOSE 8000
