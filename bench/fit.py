@@ -14,7 +14,8 @@ photo (the service's camera), posed by the numpy hand layer; no rendering. The f
   truth, read here as independent per-axis noise).
 Reports PA-MPJPE and PA-MPVPE (handtex.pose_metrics, mm), the share of hands whose
 wrist-to-middle-tip length is within 10% of the truth, the same for the initialisation
-alone (`init_from_landmarks`), and the fit's milliseconds. Writes bench/results/fit.{json,md}.
+start alone (the service's keypoint regressor by default, or `init_from_landmarks`), and
+the fit's milliseconds. Writes bench/results/fit.{json,md}.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import json
 import logging
 import os
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -41,6 +43,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="outliers' extra 2D noise / box side")  # fmt: skip
     parser.add_argument("--sigma-3d", type=float, default=0.007,
                         help="world-landmark noise per axis, metres")  # fmt: skip
+    parser.add_argument("--start", choices=["keypoint_regressor", "landmarks"],
+                        default="keypoint_regressor",
+                        help="the fit's start: the service's keypoint regressor "
+                        "(--model-dir/keypoint_regressor.onnx) or the landmarks alone")
+    parser.add_argument("--model-dir", type=Path, default=Path("models"))
     parser.add_argument("--output", default="fit", help="results file stem")
 
 
@@ -76,6 +83,15 @@ def run(args: argparse.Namespace) -> int:
 
     asset = load_asset()
     fitter = HandFitter(asset)
+    pipeline = None
+    if args.start == "keypoint_regressor":  # the service's own start, through its pipeline
+        from service.models import load_models
+        from service.pipeline import Pipeline
+
+        pipeline = Pipeline(load_models(args.model_dir))
+        if pipeline.models.keypoint_session is None:
+            raise SystemExit(f"{args.model_dir}/keypoint_regressor.onnx not found "
+                             "(--model-dir, or --start landmarks)")  # fmt: skip
     focal = float(full_image_focal(np.array([WIDTH, HEIGHT], float), FOCAL_LENGTH, CROP_SIZE))
     k = intrinsics(focal, (WIDTH / 2, HEIGHT / 2))
     rng = np.random.default_rng(args.seed)
@@ -92,13 +108,17 @@ def run(args: argparse.Namespace) -> int:
         wild = rng.random(21) < args.outliers
         noise[wild] += rng.normal(0.0, args.outlier_sigma * box, (int(wild.sum()), 2))
         world = kp - kp.mean(0) + rng.normal(0.0, args.sigma_3d, (21, 3))
-        fit = fitter.fit(kp2d + noise, k, world=world, box_side=box)
+        init = None
+        if pipeline is not None:
+            seen = SimpleNamespace(keypoints=kp2d + noise, world_landmarks=world)
+            init = pipeline.keypoint_init(seen, "right", (WIDTH, HEIGHT), focal)
+        fit = fitter.fit(kp2d + noise, k, world=world, init=init, box_side=box)
         rows["pa_mpjpe"].append(1000 * pa_mpjpe(fit.keypoints[None], kp[None])[0])
         rows["pa_mpvpe"].append(1000 * pa_mpjpe(fit.vertices[None], verts[None])[0])
         rows["length_ok"].append(abs(length(fit.keypoints) - length(kp)) < 0.1 * length(kp))
         rows["ms"].append(fit.ms)
         rows["residual_box"].append(fit.residual_box_after)
-        init = fitter.init_from_landmarks(world, kp2d + noise, k)
+        init = init or fitter.init_from_landmarks(world, kp2d + noise, k)
         init_kp = forward(asset, init.global_orient, init.hand_pose, init.betas,
                           skin=False).keypoints + init.translation  # fmt: skip
         rows["init_pa_mpjpe"].append(1000 * pa_mpjpe(init_kp[None], kp[None])[0])
@@ -106,7 +126,9 @@ def run(args: argparse.Namespace) -> int:
     a = {key: np.asarray(v, np.float64) for key, v in rows.items()}
     report = {
         "what": __doc__.strip().splitlines()[0],
-        "command": f"python -m bench fit --count {args.count} --seed {args.seed}",
+        "command": f"python -m bench fit --count {args.count} --seed {args.seed} --start "
+                   f"{args.start}",
+        "start": args.start,
         "noise": {"sigma_2d_box": args.sigma_2d, "outliers": args.outliers,
                   "outlier_sigma_box": args.outlier_sigma, "sigma_3d_m": args.sigma_3d},
         "hands": args.count, "camera": {"size": [WIDTH, HEIGHT], "focal": focal},
@@ -114,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
                 "length_within_10pct": round(float(a["length_ok"].mean()), 4),
                 "residual_box_median": round(float(np.median(a["residual_box"])), 4),
                 "ms": _stats(a["ms"])},
-        "init_from_landmarks": {"pa_mpjpe_mm": _stats(a["init_pa_mpjpe"]),
+        "start_alone": {"pa_mpjpe_mm": _stats(a["init_pa_mpjpe"]),
                                 "length_within_10pct": round(float(a["init_length_ok"].mean()),
                                                              4)},
         "machine": {"cores": os.cpu_count(), "loadavg_1_5_15": [round(x, 2)
@@ -133,7 +155,7 @@ def _stats(x: np.ndarray) -> dict[str, float]:
 
 
 def markdown(r: dict) -> str:
-    n, f, i = r["noise"], r["fit"], r["init_from_landmarks"]
+    n, f, i = r["noise"], r["fit"], r["start_alone"]
     return "\n".join([
         "# The fit on kinematic held-out hands (generated by `python -m bench fit`)", "",
         f"Command: `{r['command']}`; {r['hands']} hands from the prior; noise: 2D "
@@ -145,7 +167,7 @@ def markdown(r: dict) -> str:
         f"| fit (the service's) | {f['pa_mpjpe_mm']['mean']} / {f['pa_mpjpe_mm']['p50']} / "
         f"{f['pa_mpjpe_mm']['p90']} | {f['pa_mpvpe_mm']['mean']} | "
         f"{f['length_within_10pct']:.1%} |",
-        f"| its initialisation from the landmarks | {i['pa_mpjpe_mm']['mean']} / "
+        f"| its start alone ({r['start']}) | {i['pa_mpjpe_mm']['mean']} / "
         f"{i['pa_mpjpe_mm']['p50']} / {i['pa_mpjpe_mm']['p90']} | | "
         f"{i['length_within_10pct']:.1%} |", "",
         f"Fit: {f['ms']['p50']} ms p50 ({f['ms']['p90']} p90); 2D residual after it, median "
