@@ -37,7 +37,7 @@ RESULTS = Path(__file__).resolve().parent / "results"
 ROOT = Path(__file__).resolve().parents[1]
 PHOTO = ROOT / "tests" / "data" / "hand.jpg"
 PHOTO_META = ROOT / "tests" / "data" / "hand.json"
-ONNX_STAGES = ("regressor", "completer", "palm_detector", "landmark_network")
+ONNX_STAGES = ("regressor", "completer", "palm_detector", "landmark_network", "keypoint_regressor")
 MODEL_STAGES = (*ONNX_STAGES, "fit")  # the models and the fitting: the issue's "inside" share
 # The service process, with torch made unimportable: a stray import fails loudly. A finder
 # that refuses it, not sys.modules["torch"] = None, which breaks scipy's "is this a torch
