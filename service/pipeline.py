@@ -37,8 +37,9 @@ conventions:
 5. completer (ONNX) -> (T, T, 3) texture in [0, 1], row 0 at v = 1. No visible pixel (the
    hand left the photo): one padding sample, so the completer returns its prior. Then the
    texels the photo shows are put back (`handtex.observed_texture.keep_observed`, from all
-   visible pixels): the texture is the photo's where seen, completed only where unseen,
-   blended over a few texels at the border.
+   visible pixels more than OBSERVED_ERODE pixels inside the silhouette): the texture is
+   the photo's where seen, completed only where unseen, blended over a few texels at the
+   border.
 6. overlay: the textured mesh, Lambert-shaded from the camera so its shape stays visible
    on top of the very colours it was textured with, blended over the (downscaled) photo;
    several hands share one overlay, drawn far to near.
@@ -84,6 +85,9 @@ HANDS_CHOICES = ("one", "all")  # one: the given box or the most confident hand
 # and world landmarks (handtex.fit), or "regressor": regressor.onnx on HaMeR's crop alone.
 MESH_CHOICES = ("fit", "regressor")
 ERODE = 1  # the fine-tuning loss's choice (training.photometric): edge pixels mix colours
+# The texels kept from the photo come from farther inside the silhouette: where the fitted
+# mesh overhangs the hand's outline by a pixel or two, its edge would carry background.
+OBSERVED_ERODE = 3
 NEAR = 1e-3  # metres; vertices closer than this to the camera are not drawn
 AMBIENT, DIFFUSE = 0.55, 0.45
 BBOX_MAX_SCALE = 8.0  # a box more than this many photo sides across is not a hand box
@@ -517,7 +521,8 @@ class Pipeline:
             result.texture = self.complete(uv[keep], rgb[keep])
         if self.keep_observed:
             with timer.stage("keep_observed"):
-                result.texture = keep_observed(result.texture, uv, rgb, self.uv_mask)
+                seen_uv, seen_rgb = self.samples(view, faces_uv, OBSERVED_ERODE)
+                result.texture = keep_observed(result.texture, seen_uv, seen_rgb, self.uv_mask)
         if overlay:
             with timer.stage("overlay"):
                 result.overlay = self.overlay(view, verts_cam, faces, faces_uv, result.texture)
@@ -557,8 +562,9 @@ class Pipeline:
         # A margin of background around the silhouette, so that eroding it inside the window
         # gives what eroding it in the whole image gives (outside the window is foreground
         # to `visible_mask`, as outside the image is).
-        lo = screen[front, :2].min(0) - (ERODE + 1)
-        hi = screen[front, :2].max(0) + (ERODE + 1)
+        margin = max(ERODE, OBSERVED_ERODE) + 1
+        lo = screen[front, :2].min(0) - margin
+        hi = screen[front, :2].max(0) + margin
         x0, y0 = (int(max(0, math.floor(v))) for v in lo)
         x1, y1 = int(min(w, math.ceil(hi[0]) + 1)), int(min(h, math.ceil(hi[1]) + 1))
         if x1 <= x0 or y1 <= y0:
@@ -568,14 +574,15 @@ class Pipeline:
         frags = rasterize(screen, faces, (y1 - y0, x1 - x0), near=NEAR)
         return RenderView(image, k, (x0, y0, x1, y1), frags, (sx, sy))
 
-    def samples(self, view: RenderView, faces_uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def samples(self, view: RenderView, faces_uv: np.ndarray,
+                erode: int = ERODE) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
         """(L, 2) uv and (L, 3) rgb in [0, 1] of every visible pixel (`back_project`'s
-        definition: row-major, eroded by ERODE)."""
+        definition: row-major, eroded by `erode`)."""
         if view.frags is None:
             return np.zeros((0, 2)), np.zeros((0, 3))
         x0, y0, x1, y1 = view.window
         frags = view.frags
-        ys, xs = np.nonzero(visible_mask(frags.face_id, ERODE))
+        ys, xs = np.nonzero(visible_mask(frags.face_id, erode))
         uv = interpolate_at(self.uvs[faces_uv], frags.face_id, frags.bary, ys, xs)
         rgb = view.image[y0:y1, x0:x1][ys, xs].astype(np.float64) / 255.0
         return uv, rgb

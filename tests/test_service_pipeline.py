@@ -232,7 +232,9 @@ def test_texture_keeps_the_texels_the_photo_shows(models, photo):
     kept = Pipeline(models).reconstruct(image, "right", bbox, overlay=False)
     raw = Pipeline(models, keep_observed=False).reconstruct(image, "right", bbox, overlay=False)
     view = kept.view
-    uv, rgb = Pipeline(models).samples(view, kept.faces_uv)
+    from service.pipeline import OBSERVED_ERODE
+
+    uv, rgb = Pipeline(models).samples(view, kept.faces_uv, OBSERVED_ERODE)
     colour, count = splat_texels(uv, rgb, kept.texture.shape[0])
     seen = count > 0
     mean = colour[seen] / count[seen][:, None]
