@@ -14,16 +14,14 @@ Outputs in the stage dir: `checkpoints/` (resumable, config next to each), `scal
 from __future__ import annotations
 
 import logging
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from handtex.assets import load_asset
-from training.checkpoint import resume, save_checkpoint, seed_everything
+from training.checkpoint import resume, seed_everything
 from training.config import to_dict
 from training.keypoints.data import CameraConfig, KinematicSampler
 from training.keypoints.model import (
@@ -36,6 +34,7 @@ from training.keypoints.model import (
 )
 from training.keypoints.noise import NoiseConfig
 from training.stages.warmup import ScalarLog, lr_lambda
+from training.step_loop import train_steps
 
 log = logging.getLogger(__name__)
 
@@ -139,43 +138,17 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
     ckpt_dir = run_dir / "checkpoints"
     start = resume(ckpt_dir, model, optimizer, scheduler)
     scalars = ScalarLog(run_dir)
-    began = time.monotonic()
     final = run_dir / "keypoint_regressor.pt"
-    metrics: dict[str, float] = {}
-    step = start
-    model.train()
-    bar = tqdm(range(start, tc.steps), initial=start, total=tc.steps, desc="keypoints")
-    for step in bar:
-        t0 = time.perf_counter()
-        batch = sampler.batch(np.random.default_rng([cfg.seed, step]), tc.batch_size)
-        t1 = time.perf_counter()
-        terms = losses(model, layer, batch, cfg.loss)
-        optimizer.zero_grad(set_to_none=True)
-        terms["loss"].backward()
-        grad = torch.nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip)
-        optimizer.step()
-        scheduler.step()
-        t2 = time.perf_counter()
-        done = step + 1
-        if done % tc.log_every == 0 or done == tc.steps:
-            row = {f"train/{k}": v.item() for k, v in terms.items()}
-            row.update({"train/grad_norm": grad.item(), "train/lr": scheduler.get_last_lr()[0],
-                        "time/data_s": t1 - t0, "time/step_s": t2 - t1})  # fmt: skip
-            scalars.write(done, row)
-            bar.set_postfix(loss=f"{row['train/loss']:.3f}", kp3d=f"{row['train/kp3d_cm']:.3f}")
-        if done % tc.eval_every == 0 or done == tc.steps:
-            metrics = heldout_metrics(model, layer, heldout)
-            scalars.write(done, metrics)
-            log.info("step %d: %s", done, metrics)
-        out_of_time = tc.max_minutes > 0 and time.monotonic() - began > 60 * tc.max_minutes
-        if done % tc.checkpoint_every == 0 or done == tc.steps or out_of_time:
-            save_checkpoint(ckpt_dir, done, model, optimizer, scheduler, resolved,
-                            keep=tc.keep_checkpoints)  # fmt: skip
-            save_keypoint_regressor(final, model, cfg.data.asset, done, resolved, metrics)
-        if out_of_time:
-            log.warning("max_minutes=%.1f reached at step %d: stopped", tc.max_minutes, done)
-            break
-    bar.close()
+    step, metrics = train_steps(
+        desc="keypoints", tc=tc, seed=cfg.seed, start=start, model=model, optimizer=optimizer,
+        scheduler=scheduler, ckpt_dir=ckpt_dir, resolved=resolved, scalars=scalars,
+        batch=sampler.batch, losses=lambda b: losses(model, layer, b, cfg.loss),
+        evaluate=lambda: heldout_metrics(model, layer, heldout),
+        save=lambda done, m: save_keypoint_regressor(final, model, cfg.data.asset, done,
+                                                     resolved, m),
+        postfix=lambda row: {"loss": f"{row['train/loss']:.3f}",
+                             "kp3d": f"{row['train/kp3d_cm']:.3f}"},
+    )  # fmt: skip
     scalars.close()
     if start >= tc.steps:
         log.info("already trained to step %d", start)

@@ -14,17 +14,16 @@ from __future__ import annotations
 import json
 import logging
 import math
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from handtex.metrics import l1_255
-from training.checkpoint import resume, save_checkpoint, seed_everything
+from training.checkpoint import resume, seed_everything
 from training.config import to_dict
+from training.step_loop import train_steps
 from training.texture.completer import CompleterConfig, TextureCompleter, count_parameters
 from training.texture.losses import weak_loss
 from training.texture.samples import (
@@ -183,48 +182,17 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
     ckpt_dir = run_dir / "checkpoints"
     start = resume(ckpt_dir, model, optimizer, scheduler)
     scalars = ScalarLog(run_dir)
-    began = time.monotonic()
-
-    def checkpoint(step: int) -> None:
-        save_checkpoint(ckpt_dir, step, model, optimizer, scheduler, resolved,
-                        keep=tc.keep_checkpoints)  # fmt: skip
-
-    step = start
-    metrics: dict[str, float] = {}
-    model.train()
-    bar = tqdm(range(start, tc.steps), initial=start, total=tc.steps, desc="warmup")
-    for step in bar:
-        t0 = time.perf_counter()
-        batch = sampler.batch(np.random.default_rng([cfg.seed, step]), tc.batch_size)
-        t1 = time.perf_counter()
-        pred = model(batch["uv"], batch["rgb"], batch["valid"])
-        losses = weak_loss(pred, batch["target"], batch["mask"], tc.lambda_freq)
-        optimizer.zero_grad(set_to_none=True)
-        losses["loss"].backward()
-        grad = torch.nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip)
-        optimizer.step()
-        scheduler.step()
-        t2 = time.perf_counter()
-        done = step + 1
-        if done % tc.log_every == 0 or done == tc.steps:
-            row = {f"train/{k}": v.item() for k, v in losses.items()}
-            row.update({"train/grad_norm": grad.item(), "train/lr": scheduler.get_last_lr()[0],
-                        "time/data_s": t1 - t0, "time/step_s": t2 - t1,
-                        "train/samples_L": float(batch["uv"].shape[1])})  # fmt: skip
-            scalars.write(done, row)
-            bar.set_postfix(loss=f"{row['train/loss']:.4f}", l1=f"{row['train/l1']:.4f}")
-        if done % tc.eval_every == 0 or done == tc.steps:
-            metrics = evaluate(model, heldout, [1000, None], cfg.seed)
-            scalars.write(done, metrics)
-            log.info("step %d: %s", done, metrics)
-        out_of_time = tc.max_minutes > 0 and time.monotonic() - began > 60 * tc.max_minutes
-        if done % tc.checkpoint_every == 0 or done == tc.steps or out_of_time:
-            checkpoint(done)
-            save_completer(run_dir / "completer.pt", model, done, resolved)
-        if out_of_time:
-            log.warning("max_minutes=%.1f reached at step %d: stopped", tc.max_minutes, done)
-            break
-    bar.close()
+    step, metrics = train_steps(
+        desc="warmup", tc=tc, seed=cfg.seed, start=start, model=model, optimizer=optimizer,
+        scheduler=scheduler, ckpt_dir=ckpt_dir, resolved=resolved, scalars=scalars,
+        batch=sampler.batch,
+        losses=lambda b: weak_loss(model(b["uv"], b["rgb"], b["valid"]), b["target"],
+                                   b["mask"], tc.lambda_freq),
+        evaluate=lambda: evaluate(model, heldout, [1000, None], cfg.seed),
+        save=lambda done, _: save_completer(run_dir / "completer.pt", model, done, resolved),
+        postfix=lambda row: {"loss": f"{row['train/loss']:.4f}", "l1": f"{row['train/l1']:.4f}"},
+        extra_row=lambda b: {"train/samples_L": float(b["uv"].shape[1])},
+    )  # fmt: skip
     scalars.close()
     if start >= tc.steps:
         log.info("already trained to step %d", start)
