@@ -75,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     from tqdm import tqdm
 
+    from bench.machine import load_average
     from handtex.assets import load_asset
     from handtex.camera import CROP_SIZE, FOCAL_LENGTH, full_image_focal, intrinsics
     from handtex.fit import HandFitter
@@ -139,8 +140,7 @@ def run(args: argparse.Namespace) -> int:
         "start_alone": {"pa_mpjpe_mm": _stats(a["init_pa_mpjpe"]),
                                 "length_within_10pct": round(float(a["init_length_ok"].mean()),
                                                              4)},
-        "machine": {"cores": os.cpu_count(), "loadavg_1_5_15": [round(x, 2)
-                                                                for x in os.getloadavg()]},
+        "machine": {"cores": os.cpu_count(), "loadavg_1_5_15": load_average()},
     }  # fmt: skip
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / f"{args.output}.json").write_text(json.dumps(report, indent=1))

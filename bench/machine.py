@@ -10,20 +10,28 @@ from collections.abc import Callable
 from pathlib import Path
 
 
+def cpu_model() -> str:
+    """The CPU's model name (/proc/cpuinfo, else what `platform` knows)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def load_average() -> list[float] | None:
+    """1/5/15-minute load: timings on a shared machine are only as good as its idleness."""
+    return [round(x, 2) for x in os.getloadavg()] if hasattr(os, "getloadavg") else None
+
+
 def machine_info() -> dict:
     """CPU model, core count, torch version and threads: what a timing depends on."""
     import torch
 
-    cpu = platform.processor() or "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
     info = {
-        "cpu": cpu,
+        "cpu": cpu_model(),
         "cores": os.cpu_count(),
         "torch": torch.__version__,
         "torch_threads": torch.get_num_threads(),
@@ -32,9 +40,8 @@ def machine_info() -> dict:
     }
     if torch.cuda.is_available():
         info["gpu"] = torch.cuda.get_device_name()
-    if hasattr(os, "getloadavg"):
-        # Timings on a shared machine are only as good as its idleness: record it.
-        info["loadavg_1_5_15"] = [round(x, 2) for x in os.getloadavg()]
+    if load_average() is not None:
+        info["loadavg_1_5_15"] = load_average()
     return info
 
 

@@ -297,20 +297,13 @@ class _CountingModel:
 
 def _machine() -> dict:
     import os
-    import platform
 
     import onnxruntime as ort
 
-    cpu = platform.processor() or "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "onnxruntime": ort.__version__,
-            "loadavg_1_5_15": [round(x, 2) for x in os.getloadavg()]}  # fmt: skip
+    from bench.machine import cpu_model, load_average
+
+    return {"cpu": cpu_model(), "cores": os.cpu_count(), "onnxruntime": ort.__version__,
+            "loadavg_1_5_15": load_average()}  # fmt: skip
 
 
 # -- pictures ---------------------------------------------------------------------------------
