@@ -521,8 +521,14 @@ class Pipeline:
             result.texture = self.complete(uv[keep], rgb[keep])
         if self.keep_observed:
             with timer.stage("keep_observed"):
-                seen_uv, seen_rgb = self.samples(view, faces_uv, OBSERVED_ERODE)
-                result.texture = keep_observed(result.texture, seen_uv, seen_rgb, self.uv_mask)
+                # The pixels farther inside, among the samples already interpolated (both
+                # lists are row-major over the window, the inner mask within the outer one).
+                inner = np.zeros(0, bool)
+                if view.frags is not None:
+                    face_id = view.frags.face_id
+                    inner = visible_mask(face_id, OBSERVED_ERODE)[visible_mask(face_id, ERODE)]
+                result.texture = keep_observed(result.texture, uv[inner], rgb[inner],
+                                               self.uv_mask)  # fmt: skip
         if overlay:
             with timer.stage("overlay"):
                 result.overlay = self.overlay(view, verts_cam, faces, faces_uv, result.texture)
