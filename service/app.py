@@ -183,12 +183,14 @@ class ServiceState:
                                 s.mesh)  # fmt: skip
             # One whole request's worth of work, so the first user does not pay for lazy
             # imports (trimesh alone takes ~0.3 s) and first-touch allocations.
+            # The default path (a given box: landmarks, the keypoint regressor and the fit
+            # or the regressor, texture, overlay), and the detector.
             grey = np.full((256, 256, 3), 128, np.uint8)
             pipeline.find_hands(grey, hands="all")
-            pipeline.find_hands(grey, np.array([64.0, 64.0, 192.0, 192.0]))
-            rec = pipeline.reconstruct(grey)
+            result = pipeline.reconstruct_hands(grey, "right", np.array([64.0, 64.0, 192.0, 192.0]))
+            rec = result.hands[0]
             reconstruction_glb(rec.vertices, rec.faces, rec.uvs, rec.faces_uv, rec.texture)
-            png_bytes(rec.overlay)
+            png_bytes(result.overlay)
         except ModelError as err:
             self.error = str(err)
             log.error("models not loaded: %s", err)
