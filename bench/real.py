@@ -156,19 +156,17 @@ def run(args: argparse.Namespace) -> int:
                     "unlabelled_photos": len(unlabelled)}  # fmt: skip
 
     # 1. the landmark network given the boxes, per crop strategy
-    variants = {}
+    variants, landmarks = {}, {}
     for name, settings in frontend_variants().items():
-        frontend = HandFrontEnd(models.frontend.palm, models.frontend.landmarks, settings)
-        counter = _CountingModel(models.frontend.landmarks)
-        frontend_counted = HandFrontEnd(models.frontend.palm, counter, settings)
+        counter = _CountingModel(models.frontend.landmarks)  # a counter costs nothing to time
+        frontend = HandFrontEnd(models.frontend.palm, counter, settings)
         preds, ms = [], []
         for h in tqdm(hands, desc=f"landmarks {name}"):
             start = time.perf_counter()
             hand = frontend.landmarks_in_box(h["photo"], h["box"])
             ms.append(1000.0 * (time.perf_counter() - start))
             preds.append(hand.keypoints)
-        for h in hands:
-            frontend_counted.landmarks_in_box(h["photo"], h["box"])
+        landmarks[name] = preds
         variants[name] = {**pck_table(preds, hands),
                           "crops_per_hand": round(counter.crops / len(hands), 2),
                           "landmark_calls_per_hand": round(counter.calls / len(hands), 2),
@@ -271,7 +269,8 @@ def run(args: argparse.Namespace) -> int:
         report["timings_ms_p50"][label] = {k: p50(v) for k, v in stages.items()}
 
     # 5. pictures of the unlabelled photos (and the annotated ones), git-ignored
-    sheets = write_sheets(pipeline, unlabelled, photos, hands, mesh["fitted"], args)
+    sheets = write_sheets(pipeline, unlabelled, photos, hands, landmarks["default"],
+                          mesh["fitted"], args)
     report["pictures"] = sheets
     report["machine"] = _machine()
     report["command"] = (f"python -m bench real --root {args.root}"
@@ -340,7 +339,7 @@ def _rows(tiles: list[np.ndarray], width: int = 1800) -> np.ndarray:
     return out
 
 
-def write_sheets(pipeline, unlabelled, photos, hands, meshes, args) -> dict:
+def write_sheets(pipeline, unlabelled, photos, hands, hand_landmarks, meshes, args) -> dict:
     """Detected hands on the unlabelled photos, the service's overlays on them, and the
     annotated hands (truth white, landmark network coloured); returns what was found."""
     from PIL import Image
@@ -370,14 +369,13 @@ def write_sheets(pipeline, unlabelled, photos, hands, meshes, args) -> dict:
                       for r in res.hands if r.texture is not None]  # fmt: skip
             overlay_tiles.append(np.concatenate(parts, 1))
     ann_tiles = []
-    for h, mesh in zip(hands, meshes, strict=True):
+    for h, keypoints, mesh in zip(hands, hand_landmarks, meshes, strict=True):
         img = Image.fromarray(h["photo"].copy())
         width = max(1, round(max(h["photo"].shape[:2]) / 400))
-        hand = pipeline.frontend.landmarks_in_box(h["photo"], h["box"])
         truth = np.where(h["keypoints"][:, 2:] > 0.5, h["keypoints"][:, :2], np.nan)
         draw_skeleton(img, truth, radius=1.5 * width, width=width,
                       colours=[(255, 255, 255)] * 21, bone=(128, 128, 128))  # fmt: skip
-        draw_skeleton(img, hand.keypoints, radius=1.5 * width, width=width)
+        draw_skeleton(img, keypoints, radius=1.5 * width, width=width)
         draw_skeleton(img, mesh, radius=width, width=width, colours=[(0, 0, 0)] * 21,
                       bone=(0, 0, 0))  # fmt: skip
         draw_box(img, h["box"], (255, 255, 255), None, width)
