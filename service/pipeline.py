@@ -106,7 +106,16 @@ class StageTimer:
         try:
             yield
         finally:
-            self.ms[name] = self.ms.get(name, 0.0) + 1000.0 * (time.perf_counter() - start)
+            self.add(name, 1000.0 * (time.perf_counter() - start))
+
+    def add(self, name: str, ms: float) -> None:
+        """Count `ms` more milliseconds for stage `name`."""
+        self.ms[name] = self.ms.get(name, 0.0) + ms
+
+    def merge(self, other: StageTimer) -> None:
+        """Add every stage of `other` (a sub-timer, e.g. one hand's) to this one."""
+        for name, ms in other.ms.items():
+            self.add(name, ms)
 
     def total(self) -> dict[str, float]:
         """Stages plus `total` (since construction), rounded to 0.01 ms."""
@@ -321,9 +330,8 @@ class Pipeline:
         finally:
             self._local.timer = None
         spent = 1000.0 * (time.perf_counter() - start)
-        timer.ms["frontend"] = timer.ms.get("frontend", 0.0) + spent - sum(networks.ms.values())
-        for name, ms in networks.ms.items():
-            timer.ms[name] = timer.ms.get(name, 0.0) + ms
+        timer.add("frontend", spent - sum(networks.ms.values()))
+        timer.merge(networks)
         if box is not None:
             return found
         if not found and hands == "one":
@@ -367,8 +375,7 @@ class Pipeline:
                                        small=small)  # fmt: skip
             rec.hand = hand
             rec.timings_ms = own.total()
-            for name, ms in own.ms.items():
-                timer.ms[name] = timer.ms.get(name, 0.0) + ms
+            timer.merge(own)
             recs.append(rec)
         result = HandsResult((width, height), recs)
         if overlay:
@@ -463,9 +470,9 @@ class Pipeline:
             with timer.stage("keypoint_regressor"):
                 init = self.keypoint_init(hand, side, (width, height), focal)
         with timer.stage("fit"):
+            # box_side: the fit's default, the keypoints' box, which is `hand.bbox`
             fitted = self.fitter.fit(hand.keypoints, k, world=hand.world_landmarks, side=side,
-                                     init=init,
-                                     box_side=float(np.max(hand.bbox[2:] - hand.bbox[:2])))
+                                     init=init)  # fmt: skip
         faces, faces_uv = self.topology(side)
         result = Reconstruction(
             side=side, image_size=(width, height), bbox=box, vertices=fitted.vertices,
