@@ -94,10 +94,7 @@ def _optional(value: float | None, decimals: int = 6) -> float | None:
 
 def handedness_score(rec: Reconstruction) -> float | None:
     """The landmark network's probability that `rec` is the side it was reconstructed as."""
-    if rec.hand is None:
-        return None
-    right = float(rec.hand.right_score)
-    return right if rec.side == "right" else 1.0 - right
+    return None if rec.hand is None else float(rec.hand.side_score(rec.side))
 
 
 def reconstruction_json(

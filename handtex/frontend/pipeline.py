@@ -154,7 +154,11 @@ class Hand:
     @property
     def handedness_score(self) -> float:
         """Confidence of `side` as the network sees it (1 - right_score for "left")."""
-        return self.right_score if self.side == "right" else 1.0 - self.right_score
+        return self.side_score(self.side)
+
+    def side_score(self, side: str) -> float:
+        """The network's probability that this is a `side` ("right" or "left") hand."""
+        return self.right_score if side == "right" else 1.0 - self.right_score
 
     @property
     def bbox(self) -> np.ndarray:
