@@ -17,6 +17,7 @@ BENCHES: dict[str, str] = {
     "overlay": "bench.overlay",
     "raster": "bench.raster",
     "real": "bench.real",
+    "realism": "bench.realism",
     "runtime": "bench.runtime",
     "service": "bench.service",
     "synth": "bench.synth",

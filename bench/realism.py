@@ -1,0 +1,299 @@
+"""Render realism, measured by a real-photo hand network: MediaPipe's landmarks on renders.
+
+MediaPipe's hand landmark network was trained on real photos; the closer our renders are to
+photos, the better it reads them. For each engine configuration (`training.synth.presets`,
+one row per ablation step), `--count` held-out full-image renders (`SyntheticHands.full_image`
+of seed `REALISM_SEED`, which no training uses) go through the front end's given-box path
+(`HandFrontEnd.landmarks_in_box`, the box tight around the true keypoints, exactly as for the
+annotated real photos). Every other render is mirrored into a left hand (the engine makes
+right hands), so handedness is scored on both sides. Per configuration:
+
+- PCK@0.05/0.10/0.15 against the render's true keypoints (all 21, HaMeR's protocol: threshold
+  x the keypoint box's longer side, `bench.real.pck_table`), for the default crop search and
+  for one plain pass (the raw network, without the front end's test-time search);
+- presence: median and the 10/50/90 % quantiles; the share above MediaPipe's threshold;
+- handedness accuracy (the network's side, for the photo as given, against the true side);
+- a contact sheet `bench/results/realism_<config>.png` (synthetic, committed): true keypoints
+  white, the network's coloured, presence under each tile.
+
+Beside them the same figures on `--real-root` (the annotated hands of
+`../shared/realhands-dev`, read through `bench.real`; nothing of them is written but the
+numbers). Writes bench/results/<output>.{json,md}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+
+RESULTS = Path(__file__).resolve().parent / "results"
+# A seed that no training stage uses (warm-up 0 and 1_000_003, base 0, evaluate 2_000_003).
+REALISM_SEED = 3_000_017
+SHEET_TILES = 24
+TILE = 160
+log = logging.getLogger("bench.realism")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from training.synth.presets import ABLATION
+
+    parser.add_argument("--count", type=int, default=200, help="renders per configuration")
+    parser.add_argument("--seed", type=int, default=REALISM_SEED, help="held-out engine seed")
+    parser.add_argument("--configs", default=",".join(ABLATION),
+                        help="comma-separated engine presets (training.synth.presets), "
+                        "one result row each")  # fmt: skip
+    parser.add_argument(
+        "--real-root",
+        type=Path,
+        default=Path("../shared/realhands-dev"),
+        help="annotated real photos (bench real's format); '' skips them",
+    )
+    parser.add_argument(
+        "--frontend-dir",
+        type=Path,
+        default=Path("models/mediapipe"),
+        help="folder with hand_landmark_full.onnx",
+    )
+    parser.add_argument("--threads", type=int, default=1, help="onnxruntime threads")
+    parser.add_argument("--output", default="realism", help="results file stem")
+    parser.add_argument("--merge", action="store_true",
+                        help="keep the rows of configurations already in <output>.json that "
+                        "this run does not measure")  # fmt: skip
+
+
+# -- one hand ---------------------------------------------------------------------------------
+
+
+def mirror_photo(image: np.ndarray, keypoints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A right hand's photo (H, W, 3) and keypoints (21, 2) -> the left hand's, mirrored
+    about the vertical centre line (pixel edges: x -> W - x)."""
+    width = image.shape[1]
+    out = keypoints.copy()
+    out[:, 0] = width - out[:, 0]
+    return np.ascontiguousarray(image[:, ::-1]), out
+
+
+def keypoint_box(keypoints: np.ndarray) -> np.ndarray:
+    """(4,) x1, y1, x2, y2 tight around (21, 2) keypoints: the box an annotator gives."""
+    return np.concatenate([keypoints.min(0), keypoints.max(0)])
+
+
+def read_hand(frontends: dict, image: np.ndarray, box: np.ndarray) -> dict:
+    """Each front end's keypoints (21, 2), presence and right-hand score for one box."""
+    out = {}
+    for name, frontend in frontends.items():
+        hand = frontend.landmarks_in_box(image, box)
+        out[name] = {"keypoints": hand.keypoints, "presence": float(hand.presence),
+                     "right_score": float(hand.right_score)}  # fmt: skip
+    return out
+
+
+def summarise(reads: list[dict], hands: list[dict]) -> dict:
+    """Figures of one set of hands: per front end PCK (bench.real's table), presence and
+    handedness accuracy."""
+    from bench.real import pck_table
+    from handtex.frontend.landmarks import PRESENCE_THRESHOLD
+
+    out = {}
+    for name in reads[0]:
+        presence = np.array([r[name]["presence"] for r in reads])
+        right = np.array([r[name]["right_score"] >= 0.5 for r in reads])
+        truth = np.array([h["side"] == "right" for h in hands])
+        out[name] = {
+            **pck_table([r[name]["keypoints"] for r in reads], hands),
+            "presence_median": round(float(np.median(presence)), 4),
+            "presence_q10_q50_q90": np.round(np.quantile(presence, [0.1, 0.5, 0.9]), 4).tolist(),
+            "presence_above_threshold": round(float((presence > PRESENCE_THRESHOLD).mean()), 4),
+            "handedness_accuracy": round(float((right == truth).mean()), 4),
+        }
+    return out
+
+
+# -- renders ----------------------------------------------------------------------------------
+
+
+def render_hands(config_name: str, count: int, seed: int, frontends: dict, sheet: int):
+    """Render `count` held-out hands of a preset, read them; returns (hands, reads, tiles)."""
+    from tqdm import tqdm
+
+    from training.synth.engine import SyntheticHands
+    from training.synth.presets import preset
+
+    engine = SyntheticHands(preset(config_name, count=count), seed)
+    hands, reads, tiles = [], [], []
+    for i in tqdm(range(count), desc=f"realism {config_name}"):
+        full = engine.full_image(i)
+        image, kp = full.image, full.keypoints_2d.astype(np.float64)
+        side = "right"
+        if i % 2:  # every other hand mirrored into a left one
+            image, kp = mirror_photo(image, kp)
+            side = "left"
+        box = keypoint_box(kp)
+        read = read_hand(frontends, image, box)
+        hands.append({"keypoints": np.concatenate([kp, np.ones((21, 1))], 1), "side": side,
+                      "norm": float(np.max(box[2:] - box[:2])), "source": side})  # fmt: skip
+        reads.append(read)
+        if len(tiles) < sheet:
+            tiles.append(sheet_tile(image, kp, read["default"], box))
+    return hands, reads, tiles
+
+
+def sheet_tile(image: np.ndarray, truth: np.ndarray, read: dict, box: np.ndarray):
+    """(TILE, TILE, 3) uint8: the hand's square surroundings (1.6x its box), truth white,
+    the network coloured, its presence and side written under it."""
+    from PIL import Image, ImageDraw
+
+    from handtex.draw import draw_skeleton
+
+    centre, side = (box[:2] + box[2:]) / 2, 1.6 * max(box[2:] - box[:2]) + 1.0
+    x0, y0 = centre - side / 2
+    crop = Image.fromarray(image).crop((x0, y0, x0 + side, y0 + side)).resize((TILE, TILE))
+    scale = TILE / side
+    to_tile = lambda p: (p - [x0, y0]) * scale  # noqa: E731
+    draw_skeleton(crop, to_tile(truth), radius=2.0, colours=[(255, 255, 255)] * 21,
+                  bone=(160, 160, 160))  # fmt: skip
+    draw_skeleton(crop, to_tile(read["keypoints"]), radius=1.5)
+    label = f"p {read['presence']:.2f} {'R' if read['right_score'] >= 0.5 else 'L'}"
+    draw = ImageDraw.Draw(crop)
+    draw.rectangle([0, TILE - 12, 6 * len(label) + 4, TILE], fill=(0, 0, 0))
+    draw.text((2, TILE - 12), label, fill=(255, 255, 255))
+    return np.asarray(crop)
+
+
+def write_sheet(tiles: list[np.ndarray], path: Path, columns: int = 8) -> None:
+    from PIL import Image
+
+    rows = -(-len(tiles) // columns)
+    sheet = np.full((rows * TILE, columns * TILE, 3), 255, np.uint8)
+    for i, t in enumerate(tiles):
+        r, c = divmod(i, columns)
+        sheet[r * TILE : (r + 1) * TILE, c * TILE : (c + 1) * TILE] = t
+    Image.fromarray(sheet).save(path, optimize=True)
+
+
+# -- real photos ------------------------------------------------------------------------------
+
+
+def real_hands(root: Path, frontends: dict) -> dict:
+    """The same figures on the annotated real hands (bench.real's reading of the folder)."""
+    from tqdm import tqdm
+
+    from bench.real import load_index, read_photo, source_of
+
+    entries = [e for e in load_index(root) if e["keypoints_2d"] is not None and e["bbox"]]
+    hands, reads = [], []
+    for e in tqdm(entries, desc="real photos"):
+        box = np.asarray(e["bbox"], np.float64)
+        reads.append(read_hand(frontends, read_photo(e["path"]), box))
+        hands.append({"keypoints": np.asarray(e["keypoints_2d"], np.float64),
+                      "norm": float(np.max(box[2:] - box[:2])), "source": source_of(e),
+                      "side": e.get("side")})  # fmt: skip
+    out = summarise(reads, hands)
+    known = [i for i, h in enumerate(hands) if h["side"] in ("left", "right")]
+    for name in out:  # handedness only where the folder says the side
+        right = [reads[i][name]["right_score"] >= 0.5 for i in known]
+        truth = [hands[i]["side"] == "right" for i in known]
+        out[name]["handedness_accuracy"] = (round(float(np.mean(np.equal(right, truth))), 4)
+                                            if known else None)  # fmt: skip
+        out[name]["handedness_known"] = len(known)
+    return {"root": str(root), "hands": len(hands), **out}
+
+
+# -- the run ----------------------------------------------------------------------------------
+
+
+def run(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    import torch
+
+    from handtex.frontend.pipeline import FrontEndSettings, HandFrontEnd
+    from service.models import load_frontend
+
+    torch.set_num_threads(1)  # the engine renders single-threaded anyway (determinism)
+    models = load_frontend(args.frontend_dir, args.threads)
+    one_pass = FrontEndSettings(box_rotations_deg=(0.0,), box_second_passes=0)
+    frontends = {"default": HandFrontEnd(None, models.landmarks),
+                 "one_pass": HandFrontEnd(None, models.landmarks, one_pass)}  # fmt: skip
+    out_json = RESULTS / f"{args.output}.json"
+    previous = json.loads(out_json.read_text()) if args.merge and out_json.is_file() else {}
+    rows = dict(previous.get("configs", {}))
+    names = [n.strip() for n in args.configs.split(",") if n.strip()]
+    for name in names:
+        start = time.perf_counter()
+        hands, reads, tiles = render_hands(name, args.count, args.seed, frontends, SHEET_TILES)
+        sheet = RESULTS / f"{args.output}_{name.replace('+', '')}.png"
+        RESULTS.mkdir(exist_ok=True)
+        write_sheet(tiles, sheet)
+        rows[name] = {**summarise(reads, hands), "renders": args.count,
+                      "seconds": round(time.perf_counter() - start, 1),
+                      "sheet": str(sheet.relative_to(RESULTS.parent.parent))}  # fmt: skip
+        d = rows[name]["default"]
+        log.info("%s: PCK@0.10 %.3f, presence median %.3f, handedness %.3f", name,
+                 d["all"]["pck@0.10"], d["presence_median"], d["handedness_accuracy"])  # fmt: skip
+    from training.synth.presets import ABLATION
+
+    order = [n for n in ABLATION if n in rows] + [n for n in rows if n not in ABLATION]
+    report = {"configs": {n: rows[n] for n in order}, "seed": args.seed,
+              "real": previous.get("real")}  # fmt: skip
+    if str(args.real_root) not in ("", "."):
+        if (args.real_root / "INDEX.json").is_file():
+            report["real"] = real_hands(args.real_root, frontends)
+        else:
+            log.warning("%s has no INDEX.json: real-photo figures not measured", args.real_root)
+    report["machine"] = _machine()
+    report["command"] = (f"python -m bench realism --count {args.count} --configs "
+                         f"{','.join(names)}" + (" --merge" if args.merge else ""))  # fmt: skip
+    out_json.write_text(json.dumps(report, indent=1))
+    (RESULTS / f"{args.output}.md").write_text(markdown(report))
+    log.info("wrote %s and %s", out_json, RESULTS / f"{args.output}.md")
+    return 0
+
+
+def _machine() -> dict:
+    import os
+
+    import onnxruntime as ort
+
+    from bench.machine import cpu_model, load_average
+
+    return {"cpu": cpu_model(), "cores": os.cpu_count(), "onnxruntime": ort.__version__,
+            "loadavg_1_5_15": load_average()}  # fmt: skip
+
+
+def markdown(report: dict) -> str:
+    """The human-readable table: a row per engine configuration, the real photos last."""
+    m = report["machine"]
+    lines = ["# Render realism (generated by `python -m bench realism`)", "",
+             f"Command: `{report['command']}` (engine seed {report['seed']}).", "",
+             f"Machine: {m['cpu']}, {m['cores']} cores, onnxruntime {m['onnxruntime']}, load "
+             f"{m['loadavg_1_5_15']}.", "",
+             "MediaPipe's landmark network given the true keypoint box. PCK: threshold x the "
+             "box's longer side, all 21 keypoints; half the renders mirrored into left hands. "
+             "*default*: the front end's crop search (4 rotations, upright second pass, "
+             "mirrored trial); *one pass*: one upright crop.", "",
+             "| configuration | hands | PCK@0.05 | PCK@0.10 | PCK@0.15 | presence median "
+             "(q10-q90) | presence > thr | handedness | one pass PCK@0.10 | one pass presence |",
+             "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+
+    def row(label: str, fig: dict, hands: int) -> str:
+        d, o = fig["default"], fig["one_pass"]
+        q = d["presence_q10_q50_q90"]
+        hand = "" if d["handedness_accuracy"] is None else f"{d['handedness_accuracy']:.3f}"
+        return (f"| {label} | {hands} | " + " | ".join(f"{d['all'][f'pck@{t}']:.3f}"
+                for t in ("0.05", "0.10", "0.15"))
+                + f" | {d['presence_median']:.3f} ({q[0]:.2f}-{q[2]:.2f}) | "
+                f"{d['presence_above_threshold']:.3f} | {hand} | "
+                f"{o['all']['pck@0.10']:.3f} | {o['presence_median']:.3f} |")  # fmt: skip
+
+    for name, fig in report["configs"].items():
+        lines.append(row(f"renders: {name}", fig, fig["renders"]))
+    if report.get("real"):
+        lines.append(row("real photos (realhands-dev)", report["real"], report["real"]["hands"]))
+    lines += ["", "Contact sheets (true keypoints white, the network's coloured): "
+              + ", ".join(f"`{f['sheet']}`" for f in report["configs"].values()), ""]  # fmt: skip
+    return "\n".join(lines)

@@ -1,0 +1,28 @@
+"""Named engine configurations: the measured steps from the old renders to the realistic ones.
+
+`PRESETS` maps a name to `SynthConfig` overrides; `ABLATION` lists them in the order the
+realism benchmark (`python -m bench realism`) adds them, each row the previous one plus one
+change, so every change is measured on its own. "baseline" reproduces the renders from before
+the realism work byte for byte (every new effect is off and draws nothing from the rng).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from training.synth.engine import SynthConfig
+
+# Every realism knob at its "off" value: the engine as it was before them.
+BASELINE: dict = {}
+
+PRESETS: dict[str, dict] = {
+    "baseline": BASELINE,
+}
+ABLATION: tuple[str, ...] = tuple(PRESETS)
+
+
+def preset(name: str, **overrides) -> SynthConfig:
+    """The `SynthConfig` of preset `name`, with `overrides` (e.g. count) on top."""
+    if name not in PRESETS:
+        raise KeyError(f"unknown engine preset {name!r}; known: {', '.join(PRESETS)}")
+    return dataclasses.replace(SynthConfig(), **{**PRESETS[name], **overrides})
