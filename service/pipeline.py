@@ -50,7 +50,7 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
@@ -166,6 +166,26 @@ class Reconstruction:
     fit: FitResult | None = field(default=None, repr=False)
     view: RenderView | None = field(default=None, repr=False)
     timings_ms: dict[str, float] = field(default_factory=dict)
+
+
+# A caller's memory of what earlier photos showed of one hand (a video track):
+# (uv (L, 2), rgb (L, 3)) of this photo's kept texels -> the samples to complete from and
+# keep, e.g. every texel seen so far (service.batch.texture_memory).
+TexelMemory = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+@dataclass
+class HandHooks:
+    """Per-hand state a caller threads through the pipeline (a video track's), all optional.
+
+    init: the fit's start instead of the keypoint regressor's (e.g. the previous frame's).
+    refine_fit: applied to the fit's result before texturing (e.g. temporal smoothing).
+    texels: `TexelMemory`: the texture is completed from and keeps what it returns.
+    """
+
+    init: HandParams | None = None
+    refine_fit: Callable[[FitResult], FitResult] | None = None
+    texels: TexelMemory | None = None
 
 
 @dataclass
@@ -343,7 +363,8 @@ class Pipeline:
     def reconstruct_hands(
         self, image: np.ndarray, side: str = "auto", bbox: np.ndarray | None = None,
         hands: str = "one", texture: bool = True, overlay: bool = True,
-        timer: StageTimer | None = None,
+        timer: StageTimer | None = None, found: list[Hand] | None = None,
+        hooks: Sequence[HandHooks] | None = None,
     ) -> HandsResult:  # fmt: skip
         """Steps 0-6 for every hand `find_hands` gives (one overlay with all of them).
 
@@ -351,24 +372,30 @@ class Pipeline:
             side: "auto" (each hand's handedness), "right" or "left" (every hand).
             bbox: (4,) the hand's box x1, y1, x2, y2 in pixels, or None to detect.
             hands: "one" or "all". texture, overlay: what to compute.
+            found: the hands already found (e.g. tracked from the previous video frame):
+                step 0 is skipped. hooks: one `HandHooks` per found hand (mesh="fit").
         """
         if side not in SIDE_CHOICES:
             raise RequestError(422, f"side: expected 'auto', 'right' or 'left', got {side!r}")
         timer = timer or StageTimer()
         height, width = image.shape[:2]
-        found = self.find_hands(image, bbox, hands, timer)
+        if found is None:
+            found = self.find_hands(image, bbox, hands, timer)
+        if hooks is not None and len(hooks) != len(found):
+            raise ValueError(f"hooks: {len(hooks)} for {len(found)} hands")
         small = None
         if (texture or overlay) and found:
             with timer.stage("downscale"):
                 small = self.downscale(image)
         recs = []
-        for hand in found:
+        for i, hand in enumerate(found):
             own = StageTimer()
             hand_side = hand.side if side == "auto" else side
             if self.mesh == "fit":
                 rec = self.reconstruct_fitted(image, hand, hand_side, bbox,
                                               texture=texture or overlay, overlay=False,
-                                              timer=own, small=small)  # fmt: skip
+                                              timer=own, small=small,
+                                              hooks=hooks[i] if hooks else None)  # fmt: skip
             else:
                 rec = self.reconstruct(image, hand_side, bbox if bbox is not None else hand.bbox,
                                        texture=texture or overlay, overlay=False, timer=own,
@@ -446,7 +473,7 @@ class Pipeline:
     def reconstruct_fitted(
         self, image: np.ndarray, hand: Hand, side: str, bbox: np.ndarray | None = None,
         texture: bool = True, overlay: bool = True, timer: StageTimer | None = None,
-        small: np.ndarray | None = None,
+        small: np.ndarray | None = None, hooks: HandHooks | None = None,
     ) -> Reconstruction:  # fmt: skip
         """Steps 1-2 by fitting instead of regressing (`HANDTEX_MESH=fit`): our hand fitted to
         the front end's 2D keypoints and metric world landmarks (`handtex.fit`, initialised
@@ -454,25 +481,25 @@ class Pipeline:
 
         Args:
             hand: the front end's hand. side: "right" or "left". bbox: the box reported (the
-                caller's, or None for the keypoints' box).
+                caller's, or None for the keypoints' box). hooks: a caller's per-hand state.
         """
+        hooks = hooks or HandHooks()
         if side not in SIDES:
             raise RequestError(422, f"side: expected 'right' or 'left', got {side!r}")
         timer = timer or StageTimer()
         height, width = image.shape[:2]
         box = check_bbox(bbox, (width, height)) if bbox is not None else hand.bbox
-        focal = float(full_image_focal(np.array([width, height], np.float64),
-                                       self.models.focal_length, self.models.crop_size))
-        principal = (width / 2.0, height / 2.0)
-        k = intrinsics(focal, principal)
-        init = None
-        if self.models.keypoint_session is not None:
+        focal, principal, k = self.full_camera((width, height))
+        init = hooks.init
+        if init is None and self.models.keypoint_session is not None:
             with timer.stage("keypoint_regressor"):
                 init = self.keypoint_init(hand, side, (width, height), focal)
         with timer.stage("fit"):
             # box_side: the fit's default, the keypoints' box, which is `hand.bbox`
             fitted = self.fitter.fit(hand.keypoints, k, world=hand.world_landmarks, side=side,
                                      init=init)  # fmt: skip
+            if hooks.refine_fit is not None:
+                fitted = hooks.refine_fit(fitted)
         faces, faces_uv = self.topology(side)
         result = Reconstruction(
             side=side, image_size=(width, height), bbox=box, vertices=fitted.vertices,
@@ -482,7 +509,18 @@ class Pipeline:
             global_orient=fitted.global_orient.reshape(3), hand_pose=fitted.hand_pose,
             betas=fitted.betas, hand=hand, fit=fitted,
         )  # fmt: skip
-        return self.texture_and_overlay(result, image, texture, overlay, timer, small)
+        return self.texture_and_overlay(result, image, texture, overlay, timer, small,
+                                        hooks.texels)  # fmt: skip
+
+    def full_camera(self, image_size: tuple[int, int]
+                    ) -> tuple[float, tuple[float, float], np.ndarray]:  # fmt: skip
+        """HaMeR's full-image camera of a (W, H) photo: focal length (pixels), principal
+        point (the centre) and intrinsics K (3, 3)."""
+        width, height = image_size
+        focal = float(full_image_focal(np.array([width, height], np.float64),
+                                       self.models.focal_length, self.models.crop_size))
+        principal = (width / 2.0, height / 2.0)
+        return focal, principal, intrinsics(focal, principal)
 
     def keypoint_init(self, hand: Hand, side: str, image_size: tuple[int, int],
                       focal: float) -> HandParams:  # fmt: skip
@@ -505,10 +543,13 @@ class Pipeline:
         return right.mirrored() if side == "left" else right
 
     def texture_and_overlay(self, result: Reconstruction, image: np.ndarray, texture: bool,
-                            overlay: bool, timer: StageTimer,
-                            small: np.ndarray | None = None) -> Reconstruction:  # fmt: skip
+                            overlay: bool, timer: StageTimer, small: np.ndarray | None = None,
+                            texels: TexelMemory | None = None) -> Reconstruction:  # fmt: skip
         """Steps 3-6 for a placed mesh: rasterize, back-project, complete, keep the observed
-        texels, overlay (what `texture`/`overlay` ask; an overlay needs the texture)."""
+        texels, overlay (what `texture`/`overlay` ask; an overlay needs the texture).
+
+        With `texels` (a video track's memory), the kept texels of this photo go into it and
+        both the completer and the kept texels use what it returns instead."""
         if not (texture or overlay):
             return result
         width, height = result.image_size
@@ -522,19 +563,23 @@ class Pipeline:
         result.view = view
         with timer.stage("back_project"):
             uv, rgb = self.samples(view, faces_uv)
-            keep = subsample(len(uv), self.texture_samples)
+            # The pixels farther inside, among the samples already interpolated (both lists
+            # are row-major over the window, the inner mask within the outer one).
+            inner = np.zeros(len(uv), bool)
+            if view.frags is not None:
+                face_id = view.frags.face_id
+                inner = visible_mask(face_id, OBSERVED_ERODE)[visible_mask(face_id, ERODE)]
+            kept_uv, kept_rgb = uv[inner], rgb[inner]
+        if texels is not None:
+            with timer.stage("texel_memory"):
+                uv, rgb = kept_uv, kept_rgb = texels(kept_uv, kept_rgb)
+        keep = subsample(len(uv), self.texture_samples)
         result.samples = len(keep)
         with timer.stage("completer"):
             result.texture = self.complete(uv[keep], rgb[keep])
         if self.keep_observed:
             with timer.stage("keep_observed"):
-                # The pixels farther inside, among the samples already interpolated (both
-                # lists are row-major over the window, the inner mask within the outer one).
-                inner = np.zeros(0, bool)
-                if view.frags is not None:
-                    face_id = view.frags.face_id
-                    inner = visible_mask(face_id, OBSERVED_ERODE)[visible_mask(face_id, ERODE)]
-                result.texture = keep_observed(result.texture, uv[inner], rgb[inner],
+                result.texture = keep_observed(result.texture, kept_uv, kept_rgb,
                                                self.uv_mask)  # fmt: skip
         if overlay:
             with timer.stage("overlay"):

@@ -279,6 +279,25 @@ class HandFrontEnd:
         second = self._landmarks(image, rects, mirrored)
         return self._hand(max(second, key=lambda c: c.presence), side, crops)
 
+    # -- video ----------------------------------------------------------------------------
+    def track_hands(self, image: ImageLike, previous: Sequence[Hand],
+                    side: str | None = None) -> list[Hand]:  # fmt: skip
+        """MediaPipe's tracking step: each hand of the previous video frame read again in the
+        upright rect of its own keypoints (`landmarks_to_hand_rect`), with that hand's
+        mirroring; one crop per hand, all in one landmark call, no detector.
+
+        Returns one `Hand` per previous hand, in order, whatever its presence: the caller
+        decides when a track is lost (below `settings.presence_threshold`, MediaPipe's rule).
+        """
+        _check_side(side)
+        if not previous:
+            return []
+        image = _as_array(image)
+        rects = [_upright_rect(h.keypoints, h.rect) for h in previous]
+        crops = self._landmarks(image, rects, [h.mirrored for h in previous])
+        return [self._hand(c, side, 1, h.detection_box, h.detection_score)
+                for c, h in zip(crops, previous, strict=True)]  # fmt: skip
+
     # -- shared ---------------------------------------------------------------------------
     def _landmarks(
         self, image: np.ndarray, rects: Sequence[RotatedRect], mirrored: Sequence[bool]
@@ -375,14 +394,19 @@ def _check_side(side: str | None) -> None:
 
 
 def _next_rect(crop: _Crop) -> RotatedRect:
-    """The upright rect from a crop's landmarks, or the crop's own rect when degenerate.
+    """The upright rect from a crop's landmarks, or the crop's own rect when degenerate."""
+    return _upright_rect(crop.landmarks[:, :2], crop.rect)
+
+
+def _upright_rect(keypoints: np.ndarray, fallback: RotatedRect) -> RotatedRect:
+    """The upright hand rect of keypoints (21, 2), or `fallback` when it is degenerate.
 
     A crop without a hand can put its landmarks on one spot (a zero-size rect).
     """
-    rect = landmarks_to_hand_rect(crop.landmarks[:, :2])
+    rect = landmarks_to_hand_rect(keypoints)
     values = (rect.cx, rect.cy, rect.width, rect.height, rect.rotation)
     if not all(map(math.isfinite, values)) or min(rect.width, rect.height) < MIN_RECT_SIDE:
-        return crop.rect
+        return fallback
     return rect
 
 
