@@ -70,6 +70,23 @@ def _edge_coefficients(tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return coef, area
 
 
+def _min_of(*columns: np.ndarray) -> np.ndarray:
+    """Elementwise minimum of a few arrays. numpy's `a.min(1)` over a short axis (3 or 4)
+    walks it with a slow inner loop: 5-10x this chain of `np.minimum` (same values)."""
+    out = columns[0]
+    for col in columns[1:]:
+        out = np.minimum(out, col)
+    return out
+
+
+def _max_of(*columns: np.ndarray) -> np.ndarray:
+    """Elementwise maximum of a few arrays (see `_min_of`)."""
+    out = columns[0]
+    for col in columns[1:]:
+        out = np.maximum(out, col)
+    return out
+
+
 def rasterize(
     verts: np.ndarray,
     faces: np.ndarray,
@@ -93,7 +110,8 @@ def rasterize(
     faces = np.asarray(faces, np.int64)
     tri = verts[faces]  # (F, 3, 3)
     coef, area = _edge_coefficients(tri)
-    lo, hi = tri[..., :2].min(1), tri[..., :2].max(1)
+    xy = tri[..., :2]
+    lo, hi = _min_of(xy[:, 0], xy[:, 1], xy[:, 2]), _max_of(xy[:, 0], xy[:, 1], xy[:, 2])
     first = np.maximum(np.ceil(lo - 0.5), 0)
     last = np.minimum(np.floor(hi - 0.5), [width - 1, height - 1])
     span = np.maximum(last - first + 1, 0)
@@ -122,8 +140,8 @@ def rasterize(
     owner = np.repeat(np.arange(len(face)), rows)
     row = np.arange(len(owner)) - np.repeat(np.cumsum(rows) - rows, rows)
     yc = first[face, 1][owner] + 0.5 + row
-    lo = (lo_beta[owner] + lo_alpha[owner] * yc[:, None]).max(1)
-    hi = (hi_beta[owner] + hi_alpha[owner] * yc[:, None]).min(1)
+    lo = _max_of(*(lo_beta[owner] + lo_alpha[owner] * yc[:, None]).T)
+    hi = _min_of(*(hi_beta[owner] + hi_alpha[owner] * yc[:, None]).T)
     px0 = np.ceil(lo - 0.5)
     count = np.maximum(np.floor(hi - 0.5) - px0 + 1, 0).astype(np.int64)
     cq = c[owner, 3]
@@ -149,7 +167,7 @@ def rasterize(
     bary = np.zeros((height * width, 3))
     depth = np.zeros(height * width)
     b01 = lin[:, :2] / z[:, :2] / lin[:, 3:]
-    bary[pix] = np.concatenate([b01, 1.0 - b01.sum(1, keepdims=True)], axis=1)
+    bary[pix] = np.concatenate([b01, 1.0 - (b01[:, :1] + b01[:, 1:])], axis=1)
     depth[pix] = 1.0 / lin[:, 3]
     return Fragments(
         face_id.reshape(height, width), bary.reshape(height, width, 3), depth.reshape(height, width)

@@ -10,14 +10,16 @@ from __future__ import annotations
 import base64
 import json
 import struct
-import zlib
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
+from isal import isal_zlib
 
 from service.pipeline import HandsResult, Reconstruction
 
-PNG_COMPRESS_LEVEL = 1  # zlib level: the fastest; level 2 is 35% slower for 4% fewer bytes
+# ISA-L's deflate (a zlib stream any PNG reader inflates) at its level 1: on a 640 x 480
+# overlay 1.4 ms and 177 kB, against zlib's level 1 at 6.3 ms and 189 kB (this CPU).
+PNG_COMPRESS_LEVEL = 1
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 PNG_FILTER_UP = 2  # each byte minus the byte above it (PNG spec, section 9)
 PNG_COLOUR_TYPES = {1: 0, 3: 2, 4: 6}  # channels -> greyscale, RGB, RGBA
@@ -25,16 +27,16 @@ PNG_COLOUR_TYPES = {1: 0, 3: 2, 4: 6}  # channels -> greyscale, RGB, RGBA
 
 def _png_chunk(tag: bytes, data: bytes) -> bytes:
     return (struct.pack(">I", len(data)) + tag + data
-            + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF))  # fmt: skip
+            + struct.pack(">I", isal_zlib.crc32(tag + data) & 0xFFFFFFFF))  # fmt: skip
 
 
 def png_bytes(image: np.ndarray, compress_level: int = PNG_COMPRESS_LEVEL) -> bytes:
     """(H, W) or (H, W, 1|3|4) uint8, or float in [0, 1], -> PNG file bytes (8-bit).
 
     Written here rather than by Pillow: every row is filtered with PNG's "Up" filter in one
-    numpy subtraction and the whole image deflated at zlib level 1. Pillow tries its filters
-    row by row; for a 640 x 480 overlay that took 16 ms against 7 ms here, for a slightly
-    smaller file (photos are smooth from row to row).
+    numpy subtraction and the whole image deflated by ISA-L (`PNG_COMPRESS_LEVEL`). Pillow
+    tries its filters row by row and deflates with zlib: for a 640 x 480 overlay it took
+    16 ms against 2 ms here (photos are smooth from row to row, so "Up" alone does well).
     """
     image = np.asarray(image)
     if image.dtype != np.uint8:
@@ -49,11 +51,11 @@ def png_bytes(image: np.ndarray, compress_level: int = PNG_COMPRESS_LEVEL) -> by
     np.subtract(rows[1:], rows[:-1], out=filtered[1:, 1:])  # modulo 256, as the spec says
     header = struct.pack(">IIBBBBB", width, height, 8, PNG_COLOUR_TYPES[channels], 0, 0, 0)
     return (PNG_SIGNATURE + _png_chunk(b"IHDR", header)
-            + _png_chunk(b"IDAT", zlib.compress(filtered.tobytes(), compress_level))
+            + _png_chunk(b"IDAT", isal_zlib.compress(filtered.tobytes(), compress_level))
             + _png_chunk(b"IEND", b""))  # fmt: skip
 
 
-# zlib releases the GIL: the texture and the overlay encode side by side on two cores.
+# ISA-L releases the GIL: the texture and the overlay encode side by side on two cores.
 _PNG_POOL = ThreadPoolExecutor(max_workers=2, thread_name_prefix="handtex-png")
 
 
