@@ -42,6 +42,11 @@ fingers, palm normal, thumb side) and its palm is larger (rest shape: wrist to i
 middle / pinky MCP 114 / 110 / 102 mm against MediaPipe's median 102 / 97 / 85, index-pinky
 MCP width 70 against 61) while finger bones agree to ~3 mm. So the 2D residual the fit
 leaves on real photos (median 2.8 % of the box side) is largest at the MCPs and the wrist.
+The fit does not add a definition offset to the model's keypoints: the per-keypoint offset
+measured on renders (configs/keypoints_cpu.yaml `offset_mm`, which the keypoint regressor's
+training noise uses) made the fitted mesh worse on the 18 real hands (PCK@0.10 0.826 without,
+0.805 with half of it, 0.759 with all of it; 2026-12-15), so it is not a property of real
+photos that transfers.
 """
 
 from __future__ import annotations
