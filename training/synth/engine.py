@@ -39,6 +39,7 @@ from training.render.normals import vertex_normals
 from training.synth.background import BackgroundSource
 from training.synth.occluders import Occluder, sample_occluder
 from training.synth.skin import SkinTextureModel
+from training.synth.views import photo_view
 
 # How far in front of a keypoint the visible surface may be and still be "its" surface (m).
 SELF_OCCLUSION_DEPTH = {"joint": 0.03, "tip": 0.012}
@@ -59,6 +60,8 @@ class SynthConfig:
         occluder_prob: chance of at least one occluder; a second one with half that chance.
         background_folder: optional user photos for backgrounds.
         noise_std: per-pixel Gaussian noise (0-1 units), drawn in [0, noise_std].
+        view: "uniform" (any rotation, or egocentric) or "photo" (`views.photo_view`: palm,
+            back or side, not from the wrist cut; egocentric with `egocentric_prob`).
     """
 
     count: int = 10000
@@ -74,6 +77,7 @@ class SynthConfig:
     ambient: tuple[float, float] = (0.45, 0.85)
     diffuse: tuple[float, float] = (0.2, 0.6)
     noise_std: float = 0.02
+    view: str = "uniform"
     asset: str = "anny_right"
     extra: dict = field(default_factory=dict)
 
@@ -179,7 +183,10 @@ class SyntheticHands:
         cfg = self.config
         betas = sample_betas(rng)
         hand_pose = self.prior.sample(rng).reshape(-1)
-        global_orient = sample_global_orient(rng, cfg.egocentric_prob)
+        if cfg.view == "photo":
+            global_orient = photo_view(rng, cfg.egocentric_prob)
+        else:
+            global_orient = sample_global_orient(rng, cfg.egocentric_prob)
         skin = self.skin.sample(rng)
         # On the uint8 grid, so a sample written to a shard reads back identical.
         tex = dequantize_texture(quantize_texture(skin.texture))
@@ -349,4 +356,3 @@ def project_points(points: np.ndarray, k: np.ndarray) -> np.ndarray:
     """Camera-frame points (N, 3) -> pixels (N, 2) with intrinsics K (3, 3)."""
     p = points @ k.T
     return p[:, :2] / p[:, 2:3]
-

@@ -17,7 +17,11 @@ BASELINE: dict = {}
 
 PRESETS: dict[str, dict] = {
     "baseline": BASELINE,
+    "+views": {"view": "photo", "egocentric_prob": 0.15},
 }
+# Each step adds to the one before it.
+for _before, _name in zip(list(PRESETS), list(PRESETS)[1:], strict=False):
+    PRESETS[_name] = {**PRESETS[_before], **PRESETS[_name]}
 ABLATION: tuple[str, ...] = tuple(PRESETS)
 
 
