@@ -39,6 +39,10 @@ PHOTO = ROOT / "tests" / "data" / "hand.jpg"
 PHOTO_META = ROOT / "tests" / "data" / "hand.json"
 ONNX_STAGES = ("regressor", "completer", "palm_detector", "landmark_network", "keypoint_regressor")
 MODEL_STAGES = (*ONNX_STAGES, "fit")  # the models and the fitting: the issue's "inside" share
+# The method's own numpy image work on the fitted mesh (rasterizing it, back-projecting the
+# photo into UV, keeping the seen texels, drawing the overlay): outside the models, but not
+# glue. The rest (decode, encode, crops, queueing) is the I/O share.
+RENDER_STAGES = ("rasterize", "back_project", "keep_observed", "overlay")
 # The service process, with torch made unimportable: a stray import fails loudly. A finder
 # that refuses it, not sys.modules["torch"] = None, which breaks scipy's "is this a torch
 # array?" probes (they look torch up in sys.modules).
@@ -204,6 +208,9 @@ def run_clients(send, clients: int, requests: int, warmup: int) -> dict:
         totals = [t["total"] for t in server]
         onnx = [sum(t.get(k, 0.0) for k in MODEL_STAGES) for t in server]
         row["outside_onnx_share"] = round(1 - sum(onnx) / sum(totals), 3)
+        render = [sum(t.get(k, 0.0) for k in RENDER_STAGES) for t in server]
+        row["render_share"] = round(sum(render) / sum(totals), 3)
+        row["io_share"] = round(row["outside_onnx_share"] - row["render_share"], 3)
     return row
 
 
@@ -308,7 +315,10 @@ def markdown(result: dict) -> str:
         share = result.get(key)
         if share is not None:
             lines += ["", f"Share of {endpoint} server time outside the models and the fit "
-                          f"({', '.join(MODEL_STAGES)}): {share:.1%} (one client)."]  # fmt: skip
+                          f"({', '.join(MODEL_STAGES)}): {share:.1%} (one client): "
+                          f"{single['render_share']:.1%} the mesh's image work "
+                          f"({', '.join(RENDER_STAGES)}), {single['io_share']:.1%} I/O "
+                          "(decode, crops, encode, queue)."]  # fmt: skip
     lines.append("")
     lines += ["Notes:", ""] + [f"- {n}" for n in result["notes"]] + [
         f"- photo {result['photo']['file']} ({result['photo']['size'][0]}x"
