@@ -1,0 +1,55 @@
+"""A progress bar for long runs: tqdm when it is installed (the `serve` extra does not pull
+it in), else a log line every `LOG_EVERY_S` seconds, so a run under a scheduler (no terminal)
+still says how far it is."""
+
+from __future__ import annotations
+
+import logging
+import sys
+import time
+
+log = logging.getLogger(__name__)
+
+LOG_EVERY_S = 10.0
+
+
+class Progress:
+    """`update(n)` after each unit of work; `close()` at the end (or use it as a context)."""
+
+    def __init__(self, total: int | None, desc: str, unit: str = "img", enabled: bool = True):
+        self.total, self.desc, self.unit = total, desc, unit
+        self.done = 0
+        self._start = self._last = time.perf_counter()
+        self._bar = None
+        if enabled and sys.stderr.isatty():
+            try:
+                from tqdm import tqdm
+            except ImportError:
+                pass
+            else:
+                self._bar = tqdm(total=total, desc=desc, unit=unit, dynamic_ncols=True)
+
+    def update(self, n: int = 1, status: str | None = None) -> None:
+        self.done += n
+        if self._bar is not None:
+            self._bar.update(n)
+            if status:
+                self._bar.set_postfix_str(status, refresh=False)
+            return
+        now = time.perf_counter()
+        if now - self._last >= LOG_EVERY_S or (self.total and self.done == self.total):
+            self._last = now
+            rate = self.done / max(now - self._start, 1e-9)
+            of = f"/{self.total}" if self.total else ""
+            log.info("%s: %d%s %s (%.2f %s/s)%s", self.desc, self.done, of, self.unit, rate,
+                     self.unit, f" {status}" if status else "")  # fmt: skip
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+    def __enter__(self) -> Progress:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

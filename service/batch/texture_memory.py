@@ -1,0 +1,72 @@
+"""A tracked hand's texture over a video: every texel seen in any frame kept, refined as more
+frames see it.
+
+Per texel: the mean colour over the frames that saw it (each frame's colour is the mean of
+its visible pixels in that texel, `handtex.observed_texture.splat_texels`) and how many
+frames did. The count is capped at `max_frames`, so once a texel has been seen that often the
+mean becomes an exponential moving average with a window of about `max_frames` frames: a
+texel keeps following slow changes of light instead of freezing on the first frames.
+
+The pipeline takes the memory as a `service.pipeline.TexelMemory`: each frame's kept texels
+(the pixels well inside the silhouette) go in, and what comes out, one sample at the centre
+of every texel seen so far with its running colour, is what the completer is given and what
+the texture keeps (`handtex.observed_texture.keep_observed`). One sample per texel splats
+back onto exactly that texel, so the kept texture is the running colours where seen and the
+completer's guess elsewhere, with the same border blend as for a single photo.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from handtex.observed_texture import splat_texels
+from handtex.uv import texel_centres_uv
+
+MAX_FRAMES = 30  # about a second at 30 fps (module docstring)
+
+
+class TextureMemory:
+    """Running per-texel colours of one hand (callable as a `TexelMemory`).
+
+    Attributes:
+        colour: (T, T, 3) float64 running mean in [0, 1]. frames: (T, T) frames that saw each
+            texel, capped at `max_frames`. uv_mask: (T, T) bool, texels on the UV layout, or
+            None (coverage is then over the whole square).
+    """
+
+    def __init__(self, size: int, uv_mask: np.ndarray | None = None,
+                 max_frames: int = MAX_FRAMES):  # fmt: skip
+        if max_frames < 1:
+            raise ValueError(f"max_frames must be at least 1, got {max_frames}")
+        self.size, self.max_frames = size, max_frames
+        self.uv_mask = None if uv_mask is None else np.asarray(uv_mask, bool)
+        self.colour = np.zeros((size, size, 3))
+        self.frames = np.zeros((size, size))
+        self._centres = texel_centres_uv(size, size)
+
+    def add(self, uv: np.ndarray, rgb: np.ndarray) -> None:
+        """One frame's samples: uv (L, 2) in [0, 1]^2, v up, and rgb (L, 3) in [0, 1]."""
+        if len(uv) == 0:
+            return
+        colour_sum, count = splat_texels(uv, rgb, self.size)
+        hit = count > 0
+        mean = colour_sum[hit] / count[hit, None]
+        n = self.frames[hit]
+        self.colour[hit] = (self.colour[hit] * n[:, None] + mean) / (n[:, None] + 1.0)
+        self.frames[hit] = np.minimum(n + 1.0, self.max_frames)
+
+    def samples(self) -> tuple[np.ndarray, np.ndarray]:
+        """uv (S, 2) at the centre of every texel seen so far and their colours (S, 3)."""
+        seen = self.frames > 0
+        return self._centres[seen], self.colour[seen]
+
+    def __call__(self, uv: np.ndarray, rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        self.add(uv, rgb)
+        return self.samples()
+
+    def coverage(self) -> float:
+        """Share of the UV layout's texels seen in at least one frame, in [0, 1]."""
+        seen = self.frames > 0
+        if self.uv_mask is None:
+            return float(seen.mean())
+        return float((seen & self.uv_mask).sum() / max(int(self.uv_mask.sum()), 1))
