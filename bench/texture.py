@@ -2,13 +2,20 @@
 training-step time, and the layers x embedding table (paper tables, reduced scale).
 
 Held-out set: `SyntheticHands(seed=--heldout-seed)` views and textures (never used in
-training: the warm-up trains on seed 0 and monitors seed 1000003). Input = texels that the
-item's own view sees (geometric visibility on the ground-truth mesh), colours from its
-ground-truth texture, subsampled to 200 / 500 / 1000 / 2000 or all of them; the metric is
-over all valid UV texels (seen and unseen) against the full ground truth. Baselines run on
-the same samples in the same run. Writes bench/results/texture.json (+ .md) and
-texture_examples.png. `--parts` runs a subset (e.g. `table` while a model trains) and merges
-it into an existing JSON.
+training: the warm-up trains on seed 0 and monitors seed 1000003). Two input sources:
+- `gt_texels`: texels that the item's own view sees (geometric visibility on the
+  ground-truth mesh), colours from its ground-truth texture;
+- `predicted_mesh`: the item's full-image render back-projected through the mesh the
+  service predicts for it (`bench.texture_predicted`): shading, registration errors and
+  background included, as in the service.
+Either is subsampled to 200 / 500 / 1000 / 2000 or all samples. Every method (the completer
+and the fills: mean texture, mean colour, nearest, Telea inpainting, all given the same
+samples in the same run) keeps the observed texels in its output
+(`handtex.observed_texture.keep_observed`, the service's rule), so the comparison is on what
+was not seen. Scores against the full ground-truth texture on the seen texels (those the
+input samples hit), the unseen ones and all valid texels, and the completer's margin over
+each fill. Writes bench/results/texture.json (+ .md) and texture_examples.png. `--parts`
+runs a subset (e.g. `table` while a model trains) and merges it into an existing JSON.
 """
 
 from __future__ import annotations
@@ -19,15 +26,24 @@ import logging
 import os
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from bench.machine import timed_runs
 
 DENSITIES: list[int | None] = [200, 500, 1000, 2000, None]
-METHODS = ["completer", "mean_texture", "mean_color", "nearest", "inpaint"]
+BASELINES = ["mean_texture", "mean_color", "nearest", "inpaint"]
+METHODS = ["completer", *BASELINES]
+RAW = "completer_raw"  # the network's output without the kept texels
+REGIONS = ("seen", "unseen", "all")
 TABLE = [(6, 6), (8, 8), (4, 6), (4, 8), (6, 8), (8, 6)]  # (layers, embedding exponent)
 PAPER_TABLE = {(6, 6): (6.25, 0.90), (8, 8): (5.45, 0.90), (4, 6): (5.12, 0.91),
                (4, 8): (4.36, 0.94), (6, 8): (3.77, 0.95), (8, 6): (3.35, 0.95)}  # fmt: skip
+SOURCE_NOTES = {
+    "gt_texels": "ground-truth texels the item's own view sees (exact UVs, albedo colours)",
+    "predicted_mesh": "the render back-projected through the service's predicted mesh "
+                      "(landmark network in the true box, keypoint regressor, fit)",
+}  # fmt: skip
 PAPER_DENSITY = {200: (7.6, 0.85), 500: (6.2, 0.89), 1000: (5.9, 0.89), 2000: (5.4, 0.91),
                  "all": (3.3, 0.95)}  # fmt: skip
 log = logging.getLogger("bench.texture")
@@ -40,6 +56,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--train-seed", type=int, default=0, help="pool for the mean texture")
     parser.add_argument("--train-count", type=int, default=1200)
     parser.add_argument("--pool-dir", default="runs/pools")
+    parser.add_argument("--engine-preset", default="",
+                        help="synthetic engine preset of the held-out renders and the mean "
+                             "texture's pool (training.synth.presets; default: the engine's "
+                             "defaults); pools are cached per preset")  # fmt: skip
+    parser.add_argument("--sources", default="gt_texels,predicted_mesh",
+                        help="comma list of input sources: gt_texels (the view's true texels), "
+                             "predicted_mesh (back-projected through the service's predicted "
+                             "mesh; needs --model-dir)")  # fmt: skip
+    parser.add_argument("--model-dir", default="models",
+                        help="the service's models, for the predicted meshes")  # fmt: skip
     parser.add_argument("--parts", default="density,timing,picture,table",
                         help="comma list of density, timing, picture, table")  # fmt: skip
     parser.add_argument("--table-steps", type=int, default=300)
@@ -51,10 +77,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _pool(args, seed: int, count: int):
-    from training.texture.samples import cached_pool
+    from training.texture.samples import cached_pool, pool_path
 
-    path = Path(args.pool_dir) / f"pool_{seed}_{count}.npz" if args.pool_dir else None
-    return cached_pool(path, seed, count)
+    preset = args.engine_preset
+    path = pool_path(args.pool_dir, "pool", seed, count, preset) if args.pool_dir else None
+    return cached_pool(path, seed, count, preset=preset)
 
 
 def predict(model, items, batch: int = 8):
@@ -65,41 +92,133 @@ def predict(model, items, batch: int = 8):
     out = []
     with torch.no_grad():
         for s in range(0, len(items), batch):
-            b = collate(items[s:s + batch])
+            b = collate(items[s : s + batch])
             out += list(model(b["uv"], b["rgb"], b["valid"]).permute(0, 2, 3, 1).numpy())
     return out
 
 
-def density_rows(args, model, heldout, mean_tex) -> tuple[list[dict], dict]:
-    """One row per (density, method), means over the held-out items."""
+@dataclass
+class Case:
+    """One method input: `item` (uv/rgb the input samples; target_index/target_rgb the texels
+    they hit and their mean colour, what the fills take; texture the ground truth) and the
+    samples whose texels every method keeps (`keep_uv`, `keep_rgb`)."""
+
+    item: object
+    keep_uv: object
+    keep_rgb: object
+
+
+def gt_cases(heldout, density: int | None, rng) -> list[Case]:
+    """Ground-truth texels of each item's own view: inputs and kept texels are the same."""
+    from training.texture.samples import view_item
+
+    items = [view_item(heldout, i, density, rng) for i in range(len(heldout))]
+    return [Case(it, it.uv, it.rgb) for it in items]
+
+
+def predicted_cases(heldout, predicted, density: int | None, rng) -> list[Case]:
+    """Samples back-projected through the predicted mesh (`bench.texture_predicted`); of the
+    `density` samples drawn, those inside the service's kept margin are kept."""
+    import numpy as np
+
+    from training.texture.samples import TextureItem, scatter_mean, subset, uv_to_index
+
+    cases = []
+    for i in np.flatnonzero(predicted.found):
+        uv, rgb, inner = predicted.item(int(i))
+        pick = np.arange(len(uv)) if density is None else np.sort(subset(len(uv), density, rng))
+        index, mean = scatter_mean(uv_to_index(uv[pick]), rgb[pick])
+        texture = heldout.textures[i].astype(np.float32) / 255.0
+        item = TextureItem(uv[pick], rgb[pick], index, mean, "predicted_mesh", texture)
+        keep = pick[inner[pick]]
+        cases.append(Case(item, uv[keep], rgb[keep]))
+    return cases
+
+
+def region_scores(pred, target, mask, seen) -> dict[str, float]:
+    """L1 (0-255) and SSIM of `pred` on the seen, unseen and all valid texels.
+
+    SSIM's map is computed once on the whole masked texture (`handtex.metrics`' definition)
+    and averaged over each region, so "all" is exactly `handtex.metrics.ssim`; seen = the
+    texels the input samples hit, unseen = the other valid ones."""
+    import numpy as np
+
+    from handtex.metrics import l1_255, ssim_map
+
+    p, t = pred * mask[..., None], target * mask[..., None]
+    maps = [ssim_map(p[..., c].astype(np.float64), t[..., c].astype(np.float64))
+            for c in range(p.shape[-1])]  # fmt: skip
+    out = {}
+    for region, r in (("seen", seen & mask), ("unseen", mask & ~seen), ("all", mask)):
+        if not r.any():
+            out[f"l1_{region}"] = out[f"ssim_{region}"] = float("nan")
+            continue
+        out[f"l1_{region}"] = l1_255(pred, target, r)
+        out[f"ssim_{region}"] = float(np.mean([m[r].mean() for m in maps]))
+    return out
+
+
+def density_rows(args, model, heldout, mean_tex, predicted=None) -> tuple[list[dict], dict]:
+    """One row per (source, density, method): means over the held-out items of L1 and SSIM
+    on seen / unseen / all texels. Every method's output keeps the observed texels
+    (`handtex.observed_texture.keep_observed`, as the service does), so the methods differ
+    only where nothing was seen and at the blended border; `completer_raw` is the network's
+    output without them, for reference."""
     import numpy as np
     from tqdm import tqdm
 
-    from handtex.metrics import l1_255, ssim
+    from handtex.observed_texture import keep_observed
     from training.texture import baselines
-    from training.texture.samples import view_item
 
     rows, counts = [], {}
     mask = heldout.mask
-    for density in DENSITIES:
-        rng = np.random.default_rng([args.heldout_seed, density or 0])
-        items = [view_item(heldout, i, density, rng) for i in range(len(heldout))]
-        counts[str(density or "all")] = float(np.mean([len(it.uv) for it in items]))
-        preds = {"completer": predict(model, items)}
-        preds["mean_texture"] = [mean_tex] * len(items)
-        for name in ("mean_color", "nearest", "inpaint"):
-            fn = getattr(baselines, name)
-            preds[name] = [fn(it.target_index, it.rgb, mask) for it in items]
-        for method in METHODS:
-            l1s, ssims = [], []
-            for p, it in tqdm(list(zip(preds[method], items, strict=True)),
-                              desc=f"{density or 'all'} {method}", leave=False):  # fmt: skip
-                l1s.append(l1_255(p, it.texture, mask))
-                ssims.append(ssim(p, it.texture, mask))
-            rows.append({"visible": density or "all", "method": method,
-                         "l1": float(np.mean(l1s)), "ssim": float(np.mean(ssims))})  # fmt: skip
-            log.info("%s", rows[-1])
+    sources = {"gt_texels": lambda d, rng: gt_cases(heldout, d, rng)}
+    if predicted is not None:
+        sources["predicted_mesh"] = lambda d, rng: predicted_cases(heldout, predicted, d, rng)
+    for source, make in sources.items():
+        for density in DENSITIES:
+            key = density or "all"
+            cases = make(density, np.random.default_rng([args.heldout_seed, density or 0]))
+            counts[f"{source}/{key}"] = float(np.mean([len(c.item.uv) for c in cases]))
+            items = [c.item for c in cases]
+            raw = {"completer": predict(model, items), "mean_texture": [mean_tex] * len(items)}
+            for name in ("mean_color", "nearest", "inpaint"):
+                fn = getattr(baselines, name)
+                raw[name] = [fn(it.target_index, it.target_rgb, mask) for it in items]
+            scores = {m: [] for m in [*METHODS, RAW]}
+            for j, case in enumerate(tqdm(cases, desc=f"{source} {key}", leave=False)):
+                it = case.item
+                seen = np.zeros(mask.size, bool)
+                seen[it.target_index] = True
+                seen = seen.reshape(mask.shape)
+                scores[RAW].append(region_scores(raw["completer"][j], it.texture, mask, seen))
+                for method in METHODS:
+                    kept = keep_observed(raw[method][j], case.keep_uv, case.keep_rgb, mask)
+                    scores[method].append(region_scores(kept, it.texture, mask, seen))
+            for method, per in scores.items():
+                row = {"source": source, "visible": key, "method": method, "items": len(per)}
+                row.update({k: float(np.nanmean([s[k] for s in per])) for k in per[0]})
+                row["l1"], row["ssim"] = row["l1_all"], row["ssim_all"]
+                rows.append(row)
+                log.info("%s", row)
     return rows, counts
+
+
+def margins(rows: list[dict]) -> list[dict]:
+    """Completer minus each baseline per (source, density, region): L1 margin = baseline's L1
+    - completer's (positive: the completer is better), SSIM margin = completer's - baseline's."""
+    by = {(r["source"], r["visible"], r["method"]): r for r in rows}
+    out = []
+    for (source, key, method), r in by.items():
+        if method not in BASELINES:
+            continue
+        c = by[(source, key, "completer")]
+        row = {"source": source, "visible": key, "baseline": method}
+        for region in REGIONS:
+            row[f"l1_{region}"] = r[f"l1_{region}"] - c[f"l1_{region}"]
+            row[f"ssim_{region}"] = c[f"ssim_{region}"] - r[f"ssim_{region}"]
+        out.append(row)
+    return out
 
 
 def step_time(config, batch: int, length: int, repeats: int) -> dict:
@@ -197,23 +316,29 @@ def table(args, train_pool, heldout) -> list[dict]:
         preds = predict(model, eval_items)
         m = heldout.mask
         pairs = list(zip(preds, eval_items, strict=True))
-        row = {"layers": layers, "embed_exp": exp, "width": 2**exp,
-               "params": count_parameters(model), "steps": tc.steps, "batch": args.table_batch,
-               "train_s": time.perf_counter() - t0,
-               "l1": float(np.mean([l1_255(p, it.texture, m) for p, it in pairs])),
-               "ssim": float(np.mean([ssim(p, it.texture, m) for p, it in pairs]))}
+        row = {
+            "layers": layers,
+            "embed_exp": exp,
+            "width": 2**exp,
+            "params": count_parameters(model),
+            "steps": tc.steps,
+            "batch": args.table_batch,
+            "train_s": time.perf_counter() - t0,
+            "l1": float(np.mean([l1_255(p, it.texture, m) for p, it in pairs])),
+            "ssim": float(np.mean([ssim(p, it.texture, m) for p, it in pairs])),
+        }
         rows.append(row)
         log.info("table %s", row)
     return rows
 
 
 def picture(args, model, heldout, path: Path) -> None:
-    """Rows: held-out items spanning skin tones; columns: GT, then samples / completion for
-    200, 1000 and all visible texels."""
+    """Rows: held-out items spanning skin tones; columns: GT, then samples / completion (the
+    observed texels kept) for 200, 1000 and all visible texels."""
     import numpy as np
     from PIL import Image, ImageDraw
 
-    from handtex.uv import texel_centres_uv  # noqa: F401  (convention reference)
+    from handtex.observed_texture import keep_observed
     from training.texture.samples import view_item
 
     mask = heldout.mask
@@ -222,7 +347,7 @@ def picture(args, model, heldout, path: Path) -> None:
     picks = [int(order[int(q * (len(order) - 1))]) for q in (0.05, 0.35, 0.65, 0.95)]
     cols = [("ground truth", None, None)]
     for d in (200, 1000, None):
-        cols += [(f"{d or 'all'} samples", d, "samples"), (f"{d or 'all'}: completion", d, "pred")]
+        cols += [(f"{d or 'all'} samples", d, "samples"), (f"{d or 'all'}: completed", d, "pred")]
     s, pad = 224, 18
     canvas = Image.new("RGB", (len(cols) * s, len(picks) * (s + pad)), "white")
     draw = ImageDraw.Draw(canvas)
@@ -238,7 +363,7 @@ def picture(args, model, heldout, path: Path) -> None:
                     flat[it.target_index] = it.rgb
                     img = flat.reshape(s, s, 3)
                 else:
-                    img = predict(model, [it])[0] * mask[..., None]
+                    img = keep_observed(predict(model, [it])[0], it.uv, it.rgb, mask)
             tile = Image.fromarray((np.clip(img, 0, 1) * 255).round().astype(np.uint8))
             canvas.paste(tile, (c * s, r * (s + pad) + pad))
             draw.text((c * s + 4, r * (s + pad) + 3), label, fill="black")
@@ -246,23 +371,55 @@ def picture(args, model, heldout, path: Path) -> None:
     canvas.save(path)
 
 
+def density_markdown(result: dict) -> list[str]:
+    """Per source: L1 / SSIM tables on all, unseen and seen texels, then the margins."""
+    lines = []
+    by = {(r.get("source", "gt_texels"), r["visible"], r["method"]): r for r in result["rows"]}
+    counts = result["meta"]["mean_samples"]
+    for source in dict.fromkeys(r.get("source", "gt_texels") for r in result["rows"]):
+        lines += [f"## {source}: {SOURCE_NOTES[source]}", ""]
+        if source == "predicted_mesh" and result["meta"].get("predicted"):
+            lines += [result["meta"]["predicted"], ""]
+        methods = [*METHODS, RAW]
+        for region in ("all", "unseen", "seen"):
+            lines += [f"### L1 (0-255, lower is better) / SSIM on {region} texels", "",
+                      "| visible | mean L | " + " | ".join(methods) + " | paper (completer) |",
+                      "|---|---|" + "---|" * len(methods) + "---|"]  # fmt: skip
+            for d in DENSITIES:
+                key = d or "all"
+                cells = [
+                    f"{by[(source, key, m)][f'l1_{region}']:.2f} / "
+                    f"{by[(source, key, m)][f'ssim_{region}']:.3f}"
+                    for m in methods
+                ]
+                paper = PAPER_DENSITY[key]
+                cells.append(f"{paper[0]} / {paper[1]}" if region == "all" else "")
+                n = counts[f"{source}/{key}"]
+                lines.append(f"| {key} | {n:.0f} | " + " | ".join(cells) + " |")
+            lines.append("")
+        lines += ["### Margins of the completer over each baseline", "",
+                  "L1: baseline - completer; SSIM: completer - baseline; positive = the completer "
+                  "is better. Cells: all texels L1 / SSIM; unseen texels L1 / SSIM.", "",
+                  "| visible | " + " | ".join(BASELINES) + " |",
+                  "|---|" + "---|" * len(BASELINES)]  # fmt: skip
+        marg = {(m["visible"], m["baseline"]): m for m in result["margins"]
+                if m["source"] == source}  # fmt: skip
+        for d in DENSITIES:
+            key = d or "all"
+            cells = [f"{marg[(key, b)]['l1_all']:+.2f} / {marg[(key, b)]['ssim_all']:+.3f}; "
+                     f"{marg[(key, b)]['l1_unseen']:+.2f} / {marg[(key, b)]['ssim_unseen']:+.3f}"
+                     for b in BASELINES]  # fmt: skip
+            lines.append(f"| {key} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return lines
+
+
 def markdown(result: dict) -> str:
     lines = ["# Texture completer benchmark", "",
              "Generated by `python -m bench texture` (see `bench/texture.py`).", "",
              f"Held-out set: {result['meta'].get('heldout', '')}", ""]  # fmt: skip
     if result.get("rows"):
-        lines += ["## L1 (0-255, lower is better) / SSIM by number of visible texels", "",
-                  "| visible | mean L | " + " | ".join(METHODS) + " | paper (completer) |",
-                  "|---|---|" + "---|" * len(METHODS) + "---|"]  # fmt: skip
-        by = {(r["visible"], r["method"]): r for r in result["rows"]}
-        for d in DENSITIES:
-            key = d or "all"
-            cells = [f"{by[(key, m)]['l1']:.2f} / {by[(key, m)]['ssim']:.3f}" for m in METHODS]
-            paper = PAPER_DENSITY[key]
-            n = result["meta"]["mean_samples"][str(key)]
-            cells.append(f"{paper[0]} / {paper[1]}")
-            lines.append(f"| {key} | {n:.0f} | " + " | ".join(cells) + " |")
-        lines.append("")
+        lines += density_markdown(result)
     if result.get("timing"):
         t = result["timing"]
         head = f"## Training step (batch {t['batch']}, L = {t['L']}, {t['threads']} threads)"
@@ -293,6 +450,28 @@ def markdown(result: dict) -> str:
     return "\n".join(lines)
 
 
+def predicted_samples(args):
+    from bench.texture_predicted import cached
+    from training.texture.samples import pool_path
+
+    seed, count, preset = args.heldout_seed, args.heldout_count, args.engine_preset
+    path = pool_path(args.pool_dir, "predicted", seed, count, preset) if args.pool_dir else None
+    return cached(path, seed, count, args.model_dir, args.threads, preset)
+
+
+def predicted_note(predicted) -> str:
+    """How good the predicted meshes were, in one sentence for the report."""
+    import numpy as np
+
+    found = predicted.found
+    return (
+        f"Predicted meshes: {int(found.sum())} of {len(found)} renders got one; fitted "
+        f"keypoints PCK@0.10 median {np.nanmedian(predicted.pck10):.2f} (mean "
+        f"{np.nanmean(predicted.pck10):.2f}); share of samples on the true hand median "
+        f"{np.nanmedian(predicted.on_hand):.2f} (mean {np.nanmean(predicted.on_hand):.2f})."
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     fmt = "%(asctime)s %(levelname)s %(name)s: %(message)s"
     logging.basicConfig(level=logging.INFO, format=fmt)
@@ -310,7 +489,8 @@ def run(args: argparse.Namespace) -> int:
     result.setdefault("meta", {})
     heldout = _pool(args, args.heldout_seed, args.heldout_count)
     result["meta"]["heldout"] = (f"{len(heldout)} SyntheticHands views/textures, seed "
-                                 f"{args.heldout_seed} (reduced scale)")  # fmt: skip
+                                 f"{args.heldout_seed}, engine {heldout.engine} "
+                                 "(reduced scale)")  # fmt: skip
     commands = result["meta"].setdefault("commands", [])
     cmd = "python -m bench " + " ".join(sys.argv[1:])  # the exact invocation
     if cmd not in commands:
@@ -325,8 +505,16 @@ def run(args: argparse.Namespace) -> int:
         train_pool = _pool(args, args.train_seed, args.train_count)
     if "density" in parts:
         mean_tex = mean_texture(train_pool.textures, train_pool.mask)
-        rows, counts = density_rows(args, model, heldout, mean_tex)
+        predicted = None
+        if "predicted_mesh" in args.sources.split(","):
+            predicted = predicted_samples(args)
+            if predicted.engine != heldout.engine:  # its textures come from the held-out pool
+                raise SystemExit(f"predicted samples ({predicted.engine}) and held-out pool "
+                                 f"({heldout.engine}) come from different renders")  # fmt: skip
+            result["meta"]["predicted"] = predicted_note(predicted)
+        rows, counts = density_rows(args, model, heldout, mean_tex, predicted)
         result["rows"], result["meta"]["mean_samples"] = rows, counts
+        result["margins"] = margins(rows)
     if "timing" in parts:
         result["timing"] = timing(args, model)
     if "picture" in parts:

@@ -7,6 +7,9 @@ an uninterrupted one would. Optimiser AdamW, linear warm-up then cosine decay.
 Outputs in the stage dir: `checkpoints/` (resumable, config next to each), `tb/`
 (TensorBoard scalars), `scalars.jsonl` (the same scalars, for scripts), `completer.pt`
 (final weights + config: what `models/texture_completer.pt` is a copy of).
+`init_from`: a fresh run (no checkpoint yet) starts from another completer's weights (a
+`save_completer` file of the same architecture) instead of random ones: a retraining on new
+renders or a new loss then costs a fraction of a from-scratch run; a resumed run ignores it.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import numpy as np
 import torch
 
 from handtex.metrics import l1_255
+from handtex.observed_texture import keep_observed
 from training.checkpoint import resume, seed_everything
 from training.config import to_dict
 from training.step_loop import train_steps
@@ -33,6 +37,7 @@ from training.texture.samples import (
     WarmupSampler,
     cached_pool,
     collate,
+    pool_path,
     view_item,
 )  # fmt: skip
 
@@ -42,7 +47,8 @@ log = logging.getLogger(__name__)
 @dataclass
 class DataConfig:
     """Attributes: pool sizes and seeds (train and held-out never share a seed), where pools
-    are cached (relative to the working directory; "" = no cache), the sampling and the
+    are cached (relative to the working directory; "" = no cache), the engine preset that
+    renders them (`training.synth.presets`; "" = the engine's defaults), the sampling and the
     perturbation of the ground-truth meshes used for the "perturbed_gt" source."""
 
     train_seed: int = 0
@@ -50,6 +56,7 @@ class DataConfig:
     heldout_seed: int = 1_000_003
     heldout_count: int = 32
     pool_dir: str = "runs/pools"
+    engine_preset: str = ""
     sampling: SampleConfig = field(default_factory=SampleConfig)
     perturb: PerturbConfig = field(default_factory=PerturbConfig)
 
@@ -77,9 +84,10 @@ class TrainConfig:
 
 @dataclass
 class Config:
-    """The `warmup` section of a run config."""
+    """The `warmup` section of a run config (`init_from`: module docstring; "" = random)."""
 
     seed: int = 0
+    init_from: str = ""
     model: CompleterConfig = field(default_factory=CompleterConfig)
     data: DataConfig = field(default_factory=DataConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
@@ -124,19 +132,25 @@ class ScalarLog:
 @torch.no_grad()
 def evaluate(model: TextureCompleter, pool: TexturePool, counts: list[int | None],
              seed: int, batch: int = 8) -> dict[str, float]:  # fmt: skip
-    """Mean L1 (0-255, valid texels) against the full ground truth on the held-out views."""
+    """Mean L1 (0-255, valid texels) against the full ground truth on the held-out views:
+    `l1_*` of the network's output, `l1_kept_*` with the input texels kept (what the service
+    returns, `handtex.observed_texture.keep_observed`)."""
     model.eval()
     out = {}
     for count in counts:
         rng = np.random.default_rng([seed, count or 0])
-        errors = []
+        errors, kept = [], []
         for start in range(0, len(pool), batch):
             stop = min(len(pool), start + batch)
             items = [view_item(pool, i, count, rng) for i in range(start, stop)]
             b = collate(items)
             pred = model(b["uv"], b["rgb"], b["valid"]).permute(0, 2, 3, 1).numpy()
-            errors += [l1_255(p, it.texture, pool.mask) for p, it in zip(pred, items, strict=True)]
+            for p, it in zip(pred, items, strict=True):
+                errors.append(l1_255(p, it.texture, pool.mask))
+                merged = keep_observed(p, it.uv, it.rgb, pool.mask)
+                kept.append(l1_255(merged, it.texture, pool.mask))
         out[f"heldout/l1_{count or 'all'}"] = float(np.mean(errors))
+        out[f"heldout/l1_kept_{count or 'all'}"] = float(np.mean(kept))
     model.train()
     return out
 
@@ -169,8 +183,8 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
     d = cfg.data
 
     def pool(seed: int, count: int) -> TexturePool:
-        path = pool_dir / f"pool_{seed}_{count}.npz" if pool_dir else None
-        return cached_pool(path, seed, count, d.perturb)
+        path = pool_path(pool_dir, "pool", seed, count, d.engine_preset) if pool_dir else None
+        return cached_pool(path, seed, count, d.perturb, preset=d.engine_preset)
 
     train_pool, heldout = pool(d.train_seed, d.train_count), pool(d.heldout_seed, d.heldout_count)
     sampler = WarmupSampler(train_pool, d.sampling)
@@ -181,6 +195,9 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
     resolved = {"stage": "warmup", **to_dict(cfg)}
     ckpt_dir = run_dir / "checkpoints"
     start = resume(ckpt_dir, model, optimizer, scheduler)
+    if start == 0 and cfg.init_from:
+        model.load_state_dict(load_completer(cfg.init_from).state_dict())
+        log.info("fresh run: weights from %s", cfg.init_from)
     scalars = ScalarLog(run_dir)
     step, metrics = train_steps(
         desc="warmup", tc=tc, seed=cfg.seed, start=start, model=model, optimizer=optimizer,

@@ -18,6 +18,12 @@ the texture is known everywhere, so the observed set also includes a random frac
 texels (`supervise_fraction`): that is what teaches the prior for the unseen side.
 Colour randomisation (`randomize_colors`) is applied to the texture (or to the back-projected
 colours) before sampling, so inputs and targets see the same transform.
+Kept texels: the service (and `bench texture`) puts the texels the samples show back into the
+completed texture (`handtex.observed_texture.keep_observed`), so there the completer's output
+is mostly replaced. `SampleConfig.observed_weight` < 1 weighs each supervised texel by
+1 - (1 - observed_weight) * c, c being the same module's confidence for the input samples:
+the loss then goes where the completer's output survives (unseen texels and the blended
+border) instead of re-drawing what will be kept.
 
 Held-out data: pools are built from `SyntheticHands(seed)`; train and held-out pools use
 different seeds, so their textures and views never coincide.
@@ -27,8 +33,9 @@ flat texel index = r * S + c.
 
 from __future__ import annotations
 
+import hashlib
 import logging
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +43,7 @@ import torch
 from tqdm import tqdm
 
 from handtex.assets import HandAsset, load_asset
+from handtex.observed_texture import observed_texture
 from handtex.uv import uv_rasterize, uv_to_texel
 from training.data.sample import HandSample
 from training.data.shards import quantize_texture
@@ -79,6 +87,8 @@ class SampleConfig:
         color_prob: chance of the paper's colour randomisation per item.
         uv_jitter: texel-sampled UVs are jittered uniformly by this many texels, so they are
             not all exact centres (back-projected UVs are continuous).
+        observed_weight: loss weight where the input samples' texels are kept at inference
+            (module docstring); 1.0 = every supervised texel weighs the same.
     """
 
     mix: list[float] = field(default_factory=lambda: [0.45, 0.15, 0.40])
@@ -87,6 +97,7 @@ class SampleConfig:
     supervise_fraction: float = 0.5
     color_prob: float = 0.7
     uv_jitter: float = 0.5
+    observed_weight: float = 1.0
 
 
 class TexelGeometry:
@@ -110,7 +121,11 @@ class TexelGeometry:
 
 
 def texel_visibility(
-    geometry: TexelGeometry, verts: np.ndarray, faces: torch.Tensor, k: np.ndarray, size: int,
+    geometry: TexelGeometry,
+    verts: np.ndarray,
+    faces: torch.Tensor,
+    k: np.ndarray,
+    size: int,
     tol: float = 0.004,
 ) -> np.ndarray:
     """(S, S) bool texels seen by the camera: inside the crop and at most `tol` metres behind
@@ -149,8 +164,28 @@ def perturbed_vertices(sample: HandSample, layer, rng: np.random.Generator,
     return centre + (verts - centre) * (1.0 + rng.normal(0, noise.scale)) + shift
 
 
+class NpzRecord:
+    """Save / load for a dataclass of arrays and scalars as one uncompressed npz (cached pools:
+    written once, read at every start). The write is atomic (a temporary file, then a rename),
+    so a run killed mid-write leaves no truncated cache; int and str fields come back as
+    Python scalars."""
+
+    def save(self, path: Path) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez(tmp, **{k: np.asarray(v) for k, v in asdict(self).items()})
+        tmp.replace(path)
+
+    @classmethod
+    def load(cls, path: Path):
+        scalars = {f.name: {"int": int, "str": str}[f.type] for f in fields(cls)
+                   if f.type in ("int", "str")}  # fmt: skip
+        with np.load(path) as z:
+            return cls(**{k: scalars[k](z[k]) if k in scalars else z[k] for k in z.files})
+
+
 @dataclass
-class TexturePool:
+class TexturePool(NpzRecord):
     """Pre-rendered views of `SyntheticHands(seed)[0:count]`.
 
     Attributes:
@@ -159,6 +194,8 @@ class TexturePool:
         bp_uv: (M, 2) float32, bp_rgb: (M, 3) uint8 perturbed-GT back-projected samples of all
             views, concatenated; bp_offset: (N + 1,) int64 start of view i's samples.
         seed: the SyntheticHands seed.
+        engine: `engine_version()` of the code that rendered it ("" for pools written before
+            it was recorded).
     """
 
     textures: np.ndarray
@@ -168,6 +205,7 @@ class TexturePool:
     bp_rgb: np.ndarray
     bp_offset: np.ndarray
     seed: int
+    engine: str = ""
 
     def __len__(self) -> int:
         return len(self.textures)
@@ -177,25 +215,50 @@ class TexturePool:
         a, b = self.bp_offset[i], self.bp_offset[i + 1]
         return self.bp_uv[a:b], self.bp_rgb[a:b].astype(np.float32) / 255.0
 
-    def save(self, path: Path) -> None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez(tmp, **{k: np.asarray(v) for k, v in asdict(self).items()})
-        tmp.replace(path)
 
-    @classmethod
-    def load(cls, path: Path) -> TexturePool:
-        with np.load(path) as z:
-            return cls(**{k: (int(z[k]) if k == "seed" else z[k]) for k in z.files})
+def engine_version(preset: str = "") -> str:
+    """The engine preset (`training.synth.presets`; "" = `SynthConfig()`'s defaults) and a
+    digest of what a pool's pixels depend on: the synthetic engine's and the renderer's
+    source and the committed hand assets. The render-realism work changes these often, and
+    a pool cached from older renders must not pass for one of today's."""
+    root = Path(__file__).resolve().parents[2]
+    files = sorted([*(root / "training" / "synth").glob("*.py"),
+                    *(root / "training" / "render").glob("*.py"),
+                    *(root / "handtex" / "assets").glob("*.npz")])  # fmt: skip
+    digest = hashlib.sha1()
+    for path in files:
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    return f"{preset or 'default'}-{digest.hexdigest()[:12]}"
+
+
+def synth_config(count: int, preset: str = "", asset: str = "anny_right"):
+    """The engine config of a pool: preset `preset` ("" = the defaults) with its size."""
+    from training.synth.engine import SynthConfig
+
+    if not preset:
+        return SynthConfig(count=count, asset=asset)
+    from training.synth.presets import preset as named
+
+    return named(preset, count=count, asset=asset)
+
+
+def pool_path(pool_dir: str | Path, kind: str, seed: int, count: int, preset: str = "") -> Path:
+    """Where a cached pool of `kind` ("pool", "predicted") lives: one file per seed, size and
+    engine preset (the engine's source is checked inside the file)."""
+    tail = f"_{preset}" if preset else ""
+    return Path(pool_dir) / f"{kind}_{seed}_{count}{tail.replace('+', 'plus')}.npz"
 
 
 def build_pool(seed: int, count: int, perturb: PerturbConfig | None = None,
-               asset: str = "anny_right", progress: bool = True) -> TexturePool:  # fmt: skip
-    """Render `count` synthetic hands (seed stream `seed`) into a `TexturePool` (~0.1 s each)."""
-    from training.synth.engine import SynthConfig, SyntheticHands, single_thread
+               asset: str = "anny_right", progress: bool = True,
+               preset: str = "") -> TexturePool:  # fmt: skip
+    """Render `count` synthetic hands (seed stream `seed`, engine preset `preset`) into a
+    `TexturePool` (~0.1 s each)."""
+    from training.synth.engine import SyntheticHands, single_thread
 
     perturb = perturb or PerturbConfig()
-    ds = SyntheticHands(SynthConfig(count=count, asset=asset), seed=seed)
+    ds = SyntheticHands(synth_config(count, preset, asset), seed=seed)
     hand = load_asset(asset)
     geometry = TexelGeometry(hand)
     uvs = torch.as_tensor(hand.uvs, dtype=torch.float32)
@@ -220,19 +283,23 @@ def build_pool(seed: int, count: int, perturb: PerturbConfig | None = None,
     return TexturePool(
         textures=np.stack(textures), mask=geometry.mask, visible=np.stack(visible),
         bp_uv=np.concatenate(bp_uv), bp_rgb=np.concatenate(bp_rgb),
-        bp_offset=np.asarray(offset, np.int64), seed=seed,
+        bp_offset=np.asarray(offset, np.int64), seed=seed, engine=engine_version(preset),
     )  # fmt: skip
 
 
 def cached_pool(path: Path | None, seed: int, count: int, perturb: PerturbConfig | None = None,
-                progress: bool = True) -> TexturePool:  # fmt: skip
-    """`build_pool`, stored at `path` and reused when its seed and size match."""
+                progress: bool = True, preset: str = "") -> TexturePool:  # fmt: skip
+    """`build_pool`, stored at `path` and reused when its seed, size and
+    `engine_version(preset)` match (read when the pool is built: a run keeps its pool)."""
     if path is not None and path.exists():
         pool = TexturePool.load(path)
-        if pool.seed == seed and len(pool) == count:
+        engine = engine_version(preset)
+        if pool.seed == seed and len(pool) == count and pool.engine == engine:
             return pool
-        log.info("pool %s does not match seed=%d count=%d: rebuilding", path, seed, count)
-    pool = build_pool(seed, count, perturb, progress=progress)
+        log.info("pool %s (seed %d, %d items, engine %r) does not match seed=%d count=%d "
+                 "engine %r: rebuilding", path, pool.seed, len(pool), pool.engine, seed, count,
+                 engine)  # fmt: skip
+    pool = build_pool(seed, count, perturb, progress=progress, preset=preset)
     if path is not None:
         pool.save(path)
     return pool
@@ -328,7 +395,8 @@ class WarmupSampler:
 
     def batch(self, rng: np.random.Generator, size: int) -> dict[str, torch.Tensor]:
         length = self.batch_length(rng)
-        return collate([self.draw(rng, length) for _ in range(size)])
+        return collate([self.draw(rng, length) for _ in range(size)],
+                       observed_weight=self.config.observed_weight)  # fmt: skip
 
 
 def scatter_mean(index: np.ndarray, rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -338,9 +406,13 @@ def scatter_mean(index: np.ndarray, rgb: np.ndarray) -> tuple[np.ndarray, np.nda
     return uniq, (sums / counts[:, None]).astype(np.float32)
 
 
-def collate(items: list[TextureItem], size: int = TEXTURE_SIZE) -> dict[str, torch.Tensor]:
+def collate(items: list[TextureItem], size: int = TEXTURE_SIZE,
+            observed_weight: float = 1.0) -> dict[str, torch.Tensor]:  # fmt: skip
     """Pad a list of items to one batch.
 
+    Args:
+        observed_weight: see `SampleConfig`; < 1 makes M a weight map (1 where nothing is
+            kept, observed_weight where the input samples are kept in full).
     Returns:
         uv (B, L, 2), rgb (B, L, 3) float32 (0 where padded), valid (B, L) bool,
         target (B, 3, S, S) float32 sparse map T*, mask (B, 1, S, S) float32 M.
@@ -357,6 +429,9 @@ def collate(items: list[TextureItem], size: int = TEXTURE_SIZE) -> dict[str, tor
         uv[i, :n], rgb[i, :n], valid[i, :n] = it.uv, it.rgb, True
         target[i, it.target_index] = it.target_rgb
         mask[i, it.target_index] = 1.0
+        if observed_weight < 1.0 and n:
+            _, kept = observed_texture(it.uv, it.rgb, size)
+            mask[i] *= 1.0 - (1.0 - observed_weight) * kept.reshape(-1)
     return {
         "uv": torch.from_numpy(uv), "rgb": torch.from_numpy(rgb), "valid": torch.from_numpy(valid),
         "target": torch.from_numpy(target).view(b, size, size, 3).permute(0, 3, 1, 2).contiguous(),
