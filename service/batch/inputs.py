@@ -11,6 +11,8 @@ OpenCV only at the video edge (BGR frames turned to RGB there).
 from __future__ import annotations
 
 import logging
+import os
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -78,30 +80,25 @@ def discover(source: Path) -> list[Item]:
 
 
 def _common_root(paths: list[Path]) -> Path:
-    parents = [p.resolve().parent for p in paths]
-    root = parents[0]
-    while not all(root == q or root in q.parents for q in parents):
-        root = root.parent
-    return root
+    """The deepest folder holding every path (absolute, symbolic links not followed)."""
+    return Path(os.path.commonpath([str(p.absolute().parent) for p in paths]))
 
 
 def _named(paths: list[Path], root: Path) -> list[Item]:
-    """Items named by their path under `root` without suffix; a name two files would share
-    (photo.jpg and photo.png) keeps its suffix as `photo_png`."""
-    rels = []
-    for p in paths:
-        try:
-            rels.append(p.resolve().relative_to(root.resolve()))
-        except ValueError:
-            rels.append(Path(p.name))
+    """Items named by their path under `root` without suffix (links not followed, so a
+    folder of links to photos names them by the links); a name two files would share
+    (photo.jpg and photo.png) keeps its suffix as `photo_png`, and then a counter."""
+    rels = [Path(os.path.relpath(p.absolute(), root.absolute())) for p in paths]
     stems = [rel.with_suffix("").as_posix() for rel in rels]
-    taken: dict[str, int] = {}
-    for stem in stems:
-        taken[stem] = taken.get(stem, 0) + 1
-    items = []
-    for path, rel, stem in zip(paths, rels, stems, strict=True):
-        name = stem if taken[stem] == 1 else f"{stem}_{rel.suffix.lstrip('.').lower()}"
-        items.append(Item(Path(path), name, kind_of(path) == "video"))
+    count = Counter(stems)
+    names = [s if count[s] == 1 else f"{s}_{r.suffix.lstrip('.').lower()}"
+             for s, r in zip(stems, rels, strict=True)]  # fmt: skip
+    count, seen = Counter(names), Counter()
+    for i, name in enumerate(names):
+        if count[name] > 1:
+            seen[name] += 1
+            names[i] = f"{name}_{seen[name]}"
+    items = [Item(Path(p), n, kind_of(p) == "video") for p, n in zip(paths, names, strict=True)]
     return sorted(items, key=lambda it: it.name)
 
 
