@@ -133,14 +133,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--min-cutoff",
         type=float,
         default=EuroSettings.min_cutoff,
-        help="One Euro min cutoff (Hz) for keypoints and translation: lower is "
+        help="One Euro min cutoff (Hz) for keypoints and mesh: lower is "
         "steadier when still (default %(default)s)",
     )
     v.add_argument(
         "--beta",
         type=float,
         default=EuroSettings.beta,
-        help="One Euro speed coefficient for keypoints and translation: higher "
+        help="One Euro speed coefficient for keypoints and mesh: higher "
         "lags less when moving (default %(default)s)",
     )
     v.add_argument("--max-frames", type=int, default=0, help="stop after N frames (0: all)")
@@ -171,7 +171,7 @@ def config_from(args: argparse.Namespace) -> BatchConfig:
     if args.min_cutoff <= 0 or args.beta < 0:
         raise ValueError("--min-cutoff must be > 0 and --beta >= 0")
     euro = EuroSettings(args.min_cutoff, args.beta)
-    smoothing = SmoothingSettings(keypoints=euro, translation=euro)
+    smoothing = SmoothingSettings(keypoints=euro, mesh=euro)
     video = VideoSettings(detect_every=args.detect_every, track=not args.no_track,
                           max_hands=args.max_hands, smooth=not args.no_smooth,
                           smoothing=smoothing, video_out=args.video_out,

@@ -11,10 +11,10 @@ adapts to speed: per element, `cutoff = min_cutoff + beta * |speed|`, exponentia
 with `alpha = 1 / (1 + 1 / (2 pi cutoff dt))`; the speed is itself smoothed at `d_cutoff`.
 
 Speeds are measured in units that make the knobs scale-free: keypoints in hand-box sides per
-second (a hand close to the camera jitters by more pixels), translations in hand lengths per
-second, angles in radians per second. Rotations (global orientation) are filtered in the
-tangent space of the previous output: the step is log(R_prev^T R), shrunk by alpha, and
-applied as R_prev exp(alpha step), which stays a rotation and has no wrap-around at pi.
+second (a hand close to the camera jitters by more pixels), world landmarks in hand lengths
+per second. The mesh's parameters share one weight (`EuroGain`, why there); its rotations
+are blended along the geodesic (R_prev exp(alpha log(R_prev^T R))), which stays a rotation
+and has no wrap-around at pi.
 """
 
 from __future__ import annotations
@@ -78,44 +78,63 @@ class OneEuroFilter:
         return self._x.copy()
 
 
-class RotationEuroFilter:
-    """One Euro filter on rotations (N, 3, 3), in the tangent space of its last output."""
+class EuroGain:
+    """One Euro's adaptive weight for a whole group of signals that must move together.
+
+    Filtering each parameter of a fit on its own breaks what ties them: the fit trades depth
+    against size and one finger angle against another, and parameters filtered at different
+    rates pose a hand that no longer projects onto its keypoints (measured: the mesh's
+    keypoints jittered 2x more than unfiltered). So the mesh's parameters share one weight,
+    from one speed (the hand's keypoints, in box sides per second): the output is a blend of
+    successive fits, each consistent with its frame.
+    """
 
     def __init__(self, settings: EuroSettings | None = None):
         self.settings = settings or EuroSettings()
-        self._r: np.ndarray | None = None
-        self._w = np.zeros(0)
-        self._t = 0.0
+        self._speed = 0.0
+        self._t: float | None = None
 
-    def __call__(self, rotmats: np.ndarray, t: float) -> np.ndarray:
-        r = np.asarray(rotmats, np.float64)
-        if self._r is None or self._r.shape != r.shape or t <= self._t:
-            self._r, self._w, self._t = r.copy(), np.zeros((*r.shape[:-2], 3)), t
-            return r.copy()
+    def reset(self) -> None:
+        self._speed, self._t = 0.0, None
+
+    def __call__(self, speed: float, t: float) -> float:
+        """The weight of the new value at time `t` given the raw `speed` (units / s); 1.0 on
+        the first call (the filter starts at its first value)."""
+        if self._t is None or t <= self._t:
+            self._t, self._speed = t, 0.0
+            return 1.0
         s = self.settings
         dt = t - self._t
-        step = matrix_to_axis_angle(np.swapaxes(self._r, -1, -2) @ r)  # (..., 3) radians
         a_d = smoothing_factor(dt, s.d_cutoff)
-        self._w = a_d * step / dt + (1.0 - a_d) * self._w
-        speed = np.linalg.norm(self._w, axis=-1, keepdims=True)
-        a = smoothing_factor(dt, s.min_cutoff + s.beta * speed)
-        self._r = self._r @ axis_angle_to_matrix(a * step)
+        self._speed = a_d * speed + (1.0 - a_d) * self._speed
         self._t = t
-        return self._r.copy()
+        return float(smoothing_factor(dt, s.min_cutoff + s.beta * self._speed))
+
+
+def blend_rotations(previous: np.ndarray, current: np.ndarray, weight: float) -> np.ndarray:
+    """(..., 3, 3) rotations `weight` of the way from `previous` to `current` (geodesic)."""
+    step = matrix_to_axis_angle(np.swapaxes(previous, -1, -2) @ current)
+    return previous @ axis_angle_to_matrix(weight * step)
 
 
 @dataclass(frozen=True)
 class SmoothingSettings:
-    """Knobs per signal. keypoints: the landmark network's 2D keypoints (box sides) and world
-    landmarks (hand lengths); translation (hand lengths); rotation: global orientation
-    (radians); angles: the 45 anatomical finger angles (radians); betas: shape, nearly
-    constant for one person, so only slow changes pass."""
+    """Knobs. keypoints: the landmark network's 2D keypoints (speed in box sides per second)
+    and world landmarks (hand lengths per second), each element on its own, as MediaPipe
+    does; mesh: the fit's parameters, one shared weight (`EuroGain`) from the speed of the
+    fitted hand's 2D keypoints (box sides per second)."""
 
     keypoints: EuroSettings = EuroSettings(min_cutoff=1.0, beta=5.0)
-    translation: EuroSettings = EuroSettings(min_cutoff=1.0, beta=5.0)
-    rotation: EuroSettings = EuroSettings(min_cutoff=1.0, beta=2.0)
-    angles: EuroSettings = EuroSettings(min_cutoff=1.5, beta=1.0)
-    betas: EuroSettings = EuroSettings(min_cutoff=0.2, beta=0.0)
+    mesh: EuroSettings = EuroSettings(min_cutoff=1.0, beta=5.0)
+
+
+@dataclass
+class _MeshState:
+    orient: np.ndarray  # (3, 3) right-hand frame
+    angles: np.ndarray  # (15, 3)
+    betas: np.ndarray  # (10,)
+    translation: np.ndarray  # (3,)
+    keypoints_2d: np.ndarray  # (21, 2) the last raw fit's, for its speed
 
 
 class HandSmoother:
@@ -127,11 +146,10 @@ class HandSmoother:
         s = self.settings = settings or SmoothingSettings()
         self.keypoints = OneEuroFilter(s.keypoints)
         self.world = OneEuroFilter(s.keypoints)
-        self.translation = OneEuroFilter(s.translation)
-        self.rotation = RotationEuroFilter(s.rotation)
-        self.angles = OneEuroFilter(s.angles)
-        self.betas = OneEuroFilter(s.betas)
+        self.gain = EuroGain(s.mesh)
+        self._mesh: _MeshState | None = None
         self._side: str | None = None
+        self._t = 0.0
 
     def smooth_keypoints(self, keypoints: np.ndarray, world: np.ndarray, t: float,
                          box_side: float) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
@@ -143,31 +161,43 @@ class HandSmoother:
         """A fit's result with its parameters filtered and the mesh posed again from them.
 
         Filtered in the right hand's frame (a left hand is mirrored in and out, as the fit
-        does), where the anatomical angles are defined. A change of side restarts the filters.
+        does), where the anatomical angles are defined. A change of side restarts the filter.
         """
         if fitted.params is None:
             return fitted
         left = fitted.side == "left"
-        if fitted.side != self._side:
-            for f in (self.translation, self.angles, self.betas):
-                f.reset()
-            self.rotation = RotationEuroFilter(self.settings.rotation)
-            self._side = fitted.side
         right = fitted.params.mirrored() if left else fitted.params
-        orient = self.rotation(right.global_orient[None], t)[0]
-        angles = self.angles(fitted.angles, t)
-        betas = self.betas(right.betas, t)
-        translation = self.translation(right.translation, t, HAND_LENGTH_M)
-        hand_pose = self.prior.angles_to_rotmats(angles)
-        params = HandParams(orient, hand_pose, betas, translation)
-        out = forward(self.asset, orient, hand_pose, betas)
-        verts, kps = out.vertices + translation, out.keypoints + translation
+        kp2d = np.asarray(fitted.keypoints_2d, np.float64)
+        if fitted.side != self._side or self._mesh is None or t <= self._t:
+            self.gain.reset()
+            self._side = fitted.side
+        box = float(np.max(kp2d.max(0) - kp2d.min(0)))
+        last = self._mesh
+        speed = 0.0 if last is None or t <= self._t else float(
+            np.linalg.norm(kp2d - last.keypoints_2d, axis=-1).mean() / max(box, 1.0)
+            / (t - self._t))  # fmt: skip
+        a = self.gain(speed, t)
+        if a >= 1.0 or last is None:
+            state = _MeshState(right.global_orient, np.asarray(fitted.angles, np.float64),
+                               right.betas, right.translation, kp2d)  # fmt: skip
+        else:
+            state = _MeshState(
+                blend_rotations(last.orient, right.global_orient, a),
+                last.angles + a * (fitted.angles - last.angles),
+                last.betas + a * (right.betas - last.betas),
+                last.translation + a * (right.translation - last.translation), kp2d,
+            )  # fmt: skip
+        self._mesh, self._t = state, t
+        hand_pose = self.prior.angles_to_rotmats(state.angles)
+        params = HandParams(state.orient, hand_pose, state.betas, state.translation)
+        out = forward(self.asset, state.orient, hand_pose, state.betas)
+        verts, kps = out.vertices + state.translation, out.keypoints + state.translation
         if left:
             params, verts, kps = params.mirrored(), mirror_points(verts), mirror_points(kps)
         return replace(
             fitted, global_orient=matrix_to_axis_angle(params.global_orient),
             global_orient_rotmat=params.global_orient,
             hand_pose=matrix_to_axis_angle(params.hand_pose), hand_pose_rotmat=params.hand_pose,
-            angles=angles, betas=params.betas, translation=params.translation, vertices=verts,
-            keypoints=kps, keypoints_2d=project(kps, k), params=params,
+            angles=state.angles, betas=params.betas, translation=params.translation,
+            vertices=verts, keypoints=kps, keypoints_2d=project(kps, k), params=params,
         )  # fmt: skip
