@@ -10,6 +10,10 @@ optional ablation rows (--ablations: extra H runs with other lambda_tex / edges 
 This is a reduced scale (stated in the output): tiny models, minutes of CPU. Work files go
 to --work-dir (re-running resumes / reuses them: use a fresh one after changing settings).
 Writes bench/results/finetune.json (+ .md) and finetune_overlay.png.
+
+`--regressor keypoints`: the same experiment on the keypoint regressor (the service's
+default), several seeds, held-out renders and the real dev photos (`bench.finetune_keypoints`);
+writes bench/results/finetune_keypoints.json (+ .md).
 """
 
 from __future__ import annotations
@@ -27,26 +31,69 @@ COMPLETERS = ["models/texture_completer.pt", "runs/warmup_cpu/warmup/completer.p
 log = logging.getLogger("bench.finetune")
 
 
+# per --regressor: work dir, results name, training / held-out renders, lambda_tex, steps
+MODE_DEFAULTS = {"image": ("runs/bench_finetune", "finetune", 256, 128, 0.1, 300),
+                 "keypoints": ("runs/finetune_keypoints", "finetune_keypoints", 1024, 256,
+                               50.0, 250)}  # fmt: skip
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--work-dir", default="runs/bench_finetune")
-    parser.add_argument("--preset", default="tiny", help="regressor preset")
-    parser.add_argument("--completer", default="",
-                        help=f"completer file; default: the first of {COMPLETERS} that exists")
-    parser.add_argument("--train-count", type=int, default=256)
+    parser.add_argument("--regressor", choices=sorted(MODE_DEFAULTS), default="image",
+                        help="image: HaMeR's architecture (--preset); keypoints: the keypoint "
+                             "regressor from --keypoint-init on renders the landmark network "
+                             "read (seeds --seeds, scored on renders, kinematic hands and "
+                             "--root's real photos)")  # fmt: skip
+    parser.add_argument("--work-dir", default=None,
+                        help="work files (default runs/bench_finetune; keypoints: "
+                             "runs/finetune_keypoints, renders cached there)")  # fmt: skip
+    parser.add_argument("--preset", default="tiny", help="regressor preset (image mode)")
+    parser.add_argument(
+        "--completer",
+        default="",
+        help=f"completer file; default: the first of {COMPLETERS} that exists",
+    )
+    parser.add_argument(
+        "--train-count",
+        type=int,
+        default=None,
+        help="training renders (default 256; keypoints: 1024)",
+    )
     parser.add_argument("--heldout-seed", type=int, default=2_000_003)
-    parser.add_argument("--heldout-count", type=int, default=128)
-    parser.add_argument("--base-init", default="",
-                        help="start from this trained regressor.pt (e.g. runs/cpu/base/"
-                             "regressor.pt from configs/cpu.yaml) instead of training a base")
+    parser.add_argument(
+        "--heldout-count",
+        type=int,
+        default=None,
+        help="held-out renders (default 128; keypoints: 256)",
+    )
+    parser.add_argument(
+        "--base-init",
+        default="",
+        help="start from this trained regressor.pt (e.g. runs/cpu/base/"
+        "regressor.pt from configs/cpu.yaml) instead of training a base",
+    )
     parser.add_argument("--base-steps", type=int, default=800)
-    parser.add_argument("--finetune-steps", type=int, default=300)
+    parser.add_argument(
+        "--finetune-steps",
+        type=int,
+        default=None,
+        help="fine-tuning steps (default 300; keypoints: 250)",
+    )
     parser.add_argument("--batch-size", type=int, default=8)
     parser.add_argument("--base-lr", type=float, default=1e-3)
     parser.add_argument("--finetune-lr", type=float, default=1e-4)
-    parser.add_argument("--lambda-tex", type=float, default=0.1)
-    parser.add_argument("--camera-weight", type=float, default=0.05,
-                        help="weight of our camera term (training.losses) in base and "
-                             "fine-tuning; 0 = HaMeR's losses only")
+    parser.add_argument(
+        "--lambda-tex",
+        type=float,
+        default=None,
+        help="L_tex weight (default 0.1; keypoints: 50, see configs/finetune_keypoints_cpu.yaml)",
+    )
+    parser.add_argument(
+        "--camera-weight",
+        type=float,
+        default=0.05,
+        help="weight of our camera term (training.losses) in base and "
+        "fine-tuning; 0 = HaMeR's losses only",
+    )
     parser.add_argument("--max-samples", type=int, default=2000)
     parser.add_argument("--variants", default=",".join(VARIANTS))
     parser.add_argument("--ablations", default="",
@@ -54,8 +101,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "e.g. 'lambda_tex=1.0;soft_edges=false'")  # fmt: skip
     parser.add_argument("--timing-steps", type=int, default=4)
     parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--output", default="finetune",
-                        help="results name: bench/results/<output>.json / .md / _overlay.png")
+    parser.add_argument(
+        "--output",
+        default=None,
+        help="results name: bench/results/<output>.json / .md / _overlay.png "
+        "(default finetune; keypoints: finetune_keypoints)",
+    )
+    keypoints = parser.add_argument_group("keypoint regressor mode (--regressor keypoints)")
+    keypoints.add_argument("--keypoint-init", default="models/keypoint_regressor.pt")
+    keypoints.add_argument(
+        "--seeds", default="0,1,2", help="fine-tuning seeds (batches and completer subsampling)"
+    )
+    keypoints.add_argument(
+        "--preset-engine", default="baseline", help="render engine preset (training.synth.presets)"
+    )
+    keypoints.add_argument(
+        "--kinematic-count",
+        type=int,
+        default=500,
+        help="kinematic held-out hands (the base's noise model)",
+    )
+    keypoints.add_argument(
+        "--root", default="../shared/realhands-dev", help="real photos (skipped when absent)"
+    )
+    keypoints.add_argument(
+        "--model-dir", default="models", help="the service's models (front end, fit's asset)"
+    )
 
 
 def slug(name: str) -> str:
@@ -120,8 +191,18 @@ def time_steps(preset: str, completer_path: Path, batch, steps: int, max_samples
             pred = model(batch["image"])
             loss = base_loss(pred, batch, LossWeights())["loss"]
             if with_tex:
-                loss = loss + 0.1 * texture_loss(batch["image"], predicted_camera_vertices(pred), k,
-                                                 completer, mesh, max_samples=max_samples).loss
+                loss = (
+                    loss
+                    + 0.1
+                    * texture_loss(
+                        batch["image"],
+                        predicted_camera_vertices(pred),
+                        k,
+                        completer,
+                        mesh,
+                        max_samples=max_samples,
+                    ).loss
+                )
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -148,8 +229,15 @@ def overlay(samples, models: dict, path: Path, count: int = 6) -> None:
         for name, model in models.items():
             with torch.no_grad():
                 out = model(torch.from_numpy(s.image)[None])
-                a = render_silhouette(predicted_camera_vertices(out), model.hand.faces,
-                                      crop_intrinsics(256), (256, 256))[0, 0].numpy() > 0.5
+                a = (
+                    render_silhouette(
+                        predicted_camera_vertices(out),
+                        model.hand.faces,
+                        crop_intrinsics(256),
+                        (256, 256),
+                    )[0, 0].numpy()
+                    > 0.5
+                )
             edge = a & ~(np.roll(a, 1, 0) & np.roll(a, -1, 0) & np.roll(a, 1, 1)
                          & np.roll(a, -1, 1))  # fmt: skip
             img[edge] = colours.get(name, (255, 255, 0))
@@ -161,6 +249,18 @@ def run(args: argparse.Namespace) -> int:
     fmt = "%(asctime)s %(levelname)s %(name)s: %(message)s"
     logging.basicConfig(level=logging.INFO, format=fmt)
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    import sys
+
+    defaults = MODE_DEFAULTS[args.regressor]
+    keys = ("work_dir", "output", "train_count", "heldout_count", "lambda_tex", "finetune_steps")
+    for key, value in zip(keys, defaults, strict=True):
+        if getattr(args, key) is None:
+            setattr(args, key, value)
+    if args.regressor == "keypoints":
+        from bench import finetune_keypoints
+
+        args.command = "python -m bench " + " ".join(sys.argv[1:])
+        return finetune_keypoints.run(args)
     import numpy as np
     import torch
 
@@ -285,12 +385,21 @@ def markdown(res: dict) -> str:
         name = r["variant"] + (f" {r['texture']}" if "texture" in r else "")
         lines.append(f"| {name} | {r['subset']} | {r['pck@0.05']:.3f} | {r['pck@0.10']:.3f} | "
                      f"{r['pck@0.15']:.3f} | {r['pa_mpjpe_mm']:.2f} |")  # fmt: skip
-    lines += ["", "Training-step time (median s, batch as above, this CPU):", "",
-              "| regressor | without L_tex | with L_tex | extra |", "|---|---|---|---|"]
+    lines += [
+        "",
+        "Training-step time (median s, batch as above, this CPU):",
+        "",
+        "| regressor | without L_tex | with L_tex | extra |",
+        "|---|---|---|---|",
+    ]
     for p, t in res["step_time"].items():
         lines.append(f"| {p} | {t['without_tex_s']:.3f} | {t['with_tex_s']:.3f} | "
                      f"{t['extra_s']:.3f} |")  # fmt: skip
     m = res["machine"]
-    lines += ["", f"Machine: {m['cpus']} CPUs, load average at the end {m['load_avg_at_end']}, "
-              f"wall {m['wall_minutes']:.1f} min.", ""]
+    lines += [
+        "",
+        f"Machine: {m['cpus']} CPUs, load average at the end {m['load_avg_at_end']}, "
+        f"wall {m['wall_minutes']:.1f} min.",
+        "",
+    ]
     return "\n".join(lines)

@@ -11,6 +11,10 @@ path) and `completer` ("warmup": `../warmup/completer.pt`, or a path such as
 `models/texture_completer.pt`). L_tex is `training.photometric.texture_loss` on the
 predicted mesh in the crop camera. Outputs: `checkpoints/`, `tb/`, `scalars.jsonl`,
 `regressor.pt` and, for the variants that train it, `completer.pt`.
+
+`regressor: keypoints` fine-tunes the keypoint regressor instead (the landmark network as the
+frozen backbone, on renders it has read; `training.keypoints.finetune`, section `keypoints`),
+with the same variants, completer and texture settings; it writes `keypoint_regressor.pt`.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from training.checkpoint import seed_everything
 from training.config import from_dict, to_dict
 from training.data.torch_dataset import DataConfig
 from training.distributed import barrier, init, wrap
+from training.keypoints.finetune import KeypointFinetuneConfig
 from training.losses import LossWeights, base_loss
 from training.photometric import (
     MeshTopology,
@@ -40,6 +45,7 @@ from training.texture.completer import CompleterConfig, TextureCompleter
 log = logging.getLogger(__name__)
 
 VARIANTS = ("H", "H&M", "H&M*", "control")
+REGRESSORS = ("image", "keypoints")
 
 
 @dataclass
@@ -59,10 +65,12 @@ class TextureConfig:
 
 @dataclass
 class Config:
-    """The `finetune` section of a run config."""
+    """The `finetune` section of a run config. `regressor`: "image" (HaMeR's architecture:
+    `init`, `data`, `loss`, `train`) or "keypoints" (the `keypoints` section)."""
 
     seed: int = 0
     device: str = "auto"
+    regressor: str = "image"
     variant: str = "H"
     init: str = "base"
     completer: str = "warmup"
@@ -71,6 +79,18 @@ class Config:
     data: DataConfig = field(default_factory=DataConfig)
     loss: LossWeights = field(default_factory=LossWeights)
     train: TrainConfig = field(default_factory=lambda: TrainConfig(lr=1e-4))
+    keypoints: KeypointFinetuneConfig = field(default_factory=KeypointFinetuneConfig)
+
+
+def add_texture_term(terms: dict, image, verts_cam, k, completer, mesh: MeshTopology,
+                     tc: TextureConfig, lambda_tex: float) -> dict:  # fmt: skip
+    """`terms` with L_tex (`training.photometric.texture_loss`) as "tex" and lambda_tex L_tex
+    added to "loss": the texture term of both regressors' fine-tunes."""
+    tex = texture_loss(image, verts_cam, k, completer, mesh, max_samples=tc.max_samples,
+                       erode=tc.erode, soft_edges=tc.soft_edges)  # fmt: skip
+    terms["tex"] = tex.loss
+    terms["loss"] = terms["loss"] + lambda_tex * tex.loss
+    return terms
 
 
 def resolve_input(value: str, run_dir: Path, stage: str, filename: str) -> Path:
@@ -84,19 +104,22 @@ def resolve_input(value: str, run_dir: Path, stage: str, filename: str) -> Path:
 
 class FinetuneModel(nn.Module):
     """Regressor + completer in one module (one checkpoint); `train()` keeps the frozen parts
-    in eval mode (no drop path in the backbone, no dropout in a frozen completer)."""
+    in eval mode (no drop path in the backbone, no dropout in a frozen completer). A regressor
+    without a `backbone` (the keypoint regressor) trains whole."""
 
     def __init__(self, regressor: nn.Module, completer: nn.Module | None,
                  train_completer: bool) -> None:  # fmt: skip
         super().__init__()
         self.regressor, self.completer, self.train_completer = regressor, completer, train_completer
-        regressor.backbone.requires_grad_(False)
+        if getattr(regressor, "backbone", None) is not None:
+            regressor.backbone.requires_grad_(False)
         if completer is not None:
             completer.requires_grad_(train_completer)
 
     def train(self, mode: bool = True) -> FinetuneModel:
         super().train(mode)
-        self.regressor.backbone.eval()
+        if getattr(self.regressor, "backbone", None) is not None:
+            self.regressor.backbone.eval()
         if self.completer is not None and not self.train_completer:
             self.completer.eval()
         return self
@@ -126,6 +149,12 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
 
     if cfg.variant not in VARIANTS:
         raise ValueError(f"finetune.variant must be one of {VARIANTS}, got {cfg.variant!r}")
+    if cfg.regressor not in REGRESSORS:
+        raise ValueError(f"finetune.regressor must be one of {REGRESSORS}, got {cfg.regressor!r}")
+    if cfg.regressor == "keypoints":
+        from training.keypoints import finetune as keypoint_finetune
+
+        return keypoint_finetune.run(cfg, run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(cfg.train.threads)
     seed_everything(cfg.seed)
@@ -149,11 +178,7 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
         losses = base_loss(out, batch, cfg.loss)
         if lambda_tex > 0:
             verts = predicted_camera_vertices(out, tc.camera_grad)
-            tex = texture_loss(batch["image"], verts, k, completer, mesh,
-                               max_samples=tc.max_samples, erode=tc.erode,
-                               soft_edges=tc.soft_edges)  # fmt: skip
-            losses["tex"] = tex.loss
-            losses["loss"] = losses["loss"] + lambda_tex * tex.loss
+            add_texture_term(losses, batch["image"], verts, k, completer, mesh, tc, lambda_tex)
         return losses
 
     head = [p for p in regressor.parameters() if p.requires_grad]

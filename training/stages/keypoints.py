@@ -91,7 +91,14 @@ class Config:
 def losses(model: KeypointRegressor, layer, batch: dict, w: LossConfig) -> dict[str, torch.Tensor]:
     pred = model(batch["keypoints_2d"], batch["world_landmarks"])
     rot = torch.cat([pred.global_orient, pred.hand_pose], 1)
-    kp = hand_keypoints(layer, rot, pred.betas)
+    return prediction_losses(pred, hand_keypoints(layer, rot, pred.betas), batch, w)
+
+
+def prediction_losses(pred, kp: torch.Tensor, batch: dict, w: LossConfig
+                      ) -> dict[str, torch.Tensor]:  # fmt: skip
+    """The stage's loss terms for a prediction already made and its hand keypoints `kp`
+    (B, 21, 3) (the fine-tune has the full mesh at hand and takes its keypoints from it)."""
+    rot = torch.cat([pred.global_orient, pred.hand_pose], 1)
     l3d = (kp - batch["keypoints_3d"]).abs().mean() * 100.0
     target_2d = crop_normalise(batch["keypoints_2d_clean"], pred.crop_center, pred.crop_size)
     l2d = (project_crop(kp, pred.cam) - target_2d).abs().mean()
