@@ -12,6 +12,7 @@ import importlib
 import sys
 
 BENCHES: dict[str, str] = {
+    "batch": "bench.batch",
     "finetune": "bench.finetune",
     "fit": "bench.fit",
     "overlay": "bench.overlay",

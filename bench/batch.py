@@ -39,6 +39,7 @@ RESULTS = Path(__file__).resolve().parent / "results"
 ROOT = Path(__file__).resolve().parents[1]
 PHOTO = ROOT / "tests" / "data" / "hand.jpg"
 PHOTOS = ROOT.parent / "shared" / "realhands-dev"
+REAL_STILL = "mediapipe_google_samples/victory.jpg"  # one hand, upright, 418 x 418
 FPS = 30.0
 log = logging.getLogger("bench.batch")
 
@@ -122,7 +123,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--frames", type=int, default=60, help="frames per clip")
     parser.add_argument("--noise", type=float, default=3.0, help="still clip noise, levels")
     parser.add_argument("--turn", type=float, default=150.0, help="turning clip, degrees")
-    parser.add_argument("--threads", type=int, default=2, help="onnxruntime threads (clips)")
+    parser.add_argument("--threads", type=int, default=1, help="onnxruntime threads (clips)")
     parser.add_argument("--skip-folder", action="store_true", help="only the clips")
 
 
@@ -217,15 +218,26 @@ def run(args: argparse.Namespace) -> int:
         still = write_video(clips / "still.mp4", still_frames(photo, args.frames, args.noise))
         speed = {}
         for name, track in (("tracking", True), ("detect_every_frame", False)):
-            report, _ = clip_run(pipeline, moving, runs, track=track, smooth=False)
+            report, lines = clip_run(pipeline, moving, runs, track=track, smooth=False)
             speed[name] = {k: report[k] for k in ("frames", "frames_per_s", "frame_ms_p50",
                                                   "frame_ms_p90", "tracker")}  # fmt: skip
+            # The front end alone (detector and/or landmark crops), without fit and texture.
+            hands_ms = [ln["timings_ms"].get("tracking", 0.0) for ln in lines]
+            speed[name]["frontend_ms_mean"] = round(float(np.mean(hands_ms)), 2)
         results["speed"] = speed
         log.info("speed: %s", {k: v["frames_per_s"] for k, v in speed.items()})
         results["jitter_still"] = {}
-        for name, smooth in (("smoothed", True), ("raw", False)):
-            _, lines = clip_run(pipeline, still, runs, smooth=smooth)
-            results["jitter_still"][name] = jitter(lines)
+        stills = {"hand.jpg": still}
+        real = args.photos / REAL_STILL
+        if real.is_file():  # a real photo too, read in place
+            real_photo = np.asarray(Image.open(real).convert("RGB"))
+            stills[REAL_STILL] = write_video(
+                clips / "still_real.mp4", still_frames(real_photo, args.frames, args.noise)
+            )
+        for clip_name, clip in stills.items():
+            for name, smooth in (("smoothed", True), ("raw", False)):
+                _, lines = clip_run(pipeline, clip, runs, smooth=smooth)
+                results["jitter_still"][f"{clip_name}, {name}"] = jitter(lines)
         _, smooth_lines = clip_run(pipeline, moving, runs, smooth=True)
         _, raw_lines = clip_run(pipeline, moving, runs, smooth=False)
         a, sides = keypoint_series(smooth_lines)
@@ -244,11 +256,8 @@ def run(args: argparse.Namespace) -> int:
             clips / "turning.mp4", turning_frames(pipeline, photo, args.frames, args.turn)
         )
         report, lines = clip_run(pipeline, turning, runs, smooth=True)
-        coverage = []
-        for line in lines:
-            hand = line["hands"][0] if line["hands"] else None
-            coverage.append(None if hand is None else
-                            (hand["track_id"], hand["texture_coverage"]))  # fmt: skip
+        coverage = [[line["frame"], hand["track_id"], hand["texture_coverage"]]
+                    for line in lines for hand in line["hands"][:1]]  # fmt: skip
         single, _ = clip_run(pipeline, write_video(clips / "one.mp4", turning_frames(
             pipeline, photo, 1, 0.0)), runs)  # fmt: skip
         results["texture_fill"] = {
@@ -291,14 +300,16 @@ def markdown(r: dict) -> str:
     out += [
         "## Video speed (moving clip)",
         "",
-        "| mode | frames | frames/s | p50 ms | p90 ms | detector calls | tracking crops |",
-        "|---|---|---|---|---|---|---|",
+        "| mode | frames | frames/s | p50 ms | p90 ms | front end ms (mean) | detector calls "
+        "| tracking crops |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for name, v in s.items():
         t = v["tracker"]
         out.append(
             f"| {name} | {v['frames']} | {v['frames_per_s']} | {v['frame_ms_p50']} | "
-            f"{v['frame_ms_p90']} | {t['detector_calls']} | {t['tracking_crops']} |"
+            f"{v['frame_ms_p90']} | {v['frontend_ms_mean']} | {t['detector_calls']} | "
+            f"{t['tracking_crops']} |"
         )
     j = r["jitter_still"]
     m = r["moving_smoothed_vs_raw"]
@@ -306,7 +317,7 @@ def markdown(r: dict) -> str:
         "",
         "## Jitter (still hand, noisy frames)",
         "",
-        "| | frames | jitter px | jitter / box side |",
+        "| clip, filter | frames | jitter px | jitter / box side |",
         "|---|---|---|---|",
     ]
     for name, v in j.items():
@@ -318,18 +329,16 @@ def markdown(r: dict) -> str:
         "",
     ]
     t = r["texture_fill"]
-    cov = [c for c in t["per_frame"] if c is not None]
+    cov = t["per_frame"]
     marks = sorted({0, len(cov) // 4, len(cov) // 2, 3 * len(cov) // 4, len(cov) - 1})
-    out += [
-        f"## Texture fill (hand turning {t['turn_deg']:g} degrees)",
-        "",
-        f"One frame alone covers {t['one_frame_coverage']} of the UV layout.",
-        "",
-        "| frame | track | coverage so far |",
-        "|---|---|---|",
-    ]
+    out += [f"## Texture fill (hand turning {t['turn_deg']:g} degrees)", "",
+            f"One frame alone covers {t['one_frame_coverage']} of the UV layout; the track's "
+            f"accumulated texture, frame by frame ({len(cov)} of {t['frames']} frames with the "
+            "hand found):", "",
+            "| frame | track | coverage so far |", "|---|---|---|"]  # fmt: skip
     for i in marks:
         if cov:
-            out.append(f"| {i} | {cov[i][0]} | {cov[i][1]} |")
+            frame, track, value = cov[i]
+            out.append(f"| {frame} | {track} | {value} |")
     out.append("")
     return "\n".join(out)

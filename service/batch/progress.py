@@ -14,13 +14,15 @@ LOG_EVERY_S = 10.0
 
 
 class Progress:
-    """`update(n)` after each unit of work; `close()` at the end (or use it as a context)."""
+    """`update(n)` after each unit of work; `close()` at the end (or use it as a context).
+    enabled=False: silent (no bar, no log lines)."""
 
     def __init__(self, total: int | None, desc: str, unit: str = "img", enabled: bool = True):
         self.total, self.desc, self.unit = total, desc, unit
         self.done = 0
         self._start = self._last = time.perf_counter()
         self._bar = None
+        self.enabled = enabled
         if enabled and sys.stderr.isatty():
             try:
                 from tqdm import tqdm
@@ -31,6 +33,8 @@ class Progress:
 
     def update(self, n: int = 1, status: str | None = None) -> None:
         self.done += n
+        if not self.enabled:
+            return
         if self._bar is not None:
             self._bar.update(n)
             if status:

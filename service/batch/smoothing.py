@@ -36,10 +36,18 @@ HAND_LENGTH_M = 0.19  # wrist to middle fingertip of an adult hand: the translat
 @dataclass(frozen=True)
 class EuroSettings:
     """One Euro knobs (module docstring). min_cutoff, d_cutoff in Hz; beta in Hz per unit of
-    speed (box sides, hand lengths or radians per second)."""
+    speed (box sides or hand lengths per second).
+
+    Defaults from a sweep (2026-12-15, `bench/results/batch.md`'s clips, 30 frames each;
+    jitter: the mesh keypoints' mean frame-to-frame motion on the still clip, unfiltered
+    0.63 px; lag: their mean distance to the unfiltered ones on the moving clip, a hand
+    moving up to about one box side per second): (min_cutoff, beta) = (1, 5) jitter 0.13 px,
+    lag 8.0 px; (1, 20) 0.20 / 3.3; (2, 20) 0.24 / 3.1; (0.5, 50) 0.25 / 1.8; (1, 50)
+    0.28 / 1.8. (1, 20): a third of the jitter for a lag of 3 % of the box side.
+    """
 
     min_cutoff: float = 1.0
-    beta: float = 5.0
+    beta: float = 20.0
     d_cutoff: float = 1.0
 
 
@@ -124,8 +132,8 @@ class SmoothingSettings:
     does; mesh: the fit's parameters, one shared weight (`EuroGain`) from the speed of the
     fitted hand's 2D keypoints (box sides per second)."""
 
-    keypoints: EuroSettings = EuroSettings(min_cutoff=1.0, beta=5.0)
-    mesh: EuroSettings = EuroSettings(min_cutoff=1.0, beta=5.0)
+    keypoints: EuroSettings = EuroSettings()
+    mesh: EuroSettings = EuroSettings()
 
 
 @dataclass
