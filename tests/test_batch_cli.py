@@ -136,3 +136,10 @@ def test_shards_partition_the_list():
     parts = [shard(items, i, 3) for i in range(3)]
     assert sorted(sum(parts, [])) == items and parts[1] == [1, 4, 7]
     assert parse_shard(None) == (0, 1) and parse_shard("3/4") == (3, 4)
+
+
+def test_a_missing_model_folder_is_one_clear_error(folder, tmp_path, capsys):
+    argv = [str(folder), "--out", str(tmp_path / "o"), "--model-dir", str(tmp_path / "none")]
+    assert main([*argv, *ARGS]) == 2
+    assert main([*argv, "--workers", "2", *ARGS]) == 2  # before any worker starts
+    assert capsys.readouterr().err.count("missing model file(s)") == 2

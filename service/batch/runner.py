@@ -134,6 +134,16 @@ def _process(item: Item) -> Record:
     return _WORKER.process(item)
 
 
+def check_models(config: BatchConfig) -> None:
+    """Load the models once here, so a missing or wrong model folder is one clear
+    `ModelError` before any worker starts, not a failure per item."""
+    from service.config import Settings
+    from service.models import load_models
+
+    s = Settings()
+    load_models(config.model_dir or s.model_dir, 1, config.frontend_dir or s.frontend_dir)
+
+
 def default_threads(workers: int) -> int:
     """onnxruntime threads per worker: the cores shared out, at least one."""
     return max(1, (os.cpu_count() or 1) // max(workers, 1))
@@ -151,6 +161,7 @@ def run_items(items: list[Item], config: BatchConfig, workers: int = 1,
                 records.append(worker.process(item, progress=progress and single_video))
                 bar.update(1, records[-1].status)
         return records
+    check_models(config)
     by_name: dict[str, Record] = {}
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker,

@@ -65,10 +65,13 @@ def summary_path(out: Path, shard: tuple[int, int]) -> Path:
 
 
 def log_summary(summary: dict) -> None:
+    video = ""
+    if summary["frames"]:
+        video = f"; {summary['frames']} video frame(s)"
     log.info("%d item(s): %d done, %d without a hand, %d skipped (done before), %d failed; "
-             "%d hand(s); p50 %s ms per image; %.1f s wall",
+             "%d hand(s); p50 %s ms per image%s; %.1f s wall",
              summary["items"], summary["done"], summary["no_hand"], summary["skipped"],
-             summary["failed"], summary["hands"], summary["image_ms_p50"],
+             summary["failed"], summary["hands"], summary["image_ms_p50"], video,
              summary["wall_s"])  # fmt: skip
     for fail in summary["failures"]:
         log.warning("failed: %s: %s", fail["path"], fail["reason"])
