@@ -168,6 +168,42 @@ def render_scores(model, layer, heldout) -> dict:
     return {r["subset"]: {k: r[k] for k in (*KEYS, "count")} for r in rows}
 
 
+def paired_bootstrap(paths: dict[str, dict[int, Path]], layer, heldout, resamples: int = 1000
+                     ) -> dict:  # fmt: skip
+    """Held-out sampling error of each variant's gain: the held-out hands resampled with
+    replacement (the same draw for every model), the seed-averaged PCK@0.10 difference to the
+    control recomputed per draw; its 2.5 / 50 / 97.5 % quantiles, All and Occluded."""
+    from handtex.pose_metrics import pck
+    from training.keypoints.finetune import predict_rows
+    from training.keypoints.model import load_keypoint_regressor
+    from training.stages.evaluate import keypoint_box_side
+
+    kp2d = {v: {s: np.stack(predict_rows(load_keypoint_regressor(path)[0], layer,
+                                         heldout)["kp2d"]) for s, path in by.items()}
+            for v, by in paths.items()}  # fmt: skip
+    gt = heldout.keypoints_2d.astype(np.float64)
+    conf = np.ones(gt.shape[:2])
+    norm = keypoint_box_side(np.concatenate([gt, conf[..., None]], -1))
+    draws = np.random.default_rng(0).integers(len(gt), size=(resamples, len(gt)))
+
+    def score(pred: np.ndarray, idx: np.ndarray, select) -> float:
+        sel = None if select is None else select[idx]
+        return pck(pred[idx], gt[idx], conf[idx], norm[idx], (0.10,), sel)[0.10]
+
+    out = {}
+    for variant, by in kp2d.items():
+        if variant == "control":
+            continue
+        seeds = [s for s in by if s in kp2d.get("control", {})]
+        row = {}
+        for subset, select in (("all", None), ("occluded", ~heldout.visible)):
+            diffs = [np.mean([score(by[s], idx, select) - score(kp2d["control"][s], idx, select)
+                              for s in seeds]) for idx in draws]  # fmt: skip
+            row[subset] = [float(q) for q in np.quantile(diffs, [0.025, 0.5, 0.975])]
+        out[variant] = row
+    return {"resamples": resamples, "pck@0.10_minus_control_q025_q50_q975": out}
+
+
 def spread(values: list[float]) -> dict:
     v = np.asarray(values, np.float64)
     return {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if len(v) > 1 else 0.0,
@@ -244,6 +280,7 @@ def run(args) -> int:
     seeds = [int(s) for s in args.seeds.split(",")]
     variants = [v for v in args.variants.split(",") if v]
     runs: dict[str, dict[int, dict]] = {}
+    paths: dict[str, dict[int, Path]] = {}
     minutes, step_s = {}, {}
     base_scores = scores(base)
     for seed in seeds:
@@ -270,10 +307,14 @@ def run(args) -> int:
                 model, _ = load_keypoint_regressor(run_dir / "keypoint_regressor.pt")
                 done.write_text(json.dumps(finite_or_null(scores(model))))
             runs.setdefault(variant, {})[seed] = json.loads(done.read_text())
+            paths.setdefault(variant, {})[seed] = run_dir / "keypoint_regressor.pt"
             occ = runs[variant][seed]["renders"]["occluded"]["pck@0.10"]
             log.info("%s seed %d: occluded PCK@0.10 %.4f", variant, seed, occ)
-    from training.keypoints.finetune import landmark_rows
+    from training.keypoints.finetune import TruthRegressor, landmark_rows
     from training.stages.evaluate import pose_metrics
+
+    truth = render_scores(TruthRegressor(heldout), layer, heldout)
+    bootstrap = paired_bootstrap(paths, layer, heldout)
 
     lm = {r["subset"]: {k: r[k] for k in ("pck@0.05", "pck@0.10", "pck@0.15", "count")}
           for r in pose_metrics(landmark_rows(heldout))}  # fmt: skip
@@ -292,6 +333,8 @@ def run(args) -> int:
                   "heldout_presence_median": float(np.median(heldout.presence)),
                   "heldout_occluded_keypoints": int((~heldout.visible).sum())},
         "landmarks": {"renders": lm, "real": real.landmarks() if real is not None else None},
+        "truth_best_crop_camera": truth,
+        "bootstrap": bootstrap,
         "gradient_balance": balance,
         "base": base_scores,
         "runs": {v: {str(s): r for s, r in by.items()} for v, by in runs.items()},
@@ -348,6 +391,11 @@ def markdown(res: dict) -> str:
     for sub in SUBSETS:
         lines.append(f"| landmark network (input) | {sub} | {lm[sub]['pck@0.05']:.3f} | "
                      f"{lm[sub]['pck@0.10']:.3f} | | {lm[sub]['pck@0.15']:.3f} | |")  # fmt: skip
+    tr = res["truth_best_crop_camera"]
+    for sub in SUBSETS:
+        lines.append(f"| truth pose, best crop camera (ceiling) | {sub} | "
+                     f"{tr[sub]['pck@0.05']:.3f} | {tr[sub]['pck@0.10']:.3f} | | "
+                     f"{tr[sub]['pck@0.15']:.3f} | |")  # fmt: skip
     b = res["base"]["renders"]
     for sub in SUBSETS:
         lines.append(f"| base (committed) | {sub} | {b[sub]['pck@0.05']:.3f} | "
@@ -363,6 +411,17 @@ def markdown(res: dict) -> str:
                 f"| {variant} | {sub} | {_pm(g('pck@0.05'))} | {_pm(g('pck@0.10'))} | "
                 f"{delta} | {_pm(g('pck@0.15'))} | {_pm(g('pa_mpjpe_mm'), 2)} |"
             )
+    boot = res["bootstrap"]
+    lines += [
+        "",
+        f"Held-out sampling error ({boot['resamples']} paired bootstrap draws of the "
+        "held-out hands): seed-averaged Δ PCK@0.10, 2.5 / 50 / 97.5 %:",
+        "",
+    ]
+    for variant, row in boot["pck@0.10_minus_control_q025_q50_q975"].items():
+        cells = "; ".join(f"{sub} " + " / ".join(f"{q:+.3f}" for q in qs)
+                          for sub, qs in row.items())  # fmt: skip
+        lines.append(f"- {variant}: {cells}")
     lines += ["", "## Kinematic held-out and real dev photos", "",
               "Kinematic: PA-MPJPE (mm) on the base's noise model. Real: the annotated dev "
               "hands given their boxes, PCK@0.10 (no occlusion labels: all keypoints), of the "

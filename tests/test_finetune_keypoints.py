@@ -14,7 +14,7 @@ import torch
 from export.keypoint_export import example_inputs
 from handtex.assets import load_asset
 from training.hand import HandLayer
-from training.keypoints.finetune import crop_camera, predict_rows
+from training.keypoints.finetune import TruthRegressor, crop_camera, predict_rows
 from training.keypoints.model import (
     crop_to_image,
     hand_keypoints,
@@ -80,56 +80,13 @@ def test_cache_is_reloaded_not_rebuilt(renders):
 
 def test_predict_rows_pair_each_render_with_its_truth(renders):
     _, _, heldout = renders
-    rows = predict_rows(_TruthModel(heldout), HandLayer(load_asset()), heldout)
+    rows = predict_rows(TruthRegressor(heldout), HandLayer(load_asset()), heldout, batch_size=3)
     by = {r["subset"]: r for r in pose_metrics(rows)}
     # 3D is camera-free: the truth's own pose and shape score zero
     assert by["all"]["pa_mpjpe_mm"] < 0.1 and by["all"]["pa_mpvpe_mm"] < 0.1
     # 2D goes through the crop camera, a weak-perspective fiction (f = 5000 px over 256): even
     # the truth's best such camera misses the renders' perspective by a few % of the box
     assert by["all"]["pck@0.15"] > 0.8
-
-
-class _TruthModel(torch.nn.Module):
-    """Answers every render with its truth (pose, shape, and the crop camera that projects it
-    onto the render): the evaluation must then score perfectly."""
-
-    def __init__(self, renders: RenderedSet) -> None:
-        super().__init__()
-        self.batch = renders.batch(np.arange(len(renders)))
-        self.renders = renders
-
-    def forward(self, keypoints_2d, world_landmarks):
-        from training.keypoints.model import KeypointPrediction, keypoint_crop
-
-        b = self.batch
-        kp2d = b["keypoints_2d_clean"]
-        centre, size = keypoint_crop(kp2d)
-        # a weak-perspective fit of the truth: scale from the 2D spread, offset from the mean
-        kp3d = b["keypoints_3d"]
-        s, t = _fit_cam(kp3d, (kp2d - centre[:, None]) / (size[:, None, None] / 2))
-        return KeypointPrediction(b["global_orient"], b["hand_pose"], b["betas"],
-                                  torch.cat([s, t], 1), centre, size)  # fmt: skip
-
-    def eval(self):
-        return self
-
-
-def _fit_cam(points: torch.Tensor, target: torch.Tensor, iters: int = 1000):
-    """(s (B, 1), t (B, 2)) of the crop camera that best projects `points` onto `target`."""
-    s = torch.full((len(points), 1), 5.5, requires_grad=True)
-    t = torch.zeros(len(points), 2, requires_grad=True)
-    opt = torch.optim.Adam([s, t], lr=0.05)
-    with torch.enable_grad():  # the evaluation calls the model under no_grad
-        _descend(opt, points, target, s, t, iters)
-    return s.detach(), t.detach()
-
-
-def _descend(opt, points, target, s, t, iters: int) -> None:
-    for _ in range(iters):
-        opt.zero_grad()
-        loss = (project_crop(points, torch.cat([s, t], 1)) - target).abs().mean()
-        loss.backward()
-        opt.step()
 
 
 def _tiny(run_dir: Path, folder: Path, variant: str, steps: int) -> list[str]:

@@ -64,6 +64,48 @@ def crop_camera(pred: KeypointPrediction) -> tuple[torch.Tensor, torch.Tensor]:
     return translation, k
 
 
+def best_crop_camera(points: torch.Tensor, target: torch.Tensor, iters: int = 1000
+                     ) -> torch.Tensor:  # fmt: skip
+    """(B, 3) the crop camera (s, tx, ty) that best projects hand-frame `points` (B, N, 3)
+    onto `target` (B, N, 2) crop units (L1, Adam): how well the regressor's camera model can
+    place even the true mesh on a render."""
+    s = torch.full((len(points), 1), 5.5, requires_grad=True)
+    t = torch.zeros(len(points), 2, requires_grad=True)
+    opt = torch.optim.Adam([s, t], lr=0.05)
+    with torch.enable_grad():  # callers evaluate under no_grad
+        for _ in range(iters):
+            opt.zero_grad()
+            loss = (project_crop(points, torch.cat([s, t], 1)) - target).abs().mean()
+            loss.backward()
+            opt.step()
+    return torch.cat([s, t], 1).detach()
+
+
+class TruthRegressor(torch.nn.Module):
+    """Answers the renders it was made from with their truth: pose and shape, and the best
+    crop camera for them (`best_crop_camera`); scored like a regressor, it is the ceiling the
+    regressor's camera model leaves in 2D (3D errors zero)."""
+
+    def __init__(self, renders) -> None:
+        super().__init__()
+        from training.keypoints.model import crop_normalise, keypoint_crop
+
+        self.truth = renders.batch(np.arange(len(renders)))
+        centre, size = keypoint_crop(self.truth["keypoints_2d_clean"])
+        target = crop_normalise(self.truth["keypoints_2d_clean"], centre, size)
+        self.cam = best_crop_camera(self.truth["keypoints_3d"], target)
+        self.centre, self.size, self.served = centre, size, 0
+
+    def forward(self, keypoints_2d: torch.Tensor, world_landmarks: torch.Tensor
+                ) -> KeypointPrediction:  # fmt: skip
+        # called in order over the set by `predict_rows`: serve the next rows
+        idx = slice(self.served, self.served + len(keypoints_2d))
+        self.served = (self.served + len(keypoints_2d)) % len(self.cam)
+        t = self.truth
+        return KeypointPrediction(t["global_orient"][idx], t["hand_pose"][idx], t["betas"][idx],
+                                  self.cam[idx], self.centre[idx], self.size[idx])  # fmt: skip
+
+
 def forward(model, layer, batch: dict):
     """(prediction, the hand layer's output for it) for a batch of `RenderedSet.batch`."""
     pred = model(batch["keypoints_2d"], batch["world_landmarks"])
