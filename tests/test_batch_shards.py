@@ -1,6 +1,7 @@
 """Scale-out at small scale: `--shard i/n` as separate processes (what a SLURM array or any
-scheduler runs), the shards' outputs partition the inputs and `service.batch.merge` sums them
-and names a missing shard; `--workers 2` gives the same answers as one process."""
+scheduler runs; torch blocked in them), the shards' outputs partition the inputs and
+`service.batch.merge` sums them and names a missing shard; `--workers 2` gives the same
+answers as one process."""
 
 import json
 import subprocess
@@ -27,8 +28,22 @@ def folder(tmp_path_factory):
     return root
 
 
+# The batch command runs where the service runs, without torch: a finder that refuses it
+# (scipy looks torch up in sys.modules, so it must not be a None entry there).
+NO_TORCH = """
+import runpy, sys
+class NoTorch:
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] == "torch":
+            raise ImportError("torch is blocked: service.batch must not import it")
+sys.meta_path.insert(0, NoTorch())
+sys.argv = ["service.batch", *sys.argv[1:]]
+runpy.run_module("service.batch", run_name="__main__")
+"""
+
+
 def batch(*argv: str) -> subprocess.CompletedProcess:
-    command = [sys.executable, "-m", "service.batch", *argv, "--threads", "1", "--no-progress"]
+    command = [sys.executable, "-c", NO_TORCH, *argv, "--threads", "1", "--no-progress"]
     return subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=300)
 
 
