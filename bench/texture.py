@@ -450,17 +450,17 @@ def markdown(result: dict) -> str:
     return "\n".join(lines)
 
 
-def predicted_samples(args):
+def predicted_samples(args, heldout):
     from bench.texture_predicted import cached
     from training.texture.samples import pool_path
 
     seed, count, preset = args.heldout_seed, args.heldout_count, args.engine_preset
     path = pool_path(args.pool_dir, "predicted", seed, count, preset) if args.pool_dir else None
-    return cached(path, seed, count, args.model_dir, args.threads, preset)
+    return cached(path, seed, count, args.model_dir, args.threads, heldout.textures, preset)
 
 
 def predicted_note(predicted) -> str:
-    """How good the predicted meshes were, in one sentence for the report."""
+    """How good the predicted meshes were, and the lighting floor, for the report."""
     import numpy as np
 
     found = predicted.found
@@ -468,7 +468,11 @@ def predicted_note(predicted) -> str:
         f"Predicted meshes: {int(found.sum())} of {len(found)} renders got one; fitted "
         f"keypoints PCK@0.10 median {np.nanmedian(predicted.pck10):.2f} (mean "
         f"{np.nanmean(predicted.pck10):.2f}); share of samples on the true hand median "
-        f"{np.nanmedian(predicted.on_hand):.2f} (mean {np.nanmean(predicted.on_hand):.2f})."
+        f"{np.nanmedian(predicted.on_hand):.2f} (mean {np.nanmean(predicted.on_hand):.2f}). "
+        "Through the true mesh, the render's colours are already "
+        f"{np.nanmean(predicted.shading_l1):.1f} L1 from the albedo on the texels they hit "
+        "(its lighting): every texel kept from the photo starts that far from the ground "
+        "truth, whatever the method."
     )
 
 
@@ -507,7 +511,7 @@ def run(args: argparse.Namespace) -> int:
         mean_tex = mean_texture(train_pool.textures, train_pool.mask)
         predicted = None
         if "predicted_mesh" in args.sources.split(","):
-            predicted = predicted_samples(args)
+            predicted = predicted_samples(args, heldout)
             if predicted.engine != heldout.engine:  # its textures come from the held-out pool
                 raise SystemExit(f"predicted samples ({predicted.engine}) and held-out pool "
                                  f"({heldout.engine}) come from different renders")  # fmt: skip

@@ -11,8 +11,10 @@ where the mesh overhangs the hand. `inner` marks the samples the service keeps i
 (`service.pipeline.OBSERVED_ERODE` pixels inside the silhouette).
 
 Per item, how good the predicted mesh was: `pck10`, the fitted keypoints' PCK@0.10 against
-the true ones (box's longer side), and `on_hand`, the share of the samples whose pixel lies
-on the true hand's silhouette (the rest carries background colours).
+the true ones (box's longer side), `on_hand`, the share of the samples whose pixel lies
+on the true hand's silhouette (the rest carries background colours), and `shading_l1`, how
+far the photo's colours are from the albedo even through the true mesh (the render's
+lighting: a floor under the L1 of any texel kept from the photo against the albedo).
 Cached as an npz keyed by seed, count and `training.texture.samples.engine_version()`.
 """
 
@@ -37,7 +39,7 @@ class PredictedSamples(NpzRecord):
         uv: (M, 2) float32, v up; rgb: (M, 3) uint8; inner: (M,) bool kept by the service.
         offset: (N + 1,) int64 start of item i's samples.
         found: (N,) bool the pipeline returned a mesh in the photo (else no samples).
-        pck10, on_hand: (N,) float64 (module docstring; NaN where not found).
+        pck10, on_hand, shading_l1: (N,) float64 (module docstring; NaN where not found).
         seed: the SyntheticHands seed; engine: `engine_version()` of the renders.
     """
 
@@ -48,6 +50,7 @@ class PredictedSamples(NpzRecord):
     found: np.ndarray
     pck10: np.ndarray
     on_hand: np.ndarray
+    shading_l1: np.ndarray
     seed: int
     engine: str
 
@@ -60,21 +63,33 @@ class PredictedSamples(NpzRecord):
         return self.uv[a:b], self.rgb[a:b].astype(np.float32) / 255.0, self.inner[a:b]
 
 
-def silhouette(pipeline, small: np.ndarray, verts: np.ndarray, faces: np.ndarray,
-               k: np.ndarray, size: tuple[int, int]) -> np.ndarray:  # fmt: skip
-    """(h, w) bool pixels of `small` (the photo at render scale) the mesh covers."""
-    view = pipeline.render_view(small, verts, faces, k, size)
-    mask = np.zeros(small.shape[:2], bool)
+def silhouette(view, shape: tuple[int, ...]) -> np.ndarray:
+    """(h, w) bool pixels of the photo at render scale (`shape`) that `view`'s mesh covers."""
+    mask = np.zeros(shape[:2], bool)
     if view.frags is not None:
         x0, y0, x1, y1 = view.window
         mask[y0:y1, x0:x1] = view.frags.face_id >= 0
     return mask
 
 
-def build(seed: int, count: int, model_dir: str, threads: int,
+def shading_l1(pipeline, view, faces_uv: np.ndarray, texture: np.ndarray) -> float:
+    """L1 (0-255) between the photo's colours back-projected through the *true* mesh and the
+    ground-truth texture on the texels they hit: what lighting alone puts between any
+    photo-kept texel and the albedo (NaN when the true mesh shows no pixel)."""
+    from training.texture.samples import scatter_mean, uv_to_index
+
+    uv, rgb = pipeline.samples(view, faces_uv)
+    if len(uv) == 0:
+        return float("nan")
+    index, mean = scatter_mean(uv_to_index(uv), rgb)
+    return float(np.abs(mean - texture.reshape(-1, 3)[index]).mean() * 255.0)
+
+
+def build(seed: int, count: int, model_dir: str, threads: int, textures: np.ndarray,
           preset: str = "") -> PredictedSamples:  # fmt: skip
     """Run the service's path on `count` held-out renders of engine preset `preset` (about
-    half a second each)."""
+    half a second each); `textures` (count, S, S, 3) uint8 are their ground truth (the
+    held-out `TexturePool`'s)."""
     from tqdm import tqdm
 
     from handtex.back_project import visible_mask
@@ -89,7 +104,8 @@ def build(seed: int, count: int, model_dir: str, threads: int,
     pipeline = Pipeline(load_models(model_dir, threads))
     ds = SyntheticHands(synth_config(count, preset), seed=seed)
     uvs, rgbs, inners, offset = [], [], [], [0]
-    found, pck10, on_hand = np.zeros(count, bool), np.full(count, np.nan), np.full(count, np.nan)
+    found = np.zeros(count, bool)
+    pck10, on_hand, shading = (np.full(count, np.nan) for _ in range(3))
     for i in tqdm(range(count), desc=f"predicted meshes seed={seed}"):
         full = ds.full_image(i)
         height, width = full.image.shape[:2]
@@ -111,11 +127,13 @@ def build(seed: int, count: int, model_dir: str, threads: int,
         face_id = view.frags.face_id
         inner = visible_mask(face_id, OBSERVED_ERODE)[visible_mask(face_id, ERODE)]
         ys, xs = np.nonzero(visible_mask(face_id, ERODE))
-        truth = silhouette(pipeline, small, full.vertices, rec.faces, full.intrinsics,
-                           (width, height))  # fmt: skip
+        true_view = pipeline.render_view(small, full.vertices.astype(np.float64), rec.faces,
+                                         full.intrinsics.astype(np.float64),
+                                         (width, height))  # fmt: skip
         x0, y0 = view.window[:2]
         found[i] = True
-        on_hand[i] = float(truth[ys + y0, xs + x0].mean())
+        on_hand[i] = float(silhouette(true_view, small.shape)[ys + y0, xs + x0].mean())
+        shading[i] = shading_l1(pipeline, true_view, rec.faces_uv, textures[i] / 255.0)
         box_side = np.array([float(np.ptp(full.keypoints_2d, axis=0).max())])
         pck10[i] = pck(rec.keypoints_2d[None], full.keypoints_2d[None], np.ones((1, 21)),
                        box_side, (0.10,))[0.10]  # fmt: skip
@@ -128,21 +146,24 @@ def build(seed: int, count: int, model_dir: str, threads: int,
         rgb=np.concatenate(rgbs) if rgbs else np.zeros((0, 3), np.uint8),
         inner=np.concatenate(inners) if inners else np.zeros(0, bool),
         offset=np.asarray(offset, np.int64), found=found, pck10=pck10, on_hand=on_hand,
-        seed=seed, engine=engine_version(preset),
+        shading_l1=shading, seed=seed, engine=engine_version(preset),
     )  # fmt: skip
 
 
 def cached(path: Path | None, seed: int, count: int, model_dir: str, threads: int,
-           preset: str = "") -> PredictedSamples:  # fmt: skip
+           textures: np.ndarray, preset: str = "") -> PredictedSamples:  # fmt: skip
     """`build`, stored at `path` and reused while seed, count and the engine match."""
     from training.texture.samples import engine_version
 
     if path is not None and path.exists():
-        got = PredictedSamples.load(path)
-        if got.seed == seed and len(got) == count and got.engine == engine_version(preset):
+        try:
+            got = PredictedSamples.load(path)
+        except TypeError:  # written before a field was added
+            got = None
+        if got and got.seed == seed and len(got) == count and got.engine == engine_version(preset):
             return got
-        log.info("%s is stale (seed, count or renders changed): rebuilding", path)
-    got = build(seed, count, model_dir, threads, preset)
+        log.info("%s is stale (seed, count, fields or renders changed): rebuilding", path)
+    got = build(seed, count, model_dir, threads, textures, preset)
     if path is not None:
         got.save(path)
     return got
