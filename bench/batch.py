@@ -266,6 +266,7 @@ def run(args: argparse.Namespace) -> int:
             "one_frame_coverage": single["tracks"][0]["texture_coverage"]
             if single["tracks"] else None,
         }  # fmt: skip
+    results["loadavg_1_5_15_end"] = [round(x, 2) for x in os.getloadavg()]
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "batch.json").write_text(json.dumps(results, indent=1))
     (RESULTS / "batch.md").write_text(markdown(results))
@@ -276,8 +277,10 @@ def run(args: argparse.Namespace) -> int:
 def markdown(r: dict) -> str:
     """The results as the tables of batch.md."""
     out = ["# python -m bench batch", "", r["what"], "",
-           f"CPU: {r['cpu_count']} cores, load average {r['loadavg_1_5_15']} at the start "
-           "(a shared machine: timings are noisy).", ""]  # fmt: skip
+           f"CPU: {r['cpu_count']} cores, load average {r['loadavg_1_5_15']} at the start and "
+           f"{r.get('loadavg_1_5_15_end')} at the end (a shared machine: timings are noisy; "
+           "with more runnable processes than cores, more workers only compete).",
+           ""]  # fmt: skip
     if "folder" in r:
         out += [
             "## Folder of real photos (`python -m service.batch DIR --out OUT --hands all "
@@ -293,6 +296,10 @@ def markdown(r: dict) -> str:
                 f"{f['images_per_s_command']} | {f['images_per_s_processing']} | "
                 f"{f['image_ms_p50']} | {f['image_ms_p90']} |"
             )
+        first = r["folder"][0]["outputs"]
+        example = [o for o in first if o.startswith("hamer_example_images/test1")]
+        out += ["", f"Outputs: {len(first)} files, e.g. for hamer_example_images/test1.jpg: "
+                + ", ".join(f"`{o}`" for o in example) + "."]  # fmt: skip
         fails = r["folder"][0]["failures"]
         out += ["", "Reported and skipped: " + "; ".join(
             f"`{Path(x['path']).name}`: {x['reason']}" for x in fails), ""]  # fmt: skip
