@@ -43,6 +43,11 @@ conventions:
 6. overlay: the textured mesh, Lambert-shaded from the camera so its shape stays visible
    on top of the very colours it was textured with, blended over the (downscaled) photo;
    several hands share one overlay, drawn far to near.
+
+Video (`service.batch.video`) calls `reconstruct_hands` with the hands it tracked (`found`,
+step 0 skipped) and a `HandHooks` per hand: the fit's start (the previous frame's fit), a
+refinement of the fit (temporal smoothing) and a `TexelMemory` (the texture accumulated over
+frames); without hooks every step is as above.
 """
 
 from __future__ import annotations

@@ -194,6 +194,9 @@ def process_video(path: Path, name: str, out: Path, pipeline: Pipeline, side: st
                 frame_ms.append(1000.0 * (time.perf_counter() - tick))
                 frame += 1
                 bar.update(1, f"{len(recs)} hand(s)")
+    except BaseException:
+        tmp_lines.unlink(missing_ok=True)  # no half-written lines left behind
+        raise
     finally:
         cap.release()
         if writer is not None:

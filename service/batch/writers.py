@@ -108,7 +108,9 @@ def write_image_results(out: Path, name: str, result: HandsResult, hands: str,
                         ) -> list[Path]:  # fmt: skip
     """Every file of one image (module docstring), the marker last; returns the paths."""
     written: list[Path] = []
-    textures = [png_bytes(r.texture) if r.texture is not None else None for r in result.hands]
+    wanted = embed_images or "texture" in formats or "obj" in formats
+    textures = [png_bytes(r.texture) if wanted and r.texture is not None else None
+                for r in result.hands]  # fmt: skip
     overlay = png_bytes(result.overlay) if result.overlay is not None else None
     for i, (rec, tex) in enumerate(zip(result.hands, textures, strict=True)):
         written += write_hand(out, f"{name}_hand{i}", rec, formats, tex)
