@@ -110,3 +110,25 @@ def test_a_broken_video_is_reported_and_skipped(moving, tmp_path):
     (fail,) = summary["failures"]
     assert fail["path"].endswith("broken.mp4") and "OpenCV cannot open" in fail["reason"]
     assert summary["done"] == 1 and summary["frames"] == 3
+
+
+def test_two_hands_keep_their_ids_and_sides(photo, pipeline, tmp_path):
+    # The hand's band of the photo above its mirror image (640 x 480): a right hand at the
+    # top, a left hand at the bottom, both as large as in the photo.
+    pair = [np.concatenate([f[100:340], f[100:340, ::-1]], 0)
+            for f in moving_frames(photo, 6, shift=10.0)]  # fmt: skip
+    clip = write_video(tmp_path / "pair.mp4", pair)
+    process_video(clip, "p", tmp_path, pipeline, "auto", "all", ("json",), VideoSettings())
+    lines = lines_of(tmp_path / "p.jsonl")
+    first = None
+    for line in lines:
+        hands = {h["track_id"]: h for h in line["hands"]}
+        assert sorted(hands) == [0, 1], line["frame"]
+        by_y = sorted(hands.values(), key=lambda h: np.mean(h["keypoints_2d"], 0)[1])
+        assert [h["side"] for h in by_y] == ["right", "left"]
+        assert np.mean(by_y[0]["keypoints_2d"], 0)[1] < 240 < np.mean(by_y[1]["keypoints_2d"], 0)[1]
+        ids = [h["track_id"] for h in by_y]
+        first = first or ids
+        assert ids == first  # the same hand keeps its id
+    report = json.loads((tmp_path / "p.json").read_text())
+    assert report["tracker"]["detector_calls"] == 1 and len(report["tracks"]) == 2
