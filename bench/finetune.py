@@ -116,6 +116,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--preset-engine", default="baseline", help="render engine preset (training.synth.presets)"
     )
     keypoints.add_argument(
+        "--shape-grad",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="let L_tex move the betas (finetune.texture.shape_grad)",
+    )
+    keypoints.add_argument(
         "--kinematic-count",
         type=int,
         default=500,

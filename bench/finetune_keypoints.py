@@ -117,8 +117,10 @@ class RealPhotos:
         return pck_table([h["hand"].keypoints for h in self.hands], self.hands)["all"]
 
 
-def gradient_balance(model, layer, asset: str, train_set, completer_path: Path,
-                     max_samples: int, batches: int = 8, batch_size: int = 8) -> dict:  # fmt: skip
+def gradient_balance(
+    model, layer, asset: str, train_set, completer_path: Path, max_samples: int,
+    shape_grad: bool, batches: int = 8, batch_size: int = 8,
+) -> dict:  # fmt: skip
     """Median gradient norms over the regressor's weights of L_base and of L_tex (unweighted)
     at the start, on the first training batches of seed 0: what lambda_tex has to bridge for
     the texture term to steer the head at all (clipping rescales only their sum)."""
@@ -147,8 +149,11 @@ def gradient_balance(model, layer, asset: str, train_set, completer_path: Path,
         b = train_set.batch(rng.integers(len(train_set), size=batch_size))
         pred, out = forward(model, layer, b)
         translation, k = crop_camera(pred)
+        vertices = out.vertices
+        if not shape_grad:  # as the fine-tune's L_tex sees the mesh
+            vertices = layer(pred.global_orient, pred.hand_pose, pred.betas.detach()).vertices
         verts = predicted_camera_vertices(
-            SimpleNamespace(vertices=out.vertices, cam_t=translation), False
+            SimpleNamespace(vertices=vertices, cam_t=translation), False
         )
         base.append(norm(prediction_losses(pred, out.keypoints, b, LossConfig())["loss"]))
         tex.append(norm(texture_loss(b["image"], verts, k, completer, mesh,
@@ -275,7 +280,7 @@ def run(args) -> int:
         return out
 
     balance = gradient_balance(base, layer, state["asset"], train_set, completer,
-                               args.max_samples)  # fmt: skip
+                               args.max_samples, args.shape_grad)  # fmt: skip
     log.info("gradient norms at the start: %s", balance)
     seeds = [int(s) for s in args.seeds.split(",")]
     variants = [v for v in args.variants.split(",") if v]
@@ -288,7 +293,8 @@ def run(args) -> int:
             cfg = from_dict(finetune.Config, {
                 "regressor": "keypoints", "seed": seed, "variant": variant,
                 "completer": str(completer),
-                "texture": {"lambda_tex": args.lambda_tex, "max_samples": args.max_samples},
+                "texture": {"lambda_tex": args.lambda_tex, "max_samples": args.max_samples,
+                            "shape_grad": args.shape_grad},
                 "keypoints": {"init": args.keypoint_init, "renders": to_dict(renders),
                               "train": {"steps": args.finetune_steps,
                                         "batch_size": args.batch_size, "lr": args.finetune_lr,
@@ -296,7 +302,13 @@ def run(args) -> int:
                                         "log_every": 10, "eval_every": args.finetune_steps,
                                         "checkpoint_every": 50}},
             })  # fmt: skip
-            name = f"{slug(variant)}_s{seed}"
+            # the control has no texture term: one control per seed serves every setting
+            tag = (
+                ""
+                if variant == "control"
+                else f"_lt{args.lambda_tex:g}" + ("" if args.shape_grad else "_shapefixed")
+            )
+            name = f"{slug(variant)}_s{seed}{tag}"
             run_dir = work / args.preset_engine / name / "finetune"
             done = run_dir / "scores.json"
             t0 = time.monotonic()
@@ -329,6 +341,7 @@ def run(args) -> int:
                   "finetune_lr": args.finetune_lr, "lambda_tex": args.lambda_tex,
                   "max_samples": args.max_samples, "completer": str(completer),
                   "camera_grad": finetune.TextureConfig().camera_grad,
+                  "shape_grad": args.shape_grad,
                   "kinematic_hands": args.kinematic_count, "threads": args.threads,
                   "heldout_presence_median": float(np.median(heldout.presence)),
                   "heldout_occluded_keypoints": int((~heldout.visible).sum())},
@@ -368,8 +381,9 @@ def markdown(res: dict) -> str:
         "# Texture-guided fine-tuning of the keypoint regressor (reduced scale)", "",
         f"Command: `{res['command']}`", "",
         f"From `{s['keypoint_init']}`, {s['finetune_steps']} steps at batch {s['batch_size']} "
-        f"(lr {s['finetune_lr']}, lambda_tex {s['lambda_tex']}, camera detached in L_tex: "
-        f"{not s['camera_grad']}) on {s['train_renders']} renders (engine preset "
+        f"(lr {s['finetune_lr']}, lambda_tex {s['lambda_tex']}; detached in L_tex: camera "
+        f"{not s['camera_grad']}, shape {not s['shape_grad']}) on {s['train_renders']} "
+        "renders (engine preset "
         f"`{s['engine_preset']}`, revision {s['train_engine_revision']}), completer "
         f"`{s['completer']}`; seeds {s['seeds']}. Held-out: {s['heldout_renders']} renders "
         f"(seed {s['heldout_seed']}, {s['heldout_occluded_keypoints']} occluded keypoints, "

@@ -23,6 +23,9 @@ finetune:
     soft_edges: true
     completer_lr: 0.0001
     camera_grad: false    # see training.photometric.predicted_camera_vertices
+    # L_tex with free betas shrank the hand to 10% of its length in 250 steps (seed 0, lambda
+    # 50), L_base's 2D term moving the camera closer to keep the keypoints in place
+    shape_grad: false
   keypoints:
     init: models/keypoint_regressor.pt
     renders:

@@ -142,3 +142,12 @@ def test_torch_session_answers_like_the_committed_graph():
     for name, a, b in zip(KEYPOINT_OUTPUTS, onnx, ours, strict=True):
         assert a.shape == b.shape, name
         assert np.allclose(a, b, atol=1e-3), name
+
+
+def test_shape_detach_is_refused_where_it_is_not_implemented(tmp_path):
+    from training.config import from_dict
+    from training.stages import finetune
+
+    cfg = from_dict(finetune.Config, {"regressor": "image", "texture": {"shape_grad": False}})
+    with pytest.raises(ValueError, match="shape_grad"):
+        finetune.run(cfg, tmp_path)

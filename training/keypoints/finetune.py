@@ -204,8 +204,11 @@ def run(cfg, run_dir: Path) -> dict[str, float]:
         terms = prediction_losses(pred, out.keypoints, batch, kc.loss)
         if lambda_tex > 0:
             translation, k = crop_camera(pred)
+            vertices = out.vertices
+            if not tex.shape_grad:  # the same mesh, its shape a constant for L_tex
+                vertices = layer(pred.global_orient, pred.hand_pose, pred.betas.detach()).vertices
             verts = predicted_camera_vertices(
-                SimpleNamespace(vertices=out.vertices, cam_t=translation), tex.camera_grad
+                SimpleNamespace(vertices=vertices, cam_t=translation), tex.camera_grad
             )
             add_texture_term(terms, batch["image"], verts, k, completer, mesh, tex, lambda_tex)
         return terms

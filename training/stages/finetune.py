@@ -53,7 +53,10 @@ class TextureConfig:
     """The texture path: lambda_tex, the completer's input cap (`subsample`), the erosion of
     back-projected pixels from the silhouette, antialiased edges, the completer's lr when
     it is trained (H&M, H&M*), and whether L_tex may move the camera (`camera_grad`; off by
-    default: see `training.photometric.predicted_camera_vertices` for the collapse it allows)."""
+    default: see `training.photometric.predicted_camera_vertices` for the collapse it allows)
+    and the shape (`shape_grad`, keypoint regressor only: with the camera detached, L_tex
+    still shrinks the hand through the betas while L_base's 2D term moves the camera closer
+    to keep the keypoints; measured in bench/results/finetune_keypoints.md)."""
 
     lambda_tex: float = 0.1
     max_samples: int = 2000
@@ -61,6 +64,7 @@ class TextureConfig:
     soft_edges: bool = True
     completer_lr: float = 1e-4
     camera_grad: bool = False
+    shape_grad: bool = True
 
 
 @dataclass
@@ -151,6 +155,9 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
         raise ValueError(f"finetune.variant must be one of {VARIANTS}, got {cfg.variant!r}")
     if cfg.regressor not in REGRESSORS:
         raise ValueError(f"finetune.regressor must be one of {REGRESSORS}, got {cfg.regressor!r}")
+    if cfg.regressor == "image" and not cfg.texture.shape_grad:
+        raise ValueError("finetune.texture.shape_grad=false is implemented for the keypoint "
+                         "regressor only (regressor: keypoints)")  # fmt: skip
     if cfg.regressor == "keypoints":
         from training.keypoints import finetune as keypoint_finetune
 
