@@ -217,8 +217,11 @@ def run(args: argparse.Namespace) -> int:
         moving = write_video(clips / "moving.mp4", moving_frames(photo, args.frames))
         still = write_video(clips / "still.mp4", still_frames(photo, args.frames, args.noise))
         speed = {}
-        for name, track in (("tracking", True), ("detect_every_frame", False)):
-            report, lines = clip_run(pipeline, moving, runs, track=track, smooth=False)
+        modes = (("tracking", True, 4), ("tracking, completer every frame", True, 1),
+                 ("detect_every_frame", False, 4))  # fmt: skip
+        for name, track, every in modes:
+            report, lines = clip_run(pipeline, moving, runs, track=track, smooth=False,
+                                     complete_every=every)  # fmt: skip
             speed[name] = {k: report[k] for k in ("frames", "frames_per_s", "frame_ms_p50",
                                                   "frame_ms_p90", "tracker")}  # fmt: skip
             # The front end alone (detector and/or landmark crops), without fit and texture.

@@ -186,11 +186,14 @@ class HandHooks:
     init: the fit's start instead of the keypoint regressor's (e.g. the previous frame's).
     refine_fit: applied to the fit's result before texturing (e.g. temporal smoothing).
     texels: `TexelMemory`: the texture is completed from and keeps what it returns.
+    complete: called instead of `Pipeline.complete` (uv (L, 2), rgb (L, 3)) -> (T, T, 3),
+        e.g. a video track's, which runs the completer only every few frames.
     """
 
     init: HandParams | None = None
     refine_fit: Callable[[FitResult], FitResult] | None = None
     texels: TexelMemory | None = None
+    complete: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
 
 
 @dataclass
@@ -515,7 +518,7 @@ class Pipeline:
             betas=fitted.betas, hand=hand, fit=fitted,
         )  # fmt: skip
         return self.texture_and_overlay(result, image, texture, overlay, timer, small,
-                                        hooks.texels)  # fmt: skip
+                                        hooks.texels, hooks.complete)  # fmt: skip
 
     def full_camera(self, image_size: tuple[int, int]
                     ) -> tuple[float, tuple[float, float], np.ndarray]:  # fmt: skip
@@ -549,12 +552,15 @@ class Pipeline:
 
     def texture_and_overlay(self, result: Reconstruction, image: np.ndarray, texture: bool,
                             overlay: bool, timer: StageTimer, small: np.ndarray | None = None,
-                            texels: TexelMemory | None = None) -> Reconstruction:  # fmt: skip
+                            texels: TexelMemory | None = None,
+                            complete: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+                            ) -> Reconstruction:  # fmt: skip
         """Steps 3-6 for a placed mesh: rasterize, back-project, complete, keep the observed
         texels, overlay (what `texture`/`overlay` ask; an overlay needs the texture).
 
         With `texels` (a video track's memory), the kept texels of this photo go into it and
-        both the completer and the kept texels use what it returns instead."""
+        both the completer and the kept texels use what it returns instead; `complete`
+        replaces `self.complete`."""
         if not (texture or overlay):
             return result
         width, height = result.image_size
@@ -581,7 +587,7 @@ class Pipeline:
         keep = subsample(len(uv), self.texture_samples)
         result.samples = len(keep)
         with timer.stage("completer"):
-            result.texture = self.complete(uv[keep], rgb[keep])
+            result.texture = (complete or self.complete)(uv[keep], rgb[keep])
         if self.keep_observed:
             with timer.stage("keep_observed"):
                 result.texture = keep_observed(result.texture, kept_uv, kept_rgb,

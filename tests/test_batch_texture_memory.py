@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from handtex.uv import texel_centres_uv
-from service.batch.texture_memory import TextureMemory
+from service.batch.texture_memory import EveryNthCompletion, TextureMemory
 
 SIZE = 16
 
@@ -65,3 +65,17 @@ def test_no_samples_changes_nothing():
     assert uv.shape == (0, 2) and rgb.shape == (0, 3)
     with pytest.raises(ValueError, match="max_frames"):
         TextureMemory(SIZE, max_frames=0)
+
+
+def test_every_nth_completion_reuses_the_last_texture_between_runs():
+    calls = []
+
+    def complete(uv, rgb):
+        calls.append(len(uv))
+        return np.full((4, 4, 3), float(len(calls)))
+
+    every = EveryNthCompletion(complete, 3)
+    outs = [every(np.zeros((n, 2)), np.zeros((n, 3)))[0, 0, 0] for n in range(1, 8)]
+    assert calls == [1, 4, 7] and outs == [1, 1, 1, 2, 2, 2, 3] and every.runs == 3
+    with pytest.raises(ValueError, match="every"):
+        EveryNthCompletion(complete, 0)

@@ -70,3 +70,31 @@ class TextureMemory:
         if self.uv_mask is None:
             return float(seen.mean())
         return float((seen & self.uv_mask).sum() / max(int(self.uv_mask.sum()), 1))
+
+
+class EveryNthCompletion:
+    """A track's completer call that runs the network every `every` frames and otherwise
+    returns its last output (a `HandHooks.complete`).
+
+    Why it is safe to reuse: what the texture keeps from the photo (`keep_observed`, from the
+    memory) is still this frame's; only the completer's guess for the texels no frame has
+    seen yet is a few frames old, and that guess changes slowly as the seen part grows.
+    The completer is the largest stage of a tracked frame (about a third of it on 2 cores):
+    every 4 frames, a 40-frame moving clip ran at 10.5-10.7 frames/s against 6.5-7.9 with
+    the completer on every frame (2026-12-15, 2-core shared CPU, 1 onnxruntime thread).
+    """
+
+    def __init__(self, complete, every: int):
+        if every < 1:
+            raise ValueError(f"every must be at least 1, got {every}")
+        self._complete, self.every = complete, every
+        self._calls = 0
+        self._last: np.ndarray | None = None
+        self.runs = 0
+
+    def __call__(self, uv: np.ndarray, rgb: np.ndarray) -> np.ndarray:
+        if self._last is None or self._calls % self.every == 0:
+            self._last = self._complete(uv, rgb)
+            self.runs += 1
+        self._calls += 1
+        return self._last

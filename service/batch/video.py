@@ -33,7 +33,7 @@ from service.batch.inputs import InputError
 from service.batch.progress import Progress
 from service.batch.smoothing import HandSmoother, SmoothingSettings
 from service.batch.summary import Record, percentile
-from service.batch.texture_memory import MAX_FRAMES, TextureMemory
+from service.batch.texture_memory import MAX_FRAMES, EveryNthCompletion, TextureMemory
 from service.batch.tracking import HandTracker, Track
 from service.batch.writers import marker_path, write_atomic, write_hand
 from service.pipeline import HandHooks, Pipeline, Reconstruction, StageTimer
@@ -53,6 +53,8 @@ class VideoSettings:
     smooth: One Euro filters on keypoints and mesh parameters (`smoothing`).
     video_out: write the overlay video. max_frames: stop after this many (0: all).
     texture_frames: a texel's running colour averages at most this many frames.
+    complete_every: run the texture completer every this many frames of a track
+        (`texture_memory.EveryNthCompletion`); 1: every frame.
     """
 
     detect_every: int = 30
@@ -63,6 +65,7 @@ class VideoSettings:
     video_out: bool = False
     max_frames: int = 0
     texture_frames: int = MAX_FRAMES
+    complete_every: int = 4
 
 
 def open_video(path: Path):
@@ -176,6 +179,7 @@ def process_video(path: Path, name: str, out: Path, pipeline: Pipeline, side: st
     lines_path.parent.mkdir(parents=True, exist_ok=True)
     tmp_lines = lines_path.with_name(f".{lines_path.name}.tmp")
     last: dict[int, Reconstruction] = {}
+    completions: dict[int, EveryNthCompletion] = {}
     frame_ms: list[float] = []
     frame = 0
     try:
@@ -187,8 +191,17 @@ def process_video(path: Path, name: str, out: Path, pipeline: Pipeline, side: st
                     break
                 tick = time.perf_counter()
                 rgb = np.ascontiguousarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
-                line, recs = process_frame(pipeline, tracker, rgb, frame, frame / fps, side,
-                                           writer)  # fmt: skip
+                line, recs = process_frame(
+                    pipeline,
+                    tracker,
+                    rgb,
+                    frame,
+                    frame / fps,
+                    side,
+                    writer,
+                    completions,
+                    settings.complete_every,
+                )
                 last.update(recs)
                 lines.write(json.dumps(line, allow_nan=False) + "\n")
                 frame_ms.append(1000.0 * (time.perf_counter() - tick))
@@ -219,7 +232,8 @@ def process_video(path: Path, name: str, out: Path, pipeline: Pipeline, side: st
         "tracker": vars(stats), "frames_per_s": round(frame / wall, 3),
         "frame_ms_p50": percentile(frame_ms, 50), "frame_ms_p90": percentile(frame_ms, 90),
         "settings": {"detect_every": settings.detect_every, "track": settings.track,
-                     "smooth": settings.smooth, "max_hands": tracker.max_hands},
+                     "smooth": settings.smooth, "max_hands": tracker.max_hands,
+                     "complete_every": settings.complete_every},
     }  # fmt: skip
     marker = marker_path(out, name, formats)
     write_atomic(marker, json.dumps(report, indent=1).encode() if "json" in formats else b"")
@@ -229,9 +243,12 @@ def process_video(path: Path, name: str, out: Path, pipeline: Pipeline, side: st
 
 def process_frame(pipeline: Pipeline, tracker: HandTracker, rgb: np.ndarray, frame: int,
                   t: float, side: str, writer: VideoWriter | None = None,
-                  ) -> tuple[dict, dict[int, Reconstruction]]:  # fmt: skip
+                  completions: dict[int, EveryNthCompletion] | None = None,
+                  complete_every: int = 1) -> tuple[dict, dict[int, Reconstruction]]:  # fmt: skip
     """One frame: track, fit (warm-started, smoothed), texture into each track's memory,
-    overlay; returns its JSON line and the reconstruction per track id."""
+    overlay; returns its JSON line and the reconstruction per track id. `completions`: the
+    tracks' completer calls (kept across frames by the caller), made on first use."""
+    completions = {} if completions is None else completions
     timer = StageTimer()
     calls = tracker.stats.detector_calls
     with timer.stage("tracking"):
@@ -245,7 +262,10 @@ def process_frame(pipeline: Pipeline, tracker: HandTracker, rgb: np.ndarray, fra
             def refine(fitted, smoother=tr.smoother):
                 return smoother.smooth_fit(fitted, t, k)
 
-        hooks.append(HandHooks(init=tracker.warm_start(tr), refine_fit=refine, texels=tr.memory))
+        if tr.id not in completions:
+            completions[tr.id] = EveryNthCompletion(pipeline.complete, complete_every)
+        hooks.append(HandHooks(init=tracker.warm_start(tr), refine_fit=refine, texels=tr.memory,
+                               complete=completions[tr.id]))  # fmt: skip
     result = pipeline.reconstruct_hands(
         rgb, side, None, "all", texture=True, overlay=writer is not None, timer=timer,
         found=[tr.smoothed for tr in tracks], hooks=hooks,
