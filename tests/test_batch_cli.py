@@ -126,6 +126,10 @@ def test_names_follow_the_folder_and_stay_unique(tmp_path):
     assert [(it.name, it.video) for it in items] == [
         ("a/photo_jpg", False), ("a/photo_png", False), ("b/photo", False), ("c/clip", True),
     ]  # fmt: skip
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "photo_overlay.png").write_bytes(b"x")  # a last run's output
+    assert [it.name for it in discover(tmp_path, exclude=tmp_path / "out")] == [
+        it.name for it in items]  # fmt: skip
     listing = tmp_path / "list.txt"
     listing.write_text("# shard 0\nb/photo.jpg\n\nc/clip.mp4\n")
     assert [it.name for it in discover(listing)] == ["b/photo", "c/clip"]

@@ -199,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         config = config_from(args)
         index, count = parse_shard(args.shard)
-        items = shard(discover(args.input), index, count)
+        items = shard(discover(args.input, exclude=args.out), index, count)
     except (ValueError, InputError) as err:
         parser.print_usage(sys.stderr)
         print(f"error: {err}", file=sys.stderr)

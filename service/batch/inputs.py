@@ -47,9 +47,11 @@ def kind_of(path: Path) -> str | None:
     return None
 
 
-def discover(source: Path) -> list[Item]:
+def discover(source: Path, exclude: Path | None = None) -> list[Item]:
     """The items of `source`: one file, every image and video under a folder, or the paths
     listed in a .txt/.lst shard list (relative paths are relative to the list's folder).
+    Files under `exclude` (the output folder, when it lies inside the input folder) are not
+    inputs: a rerun must not take the last run's overlays for photos.
 
     Raises:
         InputError: `source` does not exist, or a folder/list holds nothing to process.
@@ -59,6 +61,9 @@ def discover(source: Path) -> list[Item]:
         raise InputError(f"{source}: no such file or folder")
     if source.is_dir():
         files = sorted(p for p in source.rglob("*") if p.is_file())
+        if exclude is not None:
+            skip = Path(exclude).absolute()
+            files = [p for p in files if skip not in p.absolute().parents]
         chosen = [p for p in files if kind_of(p) is not None]
         ignored = len(files) - len(chosen)
         if ignored:
