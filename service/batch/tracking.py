@@ -120,7 +120,8 @@ class HandTracker:
                 if hand.presence >= self.frontend.settings.presence_threshold:
                     self._update(tr, hand, frame, t)
                 else:
-                    tr.active, lost = False, True
+                    # A hand found again later may be elsewhere: its fit starts afresh.
+                    tr.active, lost, tr.params = False, True, None
                     self.stats.lost += 1
                     log.debug("frame %d: track %d lost (presence %.2f)", frame, tr.id,
                               hand.presence)  # fmt: skip
