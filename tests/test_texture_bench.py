@@ -67,3 +67,27 @@ def test_every_method_keeps_the_observed_texels(pool):
     assert one["l1_all"] == pytest.approx(
         by[(500, "mean_color")]["l1"] - by[(500, "completer")]["l1"]
     )
+
+
+def test_predicted_cases_keep_only_the_inner_samples_they_drew(pool):
+    from bench.texture import predicted_cases
+    from bench.texture_predicted import PredictedSamples
+
+    rng = np.random.default_rng(0)
+    n = 900
+    uv = rng.uniform(0.3, 0.6, (n, 2)).astype(np.float32)
+    inner = rng.random(n) < 0.5
+    fake = PredictedSamples(
+        uv=uv, rgb=rng.integers(0, 256, (n, 3)).astype(np.uint8), inner=inner,
+        offset=np.array([0, 0, n]), found=np.array([False, True]), pck10=np.ones(2),
+        on_hand=np.ones(2), shading_l1=np.ones(2), seed=11, engine=pool.engine,
+    )  # fmt: skip
+    (case,) = predicted_cases(pool, fake, 200, np.random.default_rng(1))  # item 0: no mesh
+    assert len(case.item.uv) == 200 and len(case.keep_uv) < 200
+    drawn = {tuple(p) for p in case.item.uv}
+    assert all(tuple(p) in drawn for p in case.keep_uv)
+    inner_uv = {tuple(p) for p in uv[inner]}
+    assert all(tuple(p) in inner_uv for p in case.keep_uv)
+    np.testing.assert_allclose(case.item.texture, pool.textures[1] / 255.0)
+    (every,) = predicted_cases(pool, fake, None, None)
+    assert len(every.item.uv) == n and len(every.keep_uv) == inner.sum()
