@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
+from scipy import ndimage
 
 from handtex.assets import HandAsset, load_asset
 from handtex.camera import BBOX_RESCALE, CROP_SIZE, crop_matrix
@@ -37,12 +38,23 @@ from training.hand import HandLayer
 from training.render import antialias, edge_neighbours, interpolate, project, rasterize, texture
 from training.render.normals import vertex_normals
 from training.synth.background import BackgroundSource
+from training.synth.camera_effects import CameraEffects, apply_camera
+from training.synth.forearm import Forearm
+from training.synth.lighting import (
+    LightingModel,
+    draw_light,
+    drop_shadow,
+    shade,
+    shadow_mask,
+    surface_points,
+)
 from training.synth.occluders import Occluder, sample_occluder
 from training.synth.skin import SkinTextureModel
 from training.synth.views import photo_view
 
 # How far in front of a keypoint the visible surface may be and still be "its" surface (m).
 SELF_OCCLUSION_DEPTH = {"joint": 0.03, "tip": 0.012}
+ATLAS_MARGIN = 0.01  # of the atlas width between the hand's and the arm's maps (no bleeding)
 IMAGE_SIZES = ((640, 480), (480, 640), (512, 512), (1280, 720), (720, 1280))
 
 
@@ -62,6 +74,15 @@ class SynthConfig:
         noise_std: per-pixel Gaussian noise (0-1 units), drawn in [0, noise_std].
         view: "uniform" (any rotation, or egocentric) or "photo" (`views.photo_view`: palm,
             back or side, not from the wrist cut; egocentric with `egocentric_prob`).
+        forearm: render Anny's forearm glued to the wrist (`forearm`; render-only: the
+            keypoints, the hand mask and the texture stay the hand's).
+        seam_fill: render with the texture's empty texels filled from the nearest valid one,
+            so UV seams and the wrist ring do not show as dark lines (the sample's texture
+            and mask stay as drawn).
+        lighting: environment, key light with soft shadow, skin wrap and sheen, drop shadow
+            (`lighting.LightingModel`); None keeps `ambient` + one `diffuse` light.
+        camera: a phone camera's blur, exposure, noise and JPEG (`camera_effects`), in place
+            of the plain Gaussian `noise_std`; None keeps the plain noise.
     """
 
     count: int = 10000
@@ -78,6 +99,10 @@ class SynthConfig:
     diffuse: tuple[float, float] = (0.2, 0.6)
     noise_std: float = 0.02
     view: str = "uniform"
+    forearm: bool = False
+    seam_fill: bool = False
+    lighting: LightingModel | None = None
+    camera: CameraEffects | None = None
     asset: str = "anny_right"
     extra: dict = field(default_factory=dict)
 
@@ -96,6 +121,7 @@ class _Scene:
     image_size: tuple[int, int]
     centre: np.ndarray
     side: float
+    arm: tuple[torch.Tensor, np.ndarray] | None = None  # (1, Va, 3) camera frame, its map
 
 
 @dataclass
@@ -165,6 +191,24 @@ class SyntheticHands:
         self.uv_corners = torch.as_tensor(self.asset.uvs)[
             torch.as_tensor(self.asset.faces_uv, dtype=torch.long)
         ][None]
+        self.num_hand_faces = int(self.faces.shape[0])
+        # Nearest valid texel of every texel (the mask is the asset's, the same every sample).
+        _, (self.fill_rows, self.fill_cols) = ndimage.distance_transform_edt(
+            ~self.skin.maps.mask, return_indices=True
+        )
+        self.forearm = Forearm.load(self.asset) if self.config.forearm else None
+        if self.forearm is not None:
+            # One mesh, one atlas: the hand's map on the left half, the arm's on the right.
+            self.arm_faces = torch.cat([self.faces, self.forearm.faces])
+            self.arm_neighbours = edge_neighbours(self.arm_faces)
+            hand_uv = self.uv_corners * torch.tensor([0.5, 1.0])
+            arm_uv = self.forearm.uvs[self.forearm.faces]
+            arm_uv = torch.stack([0.5 + ATLAS_MARGIN + arm_uv[..., 0] * (0.5 - 2 * ATLAS_MARGIN),
+                                  arm_uv[..., 1]], -1)  # fmt: skip
+            self.arm_uv_corners = torch.cat([hand_uv, arm_uv[None]], 1)
+            self.face_joint = torch.cat(
+                [self.face_joint, torch.full((len(self.forearm.faces),), -1)]
+            )
 
     def __len__(self) -> int:
         return self.config.count
@@ -199,8 +243,14 @@ class SyntheticHands:
         t = torch.tensor(cam_t, dtype=torch.float32)
         kp3d = (out.keypoints + t)[0].numpy()
         centre, side = self.crop_box(rng, project_points(kp3d, k_full))
+        arm = None
+        if self.forearm is not None:
+            pose = self.forearm.sample(rng)
+            arm_verts = self.forearm.pose(out.vertices[0], out.transforms[0, 0], pose) + t
+            arm_map = self.forearm.texture(rng, self.forearm.wrist_colour(tex, skin.mask), pose)
+            arm = (arm_verts[None], arm_map)
         return _Scene(betas, hand_pose, global_orient, tex, skin.mask, out.vertices + t, kp3d,
-                      k_full, cam_t, image_size, centre, side)  # fmt: skip
+                      k_full, cam_t, image_size, centre, side, arm)  # fmt: skip
 
     def generate(self, index: int, occluders: list[Occluder] | None = None) -> HandSample:
         """Draw and render sample `index`; `occluders` replaces the random ones (for tests)."""
@@ -210,7 +260,7 @@ class SyntheticHands:
         kp3d = sc.keypoints_3d
         k_crop = np.vstack([crop_matrix(sc.centre, sc.side, s), [0.0, 0.0, 1.0]]) @ sc.k_full
 
-        image, _, frags = self.render(rng, sc.vertices, sc.texture, k_crop, (s, s))
+        image, _, frags = self.render(rng, sc.vertices, sc.texture, k_crop, (s, s), sc.arm)
         kp_crop = project_points(kp3d, k_crop)
         hand_box = np.concatenate([kp_crop.min(0), kp_crop.max(0)])
         if occluders is None:
@@ -223,9 +273,7 @@ class SyntheticHands:
         for occ in occluders:
             image = np.where(occ.mask[..., None], occ.rgb, image)
             occluded |= occ.mask
-        noise = rng.uniform(0, cfg.noise_std)
-        image = image + rng.normal(0.0, 1.0, image.shape).astype(np.float32) * noise
-        image = (np.clip(image, 0, 1) * 255).round().astype(np.uint8)
+        image = self.finish(rng, image, s / sc.side)
 
         visible = self.keypoint_visibility(kp_crop, kp3d[:, 2], frags, occluded)
         ones = np.ones((21, 1), np.float32)
@@ -248,7 +296,7 @@ class SyntheticHands:
             vertices=sc.vertices[0].numpy().astype(np.float32),
             texture=sc.texture,
             texture_mask=sc.texture_mask.copy(),
-            hand_mask=frags.mask[0].numpy() & ~occluded,
+            hand_mask=self.hand_pixels(frags)[0].numpy() & ~occluded,
             name=f"synth/{self.seed}/{index}",
         )
 
@@ -263,12 +311,16 @@ class SyntheticHands:
             rng = self.rng(index)
             sc = self._draw_scene(rng)
             w, h = sc.image_size
-            image, _, frags = self.render(rng, sc.vertices, sc.texture, sc.k_full, (h, w))
+            image, _, frags = self.render(rng, sc.vertices, sc.texture, sc.k_full, (h, w), sc.arm)
             kp = project_points(sc.keypoints_3d, sc.k_full)
             visible = self.keypoint_visibility(kp, sc.keypoints_3d[:, 2], frags,
                                                np.zeros((h, w), bool))  # fmt: skip
+            if self.config.camera is not None:
+                photo = apply_camera(rng, image, 1.0, self.config.camera)
+            else:  # the plain engine's full image had no noise
+                photo = (np.clip(image, 0, 1) * 255).round().astype(np.uint8)
         return FullImage(
-            image=(np.clip(image, 0, 1) * 255).round().astype(np.uint8),
+            image=photo,
             bbox=np.concatenate([kp.min(0), kp.max(0)]).astype(np.float32),
             keypoints_2d=kp.astype(np.float32),
             keypoint_visible=visible,
@@ -278,6 +330,16 @@ class SyntheticHands:
             crop_center=np.asarray(sc.centre, np.float32),
             crop_size=float(sc.side),
         )
+
+    def finish(self, rng: np.random.Generator, image: np.ndarray, scale: float) -> np.ndarray:
+        """(H, W, 3) float render -> uint8 photo: the camera's effects (`scale`: output
+        pixels per full-photo pixel), or the plain engine's Gaussian noise."""
+        cfg = self.config
+        if cfg.camera is not None:
+            return apply_camera(rng, image, scale, cfg.camera)
+        noise = rng.uniform(0, cfg.noise_std)
+        image = image + rng.normal(0.0, 1.0, image.shape).astype(np.float32) * noise
+        return (np.clip(image, 0, 1) * 255).round().astype(np.uint8)
 
     def place_camera(self, rng: np.random.Generator, verts: np.ndarray):
         """Full-image intrinsics (3, 3), hand translation (3,) and image size (W, H)."""
@@ -302,22 +364,62 @@ class SyntheticHands:
         centre = (lo + hi) / 2 + rng.normal(0.0, cfg.box_shift_jitter, 2) * side
         return centre, side
 
-    def render(self, rng, verts, tex: np.ndarray, k: np.ndarray, size: tuple[int, int]):
-        """Shaded, antialiased hand over a background, through intrinsics `k` (3, 3).
+    def hand_pixels(self, frags) -> torch.Tensor:
+        """(B, H, W) bool: pixels where the hand (not the forearm) is seen."""
+        return frags.mask & (frags.face_id < self.num_hand_faces)
 
-        Returns image (H, W, 3) float, alpha (H, W) and the fragments, for size (H, W).
+    def render(self, rng, verts, tex: np.ndarray, k: np.ndarray, size: tuple[int, int],
+               arm: tuple[torch.Tensor, np.ndarray] | None = None):  # fmt: skip
+        """Shaded, antialiased hand (and its forearm, `arm`: (1, Va, 3) vertices and map)
+        over a background, through intrinsics `k` (3, 3).
+
+        Returns image (H, W, 3) float, alpha (H, W) and the fragments, for size (H, W); face
+        ids from `num_hand_faces` on are the forearm's.
         """
         cfg = self.config
+        faces, neighbours, uv_corners = self.faces, self.neighbours, self.uv_corners
+        if cfg.seam_fill:
+            tex = tex[self.fill_rows, self.fill_cols]
+        if arm is not None:
+            verts = torch.cat([verts, arm[0]], 1)
+            tex = np.concatenate([tex, arm[1]], 1)
+            faces, neighbours, uv_corners = self.arm_faces, self.arm_neighbours, self.arm_uv_corners
         screen = project(verts, torch.tensor(k, dtype=torch.float32))
-        frags = rasterize(screen, self.faces, size)
-        uv = interpolate(self.uv_corners, frags.face_id, frags.bary)
+        frags = rasterize(screen, faces, size)
+        uv = interpolate(uv_corners, frags.face_id, frags.bary)
         tex_t = torch.from_numpy(np.ascontiguousarray(tex.transpose(2, 0, 1)))[None]
         albedo = texture(tex_t, uv, frags.mask)
-        normals = vertex_normals(verts, self.faces)
+        normals = vertex_normals(verts, faces)
         n = torch.nn.functional.normalize(
-            interpolate(normals, frags.face_id, frags.bary, self.faces), dim=-1
+            interpolate(normals, frags.face_id, frags.bary, faces), dim=-1
         )
-        # Light from the camera's hemisphere; OpenCV z points away from the camera.
+        if cfg.lighting is None:
+            rgb, bg_t = self._plain_light(rng, albedo, n, size)
+            drop = None
+        else:
+            bg = np.ascontiguousarray(
+                self.backgrounds.sample(rng, max(size))[0][: size[0], : size[1]]
+            )
+            light = draw_light(rng, cfg.lighting, bg)
+            points = surface_points(verts, faces, frags)
+            shadow = shadow_mask(verts, faces, points, frags.mask[0], light.to_light)
+            xy = screen[0, : self.asset.num_vertices, :2]
+            hand_px = float((xy.max(0).values - xy.min(0).values).max())
+            rgb = shade(light, albedo[0], n[0], points, frags.mask[0], shadow, hand_px)[None]
+            drop = (light, bg, hand_px)
+        rgba = torch.cat([rgb, frags.mask[..., None].float()], -1)
+        rgba = antialias(rgba, frags.face_id, frags.depth, screen, faces, neighbours)
+        alpha = rgba[..., 3:].clamp(0, 1)
+        if drop is not None:
+            bg_t = torch.from_numpy(drop_shadow(drop[0], drop[1], alpha[0, ..., 0].numpy(),
+                                                drop[2]).astype(np.float32))[None]  # fmt: skip
+        img = rgba[..., :3] + (1 - alpha) * bg_t  # rgb is premultiplied by coverage
+        return img[0].numpy(), alpha[0, ..., 0].numpy(), frags
+
+    def _plain_light(self, rng, albedo, n, size):
+        """The plain engine's light: ambient + one diffuse light from the camera's hemisphere
+        (OpenCV z points away from the camera), a colour tint; then its background."""
+        cfg = self.config
         light = rng.normal(size=3)
         light[2] = -abs(light[2]) - 0.5
         light = torch.tensor(light / np.linalg.norm(light), dtype=torch.float32)
@@ -326,12 +428,7 @@ class SyntheticHands:
         shade = amb + dif * (n @ -light).clamp_min(0.0)
         rgb = albedo * shade[..., None] * tint
         bg, _ = self.backgrounds.sample(rng, max(size))
-        bg_t = torch.from_numpy(np.ascontiguousarray(bg[: size[0], : size[1]]))[None]
-        rgba = torch.cat([rgb, frags.mask[..., None].float()], -1)
-        rgba = antialias(rgba, frags.face_id, frags.depth, screen, self.faces, self.neighbours)
-        alpha = rgba[..., 3:].clamp(0, 1)
-        img = rgba[..., :3] + (1 - alpha) * bg_t  # rgb is premultiplied by coverage
-        return img[0].numpy(), alpha[0, ..., 0].numpy(), frags
+        return rgb, torch.from_numpy(np.ascontiguousarray(bg[: size[0], : size[1]]))[None]
 
     def keypoint_visibility(self, kp_crop, kp_depth, frags, occluded: np.ndarray) -> np.ndarray:
         """(21,) bool: in the crop, not under an occluder, and its own surface is in front."""

@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import dataclasses
 
+from training.synth.camera_effects import CameraEffects
 from training.synth.engine import SynthConfig
+from training.synth.lighting import LightingModel
 
 # Every realism knob at its "off" value: the engine as it was before them.
 BASELINE: dict = {}
@@ -18,6 +20,10 @@ BASELINE: dict = {}
 PRESETS: dict[str, dict] = {
     "baseline": BASELINE,
     "+views": {"view": "photo", "egocentric_prob": 0.15},
+    "+forearm": {"forearm": True},
+    "+seam_fill": {"seam_fill": True},
+    "+lighting": {"lighting": LightingModel()},
+    "+camera": {"camera": CameraEffects()},
 }
 # Each step adds to the one before it.
 for _before, _name in zip(list(PRESETS), list(PRESETS)[1:], strict=False):
