@@ -22,6 +22,11 @@ from PIL import Image
 class CameraEffects:
     """Ranges (low, high), uniform, and the chance of each effect.
 
+    Mild on purpose: at twice these strengths (defocus 0.4-1.8 px for 60%, JPEG 35-95,
+    shot noise to 0.04) MediaPipe's PCK@0.10 on 100 renders fell from 0.55 to 0.44, each
+    effect a little (defocus -0.04, JPEG + resampling -0.05, noise, tone -0.015); phone
+    photos of hands are mostly sharp and well compressed.
+
     defocus_prob / defocus_sigma: Gaussian blur, sigma in full-photo pixels.
     motion_prob / motion_length: a straight motion streak of that length (pixels), any angle.
     exposure: brightness gain; white_balance: per-channel gain spread (std).
@@ -32,19 +37,19 @@ class CameraEffects:
     jpeg_prob / jpeg_quality: JPEG compression at a quality drawn in that range.
     """
 
-    defocus_prob: float = 0.6
-    defocus_sigma: tuple[float, float] = (0.4, 1.8)
-    motion_prob: float = 0.25
-    motion_length: tuple[float, float] = (2.0, 9.0)
-    exposure: tuple[float, float] = (0.8, 1.2)
-    white_balance: float = 0.04
-    gamma: tuple[float, float] = (0.85, 1.15)
-    shot_noise: tuple[float, float] = (0.005, 0.04)
-    read_noise: tuple[float, float] = (0.002, 0.012)
-    resample_prob: float = 0.3
-    resample_scale: tuple[float, float] = (0.45, 0.85)
-    jpeg_prob: float = 0.85
-    jpeg_quality: tuple[int, int] = (35, 95)
+    defocus_prob: float = 0.35
+    defocus_sigma: tuple[float, float] = (0.3, 1.2)
+    motion_prob: float = 0.15
+    motion_length: tuple[float, float] = (1.5, 5.0)
+    exposure: tuple[float, float] = (0.9, 1.1)
+    white_balance: float = 0.03
+    gamma: tuple[float, float] = (0.9, 1.1)
+    shot_noise: tuple[float, float] = (0.003, 0.02)
+    read_noise: tuple[float, float] = (0.001, 0.006)
+    resample_prob: float = 0.2
+    resample_scale: tuple[float, float] = (0.6, 0.9)
+    jpeg_prob: float = 0.8
+    jpeg_quality: tuple[int, int] = (60, 95)
 
 
 def gaussian_blur(image: np.ndarray, sigma: float) -> np.ndarray:

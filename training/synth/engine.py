@@ -44,6 +44,7 @@ from training.synth.lighting import (
     LightingModel,
     draw_light,
     drop_shadow,
+    metering_gain,
     shade,
     shadow_mask,
     surface_points,
@@ -79,6 +80,8 @@ class SynthConfig:
         seam_fill: render with the texture's empty texels filled from the nearest valid one,
             so UV seams and the wrist ring do not show as dark lines (the sample's texture
             and mask stay as drawn).
+        photo_like_backgrounds: share of procedural rooms, desks and outdoor scenes
+            (`background.photo_like`) among the backgrounds.
         lighting: environment, key light with soft shadow, skin wrap and sheen, drop shadow
             (`lighting.LightingModel`); None keeps `ambient` + one `diffuse` light.
         camera: a phone camera's blur, exposure, noise and JPEG (`camera_effects`), in place
@@ -101,6 +104,7 @@ class SynthConfig:
     view: str = "uniform"
     forearm: bool = False
     seam_fill: bool = False
+    photo_like_backgrounds: float = 0.0
     lighting: LightingModel | None = None
     camera: CameraEffects | None = None
     asset: str = "anny_right"
@@ -185,7 +189,9 @@ class SyntheticHands:
         self.neighbours = edge_neighbours(self.faces)
         self.prior = PosePrior.from_asset(self.asset)
         self.skin = SkinTextureModel(self.asset)
-        self.backgrounds = BackgroundSource(self.config.background_folder)
+        self.backgrounds = BackgroundSource(
+            self.config.background_folder, photo_like_prob=self.config.photo_like_backgrounds
+        )
         self.face_joint = torch.as_tensor(face_joints(self.asset))
         self.neighbourhoods = keypoint_neighbourhoods()
         self.uv_corners = torch.as_tensor(self.asset.uvs)[
@@ -406,7 +412,8 @@ class SyntheticHands:
             xy = screen[0, : self.asset.num_vertices, :2]
             hand_px = float((xy.max(0).values - xy.min(0).values).max())
             rgb = shade(light, albedo[0], n[0], points, frags.mask[0], shadow, hand_px)[None]
-            drop = (light, bg, hand_px)
+            gain = metering_gain(light, rgb[0], albedo[0], self.hand_pixels(frags)[0])
+            drop = (light, bg, hand_px, gain)
         rgba = torch.cat([rgb, frags.mask[..., None].float()], -1)
         rgba = antialias(rgba, frags.face_id, frags.depth, screen, faces, neighbours)
         alpha = rgba[..., 3:].clamp(0, 1)
@@ -414,6 +421,8 @@ class SyntheticHands:
             bg_t = torch.from_numpy(drop_shadow(drop[0], drop[1], alpha[0, ..., 0].numpy(),
                                                 drop[2]).astype(np.float32))[None]  # fmt: skip
         img = rgba[..., :3] + (1 - alpha) * bg_t  # rgb is premultiplied by coverage
+        if drop is not None:
+            img = img * drop[3]  # the camera's exposure, metered on the hand
         return img[0].numpy(), alpha[0, ..., 0].numpy(), frags
 
     def _plain_light(self, rng, albedo, n, size):

@@ -73,6 +73,7 @@ class Forearm:
         self.vertices = torch.as_tensor(np.asarray(data["vertices"], np.float32))
         self.faces = torch.as_tensor(np.asarray(data["faces"], np.int64))
         axis = np.asarray(data["axis"], np.float64)
+        self.axis = axis  # (3,) unit, asset frame: from the wrist up the arm
         axial, around = arm_coordinates(
             np.concatenate([asset.vertices, np.asarray(data["vertices"])]).astype(np.float64),
             axis,

@@ -43,7 +43,10 @@ class LightingModel:
     wrap: diffuse wrap past the terminator; specular / shininess: the sheen;
     shadow: how dark the key light's shadow is; shadow_blur: its softness (fraction of the
     hand's image size); drop_shadow_prob / drop_shadow: the chance and darkness of the
-    hand's shadow on the background.
+    hand's shadow on the background. exposure: the light falling on the hand (its median
+    irradiance) that the camera's metering exposes for, as phones meter on the subject
+    (None: no metering); the whole photo gets the gain, so a bright window behind a hand
+    blows out instead of the hand going black.
     """
 
     ambient: tuple[float, float] = (0.25, 0.55)
@@ -58,6 +61,7 @@ class LightingModel:
     shadow_blur: tuple[float, float] = (0.005, 0.03)
     drop_shadow_prob: float = 0.4
     drop_shadow: tuple[float, float] = (0.15, 0.45)
+    exposure: tuple[float, float] | None = (0.7, 1.1)
 
 
 @dataclass
@@ -76,6 +80,7 @@ class Light:
     shadow_blur: float
     drop_shadow: float
     drop_offset: float
+    exposure: float | None = None
 
 
 def draw_light(rng: np.random.Generator, m: LightingModel, background: np.ndarray) -> Light:
@@ -99,6 +104,7 @@ def draw_light(rng: np.random.Generator, m: LightingModel, background: np.ndarra
         shininess=rng.uniform(*m.shininess), shadow=rng.uniform(*m.shadow),
         shadow_blur=rng.uniform(*m.shadow_blur), drop_shadow=drop,
         drop_offset=rng.uniform(0.02, 0.08),
+        exposure=None if m.exposure is None else rng.uniform(*m.exposure),
     )  # fmt: skip
 
 
@@ -177,3 +183,13 @@ def drop_shadow(light: Light, background: np.ndarray, alpha: np.ndarray,
 def surface_points(verts: torch.Tensor, faces: torch.Tensor, frags) -> torch.Tensor:
     """(H, W, 3) camera-frame position of the visible surface at each pixel."""
     return interpolate(verts, frags.face_id, frags.bary, faces)[0]
+
+
+def metering_gain(light: Light, rgb: torch.Tensor, albedo: torch.Tensor,
+                  mask: torch.Tensor) -> float:  # fmt: skip
+    """The exposure gain that brings the hand's median irradiance (lit colour over albedo,
+    on the (H, W) `mask`) to `light.exposure`; 1 without metering. Kept in [0.5, 3]."""
+    if light.exposure is None or not bool(mask.any()):
+        return 1.0
+    irradiance = rgb[mask].sum(-1) / albedo[mask].sum(-1).clamp_min(1e-3)
+    return float(np.clip(light.exposure / max(float(irradiance.median()), 1e-3), 0.5, 3.0))

@@ -23,6 +23,7 @@ PRESETS: dict[str, dict] = {
     "+forearm": {"forearm": True},
     "+seam_fill": {"seam_fill": True},
     "+lighting": {"lighting": LightingModel()},
+    "+backgrounds": {"photo_like_backgrounds": 0.8},
     "+camera": {"camera": CameraEffects()},
 }
 # Each step adds to the one before it.

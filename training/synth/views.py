@@ -35,9 +35,9 @@ def view_rotation(to_camera: np.ndarray, roll: float) -> np.ndarray:
     fingers = np.array([1.0, 0.0, 0.0])
     up = fingers - z_cam * (fingers @ z_cam)  # fingers projected into the image plane
     up /= np.linalg.norm(up)
-    # Roll "up" about the viewing axis; image up is -y (OpenCV), clockwise on screen is a
-    # rotation about +z.
-    up = Rotation.from_rotvec(z_cam * roll).apply(up)
+    # The camera's up turned one way about the viewing axis turns the picture the other way:
+    # fingers `roll` clockwise on screen need the camera's up turned by -roll.
+    up = Rotation.from_rotvec(z_cam * -roll).apply(up)
     y_cam = -up
     x_cam = np.cross(y_cam, z_cam)
     return np.stack([x_cam, y_cam, z_cam])  # rows: camera axes in hand coordinates
