@@ -1,6 +1,5 @@
-"""A progress bar for long runs: tqdm when it is installed (the `serve` extra does not pull
-it in), else a log line every `LOG_EVERY_S` seconds, so a run under a scheduler (no terminal)
-still says how far it is."""
+"""A progress bar for long runs: tqdm on a terminal, else a log line every `LOG_EVERY_S`
+seconds, so a run under a scheduler (no terminal, a log file) still says how far it is."""
 
 from __future__ import annotations
 
@@ -24,12 +23,9 @@ class Progress:
         self._bar = None
         self.enabled = enabled
         if enabled and sys.stderr.isatty():
-            try:
-                from tqdm import tqdm
-            except ImportError:
-                pass
-            else:
-                self._bar = tqdm(total=total, desc=desc, unit=unit, dynamic_ncols=True)
+            from tqdm import tqdm  # the `serve` extra's
+
+            self._bar = tqdm(total=total, desc=desc, unit=unit, dynamic_ncols=True)
 
     def update(self, n: int = 1, status: str | None = None) -> None:
         self.done += n
