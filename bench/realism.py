@@ -34,6 +34,8 @@ import numpy as np
 RESULTS = Path(__file__).resolve().parent / "results"
 # A seed that no training stage uses (warm-up 0 and 1_000_003, base 0, evaluate 2_000_003).
 REALISM_SEED = 3_000_017
+CALIBRATION_SEED = 3_000_019  # renders that measure the joint-definition offset, never scored
+WELL_READ_PCK = 0.8  # a calibration hand counts when read this well (PCK@0.10, raw truth)
 SHEET_TILES = 24
 TILE = 160
 log = logging.getLogger("bench.realism")
@@ -61,6 +63,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--threads", type=int, default=1, help="onnxruntime threads")
     parser.add_argument("--output", default="realism", help="results file stem")
+    parser.add_argument(
+        "--calibration",
+        type=int,
+        default=200,
+        help="renders (own seed, the last preset) that measure MediaPipe's joint "
+        "definitions against our asset's; 0 skips the definition-matched PCK",
+    )
     parser.add_argument("--merge", action="store_true",
                         help="keep the rows of configurations already in <output>.json that "
                         "this run does not measure")  # fmt: skip
@@ -104,8 +113,15 @@ def summarise(reads: list[dict], hands: list[dict]) -> dict:
         presence = np.array([r[name]["presence"] for r in reads])
         right = np.array([r[name]["right_score"] >= 0.5 for r in reads])
         truth = np.array([h["side"] == "right" for h in hands])
+        preds = [r[name]["keypoints"] for r in reads]
+        moved = None
+        if all(h.get("moved") is not None for h in hands):
+            on_defs = [{**h, "keypoints": np.concatenate([h["moved"], h["keypoints"][:, 2:]], 1)}
+                       for h in hands]  # fmt: skip
+            moved = pck_table(preds, on_defs)["all"]
         out[name] = {
-            **pck_table([r[name]["keypoints"] for r in reads], hands),
+            **pck_table(preds, hands),
+            "mediapipe_definitions": moved,
             "presence_median": round(float(np.median(presence)), 4),
             "presence_q10_q50_q90": np.round(np.quantile(presence, [0.1, 0.5, 0.9]), 4).tolist(),
             "presence_above_threshold": round(float((presence > PRESENCE_THRESHOLD).mean()), 4),
@@ -117,30 +133,105 @@ def summarise(reads: list[dict], hands: list[dict]) -> dict:
 # -- renders ----------------------------------------------------------------------------------
 
 
-def render_hands(config_name: str, count: int, seed: int, frontends: dict, sheet: int):
-    """Render `count` held-out hands of a preset, read them; returns (hands, reads, tiles)."""
+def render_hands(config_name: str, count: int, seed: int, frontends: dict, sheet: int,
+                 offsets: np.ndarray | None = None):  # fmt: skip
+    """Render `count` held-out hands of a preset and read them.
+
+    Returns (hands, reads, tiles, geometry): per hand the truth (bench.real's fields, plus
+    `moved`: the truth on MediaPipe's joint definitions when `offsets` (21, 3) is given),
+    the front ends' reads, up to `sheet` contact-sheet tiles, and per right-hand render its
+    (21, 3) camera-frame keypoints, (3, 3) global rotation and (3, 3) intrinsics.
+    """
+    from scipy.spatial.transform import Rotation
     from tqdm import tqdm
 
     from training.synth.engine import SyntheticHands
     from training.synth.presets import preset
 
     engine = SyntheticHands(preset(config_name, count=count), seed)
-    hands, reads, tiles = [], [], []
+    hands, reads, tiles, geometry = [], [], [], []
     for i in tqdm(range(count), desc=f"realism {config_name}"):
         full = engine.full_image(i)
         image, kp = full.image, full.keypoints_2d.astype(np.float64)
+        rot = Rotation.from_rotvec(full.global_orient).as_matrix()
+        k = full.intrinsics.astype(np.float64)
+        kp3d = full.keypoints_3d.astype(np.float64)
+        moved = None if offsets is None else moved_keypoints(kp3d, rot, k, offsets)
         side = "right"
         if i % 2:  # every other hand mirrored into a left one
+            if moved is not None:
+                _, moved = mirror_photo(image, moved)
             image, kp = mirror_photo(image, kp)
             side = "left"
+        else:
+            geometry.append((kp3d, rot, k))
         box = keypoint_box(kp)
         read = read_hand(frontends, image, box)
         hands.append({"keypoints": np.concatenate([kp, np.ones((21, 1))], 1), "side": side,
-                      "norm": float(np.max(box[2:] - box[:2])), "source": side})  # fmt: skip
+                      "norm": float(np.max(box[2:] - box[:2])), "source": side,
+                      "moved": moved})  # fmt: skip
         reads.append(read)
         if len(tiles) < sheet:
             tiles.append(sheet_tile(image, kp, read["default"], box))
-    return hands, reads, tiles
+    return hands, reads, tiles, geometry
+
+
+# -- joint definitions ------------------------------------------------------------------------
+
+
+def projection_jacobian(point: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """(2, 3) d pixel / d camera-frame point for a pinhole K (3, 3) at `point` (3,)."""
+    x, y, z = point
+    fx, fy = k[0, 0], k[1, 1]
+    return np.array([[fx / z, 0.0, -fx * x / z**2], [0.0, fy / z, -fy * y / z**2]])
+
+
+def definition_offsets(geometry: list, reads: list[np.ndarray], norms: list[float]) -> np.ndarray:
+    """(21, 3) metres, hand frame: where MediaPipe's keypoints sit against our asset's.
+
+    Per keypoint, the offset o minimising sum over hands of |(read - truth) - J R o|^2 / norm^2
+    (J: the projection's Jacobian at the true point, R: the hand's rotation, norm: the box's
+    longer side, so every hand weighs the same), over hands the network reads well.
+    """
+    offsets = np.zeros((21, 3))
+    for kpt in range(21):
+        rows, rhs = [], []
+        for (kp3d, rot, k), read, norm in zip(geometry, reads, norms, strict=True):
+            kp2d = (kp3d @ k.T)[:, :2] / (kp3d @ k.T)[:, 2:]
+            rows.append(projection_jacobian(kp3d[kpt], k) @ rot / norm)
+            rhs.append((read[kpt] - kp2d[kpt]) / norm)
+        offsets[kpt] = np.linalg.lstsq(np.concatenate(rows), np.concatenate(rhs), rcond=None)[0]
+    return offsets
+
+
+def moved_keypoints(kp3d: np.ndarray, rot: np.ndarray, k: np.ndarray,
+                    offsets: np.ndarray) -> np.ndarray:  # fmt: skip
+    """(21, 2) pixels of the camera-frame keypoints (21, 3) moved by hand-frame `offsets`."""
+    p = (kp3d + offsets @ rot.T) @ k.T
+    return p[:, :2] / p[:, 2:]
+
+
+def calibrate(config_name: str, count: int, frontends: dict) -> dict:
+    """MediaPipe's joint definitions, measured on `count` calibration renders (their own
+    seed) of `config_name` that the default front end reads well."""
+    hands, reads, _, geometry = render_hands(config_name, count, CALIBRATION_SEED, frontends, 0)
+    right = [i for i, h in enumerate(hands) if h["side"] == "right"]
+    good_geo, good_reads, good_norms = [], [], []
+    for g, i in zip(geometry, right, strict=True):
+        err = np.linalg.norm(
+            reads[i]["default"]["keypoints"] - hands[i]["keypoints"][:, :2], axis=1
+        )
+        if (err / hands[i]["norm"] < 0.10).mean() >= WELL_READ_PCK:
+            good_geo.append(g)
+            good_reads.append(reads[i]["default"]["keypoints"])
+            good_norms.append(hands[i]["norm"])
+    if len(good_geo) < 5:
+        raise SystemExit(f"only {len(good_geo)} well-read calibration renders: raise --calibration")
+    offsets = definition_offsets(good_geo, good_reads, good_norms)
+    mm = offsets * 1000.0
+    return {"config": config_name, "seed": CALIBRATION_SEED, "renders": count,
+            "well_read_hands": len(good_geo), "offsets_mm": np.round(mm, 1).tolist(),
+            "offsets_norm_mm": np.round(np.linalg.norm(mm, axis=1), 1).tolist()}  # fmt: skip
 
 
 def sheet_tile(image: np.ndarray, truth: np.ndarray, read: dict, box: np.ndarray):
@@ -219,13 +310,22 @@ def run(args: argparse.Namespace) -> int:
     one_pass = FrontEndSettings(box_rotations_deg=(0.0,), box_second_passes=0)
     frontends = {"default": HandFrontEnd(None, models.landmarks),
                  "one_pass": HandFrontEnd(None, models.landmarks, one_pass)}  # fmt: skip
+    offsets, calibration = None, None
+    if args.calibration > 0:
+        from training.synth.presets import ABLATION
+
+        calibration = calibrate(ABLATION[-1], args.calibration, frontends)
+        offsets = np.asarray(calibration["offsets_mm"]) / 1000.0
+        log.info("joint-definition offsets from %d well-read calibration hands: %s mm",
+                 calibration["well_read_hands"], calibration["offsets_norm_mm"])  # fmt: skip
     out_json = RESULTS / f"{args.output}.json"
     previous = json.loads(out_json.read_text()) if args.merge and out_json.is_file() else {}
     rows = dict(previous.get("configs", {}))
     names = [n.strip() for n in args.configs.split(",") if n.strip()]
     for name in names:
         start = time.perf_counter()
-        hands, reads, tiles = render_hands(name, args.count, args.seed, frontends, SHEET_TILES)
+        hands, reads, tiles, _ = render_hands(name, args.count, args.seed, frontends,
+                                              SHEET_TILES, offsets)  # fmt: skip
         sheet = RESULTS / f"{args.output}_{name.replace('+', '')}.png"
         RESULTS.mkdir(exist_ok=True)
         write_sheet(tiles, sheet)
@@ -238,16 +338,21 @@ def run(args: argparse.Namespace) -> int:
     from training.synth.presets import ABLATION
 
     order = [n for n in ABLATION if n in rows] + [n for n in rows if n not in ABLATION]
-    report = {"configs": {n: rows[n] for n in order}, "seed": args.seed,
-              "real": previous.get("real")}  # fmt: skip
+    report = {
+        "configs": {n: rows[n] for n in order},
+        "seed": args.seed,
+        "real": previous.get("real"),
+        "definition_calibration": calibration or previous.get("definition_calibration"),
+    }
     if str(args.real_root) not in ("", "."):
         if (args.real_root / "INDEX.json").is_file():
             report["real"] = real_hands(args.real_root, frontends)
         else:
             log.warning("%s has no INDEX.json: real-photo figures not measured", args.real_root)
     report["machine"] = _machine()
-    report["command"] = (f"python -m bench realism --count {args.count} --configs "
-                         f"{','.join(names)}" + (" --merge" if args.merge else ""))  # fmt: skip
+    report["command"] = (f"python -m bench realism --count {args.count} --calibration "
+                         f"{args.calibration} --configs {','.join(names)}"
+                         + (" --merge" if args.merge else ""))  # fmt: skip
     out_json.write_text(json.dumps(report, indent=1))
     (RESULTS / f"{args.output}.md").write_text(markdown(report))
     log.info("wrote %s and %s", out_json, RESULTS / f"{args.output}.md")
@@ -276,9 +381,13 @@ def markdown(report: dict) -> str:
              "box's longer side, all 21 keypoints; half the renders mirrored into left hands. "
              "*default*: the front end's crop search (4 rotations, upright second pass, "
              "mirrored trial); *one pass*: one upright crop.", "",
+             "*on MP definitions*: PCK@0.10 against the true keypoints moved by MediaPipe's "
+             "joint-definition offsets (measured on separate calibration renders, see below).",
+             "",
              "| configuration | hands | PCK@0.05 | PCK@0.10 | PCK@0.15 | presence median "
-             "(q10-q90) | presence > thr | handedness | one pass PCK@0.10 | one pass presence |",
-             "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+             "(q10-q90) | presence > thr | handedness | one pass PCK@0.10 | one pass presence "
+             "| PCK@0.10 on MP definitions |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
 
     def row(label: str, fig: dict, hands: int) -> str:
         d, o = fig["default"], fig["one_pass"]
@@ -288,12 +397,20 @@ def markdown(report: dict) -> str:
                 for t in ("0.05", "0.10", "0.15"))
                 + f" | {d['presence_median']:.3f} ({q[0]:.2f}-{q[2]:.2f}) | "
                 f"{d['presence_above_threshold']:.3f} | {hand} | "
-                f"{o['all']['pck@0.10']:.3f} | {o['presence_median']:.3f} |")  # fmt: skip
+                f"{o['all']['pck@0.10']:.3f} | {o['presence_median']:.3f} | "
+                + (f"{d['mediapipe_definitions']['pck@0.10']:.3f}"
+                   if d.get("mediapipe_definitions") else "") + " |")  # fmt: skip
 
     for name, fig in report["configs"].items():
         lines.append(row(f"renders: {name}", fig, fig["renders"]))
     if report.get("real"):
         lines.append(row("real photos (realhands-dev)", report["real"], report["real"]["hands"]))
+    cal = report.get("definition_calibration")
+    if cal:
+        lines += ["", f"Joint-definition offsets (MediaPipe minus our asset, hand frame, mm; "
+                  f"{cal['well_read_hands']} well-read hands of {cal['renders']} calibration "
+                  f"renders of `{cal['config']}`, seed {cal['seed']}): norms per keypoint "
+                  f"{cal['offsets_norm_mm']}."]  # fmt: skip
     lines += ["", "Contact sheets (true keypoints white, the network's coloured): "
               + ", ".join(f"`{f['sheet']}`" for f in report["configs"].values()), ""]  # fmt: skip
     return "\n".join(lines)

@@ -61,3 +61,22 @@ def test_markdown_has_a_row_per_configuration_and_the_real_photos(tmp_path):
     assert "| renders: +views |" in text and "| real photos (realhands-dev) | 18 |" in text
     write_sheet([np.zeros((160, 160, 3), np.uint8)] * 3, tmp_path / "s.png", columns=2)
     assert (tmp_path / "s.png").stat().st_size > 0
+
+
+def test_definition_offsets_recover_a_known_hand_frame_offset():
+    from scipy.spatial.transform import Rotation
+
+    from bench.realism import definition_offsets, moved_keypoints
+
+    rng = np.random.default_rng(4)
+    truth = rng.normal(0.0, 0.008, (21, 3))  # metres, hand frame
+    geometry, reads, norms = [], [], []
+    k = np.array([[800.0, 0, 320], [0, 800.0, 240], [0, 0, 1]])
+    for _ in range(30):
+        rot = Rotation.random(random_state=rng).as_matrix()
+        kp3d = rng.normal(0, 0.04, (21, 3)) + [0.0, 0.0, 0.5]
+        geometry.append((kp3d, rot, k))
+        reads.append(moved_keypoints(kp3d, rot, k, truth))
+        norms.append(150.0)
+    found = definition_offsets(geometry, reads, norms)
+    np.testing.assert_allclose(found, truth, atol=5e-4)  # linearised: sub-millimetre

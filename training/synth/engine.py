@@ -133,7 +133,8 @@ class FullImage:
     """A synthetic photo: image (H, W, 3) uint8, hand `bbox` (4,) x1 y1 x2 y2 from the
     keypoints, keypoints_2d (21, 2) / keypoint_visible (21,) in image pixels, keypoints_3d
     (21, 3) and vertices (V, 3) in the camera frame, intrinsics (3, 3), and the jittered
-    crop (crop_center, crop_size) that the crop sample of the same index used."""
+    crop (crop_center, crop_size) that the crop sample of the same index used, and the
+    hand's global rotation (3,) axis-angle in the camera frame."""
 
     image: np.ndarray
     bbox: np.ndarray
@@ -144,6 +145,7 @@ class FullImage:
     intrinsics: np.ndarray
     crop_center: np.ndarray
     crop_size: float
+    global_orient: np.ndarray | None = None
 
 
 @contextlib.contextmanager
@@ -335,6 +337,7 @@ class SyntheticHands:
             intrinsics=sc.k_full.astype(np.float32),
             crop_center=np.asarray(sc.centre, np.float32),
             crop_size=float(sc.side),
+            global_orient=sc.global_orient.astype(np.float32),
         )
 
     def finish(self, rng: np.random.Generator, image: np.ndarray, scale: float) -> np.ndarray:

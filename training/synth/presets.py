@@ -25,6 +25,9 @@ PRESETS: dict[str, dict] = {
     "+lighting": {"lighting": LightingModel()},
     "+backgrounds": {"photo_like_backgrounds": 0.8},
     "+camera": {"camera": CameraEffects()},
+    # Photos frame a hand larger than the old engine did: realhands-dev's keypoint boxes are
+    # 0.39 / 0.50 / 0.96 (10/50/90 %) of the photo's shorter side.
+    "+framing": {"hand_fraction": (0.3, 1.0)},
 }
 # Each step adds to the one before it.
 for _before, _name in zip(list(PRESETS), list(PRESETS)[1:], strict=False):
