@@ -6,8 +6,9 @@
 # Why each change (see models/MODEL_CARD.md, texture completer):
 # - init_from: starts from the committed weights, so an hour of a shared CPU goes into the
 #   new data and loss instead of re-learning the prior from random weights;
-# - engine_preset "+camera": the realism work's full chain (training.synth.presets: photo
-#   camera placements, forearm, seam fill, lighting, photo-like backgrounds, camera effects),
+# - engine_preset "+framing": the realism work's full chain (training.synth.presets: photo
+#   camera placements, forearm, seam fill, lighting, photo-like backgrounds, camera effects,
+#   hands framed as in real photos),
 #   so the "perturbed_gt" samples carry today's shading and image effects and the "view"
 #   samples today's camera placements;
 # - observed_weight 0.2: the service keeps the photo's texels where the samples are dense,
@@ -36,7 +37,7 @@ warmup:
     heldout_seed: 1000003
     heldout_count: 32
     pool_dir: runs/pools
-    engine_preset: "+camera"   # the last of training.synth.presets.ABLATION at 12:15
+    engine_preset: "+framing"   # the last of training.synth.presets.ABLATION at 12:15
     sampling:
       mix: [0.45, 0.15, 0.40]   # view (a), random (a), perturbed_gt (b)
       min_samples: 150
