@@ -151,3 +151,23 @@ def test_shape_detach_is_refused_where_it_is_not_implemented(tmp_path):
     cfg = from_dict(finetune.Config, {"regressor": "image", "texture": {"shape_grad": False}})
     with pytest.raises(ValueError, match="shape_grad"):
         finetune.run(cfg, tmp_path)
+
+
+def test_summary_pairs_each_variant_with_the_control_of_its_seed():
+    from bench.finetune_keypoints import summarise
+
+    def scores(occluded: float) -> dict:
+        row = {"pck@0.10": occluded, "pa_mpjpe_mm": 10.0}
+        return {"renders": {"occluded": row}, "kinematic": {"pa_mpjpe_mm": 5.0},
+                "real": {"fitted": {"pck@0.10": 0.8}}}  # fmt: skip
+
+    runs = {"control": {0: scores(0.30), 1: scores(0.20)},
+            "H": {0: scores(0.32), 1: scores(0.21)}}  # fmt: skip
+    out = summarise(runs)
+    h = out["H"]["renders/occluded/pck@0.10"]
+    assert h["mean"] == pytest.approx(0.265) and h["n"] == 2
+    # the seeds' spread is large (0.30 vs 0.20), the paired gain's is not
+    assert h["minus_control"]["mean"] == pytest.approx(0.015)
+    assert h["minus_control"]["std"] == pytest.approx(np.std([0.02, 0.01], ddof=1))
+    assert "minus_control" not in out["control"]["renders/occluded/pck@0.10"]
+    assert out["H"]["real/fitted/pck@0.10"]["minus_control"]["mean"] == pytest.approx(0.0)
