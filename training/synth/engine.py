@@ -22,6 +22,7 @@ depend on the process, the order, or the number of workers.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -80,6 +81,9 @@ class SynthConfig:
         seam_fill: render with the texture's empty texels filled from the nearest valid one,
             so UV seams and the wrist ring do not show as dark lines (the sample's texture
             and mask stay as drawn).
+        pose_mode_probs: the pose prior's mix of (uniform in the joint limits, grasp, open
+            hand); None keeps `PosePrior`'s own.
+        skin_corner_cases: overrides of `skin.CORNER_CASE_RATES` (gloves, tattoos, paint...).
         photo_like_backgrounds: share of procedural rooms, desks and outdoor scenes
             (`background.photo_like`) among the backgrounds.
         lighting: environment, key light with soft shadow, skin wrap and sheen, drop shadow
@@ -104,6 +108,8 @@ class SynthConfig:
     view: str = "uniform"
     forearm: bool = False
     seam_fill: bool = False
+    pose_mode_probs: tuple[float, float, float] | None = None
+    skin_corner_cases: dict[str, float] | None = None
     photo_like_backgrounds: float = 0.0
     lighting: LightingModel | None = None
     camera: CameraEffects | None = None
@@ -190,7 +196,9 @@ class SyntheticHands:
         self.faces = self.layer.faces
         self.neighbours = edge_neighbours(self.faces)
         self.prior = PosePrior.from_asset(self.asset)
-        self.skin = SkinTextureModel(self.asset)
+        if self.config.pose_mode_probs is not None:
+            self.prior = dataclasses.replace(self.prior, mode_probs=self.config.pose_mode_probs)
+        self.skin = SkinTextureModel(self.asset, self.config.skin_corner_cases)
         self.backgrounds = BackgroundSource(
             self.config.background_folder, photo_like_prob=self.config.photo_like_backgrounds
         )
@@ -415,8 +423,10 @@ class SyntheticHands:
             xy = screen[0, : self.asset.num_vertices, :2]
             hand_px = float((xy.max(0).values - xy.min(0).values).max())
             rgb = shade(light, albedo[0], n[0], points, frags.mask[0], shadow, hand_px)[None]
-            gain = metering_gain(light, rgb[0], albedo[0], self.hand_pixels(frags)[0])
-            drop = (light, bg, hand_px, gain)
+            # The light on the hand is scaled to the metered level; the background is a
+            # picture already exposed (scaling it too blew out most backgrounds to white).
+            rgb = rgb * metering_gain(light, rgb[0], albedo[0], self.hand_pixels(frags)[0])
+            drop = (light, bg, hand_px)
         rgba = torch.cat([rgb, frags.mask[..., None].float()], -1)
         rgba = antialias(rgba, frags.face_id, frags.depth, screen, faces, neighbours)
         alpha = rgba[..., 3:].clamp(0, 1)
@@ -424,8 +434,6 @@ class SyntheticHands:
             bg_t = torch.from_numpy(drop_shadow(drop[0], drop[1], alpha[0, ..., 0].numpy(),
                                                 drop[2]).astype(np.float32))[None]  # fmt: skip
         img = rgba[..., :3] + (1 - alpha) * bg_t  # rgb is premultiplied by coverage
-        if drop is not None:
-            img = img * drop[3]  # the camera's exposure, metered on the hand
         return img[0].numpy(), alpha[0, ..., 0].numpy(), frags
 
     def _plain_light(self, rng, albedo, n, size):

@@ -45,8 +45,8 @@ class LightingModel:
     hand's image size); drop_shadow_prob / drop_shadow: the chance and darkness of the
     hand's shadow on the background. exposure: the light falling on the hand (its median
     irradiance) that the camera's metering exposes for, as phones meter on the subject
-    (None: no metering); the whole photo gets the gain, so a bright window behind a hand
-    blows out instead of the hand going black.
+    (None: no metering): the hand's light is scaled to it, so a dim key light does not
+    leave a black hand in a well exposed room.
     """
 
     ambient: tuple[float, float] = (0.25, 0.55)

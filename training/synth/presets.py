@@ -24,10 +24,16 @@ PRESETS: dict[str, dict] = {
     "+seam_fill": {"seam_fill": True},
     "+lighting": {"lighting": LightingModel()},
     "+backgrounds": {"photo_like_backgrounds": 0.8},
+    # Gloves, tattoos and paint as often as photos of hands show them, not as often as the
+    # texture prior needs them (the skin model's own rates stay for the texture warm-up).
+    "+skin": {"skin_corner_cases": {"glove": 0.015, "tattoo": 0.015, "paint": 0.01}},
     "+camera": {"camera": CameraEffects()},
     # Photos frame a hand larger than the old engine did: realhands-dev's keypoint boxes are
     # 0.39 / 0.50 / 0.96 (10/50/90 %) of the photo's shorter side.
     "+framing": {"hand_fraction": (0.3, 1.0)},
+    # Fewer hands with every joint uniform in its limits (the prior's 40 %): photographed
+    # hands hold things, point, spread or rest; independent random joints are rare.
+    "+poses": {"pose_mode_probs": (0.1, 0.55, 0.35)},
 }
 # Each step adds to the one before it.
 for _before, _name in zip(list(PRESETS), list(PRESETS)[1:], strict=False):
