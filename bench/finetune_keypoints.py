@@ -164,6 +164,41 @@ def gradient_balance(
             "ratio_median": float(np.median(np.divide(base, tex)))}  # fmt: skip
 
 
+def texture_loss_probe(model, truth, layer, heldout, asset: str, completer_path: Path,
+                       max_samples: int, count: int = 64) -> dict:  # fmt: skip
+    """Where L_tex points: per held-out render (the first `count`), L_tex of the regressor's
+    mesh and of the true mesh (its pose, shape and best crop camera, `TruthRegressor`), each
+    textured by the frozen completer from what it back-projects. A loss whose value at the
+    truth is not below its value at the prediction cannot pull the prediction to the truth."""
+    import torch
+
+    from handtex.assets import load_asset
+    from training.keypoints.finetune import crop_camera
+    from training.photometric import MeshTopology, texture_loss
+    from training.stages.warmup import load_completer
+
+    completer = load_completer(completer_path).requires_grad_(False)
+    mesh = MeshTopology(load_asset(asset))
+    model.eval()
+    losses = {"regressor": [], "truth": []}
+    with torch.no_grad():
+        for i in range(min(count, len(heldout))):
+            batch = heldout.batch(np.array([i]))
+            preds = {"regressor": model(batch["keypoints_2d"], batch["world_landmarks"]),
+                     "truth": truth.prediction(slice(i, i + 1))}  # fmt: skip
+            for name, pred in preds.items():
+                verts = layer(pred.global_orient, pred.hand_pose, pred.betas).vertices
+                translation, k = crop_camera(pred)
+                gen = torch.Generator().manual_seed(i)
+                losses[name].append(float(texture_loss(
+                    batch["image"], verts + translation[:, None], k, completer, mesh,
+                    max_samples=max_samples, generator=gen).loss))  # fmt: skip
+    reg, tru = np.array(losses["regressor"]), np.array(losses["truth"])
+    return {"renders": len(reg), "median_regressor": float(np.median(reg)),
+            "median_truth": float(np.median(tru)),
+            "share_truth_lower": float(np.mean(tru < reg))}  # fmt: skip
+
+
 def render_scores(model, layer, heldout) -> dict:
     """{subset: {metric: value}} on the held-out renders."""
     from training.keypoints.finetune import predict_rows
@@ -325,7 +360,11 @@ def run(args) -> int:
     from training.keypoints.finetune import TruthRegressor, landmark_rows
     from training.stages.evaluate import pose_metrics
 
-    truth = render_scores(TruthRegressor(heldout), layer, heldout)
+    truth_model = TruthRegressor(heldout)
+    truth = render_scores(truth_model, layer, heldout)
+    probe = texture_loss_probe(base, truth_model, layer, heldout, state["asset"], completer,
+                               args.max_samples)  # fmt: skip
+    log.info("L_tex at the base's meshes and at the truth: %s", probe)
     bootstrap = paired_bootstrap(paths, layer, heldout)
 
     lm = {r["subset"]: {k: r[k] for k in ("pck@0.05", "pck@0.10", "pck@0.15", "count")}
@@ -347,6 +386,7 @@ def run(args) -> int:
                   "heldout_occluded_keypoints": int((~heldout.visible).sum())},
         "landmarks": {"renders": lm, "real": real.landmarks() if real is not None else None},
         "truth_best_crop_camera": truth,
+        "texture_loss_probe": probe,
         "bootstrap": bootstrap,
         "gradient_balance": balance,
         "base": base_scores,
@@ -425,6 +465,14 @@ def markdown(res: dict) -> str:
                 f"| {variant} | {sub} | {_pm(g('pck@0.05'))} | {_pm(g('pck@0.10'))} | "
                 f"{delta} | {_pm(g('pck@0.15'))} | {_pm(g('pa_mpjpe_mm'), 2)} |"
             )
+    pr = res["texture_loss_probe"]
+    lines += [
+        "",
+        f"Where L_tex points (first {pr['renders']} held-out renders, frozen "
+        f"completer): median L_tex of the base's mesh {pr['median_regressor']:.4f}, of the "
+        f"true mesh with its best crop camera {pr['median_truth']:.4f}; the truth scores "
+        f"lower on {pr['share_truth_lower']:.0%} of the renders.",
+    ]
     boot = res["bootstrap"]
     lines += [
         "",

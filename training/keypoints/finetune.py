@@ -96,14 +96,18 @@ class TruthRegressor(torch.nn.Module):
         self.cam = best_crop_camera(self.truth["keypoints_3d"], target)
         self.centre, self.size, self.served = centre, size, 0
 
+    def prediction(self, idx) -> KeypointPrediction:
+        """The truth of renders `idx` (a slice or index array) as a prediction."""
+        t = self.truth
+        return KeypointPrediction(t["global_orient"][idx], t["hand_pose"][idx], t["betas"][idx],
+                                  self.cam[idx], self.centre[idx], self.size[idx])  # fmt: skip
+
     def forward(self, keypoints_2d: torch.Tensor, world_landmarks: torch.Tensor
                 ) -> KeypointPrediction:  # fmt: skip
         # called in order over the set by `predict_rows`: serve the next rows
         idx = slice(self.served, self.served + len(keypoints_2d))
         self.served = (self.served + len(keypoints_2d)) % len(self.cam)
-        t = self.truth
-        return KeypointPrediction(t["global_orient"][idx], t["hand_pose"][idx], t["betas"][idx],
-                                  self.cam[idx], self.centre[idx], self.size[idx])  # fmt: skip
+        return self.prediction(idx)
 
 
 def forward(model, layer, batch: dict):
