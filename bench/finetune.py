@@ -116,6 +116,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--preset-engine", default="baseline", help="render engine preset (training.synth.presets)"
     )
     keypoints.add_argument(
+        "--engine-revision",
+        default="",
+        help="score caches made by an earlier engine revision (the suffix in their names, "
+        "e.g. f429c32) instead of this checkout's (default)",
+    )
+    keypoints.add_argument(
         "--shape-grad",
         action=argparse.BooleanOptionalAction,
         default=False,

@@ -297,7 +297,8 @@ def run(args) -> int:
     completer = pick_completer(args.completer)
     renders = RendersConfig(folder=str(work), preset=args.preset_engine, seed=0,
                             count=args.train_count, heldout_seed=args.heldout_seed,
-                            heldout_count=args.heldout_count)  # fmt: skip
+                            heldout_count=args.heldout_count,
+                            revision=args.engine_revision)  # fmt: skip
     train_set, heldout = load_renders(renders)
     base, state = load_keypoint_regressor(args.keypoint_init)
     layer = HandLayer(load_asset(state["asset"]))
@@ -344,7 +345,9 @@ def run(args) -> int:
                 else f"_lt{args.lambda_tex:g}" + ("" if args.shape_grad else "_shapefixed")
             )
             name = f"{slug(variant)}_s{seed}{tag}"
-            run_dir = work / args.preset_engine / name / "finetune"
+            # runs on renders of one engine revision stay apart from another's
+            engine = f"{args.preset_engine}_{heldout.meta['engine_revision']}"
+            run_dir = work / engine / name / "finetune"
             done = run_dir / "scores.json"
             t0 = time.monotonic()
             finetune.run(cfg, run_dir)

@@ -171,3 +171,14 @@ def test_summary_pairs_each_variant_with_the_control_of_its_seed():
     assert h["minus_control"]["std"] == pytest.approx(np.std([0.02, 0.01], ddof=1))
     assert "minus_control" not in out["control"]["renders/occluded/pck@0.10"]
     assert out["H"]["real/fitted/pck@0.10"]["minus_control"]["mean"] == pytest.approx(0.0)
+
+
+def test_a_cache_of_another_engine_revision_is_loaded_never_rendered(renders, tmp_path):
+    folder, train, _ = renders
+    rev = train.meta["engine_revision"]
+    again, _ = load_renders(RendersConfig(folder=str(folder), count=6, heldout_count=4,
+                                          revision=rev))  # fmt: skip
+    assert np.array_equal(again.image, train.image)
+    with pytest.raises(FileNotFoundError, match="cannot be rendered here"):
+        load_renders(RendersConfig(folder=str(tmp_path), count=6, heldout_count=4,
+                                   revision="0000000"))  # fmt: skip

@@ -122,7 +122,9 @@ class RendersConfig:
     """Where the caches live (`folder`), the engine preset (`training.synth.presets`;
     "baseline" is the engine's defaults), the training renders (synth `seed`, `count`), the
     held-out renders (`heldout_seed`: the evaluation stage's, used by no training stage;
-    `heldout_count`) and the models folder holding the front end's graphs."""
+    `heldout_count`), the models folder holding the front end's graphs, and `revision`: ""
+    for the engine of this checkout, else the engine revision of caches made before (loaded,
+    never rebuilt: this checkout's engine may render differently)."""
 
     folder: str = "runs/finetune_keypoints"
     preset: str = "baseline"
@@ -131,6 +133,7 @@ class RendersConfig:
     heldout_seed: int = 2_000_003
     heldout_count: int = 256
     model_dir: str = "models"
+    revision: str = ""
 
 
 def load_renders(cfg: RendersConfig) -> tuple[RenderedSet, RenderedSet]:
@@ -139,7 +142,11 @@ def load_renders(cfg: RendersConfig) -> tuple[RenderedSet, RenderedSet]:
 
     sets = []
     for seed, count in ((cfg.seed, cfg.count), (cfg.heldout_seed, cfg.heldout_count)):
-        path = cache_path(Path(cfg.folder), cfg.preset, seed, count)
+        path = cache_path(Path(cfg.folder), cfg.preset, seed, count, cfg.revision or None)
+        if cfg.revision and cfg.revision != engine_revision() and not path.exists():
+            raise FileNotFoundError(f"no cache {path}: revision {cfg.revision} is not this "
+                                    f"checkout's engine ({engine_revision()}), so it cannot "
+                                    "be rendered here")  # fmt: skip
         sets.append(build(path, seed, count, Path(cfg.model_dir),
                           preset(cfg.preset, count=count), cfg.preset))  # fmt: skip
     return sets[0], sets[1]
