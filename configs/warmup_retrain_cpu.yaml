@@ -1,7 +1,7 @@
 # Retraining the default completer (models/texture_completer.pt) on the most realistic renders
 # the engine has, with the loss moved to where its output survives the kept texels:
-#   nohup .venv/bin/python -m training.run --config configs/warmup_retrain_cpu.yaml > runs/warmup_retrain.log 2>&1 &
-# Re-running the same command resumes from the last checkpoint in runs/warmup_retrain/warmup
+#   nohup .venv/bin/python -m training.run --config configs/warmup_retrain_cpu.yaml > runs/warmup_retrain2.log 2>&1 &
+# Re-running the same command resumes from the last checkpoint in runs/warmup_retrain2/warmup
 # (init_from is read only by a fresh run).
 # Why each change (see models/MODEL_CARD.md, texture completer):
 # - init_from: starts from the committed weights, so an hour of a shared CPU goes into the
@@ -17,8 +17,11 @@
 # - supervise_fraction 1.0: a procedural texture is known everywhere, so every texel of it
 #   supervises (was 0.5): the unseen side, what the kept texels leave to the completer, gets
 #   twice the signal per step;
-# - max_samples 8000: "all visible texels" is about 7300-7600 samples on the bench.
-run_dir: runs/warmup_retrain
+# - max_samples 8000: "all visible texels" is about 7300-7600 samples on the bench;
+# - lr 3e-4 for 700 steps, cosine to 2%: a first try at lr 1e-3 (1500 steps) took the
+#   committed weights from held-out L1 4.49 to 5.53 (kept texels, all visible) at step 200
+#   and could not anneal within the hour this CPU had; a gentler rate that ends annealed.
+run_dir: runs/warmup_retrain2
 seed: 1
 stages: [warmup]
 warmup:
@@ -46,13 +49,13 @@ warmup:
       color_prob: 0.7
       observed_weight: 0.2
   train:
-    steps: 1500
+    steps: 700
     batch_size: 16
-    lr: 0.001
-    warmup_steps: 100
+    lr: 0.0003
+    warmup_steps: 30
     lambda_freq: 0.5
     threads: 2
     log_every: 20
-    eval_every: 200
+    eval_every: 350
     checkpoint_every: 100
-    max_minutes: 52
+    max_minutes: 40
