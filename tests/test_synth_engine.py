@@ -64,7 +64,8 @@ def test_an_occluder_over_a_keypoint_flips_it_to_occluded(engine):
     covered = engine.generate(index, occluders=[Occluder(mask, rgb, "box")])
     assert clear.keypoint_visible[0] and not covered.keypoint_visible[0]
     assert not covered.hand_mask[y, x]
-    np.testing.assert_array_equal(covered.image[y, x], [0, 0, 0])
+    # The camera's blur, noise and JPEG come after the occluder: near-black, not exactly 0.
+    assert covered.image[y, x].max() < 40
 
 
 def test_occlusion_rate_is_in_a_sensible_range(engine):

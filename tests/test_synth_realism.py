@@ -29,13 +29,15 @@ def same_bytes(a, b) -> bool:
     )
 
 
-def test_presets_add_one_step_each_and_baseline_is_all_off():
-    assert ABLATION[0] == "baseline" and PRESETS["baseline"] == {}
-    plain = SynthConfig()
-    for field in ("forearm", "seam_fill"):
-        assert getattr(dataclasses.replace(plain, **PRESETS["baseline"]), field) is False
+def test_presets_add_one_step_each_and_end_at_the_default():
+    assert ABLATION[0] == "baseline"
+    base = preset("baseline")
+    assert not base.forearm and not base.seam_fill and base.lighting is None
+    assert base.camera is None and base.view == "uniform"
     for before, after in zip(ABLATION, ABLATION[1:], strict=False):
-        assert set(PRESETS[before]) < set(PRESETS[after])  # each row keeps the ones before
+        changed = {k for k in PRESETS[after] if PRESETS[after][k] != PRESETS[before].get(k)}
+        assert changed, f"{after} changes nothing over {before}"
+    assert preset(ABLATION[-1]) == SynthConfig()
     with pytest.raises(KeyError, match="unknown engine preset"):
         preset("nope")
 

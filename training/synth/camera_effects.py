@@ -17,6 +17,9 @@ import cv2
 import numpy as np
 from PIL import Image
 
+REFERENCE_HAND_PX = 200.0  # blur lengths are for a hand this long in the photo
+HAND_SCALE_RANGE = (0.3, 2.5)
+
 
 @dataclass(frozen=True)
 class CameraEffects:
@@ -90,7 +93,11 @@ def resample(image: np.ndarray, factor: float) -> np.ndarray:
 
 
 def apply_camera(
-    rng: np.random.Generator, image: np.ndarray, scale: float, fx: CameraEffects
+    rng: np.random.Generator,
+    image: np.ndarray,
+    scale: float,
+    fx: CameraEffects,
+    hand_px: float = REFERENCE_HAND_PX,
 ) -> np.ndarray:
     """One camera's effects on a rendered image.
 
@@ -98,6 +105,9 @@ def apply_camera(
         image: (H, W, 3) float RGB in [0, 1] (values above 1 clip like a sensor).
         scale: output pixels per full-photo pixel (1 for the full photo, 256 / box side for
             a crop rendered at 256 px).
+        hand_px: the hand's keypoint box side in full-photo pixels: blur lengths are for a
+            hand of `REFERENCE_HAND_PX` and scale with it (a photo where a hand is small was
+            mostly shrunk from a larger sensor image, its blur with it).
     Returns:
         (H, W, 3) uint8.
     """
@@ -111,10 +121,11 @@ def apply_camera(
     factor = rng.uniform(*fx.resample_scale)
     quality = int(rng.integers(fx.jpeg_quality[0], fx.jpeg_quality[1] + 1))
     img = np.ascontiguousarray(image, np.float32)
+    size = float(np.clip(hand_px / REFERENCE_HAND_PX, *HAND_SCALE_RANGE))
     if u[0] < fx.defocus_prob:
-        img = gaussian_blur(img, sigma * scale)
+        img = gaussian_blur(img, sigma * scale * size)
     if u[1] < fx.motion_prob:
-        img = motion_blur(img, length * scale, angle)
+        img = motion_blur(img, length * scale * size, angle)
     img = np.clip(img * gain.astype(np.float32), 0.0, 1.0) ** np.float32(gamma)
     # Noise is per sensor pixel: at the output's resolution, whatever `scale` is.
     std = np.sqrt(shot**2 * img + read**2).astype(np.float32)

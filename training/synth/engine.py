@@ -64,6 +64,13 @@ IMAGE_SIZES = ((640, 480), (480, 640), (512, 512), (1280, 720), (720, 1280))
 class SynthConfig:
     """What the engine draws. Ranges are (low, high), uniform unless stated.
 
+    The defaults are the realistic renders (since 2026-12-15): photo camera placements, the
+    forearm, seam-filled textures, the lighting model, photo-like backgrounds, photo rates
+    of gloves/tattoos/paint, camera effects, photo framing and a pose mix of natural poses,
+    each step measured by `python -m bench realism` (bench/results/realism.md).
+    `training.synth.presets.preset("baseline")` gives the engine as it was before them,
+    byte for byte.
+
     Attributes:
         count: dataset length.
         crop_size: side of the rendered crop (HaMeR: 256).
@@ -95,24 +102,26 @@ class SynthConfig:
     count: int = 10000
     crop_size: int = CROP_SIZE
     fov_scale: tuple[float, float] = (0.7, 1.6)
-    hand_fraction: tuple[float, float] = (0.12, 0.6)
+    hand_fraction: tuple[float, float] = (0.3, 1.0)
     box_rescale: float = BBOX_RESCALE
     box_scale_jitter: tuple[float, float] = (0.85, 1.2)
     box_shift_jitter: float = 0.06
     occluder_prob: float = 0.35
-    egocentric_prob: float = 0.35
+    egocentric_prob: float = 0.15
     background_folder: str | None = None
     ambient: tuple[float, float] = (0.45, 0.85)
     diffuse: tuple[float, float] = (0.2, 0.6)
     noise_std: float = 0.02
-    view: str = "uniform"
-    forearm: bool = False
-    seam_fill: bool = False
-    pose_mode_probs: tuple[float, float, float] | None = None
-    skin_corner_cases: dict[str, float] | None = None
-    photo_like_backgrounds: float = 0.0
-    lighting: LightingModel | None = None
-    camera: CameraEffects | None = None
+    view: str = "photo"
+    forearm: bool = True
+    seam_fill: bool = True
+    pose_mode_probs: tuple[float, float, float] | None = (0.1, 0.55, 0.35)
+    skin_corner_cases: dict[str, float] | None = field(
+        default_factory=lambda: {"glove": 0.015, "tattoo": 0.015, "paint": 0.01}
+    )
+    photo_like_backgrounds: float = 0.8
+    lighting: LightingModel | None = LightingModel()
+    camera: CameraEffects | None = CameraEffects()
     asset: str = "anny_right"
     extra: dict = field(default_factory=dict)
 
@@ -289,7 +298,8 @@ class SyntheticHands:
         for occ in occluders:
             image = np.where(occ.mask[..., None], occ.rgb, image)
             occluded |= occ.mask
-        image = self.finish(rng, image, s / sc.side)
+        kp_full = project_points(kp3d, sc.k_full)
+        image = self.finish(rng, image, s / sc.side, float((kp_full.max(0) - kp_full.min(0)).max()))
 
         visible = self.keypoint_visibility(kp_crop, kp3d[:, 2], frags, occluded)
         ones = np.ones((21, 1), np.float32)
@@ -332,7 +342,8 @@ class SyntheticHands:
             visible = self.keypoint_visibility(kp, sc.keypoints_3d[:, 2], frags,
                                                np.zeros((h, w), bool))  # fmt: skip
             if self.config.camera is not None:
-                photo = apply_camera(rng, image, 1.0, self.config.camera)
+                side = float((kp.max(0) - kp.min(0)).max())
+                photo = apply_camera(rng, image, 1.0, self.config.camera, side)
             else:  # the plain engine's full image had no noise
                 photo = (np.clip(image, 0, 1) * 255).round().astype(np.uint8)
         return FullImage(
@@ -348,12 +359,14 @@ class SyntheticHands:
             global_orient=sc.global_orient.astype(np.float32),
         )
 
-    def finish(self, rng: np.random.Generator, image: np.ndarray, scale: float) -> np.ndarray:
+    def finish(self, rng: np.random.Generator, image: np.ndarray, scale: float,
+               hand_px: float) -> np.ndarray:  # fmt: skip
         """(H, W, 3) float render -> uint8 photo: the camera's effects (`scale`: output
-        pixels per full-photo pixel), or the plain engine's Gaussian noise."""
+        pixels per full-photo pixel; `hand_px`: the keypoint box side in the full photo), or
+        the plain engine's Gaussian noise."""
         cfg = self.config
         if cfg.camera is not None:
-            return apply_camera(rng, image, scale, cfg.camera)
+            return apply_camera(rng, image, scale, cfg.camera, hand_px)
         noise = rng.uniform(0, cfg.noise_std)
         image = image + rng.normal(0.0, 1.0, image.shape).astype(np.float32) * noise
         return (np.clip(image, 0, 1) * 255).round().astype(np.uint8)
@@ -381,6 +394,17 @@ class SyntheticHands:
         centre = (lo + hi) / 2 + rng.normal(0.0, cfg.box_shift_jitter, 2) * side
         return centre, side
 
+    def _surface(self, verts, faces, uv_corners, tex_t, k: np.ndarray, size: tuple[int, int]):
+        """Screen vertices, fragments, albedo (1, H, W, 3) and unit normals (1, H, W, 3)."""
+        screen = project(verts, torch.tensor(k, dtype=torch.float32))
+        frags = rasterize(screen, faces, size)
+        uv = interpolate(uv_corners, frags.face_id, frags.bary)
+        albedo = texture(tex_t, uv, frags.mask)
+        n = torch.nn.functional.normalize(
+            interpolate(vertex_normals(verts, faces), frags.face_id, frags.bary, faces), dim=-1
+        )
+        return screen, frags, albedo, n
+
     def hand_pixels(self, frags) -> torch.Tensor:
         """(B, H, W) bool: pixels where the hand (not the forearm) is seen."""
         return frags.mask & (frags.face_id < self.num_hand_faces)
@@ -401,38 +425,31 @@ class SyntheticHands:
             verts = torch.cat([verts, arm[0]], 1)
             tex = np.concatenate([tex, arm[1]], 1)
             faces, neighbours, uv_corners = self.arm_faces, self.arm_neighbours, self.arm_uv_corners
-        screen = project(verts, torch.tensor(k, dtype=torch.float32))
-        frags = rasterize(screen, faces, size)
-        uv = interpolate(uv_corners, frags.face_id, frags.bary)
         tex_t = torch.from_numpy(np.ascontiguousarray(tex.transpose(2, 0, 1)))[None]
-        albedo = texture(tex_t, uv, frags.mask)
-        normals = vertex_normals(verts, faces)
-        n = torch.nn.functional.normalize(
-            interpolate(normals, frags.face_id, frags.bary, faces), dim=-1
-        )
+        screen, frags, albedo, n = self._surface(verts, faces, uv_corners, tex_t, k, size)
         if cfg.lighting is None:
             rgb, bg_t = self._plain_light(rng, albedo, n, size)
-            drop = None
+            rgba = torch.cat([rgb, frags.mask[..., None].float()], -1)
+            rgba = antialias(rgba, frags.face_id, frags.depth, screen, faces, neighbours)
+            alpha = rgba[..., 3:].clamp(0, 1)
         else:
             bg = np.ascontiguousarray(
                 self.backgrounds.sample(rng, max(size))[0][: size[0], : size[1]]
             )
             light = draw_light(rng, cfg.lighting, bg)
-            points = surface_points(verts, faces, frags)
-            shadow = shadow_mask(verts, faces, points, frags.mask[0], light.to_light)
             xy = screen[0, : self.asset.num_vertices, :2]
             hand_px = float((xy.max(0).values - xy.min(0).values).max())
+            points = surface_points(verts, faces, frags)
+            shadow = shadow_mask(verts, faces, points, frags.mask[0], light.to_light)
             rgb = shade(light, albedo[0], n[0], points, frags.mask[0], shadow, hand_px)[None]
             # The light on the hand is scaled to the metered level; the background is a
             # picture already exposed (scaling it too blew out most backgrounds to white).
             rgb = rgb * metering_gain(light, rgb[0], albedo[0], self.hand_pixels(frags)[0])
-            drop = (light, bg, hand_px)
-        rgba = torch.cat([rgb, frags.mask[..., None].float()], -1)
-        rgba = antialias(rgba, frags.face_id, frags.depth, screen, faces, neighbours)
-        alpha = rgba[..., 3:].clamp(0, 1)
-        if drop is not None:
-            bg_t = torch.from_numpy(drop_shadow(drop[0], drop[1], alpha[0, ..., 0].numpy(),
-                                                drop[2]).astype(np.float32))[None]  # fmt: skip
+            rgba = torch.cat([rgb, frags.mask[..., None].float()], -1)
+            rgba = antialias(rgba, frags.face_id, frags.depth, screen, faces, neighbours)
+            alpha = rgba[..., 3:].clamp(0, 1)
+            bg_t = torch.from_numpy(drop_shadow(light, bg, alpha[0, ..., 0].numpy(),
+                                                hand_px).astype(np.float32))[None]  # fmt: skip
         img = rgba[..., :3] + (1 - alpha) * bg_t  # rgb is premultiplied by coverage
         return img[0].numpy(), alpha[0, ..., 0].numpy(), frags
 

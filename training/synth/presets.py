@@ -3,41 +3,49 @@
 `PRESETS` maps a name to `SynthConfig` overrides; `ABLATION` lists them in the order the
 realism benchmark (`python -m bench realism`) adds them, each row the previous one plus one
 change, so every change is measured on its own. "baseline" reproduces the renders from before
-the realism work byte for byte (every new effect is off and draws nothing from the rng).
+the realism work byte for byte (every new effect is off and draws nothing from the rng); the
+last row is `SynthConfig()`, the engine's default.
 """
 
 from __future__ import annotations
 
 import dataclasses
 
-from training.synth.camera_effects import CameraEffects
 from training.synth.engine import SynthConfig
-from training.synth.lighting import LightingModel
+
+# The realistic values are `SynthConfig`'s defaults; each step turns some of them on.
+_REALISTIC = SynthConfig()
 
 # Every realism knob at its "off" value: the engine as it was before them.
-BASELINE: dict = {}
+BASELINE: dict = {
+    "view": "uniform", "egocentric_prob": 0.35, "forearm": False, "seam_fill": False,
+    "lighting": None, "photo_like_backgrounds": 0.0, "skin_corner_cases": None, "camera": None,
+    "hand_fraction": (0.12, 0.6), "pose_mode_probs": None,
+}  # fmt: skip
 
-PRESETS: dict[str, dict] = {
-    "baseline": BASELINE,
-    "+views": {"view": "photo", "egocentric_prob": 0.15},
-    "+forearm": {"forearm": True},
-    "+seam_fill": {"seam_fill": True},
-    "+lighting": {"lighting": LightingModel()},
-    "+backgrounds": {"photo_like_backgrounds": 0.8},
+STEPS: dict[str, tuple[str, ...]] = {
+    "+views": ("view", "egocentric_prob"),
+    "+forearm": ("forearm",),
+    "+seam_fill": ("seam_fill",),
+    "+lighting": ("lighting",),
+    "+backgrounds": ("photo_like_backgrounds",),
     # Gloves, tattoos and paint as often as photos of hands show them, not as often as the
     # texture prior needs them (the skin model's own rates stay for the texture warm-up).
-    "+skin": {"skin_corner_cases": {"glove": 0.015, "tattoo": 0.015, "paint": 0.01}},
-    "+camera": {"camera": CameraEffects()},
+    "+skin": ("skin_corner_cases",),
+    "+camera": ("camera",),
     # Photos frame a hand larger than the old engine did: realhands-dev's keypoint boxes are
     # 0.39 / 0.50 / 0.96 (10/50/90 %) of the photo's shorter side.
-    "+framing": {"hand_fraction": (0.3, 1.0)},
+    "+framing": ("hand_fraction",),
     # Fewer hands with every joint uniform in its limits (the prior's 40 %): photographed
     # hands hold things, point, spread or rest; independent random joints are rare.
-    "+poses": {"pose_mode_probs": (0.1, 0.55, 0.35)},
+    "+poses": ("pose_mode_probs",),
 }
-# Each step adds to the one before it.
-for _before, _name in zip(list(PRESETS), list(PRESETS)[1:], strict=False):
-    PRESETS[_name] = {**PRESETS[_before], **PRESETS[_name]}
+
+# Each step adds to the one before it; the last is the engine's default.
+PRESETS: dict[str, dict] = {"baseline": BASELINE}
+for _name, _fields in STEPS.items():
+    PRESETS[_name] = {**list(PRESETS.values())[-1],
+                      **{f: getattr(_REALISTIC, f) for f in _fields}}  # fmt: skip
 ABLATION: tuple[str, ...] = tuple(PRESETS)
 
 
