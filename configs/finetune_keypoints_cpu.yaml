@@ -17,6 +17,9 @@ finetune:
     # At the committed regressor, the L_base terms' gradient norm is ~250x L_tex's (median
     # over 8 training batches, bench finetune_keypoints' gradient_balance): 0.1, the image
     # regressor's value, would leave L_tex at 0.04% of the update; 50 puts it at ~20%.
+    # Measured (bench/results/finetune_keypoints*.md, 3 seeds): at 50, H is below the control
+    # on every engine (occluded PCK@0.10 -0.009 baseline, -0.021 +views, -0.052 +framing);
+    # at 5 (+framing) it is level with it (+0.002 +- 0.002).
     lambda_tex: 50.0
     max_samples: 2000
     erode: 1
