@@ -81,9 +81,7 @@ class RealPhotos:
         import dataclasses
 
         from bench.real import pck_table
-        from handtex.camera import full_image_focal, intrinsics
-        from handtex.fit import project
-        from handtex.hand_layer import forward
+        from handtex.fit import hand_keypoints_2d
         from service.pipeline import Pipeline
 
         models = dataclasses.replace(self.models, keypoint_session=TorchKeypointSession(model))
@@ -95,17 +93,9 @@ class RealPhotos:
                                               overlay=False)  # fmt: skip
             fitted.append(rec.keypoints_2d)
             height, width = photo.shape[:2]
-            focal = float(full_image_focal(np.array([width, height], np.float64),
-                                           models.focal_length, models.crop_size))  # fmt: skip
+            focal, _, k = pipeline.full_camera((width, height))
             start = pipeline.keypoint_init(hand, hand.side, (width, height), focal)
-            # the start is in the photo's frame for its side: the right-hand model of the
-            # mirrored parameters, mirrored back (what bench real draws for the start)
-            right = start.mirrored() if hand.side == "left" else start
-            kps = forward(models.asset, right.global_orient, right.hand_pose, right.betas,
-                          skin=False).keypoints + right.translation  # fmt: skip
-            if hand.side == "left":
-                kps = kps * np.array([-1.0, 1.0, 1.0])
-            alone.append(project(kps, intrinsics(focal, (width / 2.0, height / 2.0))))
+            alone.append(hand_keypoints_2d(models.asset, start, k, hand.side))  # as bench real
         return {
             "regressor": pck_table(alone, self.hands)["all"],
             "fitted": pck_table(fitted, self.hands)["all"],

@@ -196,17 +196,7 @@ def run(args: argparse.Namespace) -> int:
     # fitted from the landmarks alone, each start before its fit, the image regressor alone,
     # and the previous default
     from handtex.camera import intrinsics
-    from handtex.fit import project
-    from handtex.hand_layer import forward
-
-    def start_keypoints(params, side: str, k: np.ndarray) -> np.ndarray:
-        """(21, 2) pixels of a fit's start (HandParams in the photo's frame for `side`)."""
-        right = params.mirrored() if side == "left" else params  # the right-hand model's
-        kps = forward(models.asset, right.global_orient, right.hand_pose, right.betas,
-                      skin=False).keypoints + right.translation  # fmt: skip
-        if side == "left":
-            kps = kps * np.array([-1.0, 1.0, 1.0])
-        return project(kps, k)
+    from handtex.fit import hand_keypoints_2d
 
     mesh = {name: [] for name in ("fitted", "fitted_from_landmarks", "keypoint_regressor",
                                   "landmark_init", "image_regressor", "previous_default",
@@ -225,10 +215,10 @@ def run(args: argparse.Namespace) -> int:
         w, h_ = rec.image_size
         if models.keypoint_session is not None:
             init = pipeline.keypoint_init(rec.hand, rec.side, (w, h_), rec.focal_length[0])
-            mesh["keypoint_regressor"].append(start_keypoints(init, rec.side, k))
+            mesh["keypoint_regressor"].append(hand_keypoints_2d(models.asset, init, k, rec.side))
         init = pipeline.fitter.init_from_landmarks(rec.hand.world_landmarks, rec.hand.keypoints,
                                                    k, side=rec.side)  # fmt: skip
-        mesh["landmark_init"].append(start_keypoints(init, rec.side, k))
+        mesh["landmark_init"].append(hand_keypoints_2d(models.asset, init, k, rec.side))
         alt = landmarks_only.reconstruct_hands(h["photo"], "auto", h["box"], "one",
                                                texture=False, overlay=False)  # fmt: skip
         mesh["fitted_from_landmarks"].append(alt.hands[0].keypoints_2d)

@@ -161,6 +161,17 @@ def project(points: np.ndarray, k: np.ndarray) -> np.ndarray:
     return np.stack([k[0, 0] * points[..., 0], k[1, 1] * points[..., 1]], -1) / z + k[:2, 2]
 
 
+def hand_keypoints_2d(asset: HandAsset, params: HandParams, k: np.ndarray,
+                      side: str = "right") -> np.ndarray:  # fmt: skip
+    """(21, 2) pixels: the keypoints of `params`, a hand in the photo's frame for `side` (a
+    left hand's are the right-hand model of the mirrored parameters, mirrored back), e.g. a
+    fit's start."""
+    right = params.mirrored() if side == "left" else params
+    kps = forward(asset, right.global_orient, right.hand_pose, right.betas,
+                  skin=False).keypoints + right.translation  # fmt: skip
+    return project(mirror_points(kps) if side == "left" else kps, k)
+
+
 def kabsch(source: np.ndarray, target: np.ndarray) -> np.ndarray:
     """Rotation R (3, 3) minimising |R (s - mean s) - (t - mean t)|^2 over points (N, 3)."""
     s = source - source.mean(0)

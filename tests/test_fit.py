@@ -7,7 +7,14 @@ import pytest
 
 from handtex.assets import load_asset
 from handtex.camera import intrinsics
-from handtex.fit import FitSettings, HandFitter, HandParams, project, solve_translation
+from handtex.fit import (
+    FitSettings,
+    HandFitter,
+    HandParams,
+    hand_keypoints_2d,
+    project,
+    solve_translation,
+)
 from handtex.hand_layer import axis_angle_to_matrix, forward
 from handtex.mirror import mirror_points
 from handtex.pose_metrics import pa_mpjpe
@@ -142,3 +149,15 @@ def test_left_hands_fit_in_the_photos_frame(fitter):
     init = fitter.init_from_landmarks(mirror_points(h["world"]), kp2d_left, K, side="left")
     again = fitter.fit(kp2d_left, K, world=mirror_points(h["world"]), init=init, side="left")
     np.testing.assert_allclose(again.vertices, left.vertices, atol=1e-6)
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_hand_keypoints_2d_of_a_fits_parameters_are_its_keypoints(fitter, side):
+    """Parameters in the photo's frame for `side` project to the keypoints the fit reports."""
+    h = synthetic_hand(fitter, 3)
+    kp2d, world = h["kp2d"], h["world"]
+    if side == "left":
+        kp2d, world = project(mirror_points(h["kp"]), K), mirror_points(world)
+    fit = fitter.fit(kp2d, K, world=world, side=side)
+    np.testing.assert_allclose(hand_keypoints_2d(fitter.asset, fit.params, K, side),
+                               fit.keypoints_2d, atol=1e-9)  # fmt: skip
