@@ -11,6 +11,11 @@ right hands), so handedness is scored on both sides. Per configuration:
 - PCK@0.05/0.10/0.15 against the render's true keypoints (all 21, HaMeR's protocol: threshold
   x the keypoint box's longer side, `bench.real.pck_table`), for the default crop search and
   for one plain pass (the raw network, without the front end's test-time search);
+- PCK@0.10 against the true keypoints moved onto MediaPipe's joint definitions: our asset's
+  wrist and knuckles are bone heads, MediaPipe's (and annotators') sit elsewhere (the wrist
+  about 1 cm towards the fingers); the per-keypoint hand-frame offset is fitted by least
+  squares on well-read renders of a separate seed (`CALIBRATION_SEED`, `--calibration`),
+  so it is a property of the definitions, never of the renders scored;
 - presence: median and the 10/50/90 % quantiles; the share above MediaPipe's threshold;
 - handedness accuracy (the network's side, for the photo as given, against the true side);
 - a contact sheet `bench/results/realism_<config>.png` (synthetic, committed): true keypoints

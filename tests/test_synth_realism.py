@@ -162,3 +162,13 @@ def test_photo_like_backgrounds_are_images_and_replace_the_abstract_kinds():
     kinds = {BackgroundSource(photo_like_prob=1.0).sample(np.random.default_rng(i), 32)[1]
              for i in range(5)}  # fmt: skip
     assert kinds == {"photo_like"}
+
+
+def test_generation_takes_a_preset_by_name():
+    from training.synth.generate import iter_samples
+
+    first = next(iter_samples(4, 2, preset_name="baseline", desc="test"))
+    want = SyntheticHands(preset("baseline", count=2), seed=4)[0]
+    assert same_bytes(first, want)
+    default = next(iter_samples(4, 2, desc="test"))
+    assert not np.array_equal(default.image, first.image)  # the default is not the baseline

@@ -1,7 +1,7 @@
 """`python -m training.synth`: generate synthetic hand shards, or preview samples.
 
-  python -m training.synth --out DIR --count N --seed S [--workers W]
-  python -m training.synth preview --out FILE.png [--count 12] [--seed S]
+  python -m training.synth --out DIR --count N --seed S [--workers W] [--preset NAME]
+  python -m training.synth preview --out FILE.png [--count 12] [--seed S] [--preset NAME]
 
 Samples are deterministic in (seed, index): the same command writes the same
 bytes whatever the worker count.
@@ -20,14 +20,16 @@ log = logging.getLogger("training.synth")
 def generate(args: argparse.Namespace) -> None:
     from training.synth.generate import write_shards
 
-    write_shards(args.out, args.seed, args.count, args.workers, args.per_shard, args.backgrounds)
+    write_shards(args.out, args.seed, args.count, args.workers, args.per_shard, args.backgrounds,
+                 args.preset)  # fmt: skip
 
 
 def preview(args: argparse.Namespace) -> None:
     from training.synth.contact_sheet import contact_sheet
     from training.synth.generate import iter_samples
 
-    samples = list(iter_samples(args.seed, args.count, 1, args.backgrounds, desc="preview"))
+    samples = list(iter_samples(args.seed, args.count, 1, args.backgrounds, desc="preview",
+                                preset_name=args.preset))  # fmt: skip
     args.out.parent.mkdir(parents=True, exist_ok=True)
     contact_sheet(samples, columns=args.columns).save(args.out)
     vis = sum(int(s.keypoint_visible.sum()) for s in samples) / (21 * len(samples))
@@ -56,6 +58,10 @@ def build_parser(preview_mode: bool) -> argparse.ArgumentParser:
         p.add_argument("--per-shard", type=int, default=1000, help="samples per shard file")
     p.add_argument("--seed", type=int, default=0, help="dataset seed")
     p.add_argument("--backgrounds", default=None, help="optional folder of background photos")
+    p.add_argument("--preset", default=None,
+                   help="engine preset (training.synth.presets: 'baseline' is the engine before "
+                   "the realism steps, '+views' ... its steps); default: the engine's defaults, "
+                   "the realistic renders")  # fmt: skip
     return p
 
 

@@ -1,12 +1,16 @@
 """`SyntheticHands`: rendered right hands with full ground truth, deterministic per (seed, index).
 
-Per sample: a shape and an anatomically limited pose (`pose_prior`), a procedural
-skin texture (`skin`), a full-image pinhole camera and a hand placement, a
-HaMeR-style crop around the projected keypoints (jittered), then the textured
-hand rendered straight into the 256x256 crop through the crop's exact intrinsics
-(`K_crop = A K`), lit by ambient + one diffuse light, over a background, with
-optional occluders in front. Ground truth: keypoints 2D/3D with visibility,
-vertices, pose, betas, camera, the UV texture and its mask, the hand mask.
+Per sample: a shape and an anatomically limited pose (`pose_prior`, in a mix of natural
+poses), a procedural skin texture (`skin`), a full-image pinhole camera placed the way people
+photograph hands (`views`), a HaMeR-style crop around the projected keypoints (jittered),
+then the textured hand and its render-only forearm (`forearm`) rendered straight into the
+256x256 crop through the crop's exact intrinsics (`K_crop = A K`), lit by an environment and
+a key light with soft shadows (`lighting`), over a photo-like or abstract background
+(`background`), with optional occluders in front, then through a phone camera's blur, noise
+and JPEG (`camera_effects`). Ground truth: keypoints 2D/3D with visibility, vertices, pose,
+betas, camera, the UV texture and its mask, the hand mask (the hand's pixels, not the
+forearm's). `SynthConfig`'s defaults are the realistic renders; `presets` names the measured
+steps from the plain engine ("baseline") to them.
 
 Keypoint visibility: a keypoint is visible when it lies in the crop, no occluder
 covers it, and the surface seen at its pixel belongs to it: the face there is

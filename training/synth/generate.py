@@ -16,12 +16,19 @@ log = logging.getLogger(__name__)
 _engine = None
 
 
-def init_worker(seed: int, count: int, background_folder: str | None = None) -> None:
-    """Build this process's engine once."""
+def init_worker(seed: int, count: int, background_folder: str | None = None,
+                preset_name: str | None = None) -> None:  # fmt: skip
+    """Build this process's engine once (`preset_name`: a `training.synth.presets` name,
+    None for the engine's defaults)."""
     global _engine
     from training.synth.engine import SynthConfig, SyntheticHands
+    from training.synth.presets import preset
 
-    _engine = SyntheticHands(SynthConfig(count=count, background_folder=background_folder), seed)
+    if preset_name is None:
+        config = SynthConfig(count=count, background_folder=background_folder)
+    else:
+        config = preset(preset_name, count=count, background_folder=background_folder)
+    _engine = SyntheticHands(config, seed)
 
 
 def make_sample(index: int) -> HandSample:
@@ -29,10 +36,11 @@ def make_sample(index: int) -> HandSample:
 
 
 def iter_samples(
-    seed: int, count: int, workers: int = 1, background_folder: str | None = None, desc="synth"
-) -> Iterator[HandSample]:
+    seed: int, count: int, workers: int = 1, background_folder: str | None = None, desc="synth",
+    preset_name: str | None = None,
+) -> Iterator[HandSample]:  # fmt: skip
     """Samples 0..count-1 in order, from `workers` processes (same bytes for any count)."""
-    init = (seed, count, background_folder)
+    init = (seed, count, background_folder, preset_name)
     if workers <= 1:
         init_worker(*init)
         yield from tqdm(map(make_sample, range(count)), total=count, desc=desc, unit="sample")
@@ -45,13 +53,13 @@ def iter_samples(
 
 def write_shards(
     out: Path, seed: int, count: int, workers: int = 1, per_shard: int = 1000,
-    background_folder: str | None = None,
+    background_folder: str | None = None, preset_name: str | None = None,
 ) -> list[Path]:  # fmt: skip
     """Generate `count` samples into `out/shard-*.tar`; returns the shard paths."""
     from training.data.shards import ShardWriter
 
     with ShardWriter(out, per_shard) as writer:
-        for s in iter_samples(seed, count, workers, background_folder):
+        for s in iter_samples(seed, count, workers, background_folder, preset_name=preset_name):
             writer.write(s)
     log.info("wrote %d samples in %d shards under %s", count, len(writer.paths), out)
     return writer.paths
