@@ -363,7 +363,10 @@ def picture(args, model, heldout, path: Path) -> None:
                     flat[it.target_index] = it.rgb
                     img = flat.reshape(s, s, 3)
                 else:
-                    img = keep_observed(predict(model, [it])[0], it.uv, it.rgb, mask)
+                    img = (
+                        keep_observed(predict(model, [it])[0], it.uv, it.rgb, mask)
+                        * mask[..., None]
+                    )
             tile = Image.fromarray((np.clip(img, 0, 1) * 255).round().astype(np.uint8))
             canvas.paste(tile, (c * s, r * (s + pad) + pad))
             draw.text((c * s + 4, r * (s + pad) + 3), label, fill="black")
