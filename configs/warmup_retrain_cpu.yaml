@@ -1,4 +1,5 @@
 # Retraining the default completer (models/texture_completer.pt) on the most realistic renders
+# (run 2026-12-15: NOT kept, worse on predicted meshes; numbers in models/MODEL_CARD.md)
 # the engine has, with the loss moved to where its output survives the kept texels:
 #   nohup .venv/bin/python -m training.run --config configs/warmup_retrain_cpu.yaml > runs/warmup_retrain2.log 2>&1 &
 # Re-running the same command resumes from the last checkpoint in runs/warmup_retrain2/warmup
