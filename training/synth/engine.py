@@ -70,8 +70,9 @@ class SynthConfig:
 
     The defaults are the realistic renders (since 2026-12-15): photo camera placements, the
     forearm, seam-filled textures, the lighting model, photo-like backgrounds, photo rates
-    of gloves/tattoos/paint, camera effects, photo framing and a pose mix of natural poses,
-    each step measured by `python -m bench realism` (bench/results/realism.md).
+    of gloves/tattoos/paint, camera effects, photo framing, a pose mix of natural poses and
+    mostly third-person views, each step measured by `python -m bench realism`
+    (bench/results/realism.md).
     `training.synth.presets.preset("baseline")` gives the engine as it was before them,
     byte for byte.
 
@@ -111,7 +112,7 @@ class SynthConfig:
     box_scale_jitter: tuple[float, float] = (0.85, 1.2)
     box_shift_jitter: float = 0.06
     occluder_prob: float = 0.35
-    egocentric_prob: float = 0.15
+    egocentric_prob: float = 0.05
     background_folder: str | None = None
     ambient: tuple[float, float] = (0.45, 0.85)
     diffuse: tuple[float, float] = (0.2, 0.6)
@@ -119,7 +120,7 @@ class SynthConfig:
     view: str = "photo"
     forearm: bool = True
     seam_fill: bool = True
-    pose_mode_probs: tuple[float, float, float] | None = (0.1, 0.55, 0.35)
+    pose_mode_probs: tuple[float, float, float] | None = (0.0, 0.6, 0.4)
     skin_corner_cases: dict[str, float] | None = field(
         default_factory=lambda: {"glove": 0.015, "tattoo": 0.015, "paint": 0.01}
     )

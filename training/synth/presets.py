@@ -24,7 +24,7 @@ BASELINE: dict = {
 }  # fmt: skip
 
 STEPS: dict[str, tuple[str, ...]] = {
-    "+views": ("view", "egocentric_prob"),
+    "+views": ("view",),
     "+forearm": ("forearm",),
     "+seam_fill": ("seam_fill",),
     "+lighting": ("lighting",),
@@ -36,9 +36,13 @@ STEPS: dict[str, tuple[str, ...]] = {
     # Photos frame a hand larger than the old engine did: realhands-dev's keypoint boxes are
     # 0.39 / 0.50 / 0.96 (10/50/90 %) of the photo's shorter side.
     "+framing": ("hand_fraction",),
-    # Fewer hands with every joint uniform in its limits (the prior's 40 %): photographed
-    # hands hold things, point, spread or rest; independent random joints are rare.
+    # No hands with every joint uniform in its limits (the prior's 40 %): photographed hands
+    # hold things, point, spread or rest; independent random joints are rare. (Decided on
+    # the calibration seed, 150 renders: 10 % uniform 0.675, none 0.726 PCK@0.10.)
     "+poses": ("pose_mode_probs",),
+    # Photos of hands are mostly taken by someone else: fewer egocentric views (one's own hand
+    # seen from behind the wrist, fingers away).
+    "+third_person": ("egocentric_prob",),
 }
 
 # Each step adds to the one before it; the last is the engine's default.
