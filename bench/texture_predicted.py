@@ -97,7 +97,7 @@ def build(seed: int, count: int, model_dir: str, threads: int, textures: np.ndar
     from handtex.pose_metrics import pck
     from service.errors import RequestError
     from service.models import load_models
-    from service.pipeline import ERODE, OBSERVED_ERODE, Pipeline
+    from service.pipeline import ERODE, Pipeline
     from training.synth.engine import SyntheticHands
     from training.texture.samples import engine_version, synth_config
 
@@ -124,9 +124,8 @@ def build(seed: int, count: int, model_dir: str, threads: int, textures: np.ndar
         if view.frags is None or len(uv) == 0:
             offset.append(offset[-1])
             continue
-        face_id = view.frags.face_id
-        inner = visible_mask(face_id, OBSERVED_ERODE)[visible_mask(face_id, ERODE)]
-        ys, xs = np.nonzero(visible_mask(face_id, ERODE))
+        inner = pipeline.inner_samples(view)
+        ys, xs = np.nonzero(visible_mask(view.frags.face_id, ERODE))
         true_view = pipeline.render_view(small, full.vertices.astype(np.float64), rec.faces,
                                          full.intrinsics.astype(np.float64),
                                          (width, height))  # fmt: skip

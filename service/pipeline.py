@@ -574,12 +574,7 @@ class Pipeline:
         result.view = view
         with timer.stage("back_project"):
             uv, rgb = self.samples(view, faces_uv)
-            # The pixels farther inside, among the samples already interpolated (both lists
-            # are row-major over the window, the inner mask within the outer one).
-            inner = np.zeros(len(uv), bool)
-            if view.frags is not None:
-                face_id = view.frags.face_id
-                inner = visible_mask(face_id, OBSERVED_ERODE)[visible_mask(face_id, ERODE)]
+            inner = self.inner_samples(view)
             kept_uv, kept_rgb = uv[inner], rgb[inner]
         if texels is not None:
             with timer.stage("texel_memory"):
@@ -655,6 +650,16 @@ class Pipeline:
         uv = interpolate_at(self.uvs[faces_uv], frags.face_id, frags.bary, ys, xs)
         rgb = view.image[y0:y1, x0:x1][ys, xs].astype(np.float64) / 255.0
         return uv, rgb
+
+    def inner_samples(self, view: RenderView) -> np.ndarray:
+        """(L,) bool over `samples(view, ...)`'s pixels: those farther than `OBSERVED_ERODE`
+        inside the silhouette, whose colours are kept in the texture (both lists are
+        row-major over the window, the inner mask within the outer one, so the samples
+        already interpolated are picked instead of back-projecting the view again)."""
+        if view.frags is None:
+            return np.zeros(0, bool)
+        face_id = view.frags.face_id
+        return visible_mask(face_id, OBSERVED_ERODE)[visible_mask(face_id, ERODE)]
 
     # -- the completer -----------------------------------------------------------------------
 
