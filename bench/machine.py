@@ -26,6 +26,15 @@ def load_average() -> list[float] | None:
     return [round(x, 2) for x in os.getloadavg()] if hasattr(os, "getloadavg") else None
 
 
+def onnx_machine_info() -> dict:
+    """CPU model, core count, onnxruntime version and load: for benches that run only the
+    ONNX models (no torch import)."""
+    import onnxruntime as ort
+
+    return {"cpu": cpu_model(), "cores": os.cpu_count(), "onnxruntime": ort.__version__,
+            "loadavg_1_5_15": load_average()}  # fmt: skip
+
+
 def machine_info() -> dict:
     """CPU model, core count, torch version and threads: what a timing depends on."""
     import torch

@@ -33,6 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.machine import onnx_machine_info
+
 RESULTS = Path(__file__).resolve().parent / "results"
 THRESHOLDS = (0.05, 0.10, 0.15)
 MATCH_IOU = 0.3
@@ -262,7 +264,7 @@ def run(args: argparse.Namespace) -> int:
     sheets = write_sheets(pipeline, unlabelled, photos, hands, landmarks["default"],
                           mesh["fitted"], args)
     report["pictures"] = sheets
-    report["machine"] = _machine()
+    report["machine"] = onnx_machine_info()
     report["command"] = (f"python -m bench real --root {args.root}"
                          + (f" --threads {args.threads}" if args.threads else ""))  # fmt: skip
     RESULTS.mkdir(exist_ok=True)
@@ -282,17 +284,6 @@ class _CountingModel:
         self.calls += 1
         self.crops += len(images)
         return self.model(images)
-
-
-def _machine() -> dict:
-    import os
-
-    import onnxruntime as ort
-
-    from bench.machine import cpu_model, load_average
-
-    return {"cpu": cpu_model(), "cores": os.cpu_count(), "onnxruntime": ort.__version__,
-            "loadavg_1_5_15": load_average()}  # fmt: skip
 
 
 # -- pictures ---------------------------------------------------------------------------------

@@ -36,6 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.machine import onnx_machine_info
+
 RESULTS = Path(__file__).resolve().parent / "results"
 # A seed that no training stage uses (warm-up 0 and 1_000_003, base 0, evaluate 2_000_003).
 REALISM_SEED = 3_000_017
@@ -354,7 +356,7 @@ def run(args: argparse.Namespace) -> int:
             report["real"] = real_hands(args.real_root, frontends)
         else:
             log.warning("%s has no INDEX.json: real-photo figures not measured", args.real_root)
-    report["machine"] = _machine()
+    report["machine"] = onnx_machine_info()
     report["command"] = (f"python -m bench realism --count {args.count} --calibration "
                          f"{args.calibration} --configs {','.join(names)}"
                          + (" --merge" if args.merge else ""))  # fmt: skip
@@ -362,17 +364,6 @@ def run(args: argparse.Namespace) -> int:
     (RESULTS / f"{args.output}.md").write_text(markdown(report))
     log.info("wrote %s and %s", out_json, RESULTS / f"{args.output}.md")
     return 0
-
-
-def _machine() -> dict:
-    import os
-
-    import onnxruntime as ort
-
-    from bench.machine import cpu_model, load_average
-
-    return {"cpu": cpu_model(), "cores": os.cpu_count(), "onnxruntime": ort.__version__,
-            "loadavg_1_5_15": load_average()}  # fmt: skip
 
 
 def markdown(report: dict) -> str:
