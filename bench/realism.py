@@ -88,10 +88,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def mirror_photo(image: np.ndarray, keypoints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A right hand's photo (H, W, 3) and keypoints (21, 2) -> the left hand's, mirrored
     about the vertical centre line (pixel edges: x -> W - x)."""
-    width = image.shape[1]
-    out = keypoints.copy()
-    out[:, 0] = width - out[:, 0]
-    return np.ascontiguousarray(image[:, ::-1]), out
+    from handtex.mirror import mirror_keypoints_2d
+
+    return np.ascontiguousarray(image[:, ::-1]), mirror_keypoints_2d(keypoints, image.shape[1])
 
 
 def keypoint_box(keypoints: np.ndarray) -> np.ndarray:

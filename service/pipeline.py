@@ -77,7 +77,7 @@ from handtex.camera import (
 from handtex.fit import FitResult, HandFitter, HandParams
 from handtex.frontend.pipeline import Hand, HandFrontEnd
 from handtex.mesh import vertex_normals
-from handtex.mirror import mirror_faces, mirror_points, mirror_rotmat
+from handtex.mirror import mirror_faces, mirror_keypoints_2d, mirror_points, mirror_rotmat
 from handtex.observed_texture import keep_observed
 from handtex.raster import Fragments, interpolate_at, project, rasterize, sample_texture
 from service.errors import RequestError
@@ -538,10 +538,9 @@ class Pipeline:
         (keypoints x -> W - x, world x -> -x), which is the fit's own mirror about the
         principal point, so its answer is the right-hand start that the fit mirrors back."""
         width, height = image_size
-        keypoints, world = hand.keypoints.copy(), hand.world_landmarks.copy()
+        keypoints, world = hand.keypoints, hand.world_landmarks
         if side == "left":
-            keypoints[:, 0] = width - keypoints[:, 0]
-            world = mirror_points(world)
+            keypoints, world = mirror_keypoints_2d(keypoints, width), mirror_points(world)
         out = self.models.regress_keypoints(keypoints[None], world[None])
         translation = cam_crop_to_full(out["cam"][0], out["crop_center"][0],
                                        out["crop_size"][0], np.array([width, height], float),
