@@ -2,7 +2,8 @@
 
 MediaPipe's hand landmark network was trained on real photos; the closer our renders are to
 photos, the better it reads them. For each engine configuration (`training.synth.presets`,
-one row per ablation step), `--count` held-out full-image renders (`SyntheticHands.full_image`
+one row per ablation step, then the named variants beside the default such as held objects),
+`--count` held-out full-image renders (`SyntheticHands.full_image`
 of seed `REALISM_SEED`, which no training uses) go through the front end's given-box path
 (`HandFrontEnd.landmarks_in_box`, the box tight around the true keypoints, exactly as for the
 annotated real photos). Every other render is mirrored into a left hand (the engine makes
@@ -49,13 +50,14 @@ log = logging.getLogger("bench.realism")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from training.synth.presets import ABLATION
+    from training.synth.presets import ABLATION, VARIANTS
 
     parser.add_argument("--count", type=int, default=200, help="renders per configuration")
     parser.add_argument("--seed", type=int, default=REALISM_SEED, help="held-out engine seed")
-    parser.add_argument("--configs", default=",".join(ABLATION),
-                        help="comma-separated engine presets (training.synth.presets), "
-                        "one result row each")  # fmt: skip
+    parser.add_argument("--configs", default=",".join((*ABLATION, *VARIANTS)),
+                        help="comma-separated engine presets (training.synth.presets: the "
+                        "ablation steps, then variants such as +held_objects), one result "
+                        "row each")  # fmt: skip
     parser.add_argument(
         "--real-root",
         type=Path,
@@ -398,8 +400,14 @@ def markdown(report: dict) -> str:
 
     for name, fig in report["configs"].items():
         lines.append(row(f"renders: {name}", fig, fig["renders"]))
+    from training.synth.presets import ABLATION
+
+    variants = [n for n in report["configs"] if n not in ABLATION]
     if report.get("real"):
         lines.append(row("real photos (realhands-dev)", report["real"], report["real"]["hands"]))
+    if variants:
+        lines += ["", f"Rows {', '.join(variants)}: variants beside the default "
+                  f"(`{ABLATION[-1]}`), not ablation steps (training.synth.presets.VARIANTS)."]
     cal = report.get("definition_calibration")
     if cal:
         lines += ["", f"Joint-definition offsets (MediaPipe minus our asset, hand frame, mm; "

@@ -6,20 +6,24 @@ photograph hands (`views`), a HaMeR-style crop around the projected keypoints (j
 then the textured hand and its render-only forearm (`forearm`) rendered straight into the
 256x256 crop through the crop's exact intrinsics (`K_crop = A K`), lit by an environment and
 a key light with soft shadows (`lighting`), over a photo-like or abstract background
-(`background`), with optional occluders in front, then through a phone camera's blur, noise
-and JPEG (`camera_effects`). Ground truth: keypoints 2D/3D with visibility, vertices, pose,
-betas, camera, the UV texture and its mask, the hand mask (the hand's pixels, not the
-forearm's). `SynthConfig`'s defaults are the realistic renders; `presets` names the measured
-steps from the plain engine ("baseline") to them.
+(`background`), with optional held objects (`held_objects`: 3D meshes in the grasp or in
+front, rasterized with the hand) and image-space occluders in front, then through a phone
+camera's blur, noise and JPEG (`camera_effects`). Ground truth: keypoints 2D/3D with
+visibility, vertices, pose, betas, camera, the UV texture and its mask, the hand mask (the
+hand's pixels, not the forearm's or an object's). `SynthConfig`'s defaults are the
+realistic renders; `presets` names the measured steps from the plain engine ("baseline")
+to them.
 
 Keypoint visibility: a keypoint is visible when it lies in the crop, no occluder
 covers it, and the surface seen at its pixel belongs to it: the face there is
 skinned mostly to the keypoint's joint or a neighbouring one and lies within
 `SELF_OCCLUSION_DEPTH` in front of it (joints are inside the hand, fingertips
-on its surface).
+on its surface). A held object is in the z-buffer with the hand: where its face is seen the
+keypoint is occluded, whether the object is in front of the keypoint's surface or around it.
 
-Determinism: every random draw comes from `np.random.default_rng([seed, index])`,
-and torch runs single-threaded inside `__getitem__`, so a sample's bytes do not
+Determinism: every random draw comes from `np.random.default_rng([seed, index])`
+(a held object's from its own stream, `[seed, index, HELD_OBJECT_STREAM]`), and torch
+runs single-threaded inside `__getitem__`, so a sample's bytes do not
 depend on the process, the order, or the number of workers.
 """
 
@@ -45,6 +49,7 @@ from training.render.normals import vertex_normals
 from training.synth.background import BackgroundSource
 from training.synth.camera_effects import CameraEffects, apply_camera
 from training.synth.forearm import Forearm
+from training.synth.held_objects import HeldObject, draw_held_object
 from training.synth.lighting import (
     LightingModel,
     draw_light,
@@ -62,6 +67,9 @@ from training.synth.views import photo_view
 SELF_OCCLUSION_DEPTH = {"joint": 0.03, "tip": 0.012}
 ATLAS_MARGIN = 0.01  # of the atlas width between the hand's and the arm's maps (no bleeding)
 IMAGE_SIZES = ((640, 480), (480, 640), (512, 512), (1280, 720), (720, 1280))
+# The held object's rng is its own ([seed, index, this]): turning objects on or changing their
+# rate leaves every other draw of a sample, and so the hand, its light and background, as is.
+HELD_OBJECT_STREAM = 7
 
 
 @dataclass
@@ -102,6 +110,10 @@ class SynthConfig:
             (`lighting.LightingModel`); None keeps `ambient` + one `diffuse` light.
         camera: a phone camera's blur, exposure, noise and JPEG (`camera_effects`), in place
             of the plain Gaussian `noise_std`; None keeps the plain noise.
+        held_object_prob: chance of a 3D object (cup, phone, ball, pen: `held_objects`) with
+            the hand, rasterized with it: what it hides is occluded in the labels and off the
+            hand mask. held_object_front: the share of those between the camera and the hand
+            instead of in its grasp.
     """
 
     count: int = 10000
@@ -127,6 +139,8 @@ class SynthConfig:
     photo_like_backgrounds: float = 0.8
     lighting: LightingModel | None = LightingModel()
     camera: CameraEffects | None = CameraEffects()
+    held_object_prob: float = 0.0
+    held_object_front: float = 0.25
     asset: str = "anny_right"
     extra: dict = field(default_factory=dict)
 
@@ -290,7 +304,8 @@ class SyntheticHands:
         kp3d = sc.keypoints_3d
         k_crop = np.vstack([crop_matrix(sc.centre, sc.side, s), [0.0, 0.0, 1.0]]) @ sc.k_full
 
-        image, _, frags = self.render(rng, sc.vertices, sc.texture, k_crop, (s, s), sc.arm)
+        obj = self.held_object(index, kp3d)
+        image, _, frags = self.render(rng, sc.vertices, sc.texture, k_crop, (s, s), sc.arm, obj)
         kp_crop = project_points(kp3d, k_crop)
         hand_box = np.concatenate([kp_crop.min(0), kp_crop.max(0)])
         if occluders is None:
@@ -335,14 +350,17 @@ class SyntheticHands:
         """Sample `index` rendered into its whole camera image instead of the crop.
 
         The same hand, camera and crop box as `self[index]` (same random draws up to the
-        crop), rendered at the full resolution over its own background, without
-        occluders: what a user's photo plus a hand box looks like.
+        crop), rendered at the full resolution over its own background, with the same held
+        object but without the image-space occluders: what a user's photo plus a hand box
+        looks like.
         """
         with single_thread(), torch.no_grad():
             rng = self.rng(index)
             sc = self._draw_scene(rng)
             w, h = sc.image_size
-            image, _, frags = self.render(rng, sc.vertices, sc.texture, sc.k_full, (h, w), sc.arm)
+            obj = self.held_object(index, sc.keypoints_3d)
+            image, _, frags = self.render(rng, sc.vertices, sc.texture, sc.k_full, (h, w), sc.arm,
+                                          obj)  # fmt: skip
             kp = project_points(sc.keypoints_3d, sc.k_full)
             visible = self.keypoint_visibility(kp, sc.keypoints_3d[:, 2], frags,
                                                np.zeros((h, w), bool))  # fmt: skip
@@ -363,6 +381,17 @@ class SyntheticHands:
             crop_size=float(sc.side),
             global_orient=sc.global_orient.astype(np.float32),
         )
+
+    def held_object(self, index: int, keypoints_3d: np.ndarray) -> HeldObject | None:
+        """Sample `index`'s held object for its camera-frame keypoints (21, 3), or None; from
+        its own rng stream, so the other draws do not depend on it."""
+        cfg = self.config
+        if cfg.held_object_prob <= 0.0:
+            return None
+        rng = np.random.default_rng([self.seed, index, HELD_OBJECT_STREAM])
+        if rng.random() >= cfg.held_object_prob:
+            return None
+        return draw_held_object(rng, keypoints_3d, cfg.held_object_front)
 
     def finish(self, rng: np.random.Generator, image: np.ndarray, scale: float,
                hand_px: float) -> np.ndarray:  # fmt: skip
@@ -415,12 +444,14 @@ class SyntheticHands:
         return frags.mask & (frags.face_id < self.num_hand_faces)
 
     def render(self, rng, verts, tex: np.ndarray, k: np.ndarray, size: tuple[int, int],
-               arm: tuple[torch.Tensor, np.ndarray] | None = None):  # fmt: skip
-        """Shaded, antialiased hand (and its forearm, `arm`: (1, Va, 3) vertices and map)
-        over a background, through intrinsics `k` (3, 3).
+               arm: tuple[torch.Tensor, np.ndarray] | None = None,
+               obj: HeldObject | None = None):  # fmt: skip
+        """Shaded, antialiased hand (and its forearm, `arm`: (1, Va, 3) vertices and map, and
+        a held object `obj`) over a background, through intrinsics `k` (3, 3).
 
         Returns image (H, W, 3) float, alpha (H, W) and the fragments, for size (H, W); face
-        ids from `num_hand_faces` on are the forearm's.
+        ids from `num_hand_faces` on are the forearm's, then the object's (`len(face_joint)`
+        on).
         """
         cfg = self.config
         faces, neighbours, uv_corners = self.faces, self.neighbours, self.uv_corners
@@ -431,7 +462,13 @@ class SyntheticHands:
             tex = np.concatenate([tex, arm[1]], 1)
             faces, neighbours, uv_corners = self.arm_faces, self.arm_neighbours, self.arm_uv_corners
         tex_t = torch.from_numpy(np.ascontiguousarray(tex.transpose(2, 0, 1)))[None]
+        if obj is not None:
+            verts, faces, neighbours, uv_corners = self._with_object(verts, faces, neighbours,
+                                                                     uv_corners, obj)  # fmt: skip
         screen, frags, albedo, n = self._surface(verts, faces, uv_corners, tex_t, k, size)
+        own = None
+        if obj is not None:
+            own, albedo, n = self._object_surface(obj, frags, verts, faces, uv_corners, albedo, n)
         if cfg.lighting is None:
             rgb, bg_t = self._plain_light(rng, albedo, n, size)
             rgba = torch.cat([rgb, frags.mask[..., None].float()], -1)
@@ -447,6 +484,11 @@ class SyntheticHands:
             points = surface_points(verts, faces, frags)
             shadow = shadow_mask(verts, faces, points, frags.mask[0], light.to_light)
             rgb = shade(light, albedo[0], n[0], points, frags.mask[0], shadow, hand_px)[None]
+            if own is not None:  # the same light, without skin's wrap, with the object's sheen
+                material = dataclasses.replace(light, wrap=0.0, specular=obj.specular,
+                                               shininess=obj.shininess)  # fmt: skip
+                rgb_obj = shade(material, albedo[0], n[0], points, own[0], shadow, hand_px)
+                rgb = torch.where(own[..., None], rgb_obj[None], rgb)
             # The light on the hand is scaled to the metered level; the background is a
             # picture already exposed (scaling it too blew out most backgrounds to white).
             rgb = rgb * metering_gain(light, rgb[0], albedo[0], self.hand_pixels(frags)[0])
@@ -457,6 +499,31 @@ class SyntheticHands:
                                                 hand_px).astype(np.float32))[None]  # fmt: skip
         img = rgba[..., :3] + (1 - alpha) * bg_t  # rgb is premultiplied by coverage
         return img[0].numpy(), alpha[0, ..., 0].numpy(), frags
+
+    def _with_object(self, verts, faces, neighbours, uv_corners, obj: HeldObject):
+        """The scene's vertices, faces, adjacency and UV corners with `obj` appended (its own
+        faces after the hand's and the forearm's; no edge shared between them)."""
+        nv, nf = verts.shape[1], faces.shape[0]
+        obj_nb = obj.neighbours.clone()
+        obj_nb[..., 0] = torch.where(obj_nb[..., 0] >= 0, obj_nb[..., 0] + nf, obj_nb[..., 0])
+        obj_nb[..., 1] = torch.where(obj_nb[..., 1] >= 0, obj_nb[..., 1] + nv, obj_nb[..., 1])
+        return (torch.cat([verts, obj.vertices], 1), torch.cat([faces, obj.faces + nv]),
+                torch.cat([neighbours, obj_nb]), torch.cat([uv_corners, obj.uv_corners], 1))
+
+    def _object_surface(self, obj: HeldObject, frags, verts, faces, uv_corners, albedo, n):
+        """Where the object is seen (1, H, W) bool, and the albedo and normals (1, H, W, 3)
+        with its own there: its map at its UVs, its mesh's normals (creases stay sharp)."""
+        first = faces.shape[0] - obj.faces.shape[0]
+        own = frags.face_id >= first
+        uv = interpolate(uv_corners, frags.face_id, frags.bary)
+        obj_tex = torch.from_numpy(np.ascontiguousarray(obj.albedo.transpose(2, 0, 1)))[None]
+        albedo = torch.where(own[..., None], texture(obj_tex, uv, own), albedo)
+        normals = torch.cat([torch.zeros(1, verts.shape[1] - obj.vertices.shape[1], 3),
+                             obj.normals], 1)  # fmt: skip
+        n_obj = torch.nn.functional.normalize(
+            interpolate(normals, frags.face_id, frags.bary, faces), dim=-1
+        )
+        return own, albedo, torch.where(own[..., None], n_obj, n)
 
     def _plain_light(self, rng, albedo, n, size):
         """The plain engine's light: ambient + one diffuse light from the camera's hemisphere
@@ -483,7 +550,8 @@ class SyntheticHands:
         for k in np.flatnonzero(inside):
             x, y = px[k]
             f = face_id[y, x]
-            if f < 0 or occluded[y, x]:
+            # A held object's face (ids past the hand's and the forearm's) hides the keypoint.
+            if f < 0 or occluded[y, x] or f >= len(self.face_joint):
                 continue
             kind = "tip" if MANO_TO_OPENPOSE[k] >= 16 else "joint"
             own = int(self.face_joint[f]) in self.neighbourhoods[k]

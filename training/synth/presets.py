@@ -4,7 +4,8 @@
 realism benchmark (`python -m bench realism`) adds them, each row the previous one plus one
 change, so every change is measured on its own. "baseline" reproduces the renders from before
 the realism work byte for byte (every new effect is off and draws nothing from the rng); the
-last row is `SynthConfig()`, the engine's default.
+last row is `SynthConfig()`, the engine's default. `VARIANTS` are further named
+configurations outside that chain (measured beside it, e.g. a held object with every hand).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ _REALISTIC = SynthConfig()
 BASELINE: dict = {
     "view": "uniform", "egocentric_prob": 0.35, "forearm": False, "seam_fill": False,
     "lighting": None, "photo_like_backgrounds": 0.0, "skin_corner_cases": None, "camera": None,
-    "hand_fraction": (0.12, 0.6), "pose_mode_probs": None,
+    "hand_fraction": (0.12, 0.6), "pose_mode_probs": None, "held_object_prob": 0.0,
 }  # fmt: skip
 
 STEPS: dict[str, tuple[str, ...]] = {
@@ -52,9 +53,24 @@ for _name, _fields in STEPS.items():
                       **{f: getattr(_REALISTIC, f) for f in _fields}}  # fmt: skip
 ABLATION: tuple[str, ...] = tuple(PRESETS)
 
+# Not steps of the ablation: what one change does at its extreme, beside the default.
+# Held objects stay off in the default: MediaPipe reads a hand behind a cup or a phone worse
+# (bench/results/realism.md), so even a quarter of the renders with one takes the default's
+# PCK@0.10 below the 0.70 it must keep; these measure them beside it.
+VARIANTS: dict[str, dict] = {
+    # A quarter of the hands with an object (in the grasp, or a quarter of those in front).
+    "+held_objects": {**PRESETS[ABLATION[-1]], "held_object_prob": 0.25},
+    # Every hand with one.
+    "+held_objects_all": {**PRESETS[ABLATION[-1]], "held_object_prob": 1.0},
+    # Every hand holding one, none in front.
+    "+held_objects_grasp": {**PRESETS[ABLATION[-1]], "held_object_prob": 1.0,
+                            "held_object_front": 0.0},
+}  # fmt: skip
+
 
 def preset(name: str, **overrides) -> SynthConfig:
     """The `SynthConfig` of preset `name`, with `overrides` (e.g. count) on top."""
-    if name not in PRESETS:
-        raise KeyError(f"unknown engine preset {name!r}; known: {', '.join(PRESETS)}")
-    return dataclasses.replace(SynthConfig(), **{**PRESETS[name], **overrides})
+    known = {**PRESETS, **VARIANTS}
+    if name not in known:
+        raise KeyError(f"unknown engine preset {name!r}; known: {', '.join(known)}")
+    return dataclasses.replace(SynthConfig(), **{**known[name], **overrides})
