@@ -11,7 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import maximum_filter
 
 from handtex.raster import interpolate_at, project, rasterize
 
@@ -31,14 +30,23 @@ class UVSamples:
     pixel: np.ndarray
 
 
+def background_distance(face_id: np.ndarray) -> np.ndarray:
+    """(H, W) float32 Chebyshev distance from each pixel to the nearest background pixel
+    (0 on background, 1 on the silhouette's edge; outside the image counts as foreground,
+    as in the torch version, so a mesh filling the image is not eroded at its border).
+
+    One pass gives every erosion at once: `visible_mask(face_id, e)` is `distance > e`."""
+    import cv2  # OpenCV's chessboard distance transform is exact for DIST_C
+
+    return cv2.distanceTransform((np.asarray(face_id) >= 0).astype(np.uint8), cv2.DIST_C, 3)
+
+
 def visible_mask(face_id: np.ndarray, erode: int = 0) -> np.ndarray:
     """(H, W) visible pixels farther than `erode` (Chebyshev) from the background; outside
     the image counts as foreground, as in the torch version."""
-    mask = face_id >= 0
     if erode <= 0:
-        return mask
-    near = maximum_filter((~mask).astype(np.uint8), size=2 * erode + 1, mode="constant", cval=0)
-    return mask & (near == 0)
+        return np.asarray(face_id) >= 0
+    return background_distance(face_id) > erode
 
 
 def back_project(

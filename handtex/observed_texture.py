@@ -34,7 +34,7 @@ def splat_texels(uv: np.ndarray, rgb: np.ndarray, size: int) -> tuple[np.ndarray
         colour_sum (T, T, 3) float32, count (T, T) float32.
     """
     xy = np.floor(uv_to_texel(np.asarray(uv, np.float64), size, size)).astype(np.int64)
-    xy = np.clip(xy, 0, size - 1)
+    np.clip(xy, 0, size - 1, out=xy)
     flat = xy[:, 1] * size + xy[:, 0]
     count = np.bincount(flat, minlength=size * size).astype(np.float32)
     rgb = np.asarray(rgb, np.float64)
@@ -68,9 +68,14 @@ def observed_texture(uv: np.ndarray, rgb: np.ndarray, size: int,
     # its neighbours' (normalised convolution).
     blurred = blur(colour)
     weight = blur(count)
-    divisor = np.where(hit, count, np.maximum(weight, 1e-12))
-    observed = np.where(hit[..., None], colour, blurred) / divisor[..., None]
-    observed[weight < 1e-9] = 0.0
+    # Where no sample is within reach (weight ~ 0) the texel stays 0; elsewhere it is the
+    # texel's own mean, or for a gap its neighbours' blurred sum over their blurred count
+    # (in place: this runs on every /reconstruct).
+    observed = blurred
+    np.copyto(observed, colour, where=hit[..., None])
+    divisor = np.where(hit, count, weight)
+    divisor[weight < 1e-9] = np.inf
+    observed /= divisor[..., None]
     density = blur(hit.astype(np.float32))
     confidence = np.clip(density / DENSE_FRACTION, 0.0, 1.0)
     return observed, confidence
@@ -88,5 +93,9 @@ def keep_observed(completed: np.ndarray, uv: np.ndarray, rgb: np.ndarray,
     observed, confidence = observed_texture(uv, rgb, completed.shape[0])
     if uv_mask is not None:
         confidence = confidence * uv_mask
-    c = confidence[..., None]
-    return c * observed + (1.0 - c) * completed
+    # c * observed + (1 - c) * completed, as completed + c * (observed - completed): two
+    # temporaries fewer (exactly `completed` where c = 0).
+    out = np.subtract(observed, completed, dtype=np.result_type(observed, completed))
+    out *= confidence[..., None]
+    out += completed
+    return out

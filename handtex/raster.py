@@ -130,45 +130,51 @@ def rasterize(
         alpha, beta = -eb / safe, -ec / safe
     usable = np.isfinite(alpha) & np.isfinite(beta)
     lower, upper = (ea > 0) & usable, (ea < 0) & usable
-    lo_alpha = np.where(lower, alpha, 0.0)
-    lo_beta = np.concatenate([np.where(lower, beta, -np.inf), first[face, :1] + 0.5], 1)
-    hi_alpha = np.where(upper, alpha, 0.0)
-    hi_beta = np.concatenate([np.where(upper, beta, np.inf), last[face, :1] + 0.5], 1)
-    lo_alpha = np.concatenate([lo_alpha, np.zeros((len(face), 1))], 1)
-    hi_alpha = np.concatenate([hi_alpha, np.zeros((len(face), 1))], 1)
+    # numpy's 1-D `take` is several times its multi-dimensional fancy indexing, so what is
+    # gathered per row or per pixel below is gathered one contiguous (n,) column at a time.
+    lo_alpha = np.ascontiguousarray(np.where(lower, alpha, 0.0).T)  # (3, n): edge k's row
+    lo_beta = np.ascontiguousarray(np.where(lower, beta, -np.inf).T)
+    hi_alpha = np.ascontiguousarray(np.where(upper, alpha, 0.0).T)
+    hi_beta = np.ascontiguousarray(np.where(upper, beta, np.inf).T)
     rows = span[face, 1].astype(np.int64)
     owner = np.repeat(np.arange(len(face)), rows)
     row = np.arange(len(owner)) - np.repeat(np.cumsum(rows) - rows, rows)
-    yc = first[face, 1][owner] + 0.5 + row
-    lo = _max_of(*(lo_beta[owner] + lo_alpha[owner] * yc[:, None]).T)
-    hi = _min_of(*(hi_beta[owner] + hi_alpha[owner] * yc[:, None]).T)
+    yc = first[face, 1].take(owner) + 0.5 + row
+    # Row bounds: the face's box column, then each edge's bound at the row's centre.
+    lo = first[face, 0].take(owner) + 0.5
+    hi = last[face, 0].take(owner) + 0.5
+    for k in range(3):
+        lo = np.maximum(lo, lo_beta[k].take(owner) + lo_alpha[k].take(owner) * yc)
+        hi = np.minimum(hi, hi_beta[k].take(owner) + hi_alpha[k].take(owner) * yc)
     px0 = np.ceil(lo - 0.5)
     count = np.maximum(np.floor(hi - 0.5) - px0 + 1, 0).astype(np.int64)
-    cq = c[owner, 3]
-    q0 = cq[:, 0] * (px0 + 0.5) + cq[:, 1] * yc + cq[:, 2]
-    py = first[face, 1].astype(np.int64)[owner] + row
+    q_x, q_y, q_c = (np.ascontiguousarray(c[:, 3, j]).take(owner) for j in range(3))
+    q0 = q_x * (px0 + 0.5) + q_y * yc + q_c
+    py = first[face, 1].astype(np.int64).take(owner) + row
 
     run = np.repeat(np.arange(len(count)), count)
     step = np.arange(len(run)) - np.repeat(np.cumsum(count) - count, count)
-    inv_z = q0[run] + cq[run, 0] * step
-    pixel = (py * width + px0.astype(np.int64))[run] + step
+    inv_z = q0.take(run) + q_x.take(run) * step
+    pixel = (py * width + px0.astype(np.int64)).take(run) + step
     key = inv_z.astype(np.float32).view(np.int32).astype(np.int64) << 32
-    key |= _FACE_MASK - face[owner][run]
+    key |= _FACE_MASK - face.take(owner).take(run)
     best = np.full(height * width, np.iinfo(np.int64).min)
     np.maximum.at(best, pixel, key)
     face_id = np.where(best == np.iinfo(np.int64).min, -1, _FACE_MASK - (best & _FACE_MASK))
 
     # Perspective-correct barycentrics of the winners: l_k / z_k and 1/z are affine in screen.
     pix = np.nonzero(face_id >= 0)[0]
-    centre = np.stack([pix % width, pix // width], axis=1) + 0.5
-    cw = coef[face_id[pix]]  # (M, 4, 3)
-    lin = cw[..., 0] * centre[:, :1] + cw[..., 1] * centre[:, 1:] + cw[..., 2]  # (M, 4)
-    z = tri[face_id[pix], :, 2]
+    winner = face_id.take(pix)
+    cx, cy = (pix % width) + 0.5, (pix // width) + 0.5
+    lin = [np.ascontiguousarray(coef[:, k, 0]).take(winner) * cx
+           + np.ascontiguousarray(coef[:, k, 1]).take(winner) * cy
+           + np.ascontiguousarray(coef[:, k, 2]).take(winner) for k in (0, 1, 3)]  # fmt: skip
+    b0 = lin[0] / np.ascontiguousarray(tri[:, 0, 2]).take(winner) / lin[2]
+    b1 = lin[1] / np.ascontiguousarray(tri[:, 1, 2]).take(winner) / lin[2]
     bary = np.zeros((height * width, 3))
     depth = np.zeros(height * width)
-    b01 = lin[:, :2] / z[:, :2] / lin[:, 3:]
-    bary[pix] = np.concatenate([b01, 1.0 - (b01[:, :1] + b01[:, 1:])], axis=1)
-    depth[pix] = 1.0 / lin[:, 3]
+    bary[pix] = np.stack([b0, b1, 1.0 - (b0 + b1)], axis=1)
+    depth[pix] = 1.0 / lin[2]
     return Fragments(
         face_id.reshape(height, width), bary.reshape(height, width, 3), depth.reshape(height, width)
     )
@@ -182,11 +188,16 @@ def interpolate_at(
     attributes at the foreground pixels (ys, xs) only (L,) -> (L, C): what `interpolate`
     gives there, without interpolating pixels that are then dropped."""
     attr = np.asarray(attr)
+    # Flat indices: one 1-D gather per array instead of numpy's slower 2-D fancy indexing.
+    pix = np.asarray(ys) * face_id.shape[1] + np.asarray(xs)
+    face = face_id.reshape(-1)[pix]
     if attr.ndim == 2:
         if faces is None:
             raise ValueError("per-vertex attributes (V, C) need `faces`")
-        attr = attr[np.asarray(faces)]
-    return np.einsum("mk,mkc->mc", bary[ys, xs], attr[face_id[ys, xs]])
+        corners = attr[np.asarray(faces)[face]]  # (L, 3, C): only the pixels' faces
+    else:
+        corners = attr[face]
+    return np.einsum("mk,mkc->mc", bary.reshape(-1, 3)[pix], corners)
 
 
 def interpolate(
@@ -211,8 +222,10 @@ def sample_texture(tex: np.ndarray, uv: np.ndarray) -> np.ndarray:
     y0 = np.floor(y).astype(np.int64)
     x1, y1 = np.minimum(x0 + 1, width - 1), np.minimum(y0 + 1, height - 1)
     fx, fy = (x - x0)[..., None], (y - y0)[..., None]
-    top = tex[y0, x0] * (1 - fx) + tex[y0, x1] * fx
-    bottom = tex[y1, x0] * (1 - fx) + tex[y1, x1] * fx
+    flat = tex.reshape(height * width, *tex.shape[2:])  # 1-D gathers: faster than 2-D
+    row0, row1 = y0 * width, y1 * width
+    top = flat[row0 + x0] * (1 - fx) + flat[row0 + x1] * fx
+    bottom = flat[row1 + x0] * (1 - fx) + flat[row1 + x1] * fx
     return top * (1 - fy) + bottom * fy
 
 

@@ -14,6 +14,7 @@ import logging
 import math
 import secrets
 import threading
+import time
 from contextlib import asynccontextmanager
 from typing import Annotated, Literal
 
@@ -312,30 +313,40 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             raise RequestError(422, "no hand found in the photo, so there is no mesh for a "
                                     "GLB; send a photo with a visible hand or give its "
                                     "bbox")  # fmt: skip
-        with timer.stage("encode"):
-            if output_format == "glb":
-                body = hands_glb([
-                    (f"hand_{i}_{rec.side}",
-                     (rec.vertices, rec.faces, rec.uvs, rec.faces_uv, rec.texture))
-                    for i, rec in enumerate(result.hands)
-                ])  # fmt: skip
+        # The encode stage ends once the JSON is written (its `timings_ms`, the body's last
+        # key, is read then), so the timings the response reports include its own encoding.
+        encode_start = time.perf_counter()
+        taken: dict[str, float] = {}
+
+        def timings() -> dict[str, float]:
+            if not taken:
+                timer.add("encode", 1000.0 * (time.perf_counter() - encode_start))
+                taken.update(timer.total())
+            return taken
+
+        if output_format == "glb":
+            body = hands_glb([
+                (f"hand_{i}_{rec.side}",
+                 (rec.vertices, rec.faces, rec.uvs, rec.faces_uv, rec.texture))
+                for i, rec in enumerate(result.hands)
+            ])  # fmt: skip
+        else:
+            *texs, over = png_many([r.texture if "texture" in wanted else None
+                                    for r in result.hands] + [result.overlay])  # fmt: skip
+            if hands == "all":
+                body = hands_json(result, state.topology, texs, over, timings)
             else:
-                *texs, over = png_many([r.texture if "texture" in wanted else None
-                                        for r in result.hands] + [result.overlay])  # fmt: skip
-        timings = timer.total()
-        metrics.observe_stages(timings)
+                body = reconstruction_json(result.hands[0], state.topology, texs[0], over,
+                                           timings)  # fmt: skip
+        metrics.observe_stages(timings())
         for rec in result.hands:
             if rec.texture is not None:
                 metrics.samples.observe(rec.samples)
-        headers = {"Server-Timing": server_timing(timings)}
+        headers = {"Server-Timing": server_timing(timings())}
         if output_format == "glb":
             name = "hands.glb" if hands == "all" else "hand.glb"
             headers["Content-Disposition"] = f'attachment; filename="{name}"'
             return Response(body, media_type=GLB_MEDIA_TYPE, headers=headers)
-        if hands == "all":
-            body = hands_json(result, state.topology, texs, over, timings)
-        else:
-            body = reconstruction_json(result.hands[0], state.topology, texs[0], over, timings)
         return Response(body, media_type="application/json", headers=headers)
 
     @app.post(

@@ -8,11 +8,12 @@ same for every request of a side and their JSON text is built once (`TopologyCac
 from __future__ import annotations
 
 import base64
-import json
 import struct
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
+import orjson
 from isal import isal_zlib
 
 from service.pipeline import HandsResult, Reconstruction
@@ -69,29 +70,58 @@ def b64(data: bytes) -> str:
     return base64.b64encode(data).decode("ascii")
 
 
-def _rounded(a: np.ndarray, decimals: int) -> list:
-    return np.round(np.asarray(a, np.float64), decimals).tolist()
+class NonFiniteError(ValueError):
+    """A NaN or infinity in a response: it would make invalid JSON (orjson writes null)."""
+
+
+def _rounded(a, decimals: int) -> np.ndarray:
+    """`a` as a C-contiguous float64 array rounded to `decimals` (orjson writes it directly)."""
+    out = np.round(np.ascontiguousarray(a, np.float64), decimals)
+    if not np.isfinite(out).all():
+        raise NonFiniteError(f"a non-finite number in a {out.shape} array of the response")
+    return out
+
+
+def _dumps(obj) -> bytes:
+    """JSON bytes; numpy arrays written by orjson (10x `json.dumps` of `tolist()` here)."""
+    return orjson.dumps(obj, option=orjson.OPT_SERIALIZE_NUMPY)
+
+
+Timings = dict[str, float] | Callable[[], dict[str, float]]
+
+
+def _timings(timings: Timings) -> dict[str, float]:
+    # A callable is read last, once the rest of the body is written, so the stage timings it
+    # returns can include the JSON's own encoding (`timings_ms` is the body's last key).
+    return timings() if callable(timings) else timings
 
 
 class TopologyCache:
-    """JSON text of faces, uv and faces_uv per side (they never change between requests)."""
+    """JSON of faces, uv and faces_uv per side (they never change between requests)."""
 
     def __init__(self) -> None:
-        self._text: dict[tuple[str, int], str] = {}
+        self._text: dict[tuple[str, int], bytes] = {}
 
-    def text(self, side: str, faces: np.ndarray, uvs: np.ndarray, faces_uv: np.ndarray) -> str:
+    def text(self, side: str, faces: np.ndarray, uvs: np.ndarray, faces_uv: np.ndarray) -> bytes:
         key = (side, id(faces))
         if key not in self._text:
-            self._text[key] = (
-                f'"faces": {json.dumps(np.asarray(faces).tolist())}, '
-                f'"uv": {json.dumps(_rounded(uvs, 6))}, '
-                f'"faces_uv": {json.dumps(np.asarray(faces_uv).tolist())}'
-            )
+            self._text[key] = _dumps({
+                "faces": np.ascontiguousarray(faces, np.int64),
+                "uv": _rounded(uvs, 6),
+                "faces_uv": np.ascontiguousarray(faces_uv, np.int64),
+            })[1:-1]  # fmt: skip
         return self._text[key]
 
 
+def _number(value: float, decimals: int) -> float:
+    value = round(float(value), decimals)
+    if not np.isfinite(value):
+        raise NonFiniteError(f"a non-finite number ({value}) in the response")
+    return value
+
+
 def _optional(value: float | None, decimals: int = 6) -> float | None:
-    return None if value is None else round(float(value), decimals)
+    return None if value is None else _number(value, decimals)
 
 
 def handedness_score(rec: Reconstruction) -> float | None:
@@ -101,30 +131,34 @@ def handedness_score(rec: Reconstruction) -> float | None:
 
 def reconstruction_json(
     rec: Reconstruction, cache: TopologyCache, texture_png: bytes | None,
-    overlay_png: bytes | None, timings_ms: dict[str, float],
+    overlay_png: bytes | None, timings_ms: Timings,
 ) -> bytes:  # fmt: skip
-    """The /reconstruct body (schemas.ReconstructResponse, keys in the contract's order)."""
-    return _hand_text(rec, cache, texture_png, overlay_png, timings_ms).encode()
+    """The /reconstruct body (schemas.ReconstructResponse, keys in the contract's order).
+
+    `timings_ms`: the stage timings, or a callable giving them once the rest is written."""
+    body = _hand_text(rec, cache, texture_png, overlay_png)
+    return body + b', "timings_ms": ' + _dumps(_timings(timings_ms)) + b"}"
 
 
 def hands_json(
     result: HandsResult, cache: TopologyCache, texture_pngs: list[bytes | None],
-    overlay_png: bytes | None, timings_ms: dict[str, float],
+    overlay_png: bytes | None, timings_ms: Timings,
 ) -> bytes:  # fmt: skip
-    """The /reconstruct body for hands=all (schemas.HandsResponse)."""
-    hands = [_hand_text(rec, cache, tex, None, rec.timings_ms)
+    """The /reconstruct body for hands=all (schemas.HandsResponse); `timings_ms` as in
+    `reconstruction_json`."""
+    hands = [_hand_text(rec, cache, tex, None) + b', "timings_ms": '
+             + _dumps(rec.timings_ms) + b"}"
              for rec, tex in zip(result.hands, texture_pngs, strict=True)]  # fmt: skip
     w, h = result.image_size
-    tail = {"overlay_png": b64(overlay_png) if overlay_png is not None else None,
-            "timings_ms": timings_ms}  # fmt: skip
-    return (f'{{"image_size": [{int(w)}, {int(h)}], "hands": [{", ".join(hands)}], '
-            + json.dumps(tail, allow_nan=False)[1:]).encode()  # fmt: skip
+    overlay = b64(overlay_png) if overlay_png is not None else None
+    head = f'{{"image_size": [{int(w)}, {int(h)}], "hands": ['.encode()
+    return (head + b", ".join(hands) + b'], "overlay_png": ' + _dumps(overlay)
+            + b', "timings_ms": ' + _dumps(_timings(timings_ms)) + b"}")  # fmt: skip
 
 
-def _hand_text(
-    rec: Reconstruction, cache: TopologyCache, texture_png: bytes | None,
-    overlay_png: bytes | None, timings_ms: dict[str, float],
-) -> str:  # fmt: skip
+def _hand_text(rec: Reconstruction, cache: TopologyCache, texture_png: bytes | None,
+               overlay_png: bytes | None) -> bytes:  # fmt: skip
+    """One hand's JSON object up to, not including, its `timings_ms` and closing brace."""
     hand = rec.hand
     head = {
         "side": rec.side,
@@ -140,8 +174,8 @@ def _hand_text(
         "handedness_score": _optional(handedness_score(rec)),
         "detection_score": _optional(hand.detection_score) if hand is not None else None,
         "fit": None if rec.fit is None else {
-            "residual_px_before": round(float(rec.fit.residual_px_before), 3),
-            "residual_px_after": round(float(rec.fit.residual_px_after), 3),
+            "residual_px_before": _number(rec.fit.residual_px_before, 3),
+            "residual_px_after": _number(rec.fit.residual_px_after, 3),
             "iterations": int(rec.fit.iterations),
         },
         "camera": {
@@ -157,12 +191,9 @@ def _hand_text(
         "texture_samples": int(rec.samples),
         "texture_png": b64(texture_png) if texture_png is not None else None,
         "overlay_png": b64(overlay_png) if overlay_png is not None else None,
-        "timings_ms": timings_ms,
     }
     topology = cache.text(rec.side, rec.faces, rec.uvs, rec.faces_uv)
-    # allow_nan=False: a non-finite number would make the body invalid JSON; fail loudly.
-    return (json.dumps(head, allow_nan=False)[:-1] + ", " + topology + ", "
-            + json.dumps(tail, allow_nan=False)[1:])  # fmt: skip
+    return _dumps(head)[:-1] + b", " + topology + b", " + _dumps(tail)[1:-1]
 
 
 def server_timing(timings_ms: dict[str, float]) -> str:

@@ -23,6 +23,7 @@ ACCEPTED_FORMATS = ("JPEG", "PNG", "WEBP")
 ACCEPTED_TEXT = "JPEG, PNG or WebP"
 _SIXTEEN_BIT = {"I;16", "I;16B", "I;16L", "I;16N"}
 _ALPHA = {"RGBA", "LA", "PA", "La", "RGBa"}
+EXIF_ORIENTATION = 0x0112  # the EXIF tag; 1 = upright
 
 
 class ImageError(RequestError):
@@ -87,7 +88,8 @@ def to_rgb8(image: Image.Image) -> np.ndarray:
         image = image.convert("RGBA")
         white = Image.new("RGBA", image.size, (255, 255, 255, 255))
         image = Image.alpha_composite(white, image)
-    return np.asarray(image.convert("RGB"))
+    # An RGB photo (most JPEGs) is read as it is: `convert` would copy it for nothing.
+    return np.asarray(image if image.mode == "RGB" else image.convert("RGB"))
 
 
 def decode_image(data: bytes, max_pixels: int) -> np.ndarray:
@@ -99,7 +101,9 @@ def decode_image(data: bytes, max_pixels: int) -> np.ndarray:
     image = open_image(data, max_pixels)
     try:
         image.load()
-        image = ImageOps.exif_transpose(image)
+        # Only a photo that says it is turned is turned (exif_transpose copies it otherwise).
+        if image.getexif().get(EXIF_ORIENTATION, 1) != 1:
+            image = ImageOps.exif_transpose(image)
         return to_rgb8(image)
     except Image.DecompressionBombError as err:
         raise ImageError(413, f"the image is too large to decode: {err}") from err

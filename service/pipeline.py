@@ -58,12 +58,13 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from PIL import Image
 from scipy.spatial.transform import Rotation
 
-from handtex.back_project import visible_mask
+from handtex.back_project import background_distance
 from handtex.camera import (
     BBOX_RESCALE,
     bbox_to_crop,
@@ -267,6 +268,9 @@ class RenderView:
         window: (x0, y0, x1, y1) pixel window of the projected mesh (may be empty).
         frags: fragments of the mesh inside the window (None if it is empty).
         scale: (sx, sy) render pixels per photo pixel.
+
+    The back-projected samples, the kept texels and the overlay all read the mesh's pixels
+    of one view: `foreground` and `Pipeline.pixel_uv` compute them once per view.
     """
 
     image: np.ndarray
@@ -274,6 +278,18 @@ class RenderView:
     window: tuple[int, int, int, int]
     frags: Fragments | None
     scale: tuple[float, float]
+    _uv: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+
+    @cached_property
+    def foreground(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The mesh's pixels in the window, row-major: ys, xs (L,) window pixels and their
+        Chebyshev distance to the background (L,), 1 on the silhouette's edge (eroding by e
+        keeps distance > e: `handtex.back_project.visible_mask`)."""
+        if self.frags is None:
+            empty = np.zeros(0, np.int64)
+            return empty, empty, np.zeros(0, np.float32)
+        ys, xs = np.nonzero(self.frags.mask)
+        return ys, xs, background_distance(self.frags.face_id)[ys, xs]
 
 
 class Pipeline:
@@ -637,28 +653,34 @@ class Pipeline:
         frags = rasterize(screen, faces, (y1 - y0, x1 - x0), near=NEAR)
         return RenderView(image, k, (x0, y0, x1, y1), frags, (sx, sy))
 
+    def pixel_uv(self, view: RenderView, faces_uv: np.ndarray) -> np.ndarray:
+        """(L, 2) UV at each of `view.foreground`'s pixels, interpolated once per view (and
+        per `faces_uv`, which goes with the faces the view was rasterized with)."""
+        if view._uv is None or view._uv[0] is not faces_uv:
+            ys, xs, _ = view.foreground
+            uv = (np.zeros((0, 2)) if view.frags is None else
+                  interpolate_at(self.uvs[faces_uv], view.frags.face_id, view.frags.bary, ys, xs))
+            view._uv = (faces_uv, uv)
+        return view._uv[1]
+
     def samples(self, view: RenderView, faces_uv: np.ndarray,
                 erode: int = ERODE) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
         """(L, 2) uv and (L, 3) rgb in [0, 1] of every visible pixel (`back_project`'s
         definition: row-major, eroded by `erode`)."""
-        if view.frags is None:
-            return np.zeros((0, 2)), np.zeros((0, 3))
-        x0, y0, x1, y1 = view.window
-        frags = view.frags
-        ys, xs = np.nonzero(visible_mask(frags.face_id, erode))
-        uv = interpolate_at(self.uvs[faces_uv], frags.face_id, frags.bary, ys, xs)
-        rgb = view.image[y0:y1, x0:x1][ys, xs].astype(np.float64) / 255.0
+        ys, xs, inside = view.foreground
+        keep = inside > erode
+        uv = self.pixel_uv(view, faces_uv)[keep]
+        x0, y0 = view.window[:2]
+        rgb = view.image[y0 + ys[keep], x0 + xs[keep]].astype(np.float64) / 255.0
         return uv, rgb
 
     def inner_samples(self, view: RenderView) -> np.ndarray:
         """(L,) bool over `samples(view, ...)`'s pixels: those farther than `OBSERVED_ERODE`
         inside the silhouette, whose colours are kept in the texture (both lists are
-        row-major over the window, the inner mask within the outer one, so the samples
+        row-major over the window, the inner set within the outer one, so the samples
         already interpolated are picked instead of back-projecting the view again)."""
-        if view.frags is None:
-            return np.zeros(0, bool)
-        face_id = view.frags.face_id
-        return visible_mask(face_id, OBSERVED_ERODE)[visible_mask(face_id, ERODE)]
+        inside = view.foreground[2]
+        return inside[inside > ERODE] > OBSERVED_ERODE
 
     # -- the completer -----------------------------------------------------------------------
 
@@ -671,7 +693,10 @@ class Pipeline:
         else:
             valid = np.ones(len(uv), bool)
         texture = self.models.complete(uv[None], rgb[None], valid[None])[0]
-        return np.clip(texture.transpose(1, 2, 0), 0.0, 1.0)
+        # (T, T, 3) laid out row-major: what follows (keep_observed, the overlay's lookups,
+        # the PNG) runs 2-3x slower on the transposed view of the network's (3, T, T).
+        texture = np.ascontiguousarray(texture.transpose(1, 2, 0))
+        return np.clip(texture, 0.0, 1.0, out=texture)
 
     # -- the overlay -------------------------------------------------------------------------
 
@@ -685,21 +710,17 @@ class Pipeline:
     def draw_overlay(self, out: np.ndarray, view: RenderView, verts_cam: np.ndarray,
                      faces: np.ndarray, faces_uv: np.ndarray, texture: np.ndarray) -> None:
         """Blend the shaded, textured mesh of `view` into `out` (h, w, 3) uint8, in place."""
-        if view.frags is None or not view.frags.mask.any():
+        ys, xs, _ = view.foreground
+        if len(ys) == 0:
             return
         x0, y0, x1, y1 = view.window
-        frags = view.frags
-        mask = frags.mask
-        ys, xs = np.nonzero(mask)
-        uv = interpolate_at(self.uvs[faces_uv], frags.face_id, frags.bary, ys, xs)
-        colour = sample_texture(texture, uv)
-        n = interpolate_at(vertex_normals(verts_cam, faces), frags.face_id, frags.bary, ys, xs,
-                           faces)  # fmt: skip
-        n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
-        # Light from the camera: the surface faces it where n points towards -z.
-        shade = AMBIENT + DIFFUSE * np.clip(-n[:, 2], 0.0, 1.0)
-        lit = np.clip(colour * shade[:, None], 0.0, 1.0) * 255.0
+        colour = sample_texture(texture, self.pixel_uv(view, faces_uv))
+        # Light from the camera: the surface faces it where its normal points towards -z.
+        # Shaded per vertex and interpolated (Gouraud): a hand's faces span a few pixels
+        # here, so this looks the same as shading each pixel's normal, at a third the cost.
+        shade = AMBIENT + DIFFUSE * np.clip(-vertex_normals(verts_cam, faces)[:, 2:], 0.0, 1.0)
+        shade = interpolate_at(shade, view.frags.face_id, view.frags.bary, ys, xs, faces)
+        lit = np.clip(colour * shade, 0.0, 1.0) * 255.0
         region = out[y0:y1, x0:x1]
-        behind = region[ys, xs].astype(np.float64)
         a = self.overlay_alpha
-        region[ys, xs] = np.round(a * lit + (1.0 - a) * behind).astype(np.uint8)
+        region[ys, xs] = np.round(a * lit + (1.0 - a) * region[ys, xs]).astype(np.uint8)

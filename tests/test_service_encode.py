@@ -2,12 +2,21 @@
 image, bit for bit, for every colour type, size and content, and floats are quantised."""
 
 import io
+import json
 
 import numpy as np
 import pytest
 from PIL import Image
 
-from service.encode import png_bytes, png_many
+import service.encode as encode_module
+from service.encode import (
+    NonFiniteError,
+    TopologyCache,
+    png_bytes,
+    png_many,
+    reconstruction_json,
+)
+from service.pipeline import Reconstruction
 
 
 def decoded(data: bytes) -> np.ndarray:
@@ -41,3 +50,51 @@ def test_png_many_keeps_order_and_nones():
     assert out[1] is None
     np.testing.assert_array_equal(decoded(out[0]), a)
     np.testing.assert_array_equal(decoded(out[2]), b)
+
+
+def _hand(**over) -> Reconstruction:
+    rng = np.random.default_rng(0)
+    fields = dict(
+        side="right", image_size=(64, 48), bbox=np.array([1.23456, 2.0, 30.0, 40.0]),
+        vertices=rng.normal(size=(5, 3)), faces=np.array([[0, 1, 2], [2, 3, 4]]),
+        uvs=rng.random((6, 2)), faces_uv=np.array([[0, 1, 2], [3, 4, 5]]),
+        joints=rng.normal(size=(21, 3)), keypoints_2d=rng.random((21, 2)) * 50,
+        focal_length=(100.0, 100.0), principal_point=(32.0, 24.0),
+        translation=np.array([0.0, 0.0, 0.5]), global_orient=np.zeros(3),
+        hand_pose=np.zeros((15, 3)), betas=np.zeros(10),
+    )  # fmt: skip
+    fields.update(over)
+    return Reconstruction(**fields)
+
+
+def test_reconstruction_json_rounds_and_keeps_the_contracts_key_order():
+    rec = _hand()
+    body = json.loads(reconstruction_json(rec, TopologyCache(), b"png", None, {"fit": 1.5}))
+    assert list(body)[:5] == ["side", "image_size", "bbox", "vertices", "faces"]
+    assert list(body)[-1] == "timings_ms" and body["timings_ms"] == {"fit": 1.5}
+    assert body["bbox"][0] == 1.235  # pixels to a thousandth
+    np.testing.assert_allclose(body["vertices"], rec.vertices, atol=5e-7)
+    assert body["faces"] == [[0, 1, 2], [2, 3, 4]] and body["texture_png"] == "cG5n"
+    assert body["overlay_png"] is None and body["landmarks_2d"] is None
+
+
+def test_timings_are_read_after_the_rest_of_the_body_is_written(monkeypatch):
+    order = []
+    real = encode_module._hand_text
+    monkeypatch.setattr(encode_module, "_hand_text",
+                        lambda *a: order.append("hand") or real(*a))  # fmt: skip
+
+    def timings():
+        order.append("timings")
+        return {"encode": 2.0}
+
+    body = json.loads(reconstruction_json(_hand(), TopologyCache(), None, None, timings))
+    assert order == ["hand", "timings"] and body["timings_ms"] == {"encode": 2.0}
+
+
+@pytest.mark.parametrize("field", ["vertices", "keypoints_2d", "betas"])
+def test_a_non_finite_number_fails_loudly_instead_of_writing_null(field):
+    rec = _hand()
+    getattr(rec, field).reshape(-1)[0] = np.nan
+    with pytest.raises(NonFiniteError):
+        reconstruction_json(rec, TopologyCache(), None, None, {})
