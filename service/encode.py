@@ -24,6 +24,9 @@ PNG_COMPRESS_LEVEL = 1
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 PNG_FILTER_UP = 2  # each byte minus the byte above it (PNG spec, section 9)
 PNG_COLOUR_TYPES = {1: 0, 3: 2, 4: 6}  # channels -> greyscale, RGB, RGBA
+# Filtered bytes deflated per job: a 640 x 480 overlay is 4 parts, deflated side by side.
+PNG_PART_BYTES = 1 << 18
+ZLIB_HEADER = b"\x78\x01"  # deflate, 32 KiB window, "fastest" (RFC 1950; 0x7801 % 31 == 0)
 
 
 def _png_chunk(tag: bytes, data: bytes) -> bytes:
@@ -31,14 +34,8 @@ def _png_chunk(tag: bytes, data: bytes) -> bytes:
             + struct.pack(">I", isal_zlib.crc32(tag + data) & 0xFFFFFFFF))  # fmt: skip
 
 
-def png_bytes(image: np.ndarray, compress_level: int = PNG_COMPRESS_LEVEL) -> bytes:
-    """(H, W) or (H, W, 1|3|4) uint8, or float in [0, 1], -> PNG file bytes (8-bit).
-
-    Written here rather than by Pillow: every row is filtered with PNG's "Up" filter in one
-    numpy subtraction and the whole image deflated by ISA-L (`PNG_COMPRESS_LEVEL`). Pillow
-    tries its filters row by row and deflates with zlib: for a 640 x 480 overlay it took
-    16 ms against 2 ms here (photos are smooth from row to row, so "Up" alone does well).
-    """
+def _filtered(image: np.ndarray) -> tuple[bytes, np.ndarray]:
+    """An image -> its IHDR data and its rows with PNG's "Up" filter, (H, 1 + W C) uint8."""
     image = np.asarray(image)
     if image.dtype != np.uint8:
         image = np.round(np.clip(image, 0.0, 1.0) * 255.0).astype(np.uint8)
@@ -51,19 +48,60 @@ def png_bytes(image: np.ndarray, compress_level: int = PNG_COMPRESS_LEVEL) -> by
     filtered[0, 1:] = rows[0]  # the row above the first is zeros
     np.subtract(rows[1:], rows[:-1], out=filtered[1:, 1:])  # modulo 256, as the spec says
     header = struct.pack(">IIBBBBB", width, height, 8, PNG_COLOUR_TYPES[channels], 0, 0, 0)
-    return (PNG_SIGNATURE + _png_chunk(b"IHDR", header)
-            + _png_chunk(b"IDAT", isal_zlib.compress(filtered.tobytes(), compress_level))
-            + _png_chunk(b"IEND", b""))  # fmt: skip
+    return header, filtered
 
 
-# ISA-L releases the GIL: the texture and the overlay encode side by side on two cores.
+def _deflate_part(data: memoryview, level: int, last: bool) -> bytes:
+    """Raw deflate of one part. Every part but the last ends on a sync flush (byte-aligned,
+    not final), so the parts concatenate into one valid deflate stream, as pigz does."""
+    packer = isal_zlib.compressobj(level, isal_zlib.DEFLATED, -15)  # -15: raw, no header
+    return packer.compress(data) + packer.flush(isal_zlib.Z_FINISH if last
+                                                else isal_zlib.Z_SYNC_FLUSH)  # fmt: skip
+
+
+# ISA-L releases the GIL: parts of the texture and the overlay deflate side by side.
 _PNG_POOL = ThreadPoolExecutor(max_workers=2, thread_name_prefix="handtex-png")
 
 
-def png_many(images: list[np.ndarray | None]) -> list[bytes | None]:
-    """`png_bytes` of each image (None stays None), all at once in a small thread pool."""
-    jobs = [None if im is None else _PNG_POOL.submit(png_bytes, im) for im in images]
-    return [None if job is None else job.result() for job in jobs]
+def png_many(images: list[np.ndarray | None],
+             compress_level: int = PNG_COMPRESS_LEVEL) -> list[bytes | None]:  # fmt: skip
+    """PNG file bytes (8-bit) of each image, (H, W) or (H, W, 1|3|4) uint8 or float in
+    [0, 1]; None stays None.
+
+    Written here rather than by Pillow: every row is filtered with PNG's "Up" filter in one
+    numpy subtraction and deflated by ISA-L (`PNG_COMPRESS_LEVEL`), in `PNG_PART_BYTES`
+    parts on two threads. Pillow tries its filters row by row and deflates with zlib on one
+    thread: for a 640 x 480 overlay 16 ms against 2 ms here (photos are smooth from row to
+    row, so "Up" alone does well).
+    """
+    prepared, jobs = [], []
+    for image in images:
+        if image is None:
+            prepared.append(None)
+            jobs.append(None)
+            continue
+        header, filtered = _filtered(image)
+        raw = memoryview(filtered).cast("B")
+        starts = range(0, len(raw), PNG_PART_BYTES)
+        jobs.append([_PNG_POOL.submit(_deflate_part, raw[i:i + PNG_PART_BYTES], compress_level,
+                                      i + PNG_PART_BYTES >= len(raw)) for i in starts])  # fmt: skip
+        prepared.append((header, raw))
+    out: list[bytes | None] = []
+    for item, parts in zip(prepared, jobs, strict=True):
+        if item is None:
+            out.append(None)
+            continue
+        header, raw = item
+        checksum = struct.pack(">I", isal_zlib.adler32(raw) & 0xFFFFFFFF)
+        stream = ZLIB_HEADER + b"".join(job.result() for job in parts) + checksum
+        out.append(PNG_SIGNATURE + _png_chunk(b"IHDR", header) + _png_chunk(b"IDAT", stream)
+                   + _png_chunk(b"IEND", b""))  # fmt: skip
+    return out
+
+
+def png_bytes(image: np.ndarray, compress_level: int = PNG_COMPRESS_LEVEL) -> bytes:
+    """`png_many` of one image."""
+    return png_many([image], compress_level)[0]
 
 
 def b64(data: bytes) -> str:

@@ -3,6 +3,7 @@ image, bit for bit, for every colour type, size and content, and floats are quan
 
 import io
 import json
+import zlib
 
 import numpy as np
 import pytest
@@ -10,6 +11,7 @@ from PIL import Image
 
 import service.encode as encode_module
 from service.encode import (
+    PNG_PART_BYTES,
     NonFiniteError,
     TopologyCache,
     png_bytes,
@@ -36,6 +38,20 @@ def test_png_round_trips_random_and_smooth_images(shape):
         np.testing.assert_array_equal(back.reshape(image.shape), image)
     mode = {3: "RGB", 4: "RGBA"}.get(shape[-1] if len(shape) == 3 else 1, "L")
     assert Image.open(io.BytesIO(png_bytes(noisy))).mode == mode
+
+
+def test_png_deflated_in_parts_is_one_valid_zlib_stream():
+    # > 3 x PNG_PART_BYTES of filtered rows: several parts, sync-flushed then joined.
+    rng = np.random.default_rng(5)
+    image = np.repeat(rng.integers(0, 256, (600, 1, 3), dtype=np.uint8), 500, axis=1)
+    image[::7] = rng.integers(0, 256, image[::7].shape, dtype=np.uint8)
+    assert image.size > 3 * PNG_PART_BYTES
+    data = png_bytes(image)
+    np.testing.assert_array_equal(decoded(data), image)
+    start = data.index(b"IDAT") + 4
+    length = int.from_bytes(data[start - 8:start - 4], "big")
+    raw = zlib.decompress(data[start:start + length])  # checks the stream's Adler-32 too
+    assert len(raw) == image.shape[0] * (1 + image.shape[1] * 3)
 
 
 def test_png_of_floats_rounds_and_clips_to_8_bit():
