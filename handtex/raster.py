@@ -47,10 +47,16 @@ def project(verts_cam: np.ndarray, intrinsics: np.ndarray) -> np.ndarray:
     return np.concatenate([hom[:, :2] / z, z], axis=1)
 
 
+def _signed_area(tri: np.ndarray) -> np.ndarray:
+    """(F, 3, 3) screen triangles -> (F,) twice their signed pixel area (< 0: CCW on screen)."""
+    x, y = tri[..., 0], tri[..., 1]
+    return (x[:, 1] - x[:, 0]) * (y[:, 2] - y[:, 0]) - (y[:, 1] - y[:, 0]) * (x[:, 2] - x[:, 0])
+
+
 def _edge_coefficients(tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(F, 3, 3) screen triangles -> (F, 4, 3) affine maps (a, b, c) of l0, l1, l2, 1/z; area."""
     x, y, z = tri[..., 0], tri[..., 1], tri[..., 2]
-    area = (x[:, 1] - x[:, 0]) * (y[:, 2] - y[:, 0]) - (y[:, 1] - y[:, 0]) * (x[:, 2] - x[:, 0])
+    area = _signed_area(tri)
     with np.errstate(divide="ignore", invalid="ignore"):
         inv_area = np.where(area != 0, 1.0 / np.where(area != 0, area, 1.0), 0.0)
         coef = np.empty((len(tri), 4, 3))
@@ -109,6 +115,12 @@ def rasterize(
     verts = np.asarray(verts, np.float64)
     faces = np.asarray(faces, np.int64)
     tri = verts[faces]  # (F, 3, 3)
+    kept = None
+    if cull_backfaces:
+        # Dropped before any per-face work. Faces are numbered within `kept` from here on
+        # (ascending, so depth ties still go to the smallest face id) and renumbered last.
+        kept = np.nonzero(_signed_area(tri) < 0)[0]  # CCW from outside: negative in y-down
+        tri = tri[kept]
     coef, area = _edge_coefficients(tri)
     xy = tri[..., :2]
     lo, hi = _min_of(xy[:, 0], xy[:, 1], xy[:, 2]), _max_of(xy[:, 0], xy[:, 1], xy[:, 2])
@@ -117,8 +129,6 @@ def rasterize(
     span = np.maximum(last - first + 1, 0)
     drawable = (span > 0).all(1) & (tri[..., 2] > near).all(1) & (area != 0)
     drawable &= np.isfinite(coef).all((1, 2))
-    if cull_backfaces:
-        drawable &= area < 0  # CCW from outside is negative area in y-down pixels
     face = np.nonzero(drawable)[0]
 
     # Faces -> box rows -> the exact run of covered pixels per row, with the torch rasterizer's
@@ -175,6 +185,8 @@ def rasterize(
     depth = np.zeros(height * width)
     bary[pix] = np.stack([b0, b1, 1.0 - (b0 + b1)], axis=1)
     depth[pix] = 1.0 / lin[2]
+    if kept is not None:
+        face_id[pix] = kept[winner]
     return Fragments(
         face_id.reshape(height, width), bary.reshape(height, width, 3), depth.reshape(height, width)
     )

@@ -40,6 +40,8 @@ def test_numpy_matches_torch(case: int) -> None:
         torch.tensor(verts)[None], torch.tensor(faces), size, cull_backfaces=True
     )
     np.testing.assert_array_equal(culled.face_id, ref_culled.face_id[0].numpy())
+    np.testing.assert_allclose(culled.bary, ref_culled.bary[0].numpy(), atol=1e-10)
+    np.testing.assert_allclose(culled.depth, ref_culled.depth[0].numpy(), rtol=1e-10)
 
     uv = raster.interpolate(uv_corners, ours.face_id, ours.bary)
     uv_ref = interpolate(torch.tensor(uv_corners)[None], ref.face_id, ref.bary)[0].numpy()
