@@ -58,6 +58,7 @@ def back_project(
     faces_uv: np.ndarray,
     *,
     erode: int = 0,
+    cull_backfaces: bool = False,
 ) -> UVSamples:
     """Sample the image colour under every visible pixel of the posed mesh.
 
@@ -66,11 +67,14 @@ def back_project(
         verts_cam: (V, 3) camera-frame vertices; faces: (F, 3); intrinsics: (3, 3).
         uvs: (Vt, 2); faces_uv: (F, 3) per-corner ids into `uvs`.
         erode: drop pixels within this many pixels of the silhouette.
+        cull_backfaces: see only the mesh's outside (`handtex.raster.rasterize`): what the
+            service does on photos, where an open wrist shows the forearm, not the inside.
     Returns:
         `UVSamples` with L = number of kept pixels, in row-major order.
     """
     height, width = image.shape[:2]
-    frags = rasterize(project(verts_cam, intrinsics), faces, (height, width))
+    frags = rasterize(project(verts_cam, intrinsics), faces, (height, width),
+                      cull_backfaces=cull_backfaces)
     ys, xs = np.nonzero(visible_mask(frags.face_id, erode))
     uv = interpolate_at(np.asarray(uvs)[np.asarray(faces_uv)], frags.face_id, frags.bary, ys, xs)
     return UVSamples(uv=uv, rgb=image[ys, xs], pixel=np.stack([xs, ys], axis=1) + 0.5)

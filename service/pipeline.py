@@ -30,7 +30,10 @@ conventions:
    returned mesh and camera.
 3. rasterize (`handtex.raster`) the mesh in the photo, downscaled to `render_max_side`
    (pixel coordinates and the intrinsics scale together; edges at 0 and W stay put), inside
-   the window of the projected mesh only, so a 50 MP photo costs what its hand costs.
+   the window of the projected mesh only, so a 50 MP photo costs what its hand costs; and
+   the mesh's outside only (back faces culled): through the open wrist a photo shows the
+   forearm, whose colours belong to no texel of the hand's far side (drawing both windings,
+   as the training renders do, would paint them there), and culling halves the work.
 4. back-project: each visible pixel more than one pixel inside the silhouette gives a
    (u, v, r, g, b) sample (`handtex.back_project`'s definition, from the same fragments),
    uniformly subsampled to `texture_samples` for the completer (warmed up on 150-6000).
@@ -650,7 +653,7 @@ class Pipeline:
             return empty
         screen[:, 0] -= x0
         screen[:, 1] -= y0
-        frags = rasterize(screen, faces, (y1 - y0, x1 - x0), near=NEAR)
+        frags = rasterize(screen, faces, (y1 - y0, x1 - x0), near=NEAR, cull_backfaces=True)
         return RenderView(image, k, (x0, y0, x1, y1), frags, (sx, sy))
 
     def pixel_uv(self, view: RenderView, faces_uv: np.ndarray) -> np.ndarray:

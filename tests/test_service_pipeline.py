@@ -101,13 +101,15 @@ def test_samples_are_handtex_back_projection(models, photo):
     k = intrinsics(rec.focal_length[0], rec.principal_point)
     view = pipe.render_view(image, rec.vertices, rec.faces, k)
     uv, rgb = pipe.samples(view, rec.faces_uv)
-    want = back_project(image, rec.vertices, rec.faces, k, rec.uvs, rec.faces_uv, erode=1)
+    want = back_project(image, rec.vertices, rec.faces, k, rec.uvs, rec.faces_uv, erode=1,
+                        cull_backfaces=True)
     assert len(uv) == len(want.uv) > 500
     np.testing.assert_allclose(uv, want.uv, atol=1e-9)
     np.testing.assert_allclose(rgb, want.rgb / 255.0)
     # ... and the window's fragments are the full image's, cut out.
     x0, y0, x1, y1 = view.window
-    full = rasterize(project(rec.vertices, k), rec.faces, image.shape[:2], near=1e-3)
+    full = rasterize(project(rec.vertices, k), rec.faces, image.shape[:2], near=1e-3,
+                     cull_backfaces=True)
     assert (full.face_id[y0:y1, x0:x1] == view.frags.face_id).all()
     assert (full.face_id >= 0).sum() == (view.frags.face_id >= 0).sum()
 
