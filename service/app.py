@@ -31,7 +31,7 @@ from service.encode import (
     b64,
     hands_json,
     png_bytes,
-    png_many,
+    png_start,
     reconstruction_json,
     server_timing,
 )
@@ -331,8 +331,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 for i, rec in enumerate(result.hands)
             ])  # fmt: skip
         else:
-            *texs, over = png_many([r.texture if "texture" in wanted else None
-                                    for r in result.hands] + [result.overlay])  # fmt: skip
+            *texs, over = png_start([r.texture if "texture" in wanted else None
+                                     for r in result.hands] + [result.overlay])  # fmt: skip
             if hands == "all":
                 body = hands_json(result, state.topology, texs, over, timings)
             else:

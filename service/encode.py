@@ -63,10 +63,32 @@ def _deflate_part(data: memoryview, level: int, last: bool) -> bytes:
 _PNG_POOL = ThreadPoolExecutor(max_workers=2, thread_name_prefix="handtex-png")
 
 
-def png_many(images: list[np.ndarray | None],
-             compress_level: int = PNG_COMPRESS_LEVEL) -> list[bytes | None]:  # fmt: skip
-    """PNG file bytes (8-bit) of each image, (H, W) or (H, W, 1|3|4) uint8 or float in
-    [0, 1]; None stays None.
+class PendingPNG:
+    """One image's PNG being deflated on the encode pool; `result()` waits for its bytes."""
+
+    def __init__(self, image: np.ndarray, compress_level: int = PNG_COMPRESS_LEVEL) -> None:
+        self._header, filtered = _filtered(image)
+        self._raw = memoryview(filtered).cast("B")
+        raw, part = self._raw, PNG_PART_BYTES
+        self._parts = [_PNG_POOL.submit(_deflate_part, raw[i:i + part], compress_level,
+                                        i + part >= len(raw))
+                       for i in range(0, len(raw), part)]  # fmt: skip
+        self._bytes: bytes | None = None
+
+    def result(self) -> bytes:
+        if self._bytes is None:
+            checksum = struct.pack(">I", isal_zlib.adler32(self._raw) & 0xFFFFFFFF)
+            stream = ZLIB_HEADER + b"".join(job.result() for job in self._parts) + checksum
+            self._bytes = (PNG_SIGNATURE + _png_chunk(b"IHDR", self._header)
+                           + _png_chunk(b"IDAT", stream) + _png_chunk(b"IEND", b""))  # fmt: skip
+        return self._bytes
+
+
+def png_start(images: list[np.ndarray | None],
+              compress_level: int = PNG_COMPRESS_LEVEL) -> list[PendingPNG | None]:  # fmt: skip
+    """Start the PNG of each image, (H, W) or (H, W, 1|3|4) uint8 or float in [0, 1], 8-bit;
+    None stays None. The caller can do other work (e.g. write the JSON around the images)
+    before it asks for the bytes.
 
     Written here rather than by Pillow: every row is filtered with PNG's "Up" filter in one
     numpy subtraction and deflated by ISA-L (`PNG_COMPRESS_LEVEL`), in `PNG_PART_BYTES`
@@ -74,29 +96,13 @@ def png_many(images: list[np.ndarray | None],
     thread: for a 640 x 480 overlay 16 ms against 2 ms here (photos are smooth from row to
     row, so "Up" alone does well).
     """
-    prepared, jobs = [], []
-    for image in images:
-        if image is None:
-            prepared.append(None)
-            jobs.append(None)
-            continue
-        header, filtered = _filtered(image)
-        raw = memoryview(filtered).cast("B")
-        starts = range(0, len(raw), PNG_PART_BYTES)
-        jobs.append([_PNG_POOL.submit(_deflate_part, raw[i:i + PNG_PART_BYTES], compress_level,
-                                      i + PNG_PART_BYTES >= len(raw)) for i in starts])  # fmt: skip
-        prepared.append((header, raw))
-    out: list[bytes | None] = []
-    for item, parts in zip(prepared, jobs, strict=True):
-        if item is None:
-            out.append(None)
-            continue
-        header, raw = item
-        checksum = struct.pack(">I", isal_zlib.adler32(raw) & 0xFFFFFFFF)
-        stream = ZLIB_HEADER + b"".join(job.result() for job in parts) + checksum
-        out.append(PNG_SIGNATURE + _png_chunk(b"IHDR", header) + _png_chunk(b"IDAT", stream)
-                   + _png_chunk(b"IEND", b""))  # fmt: skip
-    return out
+    return [None if image is None else PendingPNG(image, compress_level) for image in images]
+
+
+def png_many(images: list[np.ndarray | None],
+             compress_level: int = PNG_COMPRESS_LEVEL) -> list[bytes | None]:  # fmt: skip
+    """PNG file bytes of each image (`png_start`), None staying None."""
+    return [None if p is None else p.result() for p in png_start(images, compress_level)]
 
 
 def png_bytes(image: np.ndarray, compress_level: int = PNG_COMPRESS_LEVEL) -> bytes:
@@ -126,6 +132,7 @@ def _dumps(obj) -> bytes:
 
 
 Timings = dict[str, float] | Callable[[], dict[str, float]]
+Png = bytes | PendingPNG | None
 
 
 def _timings(timings: Timings) -> dict[str, float]:
@@ -168,19 +175,21 @@ def handedness_score(rec: Reconstruction) -> float | None:
 
 
 def reconstruction_json(
-    rec: Reconstruction, cache: TopologyCache, texture_png: bytes | None,
-    overlay_png: bytes | None, timings_ms: Timings,
+    rec: Reconstruction, cache: TopologyCache, texture_png: Png, overlay_png: Png,
+    timings_ms: Timings,
 ) -> bytes:  # fmt: skip
     """The /reconstruct body (schemas.ReconstructResponse, keys in the contract's order).
 
-    `timings_ms`: the stage timings, or a callable giving them once the rest is written."""
+    texture_png, overlay_png: PNG bytes, `PendingPNG`s (awaited once the rest is written) or
+    None. timings_ms: the stage timings, or a callable giving them once all else is written.
+    """
     body = _hand_text(rec, cache, texture_png, overlay_png)
     return body + b', "timings_ms": ' + _dumps(_timings(timings_ms)) + b"}"
 
 
 def hands_json(
-    result: HandsResult, cache: TopologyCache, texture_pngs: list[bytes | None],
-    overlay_png: bytes | None, timings_ms: Timings,
+    result: HandsResult, cache: TopologyCache, texture_pngs: list[Png], overlay_png: Png,
+    timings_ms: Timings,
 ) -> bytes:  # fmt: skip
     """The /reconstruct body for hands=all (schemas.HandsResponse); `timings_ms` as in
     `reconstruction_json`."""
@@ -188,14 +197,13 @@ def hands_json(
              + _dumps(rec.timings_ms) + b"}"
              for rec, tex in zip(result.hands, texture_pngs, strict=True)]  # fmt: skip
     w, h = result.image_size
-    overlay = b64(overlay_png) if overlay_png is not None else None
     head = f'{{"image_size": [{int(w)}, {int(h)}], "hands": ['.encode()
-    return (head + b", ".join(hands) + b'], "overlay_png": ' + _dumps(overlay)
+    return (head + b", ".join(hands) + b'], "overlay_png": ' + _png_json(overlay_png)
             + b', "timings_ms": ' + _dumps(_timings(timings_ms)) + b"}")  # fmt: skip
 
 
-def _hand_text(rec: Reconstruction, cache: TopologyCache, texture_png: bytes | None,
-               overlay_png: bytes | None) -> bytes:  # fmt: skip
+def _hand_text(rec: Reconstruction, cache: TopologyCache, texture_png: Png,
+               overlay_png: Png) -> bytes:  # fmt: skip
     """One hand's JSON object up to, not including, its `timings_ms` and closing brace."""
     hand = rec.hand
     head = {
@@ -227,11 +235,19 @@ def _hand_text(rec: Reconstruction, cache: TopologyCache, texture_png: bytes | N
             "betas": _rounded(rec.betas.reshape(-1), 6),
         },
         "texture_samples": int(rec.samples),
-        "texture_png": b64(texture_png) if texture_png is not None else None,
-        "overlay_png": b64(overlay_png) if overlay_png is not None else None,
     }
     topology = cache.text(rec.side, rec.faces, rec.uvs, rec.faces_uv)
-    return _dumps(head)[:-1] + b", " + topology + b", " + _dumps(tail)[1:-1]
+    # The images last: written while they deflate, the rest costs no time of its own.
+    text = _dumps(head)[:-1] + b", " + topology + b", " + _dumps(tail)[1:-1]
+    return (text + b', "texture_png": ' + _png_json(texture_png)
+            + b', "overlay_png": ' + _png_json(overlay_png))  # fmt: skip
+
+
+def _png_json(png: Png) -> bytes:
+    """A PNG (bytes, pending, or None) as a JSON value: its base64 string, or null."""
+    if isinstance(png, PendingPNG):
+        png = png.result()
+    return b"null" if png is None else b'"' + base64.b64encode(png) + b'"'
 
 
 def server_timing(timings_ms: dict[str, float]) -> str:

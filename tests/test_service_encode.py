@@ -1,6 +1,7 @@
 """service.encode's own PNG writer: what Pillow (an independent decoder) reads back is the
 image, bit for bit, for every colour type, size and content, and floats are quantised."""
 
+import base64
 import io
 import json
 import zlib
@@ -16,6 +17,7 @@ from service.encode import (
     TopologyCache,
     png_bytes,
     png_many,
+    png_start,
     reconstruction_json,
 )
 from service.pipeline import Reconstruction
@@ -114,3 +116,12 @@ def test_a_non_finite_number_fails_loudly_instead_of_writing_null(field):
     getattr(rec, field).reshape(-1)[0] = np.nan
     with pytest.raises(NonFiniteError):
         reconstruction_json(rec, TopologyCache(), None, None, {})
+
+
+def test_pending_pngs_give_the_body_the_finished_ones_give():
+    rec, image = _hand(), np.full((8, 8, 3), 90, np.uint8)
+    pending = png_start([image, None])
+    assert pending[1] is None
+    finished = reconstruction_json(rec, TopologyCache(), png_bytes(image), None, {})
+    assert reconstruction_json(rec, TopologyCache(), pending[0], None, {}) == finished
+    assert json.loads(finished)["texture_png"] == base64.b64encode(png_bytes(image)).decode()
