@@ -49,13 +49,16 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces, np.int64)
-    tri = v[f]
+    # Edges as (3, F) coordinate rows (1-D gathers; `np.cross` on (F, 3) is 3x slower).
+    vt = np.ascontiguousarray(v.T)
+    p0 = vt[:, f[:, 0]]
+    a, b = vt[:, f[:, 1]] - p0, vt[:, f[:, 2]] - p0
     # The cross product's length is twice the area: area weighting for free.
-    face_normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    face_normals = (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                    a[0] * b[1] - a[1] * b[0])  # fmt: skip
     # Each face's normal added to its three corners, summed per vertex by `bincount` in the
     # order `np.add.at` would add them (corner 0 of every face, then 1, then 2), 4x faster.
     corner = f.T.reshape(-1)
-    out = np.stack([np.bincount(corner, np.tile(face_normals[:, c], 3), len(v))
-                    for c in range(3)], axis=1)  # fmt: skip
+    out = np.stack([np.bincount(corner, np.tile(n, 3), len(v)) for n in face_normals], axis=1)
     length = np.linalg.norm(out, axis=-1, keepdims=True)
     return np.divide(out, length, out=np.zeros_like(out), where=length > 0)
