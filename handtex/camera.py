@@ -59,9 +59,11 @@ def crop_matrix(centre, side, crop_size: int = CROP_SIZE, flip: bool = False) ->
 
 
 def invert_affine(m: np.ndarray) -> np.ndarray:
-    """Inverse of a (2, 3) affine."""
-    full = np.vstack([m, [0.0, 0.0, 1.0]])
-    return np.linalg.inv(full)[:2]
+    """Inverse of a (2, 3) affine, or of each of a stack (..., 2, 3)."""
+    m = np.asarray(m, np.float64)
+    linear = np.linalg.inv(m[..., :2])
+    shift = -np.einsum("...ij,...j->...i", linear, m[..., 2])
+    return np.concatenate([linear, shift[..., None]], axis=-1)
 
 
 def apply_affine(m, points):

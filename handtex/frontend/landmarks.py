@@ -29,35 +29,39 @@ NORMALIZE_Z = 0.4  # TensorsToLandmarksCalculator's normalize_z, hand_landmark_c
 PRESENCE_THRESHOLD = 0.5
 
 
-def crop_scale(matrix: np.ndarray) -> float:
-    """Image pixels per crop pixel of an image->crop affine (2, 3) (geometric mean)."""
-    return float(1.0 / np.sqrt(abs(np.linalg.det(np.asarray(matrix)[:, :2]))))
+def crop_scale(matrix: np.ndarray) -> float | np.ndarray:
+    """Image pixels per crop pixel of an image->crop affine (2, 3) (geometric mean); an array
+    for a stack of them (..., 2, 3)."""
+    scale = 1.0 / np.sqrt(np.abs(np.linalg.det(np.asarray(matrix, np.float64)[..., :2])))
+    return float(scale) if scale.ndim == 0 else scale
 
 
 def landmarks_to_image(landmarks: np.ndarray, matrix: np.ndarray) -> np.ndarray:
-    """Crop landmarks (..., 21, 3) -> image landmarks (..., 21, 3) for one crop's matrix.
+    """Crop landmarks (..., 21, 3) -> image landmarks (..., 21, 3) for one crop's matrix
+    (2, 3), or for a batch of crops and their matrices (N, 21, 3) and (N, 2, 3).
 
     x, y go through the inverse of `matrix` (image -> crop, (2, 3)); z is scaled like x
     (LandmarkProjectionCalculator) and divided by NORMALIZE_Z, so it is in image pixels at
     MediaPipe's depth scale.
     """
     lm = np.asarray(landmarks, dtype=np.float64)
-    inv = invert_affine(np.asarray(matrix, dtype=np.float64))
-    xy = lm[..., :2] @ inv[:, :2].T + inv[:, 2]
-    z = lm[..., 2:3] * crop_scale(matrix) / NORMALIZE_Z
+    inv = invert_affine(matrix)
+    xy = lm[..., :2] @ inv[..., :2].swapaxes(-1, -2) + inv[..., None, :, 2]
+    z = lm[..., 2:3] * (np.asarray(crop_scale(matrix))[..., None, None] / NORMALIZE_Z)
     return np.concatenate([xy, z], axis=-1)
 
 
 def world_landmarks_to_image(world: np.ndarray, matrix: np.ndarray) -> np.ndarray:
-    """World landmarks (..., 21, 3) in the crop's axes -> the image's axes, metres.
+    """World landmarks (..., 21, 3) in the crop's axes -> the image's axes, metres (one
+    matrix (2, 3), or a batch as in `landmarks_to_image`).
 
     x, y turn by the crop's rotation and are un-mirrored when the crop was mirrored (the
     orthonormal part of the crop -> image map); z is unchanged.
     """
     w = np.asarray(world, dtype=np.float64)
-    linear = invert_affine(np.asarray(matrix, dtype=np.float64))[:, :2]
-    linear = linear / np.sqrt(abs(np.linalg.det(linear)))
-    return np.concatenate([w[..., :2] @ linear.T, w[..., 2:3]], axis=-1)
+    linear = invert_affine(matrix)[..., :2]
+    linear = linear / np.sqrt(np.abs(np.linalg.det(linear)))[..., None, None]
+    return np.concatenate([w[..., :2] @ linear.swapaxes(-1, -2), w[..., 2:3]], axis=-1)
 
 
 def is_mirrored(matrix: np.ndarray) -> bool:

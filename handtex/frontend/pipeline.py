@@ -304,19 +304,24 @@ class HandFrontEnd:
     ) -> list[_Crop]:
         """One batched landmark call over the crops of `rects` -> outputs in image pixels."""
         size = LANDMARK_INPUT_SIZE
-        matrices = [rect_to_crop_matrix(r, size, f) for r, f in zip(rects, mirrored, strict=True)]
+        matrices = np.stack([rect_to_crop_matrix(r, size, f)
+                             for r, f in zip(rects, mirrored, strict=True)])  # fmt: skip
         batch = np.stack([warp_crop(image, m, size) for m in matrices])
         out = self.landmark_model(batch)
-        lm = np.asarray(out["landmarks"], dtype=np.float64).reshape(len(rects), -1, 3)
-        world = np.asarray(out["world_landmarks"], dtype=np.float64).reshape(len(rects), -1, 3)
+        # Every crop's outputs to the image at once (one batched inverse, not one per crop).
+        lm = landmarks_to_image(
+            np.asarray(out["landmarks"], dtype=np.float64).reshape(len(rects), -1, 3), matrices)
+        world = world_landmarks_to_image(
+            np.asarray(out["world_landmarks"], dtype=np.float64).reshape(len(rects), -1, 3),
+            matrices)  # fmt: skip
         presence = np.asarray(out["presence"], dtype=np.float64).reshape(-1)
         right = right_hand_score(np.asarray(out["handedness"]).reshape(-1), list(mirrored))
         return [
             _Crop(
                 rects[i],
                 bool(mirrored[i]),
-                landmarks_to_image(lm[i], matrices[i]),
-                world_landmarks_to_image(world[i], matrices[i]),
+                lm[i],
+                world[i],
                 float(presence[i]),
                 float(right[i]),
             )  # fmt: skip
