@@ -71,11 +71,15 @@ def observed_texture(uv: np.ndarray, rgb: np.ndarray, size: int,
     # Where no sample is within reach (weight ~ 0) the texel stays 0; elsewhere it is the
     # texel's own mean, or for a gap its neighbours' blurred sum over their blurred count
     # (in place: this runs on every /reconstruct).
-    observed = blurred
-    np.copyto(observed, colour, where=hit[..., None])
-    divisor = np.where(hit, count, weight)
-    divisor[weight < 1e-9] = np.inf
-    observed /= divisor[..., None]
+    # The hit texels are a few thousand of T^2: written by index, not by a full-size mask.
+    texels = np.flatnonzero(hit)
+    observed = blurred.reshape(-1, 3)
+    observed[texels] = colour.reshape(-1, 3)[texels]
+    divisor = weight.reshape(-1).copy()
+    divisor[texels] = count.reshape(-1)[texels]
+    divisor[divisor < 1e-9] = np.inf
+    observed /= divisor[:, None]
+    observed = observed.reshape(colour.shape)
     density = blur(hit.astype(np.float32))
     confidence = np.clip(density / DENSE_FRACTION, 0.0, 1.0)
     return observed, confidence
