@@ -68,6 +68,21 @@ def test_erode_drops_silhouette_pixels() -> None:
     np.testing.assert_array_equal(np_back_project.visible_mask(face_id[0].numpy(), 1), kept)
 
 
+def test_background_distance_gives_every_erosion_at_once() -> None:
+    # Random silhouettes, some touching or filling the image: distance > e is the erosion by
+    # e that the torch version computes (outside the image counts as foreground).
+    rng = np.random.default_rng(11)
+    for trial in range(20):
+        h, w = (int(v) for v in rng.integers(3, 24, 2))
+        face_id = torch.where(torch.tensor(rng.random((1, h, w)) < 0.85), 0, -1)
+        if trial % 5 == 0:
+            face_id[:] = 0
+        distance = np_back_project.background_distance(face_id[0].numpy())
+        for erode in range(4):
+            np.testing.assert_array_equal(distance > erode,
+                                          visible_mask(face_id, erode=erode)[0].numpy())
+
+
 def test_numpy_matches_torch() -> None:
     posed, faces, uvs, fuv, _, out = _scene()
     for erode in (0, 2):
