@@ -114,6 +114,20 @@ def test_samples_are_handtex_back_projection(models, photo):
     assert (full.face_id >= 0).sum() == (view.frags.face_id >= 0).sum()
 
 
+def test_a_view_interpolates_uv_once_per_faces_uv(models, photo):
+    image, bbox = photo
+    pipe = Pipeline(models, render_max_side=0)
+    rec = pipe.reconstruct(image, "right", bbox, texture=False, overlay=False)
+    k = intrinsics(rec.focal_length[0], rec.principal_point)
+    view = pipe.render_view(image, rec.vertices, rec.faces, k)
+    first = pipe.pixel_uv(view, rec.faces_uv)
+    assert pipe.pixel_uv(view, rec.faces_uv) is first  # cached
+    other = rec.faces_uv[:, ::-1].copy()  # another corner order: another interpolation
+    fresh = pipe.pixel_uv(pipe.render_view(image, rec.vertices, rec.faces, k), other)
+    np.testing.assert_array_equal(pipe.pixel_uv(view, other), fresh)
+    assert len(first) == int(view.frags.mask.sum())
+
+
 def test_subsampling_and_downscaling(models, photo):
     image, bbox = photo
     full = Pipeline(models, texture_samples=0, render_max_side=0)
