@@ -7,11 +7,12 @@ HTTP connection each) after `--warmup` untimed ones, and records p50/p90 latency
 side) and requests per second (requests / wall time). /reconstruct sends the committed
 example photo (tests/data/hand.jpg, 640x480) with its hand box (the detector skipped) and
 without (the palm detector finds the hand), and returns everything (texture and overlay);
-/complete-texture sends `--samples` random UV-RGB samples and gets a PNG back. The server's
-own stage timings (`timings_ms`) give the share of /reconstruct time spent outside the ONNX
-models (regressor, completer, palm detector, landmark network; at one client, so no
-queueing is counted; the fit counts as inside). Writes bench/results/service.json and a
-table in service.md beside it.
+/complete-texture sends `--samples` random UV-RGB samples and gets a PNG back. A latency
+ends when the whole response has arrived (the client's own parsing of it is not counted).
+The server's own stage timings (its `Server-Timing` header, the same as the body's
+`timings_ms`, the JSON's encoding included) give the share of /reconstruct time spent
+outside the ONNX models and the fit (at one client, so no queueing is counted). Writes
+bench/results/service.json and a table in service.md beside it.
 
 Clients and server share the CPU: on a 2-core machine the client threads take a little of
 it, so these are lower bounds of what the server alone would do.
@@ -154,8 +155,21 @@ def _percentile(values: list[float], q: float) -> float:
     return round(float(np.percentile(values, q)), 2)
 
 
+def server_timings(response) -> dict[str, float]:
+    """The `Server-Timing` header (name;dur=ms, ...) as {stage: ms}: the same stages as the
+    body's `timings_ms`, read without parsing a half-megabyte JSON body on the client."""
+    stages = {}
+    for item in response.headers.get("server-timing", "").split(","):
+        name, _, duration = item.strip().partition(";dur=")
+        if name and duration:
+            stages[name] = float(duration)
+    return stages
+
+
 def run_clients(send, clients: int, requests: int, warmup: int) -> dict:
-    """`send(http_client) -> server timings or None`, from `clients` threads -> a row."""
+    """`send(http_client) -> response`, from `clients` threads -> a row. The latency is the
+    time until the whole response has arrived (not what the client then does with it); the
+    server's stage timings come from its `Server-Timing` header."""
     import httpx
 
     latencies: list[float] = []
@@ -172,12 +186,13 @@ def run_clients(send, clients: int, requests: int, warmup: int) -> dict:
                         return
                 start = time.perf_counter()
                 try:
-                    timings = send(http)
+                    response = send(http)
                 except Exception as err:  # noqa: BLE001 - counted, reported
                     with lock:
                         errors.append(repr(err))
                     continue
                 ms = 1000 * (time.perf_counter() - start)
+                timings = server_timings(response)
                 with lock:
                     latencies.append(ms)
                     if timings:
@@ -231,7 +246,7 @@ def run(args: argparse.Namespace) -> int:
         r = http.post(url + "/reconstruct", files={"image": ("hand.jpg", photo, "image/jpeg")},
                       data=fields)  # fmt: skip
         r.raise_for_status()
-        return r.json()["timings_ms"]
+        return r
 
     def with_box(http):
         return reconstruct(http, {"bbox": bbox})
@@ -243,7 +258,7 @@ def run(args: argparse.Namespace) -> int:
         r = http.post(url + "/complete-texture", content=payload,
                       headers={"content-type": "application/json"})  # fmt: skip
         r.raise_for_status()
-        return None
+        return r
 
     env = {"HANDTEX_THREADS": str(args.threads)} if args.threads else {}
     rows = []

@@ -19,6 +19,7 @@ from service.encode import (
     png_many,
     png_start,
     reconstruction_json,
+    server_timing,
 )
 from service.pipeline import Reconstruction
 
@@ -125,3 +126,12 @@ def test_pending_pngs_give_the_body_the_finished_ones_give():
     finished = reconstruction_json(rec, TopologyCache(), png_bytes(image), None, {})
     assert reconstruction_json(rec, TopologyCache(), pending[0], None, {}) == finished
     assert json.loads(finished)["texture_png"] == base64.b64encode(png_bytes(image)).decode()
+
+
+def test_server_timing_header_round_trips_through_the_benchmarks_reader():
+    from bench.service import server_timings
+
+    class Response:
+        headers = {"server-timing": server_timing({"decode": 1.234, "fit": 12.5, "total": 99.0})}
+
+    assert server_timings(Response()) == {"decode": 1.23, "fit": 12.5, "total": 99.0}
