@@ -60,7 +60,8 @@ def build_parser(preview_mode: bool) -> argparse.ArgumentParser:
     p.add_argument("--backgrounds", default=None, help="optional folder of background photos")
     p.add_argument("--preset", default=None,
                    help="engine preset (training.synth.presets: 'baseline' is the engine before "
-                   "the realism steps, '+views' ... its steps); default: the engine's defaults, "
+                   "the realism steps, '+views' ... its steps, '+held_objects' the default with "
+                   "a held object in a quarter of the hands); default: the engine's defaults, "
                    "the realistic renders")  # fmt: skip
     return p
 
