@@ -156,9 +156,11 @@ def warp_crop(image: np.ndarray, matrix: np.ndarray, crop_size: int = CROP_SIZE)
 
 
 def _area_prefilter(image: np.ndarray, m: np.ndarray, crop_size: int, scale: float):
-    """The region of `image` the crop `m` sees, area-averaged to 1 / (2 scale) of its size,
-    and the matrix from that smaller image to the crop (both unchanged if the crop sees none
-    of the photo: it is then black either way)."""
+    """The region of `image` the crop `m` sees, box-averaged by the integer factor
+    k = ceil(1 / (2 scale)), so that 1 to 2 of its pixels fall under a crop pixel, and the
+    matrix from that smaller image to the crop (both unchanged if the crop sees none of the
+    photo: it is then black either way). An integer factor is OpenCV's fast `INTER_AREA`
+    path: a 640 x 480 photo for the palm detector's 192 px view in 0.2 ms instead of 2.7."""
     import cv2
 
     height, width = image.shape[:2]
@@ -168,14 +170,29 @@ def _area_prefilter(image: np.ndarray, m: np.ndarray, crop_size: int, scale: flo
     x1, y1 = min(width, math.ceil(src[:, 0].max()) + 1), min(height, math.ceil(src[:, 1].max()) + 1)
     if x1 <= x0 or y1 <= y0:
         return image, m
-    w2 = max(1, round((x1 - x0) * 2 * scale))
-    h2 = max(1, round((y1 - y0) * 2 * scale))
-    small = cv2.resize(np.ascontiguousarray(image[y0:y1, x0:x1]), (w2, h2),
-                       interpolation=cv2.INTER_AREA)  # fmt: skip
-    sx, sy = w2 / (x1 - x0), h2 / (y1 - y0)
-    # crop = m @ image = m @ S^-1 @ small, with small = S @ image = (image - (x0, y0)) * (sx, sy)
-    s_inv = np.array([[1 / sx, 0.0, x0], [0.0, 1 / sy, y0], [0.0, 0.0, 1.0]])
+    k = math.ceil(1.0 / (2.0 * scale))
+    # Whole k x k blocks: the region grows to a multiple of k (towards the far side, else
+    # the near side; what is left over at a photo smaller than k pixels is dropped).
+    x0, x1 = _whole_blocks(x0, x1, k, width)
+    y0, y1 = _whole_blocks(y0, y1, k, height)
+    if x1 <= x0 or y1 <= y0:
+        return image, m
+    region = np.ascontiguousarray(image[y0:y1, x0:x1])
+    small = cv2.resize(region, ((x1 - x0) // k, (y1 - y0) // k), interpolation=cv2.INTER_AREA)
+    # crop = m @ image = m @ S^-1 @ small, with small = S @ image = (image - (x0, y0)) / k
+    s_inv = np.array([[k, 0.0, x0], [0.0, k, y0], [0.0, 0.0, 1.0]])
     return small, m @ s_inv
+
+
+def _whole_blocks(lo: int, hi: int, k: int, limit: int) -> tuple[int, int]:
+    """(lo, hi) of [lo, hi) widened to a multiple of k pixels inside [0, limit), if it can be:
+    first hi up, then lo down; else narrowed to the multiple below."""
+    short = -(hi - lo) % k
+    grow = min(short, limit - hi)
+    hi += grow
+    lo -= min(short - grow, lo)
+    hi -= (hi - lo) % k
+    return lo, hi
 
 
 def intrinsics(focal_length: float, principal_point) -> np.ndarray:

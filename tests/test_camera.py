@@ -7,6 +7,7 @@ import torch
 from handtex.camera import (
     CROP_SIZE,
     FOCAL_LENGTH,
+    _whole_blocks,
     apply_affine,
     backbone_columns,
     bbox_to_crop,
@@ -75,6 +76,28 @@ def test_warp_crop_matches_a_bilinear_reference_and_antialiases_big_reductions()
     checker = ((np.indices((800, 800)).sum(0) % 2) * 255).astype(np.uint8)
     small = warp_crop(checker, crop_matrix(np.array([400.0, 400.0]), 800.0, 100), 100)
     assert abs(small.astype(float).mean() - 127.5) < 2 and small.std() < 3
+
+
+@pytest.mark.parametrize("size", [(601, 803), (480, 640), (97, 131)])
+def test_big_reductions_fill_the_crop_with_the_photo(size):
+    """The prefilter's integer box factor: a photo whose sides are not multiples of it still
+    fills its crop, bright up to its border (the bilinear step blends the last pixel)."""
+    h, w = size
+    image = np.full((h, w, 3), 200, np.uint8)
+    crop = warp_crop(image, crop_matrix(np.array([w / 2, h / 2]), 1.02 * max(w, h), 64), 64)
+    rows = np.flatnonzero(crop[:, 32, 0] > 100)
+    cols = np.flatnonzero(crop[32, :, 0] > 100)
+    assert np.abs(crop[rows[1]:rows[-1], cols[1]:cols[-1]].astype(int) - 200).max() <= 1
+    assert cols[-1] - cols[0] >= 61 * w / max(w, h)  # the whole width: no column dropped
+
+
+def test_whole_blocks_widen_the_region_inside_the_photo():
+    assert _whole_blocks(0, 641, 2, 641) == (0, 640)  # no room: narrowed to a multiple
+    assert _whole_blocks(3, 10, 4, 11) == (3, 11)  # grown at the far side first
+    assert _whole_blocks(3, 10, 4, 10) == (2, 10)  # then at the near side
+    lo, hi = _whole_blocks(5, 12, 3, 100)
+    assert (hi - lo) % 3 == 0 and lo <= 5 and hi >= 12
+    assert _whole_blocks(0, 3, 4, 3) == (0, 0)  # smaller than one block
 
 
 def test_backbone_columns_is_hamers_slice():
