@@ -38,7 +38,9 @@ def _filtered(image: np.ndarray) -> tuple[bytes, np.ndarray]:
     """An image -> its IHDR data and its rows with PNG's "Up" filter, (H, 1 + W C) uint8."""
     image = np.asarray(image)
     if image.dtype != np.uint8:
-        image = np.round(np.clip(image, 0.0, 1.0) * 255.0).astype(np.uint8)
+        import cv2  # x 255 rounded to nearest (even on ties) and saturated: 5x numpy's chain
+
+        image = cv2.convertScaleAbs(np.clip(image, 0.0, 1.0), alpha=255.0)
     if image.ndim == 2:
         image = image[..., None]
     height, width, channels = image.shape
@@ -73,11 +75,12 @@ class PendingPNG:
         self._parts = [_PNG_POOL.submit(_deflate_part, raw[i:i + part], compress_level,
                                         i + part >= len(raw))
                        for i in range(0, len(raw), part)]  # fmt: skip
+        self._adler = _PNG_POOL.submit(isal_zlib.adler32, raw)  # the zlib stream's checksum
         self._bytes: bytes | None = None
 
     def result(self) -> bytes:
         if self._bytes is None:
-            checksum = struct.pack(">I", isal_zlib.adler32(self._raw) & 0xFFFFFFFF)
+            checksum = struct.pack(">I", self._adler.result() & 0xFFFFFFFF)
             stream = ZLIB_HEADER + b"".join(job.result() for job in self._parts) + checksum
             self._bytes = (PNG_SIGNATURE + _png_chunk(b"IHDR", self._header)
                            + _png_chunk(b"IDAT", stream) + _png_chunk(b"IEND", b""))  # fmt: skip
