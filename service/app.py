@@ -27,6 +27,7 @@ import handtex
 from service import errors
 from service.config import Settings, env_name
 from service.encode import (
+    PendingPNG,
     TopologyCache,
     b64,
     hands_json,
@@ -304,10 +305,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             if len(data) > settings.max_bytes:
                 raise RequestError(413, too_large_message(None, settings.max_bytes, "image"))
             photo = decode_image(data, settings.max_pixels)
+        textures: list[PendingPNG | None] = []
+
+        def encode_textures(recs: list) -> None:  # deflating while the overlay is drawn
+            textures[:] = png_start([r.texture if "texture" in wanted else None for r in recs])
+
         with pipeline.slot(timer):
             result = pipeline.reconstruct_hands(
                 photo, side, box, hands, texture="texture" in wanted,
                 overlay="overlay" in wanted, timer=timer,
+                on_textures=encode_textures if output_format == "json" else None,
             )  # fmt: skip
         if output_format == "glb" and not result.hands:
             raise RequestError(422, "no hand found in the photo, so there is no mesh for a "
@@ -331,8 +338,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 for i, rec in enumerate(result.hands)
             ])  # fmt: skip
         else:
-            *texs, over = png_start([r.texture if "texture" in wanted else None
-                                     for r in result.hands] + [result.overlay])  # fmt: skip
+            texs, (over,) = textures, png_start([result.overlay])
             if hands == "all":
                 body = hands_json(result, state.topology, texs, over, timings)
             else:

@@ -392,6 +392,7 @@ class Pipeline:
         hands: str = "one", texture: bool = True, overlay: bool = True,
         timer: StageTimer | None = None, found: list[Hand] | None = None,
         hooks: Sequence[HandHooks] | None = None,
+        on_textures: Callable[[list[Reconstruction]], None] | None = None,
     ) -> HandsResult:  # fmt: skip
         """Steps 0-6 for every hand `find_hands` gives (one overlay with all of them).
 
@@ -401,6 +402,8 @@ class Pipeline:
             hands: "one" or "all". texture, overlay: what to compute.
             found: the hands already found (e.g. tracked from the previous video frame):
                 step 0 is skipped. hooks: one `HandHooks` per found hand (mesh="fit").
+            on_textures: called with the hands once their textures are done, before the
+                overlay is drawn (the service starts encoding the textures then).
         """
         if side not in SIDE_CHOICES:
             raise RequestError(422, f"side: expected 'auto', 'right' or 'left', got {side!r}")
@@ -432,6 +435,8 @@ class Pipeline:
             timer.merge(own)
             recs.append(rec)
         result = HandsResult((width, height), recs)
+        if on_textures is not None:
+            on_textures(recs)
         if overlay:
             with timer.stage("overlay"):
                 canvas = (small if small is not None else self.downscale(image)).copy()

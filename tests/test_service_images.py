@@ -141,3 +141,14 @@ def test_decompression_bomb_is_413(size):
     with pytest.raises(ImageError) as err:  # ...refused before it is gigabytes in memory
         decode_image(data, MAX_PIXELS)
     assert err.value.status == 413
+
+
+def test_plain_jpegs_decode_to_pillows_pixels():
+    # The OpenCV fast path (upright RGB JPEG with its end marker) against Pillow's decode.
+    for quality, size in ((95, (48, 64)), (60, (33, 17))):
+        data = encode(Image.fromarray(noise(*size)), "JPEG", quality=quality)
+        assert data.endswith(b"\xff\xd9")
+        want = np.asarray(Image.open(io.BytesIO(data)).convert("RGB"))
+        got = decode_image(data, 10**8)
+        assert got.shape == want.shape and got.dtype == np.uint8
+        np.testing.assert_array_equal(got, want)
