@@ -46,7 +46,7 @@ def test_png_round_trips_random_and_smooth_images(shape):
 def test_png_deflated_in_parts_is_one_valid_zlib_stream():
     # > 3 x PNG_PART_BYTES of filtered rows: several parts, sync-flushed then joined.
     rng = np.random.default_rng(5)
-    image = np.repeat(rng.integers(0, 256, (600, 1, 3), dtype=np.uint8), 500, axis=1)
+    image = np.repeat(rng.integers(0, 256, (700, 1, 3), dtype=np.uint8), 1000, axis=1)
     image[::7] = rng.integers(0, 256, image[::7].shape, dtype=np.uint8)
     assert image.size > 3 * PNG_PART_BYTES
     data = png_bytes(image)
