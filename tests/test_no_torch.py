@@ -24,7 +24,14 @@ def _imported_packages(path) -> set[str]:
     """Top-level packages a Python file imports (absolute imports, at any depth)."""
     import ast
 
-    tree = ast.parse(path.read_text(), str(path))
+    source = path.read_text()
+    try:
+        tree = ast.parse(source, str(path))
+    except SystemError:
+        # CPython 3.11.7's AST validator keeps its recursion depth in shared state: a parse
+        # racing another thread's compile fails spuriously ("recursion depth mismatch",
+        # CPython gh-106905, fixed in 3.11.8). The source is fine; parse it again.
+        tree = ast.parse(source, str(path))
     names = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
