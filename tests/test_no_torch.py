@@ -28,9 +28,9 @@ def _imported_packages(path) -> set[str]:
     try:
         tree = ast.parse(source, str(path))
     except SystemError:
-        # CPython 3.11.7's AST validator keeps its recursion depth in shared state: a parse
-        # racing another thread's compile fails spuriously ("recursion depth mismatch",
-        # CPython gh-106905, fixed in 3.11.8). The source is fine; parse it again.
+        # "AST constructor recursion depth mismatch": CPython's AST builder can be left with
+        # a stale recursion count by an earlier failed conversion elsewhere in the process
+        # (CPython gh-106905); seen once in a full run here, on 3.11.7. The source is fine.
         tree = ast.parse(source, str(path))
     names = set()
     for node in ast.walk(tree):
