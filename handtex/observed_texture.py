@@ -95,6 +95,13 @@ def keep_observed(completed: np.ndarray, uv: np.ndarray, rgb: np.ndarray,
             is kept (there is no surface there to have been seen).
     """
     observed, confidence = observed_texture(uv, rgb, completed.shape[0])
+    return blend_observed(completed, observed, confidence, uv_mask)
+
+
+def blend_observed(completed: np.ndarray, observed: np.ndarray, confidence: np.ndarray,
+                   uv_mask: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+    """`keep_observed` given `observed_texture`'s (observed, confidence), which do not depend
+    on the completer: the service computes them while the completer runs."""
     if uv_mask is not None:
         confidence = confidence * uv_mask
     # c * observed + (1 - c) * completed, as completed + c * (observed - completed): two

@@ -59,6 +59,7 @@ import math
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -82,7 +83,7 @@ from handtex.fit import FitResult, HandFitter, HandParams
 from handtex.frontend.pipeline import Hand, HandFrontEnd
 from handtex.mesh import vertex_normals
 from handtex.mirror import mirror_faces, mirror_keypoints_2d, mirror_points, mirror_rotmat
-from handtex.observed_texture import keep_observed
+from handtex.observed_texture import blend_observed, observed_texture
 from handtex.raster import Fragments, interpolate_at, project, rasterize, sample_texture
 from service.errors import RequestError
 from service.models import Models
@@ -282,6 +283,7 @@ class RenderView:
     frags: Fragments | None
     scale: tuple[float, float]
     _uv: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+    _shade: np.ndarray | None = field(default=None, repr=False)
 
     @cached_property
     def foreground(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -311,6 +313,8 @@ class Pipeline:
         self.render_max_side = render_max_side
         self.overlay_alpha = overlay_alpha
         self._slots = threading.BoundedSemaphore(concurrency)
+        # One helper thread per request computed at once (`texture_and_overlay`).
+        self._helper = ThreadPoolExecutor(max(1, concurrency), thread_name_prefix="handtex-tex")
         asset = models.asset
         self._topology = {
             "right": (asset.faces.astype(np.int64), asset.faces_uv.astype(np.int64)),
@@ -424,11 +428,13 @@ class Pipeline:
             if self.mesh == "fit":
                 rec = self.reconstruct_fitted(image, hand, hand_side, bbox,
                                               texture=texture or overlay, overlay=False,
+                                              shade=overlay,
                                               timer=own, small=small,
                                               hooks=hooks[i] if hooks else None)  # fmt: skip
             else:
                 rec = self.reconstruct(image, hand_side, bbox if bbox is not None else hand.bbox,
                                        texture=texture or overlay, overlay=False, timer=own,
+                                       shade=overlay,
                                        small=small)  # fmt: skip
             rec.hand = hand
             rec.timings_ms = own.total()
@@ -455,7 +461,7 @@ class Pipeline:
     def reconstruct(
         self, image: np.ndarray, side: str = "right", bbox: np.ndarray | None = None,
         texture: bool = True, overlay: bool = True, timer: StageTimer | None = None,
-        small: np.ndarray | None = None,
+        small: np.ndarray | None = None, shade: bool = False,
     ) -> Reconstruction:  # fmt: skip
         """Steps 1-6 for one hand of known side and box on an (H, W, 3) uint8 RGB photo.
 
@@ -463,6 +469,7 @@ class Pipeline:
             side: "right" or "left". bbox: (4,) x1, y1, x2, y2 pixels, or None (the photo's
                 centred square is the crop). texture, overlay: what to compute (an overlay
                 needs the texture). small: the photo already `downscale`d, if at hand.
+                shade: shade the mesh for an overlay drawn later (`texture_and_overlay`).
         """
         if side not in SIDES:
             raise RequestError(422, f"side: expected 'right' or 'left', got {side!r}")
@@ -500,12 +507,13 @@ class Pipeline:
             global_orient=rotmat_to_axis_angle(orient).reshape(3),
             hand_pose=rotmat_to_axis_angle(pose), betas=out["betas"][0],
         )  # fmt: skip
-        return self.texture_and_overlay(result, image, texture, overlay, timer, small)
+        return self.texture_and_overlay(result, image, texture, overlay, timer, small,
+                                        shade=shade)  # fmt: skip
 
     def reconstruct_fitted(
         self, image: np.ndarray, hand: Hand, side: str, bbox: np.ndarray | None = None,
         texture: bool = True, overlay: bool = True, timer: StageTimer | None = None,
-        small: np.ndarray | None = None, hooks: HandHooks | None = None,
+        small: np.ndarray | None = None, hooks: HandHooks | None = None, shade: bool = False,
     ) -> Reconstruction:  # fmt: skip
         """Steps 1-2 by fitting instead of regressing (`HANDTEX_MESH=fit`): our hand fitted to
         the front end's 2D keypoints and metric world landmarks (`handtex.fit`, initialised
@@ -514,6 +522,7 @@ class Pipeline:
         Args:
             hand: the front end's hand. side: "right" or "left". bbox: the box reported (the
                 caller's, or None for the keypoints' box). hooks: a caller's per-hand state.
+                shade: as in `reconstruct`.
         """
         hooks = hooks or HandHooks()
         if side not in SIDES:
@@ -542,7 +551,7 @@ class Pipeline:
             betas=fitted.betas, hand=hand, fit=fitted,
         )  # fmt: skip
         return self.texture_and_overlay(result, image, texture, overlay, timer, small,
-                                        hooks.texels, hooks.complete)  # fmt: skip
+                                        hooks.texels, hooks.complete, shade)  # fmt: skip
 
     def full_camera(self, image_size: tuple[int, int]
                     ) -> tuple[float, tuple[float, float], np.ndarray]:  # fmt: skip
@@ -577,13 +586,14 @@ class Pipeline:
                             overlay: bool, timer: StageTimer, small: np.ndarray | None = None,
                             texels: TexelMemory | None = None,
                             complete: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
-                            ) -> Reconstruction:  # fmt: skip
+                            shade: bool = False) -> Reconstruction:  # fmt: skip
         """Steps 3-6 for a placed mesh: rasterize, back-project, complete, keep the observed
         texels, overlay (what `texture`/`overlay` ask; an overlay needs the texture).
 
         With `texels` (a video track's memory), the kept texels of this photo go into it and
         both the completer and the kept texels use what it returns instead; `complete`
-        replaces `self.complete`."""
+        replaces `self.complete`. `shade`: shade the mesh's pixels (`pixel_shade`) for an
+        overlay drawn later, as the overlay itself does."""
         if not (texture or overlay):
             return result
         width, height = result.image_size
@@ -604,12 +614,23 @@ class Pipeline:
                 uv, rgb = kept_uv, kept_rgb = texels(kept_uv, kept_rgb)
         keep = subsample(len(uv), self.texture_samples)
         result.samples = len(keep)
+        # The photo's own texels do not depend on the completer: worked out on a helper
+        # thread while it runs (onnxruntime leaves a core idle often enough that this hides
+        # their ~2 ms instead of slowing the completer; measured here), blended in after.
+        observed = (self._helper.submit(observed_texture, kept_uv, kept_rgb,
+                                        self.models.texture_size)
+                    if self.keep_observed else None)  # fmt: skip
+        # So is the overlay's shading.
+        shading = (self._helper.submit(self.pixel_shade, view, verts_cam, faces)
+                   if overlay or shade else None)  # fmt: skip
         with timer.stage("completer"):
             result.texture = (complete or self.complete)(uv[keep], rgb[keep])
-        if self.keep_observed:
+        if shading is not None:
+            shading.result()  # cached on the view
+        if observed is not None:
             with timer.stage("keep_observed"):
-                result.texture = keep_observed(result.texture, kept_uv, kept_rgb,
-                                               self.uv_mask)  # fmt: skip
+                result.texture = blend_observed(result.texture, *observed.result(),
+                                                self.uv_mask)  # fmt: skip
         if overlay:
             with timer.stage("overlay"):
                 result.overlay = self.overlay(view, verts_cam, faces, faces_uv, result.texture)
@@ -715,6 +736,23 @@ class Pipeline:
         self.draw_overlay(out, view, verts_cam, faces, faces_uv, texture)
         return out
 
+    def pixel_shade(self, view: RenderView, verts_cam: np.ndarray,
+                    faces: np.ndarray) -> np.ndarray:  # fmt: skip
+        """(L, 1) the overlay's Lambert shading at `view.foreground`'s pixels, once per view.
+
+        Light from the camera: the surface faces it where its normal points towards -z.
+        Shaded per vertex and interpolated (Gouraud): a hand's faces span a few pixels here,
+        so this looks the same as shading each pixel's normal, at a third the cost."""
+        if view._shade is None:
+            ys, xs, _ = view.foreground
+            if view.frags is None:
+                view._shade = np.zeros((0, 1))
+            else:
+                lambert = np.clip(-vertex_normals(verts_cam, faces)[:, 2:], 0.0, 1.0)
+                view._shade = interpolate_at(AMBIENT + DIFFUSE * lambert, view.frags.face_id,
+                                             view.frags.bary, ys, xs, faces)  # fmt: skip
+        return view._shade
+
     def draw_overlay(self, out: np.ndarray, view: RenderView, verts_cam: np.ndarray,
                      faces: np.ndarray, faces_uv: np.ndarray, texture: np.ndarray) -> None:
         """Blend the shaded, textured mesh of `view` into `out` (h, w, 3) uint8, in place."""
@@ -723,12 +761,7 @@ class Pipeline:
             return
         x0, y0, x1, y1 = view.window
         colour = sample_texture(texture, self.pixel_uv(view, faces_uv))
-        # Light from the camera: the surface faces it where its normal points towards -z.
-        # Shaded per vertex and interpolated (Gouraud): a hand's faces span a few pixels
-        # here, so this looks the same as shading each pixel's normal, at a third the cost.
-        shade = AMBIENT + DIFFUSE * np.clip(-vertex_normals(verts_cam, faces)[:, 2:], 0.0, 1.0)
-        shade = interpolate_at(shade, view.frags.face_id, view.frags.bary, ys, xs, faces)
-        lit = np.clip(colour * shade, 0.0, 1.0) * 255.0
+        lit = np.clip(colour * self.pixel_shade(view, verts_cam, faces), 0.0, 1.0) * 255.0
         region = out[y0:y1, x0:x1]
         a = self.overlay_alpha
         region[ys, xs] = np.round(a * lit + (1.0 - a) * region[ys, xs]).astype(np.uint8)

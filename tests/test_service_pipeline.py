@@ -21,7 +21,7 @@ from handtex.mirror import mirror_axis_angle, mirror_points, mirror_rotmat
 from handtex.raster import project, rasterize
 from service.glb import OPENCV_TO_GLTF, reconstruction_glb, split_seams
 from service.models import load_models
-from service.pipeline import Pipeline, rotmat_to_axis_angle
+from service.pipeline import AMBIENT, DIFFUSE, Pipeline, rotmat_to_axis_angle
 from training.render.normals import vertex_normals as vertex_normals_torch
 
 DATA = Path(__file__).parent / "data"
@@ -126,6 +126,21 @@ def test_a_view_interpolates_uv_once_per_faces_uv(models, photo):
     fresh = pipe.pixel_uv(pipe.render_view(image, rec.vertices, rec.faces, k), other)
     np.testing.assert_array_equal(pipe.pixel_uv(view, other), fresh)
     assert len(first) == int(view.frags.mask.sum())
+
+
+def test_overlay_shading_is_worked_out_once_per_view(models, photo):
+    image, bbox = photo
+    pipe = Pipeline(models, render_max_side=0)
+    result = pipe.reconstruct_hands(image, "right", np.asarray(bbox, float), "one")
+    rec = result.hands[0]
+    cached = rec.view._shade  # computed while the completer ran
+    assert cached is not None and len(cached) == int(rec.view.frags.mask.sum())
+    k = intrinsics(rec.focal_length[0], rec.principal_point)
+    fresh = pipe.pixel_shade(pipe.render_view(image, rec.vertices, rec.faces, k), rec.vertices,
+                             rec.faces)  # fmt: skip
+    np.testing.assert_array_equal(cached, fresh)
+    assert pipe.pixel_shade(rec.view, rec.vertices, rec.faces) is cached
+    assert ((cached >= AMBIENT) & (cached <= AMBIENT + DIFFUSE + 1e-12)).all()
 
 
 def test_subsampling_and_downscaling(models, photo):
