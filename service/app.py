@@ -306,9 +306,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 raise RequestError(413, too_large_message(None, settings.max_bytes, "image"))
             photo = decode_image(data, settings.max_pixels)
         textures: list[PendingPNG | None] = []
+        overlay: list[PendingPNG] = []
 
-        def encode_textures(recs: list) -> None:  # deflating while the overlay is drawn
+        def encode_textures(recs: list) -> None:
+            # Deflating while the overlay is drawn: the textures, and the overlay's rows
+            # outside the hands' windows (the photo's).
             textures[:] = png_start([r.texture if "texture" in wanted else None for r in recs])
+            base = pipeline.overlay_base(recs) if "overlay" in wanted else None
+            if base is not None:
+                overlay[:] = [PendingPNG(base[0], later=base[1])]
 
         with pipeline.slot(timer):
             result = pipeline.reconstruct_hands(
@@ -338,7 +344,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 for i, rec in enumerate(result.hands)
             ])  # fmt: skip
         else:
-            texs, (over,) = textures, png_start([result.overlay])
+            texs = textures
+            over = (overlay[0].finish(result.overlay) if overlay and result.overlay is not None
+                    else png_start([result.overlay])[0])  # fmt: skip
             if hands == "all":
                 body = hands_json(result, state.topology, texs, over, timings)
             else:

@@ -35,8 +35,8 @@ def _png_chunk(tag: bytes, data: bytes) -> bytes:
             + struct.pack(">I", isal_zlib.crc32(tag + data) & 0xFFFFFFFF))  # fmt: skip
 
 
-def _filtered(image: np.ndarray) -> tuple[bytes, np.ndarray]:
-    """An image -> its IHDR data and its rows with PNG's "Up" filter, (H, 1 + W C) uint8."""
+def _image_rows(image: np.ndarray) -> tuple[bytes, np.ndarray]:
+    """An image -> its IHDR data and its 8-bit rows (H, W C) uint8."""
     image = np.asarray(image)
     if image.dtype != np.uint8:
         import cv2  # x 255 rounded to nearest (even on ties) and saturated: 5x numpy's chain
@@ -45,13 +45,21 @@ def _filtered(image: np.ndarray) -> tuple[bytes, np.ndarray]:
     if image.ndim == 2:
         image = image[..., None]
     height, width, channels = image.shape
-    rows = image.reshape(height, width * channels)
-    filtered = np.empty((height, width * channels + 1), np.uint8)
-    filtered[:, 0] = PNG_FILTER_UP
-    filtered[0, 1:] = rows[0]  # the row above the first is zeros
-    np.subtract(rows[1:], rows[:-1], out=filtered[1:, 1:])  # modulo 256, as the spec says
     header = struct.pack(">IIBBBBB", width, height, 8, PNG_COLOUR_TYPES[channels], 0, 0, 0)
-    return header, filtered
+    return header, image.reshape(height, width * channels)
+
+
+def _filter_rows(rows: np.ndarray, lo: int, hi: int, out: np.ndarray) -> None:
+    """PNG's "Up" filter of rows [lo, hi) of (H, W C) `rows` into `out` (H, 1 + W C): each
+    byte minus the byte above it, modulo 256, as the spec says (above row 0: zeros)."""
+    if hi <= lo:
+        return
+    out[lo:hi, 0] = PNG_FILTER_UP
+    first = lo
+    if lo == 0:
+        out[0, 1:] = rows[0]
+        first = 1
+    np.subtract(rows[first:hi], rows[first - 1:hi - 1], out=out[first:hi, 1:])
 
 
 def _deflate_part(data: memoryview, level: int, last: bool) -> bytes:
@@ -67,22 +75,66 @@ _PNG_POOL = ThreadPoolExecutor(max_workers=2, thread_name_prefix="handtex-png")
 
 
 class PendingPNG:
-    """One image's PNG being deflated on the encode pool; `result()` waits for its bytes."""
+    """One image's PNG being deflated on the encode pool; `result()` waits for its bytes.
 
-    def __init__(self, image: np.ndarray, compress_level: int = PNG_COMPRESS_LEVEL) -> None:
-        self._header, filtered = _filtered(image)
-        self._raw = memoryview(filtered).cast("B")
-        raw, part = self._raw, PNG_PART_BYTES
-        self._parts = [_PNG_POOL.submit(_deflate_part, raw[i:i + part], compress_level,
-                                        i + part >= len(raw))
-                       for i in range(0, len(raw), part)]  # fmt: skip
-        self._adler = _PNG_POOL.submit(isal_zlib.adler32, raw)  # the zlib stream's checksum
+    `later` (r0, r1): rows of `image` that are not final yet (the service's overlay, whose
+    rows outside the hands' windows are the photo's: they deflate while the hands are
+    drawn). Everything else starts now; those rows once `finish(final_image)` is called.
+    """
+
+    def __init__(self, image: np.ndarray, compress_level: int = PNG_COMPRESS_LEVEL,
+                 later: tuple[int, int] | None = None) -> None:  # fmt: skip
+        self._header, rows = _image_rows(image)
+        height = len(rows)
+        self._level = compress_level
+        self._filtered = np.empty((height, rows.shape[1] + 1), np.uint8)
+        self._raw = memoryview(self._filtered).cast("B")
+        # Filtered row r reads image rows r and r - 1: the rows still to come are r0..r1,
+        # r1 included; the stream's parts are [0, r0), [r0, r1 + 1), [r1 + 1, H) in order.
+        r0, r1 = (height, height) if later is None else (max(0, later[0]), min(height, later[1]))
+        self._bands = [(0, r0), (r0, min(height, r1 + 1)), (min(height, r1 + 1), height)]
+        if r1 <= r0:  # nothing to come
+            self._bands = [(0, height), (height, height), (height, height)]
+        self._last = max(i for i, (lo, hi) in enumerate(self._bands) if hi > lo) if height else 0
+        self._parts: list[list] = [[], [], []]
+        for i in (0, 2):
+            self._start(rows, i)
+        self._adler = None
         self._bytes: bytes | None = None
+        if self._bands[1][1] <= self._bands[1][0]:
+            self._finish()
+
+    def _start(self, rows: np.ndarray, band: int) -> None:
+        lo, hi = self._bands[band]
+        if hi <= lo:
+            return
+        _filter_rows(rows, lo, hi, self._filtered)
+        row_bytes = self._filtered.shape[1]
+        a, b, part = lo * row_bytes, hi * row_bytes, PNG_PART_BYTES
+        self._parts[band] = [
+            _PNG_POOL.submit(_deflate_part, self._raw[i:min(b, i + part)], self._level,
+                             band == self._last and i + part >= b)
+            for i in range(a, b, part)
+        ]  # fmt: skip
+
+    def _finish(self) -> None:
+        self._adler = _PNG_POOL.submit(isal_zlib.adler32, self._raw)  # the stream's checksum
+
+    def finish(self, image: np.ndarray) -> PendingPNG:
+        """Give the final image (same shape) for the rows still to come; returns self."""
+        if self._adler is None:
+            _, rows = _image_rows(image)
+            self._start(rows, 1)
+            self._finish()
+        return self
 
     def result(self) -> bytes:
         if self._bytes is None:
+            if self._adler is None:
+                raise RuntimeError("PendingPNG: finish(image) was not called for its rows")
+            parts = b"".join(job.result() for band in self._parts for job in band)
             checksum = struct.pack(">I", self._adler.result() & 0xFFFFFFFF)
-            stream = ZLIB_HEADER + b"".join(job.result() for job in self._parts) + checksum
+            stream = ZLIB_HEADER + parts + checksum
             self._bytes = (PNG_SIGNATURE + _png_chunk(b"IHDR", self._header)
                            + _png_chunk(b"IDAT", stream) + _png_chunk(b"IEND", b""))  # fmt: skip
         return self._bytes

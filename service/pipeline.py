@@ -753,6 +753,20 @@ class Pipeline:
                                              view.frags.bary, ys, xs, faces)  # fmt: skip
         return view._shade
 
+    @staticmethod
+    def overlay_base(recs: Sequence[Reconstruction]
+                     ) -> tuple[np.ndarray, tuple[int, int]] | None:  # fmt: skip
+        """The render-scale photo the hands' shared overlay is drawn on, and the rows [r0, r1)
+        their windows span: the overlay's other rows are the photo's own (the service starts
+        encoding them before the hands are drawn). None when no hand has a view."""
+        views = [r.view for r in recs if r.view is not None]
+        if not views:
+            return None
+        spans = [(v.window[1], v.window[3]) for v in views
+                 if v.frags is not None and v.window[3] > v.window[1]]  # fmt: skip
+        rows = (min(a for a, _ in spans), max(b for _, b in spans)) if spans else (0, 0)
+        return views[0].image, rows
+
     def draw_overlay(self, out: np.ndarray, view: RenderView, verts_cam: np.ndarray,
                      faces: np.ndarray, faces_uv: np.ndarray, texture: np.ndarray) -> None:
         """Blend the shaded, textured mesh of `view` into `out` (h, w, 3) uint8, in place."""

@@ -85,6 +85,25 @@ def samples(n=20, seed=0):
 # -- what works ------------------------------------------------------------------------------
 
 
+def test_the_overlay_and_texture_pngs_are_the_pipelines_images(client, model_dir):
+    # The overlay's PNG starts on the photo's rows before the hands are drawn, the texture's
+    # while the overlay is drawn: the bytes must still be exactly the finished images.
+    from service.images import decode_image
+    from service.models import load_models
+    from service.pipeline import Pipeline
+
+    photo = decode_image(PHOTO, 10**8)
+    box = np.array([float(v) for v in BBOX.split(",")])
+    pipe = Pipeline(load_models(model_dir))
+    for hands in ("one", "all"):
+        want = pipe.reconstruct_hands(photo, "auto", box, hands)
+        body = post_photo(client, bbox=BBOX, hands=hands).json()
+        np.testing.assert_array_equal(png_of(body["overlay_png"]), want.overlay)
+        hand = body if hands == "one" else body["hands"][0]
+        np.testing.assert_array_equal(png_of(hand["texture_png"]),
+                                      np.round(want.hands[0].texture * 255).astype(np.uint8))
+
+
 def test_reconstruct_json_contract(client):
     r = post_photo(client, bbox=BBOX)
     assert r.status_code == 200, r.text

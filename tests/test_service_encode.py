@@ -14,6 +14,7 @@ import service.encode as encode_module
 from service.encode import (
     PNG_PART_BYTES,
     NonFiniteError,
+    PendingPNG,
     TopologyCache,
     png_bytes,
     png_many,
@@ -135,3 +136,25 @@ def test_server_timing_header_round_trips_through_the_benchmarks_reader():
         headers = {"server-timing": server_timing({"decode": 1.234, "fit": 12.5, "total": 99.0})}
 
     assert server_timings(Response()) == {"decode": 1.23, "fit": 12.5, "total": 99.0}
+
+
+@pytest.mark.parametrize("later", [(0, 0), (5, 9), (0, 12), (10, 40), (0, 40), (39, 40),
+                                   (0, 300), (100, 700), (650, 700)])  # fmt: skip
+def test_a_png_started_before_some_rows_are_final_encodes_the_final_image(later):
+    # The overlay's case: the photo's rows outside `later` are deflated at once, the rest
+    # (where the hands get drawn) from the final image; small and multi-part images.
+    rng = np.random.default_rng(sum(later))
+    height = 40 if later[1] <= 40 else 700
+    photo = np.repeat(rng.integers(0, 256, (height, 1, 3), dtype=np.uint8), 900, axis=1)
+    final = photo.copy()
+    r0, r1 = later
+    final[r0:r1, 100:400] = rng.integers(0, 256, final[r0:r1, 100:400].shape, dtype=np.uint8)
+    data = PendingPNG(photo, later=later).finish(final).result()
+    np.testing.assert_array_equal(decoded(data), final)
+    start = data.index(b"IDAT") + 4
+    zlib.decompress(data[start:start + int.from_bytes(data[start - 8:start - 4], "big")])
+
+
+def test_a_pending_png_without_its_final_rows_says_so():
+    with pytest.raises(RuntimeError, match="finish"):
+        PendingPNG(np.zeros((8, 8, 3), np.uint8), later=(2, 5)).result()
