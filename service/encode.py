@@ -49,25 +49,42 @@ def _image_rows(image: np.ndarray) -> tuple[bytes, np.ndarray]:
     return header, image.reshape(height, width * channels)
 
 
-def _filter_rows(rows: np.ndarray, lo: int, hi: int, out: np.ndarray) -> None:
-    """PNG's "Up" filter of rows [lo, hi) of (H, W C) `rows` into `out` (H, 1 + W C): each
-    byte minus the byte above it, modulo 256, as the spec says (above row 0: zeros)."""
-    if hi <= lo:
-        return
-    out[lo:hi, 0] = PNG_FILTER_UP
-    first = lo
+def _filter_rows(rows: np.ndarray, lo: int, hi: int) -> np.ndarray:
+    """PNG's "Up" filter of rows [lo, hi) of (H, W C) `rows` -> (hi - lo, 1 + W C): each byte
+    minus the byte above it, modulo 256, as the spec says (above row 0: zeros)."""
+    out = np.empty((hi - lo, rows.shape[1] + 1), np.uint8)
+    out[:, 0] = PNG_FILTER_UP
     if lo == 0:
         out[0, 1:] = rows[0]
-        first = 1
-    np.subtract(rows[first:hi], rows[first - 1:hi - 1], out=out[first:hi, 1:])
+        np.subtract(rows[1:hi], rows[:hi - 1], out=out[1:, 1:])
+    else:
+        np.subtract(rows[lo:hi], rows[lo - 1:hi - 1], out=out[:, 1:])
+    return out
 
 
-def _deflate_part(data: memoryview, level: int, last: bool) -> bytes:
-    """Raw deflate of one part. Every part but the last ends on a sync flush (byte-aligned,
-    not final), so the parts concatenate into one valid deflate stream, as pigz does."""
+def _deflate_rows(rows: np.ndarray, lo: int, hi: int, level: int,
+                  last: bool) -> tuple[bytes, int, int]:  # fmt: skip
+    """Rows [lo, hi) filtered and raw-deflated, on a pool thread -> (deflate, Adler-32,
+    length). Every part but the last ends on a sync flush (byte-aligned, not final), so the
+    parts concatenate into one valid deflate stream, as pigz does."""
+    data = memoryview(_filter_rows(rows, lo, hi)).cast("B")
     packer = isal_zlib.compressobj(level, isal_zlib.DEFLATED, -15)  # -15: raw, no header
-    return packer.compress(data) + packer.flush(isal_zlib.Z_FINISH if last
-                                                else isal_zlib.Z_SYNC_FLUSH)  # fmt: skip
+    out = packer.compress(data) + packer.flush(isal_zlib.Z_FINISH if last
+                                               else isal_zlib.Z_SYNC_FLUSH)  # fmt: skip
+    return out, isal_zlib.adler32(data), len(data)
+
+
+ADLER_BASE = 65521  # RFC 1950: the largest prime below 2^16
+
+
+def adler32_combine(first: int, second: int, second_length: int) -> int:
+    """The Adler-32 of A + B from those of A and B and B's length (RFC 1950's sums: the
+    running sum a restarts at 1 in B, so B's a and b shift by A's a - 1, b by it per byte)."""
+    a1, b1 = first & 0xFFFF, first >> 16
+    a2, b2 = second & 0xFFFF, second >> 16
+    a = (a1 + a2 - 1) % ADLER_BASE
+    b = (b1 + b2 + second_length * (a1 - 1)) % ADLER_BASE
+    return (b << 16) | a
 
 
 # ISA-L releases the GIL: parts of the texture and the overlay deflate side by side.
@@ -75,11 +92,13 @@ _PNG_POOL = ThreadPoolExecutor(max_workers=2, thread_name_prefix="handtex-png")
 
 
 class PendingPNG:
-    """One image's PNG being deflated on the encode pool; `result()` waits for its bytes.
+    """One image's PNG being filtered and deflated on the encode pool; `result()` waits for
+    its bytes.
 
     `later` (r0, r1): rows of `image` that are not final yet (the service's overlay, whose
     rows outside the hands' windows are the photo's: they deflate while the hands are
     drawn). Everything else starts now; those rows once `finish(final_image)` is called.
+    The pool reads the images' pixels as it goes: they must not change until `result()`.
     """
 
     def __init__(self, image: np.ndarray, compress_level: int = PNG_COMPRESS_LEVEL,
@@ -87,54 +106,46 @@ class PendingPNG:
         self._header, rows = _image_rows(image)
         height = len(rows)
         self._level = compress_level
-        self._filtered = np.empty((height, rows.shape[1] + 1), np.uint8)
-        self._raw = memoryview(self._filtered).cast("B")
+        self._row_bytes = rows.shape[1] + 1
         # Filtered row r reads image rows r and r - 1: the rows still to come are r0..r1,
         # r1 included; the stream's parts are [0, r0), [r0, r1 + 1), [r1 + 1, H) in order.
         r0, r1 = (height, height) if later is None else (max(0, later[0]), min(height, later[1]))
-        self._bands = [(0, r0), (r0, min(height, r1 + 1)), (min(height, r1 + 1), height)]
         if r1 <= r0:  # nothing to come
-            self._bands = [(0, height), (height, height), (height, height)]
-        self._last = max(i for i, (lo, hi) in enumerate(self._bands) if hi > lo) if height else 0
+            r0 = r1 = height
+        self._bands = [(0, r0), (r0, min(height, r1 + 1)), (min(height, r1 + 1), height)]
+        self._last = max(i for i, (lo, hi) in enumerate(self._bands) if hi > lo)
         self._parts: list[list] = [[], [], []]
-        for i in (0, 2):
-            self._start(rows, i)
-        self._adler = None
+        self._started = self._bands[1][1] <= self._bands[1][0]
+        for band in (0, 2):
+            self._start(rows, band)
         self._bytes: bytes | None = None
-        if self._bands[1][1] <= self._bands[1][0]:
-            self._finish()
 
     def _start(self, rows: np.ndarray, band: int) -> None:
         lo, hi = self._bands[band]
-        if hi <= lo:
-            return
-        _filter_rows(rows, lo, hi, self._filtered)
-        row_bytes = self._filtered.shape[1]
-        a, b, part = lo * row_bytes, hi * row_bytes, PNG_PART_BYTES
+        step = max(1, PNG_PART_BYTES // self._row_bytes)  # rows per part
         self._parts[band] = [
-            _PNG_POOL.submit(_deflate_part, self._raw[i:min(b, i + part)], self._level,
-                             band == self._last and i + part >= b)
-            for i in range(a, b, part)
+            _PNG_POOL.submit(_deflate_rows, rows, i, min(hi, i + step), self._level,
+                             band == self._last and i + step >= hi)
+            for i in range(lo, hi, step)
         ]  # fmt: skip
-
-    def _finish(self) -> None:
-        self._adler = _PNG_POOL.submit(isal_zlib.adler32, self._raw)  # the stream's checksum
 
     def finish(self, image: np.ndarray) -> PendingPNG:
         """Give the final image (same shape) for the rows still to come; returns self."""
-        if self._adler is None:
-            _, rows = _image_rows(image)
-            self._start(rows, 1)
-            self._finish()
+        if not self._started:
+            self._start(_image_rows(image)[1], 1)
+            self._started = True
         return self
 
     def result(self) -> bytes:
         if self._bytes is None:
-            if self._adler is None:
+            if not self._started:
                 raise RuntimeError("PendingPNG: finish(image) was not called for its rows")
-            parts = b"".join(job.result() for band in self._parts for job in band)
-            checksum = struct.pack(">I", self._adler.result() & 0xFFFFFFFF)
-            stream = ZLIB_HEADER + parts + checksum
+            parts = [job.result() for band in self._parts for job in band]
+            checksum = 1  # Adler-32 of nothing
+            for _, adler, length in parts:
+                checksum = adler32_combine(checksum, adler, length)
+            stream = (ZLIB_HEADER + b"".join(p[0] for p in parts)
+                      + struct.pack(">I", checksum))  # fmt: skip
             self._bytes = (PNG_SIGNATURE + _png_chunk(b"IHDR", self._header)
                            + _png_chunk(b"IDAT", stream) + _png_chunk(b"IEND", b""))  # fmt: skip
         return self._bytes

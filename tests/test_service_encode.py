@@ -16,6 +16,7 @@ from service.encode import (
     NonFiniteError,
     PendingPNG,
     TopologyCache,
+    adler32_combine,
     png_bytes,
     png_many,
     png_start,
@@ -158,3 +159,10 @@ def test_a_png_started_before_some_rows_are_final_encodes_the_final_image(later)
 def test_a_pending_png_without_its_final_rows_says_so():
     with pytest.raises(RuntimeError, match="finish"):
         PendingPNG(np.zeros((8, 8, 3), np.uint8), later=(2, 5)).result()
+
+
+def test_adler32_combine_is_the_checksum_of_the_concatenation():
+    rng = np.random.default_rng(2)
+    for n1, n2 in ((0, 5), (7, 0), (1, 1), (4000, 70000), (300000, 123)):
+        a, b = rng.bytes(n1), rng.bytes(n2)
+        assert adler32_combine(zlib.adler32(a), zlib.adler32(b), n2) == zlib.adler32(a + b)
