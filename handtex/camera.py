@@ -160,7 +160,8 @@ def _area_prefilter(image: np.ndarray, m: np.ndarray, crop_size: int, scale: flo
     k = ceil(1 / (2 scale)), so that 1 to 2 of its pixels fall under a crop pixel, and the
     matrix from that smaller image to the crop (both unchanged if the crop sees none of the
     photo: it is then black either way). An integer factor is OpenCV's fast `INTER_AREA`
-    path: a 640 x 480 photo for the palm detector's 192 px view in 0.2 ms instead of 2.7."""
+    path: a 640 x 480 photo for the palm detector's 192 px view in 0.08 ms instead of 1.1-2.7
+    (this CPU)."""
     import cv2
 
     height, width = image.shape[:2]

@@ -344,13 +344,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 for i, rec in enumerate(result.hands)
             ])  # fmt: skip
         else:
-            texs = textures
             over = (overlay[0].finish(result.overlay) if overlay and result.overlay is not None
                     else png_start([result.overlay])[0])  # fmt: skip
             if hands == "all":
-                body = hands_json(result, state.topology, texs, over, timings)
+                body = hands_json(result, state.topology, textures, over, timings)
             else:
-                body = reconstruction_json(result.hands[0], state.topology, texs[0], over,
+                body = reconstruction_json(result.hands[0], state.topology, textures[0], over,
                                            timings)  # fmt: skip
         metrics.observe_stages(timings())
         for rec in result.hands:

@@ -104,8 +104,7 @@ def decode_image(data: bytes, max_pixels: int) -> np.ndarray:
         return plain
     try:
         image.load()
-        # Only a photo that says it is turned is turned (exif_transpose copies it otherwise).
-        if image.getexif().get(EXIF_ORIENTATION, 1) != 1:
+        if _turned(image):  # exif_transpose would copy an upright photo for nothing
             image = ImageOps.exif_transpose(image)
         return to_rgb8(image)
     except Image.DecompressionBombError as err:
@@ -125,7 +124,7 @@ def _decode_plain_jpeg(data: bytes, image: Image.Image) -> np.ndarray | None:
     refuses with a 415) go through Pillow."""
     if image.format != "JPEG" or image.mode != "RGB" or not data.endswith(b"\xff\xd9"):
         return None
-    if image.getexif().get(EXIF_ORIENTATION, 1) != 1:
+    if _turned(image):
         return None
     import cv2
 
@@ -134,3 +133,8 @@ def _decode_plain_jpeg(data: bytes, image: Image.Image) -> np.ndarray | None:
     if out is None or out.shape != (image.height, image.width, 3):
         return None
     return out
+
+
+def _turned(image: Image.Image) -> bool:
+    """Whether the photo's EXIF orientation says it is to be turned to be seen upright."""
+    return image.getexif().get(EXIF_ORIENTATION, 1) != 1
