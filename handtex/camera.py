@@ -58,12 +58,27 @@ def crop_matrix(centre, side, crop_size: int = CROP_SIZE, flip: bool = False) ->
     return m
 
 
-def invert_affine(m: np.ndarray) -> np.ndarray:
-    """Inverse of a (2, 3) affine, or of each of a stack (..., 2, 3)."""
+def affine_det(m: np.ndarray) -> np.ndarray | float:
+    """Determinant of the linear part of a (2, 3) or (2, 2) map, or of each of a stack
+    (..., 2, 3|2): in closed form (numpy's LAPACK call costs 20-40 us per stack here, and
+    a request's front end makes a dozen)."""
     m = np.asarray(m, np.float64)
-    linear = np.linalg.inv(m[..., :2])
-    shift = -np.einsum("...ij,...j->...i", linear, m[..., 2])
-    return np.concatenate([linear, shift[..., None]], axis=-1)
+    return m[..., 0, 0] * m[..., 1, 1] - m[..., 0, 1] * m[..., 1, 0]
+
+
+def invert_affine(m: np.ndarray) -> np.ndarray:
+    """Inverse of a (2, 3) affine, or of each of a stack (..., 2, 3), in closed form (the
+    adjugate over the determinant; `affine_det`). Singular maps give infinities or NaNs."""
+    m = np.asarray(m, np.float64)
+    (a, b, tx), (c, d, ty) = np.moveaxis(m, (-2, -1), (0, 1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv_det = 1.0 / (a * d - b * c)
+    out = np.empty(m.shape)
+    out[..., 0, 0], out[..., 0, 1] = d * inv_det, -b * inv_det
+    out[..., 1, 0], out[..., 1, 1] = -c * inv_det, a * inv_det
+    out[..., 0, 2] = -(out[..., 0, 0] * tx + out[..., 0, 1] * ty)
+    out[..., 1, 2] = -(out[..., 1, 0] * tx + out[..., 1, 1] * ty)
+    return out
 
 
 def apply_affine(m, points):
@@ -144,7 +159,7 @@ def warp_crop(image: np.ndarray, matrix: np.ndarray, crop_size: int = CROP_SIZE)
 
     image = np.asarray(image)
     m = np.asarray(matrix, np.float64)
-    scale = math.sqrt(abs(np.linalg.det(m[:, :2])))
+    scale = math.sqrt(abs(affine_det(m)))
     if 0.0 < scale < ANTIALIAS_BELOW:
         image, m = _area_prefilter(image, m, crop_size, scale)
     a = m.copy()

@@ -27,6 +27,7 @@ PNG_COLOUR_TYPES = {1: 0, 3: 2, 4: 6}  # channels -> greyscale, RGB, RGBA
 # Filtered bytes deflated per job: a 640 x 480 overlay is 2 parts, one per pool thread
 # (measured in /reconstruct: 3.4-3.8 ms encoding against 3.8-4.4 with 4 parts, 4.5 with 1).
 PNG_PART_BYTES = 1 << 19
+LATER_PARTS = 1
 ZLIB_HEADER = b"\x78\x01"  # deflate, 32 KiB window, "fastest" (RFC 1950; 0x7801 % 31 == 0)
 
 
@@ -123,6 +124,8 @@ class PendingPNG:
     def _start(self, rows: np.ndarray, band: int) -> None:
         lo, hi = self._bands[band]
         step = max(1, PNG_PART_BYTES // self._row_bytes)  # rows per part
+        if band == 1:
+            step = max(1, min(step, -(-(hi - lo) // LATER_PARTS)))
         self._parts[band] = [
             _PNG_POOL.submit(_deflate_rows, rows, i, min(hi, i + step), self._level,
                              band == self._last and i + step >= hi)
@@ -251,7 +254,7 @@ def reconstruction_json(
     None. timings_ms: the stage timings, or a callable giving them once all else is written.
     """
     body = _hand_text(rec, cache, texture_png, overlay_png)
-    return body + b', "timings_ms": ' + _dumps(_timings(timings_ms)) + b"}"
+    return b"".join((*body, b', "timings_ms": ', _dumps(_timings(timings_ms)), b"}"))
 
 
 def hands_json(
@@ -260,18 +263,19 @@ def hands_json(
 ) -> bytes:  # fmt: skip
     """The /reconstruct body for hands=all (schemas.HandsResponse); `timings_ms` as in
     `reconstruction_json`."""
-    hands = [_hand_text(rec, cache, tex, None) + b', "timings_ms": '
-             + _dumps(rec.timings_ms) + b"}"
+    hands = [b"".join((*_hand_text(rec, cache, tex, None), b', "timings_ms": ',
+                       _dumps(rec.timings_ms), b"}"))
              for rec, tex in zip(result.hands, texture_pngs, strict=True)]  # fmt: skip
     w, h = result.image_size
     head = f'{{"image_size": [{int(w)}, {int(h)}], "hands": ['.encode()
-    return (head + b", ".join(hands) + b'], "overlay_png": ' + _png_json(overlay_png)
-            + b', "timings_ms": ' + _dumps(_timings(timings_ms)) + b"}")  # fmt: skip
+    return b"".join((head, b", ".join(hands), b'], "overlay_png": ', *_png_json(overlay_png),
+                     b', "timings_ms": ', _dumps(_timings(timings_ms)), b"}"))  # fmt: skip
 
 
 def _hand_text(rec: Reconstruction, cache: TopologyCache, texture_png: Png,
-               overlay_png: Png) -> bytes:  # fmt: skip
-    """One hand's JSON object up to, not including, its `timings_ms` and closing brace."""
+               overlay_png: Png) -> tuple[bytes, ...]:  # fmt: skip
+    """One hand's JSON object up to, not including, its `timings_ms` and closing brace, in
+    pieces: the caller joins the body once (each `+` of half a megabyte is a copy)."""
     hand = rec.hand
     head = {
         "side": rec.side,
@@ -305,16 +309,17 @@ def _hand_text(rec: Reconstruction, cache: TopologyCache, texture_png: Png,
     }
     topology = cache.text(rec.side, rec.faces, rec.uvs, rec.faces_uv)
     # The images last: written while they deflate, the rest costs no time of its own.
-    text = _dumps(head)[:-1] + b", " + topology + b", " + _dumps(tail)[1:-1]
-    return (text + b', "texture_png": ' + _png_json(texture_png)
-            + b', "overlay_png": ' + _png_json(overlay_png))  # fmt: skip
+    return (_dumps(head)[:-1], b", ", topology, b", ", _dumps(tail)[1:-1],
+            b', "texture_png": ', *_png_json(texture_png),
+            b', "overlay_png": ', *_png_json(overlay_png))  # fmt: skip
 
 
-def _png_json(png: Png) -> bytes:
-    """A PNG (bytes, pending, or None) as a JSON value: its base64 string, or null."""
+def _png_json(png: Png) -> tuple[bytes, ...]:
+    """A PNG (bytes, pending, or None) as a JSON value, in pieces: its base64 string, or
+    null."""
     if isinstance(png, PendingPNG):
         png = png.result()
-    return b"null" if png is None else b'"' + base64.b64encode(png) + b'"'
+    return (b"null",) if png is None else (b'"', base64.b64encode(png), b'"')
 
 
 def server_timing(timings_ms: dict[str, float]) -> str:

@@ -296,6 +296,14 @@ class RenderView:
         ys, xs = np.nonzero(self.frags.mask)
         return ys, xs, background_distance(self.frags.face_id)[ys, xs]
 
+    @cached_property
+    def pixels(self) -> np.ndarray:
+        """(L,) `foreground`'s pixels as indices into `image`'s flattened pixels (h w): 1-D
+        gathers of (L, 3) colours, several times numpy's 2-D fancy indexing."""
+        ys, xs, _ = self.foreground
+        x0, y0 = self.window[:2]
+        return (ys + y0) * self.image.shape[1] + (xs + x0)
+
 
 class Pipeline:
     """Everything /reconstruct and /complete-texture compute, given loaded `Models`."""
@@ -699,8 +707,8 @@ class Pipeline:
         ys, xs, inside = view.foreground
         keep = inside > erode
         uv = self.pixel_uv(view, faces_uv)[keep]
-        x0, y0 = view.window[:2]
-        rgb = view.image[y0 + ys[keep], x0 + xs[keep]].astype(np.float64) / 255.0
+        pixels = view.image.reshape(-1, view.image.shape[-1])
+        rgb = pixels[view.pixels[keep]].astype(np.float64) / 255.0
         return uv, rgb
 
     def inner_samples(self, view: RenderView) -> np.ndarray:
@@ -769,13 +777,14 @@ class Pipeline:
 
     def draw_overlay(self, out: np.ndarray, view: RenderView, verts_cam: np.ndarray,
                      faces: np.ndarray, faces_uv: np.ndarray, texture: np.ndarray) -> None:
-        """Blend the shaded, textured mesh of `view` into `out` (h, w, 3) uint8, in place."""
-        ys, xs, _ = view.foreground
-        if len(ys) == 0:
+        """Blend the shaded, textured mesh of `view` into `out` (h, w, 3) uint8, C-contiguous
+        (`view.image`'s size), in place."""
+        if not out.flags.c_contiguous or out.shape != view.image.shape:
+            raise ValueError(f"out: expected a C-contiguous {view.image.shape} image")
+        if len(view.pixels) == 0:
             return
-        x0, y0, x1, y1 = view.window
         colour = sample_texture(texture, self.pixel_uv(view, faces_uv))
         lit = np.clip(colour * self.pixel_shade(view, verts_cam, faces), 0.0, 1.0) * 255.0
-        region = out[y0:y1, x0:x1]
+        pixels = out.reshape(-1, out.shape[-1])  # a view of `out`: it is contiguous
         a = self.overlay_alpha
-        region[ys, xs] = np.round(a * lit + (1.0 - a) * region[ys, xs]).astype(np.uint8)
+        pixels[view.pixels] = np.round(a * lit + (1.0 - a) * pixels[view.pixels])

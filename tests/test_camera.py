@@ -8,6 +8,7 @@ from handtex.camera import (
     CROP_SIZE,
     FOCAL_LENGTH,
     _whole_blocks,
+    affine_det,
     apply_affine,
     backbone_columns,
     bbox_to_crop,
@@ -40,6 +41,19 @@ def test_point_to_crop_and_back(flip):
     )
     expected = [[0, 0], [CROP_SIZE, CROP_SIZE]] if not flip else [[CROP_SIZE, 0], [0, CROP_SIZE]]
     np.testing.assert_allclose(corners, expected, atol=1e-9)
+
+
+def test_closed_form_affine_inverse_and_determinant_are_lapacks():
+    # One map and a stack of them, mirrored ones included (negative determinants).
+    rng = np.random.default_rng(3)
+    stack = rng.normal(size=(4, 5, 2, 3)) * [[[[300.0, 20.0, 500.0]]]]
+    for m in (stack, stack[0, 0]):
+        linear = np.linalg.inv(m[..., :2])
+        shift = -np.einsum("...ij,...j->...i", linear, m[..., 2])
+        expected = np.concatenate([linear, shift[..., None]], axis=-1)
+        np.testing.assert_allclose(invert_affine(m), expected, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(affine_det(m), np.linalg.det(m[..., :2]), rtol=1e-12)
+    assert not np.isfinite(invert_affine(np.zeros((2, 3)))).all()  # singular: no silent zeros
 
 
 def test_warp_crop_moves_a_pixel_where_the_matrix_says():

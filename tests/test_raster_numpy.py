@@ -60,6 +60,18 @@ def test_sample_texture_matches_grid_sample_everywhere() -> None:
     np.testing.assert_allclose(raster.sample_texture(tex, uv), ref.numpy(), atol=1e-12)
 
 
+@pytest.mark.parametrize("shape", [(9, 11), (5000,), (4097,), (1,), (0,)])
+def test_a_float32_texture_is_looked_up_as_the_float64_one_is(shape) -> None:
+    # OpenCV's remap (float32 maps) for float32 textures: the same weights and border clamp,
+    # within float32 rounding; several map rows once there are more than REMAP_COLUMNS UVs.
+    rng = np.random.default_rng(6)
+    tex = rng.uniform(size=(13, 17, 4)).astype(np.float32)
+    uv = rng.uniform(-0.3, 1.3, size=(*shape, 2))
+    got = raster.sample_texture(tex, uv)
+    assert got.shape == (*shape, 4) and got.dtype == np.float32
+    np.testing.assert_allclose(got, raster.sample_texture(tex.astype(np.float64), uv), atol=2e-5)
+
+
 def test_project_matches_torch() -> None:
     rng = np.random.default_rng(5)
     pts = rng.uniform([-1, -1, 1], [1, 1, 3], size=(10, 3))

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from handtex.camera import invert_affine
+from handtex.camera import affine_det, invert_affine
 
 LANDMARK_INPUT_SIZE = 224
 NUM_LANDMARKS = 21
@@ -32,7 +32,7 @@ PRESENCE_THRESHOLD = 0.5
 def crop_scale(matrix: np.ndarray) -> float | np.ndarray:
     """Image pixels per crop pixel of an image->crop affine (2, 3) (geometric mean); an array
     for a stack of them (..., 2, 3)."""
-    scale = 1.0 / np.sqrt(np.abs(np.linalg.det(np.asarray(matrix, np.float64)[..., :2])))
+    scale = 1.0 / np.sqrt(np.abs(affine_det(matrix)))
     return float(scale) if scale.ndim == 0 else scale
 
 
@@ -60,13 +60,13 @@ def world_landmarks_to_image(world: np.ndarray, matrix: np.ndarray) -> np.ndarra
     """
     w = np.asarray(world, dtype=np.float64)
     linear = invert_affine(matrix)[..., :2]
-    linear = linear / np.sqrt(np.abs(np.linalg.det(linear)))[..., None, None]
+    linear = linear / np.sqrt(np.abs(affine_det(linear)))[..., None, None]
     return np.concatenate([w[..., :2] @ linear.swapaxes(-1, -2), w[..., 2:3]], axis=-1)
 
 
 def is_mirrored(matrix: np.ndarray) -> bool:
     """Whether an image->crop affine (2, 3) mirrors (negative determinant)."""
-    return bool(np.linalg.det(np.asarray(matrix)[:, :2]) < 0.0)
+    return bool(affine_det(matrix) < 0.0)
 
 
 def right_hand_score(handedness, mirrored):
