@@ -308,19 +308,22 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         textures: list[PendingPNG | None] = []
         overlay: list[PendingPNG] = []
 
-        def encode_textures(recs: list) -> None:
-            # Deflating while the overlay is drawn: the textures, and the overlay's rows
-            # outside the hands' windows (the photo's).
-            textures[:] = png_start([r.texture if "texture" in wanted else None for r in recs])
-            base = pipeline.overlay_base(recs) if "overlay" in wanted else None
-            if base is not None:
-                overlay[:] = [PendingPNG(base[0], later=base[1])]
+        def encode_photo_rows(found: list, small: np.ndarray) -> None:
+            # The overlay's rows away from the hands are the photo's: they deflate while the
+            # hands are fitted (a core is free then), the rest once they are drawn.
+            rows = pipeline.expected_rows(found, (photo.shape[1], photo.shape[0]), len(small))
+            overlay[:] = [PendingPNG(small, later=rows)]
 
+        def encode_textures(recs: list) -> None:  # deflating while the overlay is drawn
+            textures[:] = png_start([r.texture if "texture" in wanted else None for r in recs])
+
+        json_out = output_format == "json"
         with pipeline.slot(timer):
             result = pipeline.reconstruct_hands(
                 photo, side, box, hands, texture="texture" in wanted,
                 overlay="overlay" in wanted, timer=timer,
-                on_textures=encode_textures if output_format == "json" else None,
+                on_found=encode_photo_rows if json_out and "overlay" in wanted else None,
+                on_textures=encode_textures if json_out else None,
             )  # fmt: skip
         if output_format == "glb" and not result.hands:
             raise RequestError(422, "no hand found in the photo, so there is no mesh for a "
@@ -344,7 +347,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 for i, rec in enumerate(result.hands)
             ])  # fmt: skip
         else:
-            over = (overlay[0].finish(result.overlay) if overlay and result.overlay is not None
+            over = (overlay[0].finish(result.overlay, changed=pipeline.drawn_rows(result.hands))
+                    if overlay and result.overlay is not None
                     else png_start([result.overlay])[0])  # fmt: skip
             if hands == "all":
                 body = hands_json(result, state.topology, textures, over, timings)

@@ -27,7 +27,6 @@ PNG_COLOUR_TYPES = {1: 0, 3: 2, 4: 6}  # channels -> greyscale, RGB, RGBA
 # Filtered bytes deflated per job: a 640 x 480 overlay is 2 parts, one per pool thread
 # (measured in /reconstruct: 3.4-3.8 ms encoding against 3.8-4.4 with 4 parts, 4.5 with 1).
 PNG_PART_BYTES = 1 << 19
-LATER_PARTS = 1
 ZLIB_HEADER = b"\x78\x01"  # deflate, 32 KiB window, "fastest" (RFC 1950; 0x7801 % 31 == 0)
 
 
@@ -97,9 +96,10 @@ class PendingPNG:
     its bytes.
 
     `later` (r0, r1): rows of `image` that are not final yet (the service's overlay, whose
-    rows outside the hands' windows are the photo's: they deflate while the hands are
-    drawn). Everything else starts now; those rows once `finish(final_image)` is called.
-    The pool reads the images' pixels as it goes: they must not change until `result()`.
+    rows away from the hands are the photo's: they deflate while the hands are fitted and
+    drawn). Everything else starts now; those rows once `finish(final_image)` is called,
+    with any started part that the final image changes after all. The pool reads the
+    images' pixels as it goes: they must not change until `result()`.
     """
 
     def __init__(self, image: np.ndarray, compress_level: int = PNG_COMPRESS_LEVEL,
@@ -107,50 +107,57 @@ class PendingPNG:
         self._header, rows = _image_rows(image)
         height = len(rows)
         self._level = compress_level
-        self._row_bytes = rows.shape[1] + 1
         # Filtered row r reads image rows r and r - 1: the rows still to come are r0..r1,
-        # r1 included; the stream's parts are [0, r0), [r0, r1 + 1), [r1 + 1, H) in order.
+        # r1 included; the stream's bands are [0, r0), [r0, r1 + 1), [r1 + 1, H) in order.
         r0, r1 = (height, height) if later is None else (max(0, later[0]), min(height, later[1]))
         if r1 <= r0:  # nothing to come
             r0 = r1 = height
-        self._bands = [(0, r0), (r0, min(height, r1 + 1)), (min(height, r1 + 1), height)]
-        self._last = max(i for i, (lo, hi) in enumerate(self._bands) if hi > lo)
-        self._parts: list[list] = [[], [], []]
-        self._started = self._bands[1][1] <= self._bands[1][0]
-        for band in (0, 2):
-            self._start(rows, band)
+        self._later = (r0, r1)
+        bands = [(0, r0), (r0, min(height, r1 + 1)), (min(height, r1 + 1), height)]
+        step = max(1, PNG_PART_BYTES // (rows.shape[1] + 1))  # rows per part
+        # Each part's rows [lo, hi), in stream order, and whether it waits for `finish`.
+        self._parts = [(i, min(hi, i + step), band == 1)
+                       for band, (lo, hi) in enumerate(bands) for i in range(lo, hi, step)]
+        self._jobs = [None if wait else self._submit(rows, i)
+                      for i, (_, _, wait) in enumerate(self._parts)]  # fmt: skip
+        self._waiting = any(wait for _, _, wait in self._parts)
         self._bytes: bytes | None = None
 
-    def _start(self, rows: np.ndarray, band: int) -> None:
-        lo, hi = self._bands[band]
-        step = max(1, PNG_PART_BYTES // self._row_bytes)  # rows per part
-        if band == 1:
-            step = max(1, min(step, -(-(hi - lo) // LATER_PARTS)))
-        self._parts[band] = [
-            _PNG_POOL.submit(_deflate_rows, rows, i, min(hi, i + step), self._level,
-                             band == self._last and i + step >= hi)
-            for i in range(lo, hi, step)
-        ]  # fmt: skip
+    def _submit(self, rows: np.ndarray, part: int):
+        lo, hi, _ = self._parts[part]
+        return _PNG_POOL.submit(_deflate_rows, rows, lo, hi, self._level,
+                                part == len(self._parts) - 1)  # fmt: skip
 
-    def finish(self, image: np.ndarray) -> PendingPNG:
-        """Give the final image (same shape) for the rows still to come; returns self."""
-        if not self._started:
-            self._start(_image_rows(image)[1], 1)
-            self._started = True
+    def finish(self, image: np.ndarray, changed: tuple[int, int] | None = None) -> PendingPNG:
+        """Give the final image (same shape) for the rows still to come; returns self.
+
+        changed: the rows [c0, c1) where `image` may differ from the first image (default:
+        `later`). A part already started that reads any of them is started again from
+        `image`, so a `later` that was a guess (the service's, from the hands' keypoints)
+        costs only the parts it missed when it was too small."""
+        c0, c1 = self._later if changed is None else changed
+        rows = None
+        for i, (lo, hi, wait) in enumerate(self._parts):
+            # part i filters rows lo..hi-1, which read image rows lo-1..hi-1
+            if wait or (c0 < c1 and max(0, lo - 1) < c1 and c0 < hi):
+                rows = _image_rows(image)[1] if rows is None else rows
+                self._jobs[i] = self._submit(rows, i)
+                self._parts[i] = (lo, hi, False)
+        self._waiting = False
         return self
 
     def result(self) -> bytes:
         if self._bytes is None:
-            if not self._started:
+            if self._waiting:
                 raise RuntimeError("PendingPNG: finish(image) was not called for its rows")
-            parts = [job.result() for band in self._parts for job in band]
+            parts = [job.result() for job in self._jobs]
             checksum = 1  # Adler-32 of nothing
             for _, adler, length in parts:
                 checksum = adler32_combine(checksum, adler, length)
             stream = (ZLIB_HEADER + b"".join(p[0] for p in parts)
                       + struct.pack(">I", checksum))  # fmt: skip
-            self._bytes = (PNG_SIGNATURE + _png_chunk(b"IHDR", self._header)
-                           + _png_chunk(b"IDAT", stream) + _png_chunk(b"IEND", b""))  # fmt: skip
+            self._bytes = b"".join((PNG_SIGNATURE, _png_chunk(b"IHDR", self._header),
+                                    _png_chunk(b"IDAT", stream), _png_chunk(b"IEND", b"")))
         return self._bytes
 
 

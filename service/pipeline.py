@@ -100,6 +100,12 @@ ERODE = 1  # the fine-tuning loss's choice (training.photometric): edge pixels m
 OBSERVED_ERODE = 3
 NEAR = 1e-3  # metres; vertices closer than this to the camera are not drawn
 AMBIENT, DIFFUSE = 0.55, 0.45
+# How far a fitted mesh's outline reaches past its keypoints' box, as a share of the box's
+# longer side, render window margin included: 0.16 for the median hand of the real photos
+# (../shared/realhands-dev, 52 hands), 0.27 for 9 in 10, 0.45 at most. The service starts
+# the overlay's PNG on the rows beyond this reach before the fit (`expected_rows`); a mesh
+# that reaches farther costs only the re-encoding of the rows it reached.
+MESH_REACH = 0.3
 BBOX_MAX_SCALE = 8.0  # a box more than this many photo sides across is not a hand box
 
 
@@ -285,6 +291,11 @@ class RenderView:
     _uv: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
     _shade: np.ndarray | None = field(default=None, repr=False)
 
+    @property
+    def rows(self) -> tuple[int, int]:
+        """The rows [y0, y1) of `image` the mesh may be drawn on ((0, 0) when none)."""
+        return (self.window[1], self.window[3]) if self.frags is not None else (0, 0)
+
     @cached_property
     def foreground(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The mesh's pixels in the window, row-major: ys, xs (L,) window pixels and their
@@ -404,6 +415,7 @@ class Pipeline:
         hands: str = "one", texture: bool = True, overlay: bool = True,
         timer: StageTimer | None = None, found: list[Hand] | None = None,
         hooks: Sequence[HandHooks] | None = None,
+        on_found: Callable[[list[Hand], np.ndarray], None] | None = None,
         on_textures: Callable[[list[Reconstruction]], None] | None = None,
     ) -> HandsResult:  # fmt: skip
         """Steps 0-6 for every hand `find_hands` gives (one overlay with all of them).
@@ -414,6 +426,9 @@ class Pipeline:
             hands: "one" or "all". texture, overlay: what to compute.
             found: the hands already found (e.g. tracked from the previous video frame):
                 step 0 is skipped. hooks: one `HandHooks` per found hand (mesh="fit").
+            on_found: called with the hands found and the render-scale photo their overlay
+                is drawn on, before any mesh is made (the service starts encoding the
+                overlay's rows away from the hands then: `expected_rows`).
             on_textures: called with the hands once their textures are done, before the
                 overlay is drawn (the service starts encoding the textures then).
         """
@@ -429,6 +444,8 @@ class Pipeline:
         if (texture or overlay) and found:
             with timer.stage("downscale"):
                 small = self.downscale(image)
+            if on_found is not None:
+                on_found(found, small)
         recs = []
         for i, hand in enumerate(found):
             own = StageTimer()
@@ -762,18 +779,27 @@ class Pipeline:
         return view._shade
 
     @staticmethod
-    def overlay_base(recs: Sequence[Reconstruction]
-                     ) -> tuple[np.ndarray, tuple[int, int]] | None:  # fmt: skip
-        """The render-scale photo the hands' shared overlay is drawn on, and the rows [r0, r1)
-        their windows span: the overlay's other rows are the photo's own (the service starts
-        encoding them before the hands are drawn). None when no hand has a view."""
-        views = [r.view for r in recs if r.view is not None]
-        if not views:
-            return None
-        spans = [(v.window[1], v.window[3]) for v in views
-                 if v.frags is not None and v.window[3] > v.window[1]]  # fmt: skip
-        rows = (min(a for a, _ in spans), max(b for _, b in spans)) if spans else (0, 0)
-        return views[0].image, rows
+    def drawn_rows(recs: Sequence[Reconstruction]) -> tuple[int, int]:
+        """The rows [r0, r1) the hands `recs` are drawn on in their shared overlay, (0, 0)
+        when none: the overlay's other rows are the render-scale photo's own."""
+        spans = [r.view.rows for r in recs
+                 if r.view is not None and r.view.rows[1] > r.view.rows[0]]  # fmt: skip
+        return (min(a for a, _ in spans), max(b for _, b in spans)) if spans else (0, 0)
+
+    @staticmethod
+    def expected_rows(found: Sequence[Hand], image_size: tuple[int, int],
+                      height: int) -> tuple[int, int]:  # fmt: skip
+        """A guess, before any mesh is made, of `drawn_rows` in a render-scale photo `height`
+        rows high of a (W, H) photo: each hand's keypoints' box grown by `MESH_REACH` of its
+        longer side. (0, 0) when there is no hand."""
+        if not found:
+            return (0, 0)
+        scale = height / image_size[1]
+        boxes = np.stack([h.bbox for h in found])
+        reach = MESH_REACH * (boxes[:, 2:] - boxes[:, :2]).max(1)
+        r0 = math.floor(scale * float((boxes[:, 1] - reach).min()))
+        r1 = math.ceil(scale * float((boxes[:, 3] + reach).max())) + 1
+        return (min(max(0, r0), height), min(max(0, r1), height))
 
     def draw_overlay(self, out: np.ndarray, view: RenderView, verts_cam: np.ndarray,
                      faces: np.ndarray, faces_uv: np.ndarray, texture: np.ndarray) -> None:

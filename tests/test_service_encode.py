@@ -156,6 +156,22 @@ def test_a_png_started_before_some_rows_are_final_encodes_the_final_image(later)
     zlib.decompress(data[start:start + int.from_bytes(data[start - 8:start - 4], "big")])
 
 
+@pytest.mark.parametrize("later, changed", [((10, 20), (5, 25)), ((300, 400), (100, 650)),
+                                            ((0, 0), (250, 260)), ((200, 300), (0, 700)),
+                                            ((650, 700), (20, 30))])  # fmt: skip
+def test_a_pending_png_whose_later_rows_were_a_short_guess_encodes_the_final_image(
+        later, changed):  # fmt: skip
+    # The service's overlay: `later` is guessed before the hands are fitted; the rows they
+    # are drawn on may reach past it, and the parts that read those rows are redone.
+    rng = np.random.default_rng(changed[0])
+    photo = np.repeat(rng.integers(0, 256, (700, 1, 3), dtype=np.uint8), 900, axis=1)
+    final = photo.copy()
+    c0, c1 = changed
+    final[c0:c1, 100:400] = rng.integers(0, 256, final[c0:c1, 100:400].shape, dtype=np.uint8)
+    data = PendingPNG(photo, later=later).finish(final, changed=changed).result()
+    np.testing.assert_array_equal(decoded(data), final)
+
+
 def test_a_pending_png_without_its_final_rows_says_so():
     with pytest.raises(RuntimeError, match="finish"):
         PendingPNG(np.zeros((8, 8, 3), np.uint8), later=(2, 5)).result()
