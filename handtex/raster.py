@@ -47,32 +47,34 @@ def project(verts_cam: np.ndarray, intrinsics: np.ndarray) -> np.ndarray:
     return np.concatenate([hom[:, :2] / z, z], axis=1)
 
 
-def _signed_area(tri: np.ndarray) -> np.ndarray:
-    """(F, 3, 3) screen triangles -> (F,) twice their signed pixel area (< 0: CCW on screen)."""
-    x, y = tri[..., 0], tri[..., 1]
-    return (x[:, 1] - x[:, 0]) * (y[:, 2] - y[:, 0]) - (y[:, 1] - y[:, 0]) * (x[:, 2] - x[:, 0])
+def _signed_area(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Corner coordinates x, y (3, F) -> (F,) twice the triangles' signed pixel areas (< 0:
+    CCW on screen)."""
+    return (x[1] - x[0]) * (y[2] - y[0]) - (y[1] - y[0]) * (x[2] - x[0])
 
 
-def _edge_coefficients(tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(F, 3, 3) screen triangles -> (F, 4, 3) affine maps (a, b, c) of l0, l1, l2, 1/z; area."""
-    x, y, z = tri[..., 0], tri[..., 1], tri[..., 2]
-    area = _signed_area(tri)
+def _edge_coefficients(x: np.ndarray, y: np.ndarray, z: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Corners x, y, z (3, F) -> (4, 3, F) affine maps (a, b, c) of l0, l1, l2, 1/z over the
+    screen (laid out one contiguous (F,) row per coefficient: what is gathered from them is
+    gathered a row at a time); and twice the signed areas (F,)."""
+    area = _signed_area(x, y)
     with np.errstate(divide="ignore", invalid="ignore"):
         inv_area = np.where(area != 0, 1.0 / np.where(area != 0, area, 1.0), 0.0)
-        coef = np.empty((len(tri), 4, 3))
+        coef = np.empty((4, 3, x.shape[1]))
         for k in range(2):
             i, j = (k + 1) % 3, (k + 2) % 3
-            coef[:, k, 0] = (y[:, i] - y[:, j]) * inv_area
-            coef[:, k, 1] = (x[:, j] - x[:, i]) * inv_area
-            coef[:, k, 2] = (x[:, i] * y[:, j] - x[:, j] * y[:, i]) * inv_area
+            coef[k, 0] = (y[i] - y[j]) * inv_area
+            coef[k, 1] = (x[j] - x[i]) * inv_area
+            coef[k, 2] = (x[i] * y[j] - x[j] * y[i]) * inv_area
         # l2 = 1 - l0 - l1, and 1/z in the same operation order as the torch rasterizer, so the
         # two agree bit for bit in float64.
-        coef[:, 2] = -(coef[:, 0] + coef[:, 1])
-        coef[:, 2, 2] += 1.0
+        coef[2] = -(coef[0] + coef[1])
+        coef[2, 2] += 1.0
         w = 1.0 / np.where(z != 0, z, 1.0)
-        w0, w1 = w[:, 0] - w[:, 2], w[:, 1] - w[:, 2]
-        coef[:, 3] = coef[:, 0] * w0[:, None] + coef[:, 1] * w1[:, None]
-        coef[:, 3, 2] += w[:, 2]
+        w0, w1 = w[0] - w[2], w[1] - w[2]
+        coef[3] = coef[0] * w0 + coef[1] * w1
+        coef[3, 2] += w[2]
     return coef, area
 
 
@@ -114,80 +116,81 @@ def rasterize(
     height, width = image_size
     verts = np.asarray(verts, np.float64)
     faces = np.asarray(faces, np.int64)
-    tri = verts.take(faces.reshape(-1), axis=0).reshape(len(faces), 3, 3)  # 1-D: 4x verts[faces]
+    # Corners coordinate-major, (3 coordinates, 3 corners, F): every per-face quantity below is
+    # a contiguous (F,) row, and numpy's 1-D gathers and arithmetic on those are several
+    # times its strided and multi-dimensional ones.
+    corners = np.ascontiguousarray(verts.T).take(faces.T, axis=1)
     kept = None
     if cull_backfaces:
         # Dropped before any per-face work. Faces are numbered within `kept` from here on
         # (ascending, so depth ties still go to the smallest face id) and renumbered last.
-        kept = np.nonzero(_signed_area(tri) < 0)[0]  # CCW from outside: negative in y-down
-        tri = tri[kept]
-    coef, area = _edge_coefficients(tri)
-    xy = tri[..., :2]
-    lo, hi = _min_of(xy[:, 0], xy[:, 1], xy[:, 2]), _max_of(xy[:, 0], xy[:, 1], xy[:, 2])
-    first = np.maximum(np.ceil(lo - 0.5), 0)
-    last = np.minimum(np.floor(hi - 0.5), [width - 1, height - 1])
-    span = np.maximum(last - first + 1, 0)
-    drawable = (span > 0).all(1) & (tri[..., 2] > near).all(1) & (area != 0)
-    drawable &= np.isfinite(coef).all((1, 2))
-    face = np.nonzero(drawable)[0]
+        kept = np.flatnonzero(_signed_area(corners[0], corners[1]) < 0)  # CCW from outside
+        corners = corners.take(kept, axis=2)
+    x, y, z = corners
+    coef, area = _edge_coefficients(x, y, z)
+    lo_x, lo_y = _min_of(x[0], x[1], x[2]), _min_of(y[0], y[1], y[2])
+    hi_x, hi_y = _max_of(x[0], x[1], x[2]), _max_of(y[0], y[1], y[2])
+    first_x, first_y = np.maximum(np.ceil(lo_x - 0.5), 0), np.maximum(np.ceil(lo_y - 0.5), 0)
+    last_x = np.minimum(np.floor(hi_x - 0.5), width - 1)
+    last_y = np.minimum(np.floor(hi_y - 0.5), height - 1)
+    rows = np.maximum(last_y - first_y + 1, 0)
+    drawable = (last_x - first_x + 1 > 0) & (rows > 0) & (area != 0)
+    drawable &= (z[0] > near) & (z[1] > near) & (z[2] > near)
+    drawable &= np.isfinite(coef).all((0, 1))
+    face = np.flatnonzero(drawable)
 
     # Faces -> box rows -> the exact run of covered pixels per row, with the torch rasterizer's
     # arithmetic (`row_bound_table`): on row centre y, l_k >= 0 bounds x by alpha_k y + beta_k.
-    c = coef[face]  # (n, 4, 3)
-    ea, eb, ec = c[:, :3, 0], c[:, :3, 1], c[:, :3, 2]
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        safe = np.where(ea != 0, ea, 1.0)
-        alpha, beta = -eb / safe, -ec / safe
-    usable = np.isfinite(alpha) & np.isfinite(beta)
-    lower, upper = (ea > 0) & usable, (ea < 0) & usable
-    # numpy's 1-D `take` is several times its multi-dimensional fancy indexing, so what is
-    # gathered per row or per pixel below is gathered one contiguous (n,) column at a time.
-    lo_alpha = np.ascontiguousarray(np.where(lower, alpha, 0.0).T)  # (3, n): edge k's row
-    lo_beta = np.ascontiguousarray(np.where(lower, beta, -np.inf).T)
-    hi_alpha = np.ascontiguousarray(np.where(upper, alpha, 0.0).T)
-    hi_beta = np.ascontiguousarray(np.where(upper, beta, np.inf).T)
-    rows = span[face, 1].astype(np.int64)
+    rows = rows.take(face).astype(np.int64)
     owner = np.repeat(np.arange(len(face)), rows)
-    row = np.arange(len(owner)) - np.repeat(np.cumsum(rows) - rows, rows)
-    yc = first[face, 1].take(owner) + 0.5 + row
+    row = np.arange(len(owner)) - (np.cumsum(rows) - rows).take(owner)
+    top = first_y.take(face)
+    yc = top.take(owner) + 0.5 + row
     # Row bounds: the face's box column, then each edge's bound at the row's centre.
-    lo = first[face, 0].take(owner) + 0.5
-    hi = last[face, 0].take(owner) + 0.5
-    for k in range(3):
-        lo = np.maximum(lo, lo_beta[k].take(owner) + lo_alpha[k].take(owner) * yc)
-        hi = np.minimum(hi, hi_beta[k].take(owner) + hi_alpha[k].take(owner) * yc)
+    lo = first_x.take(face).take(owner) + 0.5
+    hi = last_x.take(face).take(owner) + 0.5
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        for k in range(3):
+            ea, eb, ec = coef[k, 0].take(face), coef[k, 1].take(face), coef[k, 2].take(face)
+            safe = np.where(ea != 0, ea, 1.0)
+            alpha, beta = -eb / safe, -ec / safe
+            usable = np.isfinite(alpha) & np.isfinite(beta)
+            lower, upper = (ea > 0) & usable, (ea < 0) & usable
+            lo = np.maximum(lo, np.where(lower, beta, -np.inf).take(owner)
+                            + np.where(lower, alpha, 0.0).take(owner) * yc)  # fmt: skip
+            hi = np.minimum(hi, np.where(upper, beta, np.inf).take(owner)
+                            + np.where(upper, alpha, 0.0).take(owner) * yc)  # fmt: skip
     px0 = np.ceil(lo - 0.5)
     count = np.maximum(np.floor(hi - 0.5) - px0 + 1, 0).astype(np.int64)
-    q_x, q_y, q_c = (np.ascontiguousarray(c[:, 3, j]).take(owner) for j in range(3))
+    q_x, q_y, q_c = (coef[3, j].take(face).take(owner) for j in range(3))
     q0 = q_x * (px0 + 0.5) + q_y * yc + q_c
-    py = first[face, 1].astype(np.int64).take(owner) + row
+    py = top.astype(np.int64).take(owner) + row
 
     run = np.repeat(np.arange(len(count)), count)
-    step = np.arange(len(run)) - np.repeat(np.cumsum(count) - count, count)
+    step = np.arange(len(run)) - (np.cumsum(count) - count).take(run)
     inv_z = q0.take(run) + q_x.take(run) * step
     pixel = (py * width + px0.astype(np.int64)).take(run) + step
     key = inv_z.astype(np.float32).view(np.int32).astype(np.int64) << 32
     key |= _FACE_MASK - face.take(owner).take(run)
     best = np.full(height * width, np.iinfo(np.int64).min)
     np.maximum.at(best, pixel, key)
-    face_id = np.where(best == np.iinfo(np.int64).min, -1, _FACE_MASK - (best & _FACE_MASK))
+    pix = np.flatnonzero(best != np.iinfo(np.int64).min)
+    winner = _FACE_MASK - (best.take(pix) & _FACE_MASK)
+    face_id = np.full(height * width, -1, np.int64)
+    face_id[pix] = winner if kept is None else kept.take(winner)
 
     # Perspective-correct barycentrics of the winners: l_k / z_k and 1/z are affine in screen.
-    pix = np.nonzero(face_id >= 0)[0]
-    winner = face_id.take(pix)
-    cx, cy = (pix % width) + 0.5, (pix // width) + 0.5
-    lin = [np.ascontiguousarray(coef[:, k, 0]).take(winner) * cx
-           + np.ascontiguousarray(coef[:, k, 1]).take(winner) * cy
-           + np.ascontiguousarray(coef[:, k, 2]).take(winner) for k in (0, 1, 3)]  # fmt: skip
-    b0 = lin[0] / np.ascontiguousarray(tri[:, 0, 2]).take(winner) / lin[2]
-    b1 = lin[1] / np.ascontiguousarray(tri[:, 1, 2]).take(winner) / lin[2]
+    py, px = np.divmod(pix, width)
+    cx, cy = px + 0.5, py + 0.5
+    lin = [coef[k, 0].take(winner) * cx + coef[k, 1].take(winner) * cy
+           + coef[k, 2].take(winner) for k in (0, 1, 3)]  # fmt: skip
+    b0 = lin[0] / z[0].take(winner) / lin[2]
+    b1 = lin[1] / z[1].take(winner) / lin[2]
     bary = np.zeros((height * width, 3))
     depth = np.zeros(height * width)
-    corner = bary.reshape(-1)  # a view: written one barycentric at a time, 1-D (2x faster)
-    corner[pix * 3], corner[pix * 3 + 1], corner[pix * 3 + 2] = b0, b1, 1.0 - (b0 + b1)
+    corner, at = bary.reshape(-1), pix * 3  # a view, written a barycentric at a time in 1-D
+    corner[at], corner[at + 1], corner[at + 2] = b0, b1, 1.0 - (b0 + b1)
     depth[pix] = 1.0 / lin[2]
-    if kept is not None:
-        face_id[pix] = kept[winner]
     return Fragments(
         face_id.reshape(height, width), bary.reshape(height, width, 3), depth.reshape(height, width)
     )

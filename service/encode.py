@@ -10,7 +10,8 @@ from __future__ import annotations
 import base64
 import struct
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
 
 import numpy as np
 import orjson
@@ -27,6 +28,8 @@ PNG_COLOUR_TYPES = {1: 0, 3: 2, 4: 6}  # channels -> greyscale, RGB, RGBA
 # Filtered bytes deflated per job: a 640 x 480 overlay is 2 parts, one per pool thread
 # (measured in /reconstruct: 3.4-3.8 ms encoding against 3.8-4.4 with 4 parts, 4.5 with 1).
 PNG_PART_BYTES = 1 << 19
+# The rows a request waits for (the overlay's where the hands are drawn) go to both threads.
+LATER_PARTS = 2
 ZLIB_HEADER = b"\x78\x01"  # deflate, 32 KiB window, "fastest" (RFC 1950; 0x7801 % 31 == 0)
 
 
@@ -91,42 +94,73 @@ def adler32_combine(first: int, second: int, second_length: int) -> int:
 _PNG_POOL = ThreadPoolExecutor(max_workers=2, thread_name_prefix="handtex-png")
 
 
+@dataclass
+class _Part:
+    """Filtered rows [lo, hi) of a pending PNG and their deflate job (None: not started)."""
+
+    lo: int
+    hi: int
+    job: Future | None = None
+
+
 class PendingPNG:
     """One image's PNG being filtered and deflated on the encode pool; `result()` waits for
     its bytes.
 
     `later` (r0, r1): rows of `image` that are not final yet (the service's overlay, whose
-    rows away from the hands are the photo's: they deflate while the hands are fitted and
-    drawn). Everything else starts now; those rows once `finish(final_image)` is called,
-    with any started part that the final image changes after all. The pool reads the
-    images' pixels as it goes: they must not change until `result()`.
+    rows away from the hands are the photo's: they deflate while the hands are fitted,
+    textured and drawn). Everything else starts now; `narrow` starts more once the rows to
+    come are known better, and `finish(final_image)` the rest, with any started part the
+    final image changes after all. The pool reads the images' pixels as it goes: they must
+    not change until `result()`.
     """
 
     def __init__(self, image: np.ndarray, compress_level: int = PNG_COMPRESS_LEVEL,
                  later: tuple[int, int] | None = None) -> None:  # fmt: skip
-        self._header, rows = _image_rows(image)
-        height = len(rows)
+        self._header, self._rows = _image_rows(image)
         self._level = compress_level
-        # Filtered row r reads image rows r and r - 1: the rows still to come are r0..r1,
-        # r1 included; the stream's bands are [0, r0), [r0, r1 + 1), [r1 + 1, H) in order.
-        r0, r1 = (height, height) if later is None else (max(0, later[0]), min(height, later[1]))
-        if r1 <= r0:  # nothing to come
-            r0 = r1 = height
-        self._later = (r0, r1)
-        bands = [(0, r0), (r0, min(height, r1 + 1)), (min(height, r1 + 1), height)]
-        step = max(1, PNG_PART_BYTES // (rows.shape[1] + 1))  # rows per part
-        # Each part's rows [lo, hi), in stream order, and whether it waits for `finish`.
-        self._parts = [(i, min(hi, i + step), band == 1)
-                       for band, (lo, hi) in enumerate(bands) for i in range(lo, hi, step)]
-        self._jobs = [None if wait else self._submit(rows, i)
-                      for i, (_, _, wait) in enumerate(self._parts)]  # fmt: skip
-        self._waiting = any(wait for _, _, wait in self._parts)
+        self._height = height = len(self._rows)
+        step = max(1, PNG_PART_BYTES // (self._rows.shape[1] + 1))  # rows per part
+        self._later = self._waiting_rows(later)
+        w0, w1 = self._later
+        self._parts = [_Part(i, min(hi, i + step), None)
+                       for lo, hi in ((0, w0), (w0, w1), (w1, height))
+                       for i in range(lo, hi, step)]  # fmt: skip
+        for part in self._parts:
+            if not w0 <= part.lo < w1:
+                self._submit(part, self._rows)
         self._bytes: bytes | None = None
 
-    def _submit(self, rows: np.ndarray, part: int):
-        lo, hi, _ = self._parts[part]
-        return _PNG_POOL.submit(_deflate_rows, rows, lo, hi, self._level,
-                                part == len(self._parts) - 1)  # fmt: skip
+    def _waiting_rows(self, later: tuple[int, int] | None) -> tuple[int, int]:
+        """Image rows [r0, r1) still to come -> the filtered rows that wait for them: filtered
+        row r reads image rows r and r - 1, so [r0, r1 + 1); (H, H) when none."""
+        if later is None or min(later[1], self._height) <= max(later[0], 0):
+            return (self._height, self._height)
+        return (max(0, later[0]), min(self._height, later[1] + 1))
+
+    def _submit(self, part: _Part, rows: np.ndarray) -> None:
+        part.job = _PNG_POOL.submit(_deflate_rows, rows, part.lo, part.hi, self._level,
+                                    part.hi == self._height)  # fmt: skip
+
+    def narrow(self, later: tuple[int, int]) -> PendingPNG:
+        """The rows still to come are now known to be only `later` (r0, r1), within the first
+        ones (the service's: the hands' windows once their meshes are placed): the waiting
+        rows outside it start now. Returns self."""
+        w0, w1 = self._waiting_rows(later)
+        parts = []
+        for part in self._parts:
+            if part.job is not None:
+                parts.append(part)
+                continue
+            cut0, cut1 = min(max(part.lo, w0), part.hi), max(min(part.hi, w1), part.lo)
+            for lo, hi, wait in ((part.lo, cut0, False), (cut0, cut1, True),
+                                 (cut1, part.hi, False)):  # fmt: skip
+                if hi > lo:
+                    parts.append(_Part(lo, hi))
+                    if not wait:
+                        self._submit(parts[-1], self._rows)
+        self._parts = parts
+        return self
 
     def finish(self, image: np.ndarray, changed: tuple[int, int] | None = None) -> PendingPNG:
         """Give the final image (same shape) for the rows still to come; returns self.
@@ -134,23 +168,30 @@ class PendingPNG:
         changed: the rows [c0, c1) where `image` may differ from the first image (default:
         `later`). A part already started that reads any of them is started again from
         `image`, so a `later` that was a guess (the service's, from the hands' keypoints)
-        costs only the parts it missed when it was too small."""
+        costs only the parts it missed when it was too small. The rows still to come are
+        deflated in `LATER_PARTS` parts: the request waits for them, on both pool threads."""
         c0, c1 = self._later if changed is None else changed
-        rows = None
-        for i, (lo, hi, wait) in enumerate(self._parts):
-            # part i filters rows lo..hi-1, which read image rows lo-1..hi-1
-            if wait or (c0 < c1 and max(0, lo - 1) < c1 and c0 < hi):
-                rows = _image_rows(image)[1] if rows is None else rows
-                self._jobs[i] = self._submit(rows, i)
-                self._parts[i] = (lo, hi, False)
-        self._waiting = False
+        rows = _image_rows(image)[1]
+        parts = []
+        for part in self._parts:
+            if part.job is None:  # waiting: split for the pool's threads
+                size = max(1, -(-(part.hi - part.lo) // LATER_PARTS))
+                for lo in range(part.lo, part.hi, size):
+                    parts.append(_Part(lo, min(part.hi, lo + size)))
+                    self._submit(parts[-1], rows)
+                continue
+            # part filters rows lo..hi-1, which read image rows lo-1..hi-1
+            if c0 < c1 and max(0, part.lo - 1) < c1 and c0 < part.hi:
+                self._submit(part, rows)
+            parts.append(part)
+        self._parts = parts
         return self
 
     def result(self) -> bytes:
         if self._bytes is None:
-            if self._waiting:
+            if any(part.job is None for part in self._parts):
                 raise RuntimeError("PendingPNG: finish(image) was not called for its rows")
-            parts = [job.result() for job in self._jobs]
+            parts = [part.job.result() for part in self._parts]
             checksum = 1  # Adler-32 of nothing
             for _, adler, length in parts:
                 checksum = adler32_combine(checksum, adler, length)

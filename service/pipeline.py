@@ -416,6 +416,7 @@ class Pipeline:
         timer: StageTimer | None = None, found: list[Hand] | None = None,
         hooks: Sequence[HandHooks] | None = None,
         on_found: Callable[[list[Hand], np.ndarray], None] | None = None,
+        on_view: Callable[[RenderView], None] | None = None,
         on_textures: Callable[[list[Reconstruction]], None] | None = None,
     ) -> HandsResult:  # fmt: skip
         """Steps 0-6 for every hand `find_hands` gives (one overlay with all of them).
@@ -429,6 +430,9 @@ class Pipeline:
             on_found: called with the hands found and the render-scale photo their overlay
                 is drawn on, before any mesh is made (the service starts encoding the
                 overlay's rows away from the hands then: `expected_rows`).
+            on_view: called with each hand's `RenderView` once its mesh is rasterized and
+                back-projected, before the completer runs (the service then knows the rows
+                the hands are drawn on, `RenderView.rows`, and starts encoding the others).
             on_textures: called with the hands once their textures are done, before the
                 overlay is drawn (the service starts encoding the textures then).
         """
@@ -446,6 +450,9 @@ class Pipeline:
                 small = self.downscale(image)
             if on_found is not None:
                 on_found(found, small)
+        # The overlay's canvas, copied from the photo on the helper thread while the hands are
+        # fitted (numpy copies without the GIL; the fit leaves a core free).
+        canvas = self._helper.submit(np.copy, small) if overlay and small is not None else None
         recs = []
         for i, hand in enumerate(found):
             own = StageTimer()
@@ -455,12 +462,13 @@ class Pipeline:
                                               texture=texture or overlay, overlay=False,
                                               shade=overlay,
                                               timer=own, small=small,
-                                              hooks=hooks[i] if hooks else None)  # fmt: skip
+                                              hooks=hooks[i] if hooks else None,
+                                              on_view=on_view)  # fmt: skip
             else:
                 rec = self.reconstruct(image, hand_side, bbox if bbox is not None else hand.bbox,
                                        texture=texture or overlay, overlay=False, timer=own,
-                                       shade=overlay,
-                                       small=small)  # fmt: skip
+                                       shade=overlay, small=small,
+                                       on_view=on_view)  # fmt: skip
             rec.hand = hand
             rec.timings_ms = own.total()
             timer.merge(own)
@@ -470,7 +478,7 @@ class Pipeline:
             on_textures(recs)
         if overlay:
             with timer.stage("overlay"):
-                canvas = (small if small is not None else self.downscale(image)).copy()
+                canvas = canvas.result() if canvas is not None else self.downscale(image).copy()
                 # Far to near, so a nearer hand covers a farther one where they overlap.
                 for rec in sorted(recs, key=lambda r: -float(r.translation[2])):
                     self.draw_overlay(canvas, rec.view, rec.vertices, rec.faces, rec.faces_uv,
@@ -487,6 +495,7 @@ class Pipeline:
         self, image: np.ndarray, side: str = "right", bbox: np.ndarray | None = None,
         texture: bool = True, overlay: bool = True, timer: StageTimer | None = None,
         small: np.ndarray | None = None, shade: bool = False,
+        on_view: Callable[[RenderView], None] | None = None,
     ) -> Reconstruction:  # fmt: skip
         """Steps 1-6 for one hand of known side and box on an (H, W, 3) uint8 RGB photo.
 
@@ -495,6 +504,7 @@ class Pipeline:
                 centred square is the crop). texture, overlay: what to compute (an overlay
                 needs the texture). small: the photo already `downscale`d, if at hand.
                 shade: shade the mesh for an overlay drawn later (`texture_and_overlay`).
+                on_view: as in `reconstruct_hands`.
         """
         if side not in SIDES:
             raise RequestError(422, f"side: expected 'right' or 'left', got {side!r}")
@@ -533,12 +543,13 @@ class Pipeline:
             hand_pose=rotmat_to_axis_angle(pose), betas=out["betas"][0],
         )  # fmt: skip
         return self.texture_and_overlay(result, image, texture, overlay, timer, small,
-                                        shade=shade)  # fmt: skip
+                                        shade=shade, on_view=on_view)  # fmt: skip
 
     def reconstruct_fitted(
         self, image: np.ndarray, hand: Hand, side: str, bbox: np.ndarray | None = None,
         texture: bool = True, overlay: bool = True, timer: StageTimer | None = None,
         small: np.ndarray | None = None, hooks: HandHooks | None = None, shade: bool = False,
+        on_view: Callable[[RenderView], None] | None = None,
     ) -> Reconstruction:  # fmt: skip
         """Steps 1-2 by fitting instead of regressing (`HANDTEX_MESH=fit`): our hand fitted to
         the front end's 2D keypoints and metric world landmarks (`handtex.fit`, initialised
@@ -547,7 +558,7 @@ class Pipeline:
         Args:
             hand: the front end's hand. side: "right" or "left". bbox: the box reported (the
                 caller's, or None for the keypoints' box). hooks: a caller's per-hand state.
-                shade: as in `reconstruct`.
+                shade, on_view: as in `reconstruct`.
         """
         hooks = hooks or HandHooks()
         if side not in SIDES:
@@ -576,7 +587,8 @@ class Pipeline:
             betas=fitted.betas, hand=hand, fit=fitted,
         )  # fmt: skip
         return self.texture_and_overlay(result, image, texture, overlay, timer, small,
-                                        hooks.texels, hooks.complete, shade)  # fmt: skip
+                                        hooks.texels, hooks.complete, shade,
+                                        on_view)  # fmt: skip
 
     def full_camera(self, image_size: tuple[int, int]
                     ) -> tuple[float, tuple[float, float], np.ndarray]:  # fmt: skip
@@ -611,14 +623,17 @@ class Pipeline:
                             overlay: bool, timer: StageTimer, small: np.ndarray | None = None,
                             texels: TexelMemory | None = None,
                             complete: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
-                            shade: bool = False) -> Reconstruction:  # fmt: skip
+                            shade: bool = False,
+                            on_view: Callable[[RenderView], None] | None = None,
+                            ) -> Reconstruction:  # fmt: skip
         """Steps 3-6 for a placed mesh: rasterize, back-project, complete, keep the observed
         texels, overlay (what `texture`/`overlay` ask; an overlay needs the texture).
 
         With `texels` (a video track's memory), the kept texels of this photo go into it and
         both the completer and the kept texels use what it returns instead; `complete`
         replaces `self.complete`. `shade`: shade the mesh's pixels (`pixel_shade`) for an
-        overlay drawn later, as the overlay itself does."""
+        overlay drawn later, as the overlay itself does. `on_view`: called with the view before
+        the completer runs."""
         if not (texture or overlay):
             return result
         width, height = result.image_size
@@ -648,6 +663,8 @@ class Pipeline:
         # So is the overlay's shading.
         shading = (self._helper.submit(self.pixel_shade, view, verts_cam, faces)
                    if overlay or shade else None)  # fmt: skip
+        if on_view is not None:  # now: the completer leaves the GIL to what it starts
+            on_view(view)
         with timer.stage("completer"):
             result.texture = (complete or self.complete)(uv[keep], rgb[keep])
         if shading is not None:
@@ -779,11 +796,10 @@ class Pipeline:
         return view._shade
 
     @staticmethod
-    def drawn_rows(recs: Sequence[Reconstruction]) -> tuple[int, int]:
-        """The rows [r0, r1) the hands `recs` are drawn on in their shared overlay, (0, 0)
+    def drawn_rows(views: Sequence[RenderView | None]) -> tuple[int, int]:
+        """The rows [r0, r1) the hands of `views` are drawn on in their shared overlay, (0, 0)
         when none: the overlay's other rows are the render-scale photo's own."""
-        spans = [r.view.rows for r in recs
-                 if r.view is not None and r.view.rows[1] > r.view.rows[0]]  # fmt: skip
+        spans = [v.rows for v in views if v is not None and v.rows[1] > v.rows[0]]
         return (min(a for a, _ in spans), max(b for _, b in spans)) if spans else (0, 0)
 
     @staticmethod

@@ -110,17 +110,16 @@ def test_an_overlay_png_started_on_a_wrong_guess_of_the_hands_rows_is_still_exac
     # The photo's rows are deflated before the fit on a guess of where the mesh will be
     # drawn (`Pipeline.expected_rows`); a guess that is too small (the mesh reaches past the
     # keypoints' box, or the box shrinks to nothing) re-encodes the rows it missed.
+    import service.pipeline
     from service.images import decode_image
     from service.models import load_models
     from service.pipeline import Pipeline
-
-    import service.pipeline
 
     monkeypatch.setattr(service.pipeline, "MESH_REACH", reach)
     photo = decode_image(PHOTO, 10**8)
     want = Pipeline(load_models(model_dir)).reconstruct_hands(photo, "auto", None, "one")
     guess = Pipeline.expected_rows([want.hands[0].hand], (640, 480), 480)
-    drawn = Pipeline.drawn_rows(want.hands)
+    drawn = Pipeline.drawn_rows([r.view for r in want.hands])
     assert guess[0] > drawn[0] or guess[1] < drawn[1]  # the guess misses rows it draws on
     body = post_photo(client).json()
     np.testing.assert_array_equal(png_of(body["overlay_png"]), want.overlay)

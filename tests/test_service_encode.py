@@ -172,6 +172,24 @@ def test_a_pending_png_whose_later_rows_were_a_short_guess_encodes_the_final_ima
     np.testing.assert_array_equal(decoded(data), final)
 
 
+@pytest.mark.parametrize("later, narrow, changed", [
+    ((100, 600), (300, 400), (300, 400)), ((100, 600), (0, 0), (0, 0)),
+    ((100, 600), (100, 600), (150, 160)), ((0, 700), (650, 700), (650, 700)),
+    ((100, 600), (300, 400), (250, 450)),  # the narrowed rows were a guess too: redone
+])  # fmt: skip
+def test_a_pending_png_narrowed_to_the_drawn_rows_encodes_the_final_image(later, narrow,
+                                                                          changed):  # fmt: skip
+    # The service's overlay: rows guessed from the keypoints, then narrowed to the hands'
+    # windows once the meshes are placed, then drawn.
+    rng = np.random.default_rng(narrow[0])
+    photo = np.repeat(rng.integers(0, 256, (700, 1, 3), dtype=np.uint8), 900, axis=1)
+    final = photo.copy()
+    c0, c1 = changed
+    final[c0:c1, 100:400] = rng.integers(0, 256, final[c0:c1, 100:400].shape, dtype=np.uint8)
+    pending = PendingPNG(photo, later=later).narrow(narrow)
+    np.testing.assert_array_equal(decoded(pending.finish(final, changed=changed).result()), final)
+
+
 def test_a_pending_png_without_its_final_rows_says_so():
     with pytest.raises(RuntimeError, match="finish"):
         PendingPNG(np.zeros((8, 8, 3), np.uint8), later=(2, 5)).result()
