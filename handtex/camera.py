@@ -144,8 +144,10 @@ def perspective_projection(points, focal_length, principal_point):
 ANTIALIAS_BELOW = 0.5  # crop pixels per image pixel under which the source is area-averaged
 
 
-def warp_crop(image: np.ndarray, matrix: np.ndarray, crop_size: int = CROP_SIZE) -> np.ndarray:
-    """Warp an (H, W[, C]) image with a (2, 3) image->crop affine into (crop, crop[, C]).
+def warp_crop(image: np.ndarray, matrix: np.ndarray, crop_size: int = CROP_SIZE,
+              out: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+    """Warp an (H, W[, C]) image with a (2, 3) image->crop affine into (crop, crop[, C]),
+    written into `out` when given (e.g. one item of a batch: no stacking copy after).
 
     Bilinear (OpenCV's `warpAffine`); outside the image is black, as in HaMeR's crops. OpenCV
     puts pixel centres at integer coordinates, handtex at +0.5: the matrix is conjugated by
@@ -166,8 +168,16 @@ def warp_crop(image: np.ndarray, matrix: np.ndarray, crop_size: int = CROP_SIZE)
     a[:, 2] += a[:, :2].sum(1) * 0.5 - 0.5  # +0.5 centres in, +0.5 centres out
     if not image.flags.c_contiguous:
         image = np.ascontiguousarray(image)
-    return cv2.warpAffine(image, a, (crop_size, crop_size), flags=cv2.INTER_LINEAR,
-                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)  # fmt: skip
+    shape = (crop_size, crop_size, *image.shape[2:])
+    direct = (out is not None and out.flags.c_contiguous and out.shape == shape
+              and out.dtype == image.dtype)  # fmt: skip
+    crop = cv2.warpAffine(image, a, (crop_size, crop_size), dst=out if direct else None,
+                          flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                          borderValue=0)  # fmt: skip
+    if out is not None and crop is not out:  # OpenCV could not write into it
+        out[...] = crop.reshape(out.shape)
+        return out
+    return crop
 
 
 def _area_prefilter(image: np.ndarray, m: np.ndarray, crop_size: int, scale: float):

@@ -56,6 +56,21 @@ def test_closed_form_affine_inverse_and_determinant_are_lapacks():
     assert not np.isfinite(invert_affine(np.zeros((2, 3)))).all()  # singular: no silent zeros
 
 
+def test_warp_crop_writes_into_out_when_given():
+    # The front end warps each crop straight into its batch.
+    rng = np.random.default_rng(7)
+    image = rng.integers(0, 256, (120, 160, 3), dtype=np.uint8)
+    m = crop_matrix(np.array([80.3, 61.2]), 90.0)
+    want = warp_crop(image, m, 64)
+    batch = np.zeros((2, 64, 64, 3), np.uint8)
+    assert np.shares_memory(warp_crop(image, m, 64, out=batch[1]), batch)
+    np.testing.assert_array_equal(batch[1], want)
+    assert not batch[0].any()
+    strided = np.zeros((64, 128, 3), np.uint8)[:, ::2]  # not contiguous: OpenCV copies back
+    np.testing.assert_array_equal(warp_crop(image, m, 64, out=strided), want)
+    np.testing.assert_array_equal(strided, want)
+
+
 def test_warp_crop_moves_a_pixel_where_the_matrix_says():
     image = np.zeros((300, 400, 3), np.uint8)
     image[150:152, 100:102] = 255  # a 2x2 dot centred on pixel corner (101, 151)

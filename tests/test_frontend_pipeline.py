@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from handtex.camera import apply_affine, invert_affine
+from handtex.camera import apply_affine, invert_affine, warp_crop
 from handtex.frontend.anchors import ssd_anchors
 from handtex.frontend.palm import PALM_INPUT_SIZE, letterbox_matrix
 from handtex.frontend.pipeline import (
@@ -260,6 +260,15 @@ def test_detector_views():
     )  # noqa: E501
     np.testing.assert_allclose(apply_affine(tiles[3], np.array([[160.0, 80]])), [[0, 0]])
     assert len(detector_views(640, 480)) == 1
+
+
+@pytest.mark.parametrize("shape", [(480, 640), (333, 517), (1000, 700), (64, 64)])
+def test_the_mirrored_detector_view_is_the_letterboxed_view_flipped(shape):
+    # detect_palms flips the first view instead of warping the photo again for the second.
+    image = np.random.default_rng(shape[0]).integers(0, 256, (*shape, 3), dtype=np.uint8)
+    full, mirrored = detector_views(shape[1], shape[0], mirror=True)
+    np.testing.assert_array_equal(warp_crop(image, mirrored, PALM_INPUT_SIZE),
+                                  warp_crop(image, full, PALM_INPUT_SIZE)[:, ::-1])
 
 
 def test_detect_hands_with_all_views_in_one_call_and_a_pil_photo():

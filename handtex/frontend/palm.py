@@ -119,9 +119,13 @@ def decode_palm_detections(
         and keypoints normalised to the input square. Boxes with a negative or NaN size
         are dropped, as MediaPipe does.
     """
-    raw = np.asarray(box_regressors, dtype=np.float64).reshape(PALM_NUM_ANCHORS, -1)
     scores = sigmoid_scores(np.asarray(score_logits).reshape(PALM_NUM_ANCHORS))
-    a = np.asarray(anchors, dtype=np.float64)
+    # Only the anchors that score: a few of 2016 (the same arithmetic on fewer rows).
+    candidates = np.flatnonzero(scores >= min_score)
+    scores = scores.take(candidates)
+    raw = np.asarray(box_regressors, dtype=np.float64).reshape(PALM_NUM_ANCHORS, -1)
+    raw = raw.take(candidates, axis=0)
+    a = np.asarray(anchors, dtype=np.float64).take(candidates, axis=0)
     anchor_xy, anchor_wh = a[:, None, :2], a[:, None, 2:]
     centre = raw[:, None, 0:2] / scale * anchor_wh + anchor_xy  # (N, 1, 2)
     size = raw[:, None, 2:4] / scale * anchor_wh
@@ -129,5 +133,5 @@ def decode_palm_detections(
     offsets = raw[:, 4 : 4 + 2 * PALM_NUM_KEYPOINTS].reshape(-1, PALM_NUM_KEYPOINTS, 2)
     keypoints = offsets / scale * anchor_wh + anchor_xy
     with np.errstate(invalid="ignore"):
-        keep = (scores >= min_score) & (size[:, 0, 0] >= 0.0) & (size[:, 0, 1] >= 0.0)
+        keep = (size[:, 0, 0] >= 0.0) & (size[:, 0, 1] >= 0.0)
     return PalmDetections(boxes, keypoints, scores).take(np.flatnonzero(keep))

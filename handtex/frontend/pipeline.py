@@ -202,7 +202,13 @@ class HandFrontEnd:
         s = self.settings
         photo = _as_array(image)
         views = detector_views(photo.shape[1], photo.shape[0], s.detector_mirror, s.detector_tiles)
-        batch = np.stack([warp_crop(photo, m, PALM_INPUT_SIZE) for m in views])
+        batch = np.empty((len(views), PALM_INPUT_SIZE, PALM_INPUT_SIZE, *photo.shape[2:]),
+                         photo.dtype)  # fmt: skip
+        warp_crop(photo, views[0], PALM_INPUT_SIZE, out=batch[0])
+        if s.detector_mirror:  # views[1]: the letterboxed view mirrored, i.e. flipped (tested)
+            batch[1] = batch[0][:, ::-1]
+        for i in range(2 if s.detector_mirror else 1, len(views)):
+            warp_crop(photo, views[i], PALM_INPUT_SIZE, out=batch[i])
         box_regressors, score_logits = self.palm_model(batch)
         parts = []
         for i, view in enumerate(views):
@@ -306,7 +312,9 @@ class HandFrontEnd:
         size = LANDMARK_INPUT_SIZE
         matrices = np.stack([rect_to_crop_matrix(r, size, f)
                              for r, f in zip(rects, mirrored, strict=True)])  # fmt: skip
-        batch = np.stack([warp_crop(image, m, size) for m in matrices])
+        batch = np.empty((len(rects), size, size, *image.shape[2:]), image.dtype)
+        for m, crop in zip(matrices, batch, strict=True):
+            warp_crop(image, m, size, out=crop)
         out = self.landmark_model(batch)
         # Every crop's outputs to the image at once (one batched inverse, not one per crop).
         lm = landmarks_to_image(
