@@ -203,7 +203,10 @@ def _area_prefilter(image: np.ndarray, m: np.ndarray, crop_size: int, scale: flo
     y0, y1 = _whole_blocks(y0, y1, k, height)
     if x1 <= x0 or y1 <= y0:
         return image, m
-    region = np.ascontiguousarray(image[y0:y1, x0:x1])
+    region = image[y0:y1, x0:x1]
+    packed = region.itemsize * (region.shape[2] if region.ndim == 3 else 1)
+    if region.strides[1] != packed or region.strides[-1] != region.itemsize:
+        region = np.ascontiguousarray(region)  # else a view: OpenCV reads rows at any stride
     small = cv2.resize(region, ((x1 - x0) // k, (y1 - y0) // k), interpolation=cv2.INTER_AREA)
     # crop = m @ image = m @ S^-1 @ small, with small = S @ image = (image - (x0, y0)) / k
     s_inv = np.array([[k, 0.0, x0], [0.0, k, y0], [0.0, 0.0, 1.0]])
