@@ -144,3 +144,14 @@ def test_crop_shows_a_marked_pixel_where_the_matrix_says():
     ys, xs = np.nonzero(crop[..., 0] > 100)
     found = np.array([xs.mean() + 0.5, ys.mean() + 0.5])
     np.testing.assert_allclose(found, apply_affine(m, np.array([202.0, 62.0])), atol=0.5)
+
+
+def test_a_rects_mirrored_crop_is_its_plain_crop_flipped():
+    # The front end flips the plain crop for the second pass's mirrored one instead of warping.
+    rng = np.random.default_rng(11)
+    for _ in range(40):
+        image = rng.integers(0, 256, (120, 160, 3), dtype=np.uint8)
+        rect = RotatedRect(*rng.uniform([0, 0, 10, 10, -3.2], [160, 120, 300, 300, 3.2]))
+        plain = warp_crop(image, rect_to_crop_matrix(rect, 64), 64)
+        np.testing.assert_array_equal(warp_crop(image, rect_to_crop_matrix(rect, 64, True), 64),
+                                      plain[:, ::-1])

@@ -313,8 +313,15 @@ class HandFrontEnd:
         matrices = np.stack([rect_to_crop_matrix(r, size, f)
                              for r, f in zip(rects, mirrored, strict=True)])  # fmt: skip
         batch = np.empty((len(rects), size, size, *image.shape[2:]), image.dtype)
-        for m, crop in zip(matrices, batch, strict=True):
-            warp_crop(image, m, size, out=crop)
+        for i, (m, crop) in enumerate(zip(matrices, batch, strict=True)):
+            # A rect's mirrored crop is its plain crop flipped (the second pass asks for both;
+            # tested equal to warping the mirrored matrix): no second warp.
+            twin = next((j for j in range(i) if rects[j] == rects[i]
+                         and mirrored[j] != mirrored[i]), None)  # fmt: skip
+            if twin is None:
+                warp_crop(image, m, size, out=crop)
+            else:
+                crop[...] = batch[twin][:, ::-1]
         out = self.landmark_model(batch)
         # Every crop's outputs to the image at once (one batched inverse, not one per crop).
         lm = landmarks_to_image(
