@@ -38,13 +38,17 @@ def _png_chunk(tag: bytes, data: bytes) -> bytes:
             + struct.pack(">I", isal_zlib.crc32(tag + data) & 0xFFFFFFFF))  # fmt: skip
 
 
-def _image_rows(image: np.ndarray) -> tuple[bytes, np.ndarray]:
-    """An image -> its IHDR data and its 8-bit rows (H, W C) uint8."""
-    image = np.asarray(image)
-    if image.dtype != np.uint8:
-        import cv2  # x 255 rounded to nearest (even on ties) and saturated: 5x numpy's chain
+def _to_8bit(values: np.ndarray) -> np.ndarray:
+    """Floats in [0, 1] -> uint8, x 255 rounded to nearest (even on ties) and saturated."""
+    import cv2  # 5x numpy's chain
 
-        image = cv2.convertScaleAbs(np.clip(image, 0.0, 1.0), alpha=255.0)
+    return cv2.convertScaleAbs(np.clip(values, 0.0, 1.0), alpha=255.0)
+
+
+def _image_rows(image: np.ndarray) -> tuple[bytes, np.ndarray]:
+    """An image -> its IHDR data and its rows (H, W C): uint8, or floats in [0, 1] that each
+    part turns into 8 bits on the pool (`_filter_rows`), off the request's thread."""
+    image = np.asarray(image)
     if image.ndim == 2:
         image = image[..., None]
     height, width, channels = image.shape
@@ -55,6 +59,9 @@ def _image_rows(image: np.ndarray) -> tuple[bytes, np.ndarray]:
 def _filter_rows(rows: np.ndarray, lo: int, hi: int) -> np.ndarray:
     """PNG's "Up" filter of rows [lo, hi) of (H, W C) `rows` -> (hi - lo, 1 + W C): each byte
     minus the byte above it, modulo 256, as the spec says (above row 0: zeros)."""
+    if rows.dtype != np.uint8:  # float rows: to 8 bits the ones this part reads
+        start = max(0, lo - 1)
+        return _filter_rows(_to_8bit(rows[start:hi]), lo - start, hi - start)
     out = np.empty((hi - lo, rows.shape[1] + 1), np.uint8)
     out[:, 0] = PNG_FILTER_UP
     if lo == 0:

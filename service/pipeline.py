@@ -657,8 +657,7 @@ class Pipeline:
         # The photo's own texels do not depend on the completer: worked out on a helper
         # thread while it runs (onnxruntime leaves a core idle often enough that this hides
         # their ~2 ms instead of slowing the completer; measured here), blended in after.
-        observed = (self._helper.submit(observed_texture, kept_uv, kept_rgb,
-                                        self.models.texture_size)
+        observed = (self._helper.submit(self.observed_texels, kept_uv, kept_rgb)
                     if self.keep_observed else None)  # fmt: skip
         # So is the overlay's shading.
         shading = (self._helper.submit(self.pixel_shade, view, verts_cam, faces)
@@ -671,12 +670,18 @@ class Pipeline:
             shading.result()  # cached on the view
         if observed is not None:
             with timer.stage("keep_observed"):
-                result.texture = blend_observed(result.texture, *observed.result(),
-                                                self.uv_mask)  # fmt: skip
+                result.texture = blend_observed(result.texture, *observed.result())
         if overlay:
             with timer.stage("overlay"):
                 result.overlay = self.overlay(view, verts_cam, faces, faces_uv, result.texture)
         return result
+
+    def observed_texels(self, uv: np.ndarray, rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`handtex.observed_texture` of the kept samples (L, 2), (L, 3), its confidence (T, T)
+        already zero off the hand's UV layout (`blend_observed`'s uv_mask): what the blend
+        needs that the completer's texture does not change."""
+        observed, confidence = observed_texture(uv, rgb, self.models.texture_size)
+        return observed, confidence if self.uv_mask is None else confidence * self.uv_mask
 
     def downscale(self, image: np.ndarray) -> np.ndarray:
         """The photo with its longer side at most `render_max_side` (antialiased)."""

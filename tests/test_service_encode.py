@@ -190,6 +190,14 @@ def test_a_pending_png_narrowed_to_the_drawn_rows_encodes_the_final_image(later,
     np.testing.assert_array_equal(decoded(pending.finish(final, changed=changed).result()), final)
 
 
+def test_a_float_image_of_several_parts_is_the_8_bit_image_the_whole_conversion_gives():
+    # Each part turns its own rows (and the row above them) into 8 bits on the pool.
+    rng = np.random.default_rng(12)
+    image = rng.uniform(-0.2, 1.2, (700, 900, 3)).astype(np.float32)
+    want = np.clip(np.rint(np.clip(image, 0.0, 1.0) * 255.0), 0, 255).astype(np.uint8)
+    np.testing.assert_array_equal(decoded(png_bytes(image)), want)
+
+
 def test_a_pending_png_without_its_final_rows_says_so():
     with pytest.raises(RuntimeError, match="finish"):
         PendingPNG(np.zeros((8, 8, 3), np.uint8), later=(2, 5)).result()
