@@ -118,21 +118,21 @@ def decode_image(data: bytes, max_pixels: int) -> np.ndarray:
 
 def _decode_plain_jpeg(data: bytes, image: Image.Image) -> np.ndarray | None:
     """The common upload, an upright 8-bit RGB JPEG that ends with its EOI marker, decoded
-    by OpenCV's libjpeg-turbo straight into an array (1.2 ms for 640 x 480 here, against
-    1.4-3.4 for Pillow's decode and copy; the same pixels). None for anything else: other
-    modes, turned photos and files without their end marker (truncated, which Pillow then
-    refuses with a 415) go through Pillow."""
+    by libjpeg-turbo (simplejpeg) straight into an array: 0.5 ms for 640 x 480 here, against
+    1.2 for OpenCV's imdecode and 2.3 for Pillow's decode and copy (the same pixels). None
+    for anything else: other modes, turned photos and files without their end marker
+    (truncated, which Pillow then refuses with a 415) go through Pillow."""
     if image.format != "JPEG" or image.mode != "RGB" or not data.endswith(b"\xff\xd9"):
         return None
-    if _turned(image):
+    if _turned(image):  # simplejpeg reads the pixels as stored: EXIF orientation is not its
         return None
-    import cv2
+    import simplejpeg
 
-    flags = cv2.IMREAD_COLOR_RGB | cv2.IMREAD_IGNORE_ORIENTATION  # orientation: checked above
-    out = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
-    if out is None or out.shape != (image.height, image.width, 3):
+    try:
+        out = simplejpeg.decode_jpeg(data, colorspace="RGB")
+    except ValueError:  # its decoder refuses the file: Pillow says why
         return None
-    return out
+    return out if out.shape == (image.height, image.width, 3) else None
 
 
 def _turned(image: Image.Image) -> bool:

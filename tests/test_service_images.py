@@ -143,11 +143,16 @@ def test_decompression_bomb_is_413(size):
     assert err.value.status == 413
 
 
-def test_plain_jpegs_decode_to_pillows_pixels():
-    # The OpenCV fast path (upright RGB JPEG with its end marker) against Pillow's decode.
-    for quality, size in ((95, (48, 64)), (60, (33, 17))):
-        data = encode(Image.fromarray(noise(*size)), "JPEG", quality=quality)
+@pytest.mark.parametrize("options", [{"quality": 95}, {"quality": 60, "subsampling": 2},
+                                     {"quality": 80, "progressive": True}])  # fmt: skip
+def test_plain_jpegs_decode_to_pillows_pixels(options):
+    # The fast path (simplejpeg: an upright RGB JPEG with its end marker) against Pillow.
+    from service.images import _decode_plain_jpeg, open_image
+
+    for size in ((48, 64), (33, 17)):
+        data = encode(Image.fromarray(noise(*size)), "JPEG", **options)
         assert data.endswith(b"\xff\xd9")
+        assert _decode_plain_jpeg(data, open_image(data, 10**8)) is not None  # taken
         want = np.asarray(Image.open(io.BytesIO(data)).convert("RGB"))
         got = decode_image(data, 10**8)
         assert got.shape == want.shape and got.dtype == np.uint8
