@@ -140,9 +140,10 @@ class FrontEndModels:
 
     def palm(self, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(B, 192, 192, 3) uint8 letterboxed photos -> raw (B, 2016, 18) box regressors and
-        (B, 2016) score logits."""
+        (B, 2016) score logits, float32 as the network gives them (the decoder takes the few
+        anchors that score to float64)."""
         boxes, logits = self.palm_session.run(list(PALM_OUTPUTS), {"image": images})
-        return boxes.astype(np.float64), logits.reshape(len(images), -1).astype(np.float64)
+        return boxes, logits.reshape(len(images), -1)
 
     def landmarks(self, images: np.ndarray) -> dict[str, np.ndarray]:
         """(B, 224, 224, 3) uint8 crops -> landmarks (B, 21, 3) crop pixels, presence (B,),

@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from handtex.camera import apply_affine, invert_affine
-from handtex.frontend.anchors import ssd_anchors
+from handtex.frontend.anchors import PALM_NUM_ANCHORS, ssd_anchors
 from handtex.frontend.palm import (
+    BOX_SCALE,
     PalmDetections,
     decode_palm_detections,
     letterbox,
@@ -74,6 +75,29 @@ def test_decode_drops_low_scores_and_negative_sizes():
     assert len(decode_palm_detections(*_raw(5, row, 5.0), anchors)) == 0
     det = decode_palm_detections(*_raw(5, np.r_[0, 0, 10.0, 10.0, np.zeros(14)], 5.0), anchors)
     assert len(det) == 1 and det.scores[0] == pytest.approx(1 / (1 + np.exp(-5.0)))
+
+
+@pytest.mark.parametrize("min_score", [0.5, 0.1, 0.0, 1.0])
+def test_decoding_only_the_scoring_anchors_is_decoding_all_then_filtering(min_score):
+    # Logits crowd the threshold's: the shortcut must keep exactly the anchors that score.
+    rng = np.random.default_rng(int(min_score * 10))
+    anchors = ssd_anchors()
+    threshold = np.log(min_score / (1 - min_score)) if 0 < min_score < 1 else 0.0
+    logits = (threshold + rng.normal(scale=1e-3, size=PALM_NUM_ANCHORS)).astype(np.float32)
+    logits[:5] = [np.nan, 150.0, -150.0, threshold, threshold]
+    raw = rng.normal(scale=40.0, size=(PALM_NUM_ANCHORS, 18)).astype(np.float32)
+    got = decode_palm_detections(raw, logits, anchors, min_score=min_score)
+    # all anchors decoded, then filtered (what the decoder did before the shortcut)
+    scores = sigmoid_scores(logits.astype(np.float64))
+    r, a = raw.astype(np.float64), anchors[:, None, :]
+    centre = r[:, None, 0:2] / BOX_SCALE * a[..., 2:] + a[..., :2]
+    size = r[:, None, 2:4] / BOX_SCALE * a[..., 2:]
+    keep = np.flatnonzero((scores >= min_score) & (size[:, 0] >= 0).all(-1))
+    assert len(got) == len(keep) > 0
+    np.testing.assert_array_equal(got.scores, scores[keep])
+    np.testing.assert_array_equal(got.boxes[:, :2], (centre - size / 2)[keep, 0])
+    kp = r[:, 4:].reshape(-1, 7, 2) / BOX_SCALE * a[..., 2:] + a[..., :2]
+    np.testing.assert_array_equal(got.keypoints, kp[keep])
 
 
 def test_detections_to_image_pixels():

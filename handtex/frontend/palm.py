@@ -19,6 +19,7 @@ x/y/w/h_scale 192, sigmoid_score with score_clipping_thresh 100, min_score_thres
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -119,12 +120,15 @@ def decode_palm_detections(
         and keypoints normalised to the input square. Boxes with a negative or NaN size
         are dropped, as MediaPipe does.
     """
-    scores = sigmoid_scores(np.asarray(score_logits).reshape(PALM_NUM_ANCHORS))
-    # Only the anchors that score: a few of 2016 (the same arithmetic on fewer rows).
-    candidates = np.flatnonzero(scores >= min_score)
-    scores = scores.take(candidates)
-    raw = np.asarray(box_regressors, dtype=np.float64).reshape(PALM_NUM_ANCHORS, -1)
-    raw = raw.take(candidates, axis=0)
+    logits = np.asarray(score_logits).reshape(PALM_NUM_ANCHORS)
+    # Only the anchors that score, a few of 2016, are decoded (the same arithmetic on fewer
+    # rows): those whose logit reaches min_score's, less a margin for rounding, then exactly.
+    floor = math.log(min_score / (1.0 - min_score)) - 1e-3 if 0.0 < min_score < 1.0 else -np.inf
+    candidates = np.flatnonzero(logits >= floor)
+    scores = sigmoid_scores(logits.take(candidates))
+    candidates, scores = candidates[scores >= min_score], scores[scores >= min_score]
+    raw = np.asarray(box_regressors).reshape(PALM_NUM_ANCHORS, -1).take(candidates, axis=0)
+    raw = raw.astype(np.float64)
     a = np.asarray(anchors, dtype=np.float64).take(candidates, axis=0)
     anchor_xy, anchor_wh = a[:, None, :2], a[:, None, 2:]
     centre = raw[:, None, 0:2] / scale * anchor_wh + anchor_xy  # (N, 1, 2)
