@@ -206,7 +206,7 @@ class HandFrontEnd:
                          photo.dtype)  # fmt: skip
         warp_crop(photo, views[0], PALM_INPUT_SIZE, out=batch[0])
         if s.detector_mirror:  # views[1]: the letterboxed view mirrored, i.e. flipped (tested)
-            batch[1] = batch[0][:, ::-1]
+            _flip_into(batch[0], batch[1])
         for i in range(2 if s.detector_mirror else 1, len(views)):
             warp_crop(photo, views[i], PALM_INPUT_SIZE, out=batch[i])
         box_regressors, score_logits = self.palm_model(batch)
@@ -240,8 +240,9 @@ class HandFrontEnd:
         rects = [palm_to_hand_rect(b, k) for b, k in zip(palms.boxes, palms.keypoints, strict=True)]
         first = self._landmarks(image, rects, [False] * len(rects))
         flips = (False, True) if self.settings.mirror_second_pass else (False,)
+        upright = [_next_rect(c) for c in first]
         second = self._landmarks(
-            image, [_next_rect(c) for c in first for _ in flips], [f for _ in first for f in flips]
+            image, [r for r in upright for _ in flips], [f for _ in first for f in flips]
         )  # fmt: skip
         per_hand = len(flips)
         hands = []
@@ -321,7 +322,7 @@ class HandFrontEnd:
             if twin is None:
                 warp_crop(image, m, size, out=crop)
             else:
-                crop[...] = batch[twin][:, ::-1]
+                _flip_into(batch[twin], crop)
         out = self.landmark_model(batch)
         # Every crop's outputs to the image at once (one batched inverse, not one per crop).
         lm = landmarks_to_image(
@@ -376,6 +377,16 @@ class HandFrontEnd:
                 continue
             kept.append(hand)
         return kept
+
+
+def _flip_into(image: np.ndarray, out: np.ndarray) -> None:
+    """`out[...] = image[:, ::-1]` for (H, W, C) uint8 crops, by OpenCV (30x numpy's copy
+    through a negative stride); `out` is a contiguous item of a batch."""
+    import cv2
+
+    flipped = cv2.flip(image, 1, dst=out)
+    if not np.shares_memory(flipped, out):  # OpenCV could not write into it
+        out[...] = flipped
 
 
 def detector_views(
