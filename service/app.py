@@ -27,6 +27,7 @@ import handtex
 from service import errors
 from service.config import Settings, env_name
 from service.encode import (
+    OverlayPNG,
     PendingPNG,
     TopologyCache,
     b64,
@@ -42,7 +43,7 @@ from service.images import ACCEPTED_TEXT, decode_image
 from service.limits import BodyLimitMiddleware, too_large_message
 from service.metrics import Metrics, MetricsMiddleware
 from service.models import ModelError, load_models
-from service.pipeline import Pipeline, RenderView, StageTimer
+from service.pipeline import Pipeline, StageTimer
 from service.schemas import (
     CompleteTextureRequest,
     HandsResponse,
@@ -306,22 +307,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 raise RequestError(413, too_large_message(None, settings.max_bytes, "image"))
             photo = decode_image(data, settings.max_pixels)
         textures: list[PendingPNG | None] = []
-        overlay: list[PendingPNG] = []  # the overlay's PNG, started before the hands are drawn
-        placed: list[RenderView] = []  # the hands' views, once their meshes are rasterized
-        found_count = [0]
-
-        def encode_photo_rows(found: list, small: np.ndarray) -> None:
-            # The overlay's rows away from the hands are the photo's: they deflate while the
-            # hands are fitted (a core is free then), those the meshes miss once they are
-            # placed, and only the rows they are drawn on after drawing.
-            rows = pipeline.expected_rows(found, (photo.shape[1], photo.shape[0]), len(small))
-            overlay[:] = [PendingPNG(small, later=rows)]
-            found_count[0] = len(found)
-
-        def narrow_photo_rows(view: RenderView) -> None:
-            placed.append(view)
-            if overlay and len(placed) == found_count[0]:  # every hand's mesh is placed
-                overlay[0].narrow(pipeline.drawn_rows(placed))
+        overlay = OverlayPNG((photo.shape[1], photo.shape[0]))
 
         def encode_textures(recs: list) -> None:  # deflating while the overlay is drawn
             textures[:] = png_start([r.texture if "texture" in wanted else None for r in recs])
@@ -331,8 +317,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             result = pipeline.reconstruct_hands(
                 photo, side, box, hands, texture="texture" in wanted,
                 overlay="overlay" in wanted, timer=timer,
-                on_found=encode_photo_rows if json_out and "overlay" in wanted else None,
-                on_view=narrow_photo_rows if json_out and "overlay" in wanted else None,
+                on_found=overlay.found if json_out and "overlay" in wanted else None,
+                on_view=overlay.placed if json_out and "overlay" in wanted else None,
                 on_textures=encode_textures if json_out else None,
             )  # fmt: skip
         if output_format == "glb" and not result.hands:
@@ -357,11 +343,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 for i, rec in enumerate(result.hands)
             ])  # fmt: skip
         else:
-            if overlay and result.overlay is not None:
-                drawn = pipeline.drawn_rows([r.view for r in result.hands])
-                over = overlay[0].finish(result.overlay, changed=drawn)
-            else:
-                over = png_start([result.overlay])[0]
+            over = overlay.pending(result)
             if hands == "all":
                 body = hands_json(result, state.topology, textures, over, timings)
             else:
