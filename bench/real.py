@@ -127,6 +127,20 @@ def pck_table(preds: list[np.ndarray | None], hands: list[dict]) -> dict:
     return table
 
 
+def mesh_reach(rec) -> float | None:
+    """How far a hand's mesh is drawn past its keypoints' box, above or below, as a share of
+    the box's longer side (what `service.pipeline.MESH_REACH` guesses before the fit, to start
+    the overlay's PNG on the other rows); None when the mesh is not in the photo."""
+    view = rec.view
+    if view is None or view.frags is None or rec.hand is None:
+        return None
+    scale = view.scale[1]
+    box = rec.hand.bbox
+    side = scale * float((box[2:] - box[:2]).max())
+    r0, r1 = view.rows
+    return max(scale * float(box[1]) - r0, r1 - scale * float(box[3])) / side
+
+
 def p50(values: list[float]) -> float:
     return round(float(np.median(values)), 2) if values else float("nan")
 
@@ -140,7 +154,7 @@ def run(args: argparse.Namespace) -> int:
 
     from handtex.frontend.pipeline import HandFrontEnd
     from service.models import load_models
-    from service.pipeline import Pipeline, StageTimer
+    from service.pipeline import MESH_REACH, Pipeline, StageTimer
 
     entries = load_index(args.root)
     labelled = [e for e in entries if e["keypoints_2d"] is not None and e["bbox"] is not None]
@@ -203,7 +217,7 @@ def run(args: argparse.Namespace) -> int:
     mesh = {name: [] for name in ("fitted", "fitted_from_landmarks", "keypoint_regressor",
                                   "landmark_init", "image_regressor", "previous_default",
                                   "fitted_detector")}  # fmt: skip
-    residuals, fit_ms = [], []
+    residuals, fit_ms, reach = [], [], []
     regressor_only = Pipeline(models, mesh="regressor")
     landmarks_only = Pipeline(dataclasses.replace(models, keypoint_session=None))
     for h in tqdm(hands, desc="mesh"):
@@ -229,8 +243,8 @@ def run(args: argparse.Namespace) -> int:
         mesh["image_regressor"].append(reg.hands[0].keypoints_2d)
         old = pipeline.reconstruct(h["photo"], "right", h["box"], texture=False, overlay=False)
         mesh["previous_default"].append(old.keypoints_2d)
-        res = pipeline.reconstruct_hands(h["photo"], "auto", None, "all", texture=False,
-                                         overlay=False)  # fmt: skip
+        res = pipeline.reconstruct_hands(h["photo"], "auto", None, "all", texture=False)
+        reach += [mesh_reach(r) for r in res.hands]
         best = max(res.hands, key=lambda r: box_iou(r.bbox, h["box"]), default=None)
         ok = best is not None and box_iou(best.bbox, h["box"]) >= MATCH_IOU
         mesh["fitted_detector"].append(best.keypoints_2d if ok else None)
@@ -263,6 +277,10 @@ def run(args: argparse.Namespace) -> int:
     # 5. pictures of the unlabelled photos (and the annotated ones), git-ignored
     sheets = write_sheets(pipeline, unlabelled, photos, hands, landmarks["default"],
                           mesh["fitted"], args)
+    reach = [r for r in reach + sheets.pop("mesh_reach") if r is not None]
+    report["mesh_reach"] = {"hands": len(reach), "guess": MESH_REACH, **{
+        name: round(float(np.quantile(reach, q)), 3) if reach else None
+        for name, q in (("median", 0.5), ("p90", 0.9), ("max", 1.0))}}  # fmt: skip
     report["pictures"] = sheets
     report["machine"] = onnx_machine_info()
     report["command"] = (f"python -m bench real --root {args.root}"
@@ -327,10 +345,11 @@ def write_sheets(pipeline, unlabelled, photos, hands, hand_landmarks, meshes, ar
 
     from handtex.draw import draw_box, draw_polygon, draw_skeleton
 
-    found_tiles, overlay_tiles, found = [], [], {}
+    found_tiles, overlay_tiles, found, reach = [], [], {}, []
     for e in unlabelled:
         photo = photos[str(e["path"])]
         res = pipeline.reconstruct_hands(photo, "auto", None, "all")
+        reach += [mesh_reach(r) for r in res.hands]
         img = Image.fromarray(photo.copy())
         width = max(2, round(max(photo.shape[:2]) / 400))
         for rec in res.hands:
@@ -370,6 +389,7 @@ def write_sheets(pipeline, unlabelled, photos, hands, hand_landmarks, meshes, ar
             Image.fromarray(_rows(tiles)).save(path)
             out[name] = str(path.relative_to(RESULTS.parent.parent))
     out["found_on_unlabelled"] = found
+    out["mesh_reach"] = reach
     return out
 
 
@@ -424,6 +444,14 @@ def markdown(report: dict) -> str:
               "(texture and overlay included, no HTTP):", ""]  # fmt: skip
     for label, stages in report["timings_ms_p50"].items():
         lines.append(f"- {label}: " + ", ".join(f"{k} {v}" for k, v in stages.items()))
+    reach = report.get("mesh_reach")
+    if reach and reach["hands"]:
+        lines += ["", f"How far the fitted meshes are drawn past their keypoints' boxes, above "
+                      f"or below, as a share of the box's longer side ({reach['hands']} hands "
+                      f"found by the detector on all the photos): median {reach['median']}, "
+                      f"9 in 10 within {reach['p90']}, at most {reach['max']} (the service "
+                      f"starts the overlay's PNG on the rows beyond MESH_REACH = "
+                      f"{reach['guess']} of it before the fit)."]  # fmt: skip
     lines += ["", "Hands found on the unlabelled photos:", ""]
     for image, found in report["pictures"]["found_on_unlabelled"].items():
         desc = "; ".join(f"{f['side']} (presence {f['presence']}, detector {f['detection_score']})"
