@@ -25,8 +25,8 @@ PNG_COMPRESS_LEVEL = 1
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 PNG_FILTER_UP = 2  # each byte minus the byte above it (PNG spec, section 9)
 PNG_COLOUR_TYPES = {1: 0, 3: 2, 4: 6}  # channels -> greyscale, RGB, RGBA
-# Filtered bytes deflated per job: a 640 x 480 overlay is 2 parts, one per pool thread
-# (measured in /reconstruct: 3.4-3.8 ms encoding against 3.8-4.4 with 4 parts, 4.5 with 1).
+# Filtered bytes deflated per job at most: a 640 x 480 image is 2 parts, one per pool
+# thread (in /reconstruct 64 and 128 kB parts encoded 0.3-0.7 ms slower, measured).
 PNG_PART_BYTES = 1 << 19
 # The rows a request waits for (the overlay's where the hands are drawn) go to both threads.
 LATER_PARTS = 2
