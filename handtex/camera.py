@@ -72,7 +72,7 @@ def invert_affine(m: np.ndarray) -> np.ndarray:
     m = np.asarray(m, np.float64)
     (a, b, tx), (c, d, ty) = np.moveaxis(m, (-2, -1), (0, 1))
     with np.errstate(divide="ignore", invalid="ignore"):
-        inv_det = 1.0 / (a * d - b * c)
+        inv_det = 1.0 / affine_det(m)
     out = np.empty(m.shape)
     out[..., 0, 0], out[..., 0, 1] = d * inv_det, -b * inv_det
     out[..., 1, 0], out[..., 1, 1] = -c * inv_det, a * inv_det

@@ -34,8 +34,8 @@ ZLIB_HEADER = b"\x78\x01"  # deflate, 32 KiB window, "fastest" (RFC 1950; 0x7801
 
 
 def _png_chunk(tag: bytes, data: bytes) -> bytes:
-    return (struct.pack(">I", len(data)) + tag + data
-            + struct.pack(">I", isal_zlib.crc32(tag + data) & 0xFFFFFFFF))  # fmt: skip
+    crc = isal_zlib.crc32(data, isal_zlib.crc32(tag))  # of tag + data, without copying data
+    return b"".join((struct.pack(">I", len(data)), tag, data, struct.pack(">I", crc & 0xFFFFFFFF)))
 
 
 def _to_8bit(values: np.ndarray) -> np.ndarray:

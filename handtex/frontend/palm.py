@@ -126,7 +126,8 @@ def decode_palm_detections(
     floor = math.log(min_score / (1.0 - min_score)) - 1e-3 if 0.0 < min_score < 1.0 else -np.inf
     candidates = np.flatnonzero(logits >= floor)
     scores = sigmoid_scores(logits.take(candidates))
-    candidates, scores = candidates[scores >= min_score], scores[scores >= min_score]
+    scoring = scores >= min_score
+    candidates, scores = candidates[scoring], scores[scoring]
     raw = np.asarray(box_regressors).reshape(PALM_NUM_ANCHORS, -1).take(candidates, axis=0)
     raw = raw.astype(np.float64)
     a = np.asarray(anchors, dtype=np.float64).take(candidates, axis=0)
