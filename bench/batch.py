@@ -45,8 +45,9 @@ log = logging.getLogger("bench.batch")
 
 
 # -- clips (also used by tests/test_batch_video.py) -------------------------------------------
-def moving_frames(photo: np.ndarray, count: int, degrees: float = 10.0,
-                  shift: float = 40.0) -> list[np.ndarray]:  # fmt: skip
+def moving_frames(
+    photo: np.ndarray, count: int, degrees: float = 10.0, shift: float = 40.0
+) -> list[np.ndarray]:
     """`count` frames (H, W, 3) uint8 of `photo` turned by up to +-`degrees` about its centre
     and shifted by up to +-`shift` px, one sine period over the clip."""
     import cv2
@@ -61,12 +62,15 @@ def moving_frames(photo: np.ndarray, count: int, degrees: float = 10.0,
     return frames
 
 
-def still_frames(photo: np.ndarray, count: int, noise: float = 3.0,
-                 seed: int = 0) -> list[np.ndarray]:  # fmt: skip
+def still_frames(
+    photo: np.ndarray, count: int, noise: float = 3.0, seed: int = 0
+) -> list[np.ndarray]:
     """`count` copies of `photo` with fresh Gaussian noise (std `noise` levels) each."""
     rng = np.random.default_rng(seed)
-    return [np.clip(photo + rng.normal(0.0, noise, photo.shape), 0, 255).astype(np.uint8)
-            for _ in range(count)]  # fmt: skip
+    return [
+        np.clip(photo + rng.normal(0.0, noise, photo.shape), 0, 255).astype(np.uint8)
+        for _ in range(count)
+    ]
 
 
 def write_video(path: Path, frames: list[np.ndarray], fps: float = FPS) -> Path:
@@ -81,8 +85,9 @@ def write_video(path: Path, frames: list[np.ndarray], fps: float = FPS) -> Path:
     return path
 
 
-def turning_frames(pipeline, photo: np.ndarray, count: int, turn_deg: float,
-                   background: int = 150) -> list[np.ndarray]:  # fmt: skip
+def turning_frames(
+    pipeline, photo: np.ndarray, count: int, turn_deg: float, background: int = 150
+) -> list[np.ndarray]:
     """Our hand as the pipeline fits it to `photo`, with its texture, rendered over a grey
     background turning about its wrist -> middle-MCP axis from 0 to `turn_deg` degrees."""
     from handtex.hand_layer import axis_angle_to_matrix
@@ -139,25 +144,40 @@ def folder_run(photos: Path, workers: int, tmp: Path) -> dict:
                 link.symlink_to(photos / entry["image"])
         (folder / "corrupt.jpg").write_bytes(PHOTO.read_bytes()[:2000])  # truncated JPEG
     out = tmp / f"out_w{workers}"
-    command = [sys.executable, "-m", "service.batch", str(folder), "--out", str(out),
-               "--hands", "all", "--workers", str(workers), "--no-progress"]  # fmt: skip
+    command = [
+        sys.executable,
+        "-m",
+        "service.batch",
+        str(folder),
+        "--out",
+        str(out),
+        "--hands",
+        "all",
+        "--workers",
+        str(workers),
+        "--no-progress",
+    ]
     start = time.perf_counter()
     proc = subprocess.run(command, cwd=ROOT, capture_output=True, text=True)
     wall = time.perf_counter() - start
     summary = json.loads((out / "summary.json").read_text())
     images = summary["done"] + summary["no_hand"]
     return {
-        "workers": workers, "exit_status": proc.returncode,
-        "command": "python -m service.batch PHOTOS --out OUT --hands all --workers "
-                   f"{workers}",
-        "images": images, "hands": summary["hands"], "failed": summary["failed"],
-        "failures": summary["failures"], "wall_s_command": round(wall, 2),
+        "workers": workers,
+        "exit_status": proc.returncode,
+        "command": f"python -m service.batch PHOTOS --out OUT --hands all --workers {workers}",
+        "images": images,
+        "hands": summary["hands"],
+        "failed": summary["failed"],
+        "failures": summary["failures"],
+        "wall_s_command": round(wall, 2),
         "wall_s_processing": summary["wall_s"],
         "images_per_s_command": round(images / wall, 3),
         "images_per_s_processing": summary["items_per_s"],
-        "image_ms_p50": summary["image_ms_p50"], "image_ms_p90": summary["image_ms_p90"],
+        "image_ms_p50": summary["image_ms_p50"],
+        "image_ms_p90": summary["image_ms_p90"],
         "outputs": sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()),
-    }  # fmt: skip
+    }
 
 
 def clip_run(pipeline, path: Path, tmp: Path, **settings) -> tuple[dict, list[dict]]:
@@ -165,8 +185,9 @@ def clip_run(pipeline, path: Path, tmp: Path, **settings) -> tuple[dict, list[di
     from service.batch.video import VideoSettings, process_video
 
     out = tmp / f"clip_{len(list(tmp.iterdir()))}"
-    record = process_video(path, "clip", out, pipeline, "auto", "one", ("json",),
-                           VideoSettings(**settings))  # fmt: skip
+    record = process_video(
+        path, "clip", out, pipeline, "auto", "one", ("json",), VideoSettings(**settings)
+    )
     report = json.loads((out / "clip.json").read_text())
     lines = [json.loads(x) for x in (out / "clip.jsonl").read_text().splitlines()]
     report["wall_ms"] = record.ms
@@ -189,8 +210,11 @@ def jitter(lines: list[dict]) -> dict:
     """Mean frame-to-frame motion of the mesh's 21 keypoints (pixels, and per box side)."""
     kps, sides = keypoint_series(lines)
     step = np.linalg.norm(np.diff(kps, axis=0), axis=-1).mean(-1)
-    return {"frames": len(kps), "jitter_px": round(float(step.mean()), 3),
-            "jitter_per_box": round(float((step / sides[1:]).mean()), 5)}  # fmt: skip
+    return {
+        "frames": len(kps),
+        "jitter_px": round(float(step.mean()), 3),
+        "jitter_per_box": round(float((step / sides[1:]).mean()), 5),
+    }
 
 
 def run(args: argparse.Namespace) -> int:
@@ -199,15 +223,20 @@ def run(args: argparse.Namespace) -> int:
 
     from service.batch.runner import BatchConfig, Worker
 
-    results: dict = {"what": __doc__.strip().splitlines()[0], "cpu_count": os.cpu_count(),
-                     "loadavg_1_5_15": [round(x, 2) for x in os.getloadavg()]}  # fmt: skip
+    results: dict = {
+        "what": __doc__.strip().splitlines()[0],
+        "cpu_count": os.cpu_count(),
+        "loadavg_1_5_15": [round(x, 2) for x in os.getloadavg()],
+    }
     with tempfile.TemporaryDirectory(prefix="handtex-bench-batch-") as tmp_name:
         tmp = Path(tmp_name)
         if not args.skip_folder and (args.photos / "INDEX.json").is_file():
-            results["folder"] = [folder_run(args.photos, int(w), tmp)
-                                 for w in args.workers.split(",")]  # fmt: skip
-            log.info("folder: %s", [(r["workers"], r["images_per_s_command"])
-                                    for r in results["folder"]])  # fmt: skip
+            results["folder"] = [
+                folder_run(args.photos, int(w), tmp) for w in args.workers.split(",")
+            ]
+            log.info(
+                "folder: %s", [(r["workers"], r["images_per_s_command"]) for r in results["folder"]]
+            )
         pipeline = Worker(BatchConfig(out=tmp, threads=args.threads)).pipeline
         photo = np.asarray(Image.open(PHOTO).convert("RGB"))
         clips = tmp / "clips"
@@ -217,13 +246,19 @@ def run(args: argparse.Namespace) -> int:
         moving = write_video(clips / "moving.mp4", moving_frames(photo, args.frames))
         still = write_video(clips / "still.mp4", still_frames(photo, args.frames, args.noise))
         speed = {}
-        modes = (("tracking", True, 4), ("tracking, completer every frame", True, 1),
-                 ("detect_every_frame", False, 4))  # fmt: skip
+        modes = (
+            ("tracking", True, 4),
+            ("tracking, completer every frame", True, 1),
+            ("detect_every_frame", False, 4),
+        )
         for name, track, every in modes:
-            report, lines = clip_run(pipeline, moving, runs, track=track, smooth=False,
-                                     complete_every=every)  # fmt: skip
-            speed[name] = {k: report[k] for k in ("frames", "frames_per_s", "frame_ms_p50",
-                                                  "frame_ms_p90", "tracker")}  # fmt: skip
+            report, lines = clip_run(
+                pipeline, moving, runs, track=track, smooth=False, complete_every=every
+            )
+            speed[name] = {
+                k: report[k]
+                for k in ("frames", "frames_per_s", "frame_ms_p50", "frame_ms_p90", "tracker")
+            }
             # The front end alone (detector and/or landmark crops), without fit and texture.
             hands_ms = [ln["timings_ms"].get("tracking", 0.0) for ln in lines]
             speed[name]["frontend_ms_mean"] = round(float(np.mean(hands_ms)), 2)
@@ -259,16 +294,23 @@ def run(args: argparse.Namespace) -> int:
             clips / "turning.mp4", turning_frames(pipeline, photo, args.frames, args.turn)
         )
         report, lines = clip_run(pipeline, turning, runs, smooth=True)
-        coverage = [[line["frame"], hand["track_id"], hand["texture_coverage"]]
-                    for line in lines for hand in line["hands"][:1]]  # fmt: skip
-        single, _ = clip_run(pipeline, write_video(clips / "one.mp4", turning_frames(
-            pipeline, photo, 1, 0.0)), runs)  # fmt: skip
+        coverage = [
+            [line["frame"], hand["track_id"], hand["texture_coverage"]]
+            for line in lines
+            for hand in line["hands"][:1]
+        ]
+        single, _ = clip_run(
+            pipeline, write_video(clips / "one.mp4", turning_frames(pipeline, photo, 1, 0.0)), runs
+        )
         results["texture_fill"] = {
-            "turn_deg": args.turn, "frames": len(lines), "tracks": report["tracks"],
+            "turn_deg": args.turn,
+            "frames": len(lines),
+            "tracks": report["tracks"],
             "per_frame": coverage,
             "one_frame_coverage": single["tracks"][0]["texture_coverage"]
-            if single["tracks"] else None,
-        }  # fmt: skip
+            if single["tracks"]
+            else None,
+        }
     results["loadavg_1_5_15_end"] = [round(x, 2) for x in os.getloadavg()]
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "batch.json").write_text(json.dumps(results, indent=1))
@@ -279,11 +321,16 @@ def run(args: argparse.Namespace) -> int:
 
 def markdown(r: dict) -> str:
     """The results as the tables of batch.md."""
-    out = ["# python -m bench batch", "", r["what"], "",
-           f"CPU: {r['cpu_count']} cores, load average {r['loadavg_1_5_15']} at the start and "
-           f"{r.get('loadavg_1_5_15_end')} at the end (a shared machine: timings are noisy; "
-           "with more runnable processes than cores, more workers only compete).",
-           ""]  # fmt: skip
+    out = [
+        "# python -m bench batch",
+        "",
+        r["what"],
+        "",
+        f"CPU: {r['cpu_count']} cores, load average {r['loadavg_1_5_15']} at the start and "
+        f"{r.get('loadavg_1_5_15_end')} at the end (a shared machine: timings are noisy; "
+        "with more runnable processes than cores, more workers only compete).",
+        "",
+    ]
     if "folder" in r:
         out += [
             "## Folder of real photos (`python -m service.batch DIR --out OUT --hands all "
@@ -301,11 +348,19 @@ def markdown(r: dict) -> str:
             )
         first = r["folder"][0]["outputs"]
         example = [o for o in first if o.startswith("hamer_example_images/test1")]
-        out += ["", f"Outputs: {len(first)} files, e.g. for hamer_example_images/test1.jpg: "
-                + ", ".join(f"`{o}`" for o in example) + "."]  # fmt: skip
+        out += [
+            "",
+            f"Outputs: {len(first)} files, e.g. for hamer_example_images/test1.jpg: "
+            + ", ".join(f"`{o}`" for o in example)
+            + ".",
+        ]
         fails = r["folder"][0]["failures"]
-        out += ["", "Reported and skipped: " + "; ".join(
-            f"`{Path(x['path']).name}`: {x['reason']}" for x in fails), ""]  # fmt: skip
+        out += [
+            "",
+            "Reported and skipped: "
+            + "; ".join(f"`{Path(x['path']).name}`: {x['reason']}" for x in fails),
+            "",
+        ]
     s = r["speed"]
     out += [
         "## Video speed (moving clip)",
@@ -341,11 +396,16 @@ def markdown(r: dict) -> str:
     t = r["texture_fill"]
     cov = t["per_frame"]
     marks = sorted({0, len(cov) // 4, len(cov) // 2, 3 * len(cov) // 4, len(cov) - 1})
-    out += [f"## Texture fill (hand turning {t['turn_deg']:g} degrees)", "",
-            f"One frame alone covers {t['one_frame_coverage']} of the UV layout; the track's "
-            f"accumulated texture, frame by frame ({len(cov)} of {t['frames']} frames with the "
-            "hand found):", "",
-            "| frame | track | coverage so far |", "|---|---|---|"]  # fmt: skip
+    out += [
+        f"## Texture fill (hand turning {t['turn_deg']:g} degrees)",
+        "",
+        f"One frame alone covers {t['one_frame_coverage']} of the UV layout; the track's "
+        f"accumulated texture, frame by frame ({len(cov)} of {t['frames']} frames with the "
+        "hand found):",
+        "",
+        "| frame | track | coverage so far |",
+        "|---|---|---|",
+    ]
     for i in marks:
         if cov:
             frame, track, value = cov[i]

@@ -32,20 +32,28 @@ log = logging.getLogger("bench.finetune")
 
 
 # per --regressor: work dir, results name, training / held-out renders, lambda_tex, steps
-MODE_DEFAULTS = {"image": ("runs/bench_finetune", "finetune", 256, 128, 0.1, 300),
-                 "keypoints": ("runs/finetune_keypoints", "finetune_keypoints", 1024, 256,
-                               50.0, 250)}  # fmt: skip
+MODE_DEFAULTS = {
+    "image": ("runs/bench_finetune", "finetune", 256, 128, 0.1, 300),
+    "keypoints": ("runs/finetune_keypoints", "finetune_keypoints", 1024, 256, 50.0, 250),
+}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--regressor", choices=sorted(MODE_DEFAULTS), default="image",
-                        help="image: HaMeR's architecture (--preset); keypoints: the keypoint "
-                             "regressor from --keypoint-init on renders the landmark network "
-                             "read (seeds --seeds, scored on renders, kinematic hands and "
-                             "--root's real photos)")  # fmt: skip
-    parser.add_argument("--work-dir", default=None,
-                        help="work files (default runs/bench_finetune; keypoints: "
-                             "runs/finetune_keypoints, renders cached there)")  # fmt: skip
+    parser.add_argument(
+        "--regressor",
+        choices=sorted(MODE_DEFAULTS),
+        default="image",
+        help="image: HaMeR's architecture (--preset); keypoints: the keypoint "
+        "regressor from --keypoint-init on renders the landmark network "
+        "read (seeds --seeds, scored on renders, kinematic hands and "
+        "--root's real photos)",
+    )
+    parser.add_argument(
+        "--work-dir",
+        default=None,
+        help="work files (default runs/bench_finetune; keypoints: "
+        "runs/finetune_keypoints, renders cached there)",
+    )
     parser.add_argument("--preset", default="tiny", help="regressor preset (image mode)")
     parser.add_argument(
         "--completer",
@@ -96,9 +104,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--max-samples", type=int, default=2000)
     parser.add_argument("--variants", default=",".join(VARIANTS))
-    parser.add_argument("--ablations", default="",
-                        help="';'-separated H runs, each comma key=value texture overrides, "
-                             "e.g. 'lambda_tex=1.0;soft_edges=false'")  # fmt: skip
+    parser.add_argument(
+        "--ablations",
+        default="",
+        help="';'-separated H runs, each comma key=value texture overrides, "
+        "e.g. 'lambda_tex=1.0;soft_edges=false'",
+    )
     parser.add_argument("--timing-steps", type=int, default=4)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument(
@@ -186,7 +197,7 @@ def time_steps(preset: str, completer_path: Path, batch, steps: int, max_samples
         crop_intrinsics,
         predicted_camera_vertices,
         texture_loss,
-    )  # fmt: skip
+    )
     from training.stages.warmup import load_completer
 
     torch.manual_seed(0)
@@ -250,8 +261,9 @@ def overlay(samples, models: dict, path: Path, count: int = 6) -> None:
                     )[0, 0].numpy()
                     > 0.5
                 )
-            edge = a & ~(np.roll(a, 1, 0) & np.roll(a, -1, 0) & np.roll(a, 1, 1)
-                         & np.roll(a, -1, 1))  # fmt: skip
+            edge = a & ~(
+                np.roll(a, 1, 0) & np.roll(a, -1, 0) & np.roll(a, 1, 1) & np.roll(a, -1, 1)
+            )
             img[edge] = colours.get(name, (255, 255, 0))
         tiles.append(img)
     Image.fromarray(np.concatenate(tiles, 1)).save(path)
@@ -291,22 +303,37 @@ def run(args: argparse.Namespace) -> int:
     completer_step = torch.load(completer, map_location="cpu", weights_only=False).get("step")
     shards = training_shards(work, args.train_count)
     data = {"source": "shards", "paths": [str(shards)], "cache": True}
-    train = {"batch_size": args.batch_size, "threads": args.threads, "log_every": 5,
-             "checkpoint_every": 100}  # fmt: skip
+    train = {
+        "batch_size": args.batch_size,
+        "threads": args.threads,
+        "log_every": 5,
+        "checkpoint_every": 100,
+    }
     loss = {"camera": args.camera_weight}
     t0 = time.monotonic()
     base_path = Path(args.base_init) if args.base_init else work / "base/regressor.pt"
     if not args.base_init:
-        base_cfg = from_dict(base.Config, {
-            "model": {"preset": args.preset}, "data": data, "loss": loss,
-            "train": {**train, "steps": args.base_steps, "lr": args.base_lr,
-                      "warmup_steps": 50},
-        })  # fmt: skip
+        base_cfg = from_dict(
+            base.Config,
+            {
+                "model": {"preset": args.preset},
+                "data": data,
+                "loss": loss,
+                "train": {
+                    **train,
+                    "steps": args.base_steps,
+                    "lr": args.base_lr,
+                    "warmup_steps": 50,
+                },
+            },
+        )
         base.run(base_cfg, work / "base")
     base_model = load_regressor(base_path)
     if base_model.preset.name != args.preset:
-        raise SystemExit(f"--base-init {base_path} is not a {args.preset!r} regressor: "
-                         "pass the matching --preset")  # fmt: skip
+        raise SystemExit(
+            f"--base-init {base_path} is not a {args.preset!r} regressor: "
+            "pass the matching --preset"
+        )
     base_minutes = (time.monotonic() - t0) / 60
     heldout_ds = SyntheticHands(SynthConfig(count=args.heldout_count), args.heldout_seed)
     heldout = [heldout_ds[i] for i in range(args.heldout_count)]
@@ -323,12 +350,23 @@ def run(args: argparse.Namespace) -> int:
         variant = name if not tex else "H"
         texture = {"lambda_tex": args.lambda_tex, "max_samples": args.max_samples}
         texture.update({k: json.loads(v) for k, v in tex.items()})
-        cfg = from_dict(finetune.Config, {
-            "variant": variant, "init": str(base_path), "loss": loss,
-            "completer": str(completer), "texture": texture, "data": data,
-            "train": {**train, "steps": args.finetune_steps, "lr": args.finetune_lr,
-                      "warmup_steps": 20},
-        })  # fmt: skip
+        cfg = from_dict(
+            finetune.Config,
+            {
+                "variant": variant,
+                "init": str(base_path),
+                "loss": loss,
+                "completer": str(completer),
+                "texture": texture,
+                "data": data,
+                "train": {
+                    **train,
+                    "steps": args.finetune_steps,
+                    "lr": args.finetune_lr,
+                    "warmup_steps": 20,
+                },
+            },
+        )
         run_dir = work / slug(name) / "finetune"
         t0 = time.monotonic()
         finetune.run(cfg, run_dir)
@@ -340,11 +378,16 @@ def run(args: argparse.Namespace) -> int:
             ablations += [{**r, "texture": texture} for r in table]
         else:
             rows += table
-        log.info("%s: occluded PCK@0.10 %.4f", name,
-                 next(r for r in table if r["subset"] == "occluded")["pck@0.10"])  # fmt: skip
+        log.info(
+            "%s: occluded PCK@0.10 %.4f",
+            name,
+            next(r for r in table if r["subset"] == "occluded")["pck@0.10"],
+        )
     probe = collate([to_tensors(s) for s in heldout[: args.batch_size]])
-    timing = {p: time_steps(p, completer, probe, args.timing_steps, args.max_samples)
-              for p in dict.fromkeys([args.preset, "default"])}  # fmt: skip
+    timing = {
+        p: time_steps(p, completer, probe, args.timing_steps, args.max_samples)
+        for p in dict.fromkeys([args.preset, "default"])
+    }
     models = {"base": base_model}
     if (work / "H/finetune/regressor.pt").exists():
         models["H"] = load_regressor(work / "H/finetune/regressor.pt")
@@ -352,25 +395,37 @@ def run(args: argparse.Namespace) -> int:
     overlay(heldout, models, RESULTS / f"{args.output}_overlay.png")
     keys = ["variant", "subset", "pck@0.05", "pck@0.10", "pck@0.15", "pa_mpjpe_mm"]
     result = {
-        "scale": {"regressor_preset": args.preset, "train_samples": args.train_count,
-                  "heldout_samples": args.heldout_count, "heldout_seed": args.heldout_seed,
-                  "base_steps": args.base_steps if not args.base_init else None,
-                  "base_init": args.base_init or None, "camera_weight": args.camera_weight,
-                  "finetune_steps": args.finetune_steps,
-                  "batch_size": args.batch_size, "base_lr": args.base_lr,
-                  "finetune_lr": args.finetune_lr, "lambda_tex": args.lambda_tex,
-                  "max_samples": args.max_samples, "completer": str(completer),
-                  "camera_grad": finetune.TextureConfig().camera_grad,
-                  "completer_step": completer_step, "threads": args.threads},
+        "scale": {
+            "regressor_preset": args.preset,
+            "train_samples": args.train_count,
+            "heldout_samples": args.heldout_count,
+            "heldout_seed": args.heldout_seed,
+            "base_steps": args.base_steps if not args.base_init else None,
+            "base_init": args.base_init or None,
+            "camera_weight": args.camera_weight,
+            "finetune_steps": args.finetune_steps,
+            "batch_size": args.batch_size,
+            "base_lr": args.base_lr,
+            "finetune_lr": args.finetune_lr,
+            "lambda_tex": args.lambda_tex,
+            "max_samples": args.max_samples,
+            "completer": str(completer),
+            "camera_grad": finetune.TextureConfig().camera_grad,
+            "completer_step": completer_step,
+            "threads": args.threads,
+        },
         "rows": [{k: r[k] for k in keys} for r in rows],
         "rows_full": rows,
         "ablations": ablations,
         "train_minutes": minutes,
         "median_step_s_in_runs": times,
         "step_time": timing,
-        "machine": {"cpus": os.cpu_count(), "load_avg_at_end": os.getloadavg(),
-                    "wall_minutes": (time.monotonic() - began) / 60},
-    }  # fmt: skip
+        "machine": {
+            "cpus": os.cpu_count(),
+            "load_avg_at_end": os.getloadavg(),
+            "wall_minutes": (time.monotonic() - began) / 60,
+        },
+    }
     (RESULTS / f"{args.output}.json").write_text(json.dumps(finite_or_null(result), indent=1))
     (RESULTS / f"{args.output}.md").write_text(markdown(result))
     log.info("wrote %s", RESULTS / f"{args.output}.json")
@@ -385,18 +440,24 @@ def base_text(scale: dict) -> str:
 
 def markdown(res: dict) -> str:
     s = res["scale"]
-    lines = ["# Texture-guided fine-tuning (reduced scale)", "",
-             f"Regressor `{s['regressor_preset']}`, {s['train_samples']} synthetic training "
-             f"hands, base {base_text(s)}, fine-tuning {s['finetune_steps']} steps at "
-             f"batch {s['batch_size']}, lambda_tex {s['lambda_tex']}, completer "
-             f"`{s['completer']}` (step {s['completer_step']}); {s['heldout_samples']} held-out "
-             f"hands (seed {s['heldout_seed']}).", "",
-             "| variant | subset | PCK@0.05 | PCK@0.10 | PCK@0.15 | PA-MPJPE (mm) |",
-             "|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "# Texture-guided fine-tuning (reduced scale)",
+        "",
+        f"Regressor `{s['regressor_preset']}`, {s['train_samples']} synthetic training "
+        f"hands, base {base_text(s)}, fine-tuning {s['finetune_steps']} steps at "
+        f"batch {s['batch_size']}, lambda_tex {s['lambda_tex']}, completer "
+        f"`{s['completer']}` (step {s['completer_step']}); {s['heldout_samples']} held-out "
+        f"hands (seed {s['heldout_seed']}).",
+        "",
+        "| variant | subset | PCK@0.05 | PCK@0.10 | PCK@0.15 | PA-MPJPE (mm) |",
+        "|---|---|---|---|---|---|",
+    ]
     for r in res["rows"] + res["ablations"]:
         name = r["variant"] + (f" {r['texture']}" if "texture" in r else "")
-        lines.append(f"| {name} | {r['subset']} | {r['pck@0.05']:.3f} | {r['pck@0.10']:.3f} | "
-                     f"{r['pck@0.15']:.3f} | {r['pa_mpjpe_mm']:.2f} |")  # fmt: skip
+        lines.append(
+            f"| {name} | {r['subset']} | {r['pck@0.05']:.3f} | {r['pck@0.10']:.3f} | "
+            f"{r['pck@0.15']:.3f} | {r['pa_mpjpe_mm']:.2f} |"
+        )
     lines += [
         "",
         "Training-step time (median s, batch as above, this CPU):",
@@ -405,8 +466,9 @@ def markdown(res: dict) -> str:
         "|---|---|---|---|",
     ]
     for p, t in res["step_time"].items():
-        lines.append(f"| {p} | {t['without_tex_s']:.3f} | {t['with_tex_s']:.3f} | "
-                     f"{t['extra_s']:.3f} |")  # fmt: skip
+        lines.append(
+            f"| {p} | {t['without_tex_s']:.3f} | {t['with_tex_s']:.3f} | {t['extra_s']:.3f} |"
+        )
     m = res["machine"]
     lines += [
         "",

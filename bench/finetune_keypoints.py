@@ -43,8 +43,9 @@ class TorchKeypointSession:
         import torch
 
         with torch.no_grad():
-            p = self.model(torch.from_numpy(feed["keypoints_2d"]),
-                           torch.from_numpy(feed["world_landmarks"]))  # fmt: skip
+            p = self.model(
+                torch.from_numpy(feed["keypoints_2d"]), torch.from_numpy(feed["world_landmarks"])
+            )
         outs = {
             "cam": p.cam,
             "crop_center": p.crop_center,
@@ -72,10 +73,16 @@ class RealPhotos:
             if e["keypoints_2d"] is None or e["bbox"] is None:
                 continue
             photo, box = read_photo(e["path"]), np.asarray(e["bbox"], np.float64)
-            self.hands.append({"photo": photo, "box": box, "source": source_of(e),
-                               "keypoints": np.asarray(e["keypoints_2d"], np.float64),
-                               "norm": float(np.max(box[2:] - box[:2])),
-                               "hand": frontend.landmarks_in_box(photo, box)})  # fmt: skip
+            self.hands.append(
+                {
+                    "photo": photo,
+                    "box": box,
+                    "source": source_of(e),
+                    "keypoints": np.asarray(e["keypoints_2d"], np.float64),
+                    "norm": float(np.max(box[2:] - box[:2])),
+                    "hand": frontend.landmarks_in_box(photo, box),
+                }
+            )
 
     def score(self, model) -> dict:
         import dataclasses
@@ -89,8 +96,9 @@ class RealPhotos:
         fitted, alone = [], []
         for h in self.hands:
             hand, photo = h["hand"], h["photo"]
-            rec = pipeline.reconstruct_fitted(photo, hand, hand.side, h["box"], texture=False,
-                                              overlay=False)  # fmt: skip
+            rec = pipeline.reconstruct_fitted(
+                photo, hand, hand.side, h["box"], texture=False, overlay=False
+            )
             fitted.append(rec.keypoints_2d)
             height, width = photo.shape[:2]
             focal, _, k = pipeline.full_camera((width, height))
@@ -108,9 +116,16 @@ class RealPhotos:
 
 
 def gradient_balance(
-    model, layer, asset: str, train_set, completer_path: Path, max_samples: int,
-    shape_grad: bool, batches: int = 8, batch_size: int = 8,
-) -> dict:  # fmt: skip
+    model,
+    layer,
+    asset: str,
+    train_set,
+    completer_path: Path,
+    max_samples: int,
+    shape_grad: bool,
+    batches: int = 8,
+    batch_size: int = 8,
+) -> dict:
     """Median gradient norms over the regressor's weights of L_base and of L_tex (unweighted)
     at the start, on the first training batches of seed 0: what lambda_tex has to bridge for
     the texture term to steer the head at all (clipping rescales only their sum)."""
@@ -146,16 +161,28 @@ def gradient_balance(
             SimpleNamespace(vertices=vertices, cam_t=translation), False
         )
         base.append(norm(prediction_losses(pred, out.keypoints, b, LossConfig())["loss"]))
-        tex.append(norm(texture_loss(b["image"], verts, k, completer, mesh,
-                                     max_samples=max_samples).loss))  # fmt: skip
+        tex.append(
+            norm(texture_loss(b["image"], verts, k, completer, mesh, max_samples=max_samples).loss)
+        )
     model.eval()
-    return {"batches": batches, "grad_norm_base_median": float(np.median(base)),
-            "grad_norm_tex_median": float(np.median(tex)),
-            "ratio_median": float(np.median(np.divide(base, tex)))}  # fmt: skip
+    return {
+        "batches": batches,
+        "grad_norm_base_median": float(np.median(base)),
+        "grad_norm_tex_median": float(np.median(tex)),
+        "ratio_median": float(np.median(np.divide(base, tex))),
+    }
 
 
-def texture_loss_probe(model, truth, layer, heldout, asset: str, completer_path: Path,
-                       max_samples: int, count: int = 64) -> dict:  # fmt: skip
+def texture_loss_probe(
+    model,
+    truth,
+    layer,
+    heldout,
+    asset: str,
+    completer_path: Path,
+    max_samples: int,
+    count: int = 64,
+) -> dict:
     """Where L_tex points: per held-out render (the first `count`), L_tex of the regressor's
     mesh and of the true mesh (its pose, shape and best crop camera, `TruthRegressor`), each
     textured by the frozen completer from what it back-projects. A loss whose value at the
@@ -174,19 +201,34 @@ def texture_loss_probe(model, truth, layer, heldout, asset: str, completer_path:
     with torch.no_grad():
         for i in range(min(count, len(heldout))):
             batch = heldout.batch(np.array([i]))
-            preds = {"regressor": model(batch["keypoints_2d"], batch["world_landmarks"]),
-                     "truth": truth.prediction(slice(i, i + 1))}  # fmt: skip
+            preds = {
+                "regressor": model(batch["keypoints_2d"], batch["world_landmarks"]),
+                "truth": truth.prediction(slice(i, i + 1)),
+            }
             for name, pred in preds.items():
                 verts = layer(pred.global_orient, pred.hand_pose, pred.betas).vertices
                 translation, k = crop_camera(pred)
                 gen = torch.Generator().manual_seed(i)
-                losses[name].append(float(texture_loss(
-                    batch["image"], verts + translation[:, None], k, completer, mesh,
-                    max_samples=max_samples, generator=gen).loss))  # fmt: skip
+                losses[name].append(
+                    float(
+                        texture_loss(
+                            batch["image"],
+                            verts + translation[:, None],
+                            k,
+                            completer,
+                            mesh,
+                            max_samples=max_samples,
+                            generator=gen,
+                        ).loss
+                    )
+                )
     reg, tru = np.array(losses["regressor"]), np.array(losses["truth"])
-    return {"renders": len(reg), "median_regressor": float(np.median(reg)),
-            "median_truth": float(np.median(tru)),
-            "share_truth_lower": float(np.mean(tru < reg))}  # fmt: skip
+    return {
+        "renders": len(reg),
+        "median_regressor": float(np.median(reg)),
+        "median_truth": float(np.median(tru)),
+        "share_truth_lower": float(np.mean(tru < reg)),
+    }
 
 
 def render_scores(model, layer, heldout) -> dict:
@@ -198,8 +240,9 @@ def render_scores(model, layer, heldout) -> dict:
     return {r["subset"]: {k: r[k] for k in (*KEYS, "count")} for r in rows}
 
 
-def paired_bootstrap(paths: dict[str, dict[int, Path]], layer, heldout, resamples: int = 1000
-                     ) -> dict:  # fmt: skip
+def paired_bootstrap(
+    paths: dict[str, dict[int, Path]], layer, heldout, resamples: int = 1000
+) -> dict:
     """Held-out sampling error of each variant's gain: the held-out hands resampled with
     replacement (the same draw for every model), the seed-averaged PCK@0.10 difference to the
     control recomputed per draw; its 2.5 / 50 / 97.5 % quantiles, All and Occluded."""
@@ -208,9 +251,13 @@ def paired_bootstrap(paths: dict[str, dict[int, Path]], layer, heldout, resample
     from training.keypoints.model import load_keypoint_regressor
     from training.stages.evaluate import keypoint_box_side
 
-    kp2d = {v: {s: np.stack(predict_rows(load_keypoint_regressor(path)[0], layer,
-                                         heldout)["kp2d"]) for s, path in by.items()}
-            for v, by in paths.items()}  # fmt: skip
+    kp2d = {
+        v: {
+            s: np.stack(predict_rows(load_keypoint_regressor(path)[0], layer, heldout)["kp2d"])
+            for s, path in by.items()
+        }
+        for v, by in paths.items()
+    }
     gt = heldout.keypoints_2d.astype(np.float64)
     conf = np.ones(gt.shape[:2])
     norm = keypoint_box_side(np.concatenate([gt, conf[..., None]], -1))
@@ -227,8 +274,15 @@ def paired_bootstrap(paths: dict[str, dict[int, Path]], layer, heldout, resample
         seeds = [s for s in by if s in kp2d.get("control", {})]
         row = {}
         for subset, select in (("all", None), ("occluded", ~heldout.visible)):
-            diffs = [np.mean([score(by[s], idx, select) - score(kp2d["control"][s], idx, select)
-                              for s in seeds]) for idx in draws]  # fmt: skip
+            diffs = [
+                np.mean(
+                    [
+                        score(by[s], idx, select) - score(kp2d["control"][s], idx, select)
+                        for s in seeds
+                    ]
+                )
+                for idx in draws
+            ]
             row[subset] = [float(q) for q in np.quantile(diffs, [0.025, 0.5, 0.975])]
         out[variant] = row
     return {"resamples": resamples, "pck@0.10_minus_control_q025_q50_q975": out}
@@ -236,14 +290,23 @@ def paired_bootstrap(paths: dict[str, dict[int, Path]], layer, heldout, resample
 
 def spread(values: list[float]) -> dict:
     v = np.asarray(values, np.float64)
-    return {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if len(v) > 1 else 0.0,
-            "min": float(v.min()), "max": float(v.max()), "n": len(v)}  # fmt: skip
+    return {
+        "mean": float(v.mean()),
+        "std": float(v.std(ddof=1)) if len(v) > 1 else 0.0,
+        "min": float(v.min()),
+        "max": float(v.max()),
+        "n": len(v),
+    }
 
 
 def flatten(scores: dict) -> dict[str, float]:
     """A model's scores as flat `source/subset/metric` keys (what the spreads are over)."""
-    flat = {f"renders/{s}/{k}": v for s, row in scores["renders"].items() for k, v in row.items()
-            if k != "count"}  # fmt: skip
+    flat = {
+        f"renders/{s}/{k}": v
+        for s, row in scores["renders"].items()
+        for k, v in row.items()
+        if k != "count"
+    }
     flat["kinematic/pa_mpjpe_mm"] = scores["kinematic"]["pa_mpjpe_mm"]
     for path, row in (scores.get("real") or {}).items():
         flat.update({f"real/{path}/{k}": v for k, v in row.items()})
@@ -285,16 +348,24 @@ def run(args) -> int:
     began = time.monotonic()
     work = Path(args.work_dir)
     completer = pick_completer(args.completer)
-    renders = RendersConfig(folder=str(work), preset=args.preset_engine, seed=0,
-                            count=args.train_count, heldout_seed=args.heldout_seed,
-                            heldout_count=args.heldout_count,
-                            revision=args.engine_revision)  # fmt: skip
+    renders = RendersConfig(
+        folder=str(work),
+        preset=args.preset_engine,
+        seed=0,
+        count=args.train_count,
+        heldout_seed=args.heldout_seed,
+        heldout_count=args.heldout_count,
+        revision=args.engine_revision,
+    )
     train_set, heldout = load_renders(renders)
     base, state = load_keypoint_regressor(args.keypoint_init)
     layer = HandLayer(load_asset(state["asset"]))
     base_data = (state.get("config") or {}).get("data")
-    real = RealPhotos(Path(args.root), Path(args.model_dir)) \
-        if (Path(args.root) / "INDEX.json").is_file() else None  # fmt: skip
+    real = (
+        RealPhotos(Path(args.root), Path(args.model_dir))
+        if (Path(args.root) / "INDEX.json").is_file()
+        else None
+    )
 
     def scores(model) -> dict:
         out = {
@@ -305,8 +376,9 @@ def run(args) -> int:
             out["real"] = real.score(model)
         return out
 
-    balance = gradient_balance(base, layer, state["asset"], train_set, completer,
-                               args.max_samples, args.shape_grad)  # fmt: skip
+    balance = gradient_balance(
+        base, layer, state["asset"], train_set, completer, args.max_samples, args.shape_grad
+    )
     log.info("gradient norms at the start: %s", balance)
     seeds = [int(s) for s in args.seeds.split(",")]
     variants = [v for v in args.variants.split(",") if v]
@@ -316,18 +388,34 @@ def run(args) -> int:
     base_scores = scores(base)
     for seed in seeds:
         for variant in variants:
-            cfg = from_dict(finetune.Config, {
-                "regressor": "keypoints", "seed": seed, "variant": variant,
-                "completer": str(completer),
-                "texture": {"lambda_tex": args.lambda_tex, "max_samples": args.max_samples,
-                            "shape_grad": args.shape_grad},
-                "keypoints": {"init": args.keypoint_init, "renders": to_dict(renders),
-                              "train": {"steps": args.finetune_steps,
-                                        "batch_size": args.batch_size, "lr": args.finetune_lr,
-                                        "warmup_steps": 20, "threads": args.threads,
-                                        "log_every": 10, "eval_every": args.finetune_steps,
-                                        "checkpoint_every": 50}},
-            })  # fmt: skip
+            cfg = from_dict(
+                finetune.Config,
+                {
+                    "regressor": "keypoints",
+                    "seed": seed,
+                    "variant": variant,
+                    "completer": str(completer),
+                    "texture": {
+                        "lambda_tex": args.lambda_tex,
+                        "max_samples": args.max_samples,
+                        "shape_grad": args.shape_grad,
+                    },
+                    "keypoints": {
+                        "init": args.keypoint_init,
+                        "renders": to_dict(renders),
+                        "train": {
+                            "steps": args.finetune_steps,
+                            "batch_size": args.batch_size,
+                            "lr": args.finetune_lr,
+                            "warmup_steps": 20,
+                            "threads": args.threads,
+                            "log_every": 10,
+                            "eval_every": args.finetune_steps,
+                            "checkpoint_every": 50,
+                        },
+                    },
+                },
+            )
             # the control has no texture term: one control per seed serves every setting
             tag = (
                 ""
@@ -355,28 +443,40 @@ def run(args) -> int:
 
     truth_model = TruthRegressor(heldout)
     truth = render_scores(truth_model, layer, heldout)
-    probe = texture_loss_probe(base, truth_model, layer, heldout, state["asset"], completer,
-                               args.max_samples)  # fmt: skip
+    probe = texture_loss_probe(
+        base, truth_model, layer, heldout, state["asset"], completer, args.max_samples
+    )
     log.info("L_tex at the base's meshes and at the truth: %s", probe)
     bootstrap = paired_bootstrap(paths, layer, heldout)
 
-    lm = {r["subset"]: {k: r[k] for k in ("pck@0.05", "pck@0.10", "pck@0.15", "count")}
-          for r in pose_metrics(landmark_rows(heldout))}  # fmt: skip
+    lm = {
+        r["subset"]: {k: r[k] for k in ("pck@0.05", "pck@0.10", "pck@0.15", "count")}
+        for r in pose_metrics(landmark_rows(heldout))
+    }
     result = {
         "command": args.command,
-        "scale": {"train_renders": len(train_set), "heldout_renders": len(heldout),
-                  "heldout_seed": args.heldout_seed, "engine_preset": args.preset_engine,
-                  "engine_revision": heldout.meta.get("engine_revision"),
-                  "train_engine_revision": train_set.meta.get("engine_revision"),
-                  "keypoint_init": args.keypoint_init, "seeds": seeds,
-                  "finetune_steps": args.finetune_steps, "batch_size": args.batch_size,
-                  "finetune_lr": args.finetune_lr, "lambda_tex": args.lambda_tex,
-                  "max_samples": args.max_samples, "completer": str(completer),
-                  "camera_grad": finetune.TextureConfig().camera_grad,
-                  "shape_grad": args.shape_grad,
-                  "kinematic_hands": args.kinematic_count, "threads": args.threads,
-                  "heldout_presence_median": float(np.median(heldout.presence)),
-                  "heldout_occluded_keypoints": int((~heldout.visible).sum())},
+        "scale": {
+            "train_renders": len(train_set),
+            "heldout_renders": len(heldout),
+            "heldout_seed": args.heldout_seed,
+            "engine_preset": args.preset_engine,
+            "engine_revision": heldout.meta.get("engine_revision"),
+            "train_engine_revision": train_set.meta.get("engine_revision"),
+            "keypoint_init": args.keypoint_init,
+            "seeds": seeds,
+            "finetune_steps": args.finetune_steps,
+            "batch_size": args.batch_size,
+            "finetune_lr": args.finetune_lr,
+            "lambda_tex": args.lambda_tex,
+            "max_samples": args.max_samples,
+            "completer": str(completer),
+            "camera_grad": finetune.TextureConfig().camera_grad,
+            "shape_grad": args.shape_grad,
+            "kinematic_hands": args.kinematic_count,
+            "threads": args.threads,
+            "heldout_presence_median": float(np.median(heldout.presence)),
+            "heldout_occluded_keypoints": int((~heldout.visible).sum()),
+        },
         "landmarks": {"renders": lm, "real": real.landmarks() if real is not None else None},
         "truth_best_crop_camera": truth,
         "texture_loss_probe": probe,
@@ -385,9 +485,10 @@ def run(args) -> int:
         "base": base_scores,
         "runs": {v: {str(s): r for s, r in by.items()} for v, by in runs.items()},
         "summary": summarise(runs),
-        "train_minutes": minutes, "median_step_s": step_s,
+        "train_minutes": minutes,
+        "median_step_s": step_s,
         "machine": _machine(began),
-    }  # fmt: skip
+    }
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / f"{args.output}.json").write_text(json.dumps(finite_or_null(result), indent=1))
     (RESULTS / f"{args.output}.md").write_text(markdown(result))
@@ -400,8 +501,12 @@ def _machine(began: float) -> dict:
 
     from bench.machine import cpu_model, load_average
 
-    return {"cpus": os.cpu_count(), "cpu_model": cpu_model(), "load_average_at_end":
-            load_average(), "wall_minutes": round((time.monotonic() - began) / 60, 1)}  # fmt: skip
+    return {
+        "cpus": os.cpu_count(),
+        "cpu_model": cpu_model(),
+        "load_average_at_end": load_average(),
+        "wall_minutes": round((time.monotonic() - began) / 60, 1),
+    }
 
 
 def _pm(s: dict, digits: int = 3) -> str:
@@ -411,8 +516,10 @@ def _pm(s: dict, digits: int = 3) -> str:
 def markdown(res: dict) -> str:
     s, summ = res["scale"], res["summary"]
     lines = [
-        "# Texture-guided fine-tuning of the keypoint regressor (reduced scale)", "",
-        f"Command: `{res['command']}`", "",
+        "# Texture-guided fine-tuning of the keypoint regressor (reduced scale)",
+        "",
+        f"Command: `{res['command']}`",
+        "",
         f"From `{s['keypoint_init']}`, {s['finetune_steps']} steps at batch {s['batch_size']} "
         f"(lr {s['finetune_lr']}, lambda_tex {s['lambda_tex']}; detached in L_tex: camera "
         f"{not s['camera_grad']}, shape {not s['shape_grad']}) on {s['train_renders']} "
@@ -420,7 +527,8 @@ def markdown(res: dict) -> str:
         f"`{s['engine_preset']}`, revision {s['train_engine_revision']}), completer "
         f"`{s['completer']}`; seeds {s['seeds']}. Held-out: {s['heldout_renders']} renders "
         f"(seed {s['heldout_seed']}, {s['heldout_occluded_keypoints']} occluded keypoints, "
-        f"landmark presence median {s['heldout_presence_median']:.2f}).", "",
+        f"landmark presence median {s['heldout_presence_median']:.2f}).",
+        "",
         f"Gradient norms at the start (median over {res['gradient_balance']['batches']} "
         f"batches): L_base {res['gradient_balance']['grad_norm_base_median']:.1f}, L_tex "
         f"{res['gradient_balance']['grad_norm_tex_median']:.3f} (ratio "
@@ -429,25 +537,33 @@ def markdown(res: dict) -> str:
         f"{s['lambda_tex'] / res['gradient_balance']['ratio_median']:.2f} of the base term's.",
         "",
         "Mean ± sample std over seeds; Δ = the paired difference to the control of the same "
-        "seed (same batches), mean ± std [min, max].", "",
-        "## Held-out renders", "",
+        "seed (same batches), mean ± std [min, max].",
+        "",
+        "## Held-out renders",
+        "",
         "| model | subset | PCK@0.05 | PCK@0.10 | Δ PCK@0.10 | PCK@0.15 | PA-MPJPE mm |",
         "|---|---|---|---|---|---|---|",
-    ]  # fmt: skip
+    ]
     lm = res["landmarks"]["renders"]
     for sub in SUBSETS:
-        lines.append(f"| landmark network (input) | {sub} | {lm[sub]['pck@0.05']:.3f} | "
-                     f"{lm[sub]['pck@0.10']:.3f} | | {lm[sub]['pck@0.15']:.3f} | |")  # fmt: skip
+        lines.append(
+            f"| landmark network (input) | {sub} | {lm[sub]['pck@0.05']:.3f} | "
+            f"{lm[sub]['pck@0.10']:.3f} | | {lm[sub]['pck@0.15']:.3f} | |"
+        )
     tr = res["truth_best_crop_camera"]
     for sub in SUBSETS:
-        lines.append(f"| truth pose, best crop camera (ceiling) | {sub} | "
-                     f"{tr[sub]['pck@0.05']:.3f} | {tr[sub]['pck@0.10']:.3f} | | "
-                     f"{tr[sub]['pck@0.15']:.3f} | |")  # fmt: skip
+        lines.append(
+            f"| truth pose, best crop camera (ceiling) | {sub} | "
+            f"{tr[sub]['pck@0.05']:.3f} | {tr[sub]['pck@0.10']:.3f} | | "
+            f"{tr[sub]['pck@0.15']:.3f} | |"
+        )
     b = res["base"]["renders"]
     for sub in SUBSETS:
-        lines.append(f"| base (committed) | {sub} | {b[sub]['pck@0.05']:.3f} | "
-                     f"{b[sub]['pck@0.10']:.3f} | | {b[sub]['pck@0.15']:.3f} | "
-                     f"{b[sub]['pa_mpjpe_mm']:.2f} |")  # fmt: skip
+        lines.append(
+            f"| base (committed) | {sub} | {b[sub]['pck@0.05']:.3f} | "
+            f"{b[sub]['pck@0.10']:.3f} | | {b[sub]['pck@0.15']:.3f} | "
+            f"{b[sub]['pa_mpjpe_mm']:.2f} |"
+        )
     for variant, row in summ.items():
         for sub in SUBSETS:
             cells = {k: row[f"renders/{sub}/{k}"] for k in KEYS}
@@ -474,22 +590,30 @@ def markdown(res: dict) -> str:
         "",
     ]
     for variant, row in boot["pck@0.10_minus_control_q025_q50_q975"].items():
-        cells = "; ".join(f"{sub} " + " / ".join(f"{q:+.3f}" for q in qs)
-                          for sub, qs in row.items())  # fmt: skip
+        cells = "; ".join(
+            f"{sub} " + " / ".join(f"{q:+.3f}" for q in qs) for sub, qs in row.items()
+        )
         lines.append(f"- {variant}: {cells}")
-    lines += ["", "## Kinematic held-out and real dev photos", "",
-              "Kinematic: PA-MPJPE (mm) on the base's noise model. Real: the annotated dev "
-              "hands given their boxes, PCK@0.10 (no occlusion labels: all keypoints), of the "
-              "regressor's keypoints and of the fitted mesh (the service's output).", "",
-              "| model | kinematic PA-MPJPE | real, regressor | Δ | real, fitted | Δ |",
-              "|---|---|---|---|---|---|"]  # fmt: skip
+    lines += [
+        "",
+        "## Kinematic held-out and real dev photos",
+        "",
+        "Kinematic: PA-MPJPE (mm) on the base's noise model. Real: the annotated dev "
+        "hands given their boxes, PCK@0.10 (no occlusion labels: all keypoints), of the "
+        "regressor's keypoints and of the fitted mesh (the service's output).",
+        "",
+        "| model | kinematic PA-MPJPE | real, regressor | Δ | real, fitted | Δ |",
+        "|---|---|---|---|---|---|",
+    ]
     real_lm = res["landmarks"]["real"]
     if real_lm:
         lines.append(f"| landmark network (input) | | {real_lm['pck@0.10']:.3f} | | | |")
     br = res["base"].get("real") or {}
-    lines.append(f"| base (committed) | {res['base']['kinematic']['pa_mpjpe_mm']:.2f} | "
-                 f"{br.get('regressor', {}).get('pck@0.10', float('nan')):.3f} | | "
-                 f"{br.get('fitted', {}).get('pck@0.10', float('nan')):.3f} | |")  # fmt: skip
+    lines.append(
+        f"| base (committed) | {res['base']['kinematic']['pa_mpjpe_mm']:.2f} | "
+        f"{br.get('regressor', {}).get('pck@0.10', float('nan')):.3f} | | "
+        f"{br.get('fitted', {}).get('pck@0.10', float('nan')):.3f} | |"
+    )
     for variant, row in summ.items():
         cells = [_pm(row["kinematic/pa_mpjpe_mm"], 2)]
         for path in ("regressor", "fitted"):
@@ -498,8 +622,11 @@ def markdown(res: dict) -> str:
             cells += [_pm(m) if m else "", f"{_pm(d)}" if d else ""]
         lines.append(f"| {variant} | " + " | ".join(cells) + " |")
     m = res["machine"]
-    lines += ["", f"Machine: {m['cpus']} CPUs ({m['cpu_model']}), shared; load average at the "
-              f"end {m['load_average_at_end']}; wall {m['wall_minutes']} min. Median step "
-              "seconds: " + ", ".join(f"{k} {v:.2f}" for k, v in res["median_step_s"].items()),
-              ""]  # fmt: skip
+    lines += [
+        "",
+        f"Machine: {m['cpus']} CPUs ({m['cpu_model']}), shared; load average at the "
+        f"end {m['load_average_at_end']}; wall {m['wall_minutes']} min. Median step "
+        "seconds: " + ", ".join(f"{k} {v:.2f}" for k, v in res["median_step_s"].items()),
+        "",
+    ]
     return "\n".join(lines)

@@ -31,8 +31,12 @@ def onnx_machine_info() -> dict:
     ONNX models (no torch import)."""
     import onnxruntime as ort
 
-    return {"cpu": cpu_model(), "cores": os.cpu_count(), "onnxruntime": ort.__version__,
-            "loadavg_1_5_15": load_average()}  # fmt: skip
+    return {
+        "cpu": cpu_model(),
+        "cores": os.cpu_count(),
+        "onnxruntime": ort.__version__,
+        "loadavg_1_5_15": load_average(),
+    }
 
 
 def machine_info() -> dict:

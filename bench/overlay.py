@@ -59,26 +59,40 @@ def run(args: argparse.Namespace) -> int:
         # What /reconstruct does with a box: the landmark network reads the hand, the hand
         # is fitted to it (HANDTEX_MESH=fit), the side is the photo's (a right hand).
         rec = pipeline.reconstruct_hands(photo.image, "right", box, "one", timer=timer).hands[0]
-        rec.overlay = pipeline.overlay(rec.view, rec.vertices, rec.faces, rec.faces_uv,
-                                       rec.texture)  # fmt: skip
+        rec.overlay = pipeline.overlay(rec.view, rec.vertices, rec.faces, rec.faces_uv, rec.texture)
         # the overlay may be downscaled (render_max_side): bring it back to the photo's size
         overlay = np.asarray(Image.fromarray(rec.overlay).resize(photo.image.shape[1::-1]))
         texture = (np.clip(rec.texture, 0, 1) * 255).round().astype(np.uint8)
         texture = np.asarray(Image.fromarray(texture).resize((args.tile, args.tile)))
-        rows.append(np.concatenate([_tile(photo.image, box, args.tile),
-                                    _tile(overlay, box, args.tile), texture], 1))  # fmt: skip
+        rows.append(
+            np.concatenate(
+                [_tile(photo.image, box, args.tile), _tile(overlay, box, args.tile), texture], 1
+            )
+        )
         err = np.linalg.norm(rec.keypoints_2d - photo.keypoints_2d[..., :2], axis=-1)
-        report.append({"index": i, "box": box.round(1).tolist(),
-                       "keypoint_error_px_mean": round(float(err.mean()), 2),
-                       "box_side_px": round(float((box[2:] - box[:2]).max()), 1),
-                       "timings_ms": timer.total()})  # fmt: skip
+        report.append(
+            {
+                "index": i,
+                "box": box.round(1).tolist(),
+                "keypoint_error_px_mean": round(float(err.mean()), 2),
+                "box_side_px": round(float((box[2:] - box[:2]).max()), 1),
+                "timings_ms": timer.total(),
+            }
+        )
     DOCS.mkdir(exist_ok=True)
     Image.fromarray(np.concatenate(rows, 0)).save(DOCS / f"{args.output}.png")
     RESULTS.mkdir(exist_ok=True)
-    (RESULTS / f"{args.output}.json").write_text(json.dumps({
-        "what": __doc__.strip().splitlines()[0], "model_dir": str(args.model_dir),
-        "seed": args.seed, "photos": report,
-        "command": f"python -m bench overlay --count {args.count} --seed {args.seed}",
-    }, indent=1))  # fmt: skip
+    (RESULTS / f"{args.output}.json").write_text(
+        json.dumps(
+            {
+                "what": __doc__.strip().splitlines()[0],
+                "model_dir": str(args.model_dir),
+                "seed": args.seed,
+                "photos": report,
+                "command": f"python -m bench overlay --count {args.count} --seed {args.seed}",
+            },
+            indent=1,
+        )
+    )
     log.info("wrote %s", DOCS / f"{args.output}.png")
     return 0

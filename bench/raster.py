@@ -179,9 +179,16 @@ def run(args: argparse.Namespace) -> int:
                     args.repeats,
                     args.warmup,
                 )
-                results.append({"batch": batch, "pipeline": pipeline, "stage": stage,
-                                "median_ms": round(median, 2), "min_ms": min(runs),
-                                "runs_ms": runs})  # fmt: skip
+                results.append(
+                    {
+                        "batch": batch,
+                        "pipeline": pipeline,
+                        "stage": stage,
+                        "median_ms": round(median, 2),
+                        "min_ms": min(runs),
+                        "runs_ms": runs,
+                    }
+                )
                 print(f"batch {batch:3d}  {pipeline:40s} {stage:17s} {median:8.1f} ms")
     report = {
         "benchmark": "raster",

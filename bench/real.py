@@ -42,14 +42,23 @@ log = logging.getLogger("bench.real")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--root", type=Path, default=Path("../shared/realhands-dev"),
-                        help="folder with INDEX.json and the photos")  # fmt: skip
+    parser.add_argument(
+        "--root",
+        type=Path,
+        default=Path("../shared/realhands-dev"),
+        help="folder with INDEX.json and the photos",
+    )
     parser.add_argument("--model-dir", type=Path, default=Path("models"))
-    parser.add_argument("--frontend-dir", type=Path, default=None,
-                        help="palm detector + landmark ONNX (default: models/mediapipe)")
+    parser.add_argument(
+        "--frontend-dir",
+        type=Path,
+        default=None,
+        help="palm detector + landmark ONNX (default: models/mediapipe)",
+    )
     parser.add_argument("--threads", type=int, default=None, help="onnxruntime threads")
-    parser.add_argument("--repeat", type=int, default=3,
-                        help="timed repetitions per photo for the stage timings")
+    parser.add_argument(
+        "--repeat", type=int, default=3, help="timed repetitions per photo for the stage timings"
+    )
     parser.add_argument("--tile", type=int, default=360, help="contact sheet tile height")
     parser.add_argument("--output", default="real", help="results file stem")
 
@@ -61,8 +70,9 @@ def frontend_variants():
     default = FrontEndSettings()
     return {
         "one pass": FrontEndSettings(box_rotations_deg=(0.0,), box_second_passes=0),
-        "two passes (upright)": FrontEndSettings(box_rotations_deg=(0.0,),
-                                                 mirror_second_pass=False),  # fmt: skip
+        "two passes (upright)": FrontEndSettings(
+            box_rotations_deg=(0.0,), mirror_second_pass=False
+        ),
         "4 rotations, two passes": FrontEndSettings(mirror_second_pass=False),
         "default": default,
         "4 rotations x mirror, two passes x mirror": FrontEndSettings(mirror_first_pass=True),
@@ -78,8 +88,10 @@ def load_index(root: Path) -> list[dict]:
     folder is not in the expected format."""
     index = root / "INDEX.json"
     if not index.is_file():
-        raise SystemExit(f"{index} not found: --root must be a folder in the format of "
-                         "../shared/realhands-dev (INDEX.json + photos)")  # fmt: skip
+        raise SystemExit(
+            f"{index} not found: --root must be a folder in the format of "
+            "../shared/realhands-dev (INDEX.json + photos)"
+        )
     entries = json.loads(index.read_text())["entries"]
     for e in entries:
         e["path"] = root / e["image"]
@@ -115,8 +127,7 @@ def pck_table(preds: list[np.ndarray | None], hands: list[dict]) -> dict:
 
     def score(idx: list[int]) -> dict[str, float]:
         gt = np.stack([hands[i]["keypoints"] for i in idx])
-        pred = np.stack([preds[i] if preds[i] is not None else np.full((21, 2), 1e9)
-                         for i in idx])  # fmt: skip
+        pred = np.stack([preds[i] if preds[i] is not None else np.full((21, 2), 1e9) for i in idx])
         norm = np.array([hands[i]["norm"] for i in idx])
         out = pck(pred, gt[..., :2], gt[..., 2], norm, THRESHOLDS)
         return {f"pck@{t:.2f}": round(v, 4) for t, v in out.items()}
@@ -163,13 +174,22 @@ def run(args: argparse.Namespace) -> int:
     models.warm_up()
     pipeline = Pipeline(models)
     photos = {str(e["path"]): read_photo(e["path"]) for e in tqdm(entries, desc="read")}
-    hands = [{"keypoints": np.asarray(e["keypoints_2d"], np.float64),
-              "box": np.asarray(e["bbox"], np.float64), "source": source_of(e),
-              "norm": float(np.max(np.subtract(e["bbox"][2:], e["bbox"][:2]))),
-              "photo": photos[str(e["path"])], "image": e["image"]}
-             for e in labelled]  # fmt: skip
-    report: dict = {"root": str(args.root), "annotated_hands": len(hands),
-                    "unlabelled_photos": len(unlabelled)}  # fmt: skip
+    hands = [
+        {
+            "keypoints": np.asarray(e["keypoints_2d"], np.float64),
+            "box": np.asarray(e["bbox"], np.float64),
+            "source": source_of(e),
+            "norm": float(np.max(np.subtract(e["bbox"][2:], e["bbox"][:2]))),
+            "photo": photos[str(e["path"])],
+            "image": e["image"],
+        }
+        for e in labelled
+    ]
+    report: dict = {
+        "root": str(args.root),
+        "annotated_hands": len(hands),
+        "unlabelled_photos": len(unlabelled),
+    }
 
     # 1. the landmark network given the boxes, per crop strategy
     variants, landmarks = {}, {}
@@ -183,11 +203,13 @@ def run(args: argparse.Namespace) -> int:
             ms.append(1000.0 * (time.perf_counter() - start))
             preds.append(hand.keypoints)
         landmarks[name] = preds
-        variants[name] = {**pck_table(preds, hands),
-                          "crops_per_hand": round(counter.crops / len(hands), 2),
-                          "landmark_calls_per_hand": round(counter.calls / len(hands), 2),
-                          "ms_p50": p50(ms),
-                          "settings": dataclasses.asdict(settings)}  # fmt: skip
+        variants[name] = {
+            **pck_table(preds, hands),
+            "crops_per_hand": round(counter.crops / len(hands), 2),
+            "landmark_calls_per_hand": round(counter.calls / len(hands), 2),
+            "ms_p50": p50(ms),
+            "settings": dataclasses.asdict(settings),
+        }
     report["landmarks_given_box"] = variants
 
     # 2. the detector without boxes
@@ -202,11 +224,14 @@ def run(args: argparse.Namespace) -> int:
         detected.append(best.keypoints if best is not None and iou >= MATCH_IOU else None)
     matched = [i for i, d in enumerate(detected) if d is not None]
     report["detector"] = {
-        "recall@iou0.3": round(len(matched) / len(hands), 4), "ious": ious,
+        "recall@iou0.3": round(len(matched) / len(hands), 4),
+        "ious": ious,
         "pck_matched": pck_table([detected[i] for i in matched], [hands[i] for i in matched])
-        if matched else None,
-        "pck_missed_as_wrong": pck_table(detected, hands), "ms_p50": p50(det_ms),
-    }  # fmt: skip
+        if matched
+        else None,
+        "pck_missed_as_wrong": pck_table(detected, hands),
+        "ms_p50": p50(det_ms),
+    }
 
     # 3. the mesh's keypoints: fitted (the default, started from the keypoint regressor),
     # fitted from the landmarks alone, each start before its fit, the image regressor alone,
@@ -214,15 +239,25 @@ def run(args: argparse.Namespace) -> int:
     from handtex.camera import intrinsics
     from handtex.fit import hand_keypoints_2d
 
-    mesh = {name: [] for name in ("fitted", "fitted_from_landmarks", "keypoint_regressor",
-                                  "landmark_init", "image_regressor", "previous_default",
-                                  "fitted_detector")}  # fmt: skip
+    mesh = {
+        name: []
+        for name in (
+            "fitted",
+            "fitted_from_landmarks",
+            "keypoint_regressor",
+            "landmark_init",
+            "image_regressor",
+            "previous_default",
+            "fitted_detector",
+        )
+    }
     residuals, fit_ms, reach = [], [], []
     regressor_only = Pipeline(models, mesh="regressor")
     landmarks_only = Pipeline(dataclasses.replace(models, keypoint_session=None))
     for h in tqdm(hands, desc="mesh"):
-        res = pipeline.reconstruct_hands(h["photo"], "auto", h["box"], "one",
-                                         texture=False, overlay=False)  # fmt: skip
+        res = pipeline.reconstruct_hands(
+            h["photo"], "auto", h["box"], "one", texture=False, overlay=False
+        )
         rec = res.hands[0]
         mesh["fitted"].append(rec.keypoints_2d)
         residuals.append((rec.fit.residual_box_before, rec.fit.residual_box_after))
@@ -232,14 +267,17 @@ def run(args: argparse.Namespace) -> int:
         if models.keypoint_session is not None:
             init = pipeline.keypoint_init(rec.hand, rec.side, (w, h_), rec.focal_length[0])
             mesh["keypoint_regressor"].append(hand_keypoints_2d(models.asset, init, k, rec.side))
-        init = pipeline.fitter.init_from_landmarks(rec.hand.world_landmarks, rec.hand.keypoints,
-                                                   k, side=rec.side)  # fmt: skip
+        init = pipeline.fitter.init_from_landmarks(
+            rec.hand.world_landmarks, rec.hand.keypoints, k, side=rec.side
+        )
         mesh["landmark_init"].append(hand_keypoints_2d(models.asset, init, k, rec.side))
-        alt = landmarks_only.reconstruct_hands(h["photo"], "auto", h["box"], "one",
-                                               texture=False, overlay=False)  # fmt: skip
+        alt = landmarks_only.reconstruct_hands(
+            h["photo"], "auto", h["box"], "one", texture=False, overlay=False
+        )
         mesh["fitted_from_landmarks"].append(alt.hands[0].keypoints_2d)
-        reg = regressor_only.reconstruct_hands(h["photo"], "auto", h["box"], "one",
-                                               texture=False, overlay=False)  # fmt: skip
+        reg = regressor_only.reconstruct_hands(
+            h["photo"], "auto", h["box"], "one", texture=False, overlay=False
+        )
         mesh["image_regressor"].append(reg.hands[0].keypoints_2d)
         old = pipeline.reconstruct(h["photo"], "right", h["box"], texture=False, overlay=False)
         mesh["previous_default"].append(old.keypoints_2d)
@@ -254,7 +292,7 @@ def run(args: argparse.Namespace) -> int:
         "fit_residual_box_median_before_after": np.round(np.median(residuals, 0), 4).tolist(),
         "fit_ms_p50": p50(fit_ms),
         "keypoint_regressor_file": models.keypoint_file.path.name if models.keypoint_file else None,
-    }  # fmt: skip
+    }
 
     # 4. per-stage timings of the service pipeline (texture and overlay included)
     report["timings_ms_p50"] = {}
@@ -264,8 +302,9 @@ def run(args: argparse.Namespace) -> int:
             for _ in range(args.repeat):
                 timer = StageTimer()
                 try:
-                    pipeline.reconstruct_hands(h["photo"], "auto", h["box"] if with_box else None,
-                                               "one", timer=timer)  # fmt: skip
+                    pipeline.reconstruct_hands(
+                        h["photo"], "auto", h["box"] if with_box else None, "one", timer=timer
+                    )
                 except Exception as err:  # noqa: BLE001 - a missed hand is a 422 here
                     if getattr(err, "status", None) != 422:
                         raise
@@ -275,16 +314,23 @@ def run(args: argparse.Namespace) -> int:
         report["timings_ms_p50"][label] = {k: p50(v) for k, v in stages.items()}
 
     # 5. pictures of the unlabelled photos (and the annotated ones), git-ignored
-    sheets = write_sheets(pipeline, unlabelled, photos, hands, landmarks["default"],
-                          mesh["fitted"], args)
+    sheets = write_sheets(
+        pipeline, unlabelled, photos, hands, landmarks["default"], mesh["fitted"], args
+    )
     reach = [r for r in reach + sheets.pop("mesh_reach") if r is not None]
-    report["mesh_reach"] = {"hands": len(reach), "guess": MESH_REACH, **{
-        name: round(float(np.quantile(reach, q)), 3) if reach else None
-        for name, q in (("median", 0.5), ("p90", 0.9), ("max", 1.0))}}  # fmt: skip
+    report["mesh_reach"] = {
+        "hands": len(reach),
+        "guess": MESH_REACH,
+        **{
+            name: round(float(np.quantile(reach, q)), 3) if reach else None
+            for name, q in (("median", 0.5), ("p90", 0.9), ("max", 1.0))
+        },
+    }
     report["pictures"] = sheets
     report["machine"] = onnx_machine_info()
-    report["command"] = (f"python -m bench real --root {args.root}"
-                         + (f" --threads {args.threads}" if args.threads else ""))  # fmt: skip
+    report["command"] = f"python -m bench real --root {args.root}" + (
+        f" --threads {args.threads}" if args.threads else ""
+    )
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / f"{args.output}.json").write_text(json.dumps(report, indent=1, default=float))
     (RESULTS / f"{args.output}.md").write_text(markdown(report))
@@ -333,7 +379,7 @@ def _rows(tiles: list[np.ndarray], width: int = 1800) -> np.ndarray:
         x = 0
         for t in row:
             w = min(t.shape[1], width - x)
-            out[r * height:(r + 1) * height, x:x + w] = t[:, :w]
+            out[r * height : (r + 1) * height, x : x + w] = t[:, :w]
             x += w
     return out
 
@@ -356,33 +402,57 @@ def write_sheets(pipeline, unlabelled, photos, hands, hand_landmarks, meshes, ar
             hand = rec.hand
             draw_polygon(img, hand.rect.corners(), (255, 220, 0), width)
             draw_skeleton(img, hand.keypoints, radius=1.5 * width, width=width)
-            draw_box(img, rec.bbox, (0, 200, 255),
-                     f"{rec.side} p{hand.presence:.2f} d{hand.detection_score:.2f}", width)
-        found[e["image"]] = [{"side": r.side, "presence": round(float(r.hand.presence), 3),
-                              "detection_score": round(float(r.hand.detection_score), 3),
-                              "bbox": np.round(r.bbox, 1).tolist()} for r in res.hands]
+            draw_box(
+                img,
+                rec.bbox,
+                (0, 200, 255),
+                f"{rec.side} p{hand.presence:.2f} d{hand.detection_score:.2f}",
+                width,
+            )
+        found[e["image"]] = [
+            {
+                "side": r.side,
+                "presence": round(float(r.hand.presence), 3),
+                "detection_score": round(float(r.hand.detection_score), 3),
+                "bbox": np.round(r.bbox, 1).tolist(),
+            }
+            for r in res.hands
+        ]
         found_tiles.append(_fit_height(np.asarray(img), args.tile))
         if res.overlay is not None:
             # photo | overlay | each hand's texture (the photo's texels kept, the rest completed)
             parts = [_fit_height(photo, args.tile), _fit_height(res.overlay, args.tile)]
-            parts += [_fit_height((np.clip(r.texture, 0, 1) * 255).astype(np.uint8), args.tile)
-                      for r in res.hands if r.texture is not None]  # fmt: skip
+            parts += [
+                _fit_height((np.clip(r.texture, 0, 1) * 255).astype(np.uint8), args.tile)
+                for r in res.hands
+                if r.texture is not None
+            ]
             overlay_tiles.append(np.concatenate(parts, 1))
     ann_tiles = []
     for h, keypoints, mesh in zip(hands, hand_landmarks, meshes, strict=True):
         img = Image.fromarray(h["photo"].copy())
         width = max(1, round(max(h["photo"].shape[:2]) / 400))
         truth = np.where(h["keypoints"][:, 2:] > 0.5, h["keypoints"][:, :2], np.nan)
-        draw_skeleton(img, truth, radius=1.5 * width, width=width,
-                      colours=[(255, 255, 255)] * 21, bone=(128, 128, 128))  # fmt: skip
+        draw_skeleton(
+            img,
+            truth,
+            radius=1.5 * width,
+            width=width,
+            colours=[(255, 255, 255)] * 21,
+            bone=(128, 128, 128),
+        )
         draw_skeleton(img, keypoints, radius=1.5 * width, width=width)
-        draw_skeleton(img, mesh, radius=width, width=width, colours=[(0, 0, 0)] * 21,
-                      bone=(0, 0, 0))  # fmt: skip
+        draw_skeleton(
+            img, mesh, radius=width, width=width, colours=[(0, 0, 0)] * 21, bone=(0, 0, 0)
+        )
         draw_box(img, h["box"], (255, 255, 255), None, width)
         ann_tiles.append(_fit_height(np.asarray(img), args.tile // 2))
     out = {}
-    for name, tiles in (("detected", found_tiles), ("overlays", overlay_tiles),
-                        ("annotated", ann_tiles)):  # fmt: skip
+    for name, tiles in (
+        ("detected", found_tiles),
+        ("overlays", overlay_tiles),
+        ("annotated", ann_tiles),
+    ):
         if tiles:
             path = RESULTS / f"{args.output}_{name}.png"
             RESULTS.mkdir(exist_ok=True)
@@ -395,69 +465,104 @@ def write_sheets(pipeline, unlabelled, photos, hands, hand_landmarks, meshes, ar
 
 def markdown(report: dict) -> str:
     """The human-readable summary."""
-    lines = ["# Real photos (generated by `python -m bench real`)", "",
-             f"Command: `{report['command']}`", "",
-             f"Machine: {report['machine']['cpu']}, {report['machine']['cores']} cores, "
-             f"onnxruntime {report['machine']['onnxruntime']}, load "
-             f"{report['machine']['loadavg_1_5_15']}.", "",
-             f"{report['annotated_hands']} annotated hands, "
-             f"{report['unlabelled_photos']} unlabelled photos. PCK: HaMeR's protocol "
-             "(threshold x the annotated box's longer side).", ""]  # fmt: skip
-    sources = sorted(k for k in report["landmarks_given_box"]["default"]
-                     if k.startswith("mmpose") or k.endswith("images"))  # fmt: skip
+    lines = [
+        "# Real photos (generated by `python -m bench real`)",
+        "",
+        f"Command: `{report['command']}`",
+        "",
+        f"Machine: {report['machine']['cpu']}, {report['machine']['cores']} cores, "
+        f"onnxruntime {report['machine']['onnxruntime']}, load "
+        f"{report['machine']['loadavg_1_5_15']}.",
+        "",
+        f"{report['annotated_hands']} annotated hands, "
+        f"{report['unlabelled_photos']} unlabelled photos. PCK: HaMeR's protocol "
+        "(threshold x the annotated box's longer side).",
+        "",
+    ]
+    sources = sorted(
+        k
+        for k in report["landmarks_given_box"]["default"]
+        if k.startswith("mmpose") or k.endswith("images")
+    )
 
     def row(label: str, table: dict, extra: str = "") -> str:
         cells = [f"{table['all'][f'pck@{t:.2f}']:.3f}" for t in THRESHOLDS]
         cells += [f"{table[s]['pck@0.10']:.3f}" if s in table else "" for s in sources]
         return f"| {label} | " + " | ".join(cells) + f" | {extra} |"
 
-    head = ("| keypoints | PCK@0.05 | PCK@0.10 | PCK@0.15 | "
-            + " | ".join(f"{s} @0.10" for s in sources) + " | cost |")  # fmt: skip
+    head = (
+        "| keypoints | PCK@0.05 | PCK@0.10 | PCK@0.15 | "
+        + " | ".join(f"{s} @0.10" for s in sources)
+        + " | cost |"
+    )
     lines += [head, "|" + "---|" * (5 + len(sources))]
     for name, v in report["landmarks_given_box"].items():
-        lines.append(row(f"landmarks, box given, {name}", v,
-                         f"{v['crops_per_hand']} crops in {v['landmark_calls_per_hand']} "
-                         f"calls, {v['ms_p50']} ms"))  # fmt: skip
+        lines.append(
+            row(
+                f"landmarks, box given, {name}",
+                v,
+                f"{v['crops_per_hand']} crops in {v['landmark_calls_per_hand']} "
+                f"calls, {v['ms_p50']} ms",
+            )
+        )
     det = report["detector"]
     if det["pck_matched"]:
-        lines.append(row("landmarks, detector (matched hands)", det["pck_matched"],
-                         f"{det['ms_p50']} ms"))  # fmt: skip
+        lines.append(
+            row("landmarks, detector (matched hands)", det["pck_matched"], f"{det['ms_p50']} ms")
+        )
     lines.append(row("landmarks, detector (missed = wrong)", det["pck_missed_as_wrong"]))
     mesh = report["mesh_keypoints"]
     before, after = mesh["fit_residual_box_median_before_after"]
     labels = {
-        "fitted": ("mesh fitted (default: from the keypoint regressor), box, side auto",
-                   f"fit {mesh['fit_ms_p50']} ms; residual {before:.3f} -> {after:.3f} of the "
-                   "box"),
+        "fitted": (
+            "mesh fitted (default: from the keypoint regressor), box, side auto",
+            f"fit {mesh['fit_ms_p50']} ms; residual {before:.3f} -> {after:.3f} of the box",
+        ),
         "keypoint_regressor": ("mesh of the keypoint regressor alone (the fit's start)", ""),
         "fitted_from_landmarks": ("mesh fitted from the landmarks alone (no regressor)", ""),
         "landmark_init": ("mesh of the landmark initialisation alone (Kabsch + IK)", ""),
         "fitted_detector": ("mesh fitted, detector, side auto (missed = wrong)", ""),
         "image_regressor": ("mesh of regressor.onnx alone (HANDTEX_MESH=regressor)", ""),
         "previous_default": ("mesh, previous default (box, side right, regressor.onnx)", ""),
-    }  # fmt: skip
+    }
     for name, (label, extra) in labels.items():
         if name in mesh:
             lines.append(row(label, mesh[name], extra))
-    lines += ["", f"Detector recall at IoU >= {MATCH_IOU}: {det['recall@iou0.3']:.3f} "
-              f"(IoUs: {det['ious']}).", "", "Service pipeline p50 ms per stage "
-              "(texture and overlay included, no HTTP):", ""]  # fmt: skip
+    lines += [
+        "",
+        f"Detector recall at IoU >= {MATCH_IOU}: {det['recall@iou0.3']:.3f} (IoUs: {det['ious']}).",
+        "",
+        "Service pipeline p50 ms per stage (texture and overlay included, no HTTP):",
+        "",
+    ]
     for label, stages in report["timings_ms_p50"].items():
         lines.append(f"- {label}: " + ", ".join(f"{k} {v}" for k, v in stages.items()))
     reach = report.get("mesh_reach")
     if reach and reach["hands"]:
-        lines += ["", f"How far the fitted meshes are drawn past their keypoints' boxes, above "
-                      f"or below, as a share of the box's longer side ({reach['hands']} hands "
-                      f"found by the detector on all the photos): median {reach['median']}, "
-                      f"9 in 10 within {reach['p90']}, at most {reach['max']} (the service "
-                      f"starts the overlay's PNG on the rows beyond MESH_REACH = "
-                      f"{reach['guess']} of it before the fit)."]  # fmt: skip
+        lines += [
+            "",
+            f"How far the fitted meshes are drawn past their keypoints' boxes, above "
+            f"or below, as a share of the box's longer side ({reach['hands']} hands "
+            f"found by the detector on all the photos): median {reach['median']}, "
+            f"9 in 10 within {reach['p90']}, at most {reach['max']} (the service "
+            f"starts the overlay's PNG on the rows beyond MESH_REACH = "
+            f"{reach['guess']} of it before the fit).",
+        ]
     lines += ["", "Hands found on the unlabelled photos:", ""]
     for image, found in report["pictures"]["found_on_unlabelled"].items():
-        desc = "; ".join(f"{f['side']} (presence {f['presence']}, detector {f['detection_score']})"
-                         for f in found) or "none"  # fmt: skip
+        desc = (
+            "; ".join(
+                f"{f['side']} (presence {f['presence']}, detector {f['detection_score']})"
+                for f in found
+            )
+            or "none"
+        )
         lines.append(f"- {image}: {len(found)}: {desc}")
     pics = {k: v for k, v in report["pictures"].items() if k != "found_on_unlabelled"}
-    lines += ["", "Pictures (git-ignored: the photos are research-licensed): "
-              + ", ".join(f"`{v}`" for v in pics.values()), ""]  # fmt: skip
+    lines += [
+        "",
+        "Pictures (git-ignored: the photos are research-licensed): "
+        + ", ".join(f"`{v}`" for v in pics.values()),
+        "",
+    ]
     return "\n".join(lines)

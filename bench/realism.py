@@ -54,10 +54,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     parser.add_argument("--count", type=int, default=200, help="renders per configuration")
     parser.add_argument("--seed", type=int, default=REALISM_SEED, help="held-out engine seed")
-    parser.add_argument("--configs", default=",".join((*ABLATION, *VARIANTS)),
-                        help="comma-separated engine presets (training.synth.presets: the "
-                        "ablation steps, then variants such as +held_objects), one result "
-                        "row each")  # fmt: skip
+    parser.add_argument(
+        "--configs",
+        default=",".join((*ABLATION, *VARIANTS)),
+        help="comma-separated engine presets (training.synth.presets: the "
+        "ablation steps, then variants such as +held_objects), one result "
+        "row each",
+    )
     parser.add_argument(
         "--real-root",
         type=Path,
@@ -79,9 +82,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="renders (own seed, the last preset) that measure MediaPipe's joint "
         "definitions against our asset's; 0 skips the definition-matched PCK",
     )
-    parser.add_argument("--merge", action="store_true",
-                        help="keep the rows of configurations already in <output>.json that "
-                        "this run does not measure")  # fmt: skip
+    parser.add_argument(
+        "--merge",
+        action="store_true",
+        help="keep the rows of configurations already in <output>.json that "
+        "this run does not measure",
+    )
 
 
 # -- one hand ---------------------------------------------------------------------------------
@@ -105,8 +111,11 @@ def read_hand(frontends: dict, image: np.ndarray, box: np.ndarray) -> dict:
     out = {}
     for name, frontend in frontends.items():
         hand = frontend.landmarks_in_box(image, box)
-        out[name] = {"keypoints": hand.keypoints, "presence": float(hand.presence),
-                     "right_score": float(hand.right_score)}  # fmt: skip
+        out[name] = {
+            "keypoints": hand.keypoints,
+            "presence": float(hand.presence),
+            "right_score": float(hand.right_score),
+        }
     return out
 
 
@@ -124,8 +133,10 @@ def summarise(reads: list[dict], hands: list[dict]) -> dict:
         preds = [r[name]["keypoints"] for r in reads]
         moved = None
         if all(h.get("moved") is not None for h in hands):
-            on_defs = [{**h, "keypoints": np.concatenate([h["moved"], h["keypoints"][:, 2:]], 1)}
-                       for h in hands]  # fmt: skip
+            on_defs = [
+                {**h, "keypoints": np.concatenate([h["moved"], h["keypoints"][:, 2:]], 1)}
+                for h in hands
+            ]
             moved = pck_table(preds, on_defs)["all"]
         out[name] = {
             **pck_table(preds, hands),
@@ -141,8 +152,14 @@ def summarise(reads: list[dict], hands: list[dict]) -> dict:
 # -- renders ----------------------------------------------------------------------------------
 
 
-def render_hands(config_name: str, count: int, seed: int, frontends: dict, sheet: int,
-                 offsets: np.ndarray | None = None):  # fmt: skip
+def render_hands(
+    config_name: str,
+    count: int,
+    seed: int,
+    frontends: dict,
+    sheet: int,
+    offsets: np.ndarray | None = None,
+):
     """Render `count` held-out hands of a preset and read them.
 
     Returns (hands, reads, tiles, geometry): per hand the truth (bench.real's fields, plus
@@ -175,9 +192,15 @@ def render_hands(config_name: str, count: int, seed: int, frontends: dict, sheet
             geometry.append((kp3d, rot, k))
         box = keypoint_box(kp)
         read = read_hand(frontends, image, box)
-        hands.append({"keypoints": np.concatenate([kp, np.ones((21, 1))], 1), "side": side,
-                      "norm": float(np.max(box[2:] - box[:2])), "source": side,
-                      "moved": moved})  # fmt: skip
+        hands.append(
+            {
+                "keypoints": np.concatenate([kp, np.ones((21, 1))], 1),
+                "side": side,
+                "norm": float(np.max(box[2:] - box[:2])),
+                "source": side,
+                "moved": moved,
+            }
+        )
         reads.append(read)
         if len(tiles) < sheet:
             tiles.append(sheet_tile(image, kp, read["default"], box))
@@ -212,8 +235,9 @@ def definition_offsets(geometry: list, reads: list[np.ndarray], norms: list[floa
     return offsets
 
 
-def moved_keypoints(kp3d: np.ndarray, rot: np.ndarray, k: np.ndarray,
-                    offsets: np.ndarray) -> np.ndarray:  # fmt: skip
+def moved_keypoints(
+    kp3d: np.ndarray, rot: np.ndarray, k: np.ndarray, offsets: np.ndarray
+) -> np.ndarray:
     """(21, 2) pixels of the camera-frame keypoints (21, 3) moved by hand-frame `offsets`."""
     p = (kp3d + offsets @ rot.T) @ k.T
     return p[:, :2] / p[:, 2:]
@@ -237,9 +261,14 @@ def calibrate(config_name: str, count: int, frontends: dict) -> dict:
         raise SystemExit(f"only {len(good_geo)} well-read calibration renders: raise --calibration")
     offsets = definition_offsets(good_geo, good_reads, good_norms)
     mm = offsets * 1000.0
-    return {"config": config_name, "seed": CALIBRATION_SEED, "renders": count,
-            "well_read_hands": len(good_geo), "offsets_mm": np.round(mm, 1).tolist(),
-            "offsets_norm_mm": np.round(np.linalg.norm(mm, axis=1), 1).tolist()}  # fmt: skip
+    return {
+        "config": config_name,
+        "seed": CALIBRATION_SEED,
+        "renders": count,
+        "well_read_hands": len(good_geo),
+        "offsets_mm": np.round(mm, 1).tolist(),
+        "offsets_norm_mm": np.round(np.linalg.norm(mm, axis=1), 1).tolist(),
+    }
 
 
 def sheet_tile(image: np.ndarray, truth: np.ndarray, read: dict, box: np.ndarray):
@@ -254,8 +283,9 @@ def sheet_tile(image: np.ndarray, truth: np.ndarray, read: dict, box: np.ndarray
     crop = Image.fromarray(image).crop((x0, y0, x0 + side, y0 + side)).resize((TILE, TILE))
     scale = TILE / side
     to_tile = lambda p: (p - [x0, y0]) * scale  # noqa: E731
-    draw_skeleton(crop, to_tile(truth), radius=2.0, colours=[(255, 255, 255)] * 21,
-                  bone=(160, 160, 160))  # fmt: skip
+    draw_skeleton(
+        crop, to_tile(truth), radius=2.0, colours=[(255, 255, 255)] * 21, bone=(160, 160, 160)
+    )
     draw_skeleton(crop, to_tile(read["keypoints"]), radius=1.5)
     label = f"p {read['presence']:.2f} {'R' if read['right_score'] >= 0.5 else 'L'}"
     draw = ImageDraw.Draw(crop)
@@ -289,16 +319,22 @@ def real_hands(root: Path, frontends: dict) -> dict:
     for e in tqdm(entries, desc="real photos"):
         box = np.asarray(e["bbox"], np.float64)
         reads.append(read_hand(frontends, read_photo(e["path"]), box))
-        hands.append({"keypoints": np.asarray(e["keypoints_2d"], np.float64),
-                      "norm": float(np.max(box[2:] - box[:2])), "source": source_of(e),
-                      "side": e.get("side")})  # fmt: skip
+        hands.append(
+            {
+                "keypoints": np.asarray(e["keypoints_2d"], np.float64),
+                "norm": float(np.max(box[2:] - box[:2])),
+                "source": source_of(e),
+                "side": e.get("side"),
+            }
+        )
     out = summarise(reads, hands)
     known = [i for i, h in enumerate(hands) if h["side"] in ("left", "right")]
     for name in out:  # handedness only where the folder says the side
         right = [reads[i][name]["right_score"] >= 0.5 for i in known]
         truth = [hands[i]["side"] == "right" for i in known]
-        out[name]["handedness_accuracy"] = (round(float(np.mean(np.equal(right, truth))), 4)
-                                            if known else None)  # fmt: skip
+        out[name]["handedness_accuracy"] = (
+            round(float(np.mean(np.equal(right, truth))), 4) if known else None
+        )
         out[name]["handedness_known"] = len(known)
     return {"root": str(root), "hands": len(hands), **out}
 
@@ -316,33 +352,47 @@ def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(1)  # the engine renders single-threaded anyway (determinism)
     models = load_frontend(args.frontend_dir, args.threads)
     one_pass = FrontEndSettings(box_rotations_deg=(0.0,), box_second_passes=0)
-    frontends = {"default": HandFrontEnd(None, models.landmarks),
-                 "one_pass": HandFrontEnd(None, models.landmarks, one_pass)}  # fmt: skip
+    frontends = {
+        "default": HandFrontEnd(None, models.landmarks),
+        "one_pass": HandFrontEnd(None, models.landmarks, one_pass),
+    }
     offsets, calibration = None, None
     if args.calibration > 0:
         from training.synth.presets import ABLATION
 
         calibration = calibrate(ABLATION[-1], args.calibration, frontends)
         offsets = np.asarray(calibration["offsets_mm"]) / 1000.0
-        log.info("joint-definition offsets from %d well-read calibration hands: %s mm",
-                 calibration["well_read_hands"], calibration["offsets_norm_mm"])  # fmt: skip
+        log.info(
+            "joint-definition offsets from %d well-read calibration hands: %s mm",
+            calibration["well_read_hands"],
+            calibration["offsets_norm_mm"],
+        )
     out_json = RESULTS / f"{args.output}.json"
     previous = json.loads(out_json.read_text()) if args.merge and out_json.is_file() else {}
     rows = dict(previous.get("configs", {}))
     names = [n.strip() for n in args.configs.split(",") if n.strip()]
     for name in names:
         start = time.perf_counter()
-        hands, reads, tiles, _ = render_hands(name, args.count, args.seed, frontends,
-                                              SHEET_TILES, offsets)  # fmt: skip
+        hands, reads, tiles, _ = render_hands(
+            name, args.count, args.seed, frontends, SHEET_TILES, offsets
+        )
         sheet = RESULTS / f"{args.output}_{name.replace('+', '')}.png"
         RESULTS.mkdir(exist_ok=True)
         write_sheet(tiles, sheet)
-        rows[name] = {**summarise(reads, hands), "renders": args.count,
-                      "seconds": round(time.perf_counter() - start, 1),
-                      "sheet": str(sheet.relative_to(RESULTS.parent.parent))}  # fmt: skip
+        rows[name] = {
+            **summarise(reads, hands),
+            "renders": args.count,
+            "seconds": round(time.perf_counter() - start, 1),
+            "sheet": str(sheet.relative_to(RESULTS.parent.parent)),
+        }
         d = rows[name]["default"]
-        log.info("%s: PCK@0.10 %.3f, presence median %.3f, handedness %.3f", name,
-                 d["all"]["pck@0.10"], d["presence_median"], d["handedness_accuracy"])  # fmt: skip
+        log.info(
+            "%s: PCK@0.10 %.3f, presence median %.3f, handedness %.3f",
+            name,
+            d["all"]["pck@0.10"],
+            d["presence_median"],
+            d["handedness_accuracy"],
+        )
     from training.synth.presets import ABLATION
 
     order = [n for n in ABLATION if n in rows] + [n for n in rows if n not in ABLATION]
@@ -358,9 +408,10 @@ def run(args: argparse.Namespace) -> int:
         else:
             log.warning("%s has no INDEX.json: real-photo figures not measured", args.real_root)
     report["machine"] = onnx_machine_info()
-    report["command"] = (f"python -m bench realism --count {args.count} --calibration "
-                         f"{args.calibration} --configs {','.join(names)}"
-                         + (" --merge" if args.merge else ""))  # fmt: skip
+    report["command"] = (
+        f"python -m bench realism --count {args.count} --calibration "
+        f"{args.calibration} --configs {','.join(names)}" + (" --merge" if args.merge else "")
+    )
     out_json.write_text(json.dumps(report, indent=1))
     (RESULTS / f"{args.output}.md").write_text(markdown(report))
     log.info("wrote %s and %s", out_json, RESULTS / f"{args.output}.md")
@@ -370,33 +421,45 @@ def run(args: argparse.Namespace) -> int:
 def markdown(report: dict) -> str:
     """The human-readable table: a row per engine configuration, the real photos last."""
     m = report["machine"]
-    lines = ["# Render realism (generated by `python -m bench realism`)", "",
-             f"Command: `{report['command']}` (engine seed {report['seed']}).", "",
-             f"Machine: {m['cpu']}, {m['cores']} cores, onnxruntime {m['onnxruntime']}, load "
-             f"{m['loadavg_1_5_15']}.", "",
-             "MediaPipe's landmark network given the true keypoint box. PCK: threshold x the "
-             "box's longer side, all 21 keypoints; half the renders mirrored into left hands. "
-             "*default*: the front end's crop search (4 rotations, upright second pass, "
-             "mirrored trial); *one pass*: one upright crop.", "",
-             "*on MP definitions*: PCK@0.10 against the true keypoints moved by MediaPipe's "
-             "joint-definition offsets (measured on separate calibration renders, see below).",
-             "",
-             "| configuration | hands | PCK@0.05 | PCK@0.10 | PCK@0.15 | presence median "
-             "(q10-q90) | presence > thr | handedness | one pass PCK@0.10 | one pass presence "
-             "| PCK@0.10 on MP definitions |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "# Render realism (generated by `python -m bench realism`)",
+        "",
+        f"Command: `{report['command']}` (engine seed {report['seed']}).",
+        "",
+        f"Machine: {m['cpu']}, {m['cores']} cores, onnxruntime {m['onnxruntime']}, load "
+        f"{m['loadavg_1_5_15']}.",
+        "",
+        "MediaPipe's landmark network given the true keypoint box. PCK: threshold x the "
+        "box's longer side, all 21 keypoints; half the renders mirrored into left hands. "
+        "*default*: the front end's crop search (4 rotations, upright second pass, "
+        "mirrored trial); *one pass*: one upright crop.",
+        "",
+        "*on MP definitions*: PCK@0.10 against the true keypoints moved by MediaPipe's "
+        "joint-definition offsets (measured on separate calibration renders, see below).",
+        "",
+        "| configuration | hands | PCK@0.05 | PCK@0.10 | PCK@0.15 | presence median "
+        "(q10-q90) | presence > thr | handedness | one pass PCK@0.10 | one pass presence "
+        "| PCK@0.10 on MP definitions |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
 
     def row(label: str, fig: dict, hands: int) -> str:
         d, o = fig["default"], fig["one_pass"]
         q = d["presence_q10_q50_q90"]
         hand = "" if d["handedness_accuracy"] is None else f"{d['handedness_accuracy']:.3f}"
-        return (f"| {label} | {hands} | " + " | ".join(f"{d['all'][f'pck@{t}']:.3f}"
-                for t in ("0.05", "0.10", "0.15"))
-                + f" | {d['presence_median']:.3f} ({q[0]:.2f}-{q[2]:.2f}) | "
-                f"{d['presence_above_threshold']:.3f} | {hand} | "
-                f"{o['all']['pck@0.10']:.3f} | {o['presence_median']:.3f} | "
-                + (f"{d['mediapipe_definitions']['pck@0.10']:.3f}"
-                   if d.get("mediapipe_definitions") else "") + " |")  # fmt: skip
+        return (
+            f"| {label} | {hands} | "
+            + " | ".join(f"{d['all'][f'pck@{t}']:.3f}" for t in ("0.05", "0.10", "0.15"))
+            + f" | {d['presence_median']:.3f} ({q[0]:.2f}-{q[2]:.2f}) | "
+            f"{d['presence_above_threshold']:.3f} | {hand} | "
+            f"{o['all']['pck@0.10']:.3f} | {o['presence_median']:.3f} | "
+            + (
+                f"{d['mediapipe_definitions']['pck@0.10']:.3f}"
+                if d.get("mediapipe_definitions")
+                else ""
+            )
+            + " |"
+        )
 
     for name, fig in report["configs"].items():
         lines.append(row(f"renders: {name}", fig, fig["renders"]))
@@ -406,14 +469,24 @@ def markdown(report: dict) -> str:
     if report.get("real"):
         lines.append(row("real photos (realhands-dev)", report["real"], report["real"]["hands"]))
     if variants:
-        lines += ["", f"Rows {', '.join(variants)}: variants beside the default "
-                  f"(`{ABLATION[-1]}`), not ablation steps (training.synth.presets.VARIANTS)."]
+        lines += [
+            "",
+            f"Rows {', '.join(variants)}: variants beside the default "
+            f"(`{ABLATION[-1]}`), not ablation steps (training.synth.presets.VARIANTS).",
+        ]
     cal = report.get("definition_calibration")
     if cal:
-        lines += ["", f"Joint-definition offsets (MediaPipe minus our asset, hand frame, mm; "
-                  f"{cal['well_read_hands']} well-read hands of {cal['renders']} calibration "
-                  f"renders of `{cal['config']}`, seed {cal['seed']}): norms per keypoint "
-                  f"{cal['offsets_norm_mm']}."]  # fmt: skip
-    lines += ["", "Contact sheets (true keypoints white, the network's coloured): "
-              + ", ".join(f"`{f['sheet']}`" for f in report["configs"].values()), ""]  # fmt: skip
+        lines += [
+            "",
+            f"Joint-definition offsets (MediaPipe minus our asset, hand frame, mm; "
+            f"{cal['well_read_hands']} well-read hands of {cal['renders']} calibration "
+            f"renders of `{cal['config']}`, seed {cal['seed']}): norms per keypoint "
+            f"{cal['offsets_norm_mm']}.",
+        ]
+    lines += [
+        "",
+        "Contact sheets (true keypoints white, the network's coloured): "
+        + ", ".join(f"`{f['sheet']}`" for f in report["configs"].values()),
+        "",
+    ]
     return "\n".join(lines)

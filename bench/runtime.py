@@ -35,22 +35,51 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--repeats", type=int, default=20, help="timed runs per row")
     parser.add_argument("--warmup", type=int, default=3, help="untimed runs first")
     parser.add_argument("--batch", type=int, nargs="+", default=[1, 8], help="regressor B")
-    parser.add_argument("--lengths", type=int, nargs="+", default=[200, 1000, 5000, 20000],
-                        help="completer sample counts L (B = 1)")  # fmt: skip
-    parser.add_argument("--regressor", type=Path, default=DEFAULT_REGRESSOR,
-                        help="trained `default` regressor (save_regressor's file); random "
-                             "weights when it does not exist (latency does not depend on "
-                             "them, the fp16/int8 accuracy deltas do)")
-    parser.add_argument("--completer", type=Path, default=DEFAULT_COMPLETER,
-                        help="completer checkpoint (save_completer's file)")  # fmt: skip
-    parser.add_argument("--hamer-repeats", type=int, default=3,
-                        help="timed torch runs of hamer-h at B=1 (0 skips it)")  # fmt: skip
-    parser.add_argument("--precision", nargs="*", default=[], choices=["fp16", "int8"],
-                        help="extra onnxruntime variants, with accuracy delta vs fp32")  # fmt: skip
-    parser.add_argument("--quick", action="store_true",
-                        help="5 repeats, 1 warmup, L 200 and 1000, B = 1, no hamer-h")  # fmt: skip
-    parser.add_argument("--output", type=Path, default=RESULTS / "runtime.json",
-                        help="JSON to write (and a .md beside it)")  # fmt: skip
+    parser.add_argument(
+        "--lengths",
+        type=int,
+        nargs="+",
+        default=[200, 1000, 5000, 20000],
+        help="completer sample counts L (B = 1)",
+    )
+    parser.add_argument(
+        "--regressor",
+        type=Path,
+        default=DEFAULT_REGRESSOR,
+        help="trained `default` regressor (save_regressor's file); random "
+        "weights when it does not exist (latency does not depend on "
+        "them, the fp16/int8 accuracy deltas do)",
+    )
+    parser.add_argument(
+        "--completer",
+        type=Path,
+        default=DEFAULT_COMPLETER,
+        help="completer checkpoint (save_completer's file)",
+    )
+    parser.add_argument(
+        "--hamer-repeats",
+        type=int,
+        default=3,
+        help="timed torch runs of hamer-h at B=1 (0 skips it)",
+    )
+    parser.add_argument(
+        "--precision",
+        nargs="*",
+        default=[],
+        choices=["fp16", "int8"],
+        help="extra onnxruntime variants, with accuracy delta vs fp32",
+    )
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="5 repeats, 1 warmup, L 200 and 1000, B = 1, no hamer-h",
+    )
+    parser.add_argument(
+        "--output",
+        type=Path,
+        default=RESULTS / "runtime.json",
+        help="JSON to write (and a .md beside it)",
+    )
 
 
 def ort_session(path: Path, threads: int):
@@ -68,8 +97,10 @@ def ort_session(path: Path, threads: int):
 def time_fn(fn: Callable[[], object], repeats: int, warmup: int) -> dict[str, float]:
     """p50/p90 (ms) of `repeats` timed calls of `fn` after `warmup` untimed ones."""
     times = timed_runs(fn, repeats, warmup)
-    return {"p50_ms": round(float(np.percentile(times, 50)), 3),
-            "p90_ms": round(float(np.percentile(times, 90)), 3)}  # fmt: skip
+    return {
+        "p50_ms": round(float(np.percentile(times, 50)), 3),
+        "p90_ms": round(float(np.percentile(times, 90)), 3),
+    }
 
 
 def _row(model: str, runtime: str, batch: int, samples: int | None, t: dict, **extra) -> dict:
@@ -92,8 +123,10 @@ def bench_regressor(args, tmp: Path, rows: list[dict]) -> dict:
 
         model = load_regressor(args.regressor)
         if model.preset.name != "default":
-            raise SystemExit(f"--regressor {args.regressor} is a {model.preset.name!r} "
-                             "regressor; this bench times the `default` preset")  # fmt: skip
+            raise SystemExit(
+                f"--regressor {args.regressor} is a {model.preset.name!r} "
+                "regressor; this bench times the `default` preset"
+            )
     else:
         model = Regressor("default").eval()
     path = export_regressor(model, tmp / "regressor.onnx")
@@ -102,8 +135,11 @@ def bench_regressor(args, tmp: Path, rows: list[dict]) -> dict:
     for b in args.batch:
         crops = random_crops(b, seed=b)
         x = torch.from_numpy(crops)
-        t_ort = time_fn(lambda: sess.run(None, {ONNX_INPUT_NAME: crops}), args.repeats,  # noqa: B023
-                        args.warmup)  # fmt: skip
+        t_ort = time_fn(
+            lambda: sess.run(None, {ONNX_INPUT_NAME: crops}),  # noqa: B023
+            args.repeats,
+            args.warmup,
+        )
         rows.append(_row("regressor-default", "onnxruntime", b, None, t_ort, precision="fp32"))
         with torch.inference_mode():
             t_torch = time_fn(lambda: wrapped(x), args.repeats, args.warmup)  # noqa: B023
@@ -162,26 +198,51 @@ def bench_precision(args, reg: dict, comp: dict, tmp: Path, rows: list[dict]) ->
 
     for precision in args.precision:
         for info, name in ((reg, "regressor-default"), (comp, "texture_completer")):
-            out = convert(info["path"], tmp / f"{Path(info['path']).stem}.{precision}.onnx",
-                          precision)  # fmt: skip
+            out = convert(
+                info["path"], tmp / f"{Path(info['path']).stem}.{precision}.onnx", precision
+            )
             sess = ort_session(out, args.threads)
             if name == "regressor-default":
                 delta = regressor_delta(info["path"], out, threads=args.threads)
                 for b in args.batch:
                     crops = random_crops(b, seed=b)
-                    t = time_fn(lambda: sess.run(None, {ONNX_INPUT_NAME: crops}),  # noqa: B023
-                                args.repeats, args.warmup)  # fmt: skip
-                    rows.append(_row(name, "onnxruntime", b, None, t, precision=precision,
-                                     accuracy_vs_fp32=delta))  # fmt: skip
+                    t = time_fn(
+                        lambda: sess.run(None, {ONNX_INPUT_NAME: crops}),  # noqa: B023
+                        args.repeats,
+                        args.warmup,
+                    )
+                    rows.append(
+                        _row(
+                            name,
+                            "onnxruntime",
+                            b,
+                            None,
+                            t,
+                            precision=precision,
+                            accuracy_vs_fp32=delta,
+                        )
+                    )
             else:
                 delta = completer_delta(info["path"], out, threads=args.threads)
                 for length in args.lengths:
                     uv, rgb, valid, _ = padded_samples(1, length, seed=length)
                     feeds = {"uv": uv, "rgb": rgb, "valid": valid}
-                    t = time_fn(lambda: sess.run(None, feeds), args.repeats,  # noqa: B023
-                                args.warmup)  # fmt: skip
-                    rows.append(_row(name, "onnxruntime", 1, length, t, precision=precision,
-                                     accuracy_vs_fp32=delta))  # fmt: skip
+                    t = time_fn(
+                        lambda: sess.run(None, feeds),  # noqa: B023
+                        args.repeats,
+                        args.warmup,
+                    )
+                    rows.append(
+                        _row(
+                            name,
+                            "onnxruntime",
+                            1,
+                            length,
+                            t,
+                            precision=precision,
+                            accuracy_vs_fp32=delta,
+                        )
+                    )
 
 
 def speedups(rows: list[dict]) -> list[dict]:
@@ -194,27 +255,34 @@ def speedups(rows: list[dict]) -> list[dict]:
         for t in fp32:
             key = ("model", "batch", "samples")
             if t["runtime"] == "torch" and all(t[k] == r[k] for k in key):
-                out.append({**{k: r[k] for k in key},
-                            "torch_over_ort_p50": round(t["p50_ms"] / r["p50_ms"], 3)})  # fmt: skip
+                out.append(
+                    {
+                        **{k: r[k] for k in key},
+                        "torch_over_ort_p50": round(t["p50_ms"] / r["p50_ms"], 3),
+                    }
+                )
     return out
 
 
 def write_markdown(result: dict, path: Path) -> None:
     lines = [
-        "# Runtime latency (generated by `python -m bench runtime`)", "",
+        "# Runtime latency (generated by `python -m bench runtime`)",
+        "",
         f"Machine: {result['machine']['cpu']}, {result['machine']['cores']} cores; "
-        f"threads {result['threads']}; {result['repeats']} repeats.", "",
+        f"threads {result['threads']}; {result['repeats']} repeats.",
+        "",
         "| model | runtime | precision | B | L | p50 ms | p90 ms |",
         "|---|---|---|---|---|---|---|",
-    ]  # fmt: skip
+    ]
     for r in result["rows"]:
         samples = "" if r["samples"] is None else r["samples"]
-        lines.append(f"| {r['model']} | {r['runtime']} | {r.get('precision', 'fp32')} | "
-                     f"{r['batch']} | {samples} | {r['p50_ms']} | {r['p90_ms']} |")  # fmt: skip
+        lines.append(
+            f"| {r['model']} | {r['runtime']} | {r.get('precision', 'fp32')} | "
+            f"{r['batch']} | {samples} | {r['p50_ms']} | {r['p90_ms']} |"
+        )
     lines += ["", "Speed-up (torch p50 / onnxruntime p50, > 1 = onnxruntime faster):", ""]
     for s in result["speedups"]:
-        lines.append(f"- {s['model']} B={s['batch']} L={s['samples']}: "
-                     f"{s['torch_over_ort_p50']}")  # fmt: skip
+        lines.append(f"- {s['model']} B={s['batch']} L={s['samples']}: {s['torch_over_ort_p50']}")
     lines += ["", "Notes:", ""] + [f"- {n}" for n in result["notes"]]
     path.write_text("\n".join(lines) + "\n")
 
@@ -239,15 +307,21 @@ def run(args: argparse.Namespace) -> int:
         if args.precision:
             bench_precision(args, reg, comp, tmp, rows)
     hamer = bench_hamer(args, rows)
-    cmd = (f"python -m bench runtime --threads {args.threads} --repeats {args.repeats} "
-           f"--warmup {args.warmup}" + (" --quick" if args.quick else ""))  # fmt: skip
+    cmd = (
+        f"python -m bench runtime --threads {args.threads} --repeats {args.repeats} "
+        f"--warmup {args.warmup}" + (" --quick" if args.quick else "")
+    )
     if args.precision:
         cmd += " --precision " + " ".join(args.precision)
     trained = reg["trained"]
     notes = [
-        (f"regressor-default: {args.regressor} (trained)" if trained else
-         "regressor-default: preset `default` with RANDOM weights (no trained regressor "
-         f"at {args.regressor})") + "; latency does not depend on the weights",
+        (
+            f"regressor-default: {args.regressor} (trained)"
+            if trained
+            else "regressor-default: preset `default` with RANDOM weights (no trained regressor "
+            f"at {args.regressor})"
+        )
+        + "; latency does not depend on the weights",
         "regressor rows include the hand layer (ExportableRegressor in torch, the same graph "
         "exported to ONNX); input uint8 (B, 256, 256, 3)",
         f"texture_completer: {args.completer}, B = 1, all L samples valid",
@@ -272,7 +346,7 @@ def run(args: argparse.Namespace) -> int:
             "wraps them in casts (fp32 compute), so fp16 rows are expected to be slower than "
             "fp32 here; the variant halves the file and weight memory (a GPU provider is "
             "where fp16 pays); its texture error is mostly the Fourier encoding of UV in fp16"
-        )  # fmt: skip
+        )
     result = {
         "machine": machine_info(),
         "onnxruntime": ort.__version__,
@@ -280,8 +354,11 @@ def run(args: argparse.Namespace) -> int:
         "threads": args.threads,
         "repeats": args.repeats,
         "warmup": args.warmup,
-        "params": {"regressor-default": reg["params"], "texture_completer": comp["params"],
-                   **({"regressor-hamer-h": hamer["params"]} if hamer else {})},  # fmt: skip
+        "params": {
+            "regressor-default": reg["params"],
+            "texture_completer": comp["params"],
+            **({"regressor-hamer-h": hamer["params"]} if hamer else {}),
+        },
         "random_weights": ["regressor-hamer-h"] + ([] if trained else ["regressor-default"]),
         "rows": rows,
         "speedups": speedups(rows),

@@ -71,8 +71,9 @@ class LiveServer:
         url: base URL; process: the Popen; log: its stdout+stderr file.
     """
 
-    def __init__(self, model_dir: str | Path, env: dict[str, str] | None = None,
-                 ready_timeout: float = 120.0):  # fmt: skip
+    def __init__(
+        self, model_dir: str | Path, env: dict[str, str] | None = None, ready_timeout: float = 120.0
+    ):
         self.model_dir = Path(model_dir)
         self.extra_env = env or {}
         self.ready_timeout = ready_timeout
@@ -82,11 +83,21 @@ class LiveServer:
         self._log = tempfile.NamedTemporaryFile("w+", prefix="handtex-serve-", suffix=".log")
 
     def __enter__(self) -> LiveServer:
-        env = {**os.environ, "HANDTEX_MODEL_DIR": str(self.model_dir),
-               "HANDTEX_HOST": "127.0.0.1", "HANDTEX_PORT": str(self.port),
-               "HANDTEX_LOG_LEVEL": "warning", **self.extra_env}  # fmt: skip
-        self.process = subprocess.Popen([sys.executable, "-c", BOOT], env=env, cwd=ROOT,
-                                        stdout=self._log, stderr=subprocess.STDOUT)  # fmt: skip
+        env = {
+            **os.environ,
+            "HANDTEX_MODEL_DIR": str(self.model_dir),
+            "HANDTEX_HOST": "127.0.0.1",
+            "HANDTEX_PORT": str(self.port),
+            "HANDTEX_LOG_LEVEL": "warning",
+            **self.extra_env,
+        }
+        self.process = subprocess.Popen(
+            [sys.executable, "-c", BOOT],
+            env=env,
+            cwd=ROOT,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+        )
         try:
             self.wait_ready()
         except BaseException:
@@ -135,20 +146,36 @@ class LiveServer:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--model-dir", type=Path, default=ROOT / "models",
-                        help="folder with regressor.onnx and texture_completer.onnx")  # fmt: skip
+    parser.add_argument(
+        "--model-dir",
+        type=Path,
+        default=ROOT / "models",
+        help="folder with regressor.onnx and texture_completer.onnx",
+    )
     parser.add_argument("--requests", type=int, default=40, help="timed requests per row")
     parser.add_argument("--warmup", type=int, default=4, help="untimed requests per row")
-    parser.add_argument("--clients", type=int, nargs="+", default=[1, 4],
-                        help="concurrent clients")  # fmt: skip
-    parser.add_argument("--samples", type=int, default=4000,
-                        help="UV-RGB samples per /complete-texture request")  # fmt: skip
-    parser.add_argument("--threads", type=int, default=None,
-                        help="HANDTEX_THREADS for the server (default: all cores)")  # fmt: skip
-    parser.add_argument("--note", action="append", default=[],
-                        help="a note for the results, e.g. what the models are")  # fmt: skip
-    parser.add_argument("--output", type=Path, default=RESULTS / "service.json",
-                        help="JSON file to write (and a .md beside it)")  # fmt: skip
+    parser.add_argument("--clients", type=int, nargs="+", default=[1, 4], help="concurrent clients")
+    parser.add_argument(
+        "--samples", type=int, default=4000, help="UV-RGB samples per /complete-texture request"
+    )
+    parser.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        help="HANDTEX_THREADS for the server (default: all cores)",
+    )
+    parser.add_argument(
+        "--note",
+        action="append",
+        default=[],
+        help="a note for the results, e.g. what the models are",
+    )
+    parser.add_argument(
+        "--output",
+        type=Path,
+        default=RESULTS / "service.json",
+        help="JSON file to write (and a .md beside it)",
+    )
 
 
 def _percentile(values: list[float], q: float) -> float:
@@ -209,17 +236,21 @@ def run_clients(send, clients: int, requests: int, warmup: int) -> dict:
         t.join()
     wall = time.perf_counter() - start
     row = {
-        "clients": clients, "requests": len(latencies), "errors": len(errors),
-        "p50_ms": _percentile(latencies, 50), "p90_ms": _percentile(latencies, 90),
+        "clients": clients,
+        "requests": len(latencies),
+        "errors": len(errors),
+        "p50_ms": _percentile(latencies, 50),
+        "p90_ms": _percentile(latencies, 90),
         "mean_ms": round(statistics.fmean(latencies), 2),
         "req_per_s": round(len(latencies) / wall, 2),
-    }  # fmt: skip
+    }
     if errors:
         row["first_error"] = errors[0]
     if server:
         stages = sorted({k for t in server for k in t})
-        row["server_ms_median"] = {k: round(statistics.median(t.get(k, 0.0) for t in server), 2)
-                                   for k in stages}  # fmt: skip
+        row["server_ms_median"] = {
+            k: round(statistics.median(t.get(k, 0.0) for t in server), 2) for k in stages
+        }
         totals = [t["total"] for t in server]
         onnx = [sum(t.get(k, 0.0) for k in MODEL_STAGES) for t in server]
         row["outside_onnx_share"] = round(1 - sum(onnx) / sum(totals), 3)
@@ -239,12 +270,17 @@ def run(args: argparse.Namespace) -> int:
     photo = PHOTO.read_bytes()
     bbox = ",".join(str(v) for v in json.loads(PHOTO_META.read_text())["bbox"])
     rng = np.random.default_rng(0)
-    payload = json.dumps({"uv": np.round(rng.random((args.samples, 2)), 5).tolist(),
-                          "rgb": np.round(rng.random((args.samples, 3)), 5).tolist()})  # fmt: skip
+    payload = json.dumps(
+        {
+            "uv": np.round(rng.random((args.samples, 2)), 5).tolist(),
+            "rgb": np.round(rng.random((args.samples, 3)), 5).tolist(),
+        }
+    )
 
     def reconstruct(http, fields):
-        r = http.post(url + "/reconstruct", files={"image": ("hand.jpg", photo, "image/jpeg")},
-                      data=fields)  # fmt: skip
+        r = http.post(
+            url + "/reconstruct", files={"image": ("hand.jpg", photo, "image/jpeg")}, data=fields
+        )
         r.raise_for_status()
         return r
 
@@ -255,8 +291,9 @@ def run(args: argparse.Namespace) -> int:
         return reconstruct(http, {})
 
     def complete(http):
-        r = http.post(url + "/complete-texture", content=payload,
-                      headers={"content-type": "application/json"})  # fmt: skip
+        r = http.post(
+            url + "/complete-texture", content=payload, headers={"content-type": "application/json"}
+        )
         r.raise_for_status()
         return r
 
@@ -266,17 +303,21 @@ def run(args: argparse.Namespace) -> int:
         url = server.url
         with __import__("httpx").Client() as http:
             info = http.get(url + "/v1/info").json()
-        for endpoint, send in (("/reconstruct", with_box), ("/reconstruct (no box)", without_box),
-                               ("/complete-texture", complete)):  # fmt: skip
+        for endpoint, send in (
+            ("/reconstruct", with_box),
+            ("/reconstruct (no box)", without_box),
+            ("/complete-texture", complete),
+        ):
             for clients in args.clients:
-                row = {"endpoint": endpoint,
-                       **run_clients(send, clients, args.requests, args.warmup)}  # fmt: skip
+                row = {
+                    "endpoint": endpoint,
+                    **run_clients(send, clients, args.requests, args.warmup),
+                }
                 print(json.dumps(row), flush=True)
                 rows.append(row)
         rss = server.rss_bytes()
     single = next(r for r in rows if r["endpoint"] == "/reconstruct" and r["clients"] == 1)
-    no_box = next(r for r in rows
-                  if r["endpoint"] == "/reconstruct (no box)" and r["clients"] == 1)  # fmt: skip
+    no_box = next(r for r in rows if r["endpoint"] == "/reconstruct (no box)" and r["clients"] == 1)
     models = info["models"]
     result = {
         "machine": machine_info(),
@@ -285,12 +326,17 @@ def run(args: argparse.Namespace) -> int:
             "dir": str(args.model_dir),
             "regressor": {k: models["regressor"][k] for k in ("file", "size_bytes", "sha256")}
             | {"provenance": models["regressor"]["metadata"].get("provenance")},
-            "texture_completer": {k: models["texture_completer"][k]
-                                  for k in ("file", "size_bytes", "sha256")},
-        },  # fmt: skip
-        "server": {"threads": models["threads"], "concurrency": info["concurrency"],
-                   "texture_samples": info["texture_samples"],
-                   "render_max_side": info["render_max_side"], "rss_mb_after": round(rss / 2**20)},
+            "texture_completer": {
+                k: models["texture_completer"][k] for k in ("file", "size_bytes", "sha256")
+            },
+        },
+        "server": {
+            "threads": models["threads"],
+            "concurrency": info["concurrency"],
+            "texture_samples": info["texture_samples"],
+            "render_max_side": info["render_max_side"],
+            "rss_mb_after": round(rss / 2**20),
+        },
         "photo": {"file": str(PHOTO.relative_to(ROOT)), "size": [640, 480], "bbox": bbox},
         "complete_texture_samples": args.samples,
         "rows": rows,
@@ -298,7 +344,7 @@ def run(args: argparse.Namespace) -> int:
         "reconstruct_no_box_outside_onnx_share": no_box.get("outside_onnx_share"),
         "frontend": {k: models[k]["file"] for k in ("palm_detector", "hand_landmarks")},
         "notes": args.note,
-    }  # fmt: skip
+    }
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(result, indent=2) + "\n")
     args.output.with_suffix(".md").write_text(markdown(result))
@@ -309,35 +355,49 @@ def run(args: argparse.Namespace) -> int:
 def markdown(result: dict) -> str:
     m = result["machine"]
     lines = [
-        "# Service latency (generated by `python -m bench service`)", "",
+        "# Service latency (generated by `python -m bench service`)",
+        "",
         f"Machine: {m['cpu']}, {m['cores']} cores, load {m.get('loadavg_1_5_15')}; server "
         f"threads {result['server']['threads'] or 'all'}, concurrency "
-        f"{result['server']['concurrency']}; clients share the CPU.", "",
+        f"{result['server']['concurrency']}; clients share the CPU.",
+        "",
         "| endpoint | clients | p50 ms | p90 ms | req/s | errors |",
         "|---|---|---|---|---|---|",
-    ]  # fmt: skip
+    ]
     for r in result["rows"]:
-        lines.append(f"| {r['endpoint']} | {r['clients']} | {r['p50_ms']} | {r['p90_ms']} | "
-                     f"{r['req_per_s']} | {r['errors']} |")  # fmt: skip
-    for endpoint, key in (("/reconstruct", "reconstruct_outside_onnx_share"),
-                          ("/reconstruct (no box)", "reconstruct_no_box_outside_onnx_share")):
-        single = next((r for r in result["rows"]
-                       if r["endpoint"] == endpoint and r["clients"] == 1), None)  # fmt: skip
+        lines.append(
+            f"| {r['endpoint']} | {r['clients']} | {r['p50_ms']} | {r['p90_ms']} | "
+            f"{r['req_per_s']} | {r['errors']} |"
+        )
+    for endpoint, key in (
+        ("/reconstruct", "reconstruct_outside_onnx_share"),
+        ("/reconstruct (no box)", "reconstruct_no_box_outside_onnx_share"),
+    ):
+        single = next(
+            (r for r in result["rows"] if r["endpoint"] == endpoint and r["clients"] == 1), None
+        )
         if single is None:
             continue
         lines += ["", f"{endpoint}, one client, server-side median ms per stage:", ""]
         lines += [f"- {k}: {v}" for k, v in single.get("server_ms_median", {}).items()]
         share = result.get(key)
         if share is not None:
-            lines += ["", f"Share of {endpoint} server time outside the models and the fit "
-                          f"({', '.join(MODEL_STAGES)}): {share:.1%} (one client): "
-                          f"{single['render_share']:.1%} the mesh's image work "
-                          f"({', '.join(RENDER_STAGES)}), {single['io_share']:.1%} I/O "
-                          "(decode, crops, encode, queue)."]  # fmt: skip
+            lines += [
+                "",
+                f"Share of {endpoint} server time outside the models and the fit "
+                f"({', '.join(MODEL_STAGES)}): {share:.1%} (one client): "
+                f"{single['render_share']:.1%} the mesh's image work "
+                f"({', '.join(RENDER_STAGES)}), {single['io_share']:.1%} I/O "
+                "(decode, crops, encode, queue).",
+            ]
     lines.append("")
-    lines += ["Notes:", ""] + [f"- {n}" for n in result["notes"]] + [
-        f"- photo {result['photo']['file']} ({result['photo']['size'][0]}x"
-        f"{result['photo']['size'][1]}), texture and overlay included; /complete-texture: "
-        f"{result['complete_texture_samples']} random samples, PNG answer",
-    ]  # fmt: skip
+    lines += (
+        ["Notes:", ""]
+        + [f"- {n}" for n in result["notes"]]
+        + [
+            f"- photo {result['photo']['file']} ({result['photo']['size'][0]}x"
+            f"{result['photo']['size'][1]}), texture and overlay included; /complete-texture: "
+            f"{result['complete_texture_samples']} random samples, PNG answer",
+        ]
+    )
     return "\n".join(lines) + "\n"

@@ -38,10 +38,15 @@ def run(args: argparse.Namespace) -> int:
             batch.append(s)
             first = first or time.perf_counter()
         end = time.perf_counter()
-        rows.append({"workers": workers, "samples": args.count,
-                     "startup_s": round(first - start, 2),
-                     "steady_samples_per_s": round((args.count - 1) / (end - first), 2),
-                     "overall_samples_per_s": round(args.count / (end - start), 2)})  # fmt: skip
+        rows.append(
+            {
+                "workers": workers,
+                "samples": args.count,
+                "startup_s": round(first - start, 2),
+                "steady_samples_per_s": round((args.count - 1) / (end - first), 2),
+                "overall_samples_per_s": round(args.count / (end - start), 2),
+            }
+        )
         samples = batch
     visible = np.stack([s.keypoint_visible for s in samples])
     lum = [float(relative_luminance(s.texture[s.texture_mask]).mean()) for s in samples]
@@ -56,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
             "min": round(min(lum), 4),
             "max": round(max(lum), 4),
             "median": round(float(np.median(lum)), 4),
-        },  # fmt: skip
+        },
     }
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(result, indent=2) + "\n")

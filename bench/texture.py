@@ -42,8 +42,8 @@ PAPER_TABLE = {(6, 6): (6.25, 0.90), (8, 8): (5.45, 0.90), (4, 6): (5.12, 0.91),
 SOURCE_NOTES = {
     "gt_texels": "ground-truth texels the item's own view sees (exact UVs, albedo colours)",
     "predicted_mesh": "the render back-projected through the service's predicted mesh "
-                      "(landmark network in the true box, keypoint regressor, fit)",
-}  # fmt: skip
+    "(landmark network in the true box, keypoint regressor, fit)",
+}
 PAPER_DENSITY = {200: (7.6, 0.85), 500: (6.2, 0.89), 1000: (5.9, 0.89), 2000: (5.4, 0.91),
                  "all": (3.3, 0.95)}  # fmt: skip
 log = logging.getLogger("bench.texture")
@@ -56,18 +56,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--train-seed", type=int, default=0, help="pool for the mean texture")
     parser.add_argument("--train-count", type=int, default=1200)
     parser.add_argument("--pool-dir", default="runs/pools")
-    parser.add_argument("--engine-preset", default="",
-                        help="synthetic engine preset of the held-out renders and the mean "
-                             "texture's pool (training.synth.presets; default: the engine's "
-                             "defaults); pools are cached per preset")  # fmt: skip
-    parser.add_argument("--sources", default="gt_texels,predicted_mesh",
-                        help="comma list of input sources: gt_texels (the view's true texels), "
-                             "predicted_mesh (back-projected through the service's predicted "
-                             "mesh; needs --model-dir)")  # fmt: skip
-    parser.add_argument("--model-dir", default="models",
-                        help="the service's models, for the predicted meshes")  # fmt: skip
-    parser.add_argument("--parts", default="density,timing,picture,table",
-                        help="comma list of density, timing, picture, table")  # fmt: skip
+    parser.add_argument(
+        "--engine-preset",
+        default="",
+        help="synthetic engine preset of the held-out renders and the mean "
+        "texture's pool (training.synth.presets; default: the engine's "
+        "defaults); pools are cached per preset",
+    )
+    parser.add_argument(
+        "--sources",
+        default="gt_texels,predicted_mesh",
+        help="comma list of input sources: gt_texels (the view's true texels), "
+        "predicted_mesh (back-projected through the service's predicted "
+        "mesh; needs --model-dir)",
+    )
+    parser.add_argument(
+        "--model-dir", default="models", help="the service's models, for the predicted meshes"
+    )
+    parser.add_argument(
+        "--parts",
+        default="density,timing,picture,table",
+        help="comma list of density, timing, picture, table",
+    )
     parser.add_argument("--table-steps", type=int, default=300)
     parser.add_argument("--table-batch", type=int, default=8)
     parser.add_argument("--table-eval", type=int, default=48, help="held-out items for the table")
@@ -146,8 +156,10 @@ def region_scores(pred, target, mask, seen) -> dict[str, float]:
     from handtex.metrics import l1_255, ssim_map
 
     p, t = pred * mask[..., None], target * mask[..., None]
-    maps = [ssim_map(p[..., c].astype(np.float64), t[..., c].astype(np.float64))
-            for c in range(p.shape[-1])]  # fmt: skip
+    maps = [
+        ssim_map(p[..., c].astype(np.float64), t[..., c].astype(np.float64))
+        for c in range(p.shape[-1])
+    ]
     out = {}
     for region, r in (("seen", seen & mask), ("unseen", mask & ~seen), ("all", mask)):
         if not r.any():
@@ -244,8 +256,11 @@ def step_time(config, batch: int, length: int, repeats: int) -> dict:
 
     # One untimed step first: it warms up allocators and kernels.
     times = sorted(ms / 1000.0 for ms in timed_runs(step, repeats, warmup=1))
-    return {"params": count_parameters(model), "min_s": times[0],
-            "median_s": times[len(times) // 2]}  # fmt: skip
+    return {
+        "params": count_parameters(model),
+        "min_s": times[0],
+        "median_s": times[len(times) // 2],
+    }
 
 
 def inference_time(model, lengths: list[int]) -> dict:
@@ -268,10 +283,16 @@ def timing(args, model) -> dict:
         "default (shared_kv)": cfg,
         "same size, nn.TransformerDecoder": CompleterConfig(**{**vars(cfg), "attention": "torch"}),
         "naive reference: d=128, nn.TransformerDecoder": CompleterConfig(
-            embed_exp=7, attention="torch", decoder_channels=[128, 96, 64, 32, 16]),
-    }  # fmt: skip
-    result = {"batch": 16, "L": 2000, "threads": args.threads,
-              "loadavg_before": os.getloadavg()[0], "steps": {}}  # fmt: skip
+            embed_exp=7, attention="torch", decoder_channels=[128, 96, 64, 32, 16]
+        ),
+    }
+    result = {
+        "batch": 16,
+        "L": 2000,
+        "threads": args.threads,
+        "loadavg_before": os.getloadavg()[0],
+        "steps": {},
+    }
     for name, c in variants.items():
         result["steps"][name] = step_time(c, 16, 2000, args.repeats)
         log.info("step time %s: %s", name, result["steps"][name])
@@ -294,8 +315,9 @@ def table(args, train_pool, heldout) -> list[dict]:
 
     sampler = WarmupSampler(train_pool, SampleConfig(max_samples=3000))
     tc = TrainConfig(steps=args.table_steps, warmup_steps=min(50, args.table_steps // 5))
-    eval_items = [view_item(heldout, i, None, None) for i in range(min(args.table_eval,
-                                                                        len(heldout)))]  # fmt: skip
+    eval_items = [
+        view_item(heldout, i, None, None) for i in range(min(args.table_eval, len(heldout)))
+    ]
     rows = []
     for layers, exp in TABLE:
         torch.manual_seed(0)
@@ -305,8 +327,9 @@ def table(args, train_pool, heldout) -> list[dict]:
         t0 = time.perf_counter()
         for step in tqdm(range(tc.steps), desc=f"K={layers} e={exp}", leave=False):
             b = sampler.batch(np.random.default_rng([0, step]), args.table_batch)
-            loss = weak_loss(model(b["uv"], b["rgb"], b["valid"]), b["target"], b["mask"],
-                             tc.lambda_freq)["loss"]  # fmt: skip
+            loss = weak_loss(
+                model(b["uv"], b["rgb"], b["valid"]), b["target"], b["mask"], tc.lambda_freq
+            )["loss"]
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip)
@@ -385,9 +408,12 @@ def density_markdown(result: dict) -> list[str]:
             lines += [result["meta"]["predicted"], ""]
         methods = [*METHODS, RAW]
         for region in ("all", "unseen", "seen"):
-            lines += [f"### L1 (0-255, lower is better) / SSIM on {region} texels", "",
-                      "| visible | mean L | " + " | ".join(methods) + " | paper (completer) |",
-                      "|---|---|" + "---|" * len(methods) + "---|"]  # fmt: skip
+            lines += [
+                f"### L1 (0-255, lower is better) / SSIM on {region} texels",
+                "",
+                "| visible | mean L | " + " | ".join(methods) + " | paper (completer) |",
+                "|---|---|" + "---|" * len(methods) + "---|",
+            ]
             for d in DENSITIES:
                 key = d or "all"
                 cells = [
@@ -400,52 +426,80 @@ def density_markdown(result: dict) -> list[str]:
                 n = counts[f"{source}/{key}"]
                 lines.append(f"| {key} | {n:.0f} | " + " | ".join(cells) + " |")
             lines.append("")
-        lines += ["### Margins of the completer over each baseline", "",
-                  "L1: baseline - completer; SSIM: completer - baseline; positive = the completer "
-                  "is better. Cells: all texels L1 / SSIM; unseen texels L1 / SSIM.", "",
-                  "| visible | " + " | ".join(BASELINES) + " |",
-                  "|---|" + "---|" * len(BASELINES)]  # fmt: skip
-        marg = {(m["visible"], m["baseline"]): m for m in result["margins"]
-                if m["source"] == source}  # fmt: skip
+        lines += [
+            "### Margins of the completer over each baseline",
+            "",
+            "L1: baseline - completer; SSIM: completer - baseline; positive = the completer "
+            "is better. Cells: all texels L1 / SSIM; unseen texels L1 / SSIM.",
+            "",
+            "| visible | " + " | ".join(BASELINES) + " |",
+            "|---|" + "---|" * len(BASELINES),
+        ]
+        marg = {
+            (m["visible"], m["baseline"]): m for m in result["margins"] if m["source"] == source
+        }
         for d in DENSITIES:
             key = d or "all"
-            cells = [f"{marg[(key, b)]['l1_all']:+.2f} / {marg[(key, b)]['ssim_all']:+.3f}; "
-                     f"{marg[(key, b)]['l1_unseen']:+.2f} / {marg[(key, b)]['ssim_unseen']:+.3f}"
-                     for b in BASELINES]  # fmt: skip
+            cells = [
+                f"{marg[(key, b)]['l1_all']:+.2f} / {marg[(key, b)]['ssim_all']:+.3f}; "
+                f"{marg[(key, b)]['l1_unseen']:+.2f} / {marg[(key, b)]['ssim_unseen']:+.3f}"
+                for b in BASELINES
+            ]
             lines.append(f"| {key} | " + " | ".join(cells) + " |")
         lines.append("")
     return lines
 
 
 def markdown(result: dict) -> str:
-    lines = ["# Texture completer benchmark", "",
-             "Generated by `python -m bench texture` (see `bench/texture.py`).", "",
-             f"Held-out set: {result['meta'].get('heldout', '')}", ""]  # fmt: skip
+    lines = [
+        "# Texture completer benchmark",
+        "",
+        "Generated by `python -m bench texture` (see `bench/texture.py`).",
+        "",
+        f"Held-out set: {result['meta'].get('heldout', '')}",
+        "",
+    ]
     if result.get("rows"):
         lines += density_markdown(result)
     if result.get("timing"):
         t = result["timing"]
         head = f"## Training step (batch {t['batch']}, L = {t['L']}, {t['threads']} threads)"
         load = f"{t['loadavg_before']:.1f} / {t['loadavg_after']:.1f}"
-        lines += [head, "", f"Load average before/after: {load} "
-                  "(the CPU is shared; min is the best estimate of the uncontended cost).", "",
-                  "| variant | params | min s | median s |", "|---|---|---|---|"]  # fmt: skip
+        lines += [
+            head,
+            "",
+            f"Load average before/after: {load} "
+            "(the CPU is shared; min is the best estimate of the uncontended cost).",
+            "",
+            "| variant | params | min s | median s |",
+            "|---|---|---|---|",
+        ]
         for name, v in t["steps"].items():
             lines.append(f"| {name} | {v['params']:,} | {v['min_s']:.3f} | {v['median_s']:.3f} |")
-        lines += ["", "Inference, batch 1, by number of samples L (s): " + ", ".join(
-            f"L={k}: {v:.3f}" for k, v in t["inference_B1_s"].items()), ""]  # fmt: skip
+        lines += [
+            "",
+            "Inference, batch 1, by number of samples L (s): "
+            + ", ".join(f"L={k}: {v:.3f}" for k, v in t["inference_B1_s"].items()),
+            "",
+        ]
     if result.get("table"):
-        lines += ["## Layers x embedding (reduced scale)", "",
-                  f"Each row: {result['table'][0]['steps']} steps at batch "
-                  f"{result['table'][0]['batch']} from scratch (the full model: "
-                  f"{result['meta'].get('train_steps', '?')} steps at batch 16); held-out L1/SSIM "
-                  "with all visible texels. Embedding exponent e: token width d = 2^e.", "",
-                  "| layers K | emb. exp e (d) | params | L1 | SSIM | paper L1 / SSIM |",
-                  "|---|---|---|---|---|---|"]  # fmt: skip
+        lines += [
+            "## Layers x embedding (reduced scale)",
+            "",
+            f"Each row: {result['table'][0]['steps']} steps at batch "
+            f"{result['table'][0]['batch']} from scratch (the full model: "
+            f"{result['meta'].get('train_steps', '?')} steps at batch 16); held-out L1/SSIM "
+            "with all visible texels. Embedding exponent e: token width d = 2^e.",
+            "",
+            "| layers K | emb. exp e (d) | params | L1 | SSIM | paper L1 / SSIM |",
+            "|---|---|---|---|---|---|",
+        ]
         for r in result["table"]:
             p = PAPER_TABLE[(r["layers"], r["embed_exp"])]
-            lines.append(f"| {r['layers']} | {r['embed_exp']} ({r['width']}) | {r['params']:,} | "
-                         f"{r['l1']:.2f} | {r['ssim']:.3f} | {p[0]} / {p[1]} |")  # fmt: skip
+            lines.append(
+                f"| {r['layers']} | {r['embed_exp']} ({r['width']}) | {r['params']:,} | "
+                f"{r['l1']:.2f} | {r['ssim']:.3f} | {p[0]} / {p[1]} |"
+            )
         lines.append("")
         if result["meta"].get("table_note"):
             lines += [f"Scale note: {result['meta']['table_note']}", ""]
@@ -495,9 +549,11 @@ def run(args: argparse.Namespace) -> int:
     result = json.loads(json_path.read_text()) if json_path.exists() else {}
     result.setdefault("meta", {})
     heldout = _pool(args, args.heldout_seed, args.heldout_count)
-    result["meta"]["heldout"] = (f"{len(heldout)} SyntheticHands views/textures, seed "
-                                 f"{args.heldout_seed}, engine {heldout.engine} "
-                                 "(reduced scale)")  # fmt: skip
+    result["meta"]["heldout"] = (
+        f"{len(heldout)} SyntheticHands views/textures, seed "
+        f"{args.heldout_seed}, engine {heldout.engine} "
+        "(reduced scale)"
+    )
     commands = result["meta"].setdefault("commands", [])
     cmd = "python -m bench " + " ".join(sys.argv[1:])  # the exact invocation
     if cmd not in commands:
@@ -516,8 +572,10 @@ def run(args: argparse.Namespace) -> int:
         if "predicted_mesh" in args.sources.split(","):
             predicted = predicted_samples(args, heldout)
             if predicted.engine != heldout.engine:  # its textures come from the held-out pool
-                raise SystemExit(f"predicted samples ({predicted.engine}) and held-out pool "
-                                 f"({heldout.engine}) come from different renders")  # fmt: skip
+                raise SystemExit(
+                    f"predicted samples ({predicted.engine}) and held-out pool "
+                    f"({heldout.engine}) come from different renders"
+                )
             result["meta"]["predicted"] = predicted_note(predicted)
         rows, counts = density_rows(args, model, heldout, mean_tex, predicted)
         result["rows"], result["meta"]["mean_samples"] = rows, counts

@@ -85,8 +85,9 @@ def shading_l1(pipeline, view, faces_uv: np.ndarray, texture: np.ndarray) -> flo
     return float(np.abs(mean - texture.reshape(-1, 3)[index]).mean() * 255.0)
 
 
-def build(seed: int, count: int, model_dir: str, threads: int, textures: np.ndarray,
-          preset: str = "") -> PredictedSamples:  # fmt: skip
+def build(
+    seed: int, count: int, model_dir: str, threads: int, textures: np.ndarray, preset: str = ""
+) -> PredictedSamples:
     """Run the service's path on `count` held-out renders of engine preset `preset` (about
     half a second each); `textures` (count, S, S, 3) uint8 are their ground truth (the
     held-out `TexturePool`'s)."""
@@ -111,8 +112,9 @@ def build(seed: int, count: int, model_dir: str, threads: int, textures: np.ndar
         height, width = full.image.shape[:2]
         try:
             hand = pipeline.find_hands(full.image, full.bbox)[0]
-            rec = pipeline.reconstruct_fitted(full.image, hand, "right", full.bbox,
-                                              texture=False, overlay=False)  # fmt: skip
+            rec = pipeline.reconstruct_fitted(
+                full.image, hand, "right", full.bbox, texture=False, overlay=False
+            )
         except RequestError as err:  # e.g. a box the service refuses: no mesh, no samples
             log.warning("item %d: %s", i, err)
             offset.append(offset[-1])
@@ -126,16 +128,21 @@ def build(seed: int, count: int, model_dir: str, threads: int, textures: np.ndar
             continue
         inner = pipeline.inner_samples(view)
         ys, xs = np.nonzero(visible_mask(view.frags.face_id, ERODE))
-        true_view = pipeline.render_view(small, full.vertices.astype(np.float64), rec.faces,
-                                         full.intrinsics.astype(np.float64),
-                                         (width, height))  # fmt: skip
+        true_view = pipeline.render_view(
+            small,
+            full.vertices.astype(np.float64),
+            rec.faces,
+            full.intrinsics.astype(np.float64),
+            (width, height),
+        )
         x0, y0 = view.window[:2]
         found[i] = True
         on_hand[i] = float(silhouette(true_view, small.shape)[ys + y0, xs + x0].mean())
         shading[i] = shading_l1(pipeline, true_view, rec.faces_uv, textures[i] / 255.0)
         box_side = np.array([float(np.ptp(full.keypoints_2d, axis=0).max())])
-        pck10[i] = pck(rec.keypoints_2d[None], full.keypoints_2d[None], np.ones((1, 21)),
-                       box_side, (0.10,))[0.10]  # fmt: skip
+        pck10[i] = pck(
+            rec.keypoints_2d[None], full.keypoints_2d[None], np.ones((1, 21)), box_side, (0.10,)
+        )[0.10]
         uvs.append(uv.astype(np.float32))
         rgbs.append((np.clip(rgb, 0, 1) * 255).round().astype(np.uint8))
         inners.append(inner)
@@ -144,13 +151,25 @@ def build(seed: int, count: int, model_dir: str, threads: int, textures: np.ndar
         uv=np.concatenate(uvs) if uvs else np.zeros((0, 2), np.float32),
         rgb=np.concatenate(rgbs) if rgbs else np.zeros((0, 3), np.uint8),
         inner=np.concatenate(inners) if inners else np.zeros(0, bool),
-        offset=np.asarray(offset, np.int64), found=found, pck10=pck10, on_hand=on_hand,
-        shading_l1=shading, seed=seed, engine=engine_version(preset),
-    )  # fmt: skip
+        offset=np.asarray(offset, np.int64),
+        found=found,
+        pck10=pck10,
+        on_hand=on_hand,
+        shading_l1=shading,
+        seed=seed,
+        engine=engine_version(preset),
+    )
 
 
-def cached(path: Path | None, seed: int, count: int, model_dir: str, threads: int,
-           textures: np.ndarray, preset: str = "") -> PredictedSamples:  # fmt: skip
+def cached(
+    path: Path | None,
+    seed: int,
+    count: int,
+    model_dir: str,
+    threads: int,
+    textures: np.ndarray,
+    preset: str = "",
+) -> PredictedSamples:
     """`build`, stored at `path` and reused while seed, count and the engine match."""
     from training.texture.samples import engine_version
 

@@ -33,32 +33,56 @@ DEFAULT_KEYPOINT_REGRESSOR = Path("models/keypoint_regressor.pt")
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(
-        prog="python -m export", description=__doc__,
+        prog="python -m export",
+        description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
-    )  # fmt: skip
-    p.add_argument("model", choices=["regressor", "completer", "keypoint-regressor", "all"],
-                   help="what to export")
-    p.add_argument("--checkpoint", type=Path, help="checkpoint of the one model exported "
-                   "(regressor: save_regressor's file; completer: save_completer's file)")
-    p.add_argument("--regressor-checkpoint", type=Path, default=DEFAULT_REGRESSOR,
-                   help=f"regressor checkpoint for `all` (default {DEFAULT_REGRESSOR})")
-    p.add_argument("--completer-checkpoint", type=Path, default=DEFAULT_COMPLETER,
-                   help=f"completer checkpoint for `all` (default {DEFAULT_COMPLETER})")
+    )
+    p.add_argument(
+        "model",
+        choices=["regressor", "completer", "keypoint-regressor", "all"],
+        help="what to export",
+    )
+    p.add_argument(
+        "--checkpoint",
+        type=Path,
+        help="checkpoint of the one model exported "
+        "(regressor: save_regressor's file; completer: save_completer's file)",
+    )
+    p.add_argument(
+        "--regressor-checkpoint",
+        type=Path,
+        default=DEFAULT_REGRESSOR,
+        help=f"regressor checkpoint for `all` (default {DEFAULT_REGRESSOR})",
+    )
+    p.add_argument(
+        "--completer-checkpoint",
+        type=Path,
+        default=DEFAULT_COMPLETER,
+        help=f"completer checkpoint for `all` (default {DEFAULT_COMPLETER})",
+    )
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--metrics", type=Path, help="JSON file of metrics for the provenance")
     p.add_argument("--opset", type=int, default=DEFAULT_OPSET, help="ONNX opset (>= 17)")
     p.add_argument("--no-parity", action="store_true", help="skip the onnxruntime check")
-    p.add_argument("--precision", nargs="+", choices=["fp16", "int8"], default=[],
-                   help="also write <name>.<precision>.onnx variants, with their accuracy "
-                   "delta against fp32 (export.precision; fp16 halves the file but runs "
-                   "somewhat slower than fp32 on onnxruntime's CPU provider)")
+    p.add_argument(
+        "--precision",
+        nargs="+",
+        choices=["fp16", "int8"],
+        default=[],
+        help="also write <name>.<precision>.onnx variants, with their accuracy "
+        "delta against fp32 (export.precision; fp16 halves the file but runs "
+        "somewhat slower than fp32 on onnxruntime's CPU provider)",
+    )
     p.add_argument("--quiet", action="store_true", help="warnings only")
     args = p.parse_args(argv)
     if args.model == "all" and args.checkpoint is not None:
         p.error("`all` takes --regressor-checkpoint and --completer-checkpoint, not --checkpoint")
     if args.model != "all" and args.checkpoint is None:
-        args.checkpoint = {"regressor": DEFAULT_REGRESSOR, "completer": DEFAULT_COMPLETER,
-                           "keypoint-regressor": DEFAULT_KEYPOINT_REGRESSOR}[args.model]
+        args.checkpoint = {
+            "regressor": DEFAULT_REGRESSOR,
+            "completer": DEFAULT_COMPLETER,
+            "keypoint-regressor": DEFAULT_KEYPOINT_REGRESSOR,
+        }[args.model]
     if args.model == "keypoint-regressor" and args.precision:
         p.error("--precision is for the image-side graphs (the keypoint regressor is 9 MB)")
     return args
@@ -116,8 +140,10 @@ def _variant(row: dict, precision: str) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO,
-                        format="%(levelname)s %(name)s: %(message)s")  # fmt: skip
+    logging.basicConfig(
+        level=logging.WARNING if args.quiet else logging.INFO,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
     metrics = json.loads(args.metrics.read_text()) if args.metrics else None
     jobs = []
     if args.model in ("regressor", "all"):

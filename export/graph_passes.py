@@ -39,8 +39,9 @@ def drop_softmax_nan_guards(model: onnx.ModelProto) -> int:
         if producer[prob].op_type != "Softmax" or where.output[0] in graph_outputs:
             continue
         for consumer in consumers.get(where.output[0], []):
-            consumer.input[:] = [prob if name == where.output[0] else name
-                                 for name in consumer.input]  # fmt: skip
+            consumer.input[:] = [
+                prob if name == where.output[0] else name for name in consumer.input
+            ]
         removed.append(where)
         if all(c is where for c in consumers.get(isnan.output[0], [])):
             removed.append(isnan)
@@ -51,7 +52,8 @@ def drop_softmax_nan_guards(model: onnx.ModelProto) -> int:
     used = {name for n in model.graph.node for name in n.input} | graph_outputs
     for init in [i for i in model.graph.initializer if i.name not in used]:
         model.graph.initializer.remove(init)
-    for const in [n for n in model.graph.node
-                  if n.op_type == "Constant" and not set(n.output) & used]:  # fmt: skip
+    for const in [
+        n for n in model.graph.node if n.op_type == "Constant" and not set(n.output) & used
+    ]:
         model.graph.node.remove(const)
     return sum(1 for n in removed if n.op_type == "Where")

@@ -44,11 +44,28 @@ from training.keypoints.model import KeypointRegressor, crop_to_image, project_c
 
 KEYPOINT_REGRESSOR_FILE = "keypoint_regressor.onnx"
 INPUT_NAMES = ("keypoints_2d", "world_landmarks")
-ONNX_OUTPUT_NAMES = ("vertices", "joints", "keypoints_2d_mesh", "cam", "crop_center",
-                     "crop_size", "global_orient", "hand_pose", "betas")  # fmt: skip
-PARITY_ATOL = {"vertices": 1e-5, "joints": 1e-5, "keypoints_2d_mesh": 1e-2, "cam": 1e-4,
-               "crop_center": 1e-3, "crop_size": 1e-3, "global_orient": 1e-4,
-               "hand_pose": 1e-4, "betas": 1e-4}  # fmt: skip
+ONNX_OUTPUT_NAMES = (
+    "vertices",
+    "joints",
+    "keypoints_2d_mesh",
+    "cam",
+    "crop_center",
+    "crop_size",
+    "global_orient",
+    "hand_pose",
+    "betas",
+)
+PARITY_ATOL = {
+    "vertices": 1e-5,
+    "joints": 1e-5,
+    "keypoints_2d_mesh": 1e-2,
+    "cam": 1e-4,
+    "crop_center": 1e-3,
+    "crop_size": 1e-3,
+    "global_orient": 1e-4,
+    "hand_pose": 1e-4,
+    "betas": 1e-4,
+}
 
 
 class KeypointRegressorGraph(nn.Module):
@@ -62,19 +79,29 @@ class KeypointRegressorGraph(nn.Module):
         p = self.model(keypoints_2d, world_landmarks)
         out = self.layer(p.global_orient, p.hand_pose, p.betas)
         kp2d = crop_to_image(project_crop(out.keypoints, p.cam), p.crop_center, p.crop_size)
-        return (out.vertices, out.keypoints, kp2d, p.cam, p.crop_center, p.crop_size,
-                p.global_orient, p.hand_pose, p.betas)  # fmt: skip
+        return (
+            out.vertices,
+            out.keypoints,
+            kp2d,
+            p.cam,
+            p.crop_center,
+            p.crop_size,
+            p.global_orient,
+            p.hand_pose,
+            p.betas,
+        )
 
 
-def keypoint_regressor_metadata(model: KeypointRegressor, asset, prov: dict | None = None,
-                                noise: dict | None = None) -> dict[str, str]:  # fmt: skip
+def keypoint_regressor_metadata(
+    model: KeypointRegressor, asset, prov: dict | None = None, noise: dict | None = None
+) -> dict[str, str]:
     from training.config import to_dict
 
     meta = {
         "handtex.model": "keypoint_regressor",
         "handtex.inputs": "keypoints_2d float32 (B, 21, 2) image pixels, OpenPose order; "
-                          "world_landmarks float32 (B, 21, 3) metres, image axes; a right "
-                          "hand (mirror a left one: x -> W - x and x -> -x)",
+        "world_landmarks float32 (B, 21, 3) metres, image axes; a right "
+        "hand (mirror a left one: x -> W - x and x -> -x)",
         "handtex.outputs": json.dumps(list(ONNX_OUTPUT_NAMES)),
         "handtex.output_frames": VERTEX_FRAME.replace("crop_size", "256") + "; keypoints_2d_mesh:"
         " image pixels through the virtual crop camera; crop_center, crop_size: image pixels, "
@@ -89,7 +116,7 @@ def keypoint_regressor_metadata(model: KeypointRegressor, asset, prov: dict | No
         "handtex.units": "metres",
         "handtex.regressor_config": json.dumps(to_dict(model.config), sort_keys=True),
         "handtex.noise_model": json.dumps(noise or {}, sort_keys=True),
-    }  # fmt: skip
+    }
     return {**meta, **_common_metadata(prov)}
 
 
@@ -102,25 +129,39 @@ def example_inputs(batch: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     return kp.astype(np.float32), world.astype(np.float32)
 
 
-def export_keypoint_regressor(model: KeypointRegressor, path: str | Path, asset,
-                              prov: dict | None = None, opset: int = DEFAULT_OPSET,
-                              noise: dict | None = None) -> Path:  # fmt: skip
+def export_keypoint_regressor(
+    model: KeypointRegressor,
+    path: str | Path,
+    asset,
+    prov: dict | None = None,
+    opset: int = DEFAULT_OPSET,
+    noise: dict | None = None,
+) -> Path:
     """Export `model` with `asset`'s hand layer to `path` (the module docstring's contract)."""
     graph = KeypointRegressorGraph(model, HandLayer(asset)).eval()
     args = tuple(torch.from_numpy(a) for a in example_inputs(2))
     axes = {n: {0: "B"} for n in INPUT_NAMES + ONNX_OUTPUT_NAMES}
     v = int(asset.vertices.shape[0])
-    shapes = {"vertices": ["B", v, 3], "joints": ["B", 21, 3], "keypoints_2d_mesh": ["B", 21, 2],
-              "cam": ["B", 3], "crop_center": ["B", 2], "crop_size": ["B"],
-              "global_orient": ["B", 1, 3, 3], "hand_pose": ["B", 15, 3, 3],
-              "betas": ["B", 10]}  # fmt: skip
+    shapes = {
+        "vertices": ["B", v, 3],
+        "joints": ["B", 21, 3],
+        "keypoints_2d_mesh": ["B", 21, 2],
+        "cam": ["B", 3],
+        "crop_center": ["B", 2],
+        "crop_size": ["B"],
+        "global_orient": ["B", 1, 3, 3],
+        "hand_pose": ["B", 15, 3, 3],
+        "betas": ["B", 10],
+    }
     meta = keypoint_regressor_metadata(model, asset, prov, noise)
-    return _export(graph, args, Path(path), INPUT_NAMES, ONNX_OUTPUT_NAMES, axes, meta, opset,
-                   shapes)  # fmt: skip
+    return _export(
+        graph, args, Path(path), INPUT_NAMES, ONNX_OUTPUT_NAMES, axes, meta, opset, shapes
+    )
 
 
-def keypoint_regressor_parity(model: KeypointRegressor, asset, onnx_path: str | Path,
-                              batches=(1, 5), check: bool = True) -> dict[str, float]:  # fmt: skip
+def keypoint_regressor_parity(
+    model: KeypointRegressor, asset, onnx_path: str | Path, batches=(1, 5), check: bool = True
+) -> dict[str, float]:
     """Max abs difference per output, onnxruntime against torch, for each B in `batches`."""
     from export.parity import ParityError, _check, session
 
@@ -141,8 +182,9 @@ def keypoint_regressor_parity(model: KeypointRegressor, asset, onnx_path: str | 
     return worst
 
 
-def export_keypoint_regressor_checkpoint(checkpoint: Path, out: Path, metrics: dict | None,
-                                         opset: int, parity: bool) -> dict:  # fmt: skip
+def export_keypoint_regressor_checkpoint(
+    checkpoint: Path, out: Path, metrics: dict | None, opset: int, parity: bool
+) -> dict:
     """`save_keypoint_regressor`'s file -> `out/keypoint_regressor.onnx` (+ parity)."""
     from export.onnx_export import provenance
     from handtex.assets.format import load_asset
@@ -153,8 +195,9 @@ def export_keypoint_regressor_checkpoint(checkpoint: Path, out: Path, metrics: d
     config = state.get("config") or {}
     prov = provenance(checkpoint, config, metrics or state.get("metrics"), state.get("step"))
     noise = (config.get("data") or {}).get("noise")
-    path = export_keypoint_regressor(model, out / KEYPOINT_REGRESSOR_FILE, asset, prov, opset,
-                                     noise)  # fmt: skip
+    path = export_keypoint_regressor(
+        model, out / KEYPOINT_REGRESSOR_FILE, asset, prov, opset, noise
+    )
     row = {"model": "keypoint_regressor", "path": str(path)}
     if parity:
         row["parity"] = keypoint_regressor_parity(model, asset, path)

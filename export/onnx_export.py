@@ -38,10 +38,11 @@ import torch
 from torch import nn
 
 from handtex.camera import CROP_SIZE, FOCAL_LENGTH, IMAGENET_MEAN, IMAGENET_STD
+from handtex.onnx_format import ONNX_OPSET
 
 log = logging.getLogger(__name__)
 
-DEFAULT_OPSET = 17
+DEFAULT_OPSET = ONNX_OPSET  # the one opset of the project (handtex.onnx_format)
 REGRESSOR_FILE = "regressor.onnx"
 COMPLETER_FILE = "texture_completer.onnx"
 COMPLETER_INPUT_NAMES = ("uv", "rgb", "valid")
@@ -59,9 +60,13 @@ def git_commit(cwd: str | Path | None = None) -> str | None:
     """`git rev-parse HEAD` of the working tree (None outside a git checkout)."""
     try:
         out = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=cwd or Path(__file__).resolve().parent,
-            capture_output=True, text=True, timeout=10, check=True,
-        )  # fmt: skip
+            ["git", "rev-parse", "HEAD"],
+            cwd=cwd or Path(__file__).resolve().parent,
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        )
     except (OSError, subprocess.SubprocessError):
         return None
     return out.stdout.strip() or None
@@ -135,7 +140,7 @@ def completer_metadata(config, asset=None, prov: dict | None = None) -> dict[str
     meta = {
         "handtex.model": "texture_completer",
         "handtex.inputs": "uv float32 (B, L, 2) in [0,1] (u right, v up), rgb float32 "
-                          "(B, L, 3) in [0,1], valid bool (B, L) (False = padding)",
+        "(B, L, 3) in [0,1], valid bool (B, L) (False = padding)",
         "handtex.output": "texture float32 (B, 3, 224, 224) in [0,1], row = (1 - v) H",
         "handtex.texture_size": str(TEXTURE_SIZE),
         "handtex.asset_name": asset.name,
@@ -145,7 +150,7 @@ def completer_metadata(config, asset=None, prov: dict | None = None) -> dict[str
         "handtex.imagenet_mean": json.dumps(list(IMAGENET_MEAN)),
         "handtex.imagenet_std": json.dumps(list(IMAGENET_STD)),
         "handtex.completer_config": json.dumps(to_dict(config), sort_keys=True),
-    }  # fmt: skip
+    }
     return {**meta, **_common_metadata(prov)}
 
 
@@ -177,10 +182,16 @@ def _trace_export(module, args, raw, input_names, output_names, dynamic_axes, op
         warnings.filterwarnings("ignore", category=DeprecationWarning)
         warnings.filterwarnings("ignore", message=".*dynamo=False.*")
         torch.onnx.export(
-            module, args, str(raw), input_names=list(input_names),
-            output_names=list(output_names), dynamic_axes=dynamic_axes,
-            opset_version=opset, do_constant_folding=True, dynamo=False,
-        )  # fmt: skip
+            module,
+            args,
+            str(raw),
+            input_names=list(input_names),
+            output_names=list(output_names),
+            dynamic_axes=dynamic_axes,
+            opset_version=opset,
+            do_constant_folding=True,
+            dynamo=False,
+        )
 
 
 def _export(
@@ -222,8 +233,11 @@ def _export(
         for key, value in metadata.items():
             model.metadata_props.add(key=key, value=value)
         for out in model.graph.output:
-            for dim, size in zip(out.type.tensor_type.shape.dim,
-                                 (output_shapes or {}).get(out.name, []), strict=False):
+            for dim, size in zip(
+                out.type.tensor_type.shape.dim,
+                (output_shapes or {}).get(out.name, []),
+                strict=False,
+            ):
                 if isinstance(size, int):
                     dim.dim_value = size
                 else:
@@ -231,8 +245,13 @@ def _export(
         for stale in (path, path.with_name(path.name + ".data")):
             stale.unlink(missing_ok=True)
         if large:
-            onnx.save_model(model, str(path), save_as_external_data=True,
-                            all_tensors_to_one_file=True, location=path.name + ".data")  # fmt: skip
+            onnx.save_model(
+                model,
+                str(path),
+                save_as_external_data=True,
+                all_tensors_to_one_file=True,
+                location=path.name + ".data",
+            )
         else:
             onnx.save_model(model, str(path))
     onnx.checker.check_model(str(path), full_check=True)
@@ -264,8 +283,16 @@ def export_regressor(
     wrapped = ExportableRegressor(model.eval()).eval()
     dummy = torch.randint(0, 256, (2, CROP_SIZE, CROP_SIZE, 3), dtype=torch.uint8)
     axes = {ONNX_INPUT_NAME: {0: "B"}, **{name: {0: "B"} for name in ONNX_OUTPUT_NAMES}}
-    return _export(wrapped, (dummy,), Path(path), (ONNX_INPUT_NAME,), ONNX_OUTPUT_NAMES, axes,
-                   regressor_metadata(asset, prov), opset)  # fmt: skip
+    return _export(
+        wrapped,
+        (dummy,),
+        Path(path),
+        (ONNX_INPUT_NAME,),
+        ONNX_OUTPUT_NAMES,
+        axes,
+        regressor_metadata(asset, prov),
+        opset,
+    )
 
 
 def export_completer(
@@ -292,10 +319,22 @@ def export_completer(
     b, length = 2, 16  # L > 1 so the tracer cannot specialise the sample axis to 1
     uv, rgb = torch.rand(b, length, 2, generator=g), torch.rand(b, length, 3, generator=g)
     valid = torch.ones(b, length, dtype=torch.bool)
-    valid[1, length // 2:] = False
-    axes = {"uv": {0: "B", 1: "L"}, "rgb": {0: "B", 1: "L"}, "valid": {0: "B", 1: "L"},
-            "texture": {0: "B"}}  # fmt: skip
-    return _export(model, (uv, rgb, valid), Path(path), COMPLETER_INPUT_NAMES,
-                   COMPLETER_OUTPUT_NAMES, axes, completer_metadata(model.config, asset, prov),
-                   opset, {"texture": ["B", 3, TEXTURE_SIZE, TEXTURE_SIZE]},
-                   drop_softmax_nan_guards)  # fmt: skip
+    valid[1, length // 2 :] = False
+    axes = {
+        "uv": {0: "B", 1: "L"},
+        "rgb": {0: "B", 1: "L"},
+        "valid": {0: "B", 1: "L"},
+        "texture": {0: "B"},
+    }
+    return _export(
+        model,
+        (uv, rgb, valid),
+        Path(path),
+        COMPLETER_INPUT_NAMES,
+        COMPLETER_OUTPUT_NAMES,
+        axes,
+        completer_metadata(model.config, asset, prov),
+        opset,
+        {"texture": ["B", 3, TEXTURE_SIZE, TEXTURE_SIZE]},
+        drop_softmax_nan_guards,
+    )

@@ -81,7 +81,10 @@ def _max_abs(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def regressor_parity(
-    model: nn.Module, onnx_path: str | Path, batches: Iterable[int] = BATCHES, seed: int = 0,
+    model: nn.Module,
+    onnx_path: str | Path,
+    batches: Iterable[int] = BATCHES,
+    seed: int = 0,
     check: bool = True,
 ) -> dict[str, float]:
     """Max abs difference per output (`ONNX_OUTPUT_NAMES`) between `regressor.onnx` in
@@ -109,8 +112,12 @@ def regressor_parity(
 
 
 def completer_parity(
-    model: nn.Module, onnx_path: str | Path, batches: Iterable[int] = BATCHES,
-    lengths: Iterable[int] = LENGTHS, seed: int = 0, check: bool = True,
+    model: nn.Module,
+    onnx_path: str | Path,
+    batches: Iterable[int] = BATCHES,
+    lengths: Iterable[int] = LENGTHS,
+    seed: int = 0,
+    check: bool = True,
 ) -> dict[str, float]:
     """Parity of `texture_completer.onnx` against `model` (a `TextureCompleter`).
 
@@ -134,9 +141,13 @@ def completer_parity(
             for i, n in enumerate(counts):
                 if n == length:
                     continue
-                feed = {"uv": uv[i:i + 1, :n], "rgb": rgb[i:i + 1, :n], "valid": valid[i:i + 1, :n]}
+                feed = {
+                    "uv": uv[i : i + 1, :n],
+                    "rgb": rgb[i : i + 1, :n],
+                    "valid": valid[i : i + 1, :n],
+                }
                 (alone,) = sess.run(["texture"], feed)
-                worst["padding"] = max(worst["padding"], _max_abs(got[i:i + 1], alone))
+                worst["padding"] = max(worst["padding"], _max_abs(got[i : i + 1], alone))
     log.info("completer parity (B in %s, L in %s): %s", list(batches), list(lengths), worst)
     if check:
         _check(worst, {"texture": TEXTURE_ATOL, "padding": TEXTURE_ATOL}, "completer")

@@ -128,8 +128,10 @@ def completer_delta(
     a = _session(Path(fp32), threads).run(None, feeds)[0].astype(np.float64)
     b = _session(Path(other), threads).run(None, feeds)[0].astype(np.float64)
     diff = np.abs(a - b) * 255.0
-    return {"texture_l1_255": round(float(diff.mean()), 4),
-            "texture_max_255": round(float(diff.max()), 4)}  # fmt: skip
+    return {
+        "texture_l1_255": round(float(diff.mean()), 4),
+        "texture_max_255": round(float(diff.max()), 4),
+    }
 
 
 def regressor_delta(
@@ -149,5 +151,8 @@ def regressor_delta(
     b = [x.astype(np.float64) for x in _session(Path(other), threads).run(names, feeds)]
     err = np.linalg.norm(a[0] - b[0], axis=-1)
     kp = np.linalg.norm(a[1] - b[1], axis=-1)
-    return {"vertex_mean_m": float(f"{err.mean():.3g}"), "vertex_max_m": float(f"{err.max():.3g}"),
-            "keypoints_2d_max_px": float(f"{kp.max():.3g}")}  # fmt: skip
+    return {
+        "vertex_mean_m": float(f"{err.mean():.3g}"),
+        "vertex_max_m": float(f"{err.max():.3g}"),
+        "keypoints_2d_max_px": float(f"{kp.max():.3g}"),
+    }

@@ -73,8 +73,9 @@ def back_project(
         `UVSamples` with L = number of kept pixels, in row-major order.
     """
     height, width = image.shape[:2]
-    frags = rasterize(project(verts_cam, intrinsics), faces, (height, width),
-                      cull_backfaces=cull_backfaces)
+    frags = rasterize(
+        project(verts_cam, intrinsics), faces, (height, width), cull_backfaces=cull_backfaces
+    )
     ys, xs = np.nonzero(visible_mask(frags.face_id, erode))
     uv = interpolate_at(np.asarray(uvs)[np.asarray(faces_uv)], frags.face_id, frags.bary, ys, xs)
     return UVSamples(uv=uv, rgb=image[ys, xs], pixel=np.stack([xs, ys], axis=1) + 0.5)

@@ -144,8 +144,9 @@ def perspective_projection(points, focal_length, principal_point):
 ANTIALIAS_BELOW = 0.5  # crop pixels per image pixel under which the source is area-averaged
 
 
-def warp_crop(image: np.ndarray, matrix: np.ndarray, crop_size: int = CROP_SIZE,
-              out: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+def warp_crop(
+    image: np.ndarray, matrix: np.ndarray, crop_size: int = CROP_SIZE, out: np.ndarray | None = None
+) -> np.ndarray:
     """Warp an (H, W[, C]) image with a (2, 3) image->crop affine into (crop, crop[, C]),
     written into `out` when given (e.g. one item of a batch: no stacking copy after).
 
@@ -169,11 +170,21 @@ def warp_crop(image: np.ndarray, matrix: np.ndarray, crop_size: int = CROP_SIZE,
     if not image.flags.c_contiguous:
         image = np.ascontiguousarray(image)
     shape = (crop_size, crop_size, *image.shape[2:])
-    direct = (out is not None and out.flags.c_contiguous and out.shape == shape
-              and out.dtype == image.dtype)  # fmt: skip
-    crop = cv2.warpAffine(image, a, (crop_size, crop_size), dst=out if direct else None,
-                          flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                          borderValue=0)  # fmt: skip
+    direct = (
+        out is not None
+        and out.flags.c_contiguous
+        and out.shape == shape
+        and out.dtype == image.dtype
+    )
+    crop = cv2.warpAffine(
+        image,
+        a,
+        (crop_size, crop_size),
+        dst=out if direct else None,
+        flags=cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=0,
+    )
     if out is not None and crop is not out:  # OpenCV could not write into it
         out[...] = crop.reshape(out.shape)
         return out

@@ -18,9 +18,14 @@ BONE = (255, 255, 255)
 FINGER_COLOURS = ((230, 60, 50), (240, 180, 30), (60, 200, 70), (40, 150, 230), (180, 70, 220))
 
 
-def draw_skeleton(image: Image.Image, keypoints: np.ndarray, radius: float = 2.5,
-                  width: int = 1, colours: Sequence[tuple[int, int, int]] | None = None,
-                  bone: tuple[int, int, int] = BONE) -> Image.Image:  # fmt: skip
+def draw_skeleton(
+    image: Image.Image,
+    keypoints: np.ndarray,
+    radius: float = 2.5,
+    width: int = 1,
+    colours: Sequence[tuple[int, int, int]] | None = None,
+    bone: tuple[int, int, int] = BONE,
+) -> Image.Image:
     """Draw (21, 2) OpenPose-order keypoints on `image` in place (and return it).
 
     Args:
@@ -41,8 +46,13 @@ def draw_skeleton(image: Image.Image, keypoints: np.ndarray, radius: float = 2.5
     return image
 
 
-def draw_box(image: Image.Image, box: Sequence[float], colour: tuple[int, int, int],
-             label: str | None = None, width: int = 2) -> Image.Image:  # fmt: skip
+def draw_box(
+    image: Image.Image,
+    box: Sequence[float],
+    colour: tuple[int, int, int],
+    label: str | None = None,
+    width: int = 2,
+) -> Image.Image:
     """Draw an axis-aligned box (x1, y1, x2, y2) and an optional label above it, in place."""
     draw = ImageDraw.Draw(image)
     x1, y1, x2, y2 = (float(v) for v in box)
@@ -54,8 +64,9 @@ def draw_box(image: Image.Image, box: Sequence[float], colour: tuple[int, int, i
     return image
 
 
-def draw_polygon(image: Image.Image, corners: np.ndarray, colour: tuple[int, int, int],
-                 width: int = 2) -> Image.Image:  # fmt: skip
+def draw_polygon(
+    image: Image.Image, corners: np.ndarray, colour: tuple[int, int, int], width: int = 2
+) -> Image.Image:
     """Draw a closed polygon through (N, 2) corners (e.g. a rotated hand rect), in place."""
     pts = [tuple(map(float, c)) for c in np.asarray(corners)[:, :2]]
     ImageDraw.Draw(image).line(pts + pts[:1], fill=colour, width=width)

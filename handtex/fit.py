@@ -111,15 +111,20 @@ class HandParams:
         go = np.asarray(self.global_orient, np.float64)
         hp = np.asarray(self.hand_pose, np.float64)
         self.global_orient = go.reshape(3, 3) if go.size == 9 else axis_angle_to_matrix(go)
-        self.hand_pose = hp.reshape(15, 3, 3) if hp.size == 135 else axis_angle_to_matrix(
-            hp.reshape(15, 3))
+        self.hand_pose = (
+            hp.reshape(15, 3, 3) if hp.size == 135 else axis_angle_to_matrix(hp.reshape(15, 3))
+        )
         self.betas = np.asarray(self.betas, np.float64).reshape(NUM_BETAS)
         self.translation = np.asarray(self.translation, np.float64).reshape(3)
 
     def mirrored(self) -> HandParams:
         """The same hand reflected x -> -x (left <-> right)."""
-        return HandParams(mirror_rotmat(self.global_orient), mirror_rotmat(self.hand_pose),
-                          self.betas.copy(), mirror_points(self.translation))  # fmt: skip
+        return HandParams(
+            mirror_rotmat(self.global_orient),
+            mirror_rotmat(self.hand_pose),
+            self.betas.copy(),
+            mirror_points(self.translation),
+        )
 
 
 @dataclass
@@ -161,14 +166,17 @@ def project(points: np.ndarray, k: np.ndarray) -> np.ndarray:
     return np.stack([k[0, 0] * points[..., 0], k[1, 1] * points[..., 1]], -1) / z + k[:2, 2]
 
 
-def hand_keypoints_2d(asset: HandAsset, params: HandParams, k: np.ndarray,
-                      side: str = "right") -> np.ndarray:  # fmt: skip
+def hand_keypoints_2d(
+    asset: HandAsset, params: HandParams, k: np.ndarray, side: str = "right"
+) -> np.ndarray:
     """(21, 2) pixels: the keypoints of `params`, a hand in the photo's frame for `side` (a
     left hand's are the right-hand model of the mirrored parameters, mirrored back), e.g. a
     fit's start."""
     right = params.mirrored() if side == "left" else params
-    kps = forward(asset, right.global_orient, right.hand_pose, right.betas,
-                  skin=False).keypoints + right.translation  # fmt: skip
+    kps = (
+        forward(asset, right.global_orient, right.hand_pose, right.betas, skin=False).keypoints
+        + right.translation
+    )
     return project(mirror_points(kps) if side == "left" else kps, k)
 
 
@@ -181,8 +189,9 @@ def kabsch(source: np.ndarray, target: np.ndarray) -> np.ndarray:
     return u @ np.diag([1.0, 1.0, d]) @ vt
 
 
-def solve_translation(model: np.ndarray, keypoints_2d: np.ndarray, k: np.ndarray,
-                      weights: np.ndarray) -> np.ndarray:  # fmt: skip
+def solve_translation(
+    model: np.ndarray, keypoints_2d: np.ndarray, k: np.ndarray, weights: np.ndarray
+) -> np.ndarray:
     """Translation t (3,) placing model points (N, 3) (camera axes) on pixels (N, 2).
 
     The pinhole equations fx (X + tx) = (u - cx)(Z + tz) (and the same in y) are linear in
@@ -198,8 +207,11 @@ def solve_translation(model: np.ndarray, keypoints_2d: np.ndarray, k: np.ndarray
     b[1::2] = du[:, 1] * model[:, 2] - k[1, 1] * model[:, 1]
     t = np.linalg.lstsq(a * sw[:, None], b * sw, rcond=None)[0]
     if t[2] + model[0, 2] < MIN_DEPTH:  # degenerate: from the keypoints' spread instead
-        spread2d = np.sqrt(np.average(((keypoints_2d - np.average(keypoints_2d, 0, weights))
-                                       ** 2).sum(1), weights=weights))  # fmt: skip
+        spread2d = np.sqrt(
+            np.average(
+                ((keypoints_2d - np.average(keypoints_2d, 0, weights)) ** 2).sum(1), weights=weights
+            )
+        )
         spread3d = np.sqrt(((model[:, :2] - model[:, :2].mean(0)) ** 2).sum(1).mean())
         tz = k[0, 0] * spread3d / max(spread2d, 1e-6)
         centre = np.average(keypoints_2d, 0, weights)
@@ -222,9 +234,14 @@ class HandFitter:
         self.upper = np.concatenate([big, self.angle_hi, np.full(NUM_BETAS, BETA_LIMIT)])
 
     # -- initialisation ------------------------------------------------------------------
-    def init_from_landmarks(self, world: np.ndarray, keypoints_2d: np.ndarray, k: np.ndarray,
-                            weights: np.ndarray | None = None, side: str = "right",
-                            ) -> HandParams:  # fmt: skip
+    def init_from_landmarks(
+        self,
+        world: np.ndarray,
+        keypoints_2d: np.ndarray,
+        k: np.ndarray,
+        weights: np.ndarray | None = None,
+        side: str = "right",
+    ) -> HandParams:
         """A regressor-free start from MediaPipe's outputs, in the photo's frame for `side`.
 
         Global orientation: Kabsch of the world landmarks' palm points (wrist, four MCPs)
@@ -262,9 +279,16 @@ class HandFitter:
         return HandParams(r, hand_pose, betas, t)
 
     # -- the fit -------------------------------------------------------------------------
-    def fit(self, keypoints_2d: np.ndarray, k: np.ndarray, weights: np.ndarray | None = None,
-            world: np.ndarray | None = None, init: HandParams | None = None,
-            side: str = "right", box_side: float | None = None) -> FitResult:  # fmt: skip
+    def fit(
+        self,
+        keypoints_2d: np.ndarray,
+        k: np.ndarray,
+        weights: np.ndarray | None = None,
+        world: np.ndarray | None = None,
+        init: HandParams | None = None,
+        side: str = "right",
+        box_side: float | None = None,
+    ) -> FitResult:
         """LM on translation, global orientation, finger angles and betas.
 
         Args:
@@ -292,9 +316,14 @@ class HandFitter:
             box_side = float(np.max(seen.max(0) - seen.min(0)))
         box_side = max(float(box_side), 1.0)
         problem = _Problem(self, kp2d, k, weights, world_r, box_side, init_r.global_orient)
-        x = np.concatenate([init_r.translation, np.zeros(3),
-                            self.prior.rotmats_to_angles(init_r.hand_pose).reshape(-1),
-                            init_r.betas])  # fmt: skip
+        x = np.concatenate(
+            [
+                init_r.translation,
+                np.zeros(3),
+                self.prior.rotmats_to_angles(init_r.hand_pose).reshape(-1),
+                init_r.betas,
+            ]
+        )
         x = np.clip(x, self.lower, self.upper)
         before = problem.residual_px(x)
         x, iterations = problem.solve(x)
@@ -309,13 +338,23 @@ class HandFitter:
         return FitResult(
             global_orient=matrix_to_axis_angle(params.global_orient),
             global_orient_rotmat=params.global_orient,
-            hand_pose=matrix_to_axis_angle(params.hand_pose), hand_pose_rotmat=params.hand_pose,
-            angles=x[6:51].reshape(15, 3), betas=params.betas, translation=params.translation,
-            vertices=verts, keypoints=kps, keypoints_2d=project(kps, k),
-            residual_px_before=before, residual_px_after=after,
-            residual_box_before=before / box_side, residual_box_after=after / box_side,
-            iterations=iterations, ms=ms, side=side, params=params,
-        )  # fmt: skip
+            hand_pose=matrix_to_axis_angle(params.hand_pose),
+            hand_pose_rotmat=params.hand_pose,
+            angles=x[6:51].reshape(15, 3),
+            betas=params.betas,
+            translation=params.translation,
+            vertices=verts,
+            keypoints=kps,
+            keypoints_2d=project(kps, k),
+            residual_px_before=before,
+            residual_px_after=after,
+            residual_box_before=before / box_side,
+            residual_box_after=after / box_side,
+            iterations=iterations,
+            ms=ms,
+            side=side,
+            params=params,
+        )
 
     def _inputs(self, world, keypoints_2d, k, weights, side):
         """Inputs as float64, mirrored into right-hand space for a left hand."""
@@ -343,8 +382,7 @@ class _Problem:
 
     def params(self, x: np.ndarray) -> HandParams:
         go = axis_angle_to_matrix(x[3:6]) @ self.rot_ref
-        return HandParams(go, self.f.prior.angles_to_rotmats(x[6:51].reshape(15, 3)),
-                          x[51:], x[:3])  # fmt: skip
+        return HandParams(go, self.f.prior.angles_to_rotmats(x[6:51].reshape(15, 3)), x[51:], x[:3])
 
     def keypoints(self, xs: np.ndarray) -> np.ndarray:
         """(B, 61) -> model keypoints (B, 21, 3) in camera axes, before translation."""
@@ -363,10 +401,13 @@ class _Problem:
         e3d = None
         if self.world is not None:
             e3d = (kp - kp.mean(1, keepdims=True) - self.world) / self.s.sigma_3d
-        prior = np.concatenate([
-            np.sqrt(self.s.pose_prior_weight) * xs[:, 6:51] / self.f.angle_sigma,
-            np.sqrt(self.s.shape_prior_weight) * xs[:, 51:],
-        ], axis=1)  # fmt: skip
+        prior = np.concatenate(
+            [
+                np.sqrt(self.s.pose_prior_weight) * xs[:, 6:51] / self.f.angle_sigma,
+                np.sqrt(self.s.shape_prior_weight) * xs[:, 51:],
+            ],
+            axis=1,
+        )
         return e2d, e3d, prior
 
     def energy(self, e2d, e3d, prior) -> np.ndarray:
@@ -382,8 +423,9 @@ class _Problem:
         """(B, M) residuals whose squares the Gauss-Newton model sums (IRLS weights fixed)."""
         parts = [(e2d * np.sqrt(self.w * irls2d)[:, None]).reshape(e2d.shape[0], -1)]
         if e3d is not None:
-            parts.append((e3d * np.sqrt(self.s.world_weight * irls3d)[:, None]).reshape(
-                e3d.shape[0], -1))  # fmt: skip
+            parts.append(
+                (e3d * np.sqrt(self.s.world_weight * irls3d)[:, None]).reshape(e3d.shape[0], -1)
+            )
         parts.append(prior)
         return np.concatenate(parts, axis=1)
 

@@ -124,11 +124,15 @@ def hand_arrays(asset: HandAsset) -> HandArrays:
         posedirs = asset.posedirs.reshape(-1, p).T.astype(np.float64)
     f = np.float64
     return HandArrays(
-        v_template=asset.vertices.astype(f), shapedirs=asset.shapedirs.astype(f),
-        j_template=asset.joints.astype(f), j_shapedirs=asset.joint_shapedirs.astype(f),
-        lbs_weights=asset.lbs_weights.astype(f), parents=np.asarray(asset.parents, np.int64),
-        tip_vertex_ids=np.asarray(asset.tip_vertex_ids, np.int64), posedirs=posedirs,
-    )  # fmt: skip
+        v_template=asset.vertices.astype(f),
+        shapedirs=asset.shapedirs.astype(f),
+        j_template=asset.joints.astype(f),
+        j_shapedirs=asset.joint_shapedirs.astype(f),
+        lbs_weights=asset.lbs_weights.astype(f),
+        parents=np.asarray(asset.parents, np.int64),
+        tip_vertex_ids=np.asarray(asset.tip_vertex_ids, np.int64),
+        posedirs=posedirs,
+    )
 
 
 @dataclass
@@ -200,6 +204,7 @@ def forward(
     transforms[..., 3, 3] = 1.0
     out = HandOutput(vertices, joints, keypoints, transforms)
     if unbatched:
-        out = HandOutput(None if vertices is None else vertices[0], joints[0], keypoints[0],
-                         transforms[0])  # fmt: skip
+        out = HandOutput(
+            None if vertices is None else vertices[0], joints[0], keypoints[0], transforms[0]
+        )
     return out

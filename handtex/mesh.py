@@ -54,8 +54,7 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     p0 = vt[:, f[:, 0]]
     a, b = vt[:, f[:, 1]] - p0, vt[:, f[:, 2]] - p0
     # The cross product's length is twice the area: area weighting for free.
-    face_normals = (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
-                    a[0] * b[1] - a[1] * b[0])  # fmt: skip
+    face_normals = (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
     # Each face's normal added to its three corners, summed per vertex by `bincount` in the
     # order `np.add.at` would add them (corner 0 of every face, then 1, then 2), 4x faster.
     corner = f.T.reshape(-1)

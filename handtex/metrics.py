@@ -40,6 +40,7 @@ def l1_255(pred: np.ndarray, target: np.ndarray, mask: np.ndarray | None = None)
 
 def ssim_map(a: np.ndarray, b: np.ndarray, data_range: float = 1.0) -> np.ndarray:
     """Per-pixel SSIM of two (H, W) single-channel images."""
+
     def blur(x: np.ndarray) -> np.ndarray:
         return gaussian_filter(x, SSIM_SIGMA, mode="reflect", truncate=SSIM_RADIUS / SSIM_SIGMA)
 

@@ -44,8 +44,9 @@ def splat_texels(uv: np.ndarray, rgb: np.ndarray, size: int) -> tuple[np.ndarray
     return colour.reshape(size, size, 3), count.reshape(size, size)
 
 
-def observed_texture(uv: np.ndarray, rgb: np.ndarray, size: int,
-                     sigma: float = FILL_SIGMA) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+def observed_texture(
+    uv: np.ndarray, rgb: np.ndarray, size: int, sigma: float = FILL_SIGMA
+) -> tuple[np.ndarray, np.ndarray]:
     """The photo's texture and its confidence (module docstring).
 
     Args:
@@ -85,8 +86,9 @@ def observed_texture(uv: np.ndarray, rgb: np.ndarray, size: int,
     return observed, confidence
 
 
-def keep_observed(completed: np.ndarray, uv: np.ndarray, rgb: np.ndarray,
-                  uv_mask: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+def keep_observed(
+    completed: np.ndarray, uv: np.ndarray, rgb: np.ndarray, uv_mask: np.ndarray | None = None
+) -> np.ndarray:
     """`completed` (T, T, 3) with the texels the samples show put back (module docstring).
 
     Args:
@@ -98,8 +100,12 @@ def keep_observed(completed: np.ndarray, uv: np.ndarray, rgb: np.ndarray,
     return blend_observed(completed, observed, confidence, uv_mask)
 
 
-def blend_observed(completed: np.ndarray, observed: np.ndarray, confidence: np.ndarray,
-                   uv_mask: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+def blend_observed(
+    completed: np.ndarray,
+    observed: np.ndarray,
+    confidence: np.ndarray,
+    uv_mask: np.ndarray | None = None,
+) -> np.ndarray:
     """`keep_observed` given `observed_texture`'s (observed, confidence), which do not depend
     on the completer: the service computes them while the completer runs."""
     if uv_mask is not None:

@@ -109,11 +109,20 @@ class PosePrior:
         c, s = np.cos(ang), np.sin(ang)
         c0, c1, cg = c[..., 0], c[..., 1], c[..., 2]
         s0, s1, sg = s[..., 0], s[..., 1], -s[..., 2]  # g = -twist (see above)
-        m = np.stack([
-            c1 * cg, -c1 * sg, s1,
-            c0 * sg + s0 * s1 * cg, c0 * cg - s0 * s1 * sg, -s0 * c1,
-            s0 * sg - c0 * s1 * cg, s0 * cg + c0 * s1 * sg, c0 * c1,
-        ], axis=-1).reshape(*ang.shape[:-1], 3, 3)  # fmt: skip
+        m = np.stack(
+            [
+                c1 * cg,
+                -c1 * sg,
+                s1,
+                c0 * sg + s0 * s1 * cg,
+                c0 * cg - s0 * s1 * sg,
+                -s0 * c1,
+                s0 * sg - c0 * s1 * cg,
+                s0 * cg + c0 * s1 * sg,
+                c0 * c1,
+            ],
+            axis=-1,
+        ).reshape(*ang.shape[:-1], 3, 3)
         return self.bases @ m @ self.bases_t
 
     def rotmats_to_angles(self, rotmats: np.ndarray) -> np.ndarray:

@@ -53,8 +53,9 @@ def _signed_area(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return (x[1] - x[0]) * (y[2] - y[0]) - (y[1] - y[0]) * (x[2] - x[0])
 
 
-def _edge_coefficients(x: np.ndarray, y: np.ndarray, z: np.ndarray
-                       ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+def _edge_coefficients(
+    x: np.ndarray, y: np.ndarray, z: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Corners x, y, z (3, F) -> (4, 3, F) affine maps (a, b, c) of l0, l1, l2, 1/z over the
     screen (laid out one contiguous (F,) row per coefficient: what is gathered from them is
     gathered a row at a time); and twice the signed areas (F,)."""
@@ -156,10 +157,16 @@ def rasterize(
             alpha, beta = -eb / safe, -ec / safe
             usable = np.isfinite(alpha) & np.isfinite(beta)
             lower, upper = (ea > 0) & usable, (ea < 0) & usable
-            lo = np.maximum(lo, np.where(lower, beta, -np.inf).take(owner)
-                            + np.where(lower, alpha, 0.0).take(owner) * yc)  # fmt: skip
-            hi = np.minimum(hi, np.where(upper, beta, np.inf).take(owner)
-                            + np.where(upper, alpha, 0.0).take(owner) * yc)  # fmt: skip
+            lo = np.maximum(
+                lo,
+                np.where(lower, beta, -np.inf).take(owner)
+                + np.where(lower, alpha, 0.0).take(owner) * yc,
+            )
+            hi = np.minimum(
+                hi,
+                np.where(upper, beta, np.inf).take(owner)
+                + np.where(upper, alpha, 0.0).take(owner) * yc,
+            )
     px0 = np.ceil(lo - 0.5)
     count = np.maximum(np.floor(hi - 0.5) - px0 + 1, 0).astype(np.int64)
     q_x, q_y, q_c = (coef[3, j].take(face).take(owner) for j in range(3))
@@ -182,8 +189,10 @@ def rasterize(
     # Perspective-correct barycentrics of the winners: l_k / z_k and 1/z are affine in screen.
     py, px = np.divmod(pix, width)
     cx, cy = px + 0.5, py + 0.5
-    lin = [coef[k, 0].take(winner) * cx + coef[k, 1].take(winner) * cy
-           + coef[k, 2].take(winner) for k in (0, 1, 3)]  # fmt: skip
+    lin = [
+        coef[k, 0].take(winner) * cx + coef[k, 1].take(winner) * cy + coef[k, 2].take(winner)
+        for k in (0, 1, 3)
+    ]
     b0 = lin[0] / z[0].take(winner) / lin[2]
     b1 = lin[1] / z[1].take(winner) / lin[2]
     bary = np.zeros((height * width, 3))
@@ -197,9 +206,13 @@ def rasterize(
 
 
 def interpolate_at(
-    attr: np.ndarray, face_id: np.ndarray, bary: np.ndarray, ys: np.ndarray, xs: np.ndarray,
+    attr: np.ndarray,
+    face_id: np.ndarray,
+    bary: np.ndarray,
+    ys: np.ndarray,
+    xs: np.ndarray,
     faces: np.ndarray | None = None,
-) -> np.ndarray:  # fmt: skip
+) -> np.ndarray:
     """Barycentric interpolation of per-vertex (V, C) (needs `faces`) or per-corner (F, 3, C)
     attributes at the foreground pixels (ys, xs) only (L,) -> (L, C): what `interpolate`
     gives there, without interpolating pixels that are then dropped."""

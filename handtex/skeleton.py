@@ -12,12 +12,22 @@ import numpy as np
 
 MANO_JOINT_NAMES: tuple[str, ...] = (
     "wrist",
-    "index1", "index2", "index3",
-    "middle1", "middle2", "middle3",
-    "pinky1", "pinky2", "pinky3",
-    "ring1", "ring2", "ring3",
-    "thumb1", "thumb2", "thumb3",
-)  # fmt: skip
+    "index1",
+    "index2",
+    "index3",
+    "middle1",
+    "middle2",
+    "middle3",
+    "pinky1",
+    "pinky2",
+    "pinky3",
+    "ring1",
+    "ring2",
+    "ring3",
+    "thumb1",
+    "thumb2",
+    "thumb3",
+)
 NUM_JOINTS = 16
 NUM_HAND_POSE_JOINTS = 15  # every joint but the wrist (whose rotation is global_orient)
 NUM_BETAS = 10
@@ -30,12 +40,27 @@ FINGERTIP_ORDER: tuple[str, ...] = ("thumb", "index", "middle", "ring", "pinky")
 
 OPENPOSE_KEYPOINT_NAMES: tuple[str, ...] = (
     "wrist",
-    "thumb1", "thumb2", "thumb3", "thumb4",
-    "index1", "index2", "index3", "index4",
-    "middle1", "middle2", "middle3", "middle4",
-    "ring1", "ring2", "ring3", "ring4",
-    "pinky1", "pinky2", "pinky3", "pinky4",
-)  # fmt: skip
+    "thumb1",
+    "thumb2",
+    "thumb3",
+    "thumb4",
+    "index1",
+    "index2",
+    "index3",
+    "index4",
+    "middle1",
+    "middle2",
+    "middle3",
+    "middle4",
+    "ring1",
+    "ring2",
+    "ring3",
+    "ring4",
+    "pinky1",
+    "pinky2",
+    "pinky3",
+    "pinky4",
+)
 NUM_KEYPOINTS = 21
 
 # Index into concat([16 MANO joints, 5 fingertips in FINGERTIP_ORDER]) giving the

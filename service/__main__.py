@@ -25,19 +25,37 @@ log = logging.getLogger("service")
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m service", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p = argparse.ArgumentParser(
+        prog="python -m service",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--host", help="interface to bind (default HANDTEX_HOST or 127.0.0.1)")
     p.add_argument("--port", type=int, help="TCP port (default HANDTEX_PORT or 8000)")
-    p.add_argument("--model-dir", type=Path, help="folder with the two ONNX models "
-                   "(default HANDTEX_MODEL_DIR or the checkout's models/)")  # fmt: skip
-    p.add_argument("--frontend-dir", type=Path, help="folder with the palm detector and landmark "
-                   "ONNX models (default HANDTEX_FRONTEND_DIR or models/mediapipe)")  # fmt: skip
+    p.add_argument(
+        "--model-dir",
+        type=Path,
+        help="folder with the two ONNX models "
+        "(default HANDTEX_MODEL_DIR or the checkout's models/)",
+    )
+    p.add_argument(
+        "--frontend-dir",
+        type=Path,
+        help="folder with the palm detector and landmark "
+        "ONNX models (default HANDTEX_FRONTEND_DIR or models/mediapipe)",
+    )
     p.add_argument("--threads", type=int, help="onnxruntime intra-op threads per model")
-    p.add_argument("--log-level", choices=["critical", "error", "warning", "info", "debug"],
-                   help="log level (default HANDTEX_LOG_LEVEL or info)")  # fmt: skip
-    p.add_argument("--check", action="store_true", help="load and warm up the models, print "
-                   "their description as JSON and exit (0 if they can be served)")  # fmt: skip
+    p.add_argument(
+        "--log-level",
+        choices=["critical", "error", "warning", "info", "debug"],
+        help="log level (default HANDTEX_LOG_LEVEL or info)",
+    )
+    p.add_argument(
+        "--check",
+        action="store_true",
+        help="load and warm up the models, print "
+        "their description as JSON and exit (0 if they can be served)",
+    )
     return p.parse_args(argv)
 
 
@@ -74,8 +92,9 @@ def limit_malloc_arenas(arenas: int = MALLOC_ARENAS) -> bool:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     settings = settings_from(args)
-    logging.basicConfig(level=settings.log_level.upper(),
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")  # fmt: skip
+    logging.basicConfig(
+        level=settings.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+    )
     if limit_malloc_arenas():
         log.debug("malloc arenas capped at %d", MALLOC_ARENAS)
     if args.check:
@@ -91,18 +110,25 @@ def main(argv: list[str] | None = None) -> int:
     # first-run mistake, and /readyz would only say it later.
     for name in ("regressor.onnx", "texture_completer.onnx"):
         if not (settings.model_dir / name).is_file():
-            print(f"error: {settings.model_dir / name} not found; export the models with "
-                  "`python -m export all --out DIR` or set HANDTEX_MODEL_DIR",
-                  file=sys.stderr)  # fmt: skip
+            print(
+                f"error: {settings.model_dir / name} not found; export the models with "
+                "`python -m export all --out DIR` or set HANDTEX_MODEL_DIR",
+                file=sys.stderr,
+            )
             return 2
     import uvicorn
 
     from service.app import create_app
 
-    log.info("serving %s on http://%s:%d (docs at /docs)", settings.model_dir, settings.host,
-             settings.port)  # fmt: skip
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port,
-                log_level=settings.log_level)  # fmt: skip
+    log.info(
+        "serving %s on http://%s:%d (docs at /docs)",
+        settings.model_dir,
+        settings.host,
+        settings.port,
+    )
+    uvicorn.run(
+        create_app(settings), host=settings.host, port=settings.port, log_level=settings.log_level
+    )
     return 0
 
 

@@ -74,9 +74,13 @@ y down, pixel centres at +0.5; UV u right, v up. Errors are `{"detail": "..."}`.
 
 def _errors(*codes: int) -> dict:
     text = {
-        400: "body cannot be parsed", 401: "API key missing or wrong", 413: "too large",
-        415: "unsupported image", 422: "malformed input", 503: "models not ready yet",
-    }  # fmt: skip
+        400: "body cannot be parsed",
+        401: "API key missing or wrong",
+        413: "too large",
+        415: "unsupported image",
+        422: "malformed input",
+        503: "models not ready yet",
+    }
     return {c: {"model": Problem, "description": text[c]} for c in codes}
 
 
@@ -110,9 +114,10 @@ def parse_include(text: str | None) -> set[str]:
     unknown = sorted(items - set(INCLUDE_CHOICES))
     if unknown:
         raise RequestError(
-            422, f"include: unknown item(s) {', '.join(map(repr, unknown))}; use a comma "
+            422,
+            f"include: unknown item(s) {', '.join(map(repr, unknown))}; use a comma "
             f"list of {' and '.join(INCLUDE_CHOICES)}, or none",
-        )  # fmt: skip
+        )
     return items
 
 
@@ -135,25 +140,31 @@ def check_samples(req: CompleteTextureRequest, max_samples: int) -> tuple[np.nda
     if n_uv == 0 or n_rgb == 0:
         raise RequestError(422, "uv and rgb are empty; send at least one sample")
     if max(n_uv, n_rgb) > max_samples:
-        raise RequestError(413, f"{max(n_uv, n_rgb)} samples; the limit is {max_samples} "
-                                f"({env_name('max_samples')}): subsample them")  # fmt: skip
+        raise RequestError(
+            413,
+            f"{max(n_uv, n_rgb)} samples; the limit is {max_samples} "
+            f"({env_name('max_samples')}): subsample them",
+        )
     if n_uv != n_rgb:
-        raise RequestError(422, f"uv has {n_uv} samples but rgb has {n_rgb}; send one rgb "
-                                "per uv")  # fmt: skip
+        raise RequestError(422, f"uv has {n_uv} samples but rgb has {n_rgb}; send one rgb per uv")
     uv = sample_array(req.uv, "uv", 2)
     rgb = sample_array(req.rgb, "rgb", 3)
     outside = ((uv < 0) | (uv > 1)).any(1)
     if outside.any():
         i = int(np.argmax(outside))
-        raise RequestError(422, f"uv[{i}] = {req.uv[i]} is outside [0, 1]; UVs are u right, "
-                                "v up, both in [0, 1]")  # fmt: skip
+        raise RequestError(
+            422, f"uv[{i}] = {req.uv[i]} is outside [0, 1]; UVs are u right, v up, both in [0, 1]"
+        )
     top = 1.0 if req.rgb_range == "0-1" else 255.0
     outside = ((rgb < 0) | (rgb > top)).any(1)
     if outside.any():
         i = int(np.argmax(outside))
         hint = ' (use rgb_range "0-255" for 8-bit colours)' if top == 1.0 else ""
-        raise RequestError(422, f"rgb[{i}] = {req.rgb[i]} is outside [0, {top:g}] for "
-                                f"rgb_range {req.rgb_range!r}{hint}")  # fmt: skip
+        raise RequestError(
+            422,
+            f"rgb[{i}] = {req.rgb[i]} is outside [0, {top:g}] for "
+            f"rgb_range {req.rgb_range!r}{hint}",
+        )
     return uv, rgb / top
 
 
@@ -181,9 +192,15 @@ class ServiceState:
         try:
             models = load_models(s.model_dir, s.threads, s.frontend_dir)
             ms = models.warm_up()
-            pipeline = Pipeline(models, s.texture_samples, s.render_max_side,
-                                s.overlay_alpha, s.concurrency, s.keep_observed,
-                                s.mesh)  # fmt: skip
+            pipeline = Pipeline(
+                models,
+                s.texture_samples,
+                s.render_max_side,
+                s.overlay_alpha,
+                s.concurrency,
+                s.keep_observed,
+                s.mesh,
+            )
             # One whole request's worth of work, so the first user does not pay for lazy
             # imports (trimesh alone takes ~0.3 s) and first-touch allocations.
             # The default path (a given box: landmarks, the keypoint regressor and the fit
@@ -224,8 +241,9 @@ class _NotReady(RequestError):
 
 def _api_key_dependency(settings: Settings):
     """A dependency that answers 401 unless the request carries the configured API key."""
-    header = APIKeyHeader(name="X-API-Key", auto_error=False,
-                          description="the key set in HANDTEX_API_KEY")  # fmt: skip
+    header = APIKeyHeader(
+        name="X-API-Key", auto_error=False, description="the key set in HANDTEX_API_KEY"
+    )
     bearer = HTTPBearer(auto_error=False, description="alternatively: Authorization: Bearer")
     expected = settings.api_key.get_secret_value().encode() if settings.api_key else b""
 
@@ -237,11 +255,15 @@ def _api_key_dependency(settings: Settings):
     ) -> None:
         supplied = key or (auth.credentials if auth else None)
         if not supplied:
-            raise RequestError(401, "missing API key: send it in the X-API-Key header (or "
-                                    "Authorization: Bearer <key>)")  # fmt: skip
+            raise RequestError(
+                401,
+                "missing API key: send it in the X-API-Key header (or Authorization: Bearer <key>)",
+            )
         if not secrets.compare_digest(supplied.encode(), expected):
-            raise RequestError(401, "wrong API key: check the X-API-Key header against the "
-                                    "server's HANDTEX_API_KEY")  # fmt: skip
+            raise RequestError(
+                401,
+                "wrong API key: check the X-API-Key header against the server's HANDTEX_API_KEY",
+            )
 
     return require_api_key
 
@@ -257,8 +279,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         state.start_loading()
         yield
 
-    app = FastAPI(title="HandTex", version=handtex.__version__, description=DESCRIPTION,
-                  lifespan=lifespan)  # fmt: skip
+    app = FastAPI(
+        title="HandTex", version=handtex.__version__, description=DESCRIPTION, lifespan=lifespan
+    )
     app.state.service = state
     errors.install(app)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_bytes)
@@ -266,34 +289,57 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     guarded = [Depends(_api_key_dependency(settings))] if settings.api_key else []
 
     @app.post(
-        "/reconstruct", response_model=ReconstructResponse | HandsResponse, dependencies=guarded,
+        "/reconstruct",
+        response_model=ReconstructResponse | HandsResponse,
+        dependencies=guarded,
         summary="Photo -> 3D hand meshes, cameras, MANO parameters, textures and overlay",
         responses={
-            200: {"content": {GLB_MEDIA_TYPE: {"schema": {"type": "string",
-                                                          "format": "binary"}}},
-                  "description": "JSON (one hand's object for hands=one, {image_size, hands, "
-                                 "overlay_png, timings_ms} for hands=all), or with format=glb "
-                                 "a textured glTF binary with one mesh per hand"},
+            200: {
+                "content": {GLB_MEDIA_TYPE: {"schema": {"type": "string", "format": "binary"}}},
+                "description": "JSON (one hand's object for hands=one, {image_size, hands, "
+                "overlay_png, timings_ms} for hands=all), or with format=glb "
+                "a textured glTF binary with one mesh per hand",
+            },
             **_errors(400, 401, 413, 415, 422, 503),
         },
-    )  # fmt: skip
+    )
     def reconstruct(
         image: Annotated[UploadFile, File(description=f"the photo: {ACCEPTED_TEXT}")],
-        bbox: Annotated[str | None, Form(
-            description="hand box 'x1,y1,x2,y2' in pixels; without it the hand detector "
-            "finds the hands", examples=["120,80,360,330"])] = None,
-        side: Annotated[Literal["auto", "right", "left"], Form(
-            description="which hand: auto (the landmark network's handedness), or right/left "
-            "for every hand")] = "auto",
-        hands: Annotated[Literal["one", "all"], Form(
-            description="one: the hand in bbox, or the detected hand of highest presence (422 "
-            "if none); all: every detected hand, answered as {image_size, hands: [...]}")] = "one",
-        include: Annotated[str | None, Form(
-            description="comma list of texture,overlay to include (default both); 'none' "
-            "skips the texture completion", examples=["texture,overlay"])] = None,
-        output_format: Annotated[Literal["json", "glb"], Form(
-            alias="format", description="json, or glb: a textured glTF binary")] = "json",
-    ) -> Response:  # fmt: skip
+        bbox: Annotated[
+            str | None,
+            Form(
+                description="hand box 'x1,y1,x2,y2' in pixels; without it the hand detector "
+                "finds the hands",
+                examples=["120,80,360,330"],
+            ),
+        ] = None,
+        side: Annotated[
+            Literal["auto", "right", "left"],
+            Form(
+                description="which hand: auto (the landmark network's handedness), or right/left "
+                "for every hand"
+            ),
+        ] = "auto",
+        hands: Annotated[
+            Literal["one", "all"],
+            Form(
+                description="one: the hand in bbox, or the detected hand of highest presence (422 "
+                "if none); all: every detected hand, answered as {image_size, hands: [...]}"
+            ),
+        ] = "one",
+        include: Annotated[
+            str | None,
+            Form(
+                description="comma list of texture,overlay to include (default both); 'none' "
+                "skips the texture completion",
+                examples=["texture,overlay"],
+            ),
+        ] = None,
+        output_format: Annotated[
+            Literal["json", "glb"],
+            Form(alias="format", description="json, or glb: a textured glTF binary"),
+        ] = "json",
+    ) -> Response:
         """Reconstruct the hands in `image` (module docstring of service.pipeline)."""
         timer = StageTimer()
         pipeline = state.require_pipeline()
@@ -315,16 +361,24 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         json_out = output_format == "json"
         with pipeline.slot(timer):
             result = pipeline.reconstruct_hands(
-                photo, side, box, hands, texture="texture" in wanted,
-                overlay="overlay" in wanted, timer=timer,
+                photo,
+                side,
+                box,
+                hands,
+                texture="texture" in wanted,
+                overlay="overlay" in wanted,
+                timer=timer,
                 on_found=overlay.found if json_out and "overlay" in wanted else None,
                 on_view=overlay.placed if json_out and "overlay" in wanted else None,
                 on_textures=encode_textures if json_out else None,
-            )  # fmt: skip
+            )
         if output_format == "glb" and not result.hands:
-            raise RequestError(422, "no hand found in the photo, so there is no mesh for a "
-                                    "GLB; send a photo with a visible hand or give its "
-                                    "bbox")  # fmt: skip
+            raise RequestError(
+                422,
+                "no hand found in the photo, so there is no mesh for a "
+                "GLB; send a photo with a visible hand or give its "
+                "bbox",
+            )
         # The encode stage ends once the JSON is written (its `timings_ms`, the body's last
         # key, is read then), so the timings the response reports include its own encoding.
         encode_start = time.perf_counter()
@@ -337,18 +391,23 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             return taken
 
         if output_format == "glb":
-            body = hands_glb([
-                (f"hand_{i}_{rec.side}",
-                 (rec.vertices, rec.faces, rec.uvs, rec.faces_uv, rec.texture))
-                for i, rec in enumerate(result.hands)
-            ])  # fmt: skip
+            body = hands_glb(
+                [
+                    (
+                        f"hand_{i}_{rec.side}",
+                        (rec.vertices, rec.faces, rec.uvs, rec.faces_uv, rec.texture),
+                    )
+                    for i, rec in enumerate(result.hands)
+                ]
+            )
         else:
             over = overlay.pending(result)
             if hands == "all":
                 body = hands_json(result, state.topology, textures, over, timings)
             else:
-                body = reconstruction_json(result.hands[0], state.topology, textures[0], over,
-                                           timings)  # fmt: skip
+                body = reconstruction_json(
+                    result.hands[0], state.topology, textures[0], over, timings
+                )
         metrics.observe_stages(timings())
         for rec in result.hands:
             if rec.texture is not None:
@@ -361,16 +420,24 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return Response(body, media_type="application/json", headers=headers)
 
     @app.post(
-        "/complete-texture", dependencies=guarded,
+        "/complete-texture",
+        dependencies=guarded,
         summary="Sparse UV-RGB samples -> full UV texture (PNG, or JSON with base64)",
         responses={
-            200: {"content": {"image/png": {"schema": {"type": "string", "format": "binary"}},
-                              "application/json": {"schema": TextureResponse.model_json_schema(
-                                  ref_template="#/components/schemas/{model}")}},
-                  "description": "the texture, row 0 at v = 1"},
+            200: {
+                "content": {
+                    "image/png": {"schema": {"type": "string", "format": "binary"}},
+                    "application/json": {
+                        "schema": TextureResponse.model_json_schema(
+                            ref_template="#/components/schemas/{model}"
+                        )
+                    },
+                },
+                "description": "the texture, row 0 at v = 1",
+            },
             **_errors(400, 401, 413, 422, 503),
         },
-    )  # fmt: skip
+    )
     def complete_texture(req: CompleteTextureRequest) -> Response:
         """Complete a texture from samples (uv in [0, 1]^2, v up; rgb in `rgb_range`)."""
         timer = StageTimer()
@@ -386,16 +453,24 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         headers = {"Server-Timing": server_timing(timings)}
         if req.format == "png":
             return Response(png, media_type="image/png", headers=headers)
-        body = {"texture_png": b64(png), "size": int(texture.shape[0]), "samples": len(uv),
-                "timings_ms": timings}  # fmt: skip
+        body = {
+            "texture_png": b64(png),
+            "size": int(texture.shape[0]),
+            "samples": len(uv),
+            "timings_ms": timings,
+        }
         return JSONResponse(body, headers=headers)
 
     @app.get("/healthz", response_model=Health, summary="Liveness: the process answers")
     def healthz() -> dict:
         return {"status": "ok"}
 
-    @app.get("/readyz", response_model=Health, responses=_errors(503),
-             summary="Readiness: models loaded and warmed up")  # fmt: skip
+    @app.get(
+        "/readyz",
+        response_model=Health,
+        responses=_errors(503),
+        summary="Readiness: models loaded and warmed up",
+    )
     def readyz() -> Response:
         if state.ready.is_set():
             return JSONResponse({"status": "ready"})
@@ -406,17 +481,26 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     def info() -> dict:
         pipeline = state.pipeline
         return {
-            "service": "handtex", "version": handtex.__version__,
-            "ready": state.ready.is_set(), "error": state.error,
-            "limits": settings.limits(), "api_key_required": settings.api_key is not None,
+            "service": "handtex",
+            "version": handtex.__version__,
+            "ready": state.ready.is_set(),
+            "error": state.error,
+            "limits": settings.limits(),
+            "api_key_required": settings.api_key is not None,
             "texture_samples": settings.texture_samples,
-            "keep_observed": settings.keep_observed, "mesh": settings.mesh,
-            "render_max_side": settings.render_max_side, "concurrency": settings.concurrency,
+            "keep_observed": settings.keep_observed,
+            "mesh": settings.mesh,
+            "render_max_side": settings.render_max_side,
+            "concurrency": settings.concurrency,
             "models": pipeline.models.describe() if pipeline else None,
-        }  # fmt: skip
+        }
 
-    @app.get("/metrics", summary="Prometheus metrics", response_class=Response,
-             responses={200: {"content": {"text/plain": {}}}})  # fmt: skip
+    @app.get(
+        "/metrics",
+        summary="Prometheus metrics",
+        response_class=Response,
+        responses={200: {"content": {"text/plain": {}}}},
+    )
     def prometheus() -> Response:
         return Response(metrics.exposition(), media_type=metrics.content_type)
 

@@ -51,10 +51,11 @@ class Settings(BaseSettings):
     max_pixels: int = Field(50_000_000, ge=1, description="largest decoded image, pixels")
     max_samples: int = Field(100_000, ge=1, description="most samples per /complete-texture")
     texture_samples: int = Field(
-        4000, ge=0,
+        4000,
+        ge=0,
         description="visible pixels /reconstruct feeds the completer (uniform subsample; "
         "0 = all); the completer was warmed up on 150-6000",
-    )  # fmt: skip
+    )
     mesh: Literal["fit", "regressor"] = Field(
         "fit",
         description="how /reconstruct makes each hand's mesh: fit (our hand fitted to the "
@@ -67,10 +68,11 @@ class Settings(BaseSettings):
         "where unseen, blended at the border); false returns the completer's output as is",
     )
     render_max_side: int = Field(
-        1280, ge=0,
+        1280,
+        ge=0,
         description="back-projection and the overlay use the photo downscaled to this longer "
         "side (0 = full resolution); geometry is always in full-resolution pixels",
-    )  # fmt: skip
+    )
     overlay_alpha: float = Field(0.8, ge=0.0, le=1.0, description="mesh opacity in the overlay")
     api_key: SecretStr | None = Field(
         None, description="if set, POST endpoints need it in X-API-Key or Authorization: Bearer"

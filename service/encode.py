@@ -66,21 +66,23 @@ def _filter_rows(rows: np.ndarray, lo: int, hi: int) -> np.ndarray:
     out[:, 0] = PNG_FILTER_UP
     if lo == 0:
         out[0, 1:] = rows[0]
-        np.subtract(rows[1:hi], rows[:hi - 1], out=out[1:, 1:])
+        np.subtract(rows[1:hi], rows[: hi - 1], out=out[1:, 1:])
     else:
-        np.subtract(rows[lo:hi], rows[lo - 1:hi - 1], out=out[:, 1:])
+        np.subtract(rows[lo:hi], rows[lo - 1 : hi - 1], out=out[:, 1:])
     return out
 
 
-def _deflate_rows(rows: np.ndarray, lo: int, hi: int, level: int,
-                  last: bool) -> tuple[bytes, int, int]:  # fmt: skip
+def _deflate_rows(
+    rows: np.ndarray, lo: int, hi: int, level: int, last: bool
+) -> tuple[bytes, int, int]:
     """Rows [lo, hi) filtered and raw-deflated, on a pool thread -> (deflate, Adler-32,
     length). Every part but the last ends on a sync flush (byte-aligned, not final), so the
     parts concatenate into one valid deflate stream, as pigz does."""
     data = memoryview(_filter_rows(rows, lo, hi)).cast("B")
     packer = isal_zlib.compressobj(level, isal_zlib.DEFLATED, -15)  # -15: raw, no header
-    out = packer.compress(data) + packer.flush(isal_zlib.Z_FINISH if last
-                                               else isal_zlib.Z_SYNC_FLUSH)  # fmt: skip
+    out = packer.compress(data) + packer.flush(
+        isal_zlib.Z_FINISH if last else isal_zlib.Z_SYNC_FLUSH
+    )
     return out, isal_zlib.adler32(data), len(data)
 
 
@@ -122,17 +124,23 @@ class PendingPNG:
     not change until `result()`.
     """
 
-    def __init__(self, image: np.ndarray, compress_level: int = PNG_COMPRESS_LEVEL,
-                 later: tuple[int, int] | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        image: np.ndarray,
+        compress_level: int = PNG_COMPRESS_LEVEL,
+        later: tuple[int, int] | None = None,
+    ) -> None:
         self._header, self._rows = _image_rows(image)
         self._level = compress_level
         self._height = height = len(self._rows)
         step = max(1, PNG_PART_BYTES // (self._rows.shape[1] + 1))  # rows per part
         self._later = self._waiting_rows(later)
         w0, w1 = self._later
-        self._parts = [_Part(i, min(hi, i + step), None)
-                       for lo, hi in ((0, w0), (w0, w1), (w1, height))
-                       for i in range(lo, hi, step)]  # fmt: skip
+        self._parts = [
+            _Part(i, min(hi, i + step), None)
+            for lo, hi in ((0, w0), (w0, w1), (w1, height))
+            for i in range(lo, hi, step)
+        ]
         for part in self._parts:
             if not w0 <= part.lo < w1:
                 self._submit(part, self._rows)
@@ -146,8 +154,9 @@ class PendingPNG:
         return (max(0, later[0]), min(self._height, later[1] + 1))
 
     def _submit(self, part: _Part, rows: np.ndarray) -> None:
-        part.job = _PNG_POOL.submit(_deflate_rows, rows, part.lo, part.hi, self._level,
-                                    part.hi == self._height)  # fmt: skip
+        part.job = _PNG_POOL.submit(
+            _deflate_rows, rows, part.lo, part.hi, self._level, part.hi == self._height
+        )
 
     def narrow(self, later: tuple[int, int]) -> PendingPNG:
         """The rows still to come are now known to be only `later` (r0, r1), within the first
@@ -160,8 +169,11 @@ class PendingPNG:
                 parts.append(part)
                 continue
             cut0, cut1 = min(max(part.lo, w0), part.hi), max(min(part.hi, w1), part.lo)
-            for lo, hi, wait in ((part.lo, cut0, False), (cut0, cut1, True),
-                                 (cut1, part.hi, False)):  # fmt: skip
+            for lo, hi, wait in (
+                (part.lo, cut0, False),
+                (cut0, cut1, True),
+                (cut1, part.hi, False),
+            ):
                 if hi > lo:
                     parts.append(_Part(lo, hi))
                     if not wait:
@@ -202,10 +214,15 @@ class PendingPNG:
             checksum = 1  # Adler-32 of nothing
             for _, adler, length in parts:
                 checksum = adler32_combine(checksum, adler, length)
-            stream = (ZLIB_HEADER + b"".join(p[0] for p in parts)
-                      + struct.pack(">I", checksum))  # fmt: skip
-            self._bytes = b"".join((PNG_SIGNATURE, _png_chunk(b"IHDR", self._header),
-                                    _png_chunk(b"IDAT", stream), _png_chunk(b"IEND", b"")))
+            stream = ZLIB_HEADER + b"".join(p[0] for p in parts) + struct.pack(">I", checksum)
+            self._bytes = b"".join(
+                (
+                    PNG_SIGNATURE,
+                    _png_chunk(b"IHDR", self._header),
+                    _png_chunk(b"IDAT", stream),
+                    _png_chunk(b"IEND", b""),
+                )
+            )
         return self._bytes
 
 
@@ -243,8 +260,9 @@ class OverlayPNG:
         return self._png.finish(result.overlay, changed=drawn)
 
 
-def png_start(images: list[np.ndarray | None],
-              compress_level: int = PNG_COMPRESS_LEVEL) -> list[PendingPNG | None]:  # fmt: skip
+def png_start(
+    images: list[np.ndarray | None], compress_level: int = PNG_COMPRESS_LEVEL
+) -> list[PendingPNG | None]:
     """Start the PNG of each image, (H, W) or (H, W, 1|3|4) uint8 or float in [0, 1], 8-bit;
     None stays None. The caller can do other work (e.g. write the JSON around the images)
     before it asks for the bytes.
@@ -258,8 +276,9 @@ def png_start(images: list[np.ndarray | None],
     return [None if image is None else PendingPNG(image, compress_level) for image in images]
 
 
-def png_many(images: list[np.ndarray | None],
-             compress_level: int = PNG_COMPRESS_LEVEL) -> list[bytes | None]:  # fmt: skip
+def png_many(
+    images: list[np.ndarray | None], compress_level: int = PNG_COMPRESS_LEVEL
+) -> list[bytes | None]:
     """PNG file bytes of each image (`png_start`), None staying None."""
     return [None if p is None else p.result() for p in png_start(images, compress_level)]
 
@@ -309,11 +328,13 @@ class TopologyCache:
     def text(self, side: str, faces: np.ndarray, uvs: np.ndarray, faces_uv: np.ndarray) -> bytes:
         key = (side, id(faces))
         if key not in self._text:
-            self._text[key] = _dumps({
-                "faces": np.ascontiguousarray(faces, np.int64),
-                "uv": _rounded(uvs, 6),
-                "faces_uv": np.ascontiguousarray(faces_uv, np.int64),
-            })[1:-1]  # fmt: skip
+            self._text[key] = _dumps(
+                {
+                    "faces": np.ascontiguousarray(faces, np.int64),
+                    "uv": _rounded(uvs, 6),
+                    "faces_uv": np.ascontiguousarray(faces_uv, np.int64),
+                }
+            )[1:-1]
         return self._text[key]
 
 
@@ -334,9 +355,12 @@ def handedness_score(rec: Reconstruction) -> float | None:
 
 
 def reconstruction_json(
-    rec: Reconstruction, cache: TopologyCache, texture_png: Png, overlay_png: Png,
+    rec: Reconstruction,
+    cache: TopologyCache,
+    texture_png: Png,
+    overlay_png: Png,
     timings_ms: Timings,
-) -> bytes:  # fmt: skip
+) -> bytes:
     """The /reconstruct body (schemas.ReconstructResponse, keys in the contract's order).
 
     texture_png, overlay_png: PNG bytes, `PendingPNG`s (awaited once the rest is written) or
@@ -347,22 +371,38 @@ def reconstruction_json(
 
 
 def hands_json(
-    result: HandsResult, cache: TopologyCache, texture_pngs: list[Png], overlay_png: Png,
+    result: HandsResult,
+    cache: TopologyCache,
+    texture_pngs: list[Png],
+    overlay_png: Png,
     timings_ms: Timings,
-) -> bytes:  # fmt: skip
+) -> bytes:
     """The /reconstruct body for hands=all (schemas.HandsResponse); `timings_ms` as in
     `reconstruction_json`."""
-    hands = [b"".join((*_hand_text(rec, cache, tex, None), b', "timings_ms": ',
-                       _dumps(rec.timings_ms), b"}"))
-             for rec, tex in zip(result.hands, texture_pngs, strict=True)]  # fmt: skip
+    hands = [
+        b"".join(
+            (*_hand_text(rec, cache, tex, None), b', "timings_ms": ', _dumps(rec.timings_ms), b"}")
+        )
+        for rec, tex in zip(result.hands, texture_pngs, strict=True)
+    ]
     w, h = result.image_size
     head = f'{{"image_size": [{int(w)}, {int(h)}], "hands": ['.encode()
-    return b"".join((head, b", ".join(hands), b'], "overlay_png": ', *_png_json(overlay_png),
-                     b', "timings_ms": ', _dumps(_timings(timings_ms)), b"}"))  # fmt: skip
+    return b"".join(
+        (
+            head,
+            b", ".join(hands),
+            b'], "overlay_png": ',
+            *_png_json(overlay_png),
+            b', "timings_ms": ',
+            _dumps(_timings(timings_ms)),
+            b"}",
+        )
+    )
 
 
-def _hand_text(rec: Reconstruction, cache: TopologyCache, texture_png: Png,
-               overlay_png: Png) -> tuple[bytes, ...]:  # fmt: skip
+def _hand_text(
+    rec: Reconstruction, cache: TopologyCache, texture_png: Png, overlay_png: Png
+) -> tuple[bytes, ...]:
     """One hand's JSON object up to, not including, its `timings_ms` and closing brace, in
     pieces: the caller joins the body once (each `+` of half a megabyte is a copy)."""
     hand = rec.hand
@@ -379,7 +419,9 @@ def _hand_text(rec: Reconstruction, cache: TopologyCache, texture_png: Png,
         "presence": _optional(hand.presence) if hand is not None else None,
         "handedness_score": _optional(handedness_score(rec)),
         "detection_score": _optional(hand.detection_score) if hand is not None else None,
-        "fit": None if rec.fit is None else {
+        "fit": None
+        if rec.fit is None
+        else {
             "residual_px_before": _number(rec.fit.residual_px_before, 3),
             "residual_px_after": _number(rec.fit.residual_px_after, 3),
             "iterations": int(rec.fit.iterations),
@@ -398,9 +440,17 @@ def _hand_text(rec: Reconstruction, cache: TopologyCache, texture_png: Png,
     }
     topology = cache.text(rec.side, rec.faces, rec.uvs, rec.faces_uv)
     # The images last: written while they deflate, the rest costs no time of its own.
-    return (_dumps(head)[:-1], b", ", topology, b", ", _dumps(tail)[1:-1],
-            b', "texture_png": ', *_png_json(texture_png),
-            b', "overlay_png": ', *_png_json(overlay_png))  # fmt: skip
+    return (
+        _dumps(head)[:-1],
+        b", ",
+        topology,
+        b", ",
+        _dumps(tail)[1:-1],
+        b', "texture_png": ',
+        *_png_json(texture_png),
+        b', "overlay_png": ',
+        *_png_json(overlay_png),
+    )
 
 
 def _png_json(png: Png) -> tuple[bytes, ...]:

@@ -86,18 +86,22 @@ async def http_error_handler(request: Request, exc: StarletteHTTPException) -> J
         # Starlette's "Invalid multipart data." / FastAPI's "error parsing the body" name no
         # fix; the content type the client sent tells which one to suggest.
         sent = request.headers.get("content-type", "none").split(";")[0]
-        detail = (f"could not parse the request body ({detail.rstrip('.')}; content type "
-                  f"{sent}): {BODY_HINTS.get(request.url.path, 'check the body')}")  # fmt: skip
+        detail = (
+            f"could not parse the request body ({detail.rstrip('.')}; content type "
+            f"{sent}): {BODY_HINTS.get(request.url.path, 'check the body')}"
+        )
     return JSONResponse({"detail": detail}, status_code=exc.status_code, headers=exc.headers)
 
 
 async def unexpected_handler(request: Request, exc: Exception) -> JSONResponse:
     log.exception("unhandled error on %s %s", request.method, request.url.path)
     return JSONResponse(
-        {"detail": "internal error: this is a bug in the service, not in your request "
-                   f"({type(exc).__name__}); please report it"},
+        {
+            "detail": "internal error: this is a bug in the service, not in your request "
+            f"({type(exc).__name__}); please report it"
+        },
         status_code=500,
-    )  # fmt: skip
+    )
 
 
 def install(app: FastAPI) -> None:

@@ -30,9 +30,12 @@ def split_seams(
 
 
 def textured_mesh(
-    vertices: np.ndarray, faces: np.ndarray, uvs: np.ndarray, faces_uv: np.ndarray,
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    uvs: np.ndarray,
+    faces_uv: np.ndarray,
     texture: np.ndarray,
-):  # fmt: skip
+):
     """A trimesh.Trimesh in glTF's frame with one UV per vertex and the texture attached.
 
     Args:
@@ -48,15 +51,21 @@ def textured_mesh(
     visual = trimesh.visual.TextureVisuals(uv=np.asarray(uvs)[tid], image=Image.fromarray(tex))
     mesh = trimesh.Trimesh(
         vertices=np.asarray(vertices, np.float64)[vid] @ OPENCV_TO_GLTF.T,
-        faces=split_faces, visual=visual, process=False, validate=False,
-    )  # fmt: skip
+        faces=split_faces,
+        visual=visual,
+        process=False,
+        validate=False,
+    )
     return mesh
 
 
 def reconstruction_glb(
-    vertices: np.ndarray, faces: np.ndarray, uvs: np.ndarray, faces_uv: np.ndarray,
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    uvs: np.ndarray,
+    faces_uv: np.ndarray,
     texture: np.ndarray,
-) -> bytes:  # fmt: skip
+) -> bytes:
     """GLB bytes of one textured mesh (`textured_mesh`'s arguments)."""
     buffer = io.BytesIO()
     textured_mesh(vertices, faces, uvs, faces_uv, texture).export(buffer, file_type="glb")

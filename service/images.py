@@ -48,8 +48,9 @@ def open_image(data: bytes, max_pixels: int) -> Image.Image:
             warnings.simplefilter("ignore", Image.DecompressionBombWarning)
             image = Image.open(io.BytesIO(data))
     except Image.DecompressionBombError as err:
-        raise ImageError(413, f"the image is too large to decode ({err}); "
-                         f"the limit is {_megapixels(max_pixels)}") from err  # fmt: skip
+        raise ImageError(
+            413, f"the image is too large to decode ({err}); the limit is {_megapixels(max_pixels)}"
+        ) from err
     except Exception as err:  # noqa: BLE001 - whatever Pillow trips on, the bytes are bad
         raise ImageError(
             415, f"could not read the upload as an image; send a {ACCEPTED_TEXT} file"
@@ -111,9 +112,10 @@ def decode_image(data: bytes, max_pixels: int) -> np.ndarray:
         raise ImageError(413, f"the image is too large to decode: {err}") from err
     except Exception as err:  # noqa: BLE001 - a decoder failing on user bytes is bad input
         raise ImageError(
-            415, f"the {image.format} file is truncated or corrupt ({err}); send a complete "
+            415,
+            f"the {image.format} file is truncated or corrupt ({err}); send a complete "
             f"{ACCEPTED_TEXT} file",
-        ) from err  # fmt: skip
+        ) from err
 
 
 def _decode_plain_jpeg(data: bytes, image: Image.Image) -> np.ndarray | None:

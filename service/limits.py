@@ -19,8 +19,10 @@ FORM_OVERHEAD = 1 << 20
 
 def too_large_message(size: int | None, limit: int, what: str = "request body") -> str:
     got = f"{size / 1e6:.1f} MB" if size is not None else "larger than that"
-    return (f"{what} is {got}; the limit is {limit / 1e6:g} MB (HANDTEX_MAX_BYTES): "
-            "send a smaller (e.g. JPEG-compressed or downscaled) image")  # fmt: skip
+    return (
+        f"{what} is {got}; the limit is {limit / 1e6:g} MB (HANDTEX_MAX_BYTES): "
+        "send a smaller (e.g. JPEG-compressed or downscaled) image"
+    )
 
 
 class BodyLimitMiddleware:

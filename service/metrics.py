@@ -39,18 +39,36 @@ class Metrics:
     def __init__(self) -> None:
         self.registry = CollectorRegistry()
         r = self.registry
-        self.requests = Counter("handtex_requests_total", "HTTP requests answered",
-                                ["method", "endpoint", "status"], registry=r)  # fmt: skip
-        self.latency = Histogram("handtex_request_duration_seconds", "HTTP request latency",
-                                 ["endpoint"], buckets=LATENCY_BUCKETS, registry=r)  # fmt: skip
-        self.errors = Counter("handtex_errors_total", "HTTP 4xx and 5xx answers",
-                              ["endpoint", "status"], registry=r)  # fmt: skip
-        self.stages = Histogram("handtex_stage_duration_seconds", "pipeline stage latency",
-                                ["stage"], buckets=LATENCY_BUCKETS, registry=r)  # fmt: skip
-        self.samples = Histogram("handtex_samples", "texture samples per /reconstruct",
-                                 buckets=SAMPLE_BUCKETS, registry=r)  # fmt: skip
-        self.ready = Gauge("handtex_models_ready", "1 once models are loaded and warm",
-                           registry=r)  # fmt: skip
+        self.requests = Counter(
+            "handtex_requests_total",
+            "HTTP requests answered",
+            ["method", "endpoint", "status"],
+            registry=r,
+        )
+        self.latency = Histogram(
+            "handtex_request_duration_seconds",
+            "HTTP request latency",
+            ["endpoint"],
+            buckets=LATENCY_BUCKETS,
+            registry=r,
+        )
+        self.errors = Counter(
+            "handtex_errors_total", "HTTP 4xx and 5xx answers", ["endpoint", "status"], registry=r
+        )
+        self.stages = Histogram(
+            "handtex_stage_duration_seconds",
+            "pipeline stage latency",
+            ["stage"],
+            buckets=LATENCY_BUCKETS,
+            registry=r,
+        )
+        self.samples = Histogram(
+            "handtex_samples",
+            "texture samples per /reconstruct",
+            buckets=SAMPLE_BUCKETS,
+            registry=r,
+        )
+        self.ready = Gauge("handtex_models_ready", "1 once models are loaded and warm", registry=r)
 
     def observe_request(self, method: str, endpoint: str, status: int, seconds: float) -> None:
         self.requests.labels(method, endpoint, str(status)).inc()
@@ -101,5 +119,6 @@ class MetricsMiddleware:
             await self.app(scope, receive, send_status)
         finally:
             endpoint = route_template(self.router, scope)
-            self.metrics.observe_request(scope["method"], endpoint, status,
-                                         time.perf_counter() - start)  # fmt: skip
+            self.metrics.observe_request(
+                scope["method"], endpoint, status, time.perf_counter() - start
+            )

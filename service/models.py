@@ -33,8 +33,14 @@ log = logging.getLogger(__name__)
 REGRESSOR_FILE = "regressor.onnx"
 COMPLETER_FILE = "texture_completer.onnx"
 REGRESSOR_OUTPUTS = (
-    "vertices", "joints", "keypoints_2d", "cam", "global_orient", "hand_pose", "betas",
-)  # fmt: skip
+    "vertices",
+    "joints",
+    "keypoints_2d",
+    "cam",
+    "global_orient",
+    "hand_pose",
+    "betas",
+)
 KEYPOINT_REGRESSOR_FILE = "keypoint_regressor.onnx"
 KEYPOINT_OUTPUTS = ("cam", "crop_center", "crop_size", "global_orient", "hand_pose", "betas")
 PALM_FILE = "palm_detection_full.onnx"
@@ -76,10 +82,13 @@ class ModelFile:
             except ValueError:
                 meta[name] = value
         return {
-            "file": self.path.name, "size_bytes": self.size_bytes, "sha256": self.sha256,
-            "inputs": self.inputs, "outputs": self.outputs, "metadata": meta,
-        }  # fmt: skip
-
+            "file": self.path.name,
+            "size_bytes": self.size_bytes,
+            "sha256": self.sha256,
+            "inputs": self.inputs,
+            "outputs": self.outputs,
+            "metadata": meta,
+        }
 
 
 def _session(path: Path, threads: int | None, hint: str | None = None):
@@ -106,10 +115,13 @@ def _session(path: Path, threads: int | None, hint: str | None = None):
 def _describe(path: Path, sess) -> ModelFile:
     meta = dict(sess.get_modelmeta().custom_metadata_map)
     return ModelFile(
-        path=path, size_bytes=path.stat().st_size, sha256=file_sha256(path), metadata=meta,
+        path=path,
+        size_bytes=path.stat().st_size,
+        sha256=file_sha256(path),
+        metadata=meta,
         inputs={i.name: list(i.shape) for i in sess.get_inputs()},
         outputs={o.name: list(o.shape) for o in sess.get_outputs()},
-    )  # fmt: skip
+    )
 
 
 def _meta(file: ModelFile, key: str) -> str:
@@ -160,8 +172,10 @@ class FrontEndModels:
         return {"palm_detector": 1000 * (mid - start), "landmarks": 1000 * (end - mid)}
 
     def describe(self) -> dict:
-        return {"palm_detector": self.palm_file.describe(),
-                "hand_landmarks": self.landmark_file.describe()}  # fmt: skip
+        return {
+            "palm_detector": self.palm_file.describe(),
+            "hand_landmarks": self.landmark_file.describe(),
+        }
 
 
 def default_frontend_dir(model_dir: Path) -> Path:
@@ -190,19 +204,26 @@ def load_frontend(frontend_dir: str | Path, threads: int | None = None) -> Front
         file = files[name]
         lacking = sorted(set(outputs) - set(file.outputs)) + sorted({"image"} - set(file.inputs))
         if lacking:
-            raise ModelError(f"{file.path}: no {', '.join(lacking)} in the graph; it is not "
-                             f"HandTex's conversion; {FRONTEND_HINT}")  # fmt: skip
+            raise ModelError(
+                f"{file.path}: no {', '.join(lacking)} in the graph; it is not "
+                f"HandTex's conversion; {FRONTEND_HINT}"
+            )
         expected = name.removesuffix(".onnx")
         if file.metadata.get("handtex.model") != expected:
-            raise ModelError(f"{file.path}: metadata says it is a "
-                             f"{file.metadata.get('handtex.model')!r}, expected {expected!r}; "
-                             f"{FRONTEND_HINT}")  # fmt: skip
+            raise ModelError(
+                f"{file.path}: metadata says it is a "
+                f"{file.metadata.get('handtex.model')!r}, expected {expected!r}; "
+                f"{FRONTEND_HINT}"
+            )
         sizes[name] = int(file.inputs["image"][1])
     return FrontEndModels(
-        palm_session=sessions[PALM_FILE], landmark_session=sessions[LANDMARK_FILE],
-        palm_file=files[PALM_FILE], landmark_file=files[LANDMARK_FILE],
-        palm_size=sizes[PALM_FILE], landmark_size=sizes[LANDMARK_FILE],
-    )  # fmt: skip
+        palm_session=sessions[PALM_FILE],
+        landmark_session=sessions[LANDMARK_FILE],
+        palm_file=files[PALM_FILE],
+        landmark_file=files[LANDMARK_FILE],
+        palm_size=sizes[PALM_FILE],
+        landmark_size=sizes[LANDMARK_FILE],
+    )
 
 
 @dataclass
@@ -228,14 +249,17 @@ class Models:
     keypoint_file: ModelFile | None = None
     warmup_ms: dict[str, float] = field(default_factory=dict)
 
-    def regress_keypoints(self, keypoints_2d: np.ndarray, world: np.ndarray
-                          ) -> dict[str, np.ndarray]:  # fmt: skip
+    def regress_keypoints(
+        self, keypoints_2d: np.ndarray, world: np.ndarray
+    ) -> dict[str, np.ndarray]:
         """The keypoint regressor (`keypoint_regressor.onnx`, contract in
         export/keypoint_export.py) on a *right* hand: keypoints_2d (B, 21, 2) image pixels,
         world (B, 21, 3) metres -> cam, crop_center, crop_size, global_orient, hand_pose,
         betas (float64)."""
-        feed = {"keypoints_2d": np.ascontiguousarray(keypoints_2d, np.float32),
-                "world_landmarks": np.ascontiguousarray(world, np.float32)}  # fmt: skip
+        feed = {
+            "keypoints_2d": np.ascontiguousarray(keypoints_2d, np.float32),
+            "world_landmarks": np.ascontiguousarray(world, np.float32),
+        }
         outs = self.keypoint_session.run(list(KEYPOINT_OUTPUTS), feed)
         return {n: o.astype(np.float64) for n, o in zip(KEYPOINT_OUTPUTS, outs, strict=True)}
 
@@ -261,8 +285,11 @@ class Models:
         mid = time.perf_counter()
         self.complete(np.full((1, 64, 2), 0.5), np.full((1, 64, 3), 0.5), np.ones((1, 64), bool))
         end = time.perf_counter()
-        self.warmup_ms = {"regressor": 1000 * (mid - start), "completer": 1000 * (end - mid),
-                          **self.frontend.warm_up()}  # fmt: skip
+        self.warmup_ms = {
+            "regressor": 1000 * (mid - start),
+            "completer": 1000 * (end - mid),
+            **self.frontend.warm_up(),
+        }
         if self.keypoint_session is not None:
             start = time.perf_counter()
             self.regress_keypoints(np.zeros((1, 21, 2)), np.zeros((1, 21, 3)))
@@ -279,19 +306,24 @@ class Models:
             **self.frontend.describe(),
             "keypoint_regressor": self.keypoint_file.describe() if self.keypoint_file else None,
             "asset": {
-                "name": self.asset.name, "sha256": self.asset.sha256,
-                "num_vertices": self.asset.num_vertices, "num_faces": self.asset.num_faces,
+                "name": self.asset.name,
+                "sha256": self.asset.sha256,
+                "num_vertices": self.asset.num_vertices,
+                "num_faces": self.asset.num_faces,
                 "num_uvs": int(len(self.asset.uvs)),
             },
-            "crop_size": self.crop_size, "focal_length": self.focal_length,
+            "crop_size": self.crop_size,
+            "focal_length": self.focal_length,
             "texture_size": self.texture_size,
-            "onnxruntime": ort.__version__, "threads": self.threads,
+            "onnxruntime": ort.__version__,
+            "threads": self.threads,
             "warmup_ms": {k: round(v, 1) for k, v in self.warmup_ms.items()},
-        }  # fmt: skip
+        }
 
 
-def load_models(model_dir: str | Path, threads: int | None = None,
-                frontend_dir: str | Path | None = None) -> Models:  # fmt: skip
+def load_models(
+    model_dir: str | Path, threads: int | None = None, frontend_dir: str | Path | None = None
+) -> Models:
     """Open both graphs in `model_dir` and check that they fit together and fit the asset;
     open the front end in `frontend_dir` (default: `default_frontend_dir(model_dir)`).
 
@@ -310,8 +342,9 @@ def load_models(model_dir: str | Path, threads: int | None = None,
     com = _describe(paths[COMPLETER_FILE], com_sess)
     for file, kind in ((reg, "regressor"), (com, "texture_completer")):
         if _meta(file, "model") != kind:
-            raise ModelError(f"{file.path}: metadata says it is a {_meta(file, 'model')!r}, "
-                             f"expected {kind!r}")  # fmt: skip
+            raise ModelError(
+                f"{file.path}: metadata says it is a {_meta(file, 'model')!r}, expected {kind!r}"
+            )
     asset_name = _meta(reg, "asset_name")
     try:
         asset = load_asset(asset_name)
@@ -325,31 +358,48 @@ def load_models(model_dir: str | Path, threads: int | None = None,
                 f"{asset.sha256[:12]}...); re-export it from this checkout"
             )
     if int(_meta(reg, "num_vertices")) != asset.num_vertices:
-        raise ModelError(f"{reg.path}: {_meta(reg, 'num_vertices')} vertices, the asset has "
-                         f"{asset.num_vertices}")  # fmt: skip
+        raise ModelError(
+            f"{reg.path}: {_meta(reg, 'num_vertices')} vertices, the asset has {asset.num_vertices}"
+        )
     crop = int(_meta(reg, "crop_size"))
     texture = int(_meta(com, "texture_size"))
     if int(_meta(reg, "texture_size")) != texture:
-        raise ModelError(f"texture size: regressor metadata {_meta(reg, 'texture_size')}, "
-                         f"completer {texture}")  # fmt: skip
+        raise ModelError(
+            f"texture size: regressor metadata {_meta(reg, 'texture_size')}, completer {texture}"
+        )
     kp_sess, kp_file = None, None
     kp_path = model_dir / KEYPOINT_REGRESSOR_FILE
     if kp_path.is_file():  # optional: without it the fit starts from the landmarks alone
         kp_sess = _session(kp_path, threads)
         kp_file = _describe(kp_path, kp_sess)
         if _meta(kp_file, "asset_sha256") != asset.sha256:
-            raise ModelError(f"{kp_path} was exported for a different hand asset; re-export "
-                             "it from this checkout (python -m export keypoint-regressor)")
+            raise ModelError(
+                f"{kp_path} was exported for a different hand asset; re-export "
+                "it from this checkout (python -m export keypoint-regressor)"
+            )
         lacking = sorted(set(KEYPOINT_OUTPUTS) - set(kp_file.outputs))
         if lacking:
             raise ModelError(f"{kp_path}: no {', '.join(lacking)} outputs; re-export it")
     models = Models(
-        regressor_session=reg_sess, completer_session=com_sess, regressor_file=reg,
-        completer_file=com, asset=asset, crop_size=crop,
-        focal_length=float(_meta(reg, "focal_length")), texture_size=texture, threads=threads,
+        regressor_session=reg_sess,
+        completer_session=com_sess,
+        regressor_file=reg,
+        completer_file=com,
+        asset=asset,
+        crop_size=crop,
+        focal_length=float(_meta(reg, "focal_length")),
+        texture_size=texture,
+        threads=threads,
         frontend=load_frontend(frontend_dir or default_frontend_dir(model_dir), threads),
-        keypoint_session=kp_sess, keypoint_file=kp_file,
-    )  # fmt: skip
-    log.info("loaded %s and %s (asset %s, crop %d, texture %d)", reg.path, com.path,
-             asset_name, crop, texture)  # fmt: skip
+        keypoint_session=kp_sess,
+        keypoint_file=kp_file,
+    )
+    log.info(
+        "loaded %s and %s (asset %s, crop %d, texture %d)",
+        reg.path,
+        com.path,
+        asset_name,
+        crop,
+        texture,
+    )
     return models

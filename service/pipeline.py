@@ -234,15 +234,24 @@ def check_bbox(bbox: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
         raise RequestError(422, f"bbox: expected 4 finite numbers x1,y1,x2,y2, got {text!r}")
     x1, y1, x2, y2 = bbox
     if x2 - x1 < 1 or y2 - y1 < 1:
-        raise RequestError(422, f"bbox: x2 must exceed x1 and y2 exceed y1 by at least one "
-                                f"pixel (x1,y1,x2,y2 = {text})")  # fmt: skip
+        raise RequestError(
+            422,
+            f"bbox: x2 must exceed x1 and y2 exceed y1 by at least one "
+            f"pixel (x1,y1,x2,y2 = {text})",
+        )
     w, h = image_size
     if x2 <= 0 or y2 <= 0 or x1 >= w or y1 >= h:
-        raise RequestError(422, f"bbox {text} lies outside the {w}x{h} image; give the hand's "
-                                "box in the image's pixels (x right, y down)")  # fmt: skip
+        raise RequestError(
+            422,
+            f"bbox {text} lies outside the {w}x{h} image; give the hand's "
+            "box in the image's pixels (x right, y down)",
+        )
     if max(x2 - x1, y2 - y1) > BBOX_MAX_SCALE * max(w, h):
-        raise RequestError(422, f"bbox {text} is more than {BBOX_MAX_SCALE:g} times larger "
-                                f"than the {w}x{h} image; give the hand's box")  # fmt: skip
+        raise RequestError(
+            422,
+            f"bbox {text} is more than {BBOX_MAX_SCALE:g} times larger "
+            f"than the {w}x{h} image; give the hand's box",
+        )
     return bbox
 
 
@@ -320,9 +329,16 @@ class RenderView:
 class Pipeline:
     """Everything /reconstruct and /complete-texture compute, given loaded `Models`."""
 
-    def __init__(self, models: Models, texture_samples: int = 4000, render_max_side: int = 1280,
-                 overlay_alpha: float = 0.8, concurrency: int = 2,
-                 keep_observed: bool = True, mesh: str = "fit"):  # fmt: skip
+    def __init__(
+        self,
+        models: Models,
+        texture_samples: int = 4000,
+        render_max_side: int = 1280,
+        overlay_alpha: float = 0.8,
+        concurrency: int = 2,
+        keep_observed: bool = True,
+        mesh: str = "fit",
+    ):
         if mesh not in MESH_CHOICES:
             raise ValueError(f"mesh: expected one of {MESH_CHOICES}, got {mesh!r}")
         self.models = models
@@ -338,17 +354,21 @@ class Pipeline:
         asset = models.asset
         self._topology = {
             "right": (asset.faces.astype(np.int64), asset.faces_uv.astype(np.int64)),
-            "left": (mirror_faces(asset.faces.astype(np.int64)),
-                     mirror_faces(asset.faces_uv.astype(np.int64))),
-        }  # fmt: skip
+            "left": (
+                mirror_faces(asset.faces.astype(np.int64)),
+                mirror_faces(asset.faces_uv.astype(np.int64)),
+            ),
+        }
         self.uvs = asset.uvs.astype(np.float64)
         self.uv_mask = None if asset.uv_mask.shape[0] != models.texture_size else asset.uv_mask
         # The networks' own time is its own stage (palm_detector, landmark_network), apart
         # from the front end's numpy work around them (stage frontend), so the stages stay
         # disjoint. Each request computes in one thread: the timer is thread-local.
         self._local = threading.local()
-        self.frontend = HandFrontEnd(self._timed("palm_detector", models.frontend.palm),
-                                     self._timed("landmark_network", models.frontend.landmarks))
+        self.frontend = HandFrontEnd(
+            self._timed("palm_detector", models.frontend.palm),
+            self._timed("landmark_network", models.frontend.landmarks),
+        )
 
     @contextmanager
     def slot(self, timer: StageTimer) -> Iterator[None]:
@@ -378,8 +398,13 @@ class Pipeline:
 
     # -- /reconstruct ------------------------------------------------------------------------
 
-    def find_hands(self, image: np.ndarray, bbox: np.ndarray | None = None, hands: str = "one",
-                   timer: StageTimer | None = None) -> list[Hand]:  # fmt: skip
+    def find_hands(
+        self,
+        image: np.ndarray,
+        bbox: np.ndarray | None = None,
+        hands: str = "one",
+        timer: StageTimer | None = None,
+    ) -> list[Hand]:
         """Step 0: the hands in an (H, W, 3) uint8 photo, by decreasing presence.
 
         With `bbox` (4,): the one hand in it. Without: every hand the detector finds, or for
@@ -406,20 +431,29 @@ class Pipeline:
         if box is not None:
             return found
         if not found and hands == "one":
-            raise RequestError(422, f"no hand found in the {width}x{height} photo; send a photo "
-                                    "where a hand is visible, or give its box in bbox "
-                                    "(x1,y1,x2,y2)")  # fmt: skip
+            raise RequestError(
+                422,
+                f"no hand found in the {width}x{height} photo; send a photo "
+                "where a hand is visible, or give its box in bbox "
+                "(x1,y1,x2,y2)",
+            )
         return found[:1] if hands == "one" else found
 
     def reconstruct_hands(
-        self, image: np.ndarray, side: str = "auto", bbox: np.ndarray | None = None,
-        hands: str = "one", texture: bool = True, overlay: bool = True,
-        timer: StageTimer | None = None, found: list[Hand] | None = None,
+        self,
+        image: np.ndarray,
+        side: str = "auto",
+        bbox: np.ndarray | None = None,
+        hands: str = "one",
+        texture: bool = True,
+        overlay: bool = True,
+        timer: StageTimer | None = None,
+        found: list[Hand] | None = None,
         hooks: Sequence[HandHooks] | None = None,
         on_found: Callable[[list[Hand], np.ndarray], None] | None = None,
         on_view: Callable[[RenderView], None] | None = None,
         on_textures: Callable[[list[Reconstruction]], None] | None = None,
-    ) -> HandsResult:  # fmt: skip
+    ) -> HandsResult:
         """Steps 0-6 for every hand `find_hands` gives (one overlay with all of them).
 
         Args:
@@ -459,17 +493,31 @@ class Pipeline:
             own = StageTimer()
             hand_side = hand.side if side == "auto" else side
             if self.mesh == "fit":
-                rec = self.reconstruct_fitted(image, hand, hand_side, bbox,
-                                              texture=texture or overlay, overlay=False,
-                                              shade=overlay,
-                                              timer=own, small=small,
-                                              hooks=hooks[i] if hooks else None,
-                                              on_view=on_view)  # fmt: skip
+                rec = self.reconstruct_fitted(
+                    image,
+                    hand,
+                    hand_side,
+                    bbox,
+                    texture=texture or overlay,
+                    overlay=False,
+                    shade=overlay,
+                    timer=own,
+                    small=small,
+                    hooks=hooks[i] if hooks else None,
+                    on_view=on_view,
+                )
             else:
-                rec = self.reconstruct(image, hand_side, bbox if bbox is not None else hand.bbox,
-                                       texture=texture or overlay, overlay=False, timer=own,
-                                       shade=overlay, small=small,
-                                       on_view=on_view)  # fmt: skip
+                rec = self.reconstruct(
+                    image,
+                    hand_side,
+                    bbox if bbox is not None else hand.bbox,
+                    texture=texture or overlay,
+                    overlay=False,
+                    timer=own,
+                    shade=overlay,
+                    small=small,
+                    on_view=on_view,
+                )
             rec.hand = hand
             rec.timings_ms = own.total()
             timer.merge(own)
@@ -482,8 +530,9 @@ class Pipeline:
                 canvas = canvas.result() if canvas is not None else self.downscale(image).copy()
                 # Far to near, so a nearer hand covers a farther one where they overlap.
                 for rec in sorted(recs, key=lambda r: -float(r.translation[2])):
-                    self.draw_overlay(canvas, rec.view, rec.vertices, rec.faces, rec.faces_uv,
-                                      rec.texture)  # fmt: skip
+                    self.draw_overlay(
+                        canvas, rec.view, rec.vertices, rec.faces, rec.faces_uv, rec.texture
+                    )
                 result.overlay = canvas
             if len(recs) == 1:
                 recs[0].overlay = canvas
@@ -493,11 +542,17 @@ class Pipeline:
         return result
 
     def reconstruct(
-        self, image: np.ndarray, side: str = "right", bbox: np.ndarray | None = None,
-        texture: bool = True, overlay: bool = True, timer: StageTimer | None = None,
-        small: np.ndarray | None = None, shade: bool = False,
+        self,
+        image: np.ndarray,
+        side: str = "right",
+        bbox: np.ndarray | None = None,
+        texture: bool = True,
+        overlay: bool = True,
+        timer: StageTimer | None = None,
+        small: np.ndarray | None = None,
+        shade: bool = False,
         on_view: Callable[[RenderView], None] | None = None,
-    ) -> Reconstruction:  # fmt: skip
+    ) -> Reconstruction:
         """Steps 1-6 for one hand of known side and box on an (H, W, 3) uint8 RGB photo.
 
         Args:
@@ -530,28 +585,48 @@ class Pipeline:
                 orient, pose = mirror_rotmat(orient), mirror_rotmat(pose)
                 cam[1] = -cam[1]
             focal = float(full_image_focal(size, models.focal_length, models.crop_size))
-            translation = cam_crop_to_full(cam, np.asarray(centre, np.float64),
-                                           np.float64(crop_side), size, focal)  # fmt: skip
+            translation = cam_crop_to_full(
+                cam, np.asarray(centre, np.float64), np.float64(crop_side), size, focal
+            )
             verts_cam, joints_cam = verts + translation, joints + translation
             principal = (width / 2.0, height / 2.0)
             keypoints = perspective_projection(joints_cam, np.float64(focal), np.array(principal))
             faces, faces_uv = self.topology(side)
         result = Reconstruction(
-            side=side, image_size=(width, height), bbox=box, vertices=verts_cam, faces=faces,
-            uvs=self.uvs, faces_uv=faces_uv, joints=joints_cam, keypoints_2d=keypoints,
-            focal_length=(focal, focal), principal_point=principal, translation=translation,
+            side=side,
+            image_size=(width, height),
+            bbox=box,
+            vertices=verts_cam,
+            faces=faces,
+            uvs=self.uvs,
+            faces_uv=faces_uv,
+            joints=joints_cam,
+            keypoints_2d=keypoints,
+            focal_length=(focal, focal),
+            principal_point=principal,
+            translation=translation,
             global_orient=rotmat_to_axis_angle(orient).reshape(3),
-            hand_pose=rotmat_to_axis_angle(pose), betas=out["betas"][0],
-        )  # fmt: skip
-        return self.texture_and_overlay(result, image, texture, overlay, timer, small,
-                                        shade=shade, on_view=on_view)  # fmt: skip
+            hand_pose=rotmat_to_axis_angle(pose),
+            betas=out["betas"][0],
+        )
+        return self.texture_and_overlay(
+            result, image, texture, overlay, timer, small, shade=shade, on_view=on_view
+        )
 
     def reconstruct_fitted(
-        self, image: np.ndarray, hand: Hand, side: str, bbox: np.ndarray | None = None,
-        texture: bool = True, overlay: bool = True, timer: StageTimer | None = None,
-        small: np.ndarray | None = None, hooks: HandHooks | None = None, shade: bool = False,
+        self,
+        image: np.ndarray,
+        hand: Hand,
+        side: str,
+        bbox: np.ndarray | None = None,
+        texture: bool = True,
+        overlay: bool = True,
+        timer: StageTimer | None = None,
+        small: np.ndarray | None = None,
+        hooks: HandHooks | None = None,
+        shade: bool = False,
         on_view: Callable[[RenderView], None] | None = None,
-    ) -> Reconstruction:  # fmt: skip
+    ) -> Reconstruction:
         """Steps 1-2 by fitting instead of regressing (`HANDTEX_MESH=fit`): our hand fitted to
         the front end's 2D keypoints and metric world landmarks (`handtex.fit`, initialised
         from the landmarks), in HaMeR's full-image camera; then steps 3-6.
@@ -574,35 +649,63 @@ class Pipeline:
                 init = self.keypoint_init(hand, side, (width, height), focal)
         with timer.stage("fit"):
             # box_side: the fit's default, the keypoints' box, which is `hand.bbox`
-            fitted = self.fitter.fit(hand.keypoints, k, world=hand.world_landmarks, side=side,
-                                     init=init)  # fmt: skip
+            fitted = self.fitter.fit(
+                hand.keypoints, k, world=hand.world_landmarks, side=side, init=init
+            )
             if hooks.refine_fit is not None:
                 fitted = hooks.refine_fit(fitted)
         faces, faces_uv = self.topology(side)
         result = Reconstruction(
-            side=side, image_size=(width, height), bbox=box, vertices=fitted.vertices,
-            faces=faces, uvs=self.uvs, faces_uv=faces_uv, joints=fitted.keypoints,
-            keypoints_2d=fitted.keypoints_2d, focal_length=(focal, focal),
-            principal_point=principal, translation=fitted.translation,
-            global_orient=fitted.global_orient.reshape(3), hand_pose=fitted.hand_pose,
-            betas=fitted.betas, hand=hand, fit=fitted,
-        )  # fmt: skip
-        return self.texture_and_overlay(result, image, texture, overlay, timer, small,
-                                        hooks.texels, hooks.complete, shade,
-                                        on_view)  # fmt: skip
+            side=side,
+            image_size=(width, height),
+            bbox=box,
+            vertices=fitted.vertices,
+            faces=faces,
+            uvs=self.uvs,
+            faces_uv=faces_uv,
+            joints=fitted.keypoints,
+            keypoints_2d=fitted.keypoints_2d,
+            focal_length=(focal, focal),
+            principal_point=principal,
+            translation=fitted.translation,
+            global_orient=fitted.global_orient.reshape(3),
+            hand_pose=fitted.hand_pose,
+            betas=fitted.betas,
+            hand=hand,
+            fit=fitted,
+        )
+        return self.texture_and_overlay(
+            result,
+            image,
+            texture,
+            overlay,
+            timer,
+            small,
+            hooks.texels,
+            hooks.complete,
+            shade,
+            on_view,
+        )
 
-    def full_camera(self, image_size: tuple[int, int]
-                    ) -> tuple[float, tuple[float, float], np.ndarray]:  # fmt: skip
+    def full_camera(
+        self, image_size: tuple[int, int]
+    ) -> tuple[float, tuple[float, float], np.ndarray]:
         """HaMeR's full-image camera of a (W, H) photo: focal length (pixels), principal
         point (the centre) and intrinsics K (3, 3)."""
         width, height = image_size
-        focal = float(full_image_focal(np.array([width, height], np.float64),
-                                       self.models.focal_length, self.models.crop_size))
+        focal = float(
+            full_image_focal(
+                np.array([width, height], np.float64),
+                self.models.focal_length,
+                self.models.crop_size,
+            )
+        )
         principal = (width / 2.0, height / 2.0)
         return focal, principal, intrinsics(focal, principal)
 
-    def keypoint_init(self, hand: Hand, side: str, image_size: tuple[int, int],
-                      focal: float) -> HandParams:  # fmt: skip
+    def keypoint_init(
+        self, hand: Hand, side: str, image_size: tuple[int, int], focal: float
+    ) -> HandParams:
         """The fit's start from the keypoint regressor, in the photo's frame for `side`.
 
         The regressor reads a right hand: a left one is mirrored in the photo first
@@ -613,20 +716,31 @@ class Pipeline:
         if side == "left":
             keypoints, world = mirror_keypoints_2d(keypoints, width), mirror_points(world)
         out = self.models.regress_keypoints(keypoints[None], world[None])
-        translation = cam_crop_to_full(out["cam"][0], out["crop_center"][0],
-                                       out["crop_size"][0], np.array([width, height], float),
-                                       focal)  # fmt: skip
-        right = HandParams(out["global_orient"][0].reshape(3, 3), out["hand_pose"][0],
-                           out["betas"][0], translation)  # fmt: skip
+        translation = cam_crop_to_full(
+            out["cam"][0],
+            out["crop_center"][0],
+            out["crop_size"][0],
+            np.array([width, height], float),
+            focal,
+        )
+        right = HandParams(
+            out["global_orient"][0].reshape(3, 3), out["hand_pose"][0], out["betas"][0], translation
+        )
         return right.mirrored() if side == "left" else right
 
-    def texture_and_overlay(self, result: Reconstruction, image: np.ndarray, texture: bool,
-                            overlay: bool, timer: StageTimer, small: np.ndarray | None = None,
-                            texels: TexelMemory | None = None,
-                            complete: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
-                            shade: bool = False,
-                            on_view: Callable[[RenderView], None] | None = None,
-                            ) -> Reconstruction:  # fmt: skip
+    def texture_and_overlay(
+        self,
+        result: Reconstruction,
+        image: np.ndarray,
+        texture: bool,
+        overlay: bool,
+        timer: StageTimer,
+        small: np.ndarray | None = None,
+        texels: TexelMemory | None = None,
+        complete: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+        shade: bool = False,
+        on_view: Callable[[RenderView], None] | None = None,
+    ) -> Reconstruction:
         """Steps 3-6 for a placed mesh: rasterize, back-project, complete, keep the observed
         texels, overlay (what `texture`/`overlay` ask; an overlay needs the texture).
 
@@ -658,11 +772,17 @@ class Pipeline:
         # The photo's own texels do not depend on the completer: worked out on a helper
         # thread while it runs (onnxruntime leaves a core idle often enough that this hides
         # their ~2 ms instead of slowing the completer; measured here), blended in after.
-        observed = (self._helper.submit(self.observed_texels, kept_uv, kept_rgb)
-                    if self.keep_observed else None)  # fmt: skip
+        observed = (
+            self._helper.submit(self.observed_texels, kept_uv, kept_rgb)
+            if self.keep_observed
+            else None
+        )
         # So is the overlay's shading.
-        shading = (self._helper.submit(self.pixel_shade, view, verts_cam, faces)
-                   if overlay or shade else None)  # fmt: skip
+        shading = (
+            self._helper.submit(self.pixel_shade, view, verts_cam, faces)
+            if overlay or shade
+            else None
+        )
         if on_view is not None:  # now: the completer leaves the GIL to what it starts
             on_view(view)
         with timer.stage("completer"):
@@ -698,9 +818,14 @@ class Pipeline:
         small = Image.fromarray(image).resize((w, h), Image.Resampling.BILINEAR, reducing_gap=1.0)
         return np.asarray(small)
 
-    def render_view(self, image: np.ndarray, verts_cam: np.ndarray, faces: np.ndarray,
-                    k_full: np.ndarray, full_size: tuple[int, int] | None = None,
-                    ) -> RenderView:  # fmt: skip
+    def render_view(
+        self,
+        image: np.ndarray,
+        verts_cam: np.ndarray,
+        faces: np.ndarray,
+        k_full: np.ndarray,
+        full_size: tuple[int, int] | None = None,
+    ) -> RenderView:
         """Rasterize the mesh in its window of `image`, a photo of `full_size` (W, H)
         downscaled (`downscale`; default: not downscaled), whose camera is `k_full`."""
         height, width = image.shape[:2]
@@ -735,13 +860,17 @@ class Pipeline:
         per `faces_uv`, which goes with the faces the view was rasterized with)."""
         if view._uv is None or view._uv[0] is not faces_uv:
             ys, xs, _ = view.foreground
-            uv = (np.zeros((0, 2)) if view.frags is None else
-                  interpolate_at(self.uvs[faces_uv], view.frags.face_id, view.frags.bary, ys, xs))
+            uv = (
+                np.zeros((0, 2))
+                if view.frags is None
+                else interpolate_at(self.uvs[faces_uv], view.frags.face_id, view.frags.bary, ys, xs)
+            )
             view._uv = (faces_uv, uv)
         return view._uv[1]
 
-    def samples(self, view: RenderView, faces_uv: np.ndarray,
-                erode: int = ERODE) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    def samples(
+        self, view: RenderView, faces_uv: np.ndarray, erode: int = ERODE
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(L, 2) uv and (L, 3) rgb in [0, 1] of every visible pixel (`back_project`'s
         definition: row-major, eroded by `erode`)."""
         ys, xs, inside = view.foreground
@@ -778,15 +907,20 @@ class Pipeline:
 
     # -- the overlay -------------------------------------------------------------------------
 
-    def overlay(self, view: RenderView, verts_cam: np.ndarray, faces: np.ndarray,
-                faces_uv: np.ndarray, texture: np.ndarray) -> np.ndarray:  # fmt: skip
+    def overlay(
+        self,
+        view: RenderView,
+        verts_cam: np.ndarray,
+        faces: np.ndarray,
+        faces_uv: np.ndarray,
+        texture: np.ndarray,
+    ) -> np.ndarray:
         """(h, w, 3) uint8: the render-scale photo with the shaded, textured mesh on top."""
         out = view.image.copy()
         self.draw_overlay(out, view, verts_cam, faces, faces_uv, texture)
         return out
 
-    def pixel_shade(self, view: RenderView, verts_cam: np.ndarray,
-                    faces: np.ndarray) -> np.ndarray:  # fmt: skip
+    def pixel_shade(self, view: RenderView, verts_cam: np.ndarray, faces: np.ndarray) -> np.ndarray:
         """(L, 1) the overlay's Lambert shading at `view.foreground`'s pixels, once per view.
 
         Light from the camera: the surface faces it where its normal points towards -z.
@@ -798,8 +932,9 @@ class Pipeline:
                 view._shade = np.zeros((0, 1))
             else:
                 lambert = np.clip(-vertex_normals(verts_cam, faces)[:, 2:], 0.0, 1.0)
-                view._shade = interpolate_at(AMBIENT + DIFFUSE * lambert, view.frags.face_id,
-                                             view.frags.bary, ys, xs, faces)  # fmt: skip
+                view._shade = interpolate_at(
+                    AMBIENT + DIFFUSE * lambert, view.frags.face_id, view.frags.bary, ys, xs, faces
+                )
         return view._shade
 
     @staticmethod
@@ -810,8 +945,9 @@ class Pipeline:
         return (min(a for a, _ in spans), max(b for _, b in spans)) if spans else (0, 0)
 
     @staticmethod
-    def expected_rows(found: Sequence[Hand], image_size: tuple[int, int],
-                      height: int) -> tuple[int, int]:  # fmt: skip
+    def expected_rows(
+        found: Sequence[Hand], image_size: tuple[int, int], height: int
+    ) -> tuple[int, int]:
         """A guess, before any mesh is made, of `drawn_rows` in a render-scale photo `height`
         rows high of a (W, H) photo: each hand's keypoints' box grown by `MESH_REACH` of its
         longer side. (0, 0) when there is no hand."""
@@ -824,8 +960,15 @@ class Pipeline:
         r1 = math.ceil(scale * float((boxes[:, 3] + reach).max())) + 1
         return (min(max(0, r0), height), min(max(0, r1), height))
 
-    def draw_overlay(self, out: np.ndarray, view: RenderView, verts_cam: np.ndarray,
-                     faces: np.ndarray, faces_uv: np.ndarray, texture: np.ndarray) -> None:
+    def draw_overlay(
+        self,
+        out: np.ndarray,
+        view: RenderView,
+        verts_cam: np.ndarray,
+        faces: np.ndarray,
+        faces_uv: np.ndarray,
+        texture: np.ndarray,
+    ) -> None:
         """Blend the shaded, textured mesh of `view` into `out` (h, w, 3) uint8, C-contiguous
         (`view.image`'s size), in place."""
         if not out.flags.c_contiguous or out.shape != view.image.shape:

@@ -41,8 +41,9 @@ class Mano(BaseModel):
 class FitReport(BaseModel):
     """The Levenberg-Marquardt fit of the hand to the landmark keypoints (handtex.fit)."""
 
-    residual_px_before: float = Field(description="mean 2D distance, mesh keypoints to "
-                                      "landmarks, at the initialisation (pixels)")
+    residual_px_before: float = Field(
+        description="mean 2D distance, mesh keypoints to landmarks, at the initialisation (pixels)"
+    )
     residual_px_after: float = Field(description="the same after the fit (pixels)")
     iterations: int = Field(description="LM iterations run")
 
@@ -110,8 +111,7 @@ class HandsResponse(BaseModel):
         "empty when the photo has no hand"
     )
     overlay_png: str | None = Field(
-        description="base64 PNG, every hand's textured mesh over the photo; null when not "
-        "included"
+        description="base64 PNG, every hand's textured mesh over the photo; null when not included"
     )
     timings_ms: dict[str, float] = Field(
         description="milliseconds per stage summed over hands, and `total` (server side)"

@@ -54,8 +54,9 @@ def export_models(out: Path, preset: str = "tiny", completer_checkpoint: Path | 
 
     out.mkdir(parents=True, exist_ok=True)
     note = {"preset": preset, "note": "random weights, head zeroed: the framed mean hand"}
-    export_regressor(mean_hand_regressor(preset), out / "regressor.onnx",
-                     prov=provenance(None, note))  # fmt: skip
+    export_regressor(
+        mean_hand_regressor(preset), out / "regressor.onnx", prov=provenance(None, note)
+    )
     if completer_checkpoint is None:
         torch.manual_seed(0)
         completer = TextureCompleter(CompleterConfig(**TINY_COMPLETER)).eval()

@@ -20,8 +20,10 @@ def synth():
     return ds, ds[0]
 
 
-DRAWS = [AugmentDraw(1.2, np.deg2rad(35), np.array([4.0, -3.0]), np.ones(3)),
-         AugmentDraw(0.8, np.deg2rad(-60), np.zeros(2), np.ones(3))]  # fmt: skip
+DRAWS = [
+    AugmentDraw(1.2, np.deg2rad(35), np.array([4.0, -3.0]), np.ones(3)),
+    AugmentDraw(0.8, np.deg2rad(-60), np.zeros(2), np.ones(3)),
+]
 
 
 def project(points, k):
@@ -47,12 +49,21 @@ def test_keypoints_land_on_the_same_content(synth, d):
 def test_3d_and_2d_agree_after_rotation(synth, d):
     ds, sample = synth
     out = apply(sample, d)
-    np.testing.assert_allclose(project(out.keypoints_3d[:, :3], out.intrinsics),
-                               out.keypoints_2d[:, :2], atol=1e-2)  # fmt: skip
+    np.testing.assert_allclose(
+        project(out.keypoints_3d[:, :3], out.intrinsics), out.keypoints_2d[:, :2], atol=1e-2
+    )
     # the rotated global orientation poses the same mesh as the rotated vertices
     layer = HandLayer(ds.asset)
-    verts = layer(torch.tensor(out.global_orient[None]), torch.tensor(out.hand_pose[None]),
-                  torch.tensor(out.betas[None])).vertices[0].numpy() + out.cam_t  # fmt: skip
+    verts = (
+        layer(
+            torch.tensor(out.global_orient[None]),
+            torch.tensor(out.hand_pose[None]),
+            torch.tensor(out.betas[None]),
+        )
+        .vertices[0]
+        .numpy()
+        + out.cam_t
+    )
     np.testing.assert_allclose(verts, out.vertices, atol=1e-4)
     assert out.hand_mask.shape == sample.hand_mask.shape and out.hand_mask.any()
 

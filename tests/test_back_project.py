@@ -20,12 +20,25 @@ def _scene():
     v, f, uvs, fuv = box((1.0, 0.8, 0.6), n=3)
     verts = torch.tensor(v)
     rot = torch.tensor([[0.8, 0.0, 0.6], [0.0, 1.0, 0.0], [-0.6, 0.0, 0.8]], dtype=torch.float64)
-    posed = torch.stack([verts @ rot.T + torch.tensor([0.0, 0.0, 2.5]),
-                         verts @ rot + torch.tensor([0.1, -0.1, 2.2])])  # fmt: skip
+    posed = torch.stack(
+        [
+            verts @ rot.T + torch.tensor([0.0, 0.0, 2.5]),
+            verts @ rot + torch.tensor([0.1, -0.1, 2.2]),
+        ]
+    )
     faces, uvs, fuv = torch.tensor(f), torch.tensor(uvs), torch.tensor(fuv)
     tex = torch.tensor(checker(128, 4)).permute(2, 0, 1)[None]
-    out = render_textured(posed, faces, K, (SIZE, SIZE), tex, uvs, fuv, background=0.3,
-                          neighbours=edge_neighbours(faces))  # fmt: skip
+    out = render_textured(
+        posed,
+        faces,
+        K,
+        (SIZE, SIZE),
+        tex,
+        uvs,
+        fuv,
+        background=0.3,
+        neighbours=edge_neighbours(faces),
+    )
     return posed, faces, uvs, fuv, tex, out
 
 
@@ -79,8 +92,9 @@ def test_background_distance_gives_every_erosion_at_once() -> None:
             face_id[:] = 0
         distance = np_back_project.background_distance(face_id[0].numpy())
         for erode in range(4):
-            np.testing.assert_array_equal(distance > erode,
-                                          visible_mask(face_id, erode=erode)[0].numpy())
+            np.testing.assert_array_equal(
+                distance > erode, visible_mask(face_id, erode=erode)[0].numpy()
+            )
 
 
 def test_numpy_matches_torch() -> None:
@@ -90,9 +104,14 @@ def test_numpy_matches_torch() -> None:
         for i in range(2):
             image = out.rgb[i].permute(1, 2, 0).numpy()
             ours = np_back_project.back_project(
-                image, posed[i].numpy(), faces.numpy(), K.numpy(), uvs.numpy(), fuv.numpy(),
+                image,
+                posed[i].numpy(),
+                faces.numpy(),
+                K.numpy(),
+                uvs.numpy(),
+                fuv.numpy(),
                 erode=erode,
-            )  # fmt: skip
+            )
             valid = samples.valid[i]
             np.testing.assert_allclose(ours.uv, samples.uv[i][valid].numpy(), atol=1e-10)
             np.testing.assert_allclose(ours.rgb, samples.rgb[i][valid].numpy(), atol=1e-12)

@@ -46,8 +46,14 @@ def test_every_output_of_each_photo_and_the_corrupt_file_reported(first_run):
     (fail,) = summary["failures"]
     assert fail["path"].endswith("broken.jpg") and "truncated or corrupt" in fail["reason"]
     for name in ("hand", "sub/again"):
-        for suffix in (".json", "_hand0.glb", "_hand0.obj", "_hand0.mtl", "_hand0_texture.png",
-                       "_overlay.png"):  # fmt: skip
+        for suffix in (
+            ".json",
+            "_hand0.glb",
+            "_hand0.obj",
+            "_hand0.mtl",
+            "_hand0_texture.png",
+            "_overlay.png",
+        ):
             assert (out / f"{name}{suffix}").is_file(), f"{name}{suffix}"
     assert not list(out.rglob("broken*")) and not list(out.rglob(".*.tmp"))
 
@@ -73,8 +79,9 @@ def test_obj_and_glb_are_the_same_textured_mesh(first_run):
     mtl = (out / "hand_hand0.mtl").read_text()
     assert "map_Kd hand_hand0_texture.png" in mtl and "mtllib hand_hand0.mtl" in text[1]
     glb = trimesh.load(out / "hand_hand0.glb", force="mesh")
-    assert np.allclose(np.sort(glb.vertices[:, 0])[[0, -1]], np.sort(verts[:, 0])[[0, -1]],
-                       atol=1e-5)  # fmt: skip
+    assert np.allclose(
+        np.sort(glb.vertices[:, 0])[[0, -1]], np.sort(verts[:, 0])[[0, -1]], atol=1e-5
+    )
     texture = np.asarray(Image.open(out / "hand_hand0_texture.png"))
     assert texture.shape == (224, 224, 3) and texture.std() > 1
 
@@ -106,12 +113,15 @@ def test_format_and_hands_all_and_a_photo_without_a_hand(tmp_path):
     assert body.hands == [] and (out_all / "grey_overlay.png").is_file()
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["missing_folder"], "no such file or folder"),
-    (["IN", "--shard", "2/2"], "expected i/n"),
-    (["IN", "--format", "glb,stl"], "unknown stl"),
-    (["IN", "--workers", "0"], "--workers must be at least 1"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["missing_folder"], "no such file or folder"),
+        (["IN", "--shard", "2/2"], "expected i/n"),
+        (["IN", "--format", "glb,stl"], "unknown stl"),
+        (["IN", "--workers", "0"], "--workers must be at least 1"),
+    ],
+)
 def test_usage_errors_say_what_is_wrong(argv, message, folder, tmp_path, capsys):
     argv = [str(folder) if a == "IN" else a for a in argv]
     assert main([*argv, "--out", str(tmp_path / "o")]) == 2
@@ -124,12 +134,16 @@ def test_names_follow_the_folder_and_stay_unique(tmp_path):
         (tmp_path / rel).write_bytes(b"x")
     items = discover(tmp_path)
     assert [(it.name, it.video) for it in items] == [
-        ("a/photo_jpg", False), ("a/photo_png", False), ("b/photo", False), ("c/clip", True),
-    ]  # fmt: skip
+        ("a/photo_jpg", False),
+        ("a/photo_png", False),
+        ("b/photo", False),
+        ("c/clip", True),
+    ]
     (tmp_path / "out").mkdir()
     (tmp_path / "out" / "photo_overlay.png").write_bytes(b"x")  # a last run's output
     assert [it.name for it in discover(tmp_path, exclude=tmp_path / "out")] == [
-        it.name for it in items]  # fmt: skip
+        it.name for it in items
+    ]
     listing = tmp_path / "list.txt"
     listing.write_text("# shard 0\nb/photo.jpg\n\nc/clip.mp4\n")
     assert [it.name for it in discover(listing)] == ["b/photo", "c/clip"]

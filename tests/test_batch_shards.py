@@ -55,26 +55,58 @@ def test_shards_as_processes_partition_the_inputs_and_merge(folder, tmp_path):
     parts = [json.loads((out / f"summary-{i}-of-2.json").read_text()) for i in range(2)]
     names = [[r["name"] for r in part["records"]] for part in parts]
     assert names == [["a_right", "c_small"], ["b_left"]]  # round-robin over the sorted list
-    merge = subprocess.run([sys.executable, "-m", "service.batch.merge", str(out)], cwd=ROOT,
-                           capture_output=True, text=True, timeout=60)  # fmt: skip
+    merge = subprocess.run(
+        [sys.executable, "-m", "service.batch.merge", str(out)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert merge.returncode == 0, merge.stderr
     merged = json.loads((out / "summary.json").read_text())
     assert (merged["items"], merged["done"], merged["missing_shards"]) == (3, 3, [])
     assert sorted(p.name for p in out.glob("*.json") if "summary" not in p.name) == [
-        "a_right.json", "b_left.json", "c_small.json"]  # fmt: skip
+        "a_right.json",
+        "b_left.json",
+        "c_small.json",
+    ]
     (out / "summary-1-of-2.json").unlink()
-    again = subprocess.run([sys.executable, "-m", "service.batch.merge", str(out)], cwd=ROOT,
-                           capture_output=True, text=True, timeout=60)  # fmt: skip
+    again = subprocess.run(
+        [sys.executable, "-m", "service.batch.merge", str(out)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert again.returncode == 1 and "missing shard(s) [1] of 2" in again.stderr
     assert json.loads((out / "summary.json").read_text())["missing_shards"] == [1]
 
 
 def test_two_workers_answer_what_one_process_answers(folder, tmp_path):
     one, two = tmp_path / "one", tmp_path / "two"
-    assert main([str(folder), "--out", str(one), "--format", "json", "--threads", "1",
-                 "--no-progress"]) == 0  # fmt: skip
-    assert main([str(folder), "--out", str(two), "--format", "json", "--workers", "2",
-                 "--threads", "1", "--no-progress"]) == 0  # fmt: skip
+    assert (
+        main(
+            [str(folder), "--out", str(one), "--format", "json", "--threads", "1", "--no-progress"]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                str(folder),
+                "--out",
+                str(two),
+                "--format",
+                "json",
+                "--workers",
+                "2",
+                "--threads",
+                "1",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     for name in ("a_right", "b_left", "c_small"):
         a = json.loads((one / f"{name}.json").read_text())
         b = json.loads((two / f"{name}.json").read_text())

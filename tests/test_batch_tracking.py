@@ -17,8 +17,15 @@ def hand_at(x: float, y: float, presence: float = 0.9, right: float = 0.9) -> Ha
     """A 21-keypoint hand spread over a 100 px box at (x, y)."""
     grid = np.stack(np.meshgrid(np.linspace(0, 100, 7), np.linspace(0, 100, 3)), -1)
     kp = grid.reshape(-1, 2) + [x, y]
-    return Hand(kp, np.concatenate([kp, np.zeros((21, 1))], 1), np.zeros((21, 3)),
-                presence, right, "right", RotatedRect(x + 50, y + 50, 200, 200))  # fmt: skip
+    return Hand(
+        kp,
+        np.concatenate([kp, np.zeros((21, 1))], 1),
+        np.zeros((21, 3)),
+        presence,
+        right,
+        "right",
+        RotatedRect(x + 50, y + 50, 200, 200),
+    )
 
 
 @dataclass
@@ -88,15 +95,17 @@ def test_a_hand_over_a_tracked_one_is_not_a_second_track():
 
 
 def test_two_tracks_sliding_onto_one_hand_become_one():
-    front = ScriptedFrontEnd(detections={0: [hand_at(0, 0), hand_at(300, 0)]},
-                             moves={3: {300.0: hand_at(3, 0)}})  # fmt: skip
+    front = ScriptedFrontEnd(
+        detections={0: [hand_at(0, 0), hand_at(300, 0)]}, moves={3: {300.0: hand_at(3, 0)}}
+    )
     _, ids = run(front, 5, max_hands=2, detect_every=100)
     assert ids[2] == [0, 1] and ids[3] == [0]
 
 
 def test_side_is_the_mean_handedness():
-    front = ScriptedFrontEnd(detections={0: [hand_at(0, 0, right=0.9)]},
-                             moves={1: {0.0: hand_at(0, 0, right=0.3)}})  # fmt: skip
+    front = ScriptedFrontEnd(
+        detections={0: [hand_at(0, 0, right=0.9)]}, moves={1: {0.0: hand_at(0, 0, right=0.3)}}
+    )
     tracker, _ = run(front, 2, max_hands=1)
     assert tracker.live()[0].smoothed.side == "right"  # mean 0.6
     imposed, _ = run(ScriptedFrontEnd(detections={0: [hand_at(0, 0)]}), 1, side="left")

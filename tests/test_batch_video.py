@@ -34,8 +34,9 @@ def pipeline(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def moving(photo, tmp_path_factory):
-    return write_video(tmp_path_factory.mktemp("clips") / "moving.mp4",
-                       moving_frames(photo, FRAMES))  # fmt: skip
+    return write_video(
+        tmp_path_factory.mktemp("clips") / "moving.mp4", moving_frames(photo, FRAMES)
+    )
 
 
 def lines_of(path: Path) -> list[dict]:
@@ -66,8 +67,9 @@ def test_a_clip_is_tracked_with_one_detector_call(moving, tmp_path):
 
 
 def test_detector_on_every_frame_without_tracking(moving, pipeline, tmp_path):
-    record = process_video(moving, "m", tmp_path, pipeline, "auto", "one", ("json",),
-                           VideoSettings(track=False))  # fmt: skip
+    record = process_video(
+        moving, "m", tmp_path, pipeline, "auto", "one", ("json",), VideoSettings(track=False)
+    )
     report = json.loads((tmp_path / "m.json").read_text())
     assert record.frames == FRAMES and report["tracker"]["detector_calls"] == FRAMES
     assert report["tracker"]["tracking_crops"] == 0
@@ -84,8 +86,9 @@ def test_smoothing_steadies_a_still_hand(photo, pipeline, tmp_path):
     values = {}
     for smooth in (True, False):
         out = tmp_path / str(smooth)
-        process_video(clip, "s", out, pipeline, "auto", "one", ("json",),
-                      VideoSettings(smooth=smooth))  # fmt: skip
+        process_video(
+            clip, "s", out, pipeline, "auto", "one", ("json",), VideoSettings(smooth=smooth)
+        )
         values[smooth] = jitter(lines_of(out / "s.jsonl"))
     assert values[True] < 0.7 * values[False], values
 
@@ -93,8 +96,11 @@ def test_smoothing_steadies_a_still_hand(photo, pipeline, tmp_path):
 def test_the_texture_fills_in_as_the_hand_turns(photo, pipeline, tmp_path):
     clip = write_video(tmp_path / "turn.mp4", turning_frames(pipeline, photo, 8, 150.0))
     process_video(clip, "t", tmp_path, pipeline, "auto", "one", ("json",), VideoSettings())
-    coverage = [ln["hands"][0]["texture_coverage"] for ln in lines_of(tmp_path / "t.jsonl")
-                if ln["hands"] and ln["hands"][0]["track_id"] == 0]  # fmt: skip
+    coverage = [
+        ln["hands"][0]["texture_coverage"]
+        for ln in lines_of(tmp_path / "t.jsonl")
+        if ln["hands"] and ln["hands"][0]["track_id"] == 0
+    ]
     assert len(coverage) >= 6
     assert coverage[-1] > 1.5 * coverage[0], coverage
 
@@ -115,8 +121,10 @@ def test_a_broken_video_is_reported_and_skipped(moving, tmp_path):
 def test_two_hands_keep_their_ids_and_sides(photo, pipeline, tmp_path):
     # The hand's band of the photo above its mirror image (640 x 480): a right hand at the
     # top, a left hand at the bottom, both as large as in the photo.
-    pair = [np.concatenate([f[100:340], f[100:340, ::-1]], 0)
-            for f in moving_frames(photo, 6, shift=10.0)]  # fmt: skip
+    pair = [
+        np.concatenate([f[100:340], f[100:340, ::-1]], 0)
+        for f in moving_frames(photo, 6, shift=10.0)
+    ]
     clip = write_video(tmp_path / "pair.mp4", pair)
     process_video(clip, "p", tmp_path, pipeline, "auto", "all", ("json",), VideoSettings())
     lines = lines_of(tmp_path / "p.jsonl")

@@ -98,8 +98,9 @@ def test_warp_crop_matches_a_bilinear_reference_and_antialiases_big_reductions()
     def at(y, x):
         return padded[np.clip(y + 1, 0, 62), np.clip(x + 1, 0, 82)]
 
-    ref = ((1 - fy) * ((1 - fx) * at(y0, x0) + fx * at(y0, x0 + 1))
-           + fy * ((1 - fx) * at(y0 + 1, x0) + fx * at(y0 + 1, x0 + 1)))  # fmt: skip
+    ref = (1 - fy) * ((1 - fx) * at(y0, x0) + fx * at(y0, x0 + 1)) + fy * (
+        (1 - fx) * at(y0 + 1, x0) + fx * at(y0 + 1, x0 + 1)
+    )
     inside = (src[..., 0] > 0) & (src[..., 0] < 79) & (src[..., 1] > 0) & (src[..., 1] < 59)
     assert np.abs(crop - ref)[inside].max() <= 1.0  # OpenCV's fixed-point weights
     checker = ((np.indices((800, 800)).sum(0) % 2) * 255).astype(np.uint8)
@@ -116,7 +117,7 @@ def test_big_reductions_fill_the_crop_with_the_photo(size):
     crop = warp_crop(image, crop_matrix(np.array([w / 2, h / 2]), 1.02 * max(w, h), 64), 64)
     rows = np.flatnonzero(crop[:, 32, 0] > 100)
     cols = np.flatnonzero(crop[32, :, 0] > 100)
-    assert np.abs(crop[rows[1]:rows[-1], cols[1]:cols[-1]].astype(int) - 200).max() <= 1
+    assert np.abs(crop[rows[1] : rows[-1], cols[1] : cols[-1]].astype(int) - 200).max() <= 1
     assert cols[-1] - cols[0] >= 61 * w / max(w, h)  # the whole width: no column dropped
 
 

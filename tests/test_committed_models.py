@@ -61,8 +61,7 @@ def test_committed_completer_matches_its_checkpoint_and_a_re_export(tmp_path):
 
     model = load_completer(MODELS / "texture_completer.pt")
     completer_parity(model, COMPLETER, batches=(1, 3), lengths=(1, 37, 1000))
-    fresh = export_completer_checkpoint(MODELS / "texture_completer.pt", tmp_path, None, 17,
-                                        False)  # fmt: skip
+    fresh = export_completer_checkpoint(MODELS / "texture_completer.pt", tmp_path, None, 17, False)
     uv, rgb, valid, _ = padded_samples(2, 500, seed=3)
     feeds = {"uv": uv, "rgb": rgb, "valid": valid}
     a = session(COMPLETER).run(None, feeds)[0]

@@ -56,8 +56,9 @@ def test_padding_does_not_change_the_output(tiny):
     batch_uv = torch.cat([uv_p, torch.rand(1, 65, 2)])
     batch_rgb = torch.cat([rgb_p, torch.rand(1, 65, 3)])
     batch_valid = torch.cat([valid, torch.ones(1, 65, dtype=torch.bool)])
-    torch.testing.assert_close(tiny(batch_uv, batch_rgb, batch_valid)[:1], ref, atol=1e-5,
-                               rtol=1e-5)
+    torch.testing.assert_close(
+        tiny(batch_uv, batch_rgb, batch_valid)[:1], ref, atol=1e-5, rtol=1e-5
+    )
 
 
 def test_single_sample_and_all_padding_rows_are_finite(tiny):
@@ -80,12 +81,14 @@ def test_a_tiny_completer_overfits_a_few_textures():
     rows, cols = np.nonzero(textures[0].mask)
     rng = np.random.default_rng(0)
     pick = rng.choice(len(rows), 300, replace=False)
-    uv = torch.tensor(np.stack([(cols[pick] + 0.5) / 224, 1 - (rows[pick] + 0.5) / 224], -1),
-                      dtype=torch.float32).expand(2, -1, -1)  # fmt: skip
+    uv = torch.tensor(
+        np.stack([(cols[pick] + 0.5) / 224, 1 - (rows[pick] + 0.5) / 224], -1), dtype=torch.float32
+    ).expand(2, -1, -1)
     rgb = target[:, :, rows[pick], cols[pick]].transpose(1, 2)
     valid = torch.ones(2, 300, dtype=torch.bool)
-    net = TextureCompleter(CompleterConfig(embed_exp=5, layers=2, heads=2,
-                                           decoder_channels=[32, 32, 16, 16, 8]))  # fmt: skip
+    net = TextureCompleter(
+        CompleterConfig(embed_exp=5, layers=2, heads=2, decoder_channels=[32, 32, 16, 16, 8])
+    )
     opt = torch.optim.Adam(net.parameters(), 3e-3)
     # supervised on the whole texture: the completer must memorise both from 300 samples each
     m = mask[None, None].float().expand(2, 1, -1, -1)
@@ -103,6 +106,6 @@ def test_fourier_query_init_places_queries_on_their_cells():
     net = TextureCompleter(CompleterConfig(**TINY, query_init="fourier")).eval()
     d, dp = net.config.width, net.pos_embed.dim
     centre = torch.tensor([[0.5 / 7, 1 - 0.5 / 7]])  # query 0: top-left cell
-    torch.testing.assert_close(net.queries[:1, d - dp:], net.pos_embed(centre))
+    torch.testing.assert_close(net.queries[:1, d - dp :], net.pos_embed(centre))
     out = net(torch.rand(1, 30, 2), torch.rand(1, 30, 3), torch.ones(1, 30, dtype=torch.bool))
     assert torch.isfinite(out).all()

@@ -148,8 +148,11 @@ def test_shards_yield_samples_with_markers_on_keypoints(tmp_path):
         assert sample.right == bool(hand["right"])
         assert sample.has_pose
         np.testing.assert_allclose(sample.box_center, hand["center"])
-    assert [s.name for s in samples] == ["shard-000000/img_000/0", "shard-000000/img_001/0",
-                                         "shard-000000/img_001/1"]  # fmt: skip
+    assert [s.name for s in samples] == [
+        "shard-000000/img_000/0",
+        "shard-000000/img_001/0",
+        "shard-000000/img_001/1",
+    ]
 
 
 def test_shard_left_hand_is_mirrored(tmp_path):
@@ -157,8 +160,13 @@ def test_shard_left_hand_is_mirrored(tmp_path):
     left = list(HamerShards(path))[2]
     hand = hands[2]
     assert not left.right
-    unmirrored = crop_hand_sample(np.zeros((240, 320, 3), np.uint8), left.box_center,
-                                  left.box_size, True, hand["keypoints_2d"])  # fmt: skip
+    unmirrored = crop_hand_sample(
+        np.zeros((240, 320, 3), np.uint8),
+        left.box_center,
+        left.box_size,
+        True,
+        hand["keypoints_2d"],
+    )
     x = unmirrored.keypoints_2d[MARKED, 0]
     assert left.keypoints_2d[MARKED, 0] == pytest.approx(CROP_SIZE - x, abs=1e-4)
     assert marker_centroid(left.image, unmirrored.keypoints_2d[MARKED, :2]) is None
@@ -190,9 +198,11 @@ def test_shard_patterns_braces_globs_lists(tmp_path):
 
 def test_shards_are_read_lazily(tmp_path):
     path, _ = write_hamer_shard(tmp_path / "s.tar")
-    members = [("a.jpg", jpeg_bytes(marker_image(64, 64, (30.5, 30.5)))),
-               ("a.data.pyd", pickle.dumps([hamer_hand((30.5, 30.5), (32, 32), 0.2)])),
-               ("b.jpg", b"not read yet")]  # fmt: skip
+    members = [
+        ("a.jpg", jpeg_bytes(marker_image(64, 64, (30.5, 30.5)))),
+        ("a.data.pyd", pickle.dumps([hamer_hand((30.5, 30.5), (32, 32), 0.2)])),
+        ("b.jpg", b"not read yet"),
+    ]
     bad = write_tar(tmp_path / "bad.tar", members)
     it = iter(HamerShards([path, bad]))
     assert len([next(it) for _ in range(4)]) == 4  # the broken sample b is not touched yet
@@ -203,10 +213,12 @@ def test_shards_are_read_lazily(tmp_path):
 def test_malicious_data_pyd_is_refused_naming_the_sample(tmp_path):
     marker = tmp_path / "pwned"
     payload = [{"center": np.zeros(2), "scale": Reduces(os.makedirs, str(marker))}]
-    members = [("good.jpg", jpeg_bytes(marker_image(64, 64, (30.5, 30.5)))),
-               ("good.data.pyd", pickle.dumps([hamer_hand((30.5, 30.5), (32, 32), 0.2)])),
-               ("evil_017.jpg", jpeg_bytes(marker_image(64, 64, (30.5, 30.5)))),
-               ("evil_017.data.pyd", pickle.dumps(payload))]  # fmt: skip
+    members = [
+        ("good.jpg", jpeg_bytes(marker_image(64, 64, (30.5, 30.5)))),
+        ("good.data.pyd", pickle.dumps([hamer_hand((30.5, 30.5), (32, 32), 0.2)])),
+        ("evil_017.jpg", jpeg_bytes(marker_image(64, 64, (30.5, 30.5)))),
+        ("evil_017.data.pyd", pickle.dumps(payload)),
+    ]
     path = write_tar(tmp_path / "shard.tar", members)
     with pytest.raises(UnsafePickleError, match=r"shard\.tar: sample 'evil_017'.*os\.makedirs"):
         list(HamerShards(path))
@@ -216,8 +228,10 @@ def test_malicious_data_pyd_is_refused_naming_the_sample(tmp_path):
 def test_shard_missing_key_is_named(tmp_path):
     hand = hamer_hand((30.5, 30.5), (32, 32), 0.2)
     del hand["scale"]
-    members = [("k1.jpg", jpeg_bytes(marker_image(64, 64, (30.5, 30.5)))),
-               ("k1.data.pyd", pickle.dumps([hand]))]  # fmt: skip
+    members = [
+        ("k1.jpg", jpeg_bytes(marker_image(64, 64, (30.5, 30.5)))),
+        ("k1.data.pyd", pickle.dumps([hand])),
+    ]
     path = write_tar(tmp_path / "s.tar", members)
     with pytest.raises(ShardFormatError, match=r"sample 'k1' hand 0: data.pyd lacks \['scale'\]"):
         list(HamerShards(path))
@@ -243,22 +257,35 @@ def test_eval_npz_yields_samples(tmp_path):
     left = dataset[1]
     assert not left.keypoint_visible[3]  # conf 0 -> not visible
     assert left.keypoint_visible.sum() == 20
-    unmirrored = crop_hand_sample(np.zeros((200, 300, 3), np.uint8), left.box_center,
-                                  left.box_size, True, dataset.keypoints_2d[1])  # fmt: skip
+    unmirrored = crop_hand_sample(
+        np.zeros((200, 300, 3), np.uint8),
+        left.box_center,
+        left.box_size,
+        True,
+        dataset.keypoints_2d[1],
+    )
     assert left.keypoints_2d[MARKED, 0] == pytest.approx(
         CROP_SIZE - unmirrored.keypoints_2d[MARKED, 0]
     )
-    assert dataset.info(0) == {"imgname": EVAL_ROWS[0][0], "personid": 0,
-                               "extra_info": {"seq": "seq_a"}}  # fmt: skip
+    assert dataset.info(0) == {
+        "imgname": EVAL_ROWS[0][0],
+        "personid": 0,
+        "extra_info": {"seq": "seq_a"},
+    }
 
 
 def test_eval_npz_explicit_visibility_and_mano(tmp_path):
     vis = np.ones((2, 21), bool)
     vis[0, MARKED] = False
     pose = np.random.default_rng(0).normal(0, 0.3, (2, 48)).astype(np.float32)
-    extra = {"keypoint_visible": vis, "hand_pose": pose, "has_hand_pose": np.array([1.0, 0.0]),
-             "betas": np.ones((2, 10)), "has_betas": np.ones(2),
-             "hand_keypoints_3d": np.ones((2, 21, 4))}  # fmt: skip
+    extra = {
+        "keypoint_visible": vis,
+        "hand_pose": pose,
+        "has_hand_pose": np.array([1.0, 0.0]),
+        "betas": np.ones((2, 10)),
+        "has_betas": np.ones(2),
+        "hand_keypoints_3d": np.ones((2, 21, 4)),
+    }
     npz, images = write_eval_npz(tmp_path, extra=extra)
     dataset = HamerEvalDataset(npz, images)
     first, second = dataset[0], dataset[1]
@@ -338,9 +365,22 @@ def test_freihand_missing_things_are_named(tmp_path):
 
 # --- one structure for every source -------------------------------------------------------
 
-REQUIRED_FIELDS = {"image", "keypoints_2d", "keypoints_3d", "keypoint_visible", "box_center",
-                   "box_size", "image_size", "right", "global_orient", "hand_pose", "betas",
-                   "has_pose", "has_betas", "name"}  # fmt: skip
+REQUIRED_FIELDS = {
+    "image",
+    "keypoints_2d",
+    "keypoints_3d",
+    "keypoint_visible",
+    "box_center",
+    "box_size",
+    "image_size",
+    "right",
+    "global_orient",
+    "hand_pose",
+    "betas",
+    "has_pose",
+    "has_betas",
+    "name",
+}
 
 
 def _signature(sample: HandSample) -> dict[str, tuple]:

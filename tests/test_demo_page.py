@@ -714,8 +714,9 @@ def test_page_conventions_match_handtex(browser, service_url):
             np.reshape(got["uv"], (-1, 3, 2)), asset.uvs[asset.faces_uv], atol=1e-6
         )
         p = vertices * flip  # area-weighted vertex normals, the reference
-        face_normals = np.cross(p[asset.faces[:, 1]] - p[asset.faces[:, 0]],
-                                p[asset.faces[:, 2]] - p[asset.faces[:, 0]])  # fmt: skip
+        face_normals = np.cross(
+            p[asset.faces[:, 1]] - p[asset.faces[:, 0]], p[asset.faces[:, 2]] - p[asset.faces[:, 0]]
+        )
         vertex_normals = np.zeros_like(p)
         for k in range(3):
             np.add.at(vertex_normals, asset.faces[:, k], face_normals)

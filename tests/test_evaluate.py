@@ -18,9 +18,15 @@ def rows(n=2, shift=None, visible=None):
     gt3d = np.concatenate([rng.normal(0, 0.05, (n, 21, 3)), np.ones((n, 21, 1))], -1)
     verts = rng.normal(0, 0.05, (n, 30, 3))
     vis = np.ones((n, 21), bool) if visible is None else visible
-    return {"kp2d": list(kp2d), "gt2d": list(gt2d), "visible": list(vis),
-            "joints": list(gt3d[..., :3] * 2 + 1), "gt3d": list(gt3d),  # a similarity of gt
-            "verts": list(verts), "gt_verts": list(verts)}  # fmt: skip
+    return {
+        "kp2d": list(kp2d),
+        "gt2d": list(gt2d),
+        "visible": list(vis),
+        "joints": list(gt3d[..., :3] * 2 + 1),
+        "gt3d": list(gt3d),  # a similarity of gt
+        "verts": list(verts),
+        "gt_verts": list(verts),
+    }
 
 
 def test_box_side_uses_confident_keypoints():
@@ -58,8 +64,10 @@ def test_mean_regressor_reference_is_evaluated_without_a_checkpoint(tmp_path):
     from training.config import from_dict
     from training.stages import evaluate
 
-    cfg = from_dict(evaluate.Config, {"regressor": "mean:tiny", "heldout_count": 4,
-                                      "batch_size": 4, "threads": 1})  # fmt: skip
+    cfg = from_dict(
+        evaluate.Config,
+        {"regressor": "mean:tiny", "heldout_count": 4, "batch_size": 4, "threads": 1},
+    )
     flat = evaluate.run(cfg, tmp_path / "evaluate")
     table = json.loads((tmp_path / "evaluate/metrics.json").read_text())["synthetic"]
     assert [r["subset"] for r in table] == ["all", "visible", "occluded"]

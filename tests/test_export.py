@@ -26,6 +26,7 @@ from export.parity import (
 )
 from handtex.assets.format import load_asset
 from handtex.camera import CROP_SIZE, FOCAL_LENGTH, IMAGENET_MEAN, IMAGENET_STD
+from handtex.onnx_format import ONNX_OPSET
 from training.models import ONNX_OUTPUT_NAMES, Regressor
 from training.texture.completer import TEXTURE_SIZE, CompleterConfig, TextureCompleter
 
@@ -70,15 +71,22 @@ def test_regressor_graph_contract(regressor_export):
     assert _dims(graph.input[0]) == ["B", CROP_SIZE, CROP_SIZE, 3]
     assert [o.name for o in graph.output] == list(ONNX_OUTPUT_NAMES)
     assert all(_dims(o)[0] == "B" for o in graph.output)
-    outs = session(path).run(None, {"image": torch.zeros(3, 256, 256, 3, dtype=torch.uint8)
-                                    .numpy()})  # fmt: skip
+    outs = session(path).run(
+        None, {"image": torch.zeros(3, 256, 256, 3, dtype=torch.uint8).numpy()}
+    )
     shapes = dict(zip(ONNX_OUTPUT_NAMES, (o.shape for o in outs), strict=True))
     v = load_asset().vertices.shape[0]
-    assert shapes == {"vertices": (3, v, 3), "joints": (3, 21, 3), "keypoints_2d": (3, 21, 2),
-                      "cam": (3, 3), "global_orient": (3, 1, 3, 3),
-                      "hand_pose": (3, 15, 3, 3), "betas": (3, 10)}  # fmt: skip
+    assert shapes == {
+        "vertices": (3, v, 3),
+        "joints": (3, 21, 3),
+        "keypoints_2d": (3, 21, 2),
+        "cam": (3, 3),
+        "global_orient": (3, 1, 3, 3),
+        "hand_pose": (3, 15, 3, 3),
+        "betas": (3, 10),
+    }
     opset = {o.domain: o.version for o in onnx.load(str(path)).opset_import}
-    assert opset[""] >= 17
+    assert opset[""] == ONNX_OPSET
 
 
 def test_regressor_metadata(regressor_export):
@@ -141,9 +149,20 @@ def test_cli_all(tmp_path, capsys):
     metrics = tmp_path / "metrics.json"
     metrics.write_text(json.dumps({"l1": 0.1}))
     out = tmp_path / "out"
-    rc = main(["all", "--regressor-checkpoint", str(reg_ckpt),
-               "--completer-checkpoint", str(comp_ckpt),
-               "--out", str(out), "--metrics", str(metrics), "--quiet"])  # fmt: skip
+    rc = main(
+        [
+            "all",
+            "--regressor-checkpoint",
+            str(reg_ckpt),
+            "--completer-checkpoint",
+            str(comp_ckpt),
+            "--out",
+            str(out),
+            "--metrics",
+            str(metrics),
+            "--quiet",
+        ]
+    )
     assert rc == 0
     rows = json.loads(capsys.readouterr().out)
     assert [r["model"] for r in rows] == ["regressor", "texture_completer"]
@@ -155,5 +174,16 @@ def test_cli_all(tmp_path, capsys):
 
 
 def test_cli_missing_checkpoint(tmp_path):
-    assert main(["regressor", "--checkpoint", str(tmp_path / "nope.pt"), "--out",
-                 str(tmp_path), "--quiet"]) == 1  # fmt: skip
+    assert (
+        main(
+            [
+                "regressor",
+                "--checkpoint",
+                str(tmp_path / "nope.pt"),
+                "--out",
+                str(tmp_path),
+                "--quiet",
+            ]
+        )
+        == 1
+    )

@@ -53,8 +53,9 @@ def tiny_regressor(tmp_path_factory):
 def _float_initializers(path) -> set[str]:
     """Data type names of the graph's floating-point initializers."""
     names = {onnx.TensorProto.FLOAT: "float32", onnx.TensorProto.FLOAT16: "float16"}
-    return {names[t.data_type] for t in onnx.load(str(path)).graph.initializer
-            if t.data_type in names}  # fmt: skip
+    return {
+        names[t.data_type] for t in onnx.load(str(path)).graph.initializer if t.data_type in names
+    }
 
 
 def _single_assignment(path) -> None:
@@ -107,20 +108,25 @@ def test_toposort_emits_each_node_once():
     sort also carried it to the next pass: the fp16 graph's duplicate Mod outputs)."""
     from onnx import TensorProto, helper
 
-    nodes = [helper.make_node("Relu", ["b"], ["c"], name="C"),  # needs B's output
-             helper.make_node("Relu", ["x"], ["a"], name="A"),
-             helper.make_node("Relu", ["a"], ["b"], name="B")]  # ready once A ran  # fmt: skip
+    nodes = [
+        helper.make_node("Relu", ["b"], ["c"], name="C"),  # needs B's output
+        helper.make_node("Relu", ["x"], ["a"], name="A"),
+        helper.make_node("Relu", ["a"], ["b"], name="B"),
+    ]  # ready once A ran
     graph = helper.make_graph(
-        nodes, "g", [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1])],
+        nodes,
+        "g",
+        [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1])],
         [helper.make_tensor_value_info("c", TensorProto.FLOAT, [1])],
-    )  # fmt: skip
+    )
     _toposort(graph)
     assert [n.name for n in graph.node] == ["A", "B", "C"]
     bad = helper.make_graph(
-        [helper.make_node("Relu", ["missing"], ["y"])], "g",
+        [helper.make_node("Relu", ["missing"], ["y"])],
+        "g",
         [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1])],
         [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1])],
-    )  # fmt: skip
+    )
     with pytest.raises(ValueError):
         _toposort(bad)
 
@@ -139,9 +145,21 @@ def test_cli_writes_variants(tmp_path, capsys):
     save_regressor(reg_ckpt, Regressor("tiny"), "anny_right", 5, {"preset": "tiny"})
     save_completer(comp_ckpt, TextureCompleter(CompleterConfig(layers=2)), 7, {"x": 1})
     out = tmp_path / "out"
-    rc = main(["all", "--regressor-checkpoint", str(reg_ckpt),
-               "--completer-checkpoint", str(comp_ckpt), "--out", str(out),
-               "--precision", "fp16", "int8", "--quiet"])  # fmt: skip
+    rc = main(
+        [
+            "all",
+            "--regressor-checkpoint",
+            str(reg_ckpt),
+            "--completer-checkpoint",
+            str(comp_ckpt),
+            "--out",
+            str(out),
+            "--precision",
+            "fp16",
+            "int8",
+            "--quiet",
+        ]
+    )
     assert rc == 0
     rows = json.loads(capsys.readouterr().out)
     for row in rows:

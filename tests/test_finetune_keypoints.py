@@ -90,36 +90,49 @@ def test_predict_rows_pair_each_render_with_its_truth(renders):
 
 
 def _tiny(run_dir: Path, folder: Path, variant: str, steps: int) -> list[str]:
-    return [f"run_dir={run_dir}", f"finetune.variant={variant}",
-            f"finetune.keypoints.renders.folder={folder}",
-            "finetune.keypoints.renders.count=6", "finetune.keypoints.renders.heldout_count=4",
-            f"finetune.keypoints.renders.model_dir={ROOT / 'models'}",
-            f"finetune.keypoints.init={COMMITTED}",
-            f"finetune.completer={ROOT / 'models' / 'texture_completer.pt'}",
-            "finetune.texture.max_samples=300", "finetune.keypoints.train.batch_size=2",
-            f"finetune.keypoints.train.steps={steps}", "finetune.keypoints.train.log_every=1",
-            "finetune.keypoints.train.eval_every=2",
-            "finetune.keypoints.train.checkpoint_every=2"]  # fmt: skip
+    return [
+        f"run_dir={run_dir}",
+        f"finetune.variant={variant}",
+        f"finetune.keypoints.renders.folder={folder}",
+        "finetune.keypoints.renders.count=6",
+        "finetune.keypoints.renders.heldout_count=4",
+        f"finetune.keypoints.renders.model_dir={ROOT / 'models'}",
+        f"finetune.keypoints.init={COMMITTED}",
+        f"finetune.completer={ROOT / 'models' / 'texture_completer.pt'}",
+        "finetune.texture.max_samples=300",
+        "finetune.keypoints.train.batch_size=2",
+        f"finetune.keypoints.train.steps={steps}",
+        "finetune.keypoints.train.log_every=1",
+        "finetune.keypoints.train.eval_every=2",
+        "finetune.keypoints.train.checkpoint_every=2",
+    ]
 
 
 def test_tiny_runs_texture_term_moves_the_weights_and_resumes(renders, tmp_path):
     folder = renders[0]
     for variant in ("H", "control"):
         assert main(["--config", str(CONFIG), *_tiny(tmp_path / variant, folder, variant, 2)]) == 0
-    rows = {v: [json.loads(x) for x in (tmp_path / v / "finetune" / "scalars.jsonl")
-                .read_text().splitlines()] for v in ("H", "control")}  # fmt: skip
+    rows = {
+        v: [
+            json.loads(x)
+            for x in (tmp_path / v / "finetune" / "scalars.jsonl").read_text().splitlines()
+        ]
+        for v in ("H", "control")
+    }
     assert all(r["train/tex"] > 0 for r in rows["H"] if "train/loss" in r)
     assert not any("train/tex" in r for r in rows["control"])
     h, _ = load_keypoint_regressor(tmp_path / "H/finetune/keypoint_regressor.pt")
     c, state = load_keypoint_regressor(tmp_path / "control/finetune/keypoint_regressor.pt")
     assert state["step"] == 2 and state["config"]["regressor"] == "keypoints"
     # same seed, same batches: only L_tex can tell the two apart
-    diff = max((a - b).abs().max().item() for a, b in zip(h.parameters(), c.parameters(),
-                                                          strict=True))  # fmt: skip
+    diff = max(
+        (a - b).abs().max().item() for a, b in zip(h.parameters(), c.parameters(), strict=True)
+    )
     assert diff > 0
     base, _ = load_keypoint_regressor(COMMITTED)
-    assert any(not torch.equal(a, b) for a, b in zip(base.parameters(), c.parameters(),
-                                                     strict=True))  # fmt: skip
+    assert any(
+        not torch.equal(a, b) for a, b in zip(base.parameters(), c.parameters(), strict=True)
+    )
     assert main(["--config", str(CONFIG), *_tiny(tmp_path / "H", folder, "H", 3)]) == 0
     _, resumed = load_keypoint_regressor(tmp_path / "H/finetune/keypoint_regressor.pt")
     assert resumed["step"] == 3
@@ -158,11 +171,13 @@ def test_summary_pairs_each_variant_with_the_control_of_its_seed():
 
     def scores(occluded: float) -> dict:
         row = {"pck@0.10": occluded, "pa_mpjpe_mm": 10.0}
-        return {"renders": {"occluded": row}, "kinematic": {"pa_mpjpe_mm": 5.0},
-                "real": {"fitted": {"pck@0.10": 0.8}}}  # fmt: skip
+        return {
+            "renders": {"occluded": row},
+            "kinematic": {"pa_mpjpe_mm": 5.0},
+            "real": {"fitted": {"pck@0.10": 0.8}},
+        }
 
-    runs = {"control": {0: scores(0.30), 1: scores(0.20)},
-            "H": {0: scores(0.32), 1: scores(0.21)}}  # fmt: skip
+    runs = {"control": {0: scores(0.30), 1: scores(0.20)}, "H": {0: scores(0.32), 1: scores(0.21)}}
     out = summarise(runs)
     h = out["H"]["renders/occluded/pck@0.10"]
     assert h["mean"] == pytest.approx(0.265) and h["n"] == 2
@@ -176,9 +191,11 @@ def test_summary_pairs_each_variant_with_the_control_of_its_seed():
 def test_a_cache_of_another_engine_revision_is_loaded_never_rendered(renders, tmp_path):
     folder, train, _ = renders
     rev = train.meta["engine_revision"]
-    again, _ = load_renders(RendersConfig(folder=str(folder), count=6, heldout_count=4,
-                                          revision=rev))  # fmt: skip
+    again, _ = load_renders(
+        RendersConfig(folder=str(folder), count=6, heldout_count=4, revision=rev)
+    )
     assert np.array_equal(again.image, train.image)
     with pytest.raises(FileNotFoundError, match="cannot be rendered here"):
-        load_renders(RendersConfig(folder=str(tmp_path), count=6, heldout_count=4,
-                                   revision="0000000"))  # fmt: skip
+        load_renders(
+            RendersConfig(folder=str(tmp_path), count=6, heldout_count=4, revision="0000000")
+        )

@@ -45,8 +45,13 @@ def synthetic_hand(fitter, seed):
     t = np.array([rng.uniform(-0.1, 0.1), rng.uniform(-0.08, 0.08), rng.uniform(3.0, 4.0)])
     kp = out.keypoints + t
     world = out.keypoints - out.keypoints.mean(0)
-    return dict(params=HandParams(go, hp, betas, t), kp=kp, kp2d=project(kp, K), world=world,
-                verts=out.vertices + t)  # fmt: skip
+    return dict(
+        params=HandParams(go, hp, betas, t),
+        kp=kp,
+        kp2d=project(kp, K),
+        world=world,
+        verts=out.vertices + t,
+    )
 
 
 def px(a, b):
@@ -62,8 +67,7 @@ def test_recovers_a_synthetic_hand_from_the_landmark_initialiser(fitter, seed):
     assert pa_mpjpe(res.keypoints[None], h["kp"][None])[0] < 0.002
     assert pa_mpjpe(res.vertices[None], h["verts"][None])[0] < 0.003
     assert res.vertices.shape == (fitter.asset.num_vertices, 3) and res.hand_pose.shape == (15, 3)
-    np.testing.assert_allclose(axis_angle_to_matrix(res.hand_pose), res.hand_pose_rotmat,
-                               atol=1e-9)  # fmt: skip
+    np.testing.assert_allclose(axis_angle_to_matrix(res.hand_pose), res.hand_pose_rotmat, atol=1e-9)
     assert res.iterations >= 1 and res.ms > 0
 
 
@@ -75,7 +79,8 @@ def test_recovers_from_a_mean_hand_start(fitter):
     t = solve_translation(rest, h["kp2d"], K, np.ones(21))
     init = HandParams(go, np.zeros((15, 3)), np.zeros(10), t)
     res = HandFitter(fitter.asset, FitSettings(max_iterations=30)).fit(
-        h["kp2d"], K, world=h["world"], init=init)  # fmt: skip
+        h["kp2d"], K, world=h["world"], init=init
+    )
     assert res.residual_px_before > 10.0
     assert px(res.keypoints_2d, h["kp2d"]).mean() < 1.0
     assert pa_mpjpe(res.keypoints[None], h["kp"][None])[0] < 0.003
@@ -89,7 +94,8 @@ def test_an_outlier_keypoint_is_discounted_by_the_robust_loss(fitter):
     others = np.arange(21) != 8
     robust = fitter.fit(kp2d, K, world=h["world"])
     plain = HandFitter(fitter.asset, FitSettings(robust_2d=1e6, robust_3d=1e6)).fit(
-        kp2d, K, world=h["world"])  # fmt: skip
+        kp2d, K, world=h["world"]
+    )
     err_robust = px(robust.keypoints_2d, h["kp2d"])[others].mean()
     err_plain = px(plain.keypoints_2d, h["kp2d"])[others].mean()
     assert err_robust < 1.5 and err_robust < 0.5 * err_plain
@@ -116,15 +122,17 @@ def test_joint_limits_hold(fitter):
     angles[[1, 4, 7, 10], 0] = np.deg2rad(150.0)  # PIPs beyond their 110 degrees
     angles[0, 1] = np.deg2rad(-50.0)  # index MCP spread beyond 22 degrees
     go = axis_angle_to_matrix(np.array([0.3, 0.2, -0.1]))
-    kp = forward(fitter.asset, go, fitter.prior.angles_to_rotmats(angles), None,
-                 skin=False).keypoints + np.array([0.0, 0.0, 3.0])  # fmt: skip
+    kp = forward(
+        fitter.asset, go, fitter.prior.angles_to_rotmats(angles), None, skin=False
+    ).keypoints + np.array([0.0, 0.0, 3.0])
     world = kp - kp.mean(0)
     res = fitter.fit(project(kp, K), K, world=world)
     lo, hi = fitter.prior.limits[..., 0], fitter.prior.limits[..., 1]
     assert (res.angles >= lo - 1e-9).all() and (res.angles <= hi + 1e-9).all()
     assert np.isclose(res.angles[1, 0], hi[1, 0])  # held at the limit it was pushed past
-    np.testing.assert_allclose(fitter.prior.angles_to_rotmats(res.angles), res.hand_pose_rotmat,
-                               atol=1e-9)  # fmt: skip
+    np.testing.assert_allclose(
+        fitter.prior.angles_to_rotmats(res.angles), res.hand_pose_rotmat, atol=1e-9
+    )
     assert (np.abs(res.betas) <= 3.0).all()
 
 
@@ -141,10 +149,15 @@ def test_left_hands_fit_in_the_photos_frame(fitter):
     assert px(left.keypoints_2d, kp2d_left).mean() < 1.0
     np.testing.assert_allclose(left.translation, mirror_points(right.translation), atol=1e-9)
     # Its parameters are the left hand's own (un-mirrored, as the service returns them):
-    out = forward(fitter.asset, left.params.mirrored().global_orient,
-                  left.params.mirrored().hand_pose, left.betas)  # fmt: skip
-    np.testing.assert_allclose(mirror_points(out.vertices + mirror_points(left.translation)),
-                               left.vertices, atol=1e-9)  # fmt: skip
+    out = forward(
+        fitter.asset,
+        left.params.mirrored().global_orient,
+        left.params.mirrored().hand_pose,
+        left.betas,
+    )
+    np.testing.assert_allclose(
+        mirror_points(out.vertices + mirror_points(left.translation)), left.vertices, atol=1e-9
+    )
     # An init given in the left hand's frame (e.g. the service's un-mirrored regressor output).
     init = fitter.init_from_landmarks(mirror_points(h["world"]), kp2d_left, K, side="left")
     again = fitter.fit(kp2d_left, K, world=mirror_points(h["world"]), init=init, side="left")
@@ -159,5 +172,6 @@ def test_hand_keypoints_2d_of_a_fits_parameters_are_its_keypoints(fitter, side):
     if side == "left":
         kp2d, world = project(mirror_points(h["kp"]), K), mirror_points(world)
     fit = fitter.fit(kp2d, K, world=world, side=side)
-    np.testing.assert_allclose(hand_keypoints_2d(fitter.asset, fit.params, K, side),
-                               fit.keypoints_2d, atol=1e-9)  # fmt: skip
+    np.testing.assert_allclose(
+        hand_keypoints_2d(fitter.asset, fit.params, K, side), fit.keypoints_2d, atol=1e-9
+    )

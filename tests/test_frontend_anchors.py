@@ -50,9 +50,13 @@ def test_scales_without_fixed_size():
     assert anchor_scale(0.1484375, 0.75, 3, 4) == pytest.approx(0.75)
     assert anchor_scale(0.2, 0.6, 0, 1) == pytest.approx(0.4)
     opts = SsdAnchorOptions(
-        input_size_width=16, input_size_height=16, min_scale=0.2, max_scale=0.6,
-        strides=(8, 16), aspect_ratios=(1.0, 4.0),
-    )  # fmt: skip
+        input_size_width=16,
+        input_size_height=16,
+        min_scale=0.2,
+        max_scale=0.6,
+        strides=(8, 16),
+        aspect_ratios=(1.0, 4.0),
+    )
     a = ssd_anchors(opts)
     # Layer 0: 2 x 2 cells x (ratio 1, ratio 4, interpolated) ; layer 1: 1 cell x 3.
     assert a.shape == (2 * 2 * 3 + 3, 4)

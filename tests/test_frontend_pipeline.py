@@ -134,9 +134,11 @@ def test_landmarks_in_box_returns_the_painted_keypoints(angle_deg, mirror_first,
     image, pts = paint(rotate(HAND, math.radians(angle_deg)))
     fake = FakeLandmarks()
     settings = FrontEndSettings(
-        box_scale=1.4, mirror_first_pass=mirror_first, box_second_passes=1,
+        box_scale=1.4,
+        mirror_first_pass=mirror_first,
+        box_second_passes=1,
         mirror_second_pass=mirror_second,
-    )  # fmt: skip
+    )
     front = HandFrontEnd(None, fake, settings)
     bbox = np.r_[pts.min(0), pts.max(0)]
     hand = front.landmarks_in_box(image, bbox)
@@ -216,9 +218,12 @@ def test_detect_hands_merges_duplicates_and_drops_absent_hands():
     # one on nothing.
     shifted = box + np.r_[box[:2] - box[2:], box[2:] - box[:2]] / 2
     palm = FakePalm(
-        (640, 480), [box, shifted, far_box], [kp, kp, far_kp], [4.0, 2.0, 5.0],
+        (640, 480),
+        [box, shifted, far_box],
+        [kp, kp, far_kp],
+        [4.0, 2.0, 5.0],
         index=(1000, 1500, 10),
-    )  # fmt: skip
+    )
     fake = FakeLandmarks()
     hands = HandFrontEnd(palm, fake).detect_hands(image)
     assert fake.batches == [3, 6]
@@ -267,8 +272,10 @@ def test_the_mirrored_detector_view_is_the_letterboxed_view_flipped(shape):
     # detect_palms flips the first view instead of warping the photo again for the second.
     image = np.random.default_rng(shape[0]).integers(0, 256, (*shape, 3), dtype=np.uint8)
     full, mirrored = detector_views(shape[1], shape[0], mirror=True)
-    np.testing.assert_array_equal(warp_crop(image, mirrored, PALM_INPUT_SIZE),
-                                  warp_crop(image, full, PALM_INPUT_SIZE)[:, ::-1])
+    np.testing.assert_array_equal(
+        warp_crop(image, mirrored, PALM_INPUT_SIZE),
+        warp_crop(image, full, PALM_INPUT_SIZE)[:, ::-1],
+    )
 
 
 def test_detect_hands_with_all_views_in_one_call_and_a_pil_photo():

@@ -25,9 +25,14 @@ CROP_CORNERS = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
 
 @pytest.mark.parametrize(
     "end,expected",
-    [((0, -1), 0.0), ((1, 0), math.pi / 2), ((-1, 0), -math.pi / 2), ((0, 1), -math.pi),
-     ((1, -1), math.pi / 4)],
-)  # fmt: skip
+    [
+        ((0, -1), 0.0),
+        ((1, 0), math.pi / 2),
+        ((-1, 0), -math.pi / 2),
+        ((0, 1), -math.pi),
+        ((1, -1), math.pi / 4),
+    ],
+)
 def test_upright_rotation(end, expected):
     # y is down: (0, -1) already points up; fingers to the right need a quarter turn.
     assert upright_rotation((0, 0), end) == pytest.approx(expected)
@@ -153,5 +158,6 @@ def test_a_rects_mirrored_crop_is_its_plain_crop_flipped():
         image = rng.integers(0, 256, (120, 160, 3), dtype=np.uint8)
         rect = RotatedRect(*rng.uniform([0, 0, 10, 10, -3.2], [160, 120, 300, 300, 3.2]))
         plain = warp_crop(image, rect_to_crop_matrix(rect, 64), 64)
-        np.testing.assert_array_equal(warp_crop(image, rect_to_crop_matrix(rect, 64, True), 64),
-                                      plain[:, ::-1])
+        np.testing.assert_array_equal(
+            warp_crop(image, rect_to_crop_matrix(rect, 64, True), 64), plain[:, ::-1]
+        )

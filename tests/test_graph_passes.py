@@ -10,6 +10,7 @@ pytest.importorskip("onnxruntime")
 from export.graph_passes import drop_softmax_nan_guards  # noqa: E402
 from export.onnx_export import export_completer  # noqa: E402
 from export.parity import completer_parity  # noqa: E402
+from handtex.onnx_format import ONNX_IR_VERSION, ONNX_OPSET  # noqa: E402
 from training.texture.completer import CompleterConfig, TextureCompleter  # noqa: E402
 
 
@@ -37,7 +38,11 @@ def test_pass_removes_exactly_the_guard_pattern():
         helper.make_node("Where", ["nan", "zero", "p"], ["q"]),
         helper.make_node("Relu", ["q"], ["y"]),
     ]
-    model = helper.make_model(helper.make_graph(nodes, "g", [x], [y], [zero]))
+    model = helper.make_model(
+        helper.make_graph(nodes, "g", [x], [y], [zero]),
+        opset_imports=[helper.make_opsetid("", ONNX_OPSET)],
+        ir_version=ONNX_IR_VERSION,
+    )
     assert drop_softmax_nan_guards(model) == 1
     assert [n.op_type for n in model.graph.node] == ["Softmax", "Relu"]
     assert list(model.graph.node[1].input) == ["p"]
@@ -48,5 +53,6 @@ def test_pass_removes_exactly_the_guard_pattern():
     sess = ort.InferenceSession(model.SerializeToString(), providers=["CPUExecutionProvider"])
     inp = np.random.default_rng(0).normal(size=(2, 3)).astype(np.float32)
     e = np.exp(inp - inp.max(-1, keepdims=True))
-    np.testing.assert_allclose(sess.run(None, {"x": inp})[0], e / e.sum(-1, keepdims=True),
-                               rtol=1e-6)  # fmt: skip
+    np.testing.assert_allclose(
+        sess.run(None, {"x": inp})[0], e / e.sum(-1, keepdims=True), rtol=1e-6
+    )

@@ -31,10 +31,17 @@ HD, HDEPTH, HHEADS, DIM_HEAD, HMLP = 24, 2, 2, 8, 40
 INNER = HHEADS * DIM_HEAD
 N_TOKENS = 16 * 12
 SIZES = dict(
-    name="hamer-h@tiny", embed_dim=D, depth=DEPTH, num_heads=HEADS, head_dim=HD,
-    head_depth=HDEPTH, head_heads=HHEADS, head_dim_head=DIM_HEAD, head_mlp_dim=HMLP,
+    name="hamer-h@tiny",
+    embed_dim=D,
+    depth=DEPTH,
+    num_heads=HEADS,
+    head_dim=HD,
+    head_depth=HDEPTH,
+    head_heads=HHEADS,
+    head_dim_head=DIM_HEAD,
+    head_mlp_dim=HMLP,
     drop_path=0.0,
-)  # fmt: skip
+)
 
 
 def hamer_state_dict(seed: int = 0) -> dict[str, torch.Tensor]:
@@ -93,9 +100,14 @@ def hamer_state_dict(seed: int = 0) -> dict[str, torch.Tensor]:
 
 
 EXTRA_KEYS = (
-    "mano.betas", "mano.global_orient", "mano.faces_tensor", "mano.shapedirs",
-    "discriminator.D_conv1.weight", "discriminator.D_alljoints_out.bias", "initialized",
-)  # fmt: skip
+    "mano.betas",
+    "mano.global_orient",
+    "mano.faces_tensor",
+    "mano.shapedirs",
+    "discriminator.D_conv1.weight",
+    "discriminator.D_alljoints_out.bias",
+    "initialized",
+)
 
 
 @pytest.fixture(scope="module")
@@ -128,12 +140,16 @@ def lightning_checkpoint(mano, tmp_path_factory):
     try:
         torch.save(
             {
-                "epoch": 3, "global_step": 1200, "pytorch-lightning_version": "2.1.0",
-                "state_dict": sd, "optimizer_states": [{"state": {}}], "lr_schedulers": [],
+                "epoch": 3,
+                "global_step": 1200,
+                "pytorch-lightning_version": "2.1.0",
+                "state_dict": sd,
+                "optimizer_states": [{"state": {}}],
+                "lr_schedulers": [],
                 "hyper_parameters": {"cfg": CfgNode(MODEL=CfgNode(IMAGE_SIZE=256))},
             },
             path,
-        )  # fmt: skip
+        )
     finally:
         for k, v in saved.items():
             if v is None:
@@ -164,8 +180,13 @@ def hamer_reference(sd, x):
     """HaMeR's forward on raw checkpoint tensors (float64): (B, 3, 256, 192) normalised
     image -> 6D pose (B, 96), betas (B, 10), cam (B, 3)."""
     sd = {k: v.double() for k, v in sd.items()}
-    x = F.conv2d(x.double(), sd["backbone.patch_embed.proj.weight"],
-                 sd["backbone.patch_embed.proj.bias"], stride=16, padding=2)  # fmt: skip
+    x = F.conv2d(
+        x.double(),
+        sd["backbone.patch_embed.proj.weight"],
+        sd["backbone.patch_embed.proj.bias"],
+        stride=16,
+        padding=2,
+    )
     b, d, hp, wp = x.shape
     x = x.flatten(2).transpose(1, 2)
     pos = sd["backbone.pos_embed"]
@@ -224,9 +245,15 @@ def test_every_key_is_used_or_reported(imported, lightning_checkpoint):
     assert "MANO" in report.unused["mano.faces_tensor"]
     assert "training" in report.unused["discriminator.D_conv1.weight"]
     assert report.lightning_keys == sorted(
-        ["epoch", "global_step", "pytorch-lightning_version", "optimizer_states",
-         "lr_schedulers", "hyper_parameters"]
-    )  # fmt: skip
+        [
+            "epoch",
+            "global_step",
+            "pytorch-lightning_version",
+            "optimizer_states",
+            "lr_schedulers",
+            "hyper_parameters",
+        ]
+    )
     assert report.placeholders == ["yacs.config.CfgNode"]
     assert "unused" in report.summary()
 

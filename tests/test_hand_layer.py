@@ -113,14 +113,20 @@ def mirrored_asset(asset):
     """A left hand: the right asset reflected through x = 0 (as MANO's left hand is)."""
     sign = np.array([-1.0, 1.0, 1.0])
     return make_asset(
-        asset.name + "_left", asset.provenance,
-        vertices=mirror_points(asset.vertices), faces=mirror_faces(asset.faces),
-        uvs=asset.uvs, faces_uv=mirror_faces(asset.faces_uv), lbs_weights=asset.lbs_weights,
-        joints=mirror_points(asset.joints), parents=asset.parents,
+        asset.name + "_left",
+        asset.provenance,
+        vertices=mirror_points(asset.vertices),
+        faces=mirror_faces(asset.faces),
+        uvs=asset.uvs,
+        faces_uv=mirror_faces(asset.faces_uv),
+        lbs_weights=asset.lbs_weights,
+        joints=mirror_points(asset.joints),
+        parents=asset.parents,
         shapedirs=asset.shapedirs * sign[:, None],
         joint_shapedirs=asset.joint_shapedirs * sign[:, None],
-        tip_vertex_ids=asset.tip_vertex_ids, uv_mask=asset.uv_mask,
-    )  # fmt: skip
+        tip_vertex_ids=asset.tip_vertex_ids,
+        uv_mask=asset.uv_mask,
+    )
 
 
 def test_left_hand_mirroring_round_trips(layer, asset):

@@ -60,9 +60,16 @@ def test_noiseless_inputs_are_the_offset_truth():
 
 
 def test_noise_statistics_follow_the_config():
-    cfg = NoiseConfig(sigma_2d=[0.01, 0.02, 0.03, 0.04, 0.05], hand_scale_log_std=0.0,
-                      outlier_rate=0.0, finger_outlier_rate=0.0, world_sigma_mm=4.0,
-                      world_scale_mean=0.8, world_scale_log_std=0.0, clean_prob=0.0)  # fmt: skip
+    cfg = NoiseConfig(
+        sigma_2d=[0.01, 0.02, 0.03, 0.04, 0.05],
+        hand_scale_log_std=0.0,
+        outlier_rate=0.0,
+        finger_outlier_rate=0.0,
+        world_sigma_mm=4.0,
+        world_scale_mean=0.8,
+        world_scale_log_std=0.0,
+        clean_prob=0.0,
+    )
     gen = torch.Generator().manual_seed(0)
     n = 4000
     g2 = torch.Generator().manual_seed(1)
@@ -91,7 +98,8 @@ def test_ray_frame_is_the_camera_frame_turned_to_the_hand():
     centre = a["keypoints_3d"].amin(1) / 2 + a["keypoints_3d"].amax(1) / 2 + a["cam_t"]
     r = ray_rotations(centre)
     assert torch.allclose(b["keypoints_3d"], a["keypoints_3d"] @ r, atol=1e-6)
-    assert torch.allclose(b["global_orient"], r.transpose(1, 2)[:, None] @ a["global_orient"],
-                          atol=1e-6)  # fmt: skip
+    assert torch.allclose(
+        b["global_orient"], r.transpose(1, 2)[:, None] @ a["global_orient"], atol=1e-6
+    )
     d = centre / centre.norm(dim=-1, keepdim=True)
     assert torch.allclose(r[:, :, 2], d, atol=1e-6)

@@ -93,15 +93,28 @@ def test_cli(tmp_path, capsys):
     ckpt = tmp_path / "kp.pt"
     save_keypoint_regressor(ckpt, _model(), "anny_right", 3, {"data": {"noise": {"a": 1}}})
     out = tmp_path / "out"
-    assert export_main(["keypoint-regressor", "--checkpoint", str(ckpt), "--out", str(out),
-                        "--quiet"]) == 0  # fmt: skip
+    assert (
+        export_main(["keypoint-regressor", "--checkpoint", str(ckpt), "--out", str(out), "--quiet"])
+        == 0
+    )
     rows = json.loads(capsys.readouterr().out)
     assert rows[0]["model"] == "keypoint_regressor" and rows[0]["parity"]["joints"] < 1e-5
     meta = read_metadata(out / "keypoint_regressor.onnx")
     assert json.loads(meta["handtex.provenance"])["step"] == 3
     assert json.loads(meta["handtex.noise_model"]) == {"a": 1}
-    assert export_main(["keypoint-regressor", "--checkpoint", str(tmp_path / "no.pt"),
-                        "--out", str(out), "--quiet"]) == 1  # fmt: skip
+    assert (
+        export_main(
+            [
+                "keypoint-regressor",
+                "--checkpoint",
+                str(tmp_path / "no.pt"),
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 1
+    )
 
 
 MODELS = Path(__file__).resolve().parents[1] / "models"

@@ -63,8 +63,7 @@ def test_crop_camera_agrees_with_cam_crop_to_full_at_the_crop_focal():
     via_crop = crop_to_image(project_crop(pts, cam), centre, size)[0].numpy()
     image = np.array([640.0, 480.0])
     focal = FOCAL_LENGTH / CROP_SIZE * 180.0
-    t = cam_crop_to_full(cam[0].double().numpy(), centre[0].double().numpy(), 180.0, image,
-                         focal)  # fmt: skip
+    t = cam_crop_to_full(cam[0].double().numpy(), centre[0].double().numpy(), 180.0, image, focal)
     full = perspective_projection(pts[0].double().numpy() + t, focal, image / 2)
     np.testing.assert_allclose(via_crop, full, atol=1e-3)
 
@@ -88,8 +87,7 @@ def test_world_origin_does_not_matter_and_ablation_ignores_world():
     model.eval()
     kp, world = _inputs()
     a = model(kp, world).hand_pose
-    assert torch.allclose(a, model(kp, world + torch.tensor([0.1, -0.3, 0.5])).hand_pose,
-                          atol=1e-4)  # fmt: skip
+    assert torch.allclose(a, model(kp, world + torch.tensor([0.1, -0.3, 0.5])).hand_pose, atol=1e-4)
     assert not torch.allclose(a, model(kp, world * 1.5).hand_pose, atol=1e-2)
     two_d = KeypointRegressor(KeypointRegressorConfig(hidden=32, blocks=1, use_world=False))
     torch.nn.init.normal_(two_d.head.weight, std=0.1)

@@ -28,10 +28,16 @@ def test_cpu_config_builds_with_the_measured_noise():
 
 def test_tiny_run_checkpoints_and_resumes(tmp_path):
     run_dir = tmp_path / "run"
-    tiny = ["keypoints.model.hidden=32", "keypoints.model.blocks=1",
-            "keypoints.data.heldout_count=16", "keypoints.train.batch_size=8",
-            "keypoints.train.steps=4", "keypoints.train.eval_every=2",
-            "keypoints.train.checkpoint_every=2", "keypoints.train.log_every=1"]  # fmt: skip
+    tiny = [
+        "keypoints.model.hidden=32",
+        "keypoints.model.blocks=1",
+        "keypoints.data.heldout_count=16",
+        "keypoints.train.batch_size=8",
+        "keypoints.train.steps=4",
+        "keypoints.train.eval_every=2",
+        "keypoints.train.checkpoint_every=2",
+        "keypoints.train.log_every=1",
+    ]
     assert main(["--config", str(CPU), f"run_dir={run_dir}", *tiny]) == 0
     stage = run_dir / "keypoints"
     assert sorted(p.name for p in (stage / "checkpoints").glob("step_*.pt")) == [

@@ -55,7 +55,12 @@ def test_parameter_loss_only_where_ground_truth_exists():
 def test_default_weights_are_hamers():
     w = LossWeights()
     assert (w.keypoints_3d, w.keypoints_2d, w.global_orient, w.hand_pose, w.betas) == (
-        0.05, 0.01, 0.001, 0.001, 0.0005)  # fmt: skip
+        0.05,
+        0.01,
+        0.001,
+        0.001,
+        0.0005,
+    )
     assert w.camera == 0.0  # ours, off unless a config asks (HaMeR has no camera term)
 
 

@@ -23,6 +23,7 @@ from PIL import Image
 
 from handtex.assets import build_mediapipe as bm
 from handtex.assets.tflite_onnx import same_padding
+from handtex.onnx_format import ONNX_OPSET
 
 ort = pytest.importorskip("onnxruntime")
 
@@ -134,7 +135,7 @@ def test_graph_checker_opset_and_metadata(name):
     model = MODELS[name]
     proto = onnx.load(str(MODELS_DIR / model.onnx_file))
     onnx.checker.check_model(proto, full_check=True)
-    assert [(o.domain, o.version) for o in proto.opset_import] == [("", 17)]
+    assert [(o.domain, o.version) for o in proto.opset_import] == [("", ONNX_OPSET)]
     # fp32 weights only: the wheel's fp16 constants are widened at conversion
     assert {t.data_type for t in proto.graph.initializer} <= {
         onnx.TensorProto.FLOAT,
@@ -406,20 +407,55 @@ RELU6 = 3
 def _conv_case(m: TinyTFLite, rng) -> int:
     x = m.tensor([1, 7, 8, 3])
     w = m.const(rng.normal(size=(4, 3, 3, 3)))
-    y = m.op("CONV_2D", [x, w, m.const(rng.normal(size=4))], [1, 4, 4, 4], "Conv2DOptions",
-             Padding=SAME, StrideH=2, StrideW=2, FusedActivationFunction=RELU6)  # fmt: skip
+    y = m.op(
+        "CONV_2D",
+        [x, w, m.const(rng.normal(size=4))],
+        [1, 4, 4, 4],
+        "Conv2DOptions",
+        Padding=SAME,
+        StrideH=2,
+        StrideW=2,
+        FusedActivationFunction=RELU6,
+    )
     d = m.const(rng.normal(size=(1, 3, 3, 8)))
-    return m.op("DEPTHWISE_CONV_2D", [y, d, m.const(rng.normal(size=8))], [1, 4, 4, 8],
-                "DepthwiseConv2DOptions", Padding=SAME, StrideH=1, StrideW=1,
-                DepthMultiplier=2, DilationHFactor=2, DilationWFactor=2)  # fmt: skip
+    return m.op(
+        "DEPTHWISE_CONV_2D",
+        [y, d, m.const(rng.normal(size=8))],
+        [1, 4, 4, 8],
+        "DepthwiseConv2DOptions",
+        Padding=SAME,
+        StrideH=1,
+        StrideW=1,
+        DepthMultiplier=2,
+        DilationHFactor=2,
+        DilationWFactor=2,
+    )
 
 
 def _pool_pad_case(m: TinyTFLite, rng) -> int:
     x = m.tensor([1, 9, 7, 2])
-    p = m.op("MAX_POOL_2D", [x], [1, 5, 4, 2], "Pool2DOptions", Padding=SAME, StrideH=2,
-             StrideW=2, FilterHeight=3, FilterWidth=3)  # fmt: skip
-    a = m.op("AVERAGE_POOL_2D", [p], [1, 5, 4, 2], "Pool2DOptions", Padding=SAME, StrideH=1,
-             StrideW=1, FilterHeight=3, FilterWidth=2)  # fmt: skip
+    p = m.op(
+        "MAX_POOL_2D",
+        [x],
+        [1, 5, 4, 2],
+        "Pool2DOptions",
+        Padding=SAME,
+        StrideH=2,
+        StrideW=2,
+        FilterHeight=3,
+        FilterWidth=3,
+    )
+    a = m.op(
+        "AVERAGE_POOL_2D",
+        [p],
+        [1, 5, 4, 2],
+        "Pool2DOptions",
+        Padding=SAME,
+        StrideH=1,
+        StrideW=1,
+        FilterHeight=3,
+        FilterWidth=2,
+    )
     pads = m.const(np.array([[0, 0], [1, 2], [0, 1], [1, 3]]))
     return m.op("PAD", [a, pads], [1, 8, 5, 6], "PadOptions")
 
@@ -428,8 +464,13 @@ def _resize_case(mode: str):
     def build(m: TinyTFLite, rng) -> int:
         x = m.tensor([1, 5, 6, 2])
         flags = {"AlignCorners": mode == "align_corners", "HalfPixelCenters": mode == "half"}
-        return m.op("RESIZE_BILINEAR", [x, m.const(np.array([9, 11]))], [1, 9, 11, 2],
-                    "ResizeBilinearOptions", **flags)  # fmt: skip
+        return m.op(
+            "RESIZE_BILINEAR",
+            [x, m.const(np.array([9, 11]))],
+            [1, 9, 11, 2],
+            "ResizeBilinearOptions",
+            **flags,
+        )
 
     return build
 
@@ -438,15 +479,17 @@ def _concat_reshape_dense_case(m: TinyTFLite, rng) -> int:
     x = m.tensor([1, 4, 5, 3])
     w = m.const(rng.normal(size=(2, 1, 1, 3)))
     b = m.const(np.zeros(2))  # LiteRT's CONV_2D insists on a bias
-    c = m.op("CONV_2D", [x, w, b], [1, 4, 5, 2], "Conv2DOptions", Padding=VALID, StrideH=1,
-             StrideW=1)  # fmt: skip
+    c = m.op(
+        "CONV_2D", [x, w, b], [1, 4, 5, 2], "Conv2DOptions", Padding=VALID, StrideH=1, StrideW=1
+    )
     cat = m.op("CONCATENATION", [x, c], [1, 4, 5, 5], "ConcatenationOptions", Axis=-1)
     biased = m.op("ADD", [cat, m.const(rng.normal(size=5))], [1, 4, 5, 5], "AddOptions")
     scaled = m.op("MUL", [m.const(rng.normal(size=(1, 5))), biased], [1, 4, 5, 5], "MulOptions")
     flat = m.op("RESHAPE", [scaled, m.const(np.array([1, -1]))], [1, 100])
     fc = m.const(rng.normal(size=(6, 100)))
-    dense = m.op("FULLY_CONNECTED", [flat, fc, m.const(rng.normal(size=6))], [1, 6],
-                 "FullyConnectedOptions")  # fmt: skip
+    dense = m.op(
+        "FULLY_CONNECTED", [flat, fc, m.const(rng.normal(size=6))], [1, 6], "FullyConnectedOptions"
+    )
     return m.op("LOGISTIC", [dense], [1, 6])
 
 

@@ -50,8 +50,10 @@ def test_import_direction():
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1]
-    forbidden = {"handtex": {"training", "export", "service", "bench"},
-                 "service": {"training", "export", "bench", "torch"}}  # fmt: skip
+    forbidden = {
+        "handtex": {"training", "export", "service", "bench"},
+        "service": {"training", "export", "bench", "torch"},
+    }
     offenders = []
     for package, banned in forbidden.items():
         for path in sorted((root / package).rglob("*.py")):

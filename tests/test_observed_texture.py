@@ -23,17 +23,18 @@ def test_dense_region_is_kept_far_region_is_completed_border_is_blended():
     completed = np.full((T, T, 3), 0.9)
     out = keep_observed(completed, centres[left], truth[left])
     truth = truth.reshape(T, T, 3)
-    np.testing.assert_allclose(out[:, 2:T // 2 - 2], truth[:, 2:T // 2 - 2], atol=1e-6)
-    np.testing.assert_allclose(out[:, T // 2 + 5:], 0.9)  # nothing seen (4 sigma away)
+    np.testing.assert_allclose(out[:, 2 : T // 2 - 2], truth[:, 2 : T // 2 - 2], atol=1e-6)
+    np.testing.assert_allclose(out[:, T // 2 + 5 :], 0.9)  # nothing seen (4 sigma away)
     # across the border the blue channel goes from the seen 0.3 to the completed 0.9
-    blue = out[T // 2, T // 2 - 2:T // 2 + 3, 2]
+    blue = out[T // 2, T // 2 - 2 : T // 2 + 3, 2]
     assert np.all(np.diff(blue) >= -1e-9) and 0.3 - 1e-9 <= blue.min() and blue.max() <= 0.9
 
 
 def test_sparse_samples_weigh_little_and_nothing_seen_changes_nothing():
     completed = np.random.default_rng(0).random((T, T, 3))
-    np.testing.assert_array_equal(keep_observed(completed, np.zeros((0, 2)), np.zeros((0, 3))),
-                                  completed)  # fmt: skip
+    np.testing.assert_array_equal(
+        keep_observed(completed, np.zeros((0, 2)), np.zeros((0, 3))), completed
+    )
     _, confidence = observed_texture(np.array([[0.5, 0.5]]), np.array([[1.0, 1.0, 1.0]]), T)
     assert confidence.max() < 0.5  # one lone sample does not overrule the completer
 

@@ -18,7 +18,7 @@ from training.photometric import (
     predicted_camera_vertices,
     subsample,
     texture_loss,
-)  # fmt: skip
+)
 from training.synth.engine import SynthConfig, SyntheticHands
 from training.texture.completer import CompleterConfig, TextureCompleter
 
@@ -74,8 +74,10 @@ def test_gt_mesh_beats_perturbed(sample, mesh):
         moved = verts + torch.tensor(shift) * depth / 5
         assert texture_loss(image, moved, k, completer, mesh).loss > gt
     angle = np.deg2rad(25)
-    rot = torch.tensor([[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0],
-                        [0, 0, 1]], dtype=torch.float32)  # fmt: skip
+    rot = torch.tensor(
+        [[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]],
+        dtype=torch.float32,
+    )
     rotated = (verts - centre) @ rot.T + centre
     assert texture_loss(image, rotated, k, completer, mesh).loss > gt
 
@@ -111,8 +113,9 @@ def test_trained_completer_prefers_gt_mesh(sample, mesh):
     depth = float(verts[0, :, 2].mean())
     with torch.no_grad():
         gt = texture_loss(image, verts, k, completer, mesh).loss
-        moved = texture_loss(image, verts + torch.tensor([0.03, 0, 0]) * depth, k, completer,
-                             mesh).loss  # fmt: skip
+        moved = texture_loss(
+            image, verts + torch.tensor([0.03, 0, 0]) * depth, k, completer, mesh
+        ).loss
     assert moved > gt
 
 

@@ -19,8 +19,9 @@ def test_pck_counts_per_joint_and_ignores_low_confidence():
     assert out[0.05] == pytest.approx((0.5 + 0.0) / 2)
     assert out[0.10] == pytest.approx((1.0 + 0.0) / 2)
     assert out[0.15] == pytest.approx((1.0 + 1.0) / 2)
-    only_sample0 = pck(pred, gt, conf, np.array([100.0, 100.0]),
-                       select=np.array([[True, True], [False, False]]))  # fmt: skip
+    only_sample0 = pck(
+        pred, gt, conf, np.array([100.0, 100.0]), select=np.array([[True, True], [False, False]])
+    )
     assert only_sample0[0.10] == pytest.approx((1.0 + 0.0) / 2)
 
 

@@ -56,9 +56,11 @@ def test_angles_to_rotmats_composes_twist_abduction_flexion_and_inverts():
     r = prior.angles_to_rotmats(angles)
     f = prior.frames
     for j in (0, 5, 12):  # index MCP, middle DIP, thumb CMC: explicit composition
-        ref = (Rotation.from_rotvec(f[j][:, 0] * angles[:, j, 0:1])
-               * Rotation.from_rotvec(f[j][:, 1] * angles[:, j, 1:2])
-               * Rotation.from_rotvec(f[j][:, 2] * angles[:, j, 2:3])).as_matrix()  # fmt: skip
+        ref = (
+            Rotation.from_rotvec(f[j][:, 0] * angles[:, j, 0:1])
+            * Rotation.from_rotvec(f[j][:, 1] * angles[:, j, 1:2])
+            * Rotation.from_rotvec(f[j][:, 2] * angles[:, j, 2:3])
+        ).as_matrix()
         np.testing.assert_allclose(r[:, j], ref, atol=1e-12)
     np.testing.assert_allclose(prior.rotmats_to_angles(r), angles, atol=1e-10)
     # Bone-direction IK: the direction a pose gives its bone is undone to (flex, abd).

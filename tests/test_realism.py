@@ -20,8 +20,12 @@ def test_mirrored_keypoints_land_on_the_same_content():
 
 def _hand(kp: np.ndarray, side: str) -> dict:
     box = keypoint_box(kp)
-    return {"keypoints": np.concatenate([kp, np.ones((21, 1))], 1), "side": side,
-            "norm": float(np.max(box[2:] - box[:2])), "source": side}  # fmt: skip
+    return {
+        "keypoints": np.concatenate([kp, np.ones((21, 1))], 1),
+        "side": side,
+        "norm": float(np.max(box[2:] - box[:2])),
+        "source": side,
+    }
 
 
 def _read(kp: np.ndarray, presence: float, right: float) -> dict:
@@ -39,23 +43,37 @@ def test_perfect_reads_score_one_and_shifted_reads_zero():
     assert fig["presence_median"] == pytest.approx(0.9)
     assert fig["left"]["pck@0.05"] == 1.0
     # 0.2 of the box's longer side off, every side read wrong
-    shifted = [_read(k + 0.2 * h["norm"], 0.1, 0.5 if s == "left" else 0.2)
-               for k, h, s in zip(kps, hands, sides, strict=True)]  # fmt: skip
+    shifted = [
+        _read(k + 0.2 * h["norm"], 0.1, 0.5 if s == "left" else 0.2)
+        for k, h, s in zip(kps, hands, sides, strict=True)
+    ]
     fig = summarise(shifted, hands)["default"]
     assert fig["all"]["pck@0.15"] == 0.0 and fig["handedness_accuracy"] == 0.0
     assert fig["presence_above_threshold"] == 0.0
 
 
 def test_markdown_has_a_row_per_configuration_and_the_real_photos(tmp_path):
-    figs = {"default": {"all": {"pck@0.05": 0.1, "pck@0.10": 0.2, "pck@0.15": 0.3},
-                        "presence_median": 0.5, "presence_q10_q50_q90": [0.1, 0.5, 0.9],
-                        "presence_above_threshold": 0.5, "handedness_accuracy": 0.7}}  # fmt: skip
+    figs = {
+        "default": {
+            "all": {"pck@0.05": 0.1, "pck@0.10": 0.2, "pck@0.15": 0.3},
+            "presence_median": 0.5,
+            "presence_q10_q50_q90": [0.1, 0.5, 0.9],
+            "presence_above_threshold": 0.5,
+            "handedness_accuracy": 0.7,
+        }
+    }
     figs["one_pass"] = figs["default"]
     machine = {"cpu": "x", "cores": 2, "onnxruntime": "1", "loadavg_1_5_15": None}
-    report = {"configs": {"baseline": {**figs, "renders": 10, "sheet": "a.png"},
-                          "+views": {**figs, "renders": 10, "sheet": "b.png"}},
-              "real": {**figs, "hands": 18}, "seed": 1, "command": "python -m bench realism",
-              "machine": machine}  # fmt: skip
+    report = {
+        "configs": {
+            "baseline": {**figs, "renders": 10, "sheet": "a.png"},
+            "+views": {**figs, "renders": 10, "sheet": "b.png"},
+        },
+        "real": {**figs, "hands": 18},
+        "seed": 1,
+        "command": "python -m bench realism",
+        "machine": machine,
+    }
     text = markdown(report)
     assert "| renders: baseline | 10 | 0.100 | 0.200 |" in text
     assert "| renders: +views |" in text and "| real photos (realhands-dev) | 18 |" in text

@@ -40,9 +40,14 @@ def test_outputs_have_the_contract_shapes_and_dtypes(model, crops):
         out = model(crops)
     v = model.hand.v_template.shape[0]
     shapes = {
-        "vertices": (3, v, 3), "joints": (3, 21, 3), "keypoints_2d": (3, 21, 2), "cam": (3, 3),
-        "global_orient": (3, 1, 3, 3), "hand_pose": (3, 15, 3, 3), "betas": (3, 10),
-    }  # fmt: skip
+        "vertices": (3, v, 3),
+        "joints": (3, 21, 3),
+        "keypoints_2d": (3, 21, 2),
+        "cam": (3, 3),
+        "global_orient": (3, 1, 3, 3),
+        "hand_pose": (3, 15, 3, 3),
+        "betas": (3, 10),
+    }
     assert set(shapes) == set(ONNX_OUTPUT_NAMES)
     for name, tensor in zip(ONNX_OUTPUT_NAMES, out.onnx_outputs(), strict=True):
         assert tuple(tensor.shape) == shapes[name], name
@@ -168,8 +173,12 @@ def test_presets():
     h = PRESETS["hamer-h"]
     assert (h.embed_dim, h.depth, h.num_heads, h.mlp_ratio) == (1280, 32, 16, 4.0)
     assert (h.head_dim, h.head_depth, h.head_heads, h.head_dim_head, h.head_mlp_dim) == (
-        1024, 6, 8, 64, 1024,
-    )  # fmt: skip
+        1024,
+        6,
+        8,
+        64,
+        1024,
+    )
     assert h.ief_iters == 1
     tiny = Regressor("tiny")
     assert 1e5 < tiny.num_parameters()["total"] < 1e6
@@ -186,11 +195,13 @@ def test_ief_iterations_add_the_residuals_each_pass(crops):
         a, b = one(crops[:1]), three(crops[:1])
     init = one.head.init_cam
     # tiny reads the scale in log space (`HandHead` cam_scale): residuals add to log s
-    torch.testing.assert_close(b.cam[:, 1:] - init[:, 1:], 3 * (a.cam[:, 1:] - init[:, 1:]),
-                               atol=1e-5, rtol=1e-5)  # fmt: skip
+    torch.testing.assert_close(
+        b.cam[:, 1:] - init[:, 1:], 3 * (a.cam[:, 1:] - init[:, 1:]), atol=1e-5, rtol=1e-5
+    )
     log_ratio = (a.cam[:, 0] / init[:, 0]).log()
-    torch.testing.assert_close((b.cam[:, 0] / init[:, 0]).log(), 3 * log_ratio, atol=1e-5,
-                               rtol=1e-4)  # fmt: skip
+    torch.testing.assert_close(
+        (b.cam[:, 0] / init[:, 0]).log(), 3 * log_ratio, atol=1e-5, rtol=1e-4
+    )
 
 
 def test_linear_camera_scale_is_hamers_and_log_scale_stays_positive(crops):

@@ -152,8 +152,9 @@ def test_perspective_correct_uv_on_tilted_quad() -> None:
     ys, xs = np.nonzero(mask)
     rays = np.linalg.inv(k.numpy()) @ np.stack([xs + 0.5, ys + 0.5, np.ones_like(xs)])
     # origin + u e1 + v e2 = s ray  ->  [e1, e2, -ray] (u, v, s) = -origin, per pixel.
-    systems = np.stack([np.broadcast_to(e1, rays.T.shape), np.broadcast_to(e2, rays.T.shape),
-                        -rays.T], axis=-1)  # fmt: skip
+    systems = np.stack(
+        [np.broadcast_to(e1, rays.T.shape), np.broadcast_to(e2, rays.T.shape), -rays.T], axis=-1
+    )
     exact = np.linalg.solve(systems, -np.broadcast_to(origin, rays.T.shape)[..., None])[..., 0]
     np.testing.assert_allclose(uv[ys, xs], exact[:, :2], atol=1e-9)
     # The affine (screen-space) interpolation would be visibly wrong on this quad.
@@ -265,8 +266,9 @@ def test_pose_recovered_from_image_alone(loss_kind: str) -> None:
         posed = (verts @ _rodrigues(axis_angle).T + t)[None]
         if loss_kind == "silhouette":
             return render_silhouette(posed, faces, K, (SIZE, SIZE), neighbours=neighbours)
-        out = render_textured(posed, faces, K, (SIZE, SIZE), tex, uvs, faces_uv,
-                              neighbours=neighbours)  # fmt: skip
+        out = render_textured(
+            posed, faces, K, (SIZE, SIZE), tex, uvs, faces_uv, neighbours=neighbours
+        )
         return out.rgb
 
     aa_true = torch.tensor([0.5, 0.6, 0.2], dtype=torch.float64)

@@ -23,10 +23,27 @@ PHOTO = (DATA / "hand.jpg").read_bytes()
 BBOX = ",".join(str(v) for v in json.loads((DATA / "hand.json").read_text())["bbox"])
 META = json.loads((DATA / "hand.json").read_text())
 CONTRACT_KEYS = [
-    "side", "image_size", "bbox", "vertices", "faces", "uv", "faces_uv", "joints_3d",
-    "keypoints_2d", "landmarks_2d", "presence", "handedness_score", "detection_score", "fit",
-    "camera", "mano", "texture_samples", "texture_png", "overlay_png", "timings_ms",
-]  # fmt: skip
+    "side",
+    "image_size",
+    "bbox",
+    "vertices",
+    "faces",
+    "uv",
+    "faces_uv",
+    "joints_3d",
+    "keypoints_2d",
+    "landmarks_2d",
+    "presence",
+    "handedness_score",
+    "detection_score",
+    "fit",
+    "camera",
+    "mano",
+    "texture_samples",
+    "texture_png",
+    "overlay_png",
+    "timings_ms",
+]
 HANDS_KEYS = ["image_size", "hands", "overlay_png", "timings_ms"]
 BLANK = encode(Image.fromarray(np.full((480, 640, 3), 200, np.uint8)), "PNG")
 
@@ -56,8 +73,9 @@ def client(model_dir):
 @pytest.fixture(scope="module")
 def limited(model_dir):
     """Small limits, so that the 413s are cheap to provoke."""
-    c = started(Settings(model_dir=model_dir, max_bytes=100_000, max_pixels=400_000,
-                         max_samples=50))  # fmt: skip
+    c = started(
+        Settings(model_dir=model_dir, max_bytes=100_000, max_pixels=400_000, max_samples=50)
+    )
     yield c
     c.__exit__(None, None, None)
 
@@ -100,13 +118,15 @@ def test_the_overlay_and_texture_pngs_are_the_pipelines_images(client, model_dir
         body = post_photo(client, bbox=BBOX, hands=hands).json()
         np.testing.assert_array_equal(png_of(body["overlay_png"]), want.overlay)
         hand = body if hands == "one" else body["hands"][0]
-        np.testing.assert_array_equal(png_of(hand["texture_png"]),
-                                      np.round(want.hands[0].texture * 255).astype(np.uint8))
+        np.testing.assert_array_equal(
+            png_of(hand["texture_png"]), np.round(want.hands[0].texture * 255).astype(np.uint8)
+        )
 
 
 @pytest.mark.parametrize("reach", [0.0, -0.5])
 def test_an_overlay_png_started_on_a_wrong_guess_of_the_hands_rows_is_still_exact(
-        client, model_dir, monkeypatch, reach):  # fmt: skip
+    client, model_dir, monkeypatch, reach
+):
     # The photo's rows are deflated before the fit on a guess of where the mesh will be
     # drawn (`Pipeline.expected_rows`); a guess that is too small (the mesh reaches past the
     # keypoints' box, or the box shrinks to nothing) re-encodes the rows it missed.
@@ -148,8 +168,17 @@ def test_reconstruct_json_contract(client):
     assert png_of(body["overlay_png"]).shape == (480, 640, 3)
     assert body["texture_samples"] > 100
     stages = body["timings_ms"]
-    assert {"decode", "frontend", "landmark_network", "fit", "completer", "keep_observed",
-            "overlay", "encode", "total"} <= set(stages)  # fmt: skip
+    assert {
+        "decode",
+        "frontend",
+        "landmark_network",
+        "fit",
+        "completer",
+        "keep_observed",
+        "overlay",
+        "encode",
+        "total",
+    } <= set(stages)
     assert "palm_detector" not in stages  # the box was given: no detector
     assert "regressor" not in stages  # HANDTEX_MESH=fit (the default): the mesh is fitted
     assert stages["total"] >= stages["fit"] > 0
@@ -264,12 +293,12 @@ def test_reconstruct_glb_all_hands(client):
                 "PNG",
             ),
             "image/png",
-        ),  # fmt: skip
+        ),
         (
             "deep.png",
             encode(Image.fromarray(gradient(64, 48)[..., 0].astype(np.uint16) * 257), "PNG"),
             "image/png",
-        ),  # fmt: skip
+        ),
         ("photo.webp", encode(Image.fromarray(gradient(64, 48)), "WEBP"), "image/webp"),
         ("any.bin", PHOTO, "application/octet-stream"),  # the bytes decide, not the label
     ],
@@ -299,11 +328,14 @@ def test_complete_texture_png_and_json(client):
     assert body["timings_ms"]["total"] >= body["timings_ms"]["completer"]
     # 0-255 input is the same texture as the 0-1 input it scales to.
     s = samples()
-    eight_bit = {"uv": s["uv"], "rgb": (np.array(s["rgb"]) * 255).tolist(), "format": "json",
-                 "rgb_range": "0-255"}  # fmt: skip
+    eight_bit = {
+        "uv": s["uv"],
+        "rgb": (np.array(s["rgb"]) * 255).tolist(),
+        "format": "json",
+        "rgb_range": "0-255",
+    }
     other = client.post("/complete-texture", json=eight_bit).json()
-    assert np.abs(png_of(other["texture_png"]).astype(int)
-                  - png_of(body["texture_png"])).max() <= 1  # fmt: skip
+    assert np.abs(png_of(other["texture_png"]).astype(int) - png_of(body["texture_png"])).max() <= 1
 
 
 def test_health_ready_info_metrics(client):
@@ -335,8 +367,14 @@ def test_health_ready_info_metrics(client):
 
 def test_openapi_documents_the_contract(client):
     spec = client.get("/openapi.json").json()
-    assert {"/reconstruct", "/complete-texture", "/healthz", "/readyz", "/v1/info",
-            "/metrics"} <= set(spec["paths"])  # fmt: skip
+    assert {
+        "/reconstruct",
+        "/complete-texture",
+        "/healthz",
+        "/readyz",
+        "/v1/info",
+        "/metrics",
+    } <= set(spec["paths"])
     props = spec["components"]["schemas"]["ReconstructResponse"]["properties"]
     assert set(CONTRACT_KEYS) <= set(props)
     assert client.get("/docs").status_code == 200
@@ -382,8 +420,11 @@ BAD_PHOTOS = [
     ({"side": "Right "}, 422, "side: Input should be 'auto', 'right' or 'left', got 'Right '"),
     ({"hands": "two"}, 422, "hands: Input should be 'one' or 'all', got 'two'"),
     ({"data": BLANK}, 422, "no hand found in the 640x480 photo; send a photo where a hand"),
-    ({"data": encode(Image.fromarray(np.zeros((1, 1, 3), np.uint8)), "PNG")}, 422,
-     "no hand found in the 1x1 photo"),
+    (
+        {"data": encode(Image.fromarray(np.zeros((1, 1, 3), np.uint8)), "PNG")},
+        422,
+        "no hand found in the 1x1 photo",
+    ),
     ({"data": BLANK, "bbox": "700,10,800,100"}, 422, "lies outside the 640x480 image"),
     ({"include": "texture,mesh"}, 422, "include: unknown item(s) 'mesh'"),
     ({"include": "none,texture"}, 422, "include: unknown item(s) 'none'"),
@@ -391,8 +432,9 @@ BAD_PHOTOS = [
 ]
 
 
-@pytest.mark.parametrize("case, status, message", BAD_PHOTOS,
-                         ids=[f"{i}-{c[2][:24]}" for i, c in enumerate(BAD_PHOTOS)])  # fmt: skip
+@pytest.mark.parametrize(
+    "case, status, message", BAD_PHOTOS, ids=[f"{i}-{c[2][:24]}" for i, c in enumerate(BAD_PHOTOS)]
+)
 def test_bad_reconstruct_input(client, case, status, message):
     case = dict(case)
     data = case.pop("data", PHOTO)
@@ -406,8 +448,9 @@ def test_bad_reconstruct_input(client, case, status, message):
 def test_missing_image_and_wrong_body(client):
     r = client.post("/reconstruct", data={"side": "left"})
     assert r.status_code == 422
-    assert r.json()["detail"] == ("image: required; send the photo as the multipart/form-data "
-                                  "file field 'image'")  # fmt: skip
+    assert r.json()["detail"] == (
+        "image: required; send the photo as the multipart/form-data file field 'image'"
+    )
     r = client.post("/reconstruct", json={"image": "x"})
     assert r.status_code == 422 and "image: required" in r.json()["detail"]
 
@@ -434,8 +477,11 @@ BAD_SAMPLES = [
 ]
 
 
-@pytest.mark.parametrize("body, status, message", BAD_SAMPLES,
-                         ids=[f"{i}-{c[2][:24]}" for i, c in enumerate(BAD_SAMPLES)])  # fmt: skip
+@pytest.mark.parametrize(
+    "body, status, message",
+    BAD_SAMPLES,
+    ids=[f"{i}-{c[2][:24]}" for i, c in enumerate(BAD_SAMPLES)],
+)
 def test_bad_complete_texture_input(client, body, status, message):
     r = client.post("/complete-texture", json=body)
     assert r.status_code == status, r.text
@@ -485,8 +531,9 @@ def test_body_over_the_limit_is_refused_before_reading(limited):
         for _ in range(30):
             yield b"y" * 50_000
 
-    r = limited.post("/complete-texture", content=chunks(),
-                     headers={"content-type": "application/json"})  # fmt: skip
+    r = limited.post(
+        "/complete-texture", content=chunks(), headers={"content-type": "application/json"}
+    )
     assert r.status_code == 413 and "HANDTEX_MAX_BYTES" in r.json()["detail"]
     assert limited.get("/healthz").status_code == 200
 
@@ -495,19 +542,28 @@ def test_api_key(keyed):
     r = post_photo(keyed, include="none")
     assert r.status_code == 401 and "missing API key" in r.json()["detail"]
     assert "X-API-Key" in r.json()["detail"]
-    r = keyed.post("/reconstruct", files={"image": ("a.jpg", PHOTO)}, data={"include": ""},
-                   headers={"X-API-Key": "guess"})  # fmt: skip
+    r = keyed.post(
+        "/reconstruct",
+        files={"image": ("a.jpg", PHOTO)},
+        data={"include": ""},
+        headers={"X-API-Key": "guess"},
+    )
     assert r.status_code == 401 and "wrong API key" in r.json()["detail"]
     r = keyed.post("/complete-texture", json=samples())
     assert r.status_code == 401
     # 401 comes before looking at the body: no hints for someone without the key.
     r = keyed.post("/complete-texture", json={"uv": []})
     assert r.status_code == 401
-    ok = keyed.post("/reconstruct", files={"image": ("a.jpg", PHOTO)}, data={"include": ""},
-                    headers={"X-API-Key": "s3cret-key"})  # fmt: skip
+    ok = keyed.post(
+        "/reconstruct",
+        files={"image": ("a.jpg", PHOTO)},
+        data={"include": ""},
+        headers={"X-API-Key": "s3cret-key"},
+    )
     assert ok.status_code == 200
-    bearer = keyed.post("/complete-texture", json=samples(),
-                        headers={"Authorization": "Bearer s3cret-key"})  # fmt: skip
+    bearer = keyed.post(
+        "/complete-texture", json=samples(), headers={"Authorization": "Bearer s3cret-key"}
+    )
     assert bearer.status_code == 200
     # Probes and metrics stay open (orchestrators call them without credentials).
     for path in ("/healthz", "/readyz", "/metrics", "/v1/info"):

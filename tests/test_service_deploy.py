@@ -34,12 +34,18 @@ def _first(stage, word):
 
 
 def _dockerignored(path: str) -> bool:
-    patterns = [p.strip() for p in (ROOT / ".dockerignore").read_text().splitlines()
-                if p.strip() and not p.startswith("#")]  # fmt: skip
+    patterns = [
+        p.strip()
+        for p in (ROOT / ".dockerignore").read_text().splitlines()
+        if p.strip() and not p.startswith("#")
+    ]
     parts = Path(path).parts
     prefixes = ["/".join(parts[: i + 1]) for i in range(len(parts))]
-    return any(fnmatch.fnmatch(p, pat.removeprefix("**/")) or fnmatch.fnmatch(p, pat)
-               for p in prefixes for pat in patterns)  # fmt: skip
+    return any(
+        fnmatch.fnmatch(p, pat.removeprefix("**/")) or fnmatch.fnmatch(p, pat)
+        for p in prefixes
+        for pat in patterns
+    )
 
 
 def test_dockerfile_stages():
@@ -49,11 +55,22 @@ def test_dockerfile_stages():
         assert base.startswith("python:") and base.endswith("-slim"), base
 
 
-def test_serve_stage_installs_the_serve_extra_only():
+def test_serve_stage_installs_the_locked_serve_set_only():
     runs = _first("serve", "RUN")
     installs = [r for r in runs if r.startswith("pip install")]
-    assert installs == ['pip install ".[serve]"']
+    assert installs == [
+        "pip install --require-hashes -r requirements/serve.txt",
+        "pip install --no-deps --no-build-isolation .",
+    ]
     assert not any("torch" in r or "train" in r for r in runs)
+
+
+def test_train_stage_installs_the_locked_cuda_set():
+    installs = [r for r in _first("train", "RUN") if r.startswith("pip install")]
+    assert installs == [
+        "pip install --require-hashes -r requirements/train-cuda.txt",
+        "pip install --no-deps --no-build-isolation .",
+    ]
 
 
 def test_serve_stage_runs_as_a_user_with_healthcheck_and_env():
@@ -61,8 +78,11 @@ def test_serve_stage_runs_as_a_user_with_healthcheck_and_env():
     assert users and users[-1] not in ("root", "0")
     assert any(r.startswith("useradd") and users[-1] in r for r in _first("serve", "RUN"))
     (health,) = _first("serve", "HEALTHCHECK")
-    assert smoke.exec_form(health[health.index("CMD") + 3:].strip()) == [
-        "python", "-m", "service.healthcheck"]  # fmt: skip
+    assert smoke.exec_form(health[health.index("CMD") + 3 :].strip()) == [
+        "python",
+        "-m",
+        "service.healthcheck",
+    ]
     assert smoke.exec_form(_first("serve", "CMD")[-1]) == ["python", "-m", "service"]
     env = {}
     for rest in _first("serve", "ENV"):
@@ -126,8 +146,9 @@ def test_makefile_run_uses_its_own_torch_free_venv():
     recipe = text.split("\nrun:", 1)[1].split("\n\n", 1)[0]
     assert "$(SERVE_BIN)/python -m service" in recipe
     assert "SERVE_VENV ?= .venv-serve" in text
-    assert "pip install -q -e '.[serve]'" in text
     install = text.split("$(SERVE_VENV)/.installed-serve:", 1)[1].split("\n\n", 1)[0]
+    assert "$(SERVE_BIN)/$(LOCKED) requirements/serve.txt" in install
+    assert "LOCKED := pip install -q --require-hashes -r" in text
     assert "torch" not in install.lower()
 
 

@@ -32,8 +32,9 @@ def decoded(data: bytes) -> np.ndarray:
     return np.asarray(img)
 
 
-@pytest.mark.parametrize("shape", [(1, 1, 3), (7, 5, 3), (48, 64, 3), (33, 17, 4), (20, 30),
-                                   (20, 30, 1)])  # fmt: skip
+@pytest.mark.parametrize(
+    "shape", [(1, 1, 3), (7, 5, 3), (48, 64, 3), (33, 17, 4), (20, 30), (20, 30, 1)]
+)
 def test_png_round_trips_random_and_smooth_images(shape):
     rng = np.random.default_rng(sum(shape))
     noisy = rng.integers(0, 256, shape, dtype=np.uint8)
@@ -54,8 +55,8 @@ def test_png_deflated_in_parts_is_one_valid_zlib_stream():
     data = png_bytes(image)
     np.testing.assert_array_equal(decoded(data), image)
     start = data.index(b"IDAT") + 4
-    length = int.from_bytes(data[start - 8:start - 4], "big")
-    raw = zlib.decompress(data[start:start + length])  # checks the stream's Adler-32 too
+    length = int.from_bytes(data[start - 8 : start - 4], "big")
+    raw = zlib.decompress(data[start : start + length])  # checks the stream's Adler-32 too
     assert len(raw) == image.shape[0] * (1 + image.shape[1] * 3)
 
 
@@ -76,14 +77,22 @@ def test_png_many_keeps_order_and_nones():
 def _hand(**over) -> Reconstruction:
     rng = np.random.default_rng(0)
     fields = dict(
-        side="right", image_size=(64, 48), bbox=np.array([1.23456, 2.0, 30.0, 40.0]),
-        vertices=rng.normal(size=(5, 3)), faces=np.array([[0, 1, 2], [2, 3, 4]]),
-        uvs=rng.random((6, 2)), faces_uv=np.array([[0, 1, 2], [3, 4, 5]]),
-        joints=rng.normal(size=(21, 3)), keypoints_2d=rng.random((21, 2)) * 50,
-        focal_length=(100.0, 100.0), principal_point=(32.0, 24.0),
-        translation=np.array([0.0, 0.0, 0.5]), global_orient=np.zeros(3),
-        hand_pose=np.zeros((15, 3)), betas=np.zeros(10),
-    )  # fmt: skip
+        side="right",
+        image_size=(64, 48),
+        bbox=np.array([1.23456, 2.0, 30.0, 40.0]),
+        vertices=rng.normal(size=(5, 3)),
+        faces=np.array([[0, 1, 2], [2, 3, 4]]),
+        uvs=rng.random((6, 2)),
+        faces_uv=np.array([[0, 1, 2], [3, 4, 5]]),
+        joints=rng.normal(size=(21, 3)),
+        keypoints_2d=rng.random((21, 2)) * 50,
+        focal_length=(100.0, 100.0),
+        principal_point=(32.0, 24.0),
+        translation=np.array([0.0, 0.0, 0.5]),
+        global_orient=np.zeros(3),
+        hand_pose=np.zeros((15, 3)),
+        betas=np.zeros(10),
+    )
     fields.update(over)
     return Reconstruction(**fields)
 
@@ -102,8 +111,7 @@ def test_reconstruction_json_rounds_and_keeps_the_contracts_key_order():
 def test_timings_are_read_after_the_rest_of_the_body_is_written(monkeypatch):
     order = []
     real = encode_module._hand_text
-    monkeypatch.setattr(encode_module, "_hand_text",
-                        lambda *a: order.append("hand") or real(*a))  # fmt: skip
+    monkeypatch.setattr(encode_module, "_hand_text", lambda *a: order.append("hand") or real(*a))
 
     def timings():
         order.append("timings")
@@ -139,8 +147,10 @@ def test_server_timing_header_round_trips_through_the_benchmarks_reader():
     assert server_timings(Response()) == {"decode": 1.23, "fit": 12.5, "total": 99.0}
 
 
-@pytest.mark.parametrize("later", [(0, 0), (5, 9), (0, 12), (10, 40), (0, 40), (39, 40),
-                                   (0, 300), (100, 700), (650, 700)])  # fmt: skip
+@pytest.mark.parametrize(
+    "later",
+    [(0, 0), (5, 9), (0, 12), (10, 40), (0, 40), (39, 40), (0, 300), (100, 700), (650, 700)],
+)
 def test_a_png_started_before_some_rows_are_final_encodes_the_final_image(later):
     # The overlay's case: the photo's rows outside `later` are deflated at once, the rest
     # (where the hands get drawn) from the final image; small and multi-part images.
@@ -153,14 +163,20 @@ def test_a_png_started_before_some_rows_are_final_encodes_the_final_image(later)
     data = PendingPNG(photo, later=later).finish(final).result()
     np.testing.assert_array_equal(decoded(data), final)
     start = data.index(b"IDAT") + 4
-    zlib.decompress(data[start:start + int.from_bytes(data[start - 8:start - 4], "big")])
+    zlib.decompress(data[start : start + int.from_bytes(data[start - 8 : start - 4], "big")])
 
 
-@pytest.mark.parametrize("later, changed", [((10, 20), (5, 25)), ((300, 400), (100, 650)),
-                                            ((0, 0), (250, 260)), ((200, 300), (0, 700)),
-                                            ((650, 700), (20, 30))])  # fmt: skip
-def test_a_pending_png_whose_later_rows_were_a_short_guess_encodes_the_final_image(
-        later, changed):  # fmt: skip
+@pytest.mark.parametrize(
+    "later, changed",
+    [
+        ((10, 20), (5, 25)),
+        ((300, 400), (100, 650)),
+        ((0, 0), (250, 260)),
+        ((200, 300), (0, 700)),
+        ((650, 700), (20, 30)),
+    ],
+)
+def test_a_pending_png_whose_later_rows_were_a_short_guess_encodes_the_final_image(later, changed):
     # The service's overlay: `later` is guessed before the hands are fitted; the rows they
     # are drawn on may reach past it, and the parts that read those rows are redone.
     rng = np.random.default_rng(changed[0])
@@ -172,13 +188,17 @@ def test_a_pending_png_whose_later_rows_were_a_short_guess_encodes_the_final_ima
     np.testing.assert_array_equal(decoded(data), final)
 
 
-@pytest.mark.parametrize("later, narrow, changed", [
-    ((100, 600), (300, 400), (300, 400)), ((100, 600), (0, 0), (0, 0)),
-    ((100, 600), (100, 600), (150, 160)), ((0, 700), (650, 700), (650, 700)),
-    ((100, 600), (300, 400), (250, 450)),  # the narrowed rows were a guess too: redone
-])  # fmt: skip
-def test_a_pending_png_narrowed_to_the_drawn_rows_encodes_the_final_image(later, narrow,
-                                                                          changed):  # fmt: skip
+@pytest.mark.parametrize(
+    "later, narrow, changed",
+    [
+        ((100, 600), (300, 400), (300, 400)),
+        ((100, 600), (0, 0), (0, 0)),
+        ((100, 600), (100, 600), (150, 160)),
+        ((0, 700), (650, 700), (650, 700)),
+        ((100, 600), (300, 400), (250, 450)),  # the narrowed rows were a guess too: redone
+    ],
+)
+def test_a_pending_png_narrowed_to_the_drawn_rows_encodes_the_final_image(later, narrow, changed):
     # The service's overlay: rows guessed from the keypoints, then narrowed to the hands'
     # windows once the meshes are placed, then drawn.
     rng = np.random.default_rng(narrow[0])

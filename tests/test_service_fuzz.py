@@ -39,9 +39,13 @@ def fuzz_app(tmp_path_factory):
 
 
 OPERATIONS = [
-    ("POST", "/reconstruct"), ("POST", "/complete-texture"), ("GET", "/healthz"),
-    ("GET", "/readyz"), ("GET", "/v1/info"), ("GET", "/metrics"),
-]  # fmt: skip
+    ("POST", "/reconstruct"),
+    ("POST", "/complete-texture"),
+    ("GET", "/healthz"),
+    ("GET", "/readyz"),
+    ("GET", "/v1/info"),
+    ("GET", "/metrics"),
+]
 
 
 @pytest.fixture(scope="module")
@@ -60,10 +64,17 @@ def test_no_server_errors(fuzz_schema, method, path):
     operation = fuzz_schema[path][method]
     modes = [GenerationMode.POSITIVE, GenerationMode.NEGATIVE]
 
-    @given(case=operation.as_strategy(generation_mode=modes[0])
-           | operation.as_strategy(generation_mode=modes[1]))  # fmt: skip
-    @settings(max_examples=MAX_EXAMPLES, deadline=None, derandomize=True, database=None,
-              suppress_health_check=list(HealthCheck))  # fmt: skip
+    @given(
+        case=operation.as_strategy(generation_mode=modes[0])
+        | operation.as_strategy(generation_mode=modes[1])
+    )
+    @settings(
+        max_examples=MAX_EXAMPLES,
+        deadline=None,
+        derandomize=True,
+        database=None,
+        suppress_health_check=list(HealthCheck),
+    )
     def fuzz(case):
         statuses.append(case.call_and_validate(checks=CHECKS).status_code)
 

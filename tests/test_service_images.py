@@ -26,8 +26,12 @@ def png_chunk(kind: bytes, data: bytes) -> bytes:
 def raw_png(width: int, height: int, bit_depth: int, colour_type: int, rows: bytes) -> bytes:
     """A PNG written by hand (for what Pillow cannot write: 16-bit RGB, bombs)."""
     header = struct.pack(">IIBBBBB", width, height, bit_depth, colour_type, 0, 0, 0)
-    return (b"\x89PNG\r\n\x1a\n" + png_chunk(b"IHDR", header) + png_chunk(b"IDAT", rows)
-            + png_chunk(b"IEND", b""))  # fmt: skip
+    return (
+        b"\x89PNG\r\n\x1a\n"
+        + png_chunk(b"IHDR", header)
+        + png_chunk(b"IDAT", rows)
+        + png_chunk(b"IEND", b"")
+    )
 
 
 def bomb_png(width: int, height: int) -> bytes:
@@ -41,9 +45,14 @@ def bomb_png(width: int, height: int) -> bytes:
 def gradient(width=48, height=32) -> np.ndarray:
     x = np.linspace(0, 255, width)[None, :, None]
     y = np.linspace(0, 255, height)[:, None, None]
-    return np.concatenate([np.broadcast_to(x, (height, width, 1)),
-                           np.broadcast_to(y, (height, width, 1)),
-                           np.full((height, width, 1), 90.0)], -1).astype(np.uint8)  # fmt: skip
+    return np.concatenate(
+        [
+            np.broadcast_to(x, (height, width, 1)),
+            np.broadcast_to(y, (height, width, 1)),
+            np.full((height, width, 1), 90.0),
+        ],
+        -1,
+    ).astype(np.uint8)
 
 
 def noise(width: int, height: int) -> np.ndarray:
@@ -143,8 +152,10 @@ def test_decompression_bomb_is_413(size):
     assert err.value.status == 413
 
 
-@pytest.mark.parametrize("options", [{"quality": 95}, {"quality": 60, "subsampling": 2},
-                                     {"quality": 80, "progressive": True}])  # fmt: skip
+@pytest.mark.parametrize(
+    "options",
+    [{"quality": 95}, {"quality": 60, "subsampling": 2}, {"quality": 80, "progressive": True}],
+)
 def test_plain_jpegs_decode_to_pillows_pixels(options):
     # The fast path (simplejpeg: an upright RGB JPEG with its end marker) against Pillow.
     from service.images import _decode_plain_jpeg, open_image

@@ -26,8 +26,11 @@ def one(http: httpx.Client, i: int) -> tuple[int, int]:
     kind = i % 5
     if kind in (0, 1):  # the full reconstruction, right and left
         side = "right" if kind == 0 else "left"
-        r = http.post("/reconstruct", files={"image": ("h.jpg", PHOTO, "image/jpeg")},
-                      data={"bbox": BBOX, "side": side})  # fmt: skip
+        r = http.post(
+            "/reconstruct",
+            files={"image": ("h.jpg", PHOTO, "image/jpeg")},
+            data={"bbox": BBOX, "side": side},
+        )
         ok = r.status_code == 200 and len(r.json()["vertices"]) == 1609
         return 200, r.status_code if ok else -r.status_code
     if kind == 2:
@@ -53,8 +56,10 @@ def test_load_200_requests_8_concurrent(server):
         with futures.ThreadPoolExecutor(CLIENTS) as pool:
             per_round = REQUESTS // ROUNDS
             for r in range(ROUNDS):
-                jobs = [pool.submit(one, clients[i % CLIENTS], r * per_round + i)
-                        for i in range(per_round)]  # fmt: skip
+                jobs = [
+                    pool.submit(one, clients[i % CLIENTS], r * per_round + i)
+                    for i in range(per_round)
+                ]
                 results = [job.result() for job in jobs]
                 wrong = [(want, got) for want, got in results if want != got]
                 assert not wrong, f"round {r}: {len(wrong)} unexpected answers, e.g. {wrong[:3]}"

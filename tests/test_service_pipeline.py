@@ -52,8 +52,9 @@ def test_left_hand_is_the_mirrored_right_hand(models, photo):
     kp = right.keypoints_2d.copy()
     kp[:, 0] = width - kp[:, 0]
     np.testing.assert_allclose(left.keypoints_2d, kp, atol=1e-2)
-    np.testing.assert_allclose(left.global_orient, mirror_axis_angle(right.global_orient),
-                               atol=1e-5)  # fmt: skip
+    np.testing.assert_allclose(
+        left.global_orient, mirror_axis_angle(right.global_orient), atol=1e-5
+    )
     np.testing.assert_allclose(left.hand_pose, mirror_axis_angle(right.hand_pose), atol=1e-5)
     np.testing.assert_allclose(left.betas, right.betas)
     assert (left.faces == right.faces[:, [0, 2, 1]]).all()
@@ -66,8 +67,11 @@ def test_axis_angle_of_mirrored_rotations():
     rotations = torch.linalg.qr(torch.randn(8, 3, 3, dtype=torch.float64))[0]
     rotations = rotations * torch.det(rotations)[:, None, None]  # det +1
     r = rotations.numpy()
-    np.testing.assert_allclose(rotmat_to_axis_angle(mirror_rotmat(r)),
-                               mirror_axis_angle(rotmat_to_axis_angle(r)), atol=1e-9)  # fmt: skip
+    np.testing.assert_allclose(
+        rotmat_to_axis_angle(mirror_rotmat(r)),
+        mirror_axis_angle(rotmat_to_axis_angle(r)),
+        atol=1e-9,
+    )
 
 
 def test_keypoints_are_joints_through_the_camera_and_match_the_crop(models, photo):
@@ -101,15 +105,17 @@ def test_samples_are_handtex_back_projection(models, photo):
     k = intrinsics(rec.focal_length[0], rec.principal_point)
     view = pipe.render_view(image, rec.vertices, rec.faces, k)
     uv, rgb = pipe.samples(view, rec.faces_uv)
-    want = back_project(image, rec.vertices, rec.faces, k, rec.uvs, rec.faces_uv, erode=1,
-                        cull_backfaces=True)
+    want = back_project(
+        image, rec.vertices, rec.faces, k, rec.uvs, rec.faces_uv, erode=1, cull_backfaces=True
+    )
     assert len(uv) == len(want.uv) > 500
     np.testing.assert_allclose(uv, want.uv, atol=1e-9)
     np.testing.assert_allclose(rgb, want.rgb / 255.0)
     # ... and the window's fragments are the full image's, cut out.
     x0, y0, x1, y1 = view.window
-    full = rasterize(project(rec.vertices, k), rec.faces, image.shape[:2], near=1e-3,
-                     cull_backfaces=True)
+    full = rasterize(
+        project(rec.vertices, k), rec.faces, image.shape[:2], near=1e-3, cull_backfaces=True
+    )
     assert (full.face_id[y0:y1, x0:x1] == view.frags.face_id).all()
     assert (full.face_id >= 0).sum() == (view.frags.face_id >= 0).sum()
 
@@ -136,8 +142,9 @@ def test_overlay_shading_is_worked_out_once_per_view(models, photo):
     cached = rec.view._shade  # computed while the completer ran
     assert cached is not None and len(cached) == int(rec.view.frags.mask.sum())
     k = intrinsics(rec.focal_length[0], rec.principal_point)
-    fresh = pipe.pixel_shade(pipe.render_view(image, rec.vertices, rec.faces, k), rec.vertices,
-                             rec.faces)  # fmt: skip
+    fresh = pipe.pixel_shade(
+        pipe.render_view(image, rec.vertices, rec.faces, k), rec.vertices, rec.faces
+    )
     np.testing.assert_array_equal(cached, fresh)
     assert pipe.pixel_shade(rec.view, rec.vertices, rec.faces) is cached
     assert ((cached >= AMBIENT) & (cached <= AMBIENT + DIFFUSE + 1e-12)).all()
@@ -168,8 +175,9 @@ def test_no_visible_pixel_gives_the_prior(models):
 def test_numpy_vertex_normals_match_torch(models):
     asset = models.asset
     verts = asset.vertices.astype(np.float64) + np.random.default_rng(0).normal(0, 1e-3, (1, 3))
-    want = vertex_normals_torch(torch.from_numpy(verts)[None], torch.from_numpy(
-        asset.faces.astype(np.int64)))[0].numpy()  # fmt: skip
+    want = vertex_normals_torch(
+        torch.from_numpy(verts)[None], torch.from_numpy(asset.faces.astype(np.int64))
+    )[0].numpy()
     np.testing.assert_allclose(vertex_normals(verts, asset.faces), want, atol=1e-12)
 
 
@@ -210,17 +218,25 @@ def _hand(box, side, score):
 
     x1, y1, x2, y2 = box
     kp = np.stack(np.meshgrid(np.linspace(x1, x2, 7), np.linspace(y1, y2, 3)), -1).reshape(21, 2)
-    return Hand(keypoints=kp, landmarks=np.c_[kp, np.zeros(21)], world_landmarks=np.zeros((21, 3)),
-                presence=0.9, right_score=1.0 if side == "right" else 0.0, side=side,
-                rect=bbox_to_rect(box), detection_score=score)  # fmt: skip
+    return Hand(
+        keypoints=kp,
+        landmarks=np.c_[kp, np.zeros(21)],
+        world_landmarks=np.zeros((21, 3)),
+        presence=0.9,
+        right_score=1.0 if side == "right" else 0.0,
+        side=side,
+        rect=bbox_to_rect(box),
+        detection_score=score,
+    )
 
 
 def test_all_hands_share_one_overlay_and_keep_their_sides(models, photo):
     image = np.full((240, 480, 3), 90, np.uint8)
     # The regressor's mean hand fills whatever box it gets: the halves are known.
     pipe = Pipeline(models, mesh="regressor")
-    pipe.frontend = _TwoHands([_hand((40, 60, 160, 180), "left", 0.9),
-                               _hand((300, 40, 460, 200), "right", 0.8)])  # fmt: skip
+    pipe.frontend = _TwoHands(
+        [_hand((40, 60, 160, 180), "left", 0.9), _hand((300, 40, 460, 200), "right", 0.8)]
+    )
     result = pipe.reconstruct_hands(image, "auto", None, "all")
     assert [r.side for r in result.hands] == ["left", "right"]
     changed = np.abs(result.overlay.astype(int) - image).sum(-1) > 0
@@ -291,8 +307,9 @@ def models_with_keypoint_regressor(tmp_path_factory):
 
 @pytest.mark.parametrize("start", ["landmarks", "keypoint_regressor"])
 @pytest.mark.parametrize("side", ["right", "left"])
-def test_fitted_mesh_meets_the_front_end_keypoints(models, models_with_keypoint_regressor,
-                                                    side, start):  # fmt: skip
+def test_fitted_mesh_meets_the_front_end_keypoints(
+    models, models_with_keypoint_regressor, side, start
+):
     """HANDTEX_MESH=fit: a hand whose keypoints and world landmarks come from our own hand
     layer (a left hand: the right one mirrored in the photo) is fitted to within a pixel,
     started from the landmarks or from the keypoint regressor (left: on the mirrored hand)."""
@@ -311,8 +328,9 @@ def test_fitted_mesh_meets_the_front_end_keypoints(models, models_with_keypoint_
     pose = prior.angles_to_rotmats(prior.sample_angles(rng))
     orient = Rotation.from_euler("xyz", [170, 10, 20], degrees=True).as_matrix()
     out = forward(models.asset, orient, pose, np.zeros(10))
-    focal = float(full_image_focal(np.array([width, height], float), models.focal_length,
-                                   models.crop_size))  # fmt: skip
+    focal = float(
+        full_image_focal(np.array([width, height], float), models.focal_length, models.crop_size)
+    )
     k = intrinsics(focal, (width / 2, height / 2))
     joints = out.keypoints + np.array([0.0, 0.0, focal * 0.2 / 150])  # ~150 px across
     uv = joints @ k.T
@@ -322,13 +340,25 @@ def test_fitted_mesh_meets_the_front_end_keypoints(models, models_with_keypoint_
         uv[:, 0] = width - uv[:, 0]
         world[:, 0] = -world[:, 0]
     box = np.concatenate([uv.min(0), uv.max(0)])
-    hand = Hand(keypoints=uv, landmarks=np.c_[uv, np.zeros(21)], world_landmarks=world,
-                presence=0.99, right_score=float(side == "right"), side=side,
-                rect=bbox_to_rect(box))  # fmt: skip
+    hand = Hand(
+        keypoints=uv,
+        landmarks=np.c_[uv, np.zeros(21)],
+        world_landmarks=world,
+        presence=0.99,
+        right_score=float(side == "right"),
+        side=side,
+        rect=bbox_to_rect(box),
+    )
     timer = StageTimer()
     pipe = Pipeline(models)
-    rec = pipe.reconstruct_fitted(np.zeros((height, width, 3), np.uint8), hand, side,
-                                  texture=False, overlay=False, timer=timer)  # fmt: skip
+    rec = pipe.reconstruct_fitted(
+        np.zeros((height, width, 3), np.uint8),
+        hand,
+        side,
+        texture=False,
+        overlay=False,
+        timer=timer,
+    )
     assert ("keypoint_regressor" in timer.ms) == (start == "keypoint_regressor")
     assert np.abs(rec.keypoints_2d - uv).max() < 1.0
     assert rec.fit.residual_px_after < 0.5 and rec.side == side

@@ -16,11 +16,22 @@ from tests._service_models import tiny_model_dir
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).parent / "data"
 SERVICE_MODULES = [
-    "service", "service.app", "service.config", "service.encode", "service.errors",
-    "service.glb", "service.images", "service.limits", "service.metrics", "service.models",
-    "service.pipeline", "service.schemas", "service.demo", "service.healthcheck",
+    "service",
+    "service.app",
+    "service.config",
+    "service.encode",
+    "service.errors",
+    "service.glb",
+    "service.images",
+    "service.limits",
+    "service.metrics",
+    "service.models",
+    "service.pipeline",
+    "service.schemas",
+    "service.demo",
+    "service.healthcheck",
     "service.__main__",
-]  # fmt: skip
+]
 
 
 def test_service_never_imports_torch(tmp_path_factory):
@@ -47,8 +58,9 @@ assert "torch" not in sys.modules, "torch was imported"
 assert not [m for m in sys.modules if m.startswith("torch.")]
 """
     )
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                            cwd=ROOT, timeout=300)  # fmt: skip
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=300
+    )
     assert result.returncode == 0, result.stderr[-3000:]
 
 
@@ -79,9 +91,11 @@ def test_live_server_reconstructs(server):
     with httpx.Client(base_url=server.url, timeout=60) as http:
         assert http.get("/healthz").json() == {"status": "ok"}
         assert http.get("/readyz").json() == {"status": "ready"}
-        r = http.post("/reconstruct", files={"image": ("hand.jpg", (DATA / "hand.jpg")
-                      .read_bytes(), "image/jpeg")},
-                      data={"bbox": ",".join(map(str, meta["bbox"])), "side": "right"})  # fmt: skip
+        r = http.post(
+            "/reconstruct",
+            files={"image": ("hand.jpg", (DATA / "hand.jpg").read_bytes(), "image/jpeg")},
+            data={"bbox": ",".join(map(str, meta["bbox"])), "side": "right"},
+        )
         assert r.status_code == 200, r.text
         body = r.json()
         assert len(body["vertices"]) == 1609 and body["texture_png"] and body["overlay_png"]
@@ -99,23 +113,44 @@ def test_healthcheck_command(server, tmp_path):
     ok = subprocess.run([sys.executable, "-m", "service.healthcheck"], env=env, cwd=ROOT)
     assert ok.returncode == 0
     env["HANDTEX_PORT"] = str(free_port())  # nothing listens there
-    down = subprocess.run([sys.executable, "-m", "service.healthcheck"], env=env, cwd=ROOT,
-                          capture_output=True, text=True)  # fmt: skip
+    down = subprocess.run(
+        [sys.executable, "-m", "service.healthcheck"],
+        env=env,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
     assert down.returncode == 1 and "readyz" in down.stderr
 
 
 def test_cli_help_and_missing_models(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "service", "--help"], capture_output=True,
-                         text=True, cwd=ROOT)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-m", "service", "--help"], capture_output=True, text=True, cwd=ROOT
+    )
     assert out.returncode == 0 and "HANDTEX_MODEL_DIR" in out.stdout
-    out = subprocess.run([sys.executable, "-m", "service", "--model-dir", str(tmp_path)],
-                         capture_output=True, text=True, cwd=ROOT)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-m", "service", "--model-dir", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert out.returncode == 2 and "regressor.onnx not found" in out.stderr
 
 
 def test_cli_check(tmp_path_factory):
-    out = subprocess.run([sys.executable, "-m", "service", "--check", "--model-dir",
-                          str(tiny_model_dir(tmp_path_factory))], capture_output=True,
-                         text=True, cwd=ROOT, timeout=120)  # fmt: skip
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "service",
+            "--check",
+            "--model-dir",
+            str(tiny_model_dir(tmp_path_factory)),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout)["asset"]["num_vertices"] == 1609

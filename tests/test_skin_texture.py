@@ -97,11 +97,14 @@ def test_tone_spans_very_light_to_very_dark(model):
     tones = np.arange(1, 11)
     lum, lightness = [], []
     for tone in tones:
-        rgb = np.concatenate([
-            model.sample(np.random.default_rng(s), tone=float(tone), **BARE).texture[
-                model.maps.rows[dorsum], model.maps.cols[dorsum]]
-            for s in range(3)
-        ])  # fmt: skip
+        rgb = np.concatenate(
+            [
+                model.sample(np.random.default_rng(s), tone=float(tone), **BARE).texture[
+                    model.maps.rows[dorsum], model.maps.cols[dorsum]
+                ]
+                for s in range(3)
+            ]
+        )
         lum.append(relative_luminance(rgb).mean())
         lightness.append(srgb_to_lab(rgb)[:, 0].mean())
     log.info("dorsum luminance Y by tone: %s", np.round(lum, 3).tolist())
@@ -183,9 +186,11 @@ def test_tattoo_darkens_the_dorsum_only(model, style):
     m = model.maps
     base = model.sample(np.random.default_rng(6), **BARE)
     ink = model.sample(
-        np.random.default_rng(6), **{**BARE, "tattoo": True}, tattoo_style=style,
+        np.random.default_rng(6),
+        **{**BARE, "tattoo": True},
+        tattoo_style=style,
         tattoo_coloured=False,
-    )  # fmt: skip
+    )
     diff = (ink.texture - base.texture)[m.rows, m.cols]
     changed = np.abs(diff).max(-1) > 1e-3
     assert changed.sum() >= 5, style
@@ -239,9 +244,14 @@ def test_randomize_colors_keeps_the_mask_and_range(model):
     assert not out[~s.mask].any()
     assert np.abs(out - s.texture)[s.mask].mean() > 1e-3
     same = randomize_colors(
-        s.texture, np.random.default_rng(0), s.mask, hue_degrees=0.0,
-        saturation=(1.0, 1.0), brightness=(1.0, 1.0), contrast=(1.0, 1.0),
-    )  # fmt: skip
+        s.texture,
+        np.random.default_rng(0),
+        s.mask,
+        hue_degrees=0.0,
+        saturation=(1.0, 1.0),
+        brightness=(1.0, 1.0),
+        contrast=(1.0, 1.0),
+    )
     np.testing.assert_allclose(same, s.texture, atol=1e-6)
 
 

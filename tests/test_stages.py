@@ -22,8 +22,13 @@ def smoke(tmp: Path, *overrides: str) -> dict:
 def test_smoke_end_to_end(tmp_path):
     results = run(smoke(tmp_path))
     assert set(results) == {"base", "warmup", "finetune", "evaluate"}
-    for path in ("base/regressor.pt", "warmup/completer.pt", "finetune/regressor.pt",
-                 "finetune/checkpoints/config.yaml", "evaluate/metrics.json"):  # fmt: skip
+    for path in (
+        "base/regressor.pt",
+        "warmup/completer.pt",
+        "finetune/regressor.pt",
+        "finetune/checkpoints/config.yaml",
+        "evaluate/metrics.json",
+    ):
         assert (tmp_path / path).exists(), path
     assert results["finetune"]["train/tex"] > 0  # the texture path ran
     table = json.loads((tmp_path / "evaluate/metrics.json").read_text())["synthetic"]
@@ -77,9 +82,11 @@ def test_step_batches_shard_over_ranks_and_resume():
     full = list(StepBatchSampler(10, 4, seed=1, start=0, steps=5))
     assert [len(b) for b in full] == [4] * 5
     assert sorted(i for b in full[:2] for i, e in b if e == 0)[:8] == sorted(
-        i for b in full[:2] for i, e in b)  # fmt: skip
+        i for b in full[:2] for i, e in b
+    )
     assert list(StepBatchSampler(10, 4, seed=1, start=3, steps=5)) == full[3:]
-    ranks = [list(StepBatchSampler(10, 2, 1, 0, 5, DistInfo(rank=r, world_size=2)))
-             for r in range(2)]  # fmt: skip
+    ranks = [
+        list(StepBatchSampler(10, 2, 1, 0, 5, DistInfo(rank=r, world_size=2))) for r in range(2)
+    ]
     merged = [sorted(ranks[0][s] + ranks[1][s]) for s in range(5)]
     assert merged == [sorted(b) for b in full]

@@ -77,8 +77,21 @@ def test_cli_bytes_do_not_depend_on_worker_count(tmp_path):
     outs = []
     for workers in (1, 2):
         out = tmp_path / f"w{workers}"
-        cmd = [sys.executable, "-m", "training.synth", "--out", str(out), "--count", "6",
-               "--seed", "3", "--workers", str(workers), "--per-shard", "4"]  # fmt: skip
+        cmd = [
+            sys.executable,
+            "-m",
+            "training.synth",
+            "--out",
+            str(out),
+            "--count",
+            "6",
+            "--seed",
+            "3",
+            "--workers",
+            str(workers),
+            "--per-shard",
+            "4",
+        ]
         subprocess.run(cmd, check=True, capture_output=True)
         outs.append(sorted(out.glob("*.tar")))
     assert [p.name for p in outs[0]] == ["shard-000000.tar", "shard-000001.tar"]
@@ -100,8 +113,9 @@ def test_full_image_variant_matches_the_crop_sample(engine):
     h, w = full.image.shape[:2]
     assert (w, h) == tuple(crop.image_size.astype(int))
     m = crop_matrix(full.crop_center, full.crop_size)
-    np.testing.assert_allclose(apply_affine(m, full.keypoints_2d), crop.keypoints_2d[:, :2],
-                               atol=1e-2)  # fmt: skip
+    np.testing.assert_allclose(
+        apply_affine(m, full.keypoints_2d), crop.keypoints_2d[:, :2], atol=1e-2
+    )
     x1, y1, x2, y2 = full.bbox
     assert (full.keypoints_2d >= [x1, y1]).all() and (full.keypoints_2d <= [x2, y2]).all()
     np.testing.assert_allclose(full.vertices, crop.vertices)

@@ -32,10 +32,13 @@ def same_bytes(a, b) -> bool:
 
 @pytest.mark.parametrize(
     "mesh, volume",
-    [(cylinder(0.03, 0.1), np.pi * 0.03**2 * 0.1),
-     (cylinder(0.004, 0.12, 16), np.pi * 0.004**2 * 0.12),
-     (sphere(0.05), 4 / 3 * np.pi * 0.05**3), (box((0.05, 0.1, 0.01)), 0.05 * 0.1 * 0.01)],
-)  # fmt: skip
+    [
+        (cylinder(0.03, 0.1), np.pi * 0.03**2 * 0.1),
+        (cylinder(0.004, 0.12, 16), np.pi * 0.004**2 * 0.12),
+        (sphere(0.05), 4 / 3 * np.pi * 0.05**3),
+        (box((0.05, 0.1, 0.01)), 0.05 * 0.1 * 0.01),
+    ],
+)
 def test_meshes_are_closed_and_face_outwards(mesh, volume):
     # Closed: every welded edge is used once each way (two faces, opposite orientations).
     f = mesh.welded
@@ -86,8 +89,9 @@ def test_off_draws_no_object_and_the_baseline_stays_off():
     base = SyntheticHands(preset("baseline", count=4, crop_size=CROP), seed=1)
     off = SyntheticHands(tiny(0.0), seed=1)
     for ds in (base, off):
-        assert all(ds.held_object(i, ds._draw_scene(ds.rng(i)).keypoints_3d) is None
-                   for i in range(4))  # fmt: skip
+        assert all(
+            ds.held_object(i, ds._draw_scene(ds.rng(i)).keypoints_3d) is None for i in range(4)
+        )
 
 
 def test_visible_keypoints_never_lie_on_object_pixels(held):

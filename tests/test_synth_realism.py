@@ -159,8 +159,10 @@ def test_photo_like_backgrounds_are_images_and_replace_the_abstract_kinds():
     bg = photo_like(np.random.default_rng(3), 96)
     assert bg.shape == (96, 96, 3) and bg.dtype == np.float32 and 0 <= bg.min() <= bg.max() <= 1
     assert np.array_equal(bg, photo_like(np.random.default_rng(3), 96))
-    kinds = {BackgroundSource(photo_like_prob=1.0).sample(np.random.default_rng(i), 32)[1]
-             for i in range(5)}  # fmt: skip
+    kinds = {
+        BackgroundSource(photo_like_prob=1.0).sample(np.random.default_rng(i), 32)[1]
+        for i in range(5)
+    }
     assert kinds == {"photo_like"}
 
 

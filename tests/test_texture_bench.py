@@ -12,7 +12,7 @@ from bench.texture import (
     gt_cases,
     margins,
     region_scores,
-)  # fmt: skip
+)
 from handtex.metrics import l1_255, ssim
 from training.texture.baselines import mean_texture
 from training.texture.completer import CompleterConfig, TextureCompleter
@@ -42,8 +42,9 @@ def test_region_scores_all_is_the_metrics_definition_and_regions_split_it():
 
 def test_every_method_keeps_the_observed_texels(pool):
     torch.manual_seed(0)
-    tiny = TextureCompleter(CompleterConfig(embed_exp=4, layers=1, heads=2,
-                                            decoder_channels=[8, 8, 8, 8, 4])).eval()  # fmt: skip
+    tiny = TextureCompleter(
+        CompleterConfig(embed_exp=4, layers=1, heads=2, decoder_channels=[8, 8, 8, 8, 4])
+    ).eval()
 
     class Args:
         heldout_seed = 11
@@ -78,10 +79,17 @@ def test_predicted_cases_keep_only_the_inner_samples_they_drew(pool):
     uv = rng.uniform(0.3, 0.6, (n, 2)).astype(np.float32)
     inner = rng.random(n) < 0.5
     fake = PredictedSamples(
-        uv=uv, rgb=rng.integers(0, 256, (n, 3)).astype(np.uint8), inner=inner,
-        offset=np.array([0, 0, n]), found=np.array([False, True]), pck10=np.ones(2),
-        on_hand=np.ones(2), shading_l1=np.ones(2), seed=11, engine=pool.engine,
-    )  # fmt: skip
+        uv=uv,
+        rgb=rng.integers(0, 256, (n, 3)).astype(np.uint8),
+        inner=inner,
+        offset=np.array([0, 0, n]),
+        found=np.array([False, True]),
+        pck10=np.ones(2),
+        on_hand=np.ones(2),
+        shading_l1=np.ones(2),
+        seed=11,
+        engine=pool.engine,
+    )
     (case,) = predicted_cases(pool, fake, 200, np.random.default_rng(1))  # item 0: no mesh
     assert len(case.item.uv) == 200 and len(case.keep_uv) < 200
     drawn = {tuple(p) for p in case.item.uv}

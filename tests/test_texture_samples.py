@@ -14,7 +14,7 @@ from training.texture.samples import (
     texel_uv,
     uv_to_index,
     view_item,
-)  # fmt: skip
+)
 
 
 @pytest.fixture(scope="module")
@@ -91,5 +91,6 @@ def test_baselines_fill_the_mask(pool):
         if name != "mean_color":  # samples are kept exactly
             np.testing.assert_allclose(out.reshape(-1, 3)[it.target_index], it.rgb, atol=1e-6)
     mean = baselines.mean_texture(pool.textures, mask)
-    np.testing.assert_allclose(mean[mask], pool.textures.astype(float).mean(0)[mask] / 255,
-                               atol=1e-5)  # fmt: skip
+    np.testing.assert_allclose(
+        mean[mask], pool.textures.astype(float).mean(0)[mask] / 255, atol=1e-5
+    )

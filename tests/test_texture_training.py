@@ -16,7 +16,7 @@ from training.texture.samples import (
     collate,
     engine_version,
     texel_uv,
-)  # fmt: skip
+)
 
 SMOKE = Path(__file__).resolve().parents[1] / "configs" / "warmup_smoke.yaml"
 
@@ -27,8 +27,13 @@ def dense_item() -> TextureItem:
     seen = (rows * 224 + cols).reshape(-1)
     uv = texel_uv(seen, None, 0.0)
     target = np.arange(0, 112 * 224)
-    return TextureItem(uv, np.full((len(uv), 3), 0.5, np.float32), target,
-                       np.full((len(target), 3), 0.5, np.float32), "view")  # fmt: skip
+    return TextureItem(
+        uv,
+        np.full((len(uv), 3), 0.5, np.float32),
+        target,
+        np.full((len(target), 3), 0.5, np.float32),
+        "view",
+    )
 
 
 def test_observed_weight_lowers_the_loss_weight_only_where_texels_are_kept():

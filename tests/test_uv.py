@@ -7,8 +7,9 @@ from handtex.uv import texel_centres_uv, uv_attribute_map, uv_coverage_mask, uv_
 
 
 def test_v_up_means_row_zero_is_the_top():
-    np.testing.assert_allclose(uv_to_texel(np.array([[0.0, 1.0], [1.0, 0.0]]), 224, 224),
-                               [[0.0, 0.0], [224.0, 224.0]])  # fmt: skip
+    np.testing.assert_allclose(
+        uv_to_texel(np.array([[0.0, 1.0], [1.0, 0.0]]), 224, 224), [[0.0, 0.0], [224.0, 224.0]]
+    )
     c = texel_centres_uv(4, 4)
     np.testing.assert_allclose(c[0, 0], [0.125, 0.875])
     np.testing.assert_allclose(uv_to_texel(c, 4, 4)[2, 3], [3.5, 2.5])

@@ -99,7 +99,7 @@ def apply(sample: HandSample, d: AugmentDraw) -> HandSample:
         keypoints_2d=kp2.astype(np.float32),
         keypoints_3d=kp3.astype(np.float32),
         global_orient=_axis_angle_rotate(rz, sample.global_orient).astype(np.float32),
-    )  # fmt: skip
+    )
     if sample.vertices is not None:
         changes["vertices"] = (sample.vertices @ rz.T).astype(np.float32)
     if sample.cam_t is not None:
@@ -110,15 +110,18 @@ def apply(sample: HandSample, d: AugmentDraw) -> HandSample:
     if sample.hand_mask is not None:
         inv = np.linalg.inv(np.vstack([a, [0.0, 0.0, 1.0]]))[:2]
         mask = Image.fromarray(sample.hand_mask.astype(np.uint8) * 255).transform(
-            (size, size), Image.Transform.AFFINE, inv.reshape(-1).tolist(),
+            (size, size),
+            Image.Transform.AFFINE,
+            inv.reshape(-1).tolist(),
             resample=Image.Resampling.NEAREST,
-        )  # fmt: skip
+        )
         changes["hand_mask"] = np.asarray(mask) > 127
     return dataclasses.replace(sample, **changes)
 
 
-def augment(sample: HandSample, cfg: AugmentConfig, seed: int, index: int, epoch: int
-            ) -> HandSample:  # fmt: skip
+def augment(
+    sample: HandSample, cfg: AugmentConfig, seed: int, index: int, epoch: int
+) -> HandSample:
     """`sample` augmented by the draw of (seed, index, epoch); unchanged when disabled."""
     if not cfg.enabled:
         return sample

@@ -100,8 +100,9 @@ def from_dict(cls: type, data: dict[str, Any] | None, where: str = "") -> Any:
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = set(data) - names
     if unknown:
-        raise KeyError(f"{where or cls.__name__}: unknown keys {sorted(unknown)}; "
-                       f"known: {sorted(names)}")  # fmt: skip
+        raise KeyError(
+            f"{where or cls.__name__}: unknown keys {sorted(unknown)}; known: {sorted(names)}"
+        )
     kwargs = {k: _build(hints[k], v, f"{where}.{k}" if where else k) for k, v in data.items()}
     return cls(**kwargs)
 

@@ -56,8 +56,9 @@ def wrap(model: torch.nn.Module, info: DistInfo) -> torch.nn.Module:
     if not info.enabled:
         return model
     ids = [info.local_rank] if info.device.type == "cuda" else None
-    return torch.nn.parallel.DistributedDataParallel(model, device_ids=ids,
-                                                     find_unused_parameters=True)  # fmt: skip
+    return torch.nn.parallel.DistributedDataParallel(
+        model, device_ids=ids, find_unused_parameters=True
+    )
 
 
 class StepBatchSampler(Sampler):
@@ -67,8 +68,15 @@ class StepBatchSampler(Sampler):
     of the step alone, so a resumed run reads exactly the batches an uninterrupted one would.
     `batch_size` is per rank."""
 
-    def __init__(self, n: int, batch_size: int, seed: int, start: int, steps: int,
-                 info: DistInfo | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        n: int,
+        batch_size: int,
+        seed: int,
+        start: int,
+        steps: int,
+        info: DistInfo | None = None,
+    ) -> None:
         self.n, self.batch, self.seed, self.start, self.steps = n, batch_size, seed, start, steps
         self.info = info or DistInfo()
         self.per_step = batch_size * self.info.world_size
@@ -110,5 +118,3 @@ def all_reduce_mean(value: torch.Tensor, info: DistInfo) -> torch.Tensor:
         dist.all_reduce(value)
         value /= info.world_size
     return value
-
-

@@ -107,7 +107,8 @@ def base_loss(out, batch: dict[str, Tensor], w: LossWeights) -> dict[str, Tensor
         "betas": parameter_loss(out.betas, batch["betas"], batch["has_betas"]),
     }
     if w.camera:
-        terms["camera"] = camera_loss(out.cam, out.joints, batch["keypoints_2d"],
-                                      batch["keypoints_3d"])  # fmt: skip
+        terms["camera"] = camera_loss(
+            out.cam, out.joints, batch["keypoints_2d"], batch["keypoints_3d"]
+        )
     terms["loss"] = sum(getattr(w, k) * v for k, v in terms.items())
     return terms

@@ -69,9 +69,12 @@ def crop_intrinsics(crop_size: int, device=None) -> Tensor:
 
 
 def subsample(
-    uv: Tensor, rgb: Tensor, valid: Tensor, max_samples: int,
+    uv: Tensor,
+    rgb: Tensor,
+    valid: Tensor,
+    max_samples: int,
     generator: torch.Generator | None = None,
-) -> tuple[Tensor, Tensor, Tensor]:  # fmt: skip
+) -> tuple[Tensor, Tensor, Tensor]:
     """At most `max_samples` valid samples per row, drawn uniformly (the completer's cost grows
     with L; it was warmed up on 150-6000). uv (B, L, 2), rgb (B, L, 3), valid (B, L)."""
     if max_samples <= 0 or uv.shape[1] <= max_samples:
@@ -83,8 +86,14 @@ def subsample(
     return take(uv), take(rgb), valid.gather(1, idx)
 
 
-def render_over(image: Tensor, verts_cam: Tensor, k: Tensor, tex: Tensor,
-                mesh: MeshTopology, soft_edges: bool = True) -> tuple[Tensor, Tensor]:  # fmt: skip
+def render_over(
+    image: Tensor,
+    verts_cam: Tensor,
+    k: Tensor,
+    tex: Tensor,
+    mesh: MeshTopology,
+    soft_edges: bool = True,
+) -> tuple[Tensor, Tensor]:
     """Textured mesh composited over `image` (B, 3, H, W) -> (rendering (B, 3, H, W),
     coverage (B, 1, H, W)); antialiased so silhouettes carry gradients."""
     b, _, h, w = image.shape
@@ -94,18 +103,31 @@ def render_over(image: Tensor, verts_cam: Tensor, k: Tensor, tex: Tensor,
     uv = interpolate(uv_corners, frags.face_id, frags.bary)
     colour = texture(tex, uv)
     behind = image.permute(0, 2, 3, 1)
-    rgba = torch.cat([torch.where(frags.mask[..., None], colour, behind),
-                      frags.mask[..., None].to(colour.dtype)], -1)  # fmt: skip
+    rgba = torch.cat(
+        [
+            torch.where(frags.mask[..., None], colour, behind),
+            frags.mask[..., None].to(colour.dtype),
+        ],
+        -1,
+    )
     if soft_edges:
         rgba = antialias(rgba, frags.face_id, frags.depth, screen, mesh.faces, mesh.neighbours)
     rgba = rgba.permute(0, 3, 1, 2)
     return rgba[:, :3], rgba[:, 3:]
 
 
-def texture_loss(image: Tensor, verts_cam: Tensor, k: Tensor, completer: torch.nn.Module,
-                 mesh: MeshTopology, *, max_samples: int = 4000, erode: int = 1,
-                 soft_edges: bool = True, generator: torch.Generator | None = None,
-                 ) -> TextureLoss:  # fmt: skip
+def texture_loss(
+    image: Tensor,
+    verts_cam: Tensor,
+    k: Tensor,
+    completer: torch.nn.Module,
+    mesh: MeshTopology,
+    *,
+    max_samples: int = 4000,
+    erode: int = 1,
+    soft_edges: bool = True,
+    generator: torch.Generator | None = None,
+) -> TextureLoss:
     """L_tex (module docstring).
 
     Args:
@@ -119,8 +141,9 @@ def texture_loss(image: Tensor, verts_cam: Tensor, k: Tensor, completer: torch.n
     if image.dtype == torch.uint8:
         image = image.permute(0, 3, 1, 2).float() / 255.0
     with torch.no_grad():
-        s = back_project(image, verts_cam.detach(), mesh.faces, k, mesh.uvs, mesh.faces_uv,
-                         erode=erode)  # fmt: skip
+        s = back_project(
+            image, verts_cam.detach(), mesh.faces, k, mesh.uvs, mesh.faces_uv, erode=erode
+        )
         uv, rgb, valid = subsample(s.uv, s.rgb, s.valid, max_samples, generator)
     tex = completer(uv, rgb, valid)
     rendering, alpha = render_over(image, verts_cam, k, tex, mesh, soft_edges)
@@ -128,8 +151,7 @@ def texture_loss(image: Tensor, verts_cam: Tensor, k: Tensor, completer: torch.n
     region = F.max_pool2d(alpha.detach(), 3, stride=1, padding=1)
     err = (rendering - image).abs().sum(1, keepdim=True)
     loss = (region * err).sum() / (3 * region.sum()).clamp_min(1.0)
-    return TextureLoss(loss=loss, rendering=rendering, region=region,
-                       samples_used=valid.sum(1))  # fmt: skip
+    return TextureLoss(loss=loss, rendering=rendering, region=region, samples_used=valid.sum(1))
 
 
 def predicted_camera_vertices(out, camera_grad: bool = True) -> Tensor:

@@ -57,8 +57,13 @@ def _stream(dataset: IterableDataset, cfg: TrainConfig, info: DistInfo):
     while True:
         dataset.set_epoch(epoch)
         empty = True
-        for batch in DataLoader(dataset, batch_size=cfg.batch_size, collate_fn=collate,
-                                num_workers=cfg.num_workers, drop_last=True):  # fmt: skip
+        for batch in DataLoader(
+            dataset,
+            batch_size=cfg.batch_size,
+            collate_fn=collate,
+            num_workers=cfg.num_workers,
+            drop_last=True,
+        ):
             empty = False
             yield batch
         if empty:
@@ -71,20 +76,32 @@ def loader(dataset, cfg: TrainConfig, seed: int, start: int, info: DistInfo):
     if isinstance(dataset, IterableDataset):
         return _stream(dataset, cfg, info)
     sampler = StepBatchSampler(len(dataset), cfg.batch_size, seed, start, cfg.steps, info)
-    return DataLoader(dataset, batch_sampler=sampler, collate_fn=collate,
-                      num_workers=cfg.num_workers, persistent_workers=False)  # fmt: skip
+    return DataLoader(
+        dataset,
+        batch_sampler=sampler,
+        collate_fn=collate,
+        num_workers=cfg.num_workers,
+        persistent_workers=False,
+    )
 
 
 def train(
-    model: torch.nn.Module, params: list[torch.nn.Parameter], loss_fn: Callable[[dict], dict],
-    dataset, cfg: TrainConfig, seed: int, run_dir: Path, resolved: dict, name: str,
-    info: DistInfo | None = None, param_groups: list[dict] | None = None,
-) -> dict[str, float]:  # fmt: skip
+    model: torch.nn.Module,
+    params: list[torch.nn.Parameter],
+    loss_fn: Callable[[dict], dict],
+    dataset,
+    cfg: TrainConfig,
+    seed: int,
+    run_dir: Path,
+    resolved: dict,
+    name: str,
+    info: DistInfo | None = None,
+    param_groups: list[dict] | None = None,
+) -> dict[str, float]:
     """Optimise `params` (or `param_groups`, AdamW groups with their own lr) for cfg.steps,
     resuming from run_dir/checkpoints; returns the last logged scalars. Only rank 0 writes."""
     info = info or DistInfo()
-    optimizer = torch.optim.AdamW(param_groups or params, lr=cfg.lr,
-                                  weight_decay=cfg.weight_decay)  # fmt: skip
+    optimizer = torch.optim.AdamW(param_groups or params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lr_lambda(cfg))
     ckpt_dir = run_dir / "checkpoints"
     start = resume(ckpt_dir, model, optimizer, scheduler)
@@ -110,21 +127,31 @@ def train(
         done = step + 1
         bar.update(1)
         if done % cfg.log_every == 0 or done == cfg.steps:
-            row = {f"train/{k}": all_reduce_mean(v, info).item() for k, v in losses.items()
-                   if v.dim() == 0}  # fmt: skip
-            row.update({"train/grad_norm": grad.item(), "train/lr": scheduler.get_last_lr()[0],
-                        "time/data_s": t1 - t0, "time/step_s": t2 - t1})  # fmt: skip
+            row = {
+                f"train/{k}": all_reduce_mean(v, info).item()
+                for k, v in losses.items()
+                if v.dim() == 0
+            }
+            row.update(
+                {
+                    "train/grad_norm": grad.item(),
+                    "train/lr": scheduler.get_last_lr()[0],
+                    "time/data_s": t1 - t0,
+                    "time/step_s": t2 - t1,
+                }
+            )
             if scalars is not None:
                 scalars.write(done, row)
             bar.set_postfix(loss=f"{row['train/loss']:.4f}")
         out_of_time = cfg.max_minutes > 0 and time.monotonic() - began > 60 * cfg.max_minutes
-        if info.is_main and (done % cfg.checkpoint_every == 0 or done == cfg.steps
-                             or out_of_time):  # fmt: skip
-            save_checkpoint(ckpt_dir, done, model, optimizer, scheduler, resolved,
-                            keep=cfg.keep_checkpoints)  # fmt: skip
+        if info.is_main and (done % cfg.checkpoint_every == 0 or done == cfg.steps or out_of_time):
+            save_checkpoint(
+                ckpt_dir, done, model, optimizer, scheduler, resolved, keep=cfg.keep_checkpoints
+            )
         if out_of_time:
-            log.warning("%s: max_minutes=%.1f reached at step %d: stopped", name,
-                        cfg.max_minutes, done)  # fmt: skip
+            log.warning(
+                "%s: max_minutes=%.1f reached at step %d: stopped", name, cfg.max_minutes, done
+            )
             break
         t0 = time.perf_counter()
     bar.close()
@@ -138,8 +165,16 @@ def save_regressor(path: Path, regressor, asset: str, step: int, config: dict) -
     from training.config import to_dict
 
     tmp = path.with_name(path.name + ".tmp")
-    torch.save({"model": regressor.state_dict(), "preset": to_dict(regressor.preset),
-                "asset": asset, "step": step, "config": config}, tmp)  # fmt: skip
+    torch.save(
+        {
+            "model": regressor.state_dict(),
+            "preset": to_dict(regressor.preset),
+            "asset": asset,
+            "step": step,
+            "config": config,
+        },
+        tmp,
+    )
     tmp.replace(path)
 
 

@@ -37,12 +37,17 @@ log = logging.getLogger("training.run")
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="python -m training.run", description=__doc__,
+        prog="python -m training.run",
+        description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
-    )  # fmt: skip
+    )
     parser.add_argument("--config", required=True, help="YAML/JSON run config")
-    parser.add_argument("overrides", nargs="*", metavar="key=value",
-                        help=f"dotted overrides; stages: {', '.join(STAGES)}")  # fmt: skip
+    parser.add_argument(
+        "overrides",
+        nargs="*",
+        metavar="key=value",
+        help=f"dotted overrides; stages: {', '.join(STAGES)}",
+    )
     parser.add_argument("--log-level", default="INFO")
     return parser
 

@@ -37,15 +37,24 @@ class LoopConfig(Protocol):
 
 
 def train_steps(
-    *, desc: str, tc: LoopConfig, seed: int, start: int, model: torch.nn.Module,
-    optimizer, scheduler, ckpt_dir: Path, resolved: dict, scalars,
+    *,
+    desc: str,
+    tc: LoopConfig,
+    seed: int,
+    start: int,
+    model: torch.nn.Module,
+    optimizer,
+    scheduler,
+    ckpt_dir: Path,
+    resolved: dict,
+    scalars,
     batch: Callable[[np.random.Generator, int], dict],
     losses: Callable[[dict], dict[str, torch.Tensor]],
     evaluate: Callable[[], dict[str, float]],
     save: Callable[[int, dict[str, float]], None],
     postfix: Callable[[dict[str, float]], dict[str, str]],
     extra_row: Callable[[dict], dict[str, float]] | None = None,
-) -> tuple[int, dict[str, float]]:  # fmt: skip
+) -> tuple[int, dict[str, float]]:
     """Train from step `start` to `tc.steps` (module docstring).
 
     Args:
@@ -74,8 +83,14 @@ def train_steps(
         done = step + 1
         if done % tc.log_every == 0 or done == tc.steps:
             row = {f"train/{k}": v.item() for k, v in terms.items()}
-            row.update({"train/grad_norm": grad.item(), "train/lr": scheduler.get_last_lr()[0],
-                        "time/data_s": t1 - t0, "time/step_s": t2 - t1})  # fmt: skip
+            row.update(
+                {
+                    "train/grad_norm": grad.item(),
+                    "train/lr": scheduler.get_last_lr()[0],
+                    "time/data_s": t1 - t0,
+                    "time/step_s": t2 - t1,
+                }
+            )
             if extra_row is not None:
                 row.update(extra_row(drawn))
             scalars.write(done, row)
@@ -86,8 +101,9 @@ def train_steps(
             log.info("step %d: %s", done, metrics)
         out_of_time = tc.max_minutes > 0 and time.monotonic() - began > 60 * tc.max_minutes
         if done % tc.checkpoint_every == 0 or done == tc.steps or out_of_time:
-            save_checkpoint(ckpt_dir, done, model, optimizer, scheduler, resolved,
-                            keep=tc.keep_checkpoints)  # fmt: skip
+            save_checkpoint(
+                ckpt_dir, done, model, optimizer, scheduler, resolved, keep=tc.keep_checkpoints
+            )
             save(done, metrics)
         if out_of_time:
             log.warning("max_minutes=%.1f reached at step %d: stopped", tc.max_minutes, done)

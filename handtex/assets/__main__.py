@@ -65,8 +65,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     if getattr(args, "missing", None):
-        parser.exit(2, f"{args.command}: a dependency is missing ({args.missing}); install the "
-                    "`assets` extra for the hand builders\n")  # fmt: skip
+        parser.exit(
+            2,
+            f"{args.command}: a dependency is missing ({args.missing}); install the "
+            "`assets` extra for the hand builders\n",
+        )
     if hasattr(args, "func"):
         args.func(args)
     else:

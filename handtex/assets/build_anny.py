@@ -248,5 +248,9 @@ def run(args) -> None:
     asset.save(args.out)
     log.info(
         "wrote %s: %d vertices, %d faces, %d UV points, sha256 %s",
-        args.out, asset.num_vertices, asset.num_faces, len(asset.uvs), asset.sha256[:12],
-    )  # fmt: skip
+        args.out,
+        asset.num_vertices,
+        asset.num_faces,
+        len(asset.uvs),
+        asset.sha256[:12],
+    )

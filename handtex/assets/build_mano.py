@@ -100,7 +100,6 @@ def parents_from_kintree(kintree_table: np.ndarray) -> np.ndarray:
     return parents
 
 
-
 def _check_shapes(d: dict[str, np.ndarray], path: Path) -> None:
     v = d["v_template"].shape[0]
     expected = {
@@ -215,15 +214,20 @@ def build_mano_asset(
 def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Register the build-mano options on `parser` (a subcommand parser or a fresh one)."""
     parser.add_argument(
-        "--mano", required=True, type=Path, metavar="MANO_RIGHT.pkl",
+        "--mano",
+        required=True,
+        type=Path,
+        metavar="MANO_RIGHT.pkl",
         help="MANO right-hand model pickle from https://mano.is.tue.mpg.de (read without "
         "chumpy, with a restricted unpickler)",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--uvs", default="auto", metavar="FILE.obj|uvs_right.pkl|auto",
+        "--uvs",
+        default="auto",
+        metavar="FILE.obj|uvs_right.pkl|auto",
         help="UV layout: an OBJ of the MANO mesh with vt and f v/vt lines, HTML's "
         "uvs_right.pkl, or 'auto' for an xatlas unwrap (default)",
-    )  # fmt: skip
+    )
     parser.add_argument(
         "--out", required=True, type=Path, metavar="FILE.npz", help="asset file to write"
     )

@@ -44,7 +44,8 @@ from pathlib import Path
 
 import numpy as np
 
-from handtex.assets.tflite_onnx import CONVERTER_NAME, CONVERTER_VERSION, OPSET, OutputSpec
+from handtex.assets.tflite_onnx import CONVERTER_NAME, CONVERTER_VERSION, OutputSpec
+from handtex.onnx_format import ONNX_OPSET
 
 log = logging.getLogger(__name__)
 
@@ -159,8 +160,18 @@ def sha256_file(path: Path) -> str:
 def download_wheel(dest: Path) -> Path:
     """`pip download --no-deps mediapipe==0.10.21` into dest; the wheel's path."""
     log.info("downloading %s with pip into %s", WHEEL_REQUIREMENT, dest)
-    cmd = [sys.executable, "-m", "pip", "download", "--no-deps", "--only-binary=:all:",
-           "-q", WHEEL_REQUIREMENT, "-d", str(dest)]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "pip",
+        "download",
+        "--no-deps",
+        "--only-binary=:all:",
+        "-q",
+        WHEEL_REQUIREMENT,
+        "-d",
+        str(dest),
+    ]
     subprocess.run(cmd, check=True)
     return find_wheel(dest)
 
@@ -215,7 +226,7 @@ def model_metadata(model: MediaPipeModel, wheel: Path) -> dict[str, str]:
         "handtex.source_sha256": model.sha256,
         "handtex.converter": CONVERTER_NAME,
         "handtex.converter_version": CONVERTER_VERSION,
-        "handtex.opset": str(OPSET),
+        "handtex.opset": str(ONNX_OPSET),
         "handtex.license": "Apache-2.0",
         "handtex.license_holder": "The MediaPipe Authors (Google LLC)",
     }
@@ -257,7 +268,7 @@ def build(wheel: Path, out: Path = MODELS_DIR) -> dict:
         "converter": {
             "name": CONVERTER_NAME,
             "version": CONVERTER_VERSION,
-            "opset": OPSET,
+            "opset": ONNX_OPSET,
             "onnx": onnx.__version__,
         },
         "command": "python -m handtex.assets build-mediapipe",

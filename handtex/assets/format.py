@@ -139,11 +139,20 @@ class HandAsset:
 
 
 _DTYPES = {
-    "vertices": np.float32, "faces": np.int32, "uvs": np.float32, "faces_uv": np.int32,
-    "lbs_weights": np.float32, "joints": np.float32, "parents": np.int64,
-    "shapedirs": np.float32, "joint_shapedirs": np.float32, "tip_vertex_ids": np.int64,
-    "uv_mask": np.bool_, "posedirs": np.float32, "nail_mask": np.bool_,
-}  # fmt: skip
+    "vertices": np.float32,
+    "faces": np.int32,
+    "uvs": np.float32,
+    "faces_uv": np.int32,
+    "lbs_weights": np.float32,
+    "joints": np.float32,
+    "parents": np.int64,
+    "shapedirs": np.float32,
+    "joint_shapedirs": np.float32,
+    "tip_vertex_ids": np.int64,
+    "uv_mask": np.bool_,
+    "posedirs": np.float32,
+    "nail_mask": np.bool_,
+}
 
 
 def make_asset(name: str, provenance: dict | None = None, **arrays: np.ndarray) -> HandAsset:

@@ -141,9 +141,15 @@ _NUMPY_GLOBALS = {
     ("numpy", "dtype"),
 }
 _SPARSE_MODULES = {
-    "scipy.sparse", "scipy.sparse.csc", "scipy.sparse._csc", "scipy.sparse.csr",
-    "scipy.sparse._csr", "scipy.sparse.coo", "scipy.sparse._coo", "scipy.sparse._arrays",
-}  # fmt: skip
+    "scipy.sparse",
+    "scipy.sparse.csc",
+    "scipy.sparse._csc",
+    "scipy.sparse.csr",
+    "scipy.sparse._csr",
+    "scipy.sparse.coo",
+    "scipy.sparse._coo",
+    "scipy.sparse._arrays",
+}
 _SPARSE_CLASSES = {"csc_matrix", "csr_matrix", "coo_matrix", "csc_array", "csr_array", "coo_array"}
 # Harmless builtins that py2 pickles use for containers (py2 had no set opcode).
 _BUILTINS = {"set": set, "frozenset": frozenset, "object": object, "slice": slice}

@@ -25,11 +25,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from handtex.onnx_format import ONNX_IR_VERSION, ONNX_OPSET
+
 CONVERTER_NAME = "handtex.assets.tflite_onnx"
 CONVERTER_VERSION = "1"
-OPSET = 17
-# IR 8 is the oldest that carries opset 17: the widest range of onnxruntime versions loads it.
-IR_VERSION = 8
 NHWC_TO_NCHW = (0, 3, 1, 2)
 NCHW_TO_NHWC = (0, 2, 3, 1)
 # An NHWC axis -> the same axis of the NCHW tensor.
@@ -555,8 +554,10 @@ def convert_tflite(
     missing = set(by_name) - {s.tflite_name for s in outputs}
     unknown = {s.tflite_name for s in outputs} - set(by_name)
     if missing or unknown:
-        raise ValueError(f"output specs: unmapped TFLite outputs {sorted(missing)}, "
-                         f"unknown names {sorted(unknown)}")  # fmt: skip
+        raise ValueError(
+            f"output specs: unmapped TFLite outputs {sorted(missing)}, "
+            f"unknown names {sorted(unknown)}"
+        )
     graph_outputs = []
     for spec in outputs:
         t = by_name[spec.tflite_name]
@@ -570,19 +571,21 @@ def convert_tflite(
         )
 
     graph_input = helper.make_tensor_value_info(
-        input_name, TensorProto.UINT8, ["B", *in_shape[1:]],
+        input_name,
+        TensorProto.UINT8,
+        ["B", *in_shape[1:]],
         f"uint8 RGB [B, {in_shape[1]}, {in_shape[2]}, {in_shape[3]}]; scaled to "
         f"[{lo:g}, {hi:g}] inside the graph",
-    )  # fmt: skip
+    )
     graph = helper.make_graph(
         conv.nodes, graph_name, [graph_input], graph_outputs, initializer=conv.initializers
     )
     model = helper.make_model(
         graph,
-        opset_imports=[helper.make_opsetid("", OPSET)],
+        opset_imports=[helper.make_opsetid("", ONNX_OPSET)],
         producer_name=CONVERTER_NAME,
         producer_version=CONVERTER_VERSION,
-        ir_version=IR_VERSION,
+        ir_version=ONNX_IR_VERSION,
     )
     for key, value in (metadata or {}).items():
         model.metadata_props.add(key=key, value=value)

@@ -78,9 +78,11 @@ def _layer_sizes(options: SsdAnchorOptions, layer: int) -> list[tuple[float, flo
         pairs = [(ratio, scale) for ratio in options.aspect_ratios]
         if options.interpolated_scale_aspect_ratio > 0.0:
             # The last layer interpolates towards scale 1.0.
-            nxt = 1.0 if layer == n - 1 else anchor_scale(
-                options.min_scale, options.max_scale, layer + 1, n
-            )  # fmt: skip
+            nxt = (
+                1.0
+                if layer == n - 1
+                else anchor_scale(options.min_scale, options.max_scale, layer + 1, n)
+            )
             pairs.append((options.interpolated_scale_aspect_ratio, math.sqrt(scale * nxt)))
     return [(s * math.sqrt(r), s / math.sqrt(r)) for r, s in pairs]
 

@@ -202,8 +202,9 @@ class HandFrontEnd:
         s = self.settings
         photo = _as_array(image)
         views = detector_views(photo.shape[1], photo.shape[0], s.detector_mirror, s.detector_tiles)
-        batch = np.empty((len(views), PALM_INPUT_SIZE, PALM_INPUT_SIZE, *photo.shape[2:]),
-                         photo.dtype)  # fmt: skip
+        batch = np.empty(
+            (len(views), PALM_INPUT_SIZE, PALM_INPUT_SIZE, *photo.shape[2:]), photo.dtype
+        )
         warp_crop(photo, views[0], PALM_INPUT_SIZE, out=batch[0])
         if s.detector_mirror:  # views[1]: the letterboxed view mirrored, i.e. flipped (tested)
             _flip_into(batch[0], batch[1])
@@ -213,9 +214,11 @@ class HandFrontEnd:
         parts = []
         for i, view in enumerate(views):
             det = decode_palm_detections(
-                np.asarray(box_regressors)[i], np.asarray(score_logits)[i], self.anchors,
+                np.asarray(box_regressors)[i],
+                np.asarray(score_logits)[i],
+                self.anchors,
                 min_score=s.min_detection_score,
-            )  # fmt: skip
+            )
             # Normalised input -> input pixels -> image pixels.
             to_image = invert_affine(view)
             to_image[:, :2] *= PALM_INPUT_SIZE
@@ -243,7 +246,7 @@ class HandFrontEnd:
         upright = [_next_rect(c) for c in first]
         second = self._landmarks(
             image, [r for r in upright for _ in flips], [f for _ in first for f in flips]
-        )  # fmt: skip
+        )
         per_hand = len(flips)
         hands = []
         for i in range(len(first)):
@@ -287,8 +290,9 @@ class HandFrontEnd:
         return self._hand(max(second, key=lambda c: c.presence), side, crops)
 
     # -- video ----------------------------------------------------------------------------
-    def track_hands(self, image: ImageLike, previous: Sequence[Hand],
-                    side: str | None = None) -> list[Hand]:  # fmt: skip
+    def track_hands(
+        self, image: ImageLike, previous: Sequence[Hand], side: str | None = None
+    ) -> list[Hand]:
         """MediaPipe's tracking step: each hand of the previous video frame read again in the
         upright rect of its own keypoints (`landmarks_to_hand_rect`), with that hand's
         mirroring; one crop per hand, all in one landmark call, no detector.
@@ -302,8 +306,10 @@ class HandFrontEnd:
         image = _as_array(image)
         rects = [_upright_rect(h.keypoints, h.rect) for h in previous]
         crops = self._landmarks(image, rects, [h.mirrored for h in previous])
-        return [self._hand(c, side, 1, h.detection_box, h.detection_score)
-                for c, h in zip(crops, previous, strict=True)]  # fmt: skip
+        return [
+            self._hand(c, side, 1, h.detection_box, h.detection_score)
+            for c, h in zip(crops, previous, strict=True)
+        ]
 
     # -- shared ---------------------------------------------------------------------------
     def _landmarks(
@@ -311,14 +317,16 @@ class HandFrontEnd:
     ) -> list[_Crop]:
         """One batched landmark call over the crops of `rects` -> outputs in image pixels."""
         size = LANDMARK_INPUT_SIZE
-        matrices = np.stack([rect_to_crop_matrix(r, size, f)
-                             for r, f in zip(rects, mirrored, strict=True)])  # fmt: skip
+        matrices = np.stack(
+            [rect_to_crop_matrix(r, size, f) for r, f in zip(rects, mirrored, strict=True)]
+        )
         batch = np.empty((len(rects), size, size, *image.shape[2:]), image.dtype)
         for i, (m, crop) in enumerate(zip(matrices, batch, strict=True)):
             # A rect's mirrored crop is its plain crop flipped (the second pass asks for both;
             # tested equal to warping the mirrored matrix): no second warp.
-            twin = next((j for j in range(i) if rects[j] == rects[i]
-                         and mirrored[j] != mirrored[i]), None)  # fmt: skip
+            twin = next(
+                (j for j in range(i) if rects[j] == rects[i] and mirrored[j] != mirrored[i]), None
+            )
             if twin is None:
                 warp_crop(image, m, size, out=crop)
             else:
@@ -326,10 +334,12 @@ class HandFrontEnd:
         out = self.landmark_model(batch)
         # Every crop's outputs to the image at once (one batched inverse, not one per crop).
         lm = landmarks_to_image(
-            np.asarray(out["landmarks"], dtype=np.float64).reshape(len(rects), -1, 3), matrices)
+            np.asarray(out["landmarks"], dtype=np.float64).reshape(len(rects), -1, 3), matrices
+        )
         world = world_landmarks_to_image(
             np.asarray(out["world_landmarks"], dtype=np.float64).reshape(len(rects), -1, 3),
-            matrices)  # fmt: skip
+            matrices,
+        )
         presence = np.asarray(out["presence"], dtype=np.float64).reshape(-1)
         right = right_hand_score(np.asarray(out["handedness"]).reshape(-1), list(mirrored))
         return [
@@ -340,7 +350,7 @@ class HandFrontEnd:
                 world[i],
                 float(presence[i]),
                 float(right[i]),
-            )  # fmt: skip
+            )
             for i in range(len(rects))
         ]
 

@@ -98,9 +98,12 @@ def transform_rect(
     if square_long:
         w = h = max(w, h)
     return RotatedRect(
-        rect.cx + float(shift[0]), rect.cy + float(shift[1]), w * scale_x, h * scale_y,
+        rect.cx + float(shift[0]),
+        rect.cy + float(shift[1]),
+        w * scale_x,
+        h * scale_y,
         rect.rotation,
-    )  # fmt: skip
+    )
 
 
 def palm_to_hand_rect(box: np.ndarray, keypoints: np.ndarray) -> RotatedRect:
@@ -113,9 +116,12 @@ def palm_to_hand_rect(box: np.ndarray, keypoints: np.ndarray) -> RotatedRect:
     rotation = upright_rotation(keypoints[PALM_WRIST], keypoints[PALM_MIDDLE_MCP])
     palm = RotatedRect((x1 + x2) / 2.0, (y1 + y2) / 2.0, x2 - x1, y2 - y1, rotation)
     return transform_rect(
-        palm, PALM_TO_HAND_SCALE, PALM_TO_HAND_SCALE, shift_y=PALM_TO_HAND_SHIFT_Y,
+        palm,
+        PALM_TO_HAND_SCALE,
+        PALM_TO_HAND_SCALE,
+        shift_y=PALM_TO_HAND_SHIFT_Y,
         square_long=True,
-    )  # fmt: skip
+    )
 
 
 def landmarks_rotation(keypoints: np.ndarray) -> float:
@@ -144,9 +150,12 @@ def landmarks_to_rect(keypoints: np.ndarray) -> RotatedRect:
 def landmarks_to_hand_rect(keypoints: np.ndarray) -> RotatedRect:
     """Landmarks (21, 2) image pixels -> the next pass's hand rect (upright, x2, shifted)."""
     return transform_rect(
-        landmarks_to_rect(keypoints), LANDMARKS_TO_HAND_SCALE, LANDMARKS_TO_HAND_SCALE,
-        shift_y=LANDMARKS_TO_HAND_SHIFT_Y, square_long=True,
-    )  # fmt: skip
+        landmarks_to_rect(keypoints),
+        LANDMARKS_TO_HAND_SCALE,
+        LANDMARKS_TO_HAND_SCALE,
+        shift_y=LANDMARKS_TO_HAND_SHIFT_Y,
+        square_long=True,
+    )
 
 
 def bbox_to_rect(bbox, scale: float = 1.4, rotation: float = 0.0) -> RotatedRect:

@@ -47,8 +47,11 @@ log = logging.getLogger("service.batch")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m service.batch", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p = argparse.ArgumentParser(
+        prog="python -m service.batch",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("input", type=Path, metavar="INPUT", help="image, folder, video or shard list")
     p.add_argument("--out", type=Path, required=True, help="output folder (created)")
     p.add_argument(
@@ -88,9 +91,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="process only shard I of N of the sorted inputs (items I, I+N, ...)",
     )
     p.add_argument("--overwrite", action="store_true", help="redo items already done")
-    p.add_argument("--embed-images", action="store_true",
-                   help="also put the texture and overlay PNGs in NAME.json as base64, as "
-                   "/reconstruct does by default")  # fmt: skip
+    p.add_argument(
+        "--embed-images",
+        action="store_true",
+        help="also put the texture and overlay PNGs in NAME.json as base64, as "
+        "/reconstruct does by default",
+    )
     p.add_argument(
         "--model-dir",
         type=Path,
@@ -143,10 +149,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="One Euro speed coefficient for keypoints and mesh: higher "
         "lags less when moving (default %(default)s)",
     )
-    v.add_argument("--complete-every", type=int, default=4, metavar="N",
-                   help="run the texture completer every N frames of a hand (the texels the "
-                   "video shows are kept every frame; only the guess for unseen ones is "
-                   "reused; default 4: 1.4x the frames/s on 2 cores)")  # fmt: skip
+    v.add_argument(
+        "--complete-every",
+        type=int,
+        default=4,
+        metavar="N",
+        help="run the texture completer every N frames of a hand (the texels the "
+        "video shows are kept every frame; only the guess for unseen ones is "
+        "reused; default 4: 1.4x the frames/s on 2 cores)",
+    )
     v.add_argument("--max-frames", type=int, default=0, help="stop after N frames (0: all)")
     p.add_argument(
         "--log-level",
@@ -178,24 +189,38 @@ def config_from(args: argparse.Namespace) -> BatchConfig:
         raise ValueError("--min-cutoff must be > 0 and --beta >= 0")
     euro = EuroSettings(args.min_cutoff, args.beta)
     smoothing = SmoothingSettings(keypoints=euro, mesh=euro)
-    video = VideoSettings(detect_every=args.detect_every, track=not args.no_track,
-                          max_hands=args.max_hands, smooth=not args.no_smooth,
-                          smoothing=smoothing, video_out=args.video_out,
-                          max_frames=max(args.max_frames, 0),
-                          complete_every=args.complete_every)  # fmt: skip
+    video = VideoSettings(
+        detect_every=args.detect_every,
+        track=not args.no_track,
+        max_hands=args.max_hands,
+        smooth=not args.no_smooth,
+        smoothing=smoothing,
+        video_out=args.video_out,
+        max_frames=max(args.max_frames, 0),
+        complete_every=args.complete_every,
+    )
     threads = args.threads or (default_threads(args.workers) if args.workers > 1 else None)
-    return BatchConfig(out=args.out, hands=args.hands, side=args.side,
-                       formats=parse_formats(args.format), overwrite=args.overwrite,
-                       embed_images=args.embed_images, model_dir=args.model_dir,
-                       frontend_dir=args.frontend_dir, threads=threads, video=video,
-                       log_level=args.log_level.upper())  # fmt: skip
+    return BatchConfig(
+        out=args.out,
+        hands=args.hands,
+        side=args.side,
+        formats=parse_formats(args.format),
+        overwrite=args.overwrite,
+        embed_images=args.embed_images,
+        model_dir=args.model_dir,
+        frontend_dir=args.frontend_dir,
+        threads=threads,
+        video=video,
+        log_level=args.log_level.upper(),
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=args.log_level.upper(),
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")  # fmt: skip
+    logging.basicConfig(
+        level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+    )
     try:
         config = config_from(args)
         index, count = parse_shard(args.shard)

@@ -67,11 +67,17 @@ def discover(source: Path, exclude: Path | None = None) -> list[Item]:
         chosen = [p for p in files if kind_of(p) is not None]
         ignored = len(files) - len(chosen)
         if ignored:
-            log.info("%s: %d file(s) ignored (not %s)", source, ignored,
-                     "/".join(s.lstrip(".") for s in IMAGE_SUFFIXES + VIDEO_SUFFIXES))  # fmt: skip
+            log.info(
+                "%s: %d file(s) ignored (not %s)",
+                source,
+                ignored,
+                "/".join(s.lstrip(".") for s in IMAGE_SUFFIXES + VIDEO_SUFFIXES),
+            )
         if not chosen:
-            raise InputError(f"{source}: no image ({', '.join(IMAGE_SUFFIXES)}) or video "
-                             f"({', '.join(VIDEO_SUFFIXES)}) under this folder")  # fmt: skip
+            raise InputError(
+                f"{source}: no image ({', '.join(IMAGE_SUFFIXES)}) or video "
+                f"({', '.join(VIDEO_SUFFIXES)}) under this folder"
+            )
         return _named(chosen, source)
     if source.suffix.lower() in LIST_SUFFIXES:
         lines = [ln.strip() for ln in source.read_text().splitlines()]
@@ -96,8 +102,10 @@ def _named(paths: list[Path], root: Path) -> list[Item]:
     rels = [Path(os.path.relpath(p.absolute(), root.absolute())) for p in paths]
     stems = [rel.with_suffix("").as_posix() for rel in rels]
     count = Counter(stems)
-    names = [s if count[s] == 1 else f"{s}_{r.suffix.lstrip('.').lower()}"
-             for s, r in zip(stems, rels, strict=True)]  # fmt: skip
+    names = [
+        s if count[s] == 1 else f"{s}_{r.suffix.lstrip('.').lower()}"
+        for s, r in zip(stems, rels, strict=True)
+    ]
     count, seen = Counter(names), Counter()
     for i, name in enumerate(names):
         if count[name] > 1:

@@ -23,8 +23,11 @@ SHARD_FILE = re.compile(r"summary-(\d+)-of-(\d+)\.json$")
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m service.batch.merge", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p = argparse.ArgumentParser(
+        prog="python -m service.batch.merge",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("out", type=Path, metavar="OUT", help="the output folder of the shards")
     args = p.parse_args(argv)
     logging.basicConfig(level="INFO", format="%(asctime)s %(levelname)s %(name)s: %(message)s")
@@ -34,9 +37,12 @@ def main(argv: list[str] | None = None) -> int:
         if match:
             found.setdefault(int(match.group(2)), {})[int(match.group(1))] = path
     if len(found) != 1:
-        print(f"error: {args.out}: expected the shard summaries of one run "
-              f"(summary-I-of-N.json), found {sum(map(len, found.values()))} for "
-              f"{len(found)} shard count(s)", file=sys.stderr)  # fmt: skip
+        print(
+            f"error: {args.out}: expected the shard summaries of one run "
+            f"(summary-I-of-N.json), found {sum(map(len, found.values()))} for "
+            f"{len(found)} shard count(s)",
+            file=sys.stderr,
+        )
         return 2
     ((count, shards),) = found.items()
     missing = sorted(set(range(count)) - set(shards))

@@ -41,8 +41,16 @@ class Progress:
             self._last = now
             rate = self.done / max(now - self._start, 1e-9)
             of = f"/{self.total}" if self.total else ""
-            log.info("%s: %d%s %s (%.2f %s/s)%s", self.desc, self.done, of, self.unit, rate,
-                     self.unit, f" {status}" if status else "")  # fmt: skip
+            log.info(
+                "%s: %d%s %s (%.2f %s/s)%s",
+                self.desc,
+                self.done,
+                of,
+                self.unit,
+                rate,
+                self.unit,
+                f" {status}" if status else "",
+            )
 
     def close(self) -> None:
         if self._bar is not None:

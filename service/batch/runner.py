@@ -61,10 +61,18 @@ class Worker:
         self.config = config
         s = Settings()
         model_dir = config.model_dir or s.model_dir
-        models = load_models(model_dir, config.threads or s.threads,
-                             config.frontend_dir or s.frontend_dir)  # fmt: skip
-        self.pipeline = Pipeline(models, s.texture_samples, s.render_max_side, s.overlay_alpha,
-                                 1, s.keep_observed, s.mesh)  # fmt: skip
+        models = load_models(
+            model_dir, config.threads or s.threads, config.frontend_dir or s.frontend_dir
+        )
+        self.pipeline = Pipeline(
+            models,
+            s.texture_samples,
+            s.render_max_side,
+            s.overlay_alpha,
+            1,
+            s.keep_observed,
+            s.mesh,
+        )
         self.max_pixels = s.max_pixels
         self.cache = TopologyCache()
 
@@ -77,8 +85,17 @@ class Worker:
             return Record(item.name, str(item.path), "skipped", outputs=[str(marker)])
         try:
             if item.video:
-                return process_video(item.path, item.name, cfg.out, self.pipeline, cfg.side,
-                                     cfg.hands, cfg.formats, cfg.video, progress)  # fmt: skip
+                return process_video(
+                    item.path,
+                    item.name,
+                    cfg.out,
+                    self.pipeline,
+                    cfg.side,
+                    cfg.hands,
+                    cfg.formats,
+                    cfg.video,
+                    progress,
+                )
             return self._image(item, start)
         except (InputError, RequestError) as err:
             reason = str(err) if isinstance(err, InputError) else err.message
@@ -96,21 +113,46 @@ class Worker:
             image = read_image(item.path, self.max_pixels)
         try:
             result = self.pipeline.reconstruct_hands(
-                image, cfg.side, None, cfg.hands, texture=True,
-                overlay="overlay" in cfg.formats or cfg.embed_images, timer=timer,
-            )  # fmt: skip
+                image,
+                cfg.side,
+                None,
+                cfg.hands,
+                texture=True,
+                overlay="overlay" in cfg.formats or cfg.embed_images,
+                timer=timer,
+            )
         except RequestError as err:
             if err.status != 422 or cfg.hands != "one":
                 raise
             # What /reconstruct answers without a hand: recorded, and counted as done.
             marker = write_refusal(cfg.out, item.name, err.message, cfg.formats)
-            return Record(item.name, str(item.path), "no_hand", ms=_ms(start),
-                          reason=err.message, outputs=[str(marker)])  # fmt: skip
+            return Record(
+                item.name,
+                str(item.path),
+                "no_hand",
+                ms=_ms(start),
+                reason=err.message,
+                outputs=[str(marker)],
+            )
         with timer.stage("write"):
-            written = write_image_results(cfg.out, item.name, result, cfg.hands, cfg.formats,
-                                          self.cache, timer.total(), cfg.embed_images)  # fmt: skip
-        return Record(item.name, str(item.path), "done", hands=len(result.hands),
-                      ms=_ms(start), outputs=[str(p) for p in written])  # fmt: skip
+            written = write_image_results(
+                cfg.out,
+                item.name,
+                result,
+                cfg.hands,
+                cfg.formats,
+                self.cache,
+                timer.total(),
+                cfg.embed_images,
+            )
+        return Record(
+            item.name,
+            str(item.path),
+            "done",
+            hands=len(result.hands),
+            ms=_ms(start),
+            outputs=[str(p) for p in written],
+        )
 
 
 def _ms(start: float) -> float:
@@ -149,8 +191,9 @@ def default_threads(workers: int) -> int:
     return max(1, (os.cpu_count() or 1) // max(workers, 1))
 
 
-def run_items(items: list[Item], config: BatchConfig, workers: int = 1,
-              progress: bool = True) -> list[Record]:  # fmt: skip
+def run_items(
+    items: list[Item], config: BatchConfig, workers: int = 1, progress: bool = True
+) -> list[Record]:
     """Process `items` (in this process for workers=1, else a pool); records in item order."""
     if workers <= 1 or len(items) <= 1:
         worker = Worker(config)
@@ -164,9 +207,12 @@ def run_items(items: list[Item], config: BatchConfig, workers: int = 1,
     check_models(config)
     by_name: dict[str, Record] = {}
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker,
-                             initargs=(config,)) as pool, \
-            Progress(len(items), "batch", "item", progress) as bar:  # fmt: skip
+    with (
+        ProcessPoolExecutor(
+            workers, mp_context=context, initializer=_init_worker, initargs=(config,)
+        ) as pool,
+        Progress(len(items), "batch", "item", progress) as bar,
+    ):
         futures = {pool.submit(_process, item): item for item in items}
         for future in as_completed(futures):
             item = futures[future]

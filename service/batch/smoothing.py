@@ -148,8 +148,9 @@ class _MeshState:
 class HandSmoother:
     """The filters of one tracked hand: its front-end keypoints, and its fitted mesh."""
 
-    def __init__(self, asset: HandAsset, prior: PosePrior,
-                 settings: SmoothingSettings | None = None):  # fmt: skip
+    def __init__(
+        self, asset: HandAsset, prior: PosePrior, settings: SmoothingSettings | None = None
+    ):
         self.asset, self.prior = asset, prior
         s = self.settings = settings or SmoothingSettings()
         self.keypoints = OneEuroFilter(s.keypoints)
@@ -159,11 +160,11 @@ class HandSmoother:
         self._side: str | None = None
         self._t = 0.0
 
-    def smooth_keypoints(self, keypoints: np.ndarray, world: np.ndarray, t: float,
-                         box_side: float) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    def smooth_keypoints(
+        self, keypoints: np.ndarray, world: np.ndarray, t: float, box_side: float
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(21, 2) pixels and (21, 3) metres at time t -> their filtered values."""
-        return (self.keypoints(keypoints, t, box_side),
-                self.world(world, t, HAND_LENGTH_M))  # fmt: skip
+        return (self.keypoints(keypoints, t, box_side), self.world(world, t, HAND_LENGTH_M))
 
     def smooth_fit(self, fitted: FitResult, t: float, k: np.ndarray) -> FitResult:
         """A fit's result with its parameters filtered and the mesh posed again from them.
@@ -181,20 +182,32 @@ class HandSmoother:
             self._side = fitted.side
         box = float(np.max(kp2d.max(0) - kp2d.min(0)))
         last = self._mesh
-        speed = 0.0 if last is None or t <= self._t else float(
-            np.linalg.norm(kp2d - last.keypoints_2d, axis=-1).mean() / max(box, 1.0)
-            / (t - self._t))  # fmt: skip
+        speed = (
+            0.0
+            if last is None or t <= self._t
+            else float(
+                np.linalg.norm(kp2d - last.keypoints_2d, axis=-1).mean()
+                / max(box, 1.0)
+                / (t - self._t)
+            )
+        )
         a = self.gain(speed, t)
         if a >= 1.0 or last is None:
-            state = _MeshState(right.global_orient, np.asarray(fitted.angles, np.float64),
-                               right.betas, right.translation, kp2d)  # fmt: skip
+            state = _MeshState(
+                right.global_orient,
+                np.asarray(fitted.angles, np.float64),
+                right.betas,
+                right.translation,
+                kp2d,
+            )
         else:
             state = _MeshState(
                 blend_rotations(last.orient, right.global_orient, a),
                 last.angles + a * (fitted.angles - last.angles),
                 last.betas + a * (right.betas - last.betas),
-                last.translation + a * (right.translation - last.translation), kp2d,
-            )  # fmt: skip
+                last.translation + a * (right.translation - last.translation),
+                kp2d,
+            )
         self._mesh, self._t = state, t
         hand_pose = self.prior.angles_to_rotmats(state.angles)
         params = HandParams(state.orient, hand_pose, state.betas, state.translation)
@@ -203,9 +216,16 @@ class HandSmoother:
         if left:
             params, verts, kps = params.mirrored(), mirror_points(verts), mirror_points(kps)
         return replace(
-            fitted, global_orient=matrix_to_axis_angle(params.global_orient),
+            fitted,
+            global_orient=matrix_to_axis_angle(params.global_orient),
             global_orient_rotmat=params.global_orient,
-            hand_pose=matrix_to_axis_angle(params.hand_pose), hand_pose_rotmat=params.hand_pose,
-            angles=state.angles, betas=params.betas, translation=params.translation,
-            vertices=verts, keypoints=kps, keypoints_2d=project(kps, k), params=params,
-        )  # fmt: skip
+            hand_pose=matrix_to_axis_angle(params.hand_pose),
+            hand_pose_rotmat=params.hand_pose,
+            angles=state.angles,
+            betas=params.betas,
+            translation=params.translation,
+            vertices=verts,
+            keypoints=kps,
+            keypoints_2d=project(kps, k),
+            params=params,
+        )

@@ -48,15 +48,18 @@ def summarise(records: list[Record], wall_s: float, shard: tuple[int, int] = (0,
     frames = sum(r.frames for r in records)
     processed = counts["done"] + counts["no_hand"]
     return {
-        "items": len(records), **counts, "hands": sum(r.hands for r in records),
-        "frames": frames, "wall_s": round(wall_s, 2),
+        "items": len(records),
+        **counts,
+        "hands": sum(r.hands for r in records),
+        "frames": frames,
+        "wall_s": round(wall_s, 2),
         "items_per_s": round(processed / wall_s, 3) if wall_s > 0 else None,
-        "image_ms_p50": percentile(timed, 50), "image_ms_p90": percentile(timed, 90),
+        "image_ms_p50": percentile(timed, 50),
+        "image_ms_p90": percentile(timed, 90),
         "shard": f"{shard[0]}/{shard[1]}",
-        "failures": [{"path": r.path, "reason": r.reason} for r in records
-                     if r.status == "failed"],
+        "failures": [{"path": r.path, "reason": r.reason} for r in records if r.status == "failed"],
         "records": [asdict(r) for r in records],
-    }  # fmt: skip
+    }
 
 
 def summary_path(out: Path, shard: tuple[int, int]) -> Path:
@@ -68,11 +71,19 @@ def log_summary(summary: dict) -> None:
     video = ""
     if summary["frames"]:
         video = f"; {summary['frames']} video frame(s)"
-    log.info("%d item(s): %d done, %d without a hand, %d skipped (done before), %d failed; "
-             "%d hand(s); p50 %s ms per image%s; %.1f s wall",
-             summary["items"], summary["done"], summary["no_hand"], summary["skipped"],
-             summary["failed"], summary["hands"], summary["image_ms_p50"], video,
-             summary["wall_s"])  # fmt: skip
+    log.info(
+        "%d item(s): %d done, %d without a hand, %d skipped (done before), %d failed; "
+        "%d hand(s); p50 %s ms per image%s; %.1f s wall",
+        summary["items"],
+        summary["done"],
+        summary["no_hand"],
+        summary["skipped"],
+        summary["failed"],
+        summary["hands"],
+        summary["image_ms_p50"],
+        video,
+        summary["wall_s"],
+    )
     for fail in summary["failures"]:
         log.warning("failed: %s: %s", fail["path"], fail["reason"])
 

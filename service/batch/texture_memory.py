@@ -34,8 +34,7 @@ class TextureMemory:
             None (coverage is then over the whole square).
     """
 
-    def __init__(self, size: int, uv_mask: np.ndarray | None = None,
-                 max_frames: int = MAX_FRAMES):  # fmt: skip
+    def __init__(self, size: int, uv_mask: np.ndarray | None = None, max_frames: int = MAX_FRAMES):
         if max_frames < 1:
             raise ValueError(f"max_frames must be at least 1, got {max_frames}")
         self.size, self.max_frames = size, max_frames

@@ -82,11 +82,17 @@ class TrackerStats:
 class HandTracker:
     """Tracks up to `max_hands` hands over the frames of one video (module docstring)."""
 
-    def __init__(self, frontend: HandFrontEnd, max_hands: int = 2, detect_every: int = 30,
-                 side: str | None = None, patience: int = 15,
-                 memory: Callable[[], TextureMemory] | None = None,
-                 smoother: Callable[[], HandSmoother] | None = None,
-                 track: bool = True):  # fmt: skip
+    def __init__(
+        self,
+        frontend: HandFrontEnd,
+        max_hands: int = 2,
+        detect_every: int = 30,
+        side: str | None = None,
+        patience: int = 15,
+        memory: Callable[[], TextureMemory] | None = None,
+        smoother: Callable[[], HandSmoother] | None = None,
+        track: bool = True,
+    ):
         """track=False runs the detector chain on every frame (the single-photo path) and
         only matches its hands to the tracks by their boxes: the baseline tracking beats."""
         if max_hands < 1:
@@ -123,8 +129,9 @@ class HandTracker:
                     # A hand found again later may be elsewhere: its fit starts afresh.
                     tr.active, lost, tr.params = False, True, None
                     self.stats.lost += 1
-                    log.debug("frame %d: track %d lost (presence %.2f)", frame, tr.id,
-                              hand.presence)  # fmt: skip
+                    log.debug(
+                        "frame %d: track %d lost (presence %.2f)", frame, tr.id, hand.presence
+                    )
             self._drop_converged()
         live = self.live()
         due = frame - self._last_detection >= max(self.detect_every, 1)
@@ -148,9 +155,15 @@ class HandTracker:
                 track.active = True
                 self.stats.resumed += self.track
             else:
-                track = Track(self._next_id, hand, hand, frame, frame,
-                              memory=self._memory() if self._memory else None,
-                              smoother=self._smoother() if self._smoother else None)  # fmt: skip
+                track = Track(
+                    self._next_id,
+                    hand,
+                    hand,
+                    frame,
+                    frame,
+                    memory=self._memory() if self._memory else None,
+                    smoother=self._smoother() if self._smoother else None,
+                )
                 self._next_id += 1
                 self.tracks.append(track)
                 self.stats.started += 1
@@ -181,13 +194,13 @@ class HandTracker:
         side = self.side or ("right" if track.right_score_mean >= 0.5 else "left")
         keypoints, world = hand.keypoints, hand.world_landmarks
         if track.smoother is not None:
-            keypoints, world = track.smoother.smooth_keypoints(keypoints, world, t,
-                                                               track.box_side)  # fmt: skip
+            keypoints, world = track.smoother.smooth_keypoints(keypoints, world, t, track.box_side)
         landmarks = hand.landmarks.copy()
         landmarks[:, :2] = keypoints
         track.hand, track.last = hand, frame
-        track.smoothed = replace(hand, keypoints=keypoints, landmarks=landmarks,
-                                 world_landmarks=world, side=side)  # fmt: skip
+        track.smoothed = replace(
+            hand, keypoints=keypoints, landmarks=landmarks, world_landmarks=world, side=side
+        )
 
     def warm_start(self, track: Track) -> HandParams | None:
         """The fit's start for `track` this frame: its last fit, when that fit was good and
@@ -197,8 +210,9 @@ class HandTracker:
         return track.params
 
     @staticmethod
-    def remember_fit(track: Track, params: HandParams | None, side: str,
-                     residual_box: float) -> None:  # fmt: skip
+    def remember_fit(
+        track: Track, params: HandParams | None, side: str, residual_box: float
+    ) -> None:
         """Keep a fit's parameters as the track's next start, if the fit was good."""
         good = (
             params is not None

@@ -97,24 +97,34 @@ def frame_hand(track: Track, rec: Reconstruction) -> dict:
     """One hand of a frame line (module docstring)."""
     hand = rec.hand
     return {
-        "track_id": track.id, "side": rec.side, "bbox": _r(rec.bbox, 3),
+        "track_id": track.id,
+        "side": rec.side,
+        "bbox": _r(rec.bbox, 3),
         "presence": round(float(hand.presence), 6),
         "handedness_score": round(float(hand.side_score(rec.side)), 6),
-        "keypoints_2d": _r(rec.keypoints_2d, 3), "landmarks_2d": _r(hand.keypoints, 3),
+        "keypoints_2d": _r(rec.keypoints_2d, 3),
+        "landmarks_2d": _r(hand.keypoints, 3),
         "joints_3d": _r(rec.joints, 6),
-        "camera": {"focal_length": _r(rec.focal_length, 3),
-                   "principal_point": _r(rec.principal_point, 3),
-                   "translation": _r(rec.translation, 6)},
-        "mano": {"global_orient": _r(np.reshape(rec.global_orient, -1), 6),
-                 "hand_pose": _r(np.reshape(rec.hand_pose, -1), 6),
-                 "betas": _r(np.reshape(rec.betas, -1), 6)},
-        "fit": None if rec.fit is None else {
+        "camera": {
+            "focal_length": _r(rec.focal_length, 3),
+            "principal_point": _r(rec.principal_point, 3),
+            "translation": _r(rec.translation, 6),
+        },
+        "mano": {
+            "global_orient": _r(np.reshape(rec.global_orient, -1), 6),
+            "hand_pose": _r(np.reshape(rec.hand_pose, -1), 6),
+            "betas": _r(np.reshape(rec.betas, -1), 6),
+        },
+        "fit": None
+        if rec.fit is None
+        else {
             "residual_px_before": round(float(rec.fit.residual_px_before), 3),
             "residual_px_after": round(float(rec.fit.residual_px_after), 3),
-            "iterations": int(rec.fit.iterations)},
+            "iterations": int(rec.fit.iterations),
+        },
         "texture_coverage": None if track.memory is None else round(track.memory.coverage(), 5),
         "texture_samples": int(rec.samples),
-    }  # fmt: skip
+    }
 
 
 class VideoWriter:
@@ -130,8 +140,9 @@ class VideoWriter:
         if self._writer is None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             h, w = rgb.shape[:2]
-            self._writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*"mp4v"),
-                                           self.fps, (w, h))  # fmt: skip
+            self._writer = cv2.VideoWriter(
+                str(self.path), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, (w, h)
+            )
             if not self._writer.isOpened():
                 raise InputError(f"OpenCV cannot write {self.path} (no mp4v encoder?)")
         self._writer.write(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
@@ -141,8 +152,7 @@ class VideoWriter:
             self._writer.release()
 
 
-def make_tracker(pipeline: Pipeline, side: str, hands: str,
-                 settings: VideoSettings) -> HandTracker:  # fmt: skip
+def make_tracker(pipeline: Pipeline, side: str, hands: str, settings: VideoSettings) -> HandTracker:
     """A tracker whose tracks carry a texture memory and (with `smooth`) a smoother."""
     models = pipeline.models
     max_hands = settings.max_hands or (1 if hands == "one" else 2)
@@ -153,15 +163,28 @@ def make_tracker(pipeline: Pipeline, side: str, hands: str,
     def smoother() -> HandSmoother:
         return HandSmoother(models.asset, pipeline.fitter.prior, settings.smoothing)
 
-    return HandTracker(pipeline.frontend, max_hands, settings.detect_every,
-                       None if side == "auto" else side, memory=memory,
-                       smoother=smoother if settings.smooth else None,
-                       track=settings.track)  # fmt: skip
+    return HandTracker(
+        pipeline.frontend,
+        max_hands,
+        settings.detect_every,
+        None if side == "auto" else side,
+        memory=memory,
+        smoother=smoother if settings.smooth else None,
+        track=settings.track,
+    )
 
 
-def process_video(path: Path, name: str, out: Path, pipeline: Pipeline, side: str, hands: str,
-                  formats: tuple[str, ...], settings: VideoSettings,
-                  progress: bool = False) -> Record:  # fmt: skip
+def process_video(
+    path: Path,
+    name: str,
+    out: Path,
+    pipeline: Pipeline,
+    side: str,
+    hands: str,
+    formats: tuple[str, ...],
+    settings: VideoSettings,
+    progress: bool = False,
+) -> Record:
     """Every frame of the video at `path` (module docstring); returns its record.
 
     Raises:
@@ -183,8 +206,7 @@ def process_video(path: Path, name: str, out: Path, pipeline: Pipeline, side: st
     frame_ms: list[float] = []
     frame = 0
     try:
-        with open(tmp_lines, "w") as lines, Progress(count or None, name, "frame",
-                                                     progress) as bar:  # fmt: skip
+        with open(tmp_lines, "w") as lines, Progress(count or None, name, "frame", progress) as bar:
             while not settings.max_frames or frame < settings.max_frames:
                 ok, bgr = cap.read()
                 if not ok:
@@ -223,28 +245,58 @@ def process_video(path: Path, name: str, out: Path, pipeline: Pipeline, side: st
         outputs += write_hand(out, f"{name}_track{track_id}", rec, formats)
     wall = time.perf_counter() - start
     stats = tracker.stats
-    tracks = [{"track_id": tr.id, "side": tr.smoothed.side, "first_frame": tr.first,
-               "last_frame": tr.last, "frames": tr.frames,
-               "texture_coverage": None if tr.memory is None else round(tr.memory.coverage(), 5)}
-              for tr in tracker.tracks]  # fmt: skip
+    tracks = [
+        {
+            "track_id": tr.id,
+            "side": tr.smoothed.side,
+            "first_frame": tr.first,
+            "last_frame": tr.last,
+            "frames": tr.frames,
+            "texture_coverage": None if tr.memory is None else round(tr.memory.coverage(), 5),
+        }
+        for tr in tracker.tracks
+    ]
     report = {
-        "video": str(path), "frames": frame, "fps": fps, "tracks": tracks,
-        "tracker": vars(stats), "frames_per_s": round(frame / wall, 3),
-        "frame_ms_p50": percentile(frame_ms, 50), "frame_ms_p90": percentile(frame_ms, 90),
-        "settings": {"detect_every": settings.detect_every, "track": settings.track,
-                     "smooth": settings.smooth, "max_hands": tracker.max_hands,
-                     "complete_every": settings.complete_every},
-    }  # fmt: skip
+        "video": str(path),
+        "frames": frame,
+        "fps": fps,
+        "tracks": tracks,
+        "tracker": vars(stats),
+        "frames_per_s": round(frame / wall, 3),
+        "frame_ms_p50": percentile(frame_ms, 50),
+        "frame_ms_p90": percentile(frame_ms, 90),
+        "settings": {
+            "detect_every": settings.detect_every,
+            "track": settings.track,
+            "smooth": settings.smooth,
+            "max_hands": tracker.max_hands,
+            "complete_every": settings.complete_every,
+        },
+    }
     marker = marker_path(out, name, formats)
     write_atomic(marker, json.dumps(report, indent=1).encode() if "json" in formats else b"")
-    return Record(name, str(path), "done", hands=len(tracker.tracks), ms=1000.0 * wall,
-                  frames=frame, outputs=[str(p) for p in [*outputs, marker]])  # fmt: skip
+    return Record(
+        name,
+        str(path),
+        "done",
+        hands=len(tracker.tracks),
+        ms=1000.0 * wall,
+        frames=frame,
+        outputs=[str(p) for p in [*outputs, marker]],
+    )
 
 
-def process_frame(pipeline: Pipeline, tracker: HandTracker, rgb: np.ndarray, frame: int,
-                  t: float, side: str, writer: VideoWriter | None = None,
-                  completions: dict[int, EveryNthCompletion] | None = None,
-                  complete_every: int = 1) -> tuple[dict, dict[int, Reconstruction]]:  # fmt: skip
+def process_frame(
+    pipeline: Pipeline,
+    tracker: HandTracker,
+    rgb: np.ndarray,
+    frame: int,
+    t: float,
+    side: str,
+    writer: VideoWriter | None = None,
+    completions: dict[int, EveryNthCompletion] | None = None,
+    complete_every: int = 1,
+) -> tuple[dict, dict[int, Reconstruction]]:
     """One frame: track, fit (warm-started, smoothed), texture into each track's memory,
     overlay; returns its JSON line and the reconstruction per track id. `completions`: the
     tracks' completer calls (kept across frames by the caller), made on first use."""
@@ -264,23 +316,43 @@ def process_frame(pipeline: Pipeline, tracker: HandTracker, rgb: np.ndarray, fra
 
         if tr.id not in completions:
             completions[tr.id] = EveryNthCompletion(pipeline.complete, complete_every)
-        hooks.append(HandHooks(init=tracker.warm_start(tr), refine_fit=refine, texels=tr.memory,
-                               complete=completions[tr.id]))  # fmt: skip
+        hooks.append(
+            HandHooks(
+                init=tracker.warm_start(tr),
+                refine_fit=refine,
+                texels=tr.memory,
+                complete=completions[tr.id],
+            )
+        )
     result = pipeline.reconstruct_hands(
-        rgb, side, None, "all", texture=True, overlay=writer is not None, timer=timer,
-        found=[tr.smoothed for tr in tracks], hooks=hooks,
-    )  # fmt: skip
+        rgb,
+        side,
+        None,
+        "all",
+        texture=True,
+        overlay=writer is not None,
+        timer=timer,
+        found=[tr.smoothed for tr in tracks],
+        hooks=hooks,
+    )
     recs = {}
     for tr, rec in zip(tracks, result.hands, strict=True):
         fit = rec.fit
-        tracker.remember_fit(tr, None if fit is None else fit.params, rec.side,
-                             np.inf if fit is None else fit.residual_box_after)  # fmt: skip
+        tracker.remember_fit(
+            tr,
+            None if fit is None else fit.params,
+            rec.side,
+            np.inf if fit is None else fit.residual_box_after,
+        )
         recs[tr.id] = rec
     if writer is not None and result.overlay is not None:
         with timer.stage("video_out"):
             writer.write(result.overlay)
-    line = {"frame": frame, "time_s": round(t, 4),
-            "detector": tracker.stats.detector_calls > calls,
-            "hands": [frame_hand(tr, recs[tr.id]) for tr in tracks],
-            "timings_ms": timer.total()}  # fmt: skip
+    line = {
+        "frame": frame,
+        "time_s": round(t, 4),
+        "detector": tracker.stats.detector_calls > calls,
+        "hands": [frame_hand(tr, recs[tr.id]) for tr in tracks],
+        "timings_ms": timer.total(),
+    }
     return line, recs

@@ -42,8 +42,9 @@ def parse_formats(text: str) -> tuple[str, ...]:
         return FORMATS
     unknown = sorted(items - set(FORMATS))
     if unknown:
-        raise ValueError(f"--format: unknown {', '.join(unknown)}; choose from "
-                         f"{','.join(FORMATS)} (or all)")  # fmt: skip
+        raise ValueError(
+            f"--format: unknown {', '.join(unknown)}; choose from {','.join(FORMATS)} (or all)"
+        )
     return tuple(f for f in FORMATS if f in items)
 
 
@@ -69,18 +70,27 @@ def obj_text(rec: Reconstruction, mtl_name: str) -> str:
     lines += [f"vt {u:.6f} {v:.6f}" for u, v in np.asarray(rec.uvs, np.float64)]
     lines.append(f"usemtl {OBJ_MATERIAL}")
     faces, faces_uv = np.asarray(rec.faces) + 1, np.asarray(rec.faces_uv) + 1  # 1-based
-    lines += [f"f {a}/{ta} {b}/{tb} {c}/{tc}"
-              for (a, b, c), (ta, tb, tc) in zip(faces, faces_uv, strict=True)]  # fmt: skip
+    lines += [
+        f"f {a}/{ta} {b}/{tb} {c}/{tc}"
+        for (a, b, c), (ta, tb, tc) in zip(faces, faces_uv, strict=True)
+    ]
     return "\n".join(lines) + "\n"
 
 
 def mtl_text(texture_name: str) -> str:
-    return (f"newmtl {OBJ_MATERIAL}\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nd 1\nillum 1\n"
-            f"map_Kd {texture_name}\n")  # fmt: skip
+    return (
+        f"newmtl {OBJ_MATERIAL}\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nd 1\nillum 1\n"
+        f"map_Kd {texture_name}\n"
+    )
 
 
-def write_hand(out: Path, stem: str, rec: Reconstruction, formats: tuple[str, ...],
-               texture_png: bytes | None = None) -> list[Path]:  # fmt: skip
+def write_hand(
+    out: Path,
+    stem: str,
+    rec: Reconstruction,
+    formats: tuple[str, ...],
+    texture_png: bytes | None = None,
+) -> list[Path]:
     """A hand's mesh files and texture as `out/stem.*`; returns the paths written."""
     written = []
     base = out / stem
@@ -102,15 +112,22 @@ def write_hand(out: Path, stem: str, rec: Reconstruction, formats: tuple[str, ..
     return written
 
 
-def write_image_results(out: Path, name: str, result: HandsResult, hands: str,
-                        formats: tuple[str, ...], cache: TopologyCache,
-                        timings_ms: dict[str, float], embed_images: bool = False,
-                        ) -> list[Path]:  # fmt: skip
+def write_image_results(
+    out: Path,
+    name: str,
+    result: HandsResult,
+    hands: str,
+    formats: tuple[str, ...],
+    cache: TopologyCache,
+    timings_ms: dict[str, float],
+    embed_images: bool = False,
+) -> list[Path]:
     """Every file of one image (module docstring), the marker last; returns the paths."""
     written: list[Path] = []
     wanted = embed_images or "texture" in formats or "obj" in formats
-    textures = [png_bytes(r.texture) if wanted and r.texture is not None else None
-                for r in result.hands]  # fmt: skip
+    textures = [
+        png_bytes(r.texture) if wanted and r.texture is not None else None for r in result.hands
+    ]
     overlay = png_bytes(result.overlay) if result.overlay is not None else None
     for i, (rec, tex) in enumerate(zip(result.hands, textures, strict=True)):
         written += write_hand(out, f"{name}_hand{i}", rec, formats, tex)

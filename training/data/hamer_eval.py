@@ -170,8 +170,11 @@ class HamerEvalDataset:
     def info(self, index: int) -> dict[str, Any]:
         """What HandSample has no field for: `imgname`, `personid`, `extra_info`."""
         extra = {} if self.extra_info is None else self.extra_info[index]
-        return {"imgname": self.imgname[index], "personid": int(self.personid[index]),
-                "extra_info": extra}  # fmt: skip
+        return {
+            "imgname": self.imgname[index],
+            "personid": int(self.personid[index]),
+            "extra_info": extra,
+        }
 
 
 def _text(value: Any) -> str:

@@ -68,10 +68,15 @@ class HandSample:
     def __post_init__(self) -> None:
         s = self.image.shape[0]
         if self.image.shape != (s, s, 3) or self.image.dtype != np.uint8:
-            raise ValueError(f"{self.name}: image must be (S, S, 3) uint8, got "
-                             f"{self.image.shape} {self.image.dtype}")  # fmt: skip
-        for name, shape in (("keypoints_2d", (21, 3)), ("keypoints_3d", (21, 4)),
-                            ("keypoint_visible", (21,))):  # fmt: skip
+            raise ValueError(
+                f"{self.name}: image must be (S, S, 3) uint8, got "
+                f"{self.image.shape} {self.image.dtype}"
+            )
+        for name, shape in (
+            ("keypoints_2d", (21, 3)),
+            ("keypoints_3d", (21, 4)),
+            ("keypoint_visible", (21,)),
+        ):
             if getattr(self, name).shape != shape:
                 raise ValueError(f"{self.name}: {name} must be {shape}")
 

@@ -55,8 +55,11 @@ def to_tensors(sample: HandSample) -> dict[str, torch.Tensor]:
     has_betas, has_mask () bool; intrinsics (3, 3); hand_mask (S, S) bool; vertices (V, 3)
     (zeros (0, 3) when unknown)."""
     s = sample.image.shape[0]
-    k = sample.intrinsics if sample.intrinsics is not None else intrinsics(FOCAL_LENGTH,
-                                                                            (s / 2, s / 2))
+    k = (
+        sample.intrinsics
+        if sample.intrinsics is not None
+        else intrinsics(FOCAL_LENGTH, (s / 2, s / 2))
+    )
     mask = sample.hand_mask if sample.hand_mask is not None else np.zeros((s, s), bool)
     verts = sample.vertices if sample.vertices is not None else np.zeros((0, 3), np.float32)
     f = torch.float32
@@ -91,14 +94,20 @@ def collate(items: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
 class HandDataset(Dataset):
     """Map-style: item i = `to_tensors(augment(source[i], seed, i, epoch))`."""
 
-    def __init__(self, source: Sequence[HandSample], augment_cfg: AugmentConfig | None = None,
-                 seed: int = 0, cache: bool = False) -> None:  # fmt: skip
+    def __init__(
+        self,
+        source: Sequence[HandSample],
+        augment_cfg: AugmentConfig | None = None,
+        seed: int = 0,
+        cache: bool = False,
+    ) -> None:
         self.augment_cfg = augment_cfg or AugmentConfig(enabled=False)
         self.seed = seed
         self.epoch = 0
         if cache:
-            source = [source[i] for i in tqdm(range(len(source)), desc="caching samples",
-                                              leave=False)]  # fmt: skip
+            source = [
+                source[i] for i in tqdm(range(len(source)), desc="caching samples", leave=False)
+            ]
         self.source = source
 
     def set_epoch(self, epoch: int) -> None:

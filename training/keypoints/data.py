@@ -60,15 +60,21 @@ def ray_rotations(centres: torch.Tensor) -> torch.Tensor:
 class KinematicSampler:
     """Batches of (front-end inputs, truth) drawn from the priors; see the module docstring."""
 
-    def __init__(self, asset: HandAsset, noise: NoiseConfig, camera: CameraConfig,
-                 layer: HandLayer | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        asset: HandAsset,
+        noise: NoiseConfig,
+        camera: CameraConfig,
+        layer: HandLayer | None = None,
+    ) -> None:
         self.noise, self.camera = noise, camera
         self.layer = layer if layer is not None else HandLayer(asset)
         self.prior = PosePrior.from_asset(asset)
 
     @torch.no_grad()
-    def batch(self, rng: np.random.Generator, size: int, noisy: bool = True,
-              vertices: bool = False) -> dict:  # fmt: skip
+    def batch(
+        self, rng: np.random.Generator, size: int, noisy: bool = True, vertices: bool = False
+    ) -> dict:
         """`size` hands; `vertices` also skins the mesh (evaluation; training needs only the
         keypoints, which `hand_keypoints` gives for a fraction of the cost)."""
         from training.keypoints.model import hand_keypoints
@@ -102,8 +108,9 @@ class KinematicSampler:
             np.stack([np.minimum(half, w / 2), np.minimum(half, h / 2)], 1),
             np.stack([np.maximum(w - half, w / 2), np.maximum(h - half, h / 2)], 1),
         )
-        centre = np.stack([(px[:, 0] - w / 2) / focal * depth,
-                           (px[:, 1] - h / 2) / focal * depth, depth], 1)  # fmt: skip
+        centre = np.stack(
+            [(px[:, 0] - w / 2) / focal * depth, (px[:, 1] - h / 2) / focal * depth, depth], 1
+        )
         cam_t = torch.tensor(centre - (hi + lo) / 2, dtype=f32)
         if cam.target_frame not in ("ray", "camera"):
             raise ValueError(f"target_frame must be 'ray' or 'camera', got {cam.target_frame!r}")
@@ -128,9 +135,15 @@ class KinematicSampler:
         # MediaPipe's world landmarks are hand-centred: the origin carries no information
         in_world = in_world - in_world.mean(1, keepdim=True)
         return {
-            "keypoints_2d": in_px, "world_landmarks": in_world,
-            "global_orient": go, "hand_pose": hp, "betas": bt,
-            "keypoints_3d": kp, "vertices": verts, "keypoints_2d_clean": kp_px,
-            "image_size": torch.tensor(sizes, dtype=f32), "focal": focal_t[:, 0, 0],
+            "keypoints_2d": in_px,
+            "world_landmarks": in_world,
+            "global_orient": go,
+            "hand_pose": hp,
+            "betas": bt,
+            "keypoints_3d": kp,
+            "vertices": verts,
+            "keypoints_2d_clean": kp_px,
+            "image_size": torch.tensor(sizes, dtype=f32),
+            "focal": focal_t[:, 0, 0],
             "cam_t": cam_t,
-        }  # fmt: skip
+        }

@@ -44,9 +44,11 @@ def kinematic(model, state: dict, count: int, seed: int, data: dict | None = Non
 
     if data is None:
         data = (state.get("config") or {}).get("data") or {}
-    sampler = KinematicSampler(load_asset(state["asset"]),
-                               from_dict(NoiseConfig, data.get("noise")),
-                               from_dict(CameraConfig, data.get("camera")))  # fmt: skip
+    sampler = KinematicSampler(
+        load_asset(state["asset"]),
+        from_dict(NoiseConfig, data.get("noise")),
+        from_dict(CameraConfig, data.get("camera")),
+    )
     b = sampler.batch(np.random.default_rng(seed), count, vertices=True)
     with torch.no_grad():
         p = model(b["keypoints_2d"], b["world_landmarks"])
@@ -63,17 +65,18 @@ def kinematic(model, state: dict, count: int, seed: int, data: dict | None = Non
     world = b["world_landmarks"].double().numpy()
     pa_j, pa_v = pa_mpjpe(kp, gt_kp) * 1000, pa_mpjpe(verts, gt_verts) * 1000
     return {
-        "hands": count, "seed": seed,
+        "hands": count,
+        "seed": seed,
         "pa_mpjpe_mm": round(float(pa_j.mean()), 2),
         "pa_mpjpe_mm_p90": round(float(np.quantile(pa_j, 0.9)), 2),
         "pa_mpvpe_mm": round(float(pa_v.mean()), 2),
         "length_within_10pct": round(float((np.abs(ratio - 1) <= 0.1).mean()), 4),
-        "length_ratio_quantiles_10_50_90": [round(float(q), 3)
-                                            for q in np.quantile(ratio, [0.1, 0.5, 0.9])],
+        "length_ratio_quantiles_10_50_90": [
+            round(float(q), 3) for q in np.quantile(ratio, [0.1, 0.5, 0.9])
+        ],
         "kp2d_error_box_sides_median": round(float(np.median(err2d)), 4),
-        "world_landmarks_input_pa_mpjpe_mm": round(float(pa_mpjpe(world, gt_kp).mean() * 1000),
-                                                   2),
-    }  # fmt: skip
+        "world_landmarks_input_pa_mpjpe_mm": round(float(pa_mpjpe(world, gt_kp).mean() * 1000), 2),
+    }
 
 
 def real(model, root: Path, model_dir: Path, offset_mm: list | None = None) -> dict:
@@ -100,15 +103,21 @@ def real(model, root: Path, model_dir: Path, offset_mm: list | None = None) -> d
         if left:
             kp, world = mirror_keypoints_2d(kp, w), mirror_points(world)
         with torch.no_grad():
-            p = model(torch.tensor(kp[None], dtype=torch.float32),
-                      torch.tensor(world[None], dtype=torch.float32))  # fmt: skip
+            p = model(
+                torch.tensor(kp[None], dtype=torch.float32),
+                torch.tensor(world[None], dtype=torch.float32),
+            )
             joints = layer(p.global_orient, p.hand_pose, p.betas).keypoints[0].double().numpy()
         # the same joints moved to MediaPipe's definitions (the noise model's offset)
         offset = np.asarray(offset_mm or np.zeros((21, 3))) / 1000.0
         joints_mp = joints + offset @ p.global_orient[0, 0].double().numpy().T
         size = np.array([w, h], np.float64)
-        cam_t = cam_crop_to_full(p.cam[0].double().numpy(), p.crop_center[0].double().numpy(),
-                                 float(p.crop_size[0]), size)  # fmt: skip
+        cam_t = cam_crop_to_full(
+            p.cam[0].double().numpy(),
+            p.crop_center[0].double().numpy(),
+            float(p.crop_size[0]),
+            size,
+        )
         px = perspective_projection(joints + cam_t, full_image_focal(size), size / 2)
         px_mp = perspective_projection(joints_mp + cam_t, full_image_focal(size), size / 2)
         from training.keypoints.model import crop_to_image, project_crop
@@ -136,34 +145,47 @@ def real(model, root: Path, model_dir: Path, offset_mm: list | None = None) -> d
 
     ok = gt[..., 2] > 0.5
     dist = lambda a, b: np.linalg.norm(np.stack(a) - b, axis=-1) / norm[:, None]  # noqa: E731
-    return {"hands": len(entries), "called_left": int(lefts),
-            "landmarks": score(lm_kp), "mesh_full_image_camera": score(mesh_kp),
-            "mesh_crop_camera": score(crop_kp),
-            "mesh_with_mediapipe_offset": score(mp_kp),
-            "median_error_box_sides": {
-                "landmarks_vs_truth": round(float(np.median(dist(lm_kp, gt[..., :2])[ok])), 4),
-                "mesh_vs_truth": round(float(np.median(dist(mesh_kp, gt[..., :2])[ok])), 4),
-                "mesh_vs_landmarks": round(float(np.median(dist(mesh_kp, np.stack(lm_kp)))), 4),
-            }}  # fmt: skip
+    return {
+        "hands": len(entries),
+        "called_left": int(lefts),
+        "landmarks": score(lm_kp),
+        "mesh_full_image_camera": score(mesh_kp),
+        "mesh_crop_camera": score(crop_kp),
+        "mesh_with_mediapipe_offset": score(mp_kp),
+        "median_error_box_sides": {
+            "landmarks_vs_truth": round(float(np.median(dist(lm_kp, gt[..., :2])[ok])), 4),
+            "mesh_vs_truth": round(float(np.median(dist(mesh_kp, gt[..., :2])[ok])), 4),
+            "mesh_vs_landmarks": round(float(np.median(dist(mesh_kp, np.stack(lm_kp)))), 4),
+        },
+    }
 
 
 def markdown(report: dict) -> str:
-    lines = ["# Keypoint regressor, alone (generated by `python -m training.keypoints.evaluate`)",
-             "", f"Command: `{report['command']}`", "",
-             "Before any fitting (the LM fit in `handtex.fit` refines this). Issue 13's targets"
-             " after fitting: PA-MPJPE <= 8 mm, PA-MPVPE <= 8 mm, length within 10 % for 90 %.",
-             "", "## Kinematic held-out (noise model: "
-             f"{report.get('data_config', 'each checkpoint config')})", "",
-             "| model | hands | PA-MPJPE mm (p90) | PA-MPVPE mm | length within 10 % | length "
-             "ratio 10/50/90 % | 2D error (box sides, median) | world landmarks in, "
-             "PA-MPJPE mm |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "# Keypoint regressor, alone (generated by `python -m training.keypoints.evaluate`)",
+        "",
+        f"Command: `{report['command']}`",
+        "",
+        "Before any fitting (the LM fit in `handtex.fit` refines this). Issue 13's targets"
+        " after fitting: PA-MPJPE <= 8 mm, PA-MPVPE <= 8 mm, length within 10 % for 90 %.",
+        "",
+        "## Kinematic held-out (noise model: "
+        f"{report.get('data_config', 'each checkpoint config')})",
+        "",
+        "| model | hands | PA-MPJPE mm (p90) | PA-MPVPE mm | length within 10 % | length "
+        "ratio 10/50/90 % | 2D error (box sides, median) | world landmarks in, "
+        "PA-MPJPE mm |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for name, row in report["models"].items():
         k = row["kinematic"]
-        lines.append(f"| {name} | {k['hands']} | {k['pa_mpjpe_mm']} ({k['pa_mpjpe_mm_p90']}) | "
-                     f"{k['pa_mpvpe_mm']} | {k['length_within_10pct']:.3f} | "
-                     f"{' / '.join(map(str, k['length_ratio_quantiles_10_50_90']))} | "
-                     f"{k['kp2d_error_box_sides_median']} | "
-                     f"{k['world_landmarks_input_pa_mpjpe_mm']} |")  # fmt: skip
+        lines.append(
+            f"| {name} | {k['hands']} | {k['pa_mpjpe_mm']} ({k['pa_mpjpe_mm_p90']}) | "
+            f"{k['pa_mpvpe_mm']} | {k['length_within_10pct']:.3f} | "
+            f"{' / '.join(map(str, k['length_ratio_quantiles_10_50_90']))} | "
+            f"{k['kp2d_error_box_sides_median']} | "
+            f"{k['world_landmarks_input_pa_mpjpe_mm']} |"
+        )
     reals = {n: r["real"] for n, r in report["models"].items() if r.get("real")}
     if reals:
         lines += [
@@ -175,18 +197,23 @@ def markdown(report: dict) -> str:
         ]
         first = next(iter(reals.values()))
         lm = first["landmarks"]
-        lines.append(f"| landmark network (the input) | {lm['pck@0.05']} | {lm['pck@0.10']} | "
-                     f"{lm['pck@0.15']} |")  # fmt: skip
+        lines.append(
+            f"| landmark network (the input) | {lm['pck@0.05']} | {lm['pck@0.10']} | "
+            f"{lm['pck@0.15']} |"
+        )
         for name, r in reals.items():
-            for key, label in (("mesh_full_image_camera", "full-image camera"),
-                               ("mesh_crop_camera", "crop camera"),
-                               ("mesh_with_mediapipe_offset",
-                                "full-image camera, + MediaPipe definition offset")):  # fmt: skip
+            for key, label in (
+                ("mesh_full_image_camera", "full-image camera"),
+                ("mesh_crop_camera", "crop camera"),
+                ("mesh_with_mediapipe_offset", "full-image camera, + MediaPipe definition offset"),
+            ):
                 if key not in r:
                     continue
                 s = r[key]
-                lines.append(f"| {name}: mesh, {label} | {s['pck@0.05']} | {s['pck@0.10']} | "
-                             f"{s['pck@0.15']} |")  # fmt: skip
+                lines.append(
+                    f"| {name}: mesh, {label} | {s['pck@0.05']} | {s['pck@0.10']} | "
+                    f"{s['pck@0.15']} |"
+                )
         lines += [
             "",
             f"{first['hands']} hands; the front end called {first['called_left']} of "
@@ -238,17 +265,19 @@ def main(argv: list[str] | None = None) -> int:
     runs = {"default": args.checkpoint}
     runs.update(dict(item.split("=", 1) for item in args.compare))
     argv_text = " ".join(argv if argv is not None else sys.argv[1:])
-    report = {"command": f"python -m training.keypoints.evaluate {argv_text}".strip(),
-              "models": {}}  # fmt: skip
+    report = {"command": f"python -m training.keypoints.evaluate {argv_text}".strip(), "models": {}}
     data = None
     if args.data_config is not None:
         data = load_config(args.data_config)["keypoints"]["data"]
         report["data_config"] = str(args.data_config)
     for name, path in runs.items():
         model, state = load_keypoint_regressor(path)
-        row = {"checkpoint": str(path), "step": state.get("step"),
-               "config": state.get("regressor"),
-               "kinematic": kinematic(model, state, args.count, args.seed, data)}  # fmt: skip
+        row = {
+            "checkpoint": str(path),
+            "step": state.get("step"),
+            "config": state.get("regressor"),
+            "kinematic": kinematic(model, state, args.count, args.seed, data),
+        }
         if (args.root / "INDEX.json").is_file():
             noise = ((state.get("config") or {}).get("data") or {}).get("noise") or {}
             row["real"] = real(model, args.root, args.model_dir, noise.get("offset_mm"))

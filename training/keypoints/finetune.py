@@ -31,8 +31,16 @@ log = logging.getLogger(__name__)
 
 
 def _default_train() -> TrainConfig:
-    return TrainConfig(steps=300, batch_size=8, lr=1e-4, warmup_steps=20, threads=1,
-                       log_every=10, eval_every=100, checkpoint_every=100)  # fmt: skip
+    return TrainConfig(
+        steps=300,
+        batch_size=8,
+        lr=1e-4,
+        warmup_steps=20,
+        threads=1,
+        log_every=10,
+        eval_every=100,
+        checkpoint_every=100,
+    )
 
 
 @dataclass
@@ -64,8 +72,7 @@ def crop_camera(pred: KeypointPrediction) -> tuple[torch.Tensor, torch.Tensor]:
     return translation, k
 
 
-def best_crop_camera(points: torch.Tensor, target: torch.Tensor, iters: int = 1000
-                     ) -> torch.Tensor:  # fmt: skip
+def best_crop_camera(points: torch.Tensor, target: torch.Tensor, iters: int = 1000) -> torch.Tensor:
     """(B, 3) the crop camera (s, tx, ty) that best projects hand-frame `points` (B, N, 3)
     onto `target` (B, N, 2) crop units (L1, Adam): how well the regressor's camera model can
     place even the true mesh on a render."""
@@ -99,11 +106,18 @@ class TruthRegressor(torch.nn.Module):
     def prediction(self, idx) -> KeypointPrediction:
         """The truth of renders `idx` (a slice or index array) as a prediction."""
         t = self.truth
-        return KeypointPrediction(t["global_orient"][idx], t["hand_pose"][idx], t["betas"][idx],
-                                  self.cam[idx], self.centre[idx], self.size[idx])  # fmt: skip
+        return KeypointPrediction(
+            t["global_orient"][idx],
+            t["hand_pose"][idx],
+            t["betas"][idx],
+            self.cam[idx],
+            self.centre[idx],
+            self.size[idx],
+        )
 
-    def forward(self, keypoints_2d: torch.Tensor, world_landmarks: torch.Tensor
-                ) -> KeypointPrediction:  # fmt: skip
+    def forward(
+        self, keypoints_2d: torch.Tensor, world_landmarks: torch.Tensor
+    ) -> KeypointPrediction:
         # called in order over the set by `predict_rows`: serve the next rows
         idx = slice(self.served, self.served + len(keypoints_2d))
         self.served = (self.served + len(keypoints_2d)) % len(self.cam)
@@ -122,14 +136,16 @@ def predict_rows(model, layer, renders, batch_size: int = 64) -> dict[str, list[
     format: its mesh keypoints projected by its crop camera onto the render (pixels) against
     the truth with visibility, and its 3D keypoints and vertices (Procrustes-aligned there)."""
     model.eval()
-    rows: dict[str, list] = {k: [] for k in ("kp2d", "gt2d", "visible", "joints", "gt3d",
-                                             "verts", "gt_verts")}  # fmt: skip
+    rows: dict[str, list] = {
+        k: [] for k in ("kp2d", "gt2d", "visible", "joints", "gt3d", "verts", "gt_verts")
+    }
     ones = np.ones((21, 1), np.float32)
     for start in range(0, len(renders), batch_size):
         idx = np.arange(start, min(len(renders), start + batch_size))
         pred, out = forward(model, layer, renders.batch(idx))
-        kp2d = crop_to_image(project_crop(out.keypoints, pred.cam), pred.crop_center,
-                             pred.crop_size)  # fmt: skip
+        kp2d = crop_to_image(
+            project_crop(out.keypoints, pred.cam), pred.crop_center, pred.crop_size
+        )
         for j, i in enumerate(idx):
             rows["kp2d"].append(kp2d[j].numpy())
             rows["gt2d"].append(np.concatenate([renders.keypoints_2d[i], ones], 1))
@@ -145,11 +161,15 @@ def landmark_rows(renders) -> dict[str, list[np.ndarray]]:
     """The landmark network's own keypoints on the renders, as 2D rows (its reference)."""
     ones = np.ones((21, 1), np.float32)
     nan3 = np.zeros((21, 4), np.float32)  # no 3D in the row: pose_metrics reports NaN
-    return {"kp2d": list(renders.lm_keypoints),
-            "gt2d": [np.concatenate([k, ones], 1) for k in renders.keypoints_2d],
-            "visible": list(renders.visible), "joints": [np.zeros((21, 3))] * len(renders),
-            "gt3d": [nan3] * len(renders), "verts": [None] * len(renders),
-            "gt_verts": [None] * len(renders)}  # fmt: skip
+    return {
+        "kp2d": list(renders.lm_keypoints),
+        "gt2d": [np.concatenate([k, ones], 1) for k in renders.keypoints_2d],
+        "visible": list(renders.visible),
+        "joints": [np.zeros((21, 3))] * len(renders),
+        "gt3d": [nan3] * len(renders),
+        "verts": [None] * len(renders),
+        "gt_verts": [None] * len(renders),
+    }
 
 
 def quick_metrics(model, layer, renders) -> dict[str, float]:
@@ -158,9 +178,11 @@ def quick_metrics(model, layer, renders) -> dict[str, float]:
 
     rows = {r["subset"]: r for r in pose_metrics(predict_rows(model, layer, renders))}
     model.train()
-    return {"heldout/pck@0.10_all": rows["all"]["pck@0.10"],
-            "heldout/pck@0.10_occluded": rows["occluded"]["pck@0.10"],
-            "heldout/pa_mpjpe_mm": rows["all"]["pa_mpjpe_mm"]}  # fmt: skip
+    return {
+        "heldout/pck@0.10_all": rows["all"]["pck@0.10"],
+        "heldout/pck@0.10_occluded": rows["occluded"]["pck@0.10"],
+        "heldout/pa_mpjpe_mm": rows["all"]["pa_mpjpe_mm"],
+    }
 
 
 def run(cfg, run_dir: Path) -> dict[str, float]:
@@ -200,8 +222,13 @@ def run(cfg, run_dir: Path) -> dict[str, float]:
     resolved = {"stage": "finetune", **to_dict(cfg)}
     ckpt_dir = run_dir / "checkpoints"
     start = resume(ckpt_dir, model, optimizer, scheduler)
-    log.info("finetune[keypoints %s]: %d training renders, lambda_tex=%g, from step %d",
-             cfg.variant, len(train_set), lambda_tex, start)  # fmt: skip
+    log.info(
+        "finetune[keypoints %s]: %d training renders, lambda_tex=%g, from step %d",
+        cfg.variant,
+        len(train_set),
+        lambda_tex,
+        start,
+    )
 
     def losses(batch: dict) -> dict[str, torch.Tensor]:
         pred, out = forward(regressor, layer, batch)
@@ -218,21 +245,33 @@ def run(cfg, run_dir: Path) -> dict[str, float]:
         return terms
 
     def save(done: int, metrics: dict) -> None:
-        save_keypoint_regressor(run_dir / "keypoint_regressor.pt", regressor, state["asset"],
-                                done, resolved, metrics)  # fmt: skip
+        save_keypoint_regressor(
+            run_dir / "keypoint_regressor.pt", regressor, state["asset"], done, resolved, metrics
+        )
         if trains_completer:
             save_completer(run_dir / "completer.pt", completer, done, resolved)
 
     scalars = ScalarLog(run_dir)
     _, metrics = train_steps(
-        desc=f"finetune[keypoints {cfg.variant}]", tc=tc, seed=cfg.seed, start=start,
-        model=model, optimizer=optimizer, scheduler=scheduler, ckpt_dir=ckpt_dir,
-        resolved=resolved, scalars=scalars,
+        desc=f"finetune[keypoints {cfg.variant}]",
+        tc=tc,
+        seed=cfg.seed,
+        start=start,
+        model=model,
+        optimizer=optimizer,
+        scheduler=scheduler,
+        ckpt_dir=ckpt_dir,
+        resolved=resolved,
+        scalars=scalars,
         batch=lambda rng, size: train_set.batch(rng.integers(len(train_set), size=size)),
-        losses=losses, evaluate=lambda: quick_metrics(regressor, layer, heldout), save=save,
-        postfix=lambda row: {"loss": f"{row['train/loss']:.3f}",
-                             "tex": f"{row.get('train/tex', 0.0):.3f}"},
-    )  # fmt: skip
+        losses=losses,
+        evaluate=lambda: quick_metrics(regressor, layer, heldout),
+        save=save,
+        postfix=lambda row: {
+            "loss": f"{row['train/loss']:.3f}",
+            "tex": f"{row.get('train/tex', 0.0):.3f}",
+        },
+    )
     scalars.close()
     if start >= tc.steps:
         log.info("already trained to step %d", start)

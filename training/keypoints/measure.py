@@ -47,10 +47,12 @@ def error_stats(err: np.ndarray) -> dict:
         e, d = e[~np.isnan(d)], d[~np.isnan(d)]  # unlabelled keypoints
         inl = e[d < OUTLIER]
         mad = np.median(np.abs(inl - np.median(inl, 0)), 0) * 1.4826 if len(inl) else [np.nan] * 2
-        out["levels"][str(lv)] = {"sigma": round(float(np.mean(mad)), 4),
-                                  "outlier_rate": round(float((d >= OUTLIER).mean()), 4),
-                                  "median_error": round(float(np.median(d)), 4),
-                                  "n": int(d.size)}  # fmt: skip
+        out["levels"][str(lv)] = {
+            "sigma": round(float(np.mean(mad)), 4),
+            "outlier_rate": round(float((d >= OUTLIER).mean()), 4),
+            "median_error": round(float(np.median(d)), 4),
+            "n": int(d.size),
+        }
     norm = norm[~np.isnan(norm)]
     out["median_error"] = round(float(np.median(norm)), 4)
     out["pck@0.10_of_keypoint_box"] = round(float((norm < 0.10).mean()), 4)
@@ -118,8 +120,12 @@ def measure_renders(count: int, seed: int, frontend) -> dict:
     err, world, truth, rot = map(np.stack, (errs, worlds, truths, rots))
     norm = np.linalg.norm(err, axis=-1)
     good = (np.median(norm, 1) < 0.05) & (np.asarray(presence) > 0.5)
-    out = {"renders": count, "all": error_stats(err), "good_hands": int(good.sum()),
-           "good_rule": "median 2D error < 0.05 box and presence > 0.5"}  # fmt: skip
+    out = {
+        "renders": count,
+        "all": error_stats(err),
+        "good_hands": int(good.sum()),
+        "good_rule": "median 2D error < 0.05 box and presence > 0.5",
+    }
     if good.sum() < 3:
         return out
     w, t, r = world[good], truth[good], rot[good]
@@ -135,9 +141,10 @@ def measure_renders(count: int, seed: int, frontend) -> dict:
         "ray_frame_median_angle": round(float(np.median(deg(rv_ray))), 1),
         "ray_frame_mean_rotvec": np.round(np.degrees(rv_ray.mean(0)), 1).tolist(),
         "ray_frame_rotvec_std": np.round(np.degrees(rv_ray.std(0)), 1).tolist(),
-        "ray_angle_median": round(float(np.median(deg(np.stack(
-            [Rotation.from_matrix(m).as_rotvec() for m in rays])))), 1),
-    }  # fmt: skip
+        "ray_angle_median": round(
+            float(np.median(deg(np.stack([Rotation.from_matrix(m).as_rotvec() for m in rays])))), 1
+        ),
+    }
     t = t - t.mean(1, keepdims=True)
     w = w - w.mean(1, keepdims=True)
     aligned = procrustes_align(w, t)
@@ -147,17 +154,22 @@ def measure_renders(count: int, seed: int, frontend) -> dict:
     spread = lambda x: np.sqrt((x**2).sum((1, 2)))  # noqa: E731
     scale = spread(w) / spread(t)
     centred = resid_hand * 1000.0 - offset
-    out.update({
-        "good_2d": error_stats(err[good]),
-        "world_pa_mpjpe_mm": round(float(np.linalg.norm(resid, axis=-1).mean() * 1000), 2),
-        "world_pa_mpjpe_after_offset_mm": round(float(np.linalg.norm(centred, axis=-1).mean()), 2),
-        "world_sigma_mm_per_axis": round(float(np.median(np.abs(centred)) * 1.4826), 2),
-        "world_scale_ratio_quantiles_10_50_90": [round(float(q), 3)
-                                                 for q in np.quantile(scale, [0.1, 0.5, 0.9])],
-        "world_scale_log_std": round(float(np.std(np.log(scale))), 3),
-        "definition_offset_mm_hand_frame": np.round(offset, 1).tolist(),
-        "definition_offset_norm_mm": np.round(np.linalg.norm(offset, axis=-1), 1).tolist(),
-    })  # fmt: skip
+    out.update(
+        {
+            "good_2d": error_stats(err[good]),
+            "world_pa_mpjpe_mm": round(float(np.linalg.norm(resid, axis=-1).mean() * 1000), 2),
+            "world_pa_mpjpe_after_offset_mm": round(
+                float(np.linalg.norm(centred, axis=-1).mean()), 2
+            ),
+            "world_sigma_mm_per_axis": round(float(np.median(np.abs(centred)) * 1.4826), 2),
+            "world_scale_ratio_quantiles_10_50_90": [
+                round(float(q), 3) for q in np.quantile(scale, [0.1, 0.5, 0.9])
+            ],
+            "world_scale_log_std": round(float(np.std(np.log(scale))), 3),
+            "definition_offset_mm_hand_frame": np.round(offset, 1).tolist(),
+            "definition_offset_norm_mm": np.round(np.linalg.norm(offset, axis=-1), 1).tolist(),
+        }
+    )
     return out
 
 

@@ -90,8 +90,13 @@ def project_crop(points: torch.Tensor, cam: torch.Tensor) -> torch.Tensor:
 class _Block(nn.Module):
     def __init__(self, width: int, dropout: float) -> None:
         super().__init__()
-        self.net = nn.Sequential(nn.LayerNorm(width), nn.Linear(width, width), nn.GELU(),
-                                 nn.Dropout(dropout), nn.Linear(width, width))  # fmt: skip
+        self.net = nn.Sequential(
+            nn.LayerNorm(width),
+            nn.Linear(width, width),
+            nn.GELU(),
+            nn.Dropout(dropout),
+            nn.Linear(width, width),
+        )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return x + self.net(x)
@@ -106,8 +111,9 @@ class KeypointRegressor(nn.Module):
         n_in = NUM_KEYPOINTS * (2 + (3 if config.use_world else 0))
         self.n_out = NUM_JOINTS * 6 + NUM_BETAS + 3
         self.stem = nn.Linear(n_in, config.hidden)
-        self.blocks = nn.Sequential(*[_Block(config.hidden, config.dropout)
-                                      for _ in range(config.blocks)])  # fmt: skip
+        self.blocks = nn.Sequential(
+            *[_Block(config.hidden, config.dropout) for _ in range(config.blocks)]
+        )
         self.norm = nn.LayerNorm(config.hidden)
         self.head = nn.Linear(config.hidden, self.n_out)
         nn.init.zeros_(self.head.weight)
@@ -124,8 +130,9 @@ class KeypointRegressor(nn.Module):
             parts.append((world / WORLD_UNIT).flatten(1))
         return torch.cat(parts, 1), centre, size
 
-    def forward(self, keypoints_2d: torch.Tensor, world_landmarks: torch.Tensor
-                ) -> KeypointPrediction:  # fmt: skip
+    def forward(
+        self, keypoints_2d: torch.Tensor, world_landmarks: torch.Tensor
+    ) -> KeypointPrediction:
         x, centre, size = self.features(keypoints_2d, world_landmarks)
         out = self.head(self.norm(self.blocks(self.stem(x)))) + self.mean_params
         b = out.shape[0]
@@ -151,8 +158,9 @@ def hand_keypoints(layer: HandLayer, rotmats: torch.Tensor, betas: torch.Tensor)
     return torch.cat([joints, tips], 1)[:, torch.as_tensor(MANO_TO_OPENPOSE)]
 
 
-def save_keypoint_regressor(path, model: KeypointRegressor, asset: str, step: int,
-                            config: dict, metrics: dict | None = None) -> None:  # fmt: skip
+def save_keypoint_regressor(
+    path, model: KeypointRegressor, asset: str, step: int, config: dict, metrics: dict | None = None
+) -> None:
     """Weights + model config + asset name + provenance (`load_keypoint_regressor`)."""
     from pathlib import Path
 
@@ -160,8 +168,17 @@ def save_keypoint_regressor(path, model: KeypointRegressor, asset: str, step: in
 
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
-    torch.save({"model": model.state_dict(), "regressor": to_dict(model.config), "asset": asset,
-                "step": step, "config": config, "metrics": metrics or {}}, tmp)  # fmt: skip
+    torch.save(
+        {
+            "model": model.state_dict(),
+            "regressor": to_dict(model.config),
+            "asset": asset,
+            "step": step,
+            "config": config,
+            "metrics": metrics or {},
+        },
+        tmp,
+    )
     tmp.replace(path)
 
 

@@ -29,8 +29,19 @@ from tqdm import tqdm
 log = logging.getLogger(__name__)
 
 CHUNK = 64  # samples per resumable chunk file
-FIELDS = ("image", "keypoints_2d", "visible", "keypoints_3d", "vertices", "global_orient",
-          "hand_pose", "betas", "lm_keypoints", "lm_world", "presence")  # fmt: skip
+FIELDS = (
+    "image",
+    "keypoints_2d",
+    "visible",
+    "keypoints_3d",
+    "vertices",
+    "global_orient",
+    "hand_pose",
+    "betas",
+    "lm_keypoints",
+    "lm_world",
+    "presence",
+)
 
 
 def engine_revision(repo: Path | None = None) -> str:
@@ -39,18 +50,27 @@ def engine_revision(repo: Path | None = None) -> str:
     repo = repo or Path(__file__).resolve().parents[2]
     git = ["git", "-C", str(repo)]
     try:
-        rev = subprocess.run([*git, "log", "-1", "--format=%h", "--", "training/synth"],
-                             capture_output=True, text=True, check=True).stdout.strip()  # fmt: skip
+        rev = subprocess.run(
+            [*git, "log", "-1", "--format=%h", "--", "training/synth"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
         # tracked files only: an untracked file cannot change what the committed engine imports
-        dirty = subprocess.run([*git, "diff", "--quiet", "HEAD", "--", "training/synth"],
-                               capture_output=True).returncode != 0  # fmt: skip
+        dirty = (
+            subprocess.run(
+                [*git, "diff", "--quiet", "HEAD", "--", "training/synth"], capture_output=True
+            ).returncode
+            != 0
+        )
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return (rev or "unknown") + ("-dirty" if dirty else "")
 
 
-def cache_path(folder: Path, preset: str, seed: int, count: int,
-               revision: str | None = None) -> Path:  # fmt: skip
+def cache_path(
+    folder: Path, preset: str, seed: int, count: int, revision: str | None = None
+) -> Path:
     """`folder/renders_<engine preset>_<engine rev>_s<seed>_n<count>.npz`."""
     name = f"renders_{preset}_{revision or engine_revision()}_s{seed}_n{count}.npz"
     return Path(folder) / name
@@ -108,13 +128,14 @@ class RenderedSet:
         return {
             "keypoints_2d": torch.tensor(self.lm_keypoints[idx], dtype=f32),
             "world_landmarks": torch.tensor(self.lm_world[idx], dtype=f32),
-            "global_orient": (ray_t @ go)[:, None], "hand_pose": hp,
+            "global_orient": (ray_t @ go)[:, None],
+            "hand_pose": hp,
             "betas": torch.tensor(self.betas[idx], dtype=f32),
             "keypoints_3d": rel,
             "keypoints_2d_clean": torch.tensor(self.keypoints_2d[idx], dtype=f32),
             "image": torch.from_numpy(self.image[idx]),
             "visible": torch.from_numpy(self.visible[idx]),
-        }  # fmt: skip
+        }
 
 
 @dataclass
@@ -144,11 +165,16 @@ def load_renders(cfg: RendersConfig) -> tuple[RenderedSet, RenderedSet]:
     for seed, count in ((cfg.seed, cfg.count), (cfg.heldout_seed, cfg.heldout_count)):
         path = cache_path(Path(cfg.folder), cfg.preset, seed, count, cfg.revision or None)
         if cfg.revision and cfg.revision != engine_revision() and not path.exists():
-            raise FileNotFoundError(f"no cache {path}: revision {cfg.revision} is not this "
-                                    f"checkout's engine ({engine_revision()}), so it cannot "
-                                    "be rendered here")  # fmt: skip
-        sets.append(build(path, seed, count, Path(cfg.model_dir),
-                          preset(cfg.preset, count=count), cfg.preset))  # fmt: skip
+            raise FileNotFoundError(
+                f"no cache {path}: revision {cfg.revision} is not this "
+                f"checkout's engine ({engine_revision()}), so it cannot "
+                "be rendered here"
+            )
+        sets.append(
+            build(
+                path, seed, count, Path(cfg.model_dir), preset(cfg.preset, count=count), cfg.preset
+            )
+        )
     return sets[0], sets[1]
 
 
@@ -158,19 +184,28 @@ def read_sample(sample, frontend) -> dict[str, np.ndarray]:
     box = np.concatenate([kp.min(0), kp.max(0)])
     hand = frontend.landmarks_in_box(sample.image, box, side="right")
     return {
-        "image": sample.image, "keypoints_2d": sample.keypoints_2d[:, :2],
+        "image": sample.image,
+        "keypoints_2d": sample.keypoints_2d[:, :2],
         "visible": sample.keypoint_visible.astype(bool),
-        "keypoints_3d": sample.keypoints_3d[:, :3], "vertices": sample.vertices,
-        "global_orient": sample.global_orient, "hand_pose": sample.hand_pose,
+        "keypoints_3d": sample.keypoints_3d[:, :3],
+        "vertices": sample.vertices,
+        "global_orient": sample.global_orient,
+        "hand_pose": sample.hand_pose,
         "betas": sample.betas,
         "lm_keypoints": hand.keypoints.astype(np.float32),
         "lm_world": (hand.world_landmarks - hand.world_landmarks.mean(0)).astype(np.float32),
         "presence": np.float32(hand.presence),
-    }  # fmt: skip
+    }
 
 
-def build(path: Path, seed: int, count: int, model_dir: Path = Path("models"),
-          synth_config=None, preset: str = "baseline") -> RenderedSet:  # fmt: skip
+def build(
+    path: Path,
+    seed: int,
+    count: int,
+    model_dir: Path = Path("models"),
+    synth_config=None,
+    preset: str = "baseline",
+) -> RenderedSet:
     """Render samples 0..count-1 of `SyntheticHands(synth_config, seed)`, read each with the
     landmark network, save to `path` (and return the set). Chunks of `CHUNK` samples go to
     `path`'s `.parts/` folder first, so an interrupted build resumes where it stopped."""
@@ -203,14 +238,23 @@ def build(path: Path, seed: int, count: int, model_dir: Path = Path("models"),
             for k in FIELDS:
                 arrays[k].append(z[k])
     merged = {k: np.concatenate(v) for k, v in arrays.items()}
-    meta = {"seed": seed, "count": count, "preset": preset, "engine_revision": revision,
-            "frontend": "HandFrontEnd.landmarks_in_box, default settings, side right"}  # fmt: skip
+    meta = {
+        "seed": seed,
+        "count": count,
+        "preset": preset,
+        "engine_revision": revision,
+        "frontend": "HandFrontEnd.landmarks_in_box, default settings, side right",
+    }
     tmp = path.with_name(path.stem + ".tmp.npz")
     np.savez(tmp, **merged, meta=np.asarray(json.dumps(meta)))
     tmp.replace(path)
     for part in chunks:
         part.unlink()
     parts.rmdir()
-    log.info("wrote %s: %d renders, median presence %.2f", path, count,
-             float(np.median(merged["presence"])))  # fmt: skip
+    log.info(
+        "wrote %s: %d renders, median presence %.2f",
+        path,
+        count,
+        float(np.median(merged["presence"])),
+    )
     return RenderedSet(**merged, meta=meta)

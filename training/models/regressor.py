@@ -75,8 +75,14 @@ PRINCIPAL_POINT = (CROP_SIZE / 2.0, CROP_SIZE / 2.0)  # crop centre, continuous 
 MANO_OFFSET_KEY = "mano_wrist_offset"  # HandAsset.provenance key written by build_mano
 ONNX_INPUT_NAME = "image"
 ONNX_OUTPUT_NAMES = (
-    "vertices", "joints", "keypoints_2d", "cam", "global_orient", "hand_pose", "betas",
-)  # fmt: skip
+    "vertices",
+    "joints",
+    "keypoints_2d",
+    "cam",
+    "global_orient",
+    "hand_pose",
+    "betas",
+)
 
 
 @dataclass(frozen=True)
@@ -111,22 +117,47 @@ PRESETS: dict[str, RegressorPreset] = {
     # HaMeR: ViT-H/16 (1280-d, 32 blocks, 16 heads, mlp 4, drop path 0.55) and its
     # MANO_HEAD.TRANSFORMER_DECODER (dim 1024, depth 6, heads 8, dim_head 64, mlp_dim 1024).
     "hamer-h": RegressorPreset(
-        "hamer-h", embed_dim=1280, depth=32, num_heads=16, head_dim=1024, head_depth=6,
-        head_heads=8, head_dim_head=64, head_mlp_dim=1024, drop_path=0.55,
+        "hamer-h",
+        embed_dim=1280,
+        depth=32,
+        num_heads=16,
+        head_dim=1024,
+        head_depth=6,
+        head_heads=8,
+        head_dim_head=64,
+        head_mlp_dim=1024,
+        drop_path=0.55,
     ),
     # CPU serving, sized for >= 30 crops/s in onnxruntime on the 2-core dev CPU: torch
     # eager (2 threads, idle machine) ran it at ~36-40 crops/s at B=1 and ~52 at B=8;
     # the next sizes up (320-d x 8, 384-d x 6, ~12M params) fell to ~30 and under at B=1.
     "default": RegressorPreset(
-        "default", embed_dim=256, depth=8, num_heads=4, head_dim=256, head_depth=2,
-        head_heads=8, head_dim_head=32, head_mlp_dim=512, drop_path=0.1, cam_scale="log",
+        "default",
+        embed_dim=256,
+        depth=8,
+        num_heads=4,
+        head_dim=256,
+        head_depth=2,
+        head_heads=8,
+        head_dim_head=32,
+        head_mlp_dim=512,
+        drop_path=0.1,
+        cam_scale="log",
     ),
     # Tests: a few hundred thousand parameters, same layout.
     "tiny": RegressorPreset(
-        "tiny", embed_dim=64, depth=2, num_heads=4, head_dim=64, head_depth=2,
-        head_heads=4, head_dim_head=16, head_mlp_dim=128, cam_scale="log",
+        "tiny",
+        embed_dim=64,
+        depth=2,
+        num_heads=4,
+        head_dim=64,
+        head_depth=2,
+        head_heads=4,
+        head_dim_head=16,
+        head_mlp_dim=128,
+        cam_scale="log",
     ),
-}  # fmt: skip
+}
 
 
 def get_preset(preset: str | RegressorPreset) -> RegressorPreset:
@@ -247,11 +278,17 @@ class Regressor(nn.Module):
         self.normalize = CropNormalizer()
         self.backbone = ViT(p.embed_dim, p.depth, p.num_heads, p.mlp_ratio, drop_path=p.drop_path)
         self.head = HandHead(
-            context_dim=p.embed_dim, dim=p.head_dim, depth=p.head_depth, heads=p.head_heads,
-            dim_head=p.head_dim_head, mlp_dim=p.head_mlp_dim, ief_iters=p.ief_iters,
-            cam_scale=p.cam_scale, init_rot6d=identity_rot6d(),
+            context_dim=p.embed_dim,
+            dim=p.head_dim,
+            depth=p.head_depth,
+            heads=p.head_heads,
+            dim_head=p.head_dim_head,
+            mlp_dim=p.head_mlp_dim,
+            ief_iters=p.ief_iters,
+            cam_scale=p.cam_scale,
+            init_rot6d=identity_rot6d(),
             init_cam=torch.as_tensor(mean_camera(asset, offset)),
-        )  # fmt: skip
+        )
         self.hand = HandLayer(asset)
 
     def forward(self, image: torch.Tensor) -> RegressorOutput:
@@ -269,9 +306,15 @@ class Regressor(nn.Module):
             joints + cam_t[:, None], FOCAL_LENGTH, PRINCIPAL_POINT
         )
         return RegressorOutput(
-            vertices=vertices, joints=joints, keypoints_2d=keypoints_2d, cam=pred.cam,
-            cam_t=cam_t, global_orient=global_orient, hand_pose=hand_pose, betas=pred.betas,
-        )  # fmt: skip
+            vertices=vertices,
+            joints=joints,
+            keypoints_2d=keypoints_2d,
+            cam=pred.cam,
+            cam_t=cam_t,
+            global_orient=global_orient,
+            hand_pose=hand_pose,
+            betas=pred.betas,
+        )
 
     def num_parameters(self) -> dict[str, int]:
         """Trainable parameter counts: backbone, head, total."""

@@ -23,10 +23,20 @@ from training.render.rasterize import Fragments, rasterize
 from training.render.texture import texture
 
 __all__ = [
-    "Fragments", "Render", "UVSamples", "antialias", "back_project", "edge_neighbours",
-    "interpolate", "project", "rasterize", "render_silhouette", "render_textured",
-    "silhouette_edges", "texture",
-]  # fmt: skip
+    "Fragments",
+    "Render",
+    "UVSamples",
+    "antialias",
+    "back_project",
+    "edge_neighbours",
+    "interpolate",
+    "project",
+    "rasterize",
+    "render_silhouette",
+    "render_textured",
+    "silhouette_edges",
+    "texture",
+]
 
 
 @dataclass
@@ -76,8 +86,13 @@ def render_textured(
     frags = rasterize(screen, faces, image_size, cull_backfaces=cull_backfaces)
     uv_corners = uvs.to(verts_cam)[faces_uv.to(verts_cam.device, torch.long)][None]  # (1,F,3,2)
     uv = interpolate(uv_corners, frags.face_id, frags.bary)
-    rgba = torch.cat([texture(tex.to(verts_cam), uv, frags.mask, background),
-                      frags.mask[..., None].to(verts_cam.dtype)], dim=-1)  # fmt: skip
+    rgba = torch.cat(
+        [
+            texture(tex.to(verts_cam), uv, frags.mask, background),
+            frags.mask[..., None].to(verts_cam.dtype),
+        ],
+        dim=-1,
+    )
     if soft_edges:
         rgba = antialias(rgba, frags.face_id, frags.depth, screen, faces, neighbours)
     rgba = rgba.permute(0, 3, 1, 2)

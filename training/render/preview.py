@@ -105,8 +105,10 @@ def render_preview(asset: HandAsset, seed: int = 0) -> np.ndarray:
         shade = 0.3 + 0.7 * (n @ light).abs()  # both sides lit: inside faces show as such
         img = torch.where(frags.mask[..., None], colour * shade[..., None], colour)
     tiles = (img.clamp(0, 1).numpy() * 255).round().astype(np.uint8)
-    rows = [np.concatenate(list(tiles[i * len(POSES) : (i + 1) * len(POSES)]), axis=1)
-            for i in range(len(views))]  # fmt: skip
+    rows = [
+        np.concatenate(list(tiles[i * len(POSES) : (i + 1) * len(POSES)]), axis=1)
+        for i in range(len(views))
+    ]
     return np.concatenate(rows, axis=0)
 
 
@@ -128,8 +130,11 @@ def run(args: argparse.Namespace) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m training.render.preview", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="python -m training.render.preview",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     add_arguments(parser)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     run(parser.parse_args(argv))

@@ -77,9 +77,14 @@ def rasterize(
     faces = faces.to(device=verts.device, dtype=torch.long)
     with torch.no_grad():
         face_id = visible_faces(
-            verts.detach(), faces, height, width, near=near, cull_backfaces=cull_backfaces,
+            verts.detach(),
+            faces,
+            height,
+            width,
+            near=near,
+            cull_backfaces=cull_backfaces,
             chunk=chunk,
-        )  # fmt: skip
+        )
     bary, depth = winner_bary(verts, faces, face_id)
     return Fragments(face_id=face_id, bary=bary, depth=depth)
 

@@ -82,10 +82,12 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
         return base_loss(model(batch["image"]), batch, cfg.loss)
 
     params = [p for p in regressor.parameters() if p.requires_grad]
-    metrics = train(regressor, params, loss_fn, dataset, cfg.train, cfg.seed, run_dir,
-                    resolved, "base", info)  # fmt: skip
+    metrics = train(
+        regressor, params, loss_fn, dataset, cfg.train, cfg.seed, run_dir, resolved, "base", info
+    )
     if info.is_main:
-        save_regressor(run_dir / "regressor.pt", unwrap(regressor), cfg.model.asset,
-                       cfg.train.steps, resolved)  # fmt: skip
+        save_regressor(
+            run_dir / "regressor.pt", unwrap(regressor), cfg.model.asset, cfg.train.steps, resolved
+        )
     barrier(info)  # later stages (on every rank) read what rank 0 wrote
     return metrics

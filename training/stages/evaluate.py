@@ -69,12 +69,14 @@ def keypoint_box_side(kp: np.ndarray) -> np.ndarray:
 
 
 @torch.no_grad()
-def predict(model, samples: Iterable[HandSample], batch_size: int = 16, total: int | None = None
-            ) -> dict[str, list[np.ndarray]]:  # fmt: skip
+def predict(
+    model, samples: Iterable[HandSample], batch_size: int = 16, total: int | None = None
+) -> dict[str, list[np.ndarray]]:
     """Run the regressor over samples; per-sample predictions and ground truth as arrays."""
     model.eval()
-    rows: dict[str, list] = {k: [] for k in ("kp2d", "gt2d", "visible", "joints", "gt3d",
-                                             "verts", "gt_verts")}  # fmt: skip
+    rows: dict[str, list] = {
+        k: [] for k in ("kp2d", "gt2d", "visible", "joints", "gt3d", "verts", "gt_verts")
+    }
     chunk: list[HandSample] = []
 
     def flush() -> None:
@@ -107,13 +109,21 @@ def pose_metrics(rows: dict[str, list[np.ndarray]]) -> list[dict[str, float | st
     norm = keypoint_box_side(gt2d)
     gt3d = np.stack(rows["gt3d"])
     full3d = (gt3d[..., 3] > 0.5).all(1)
-    three = {"pa_mpjpe_mm": float("nan"), "pa_mpvpe_mm": float("nan"),
-             "f@5mm": float("nan"), "f@15mm": float("nan")}  # fmt: skip
+    three = {
+        "pa_mpjpe_mm": float("nan"),
+        "pa_mpvpe_mm": float("nan"),
+        "f@5mm": float("nan"),
+        "f@15mm": float("nan"),
+    }
     if full3d.any():
-        three["pa_mpjpe_mm"] = 1000 * float(pa_mpjpe(np.stack(rows["joints"])[full3d],
-                                                     gt3d[full3d, :, :3]).mean())  # fmt: skip
-    have = [i for i, g in enumerate(rows["gt_verts"])
-            if g is not None and g.shape == rows["verts"][i].shape]  # fmt: skip
+        three["pa_mpjpe_mm"] = 1000 * float(
+            pa_mpjpe(np.stack(rows["joints"])[full3d], gt3d[full3d, :, :3]).mean()
+        )
+    have = [
+        i
+        for i, g in enumerate(rows["gt_verts"])
+        if g is not None and g.shape == rows["verts"][i].shape
+    ]
     if have:
         pv = np.stack([rows["verts"][i] for i in have])
         gv = np.stack([rows["gt_verts"][i] for i in have])
@@ -123,8 +133,12 @@ def pose_metrics(rows: dict[str, list[np.ndarray]]) -> list[dict[str, float | st
     out = []
     for subset, select in (("all", None), ("visible", visible), ("occluded", ~visible)):
         scores = pck(kp2d, gt2d[..., :2], gt2d[..., 2], norm, THRESHOLDS, select)
-        row = {"subset": subset, **{f"pck@{t:.2f}": scores[t] for t in THRESHOLDS}, **three,
-               "count": int(((gt2d[..., 2] > 0.5) & (True if select is None else select)).sum())}
+        row = {
+            "subset": subset,
+            **{f"pck@{t:.2f}": scores[t] for t in THRESHOLDS},
+            **three,
+            "count": int(((gt2d[..., 2] > 0.5) & (True if select is None else select)).sum()),
+        }
         out.append(row)
     return out
 
@@ -171,22 +185,38 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
         model = load_regressor(resolve_regressor(cfg.regressor, run_dir))
     results: dict[str, list] = {}
     if cfg.heldout_count > 0:
-        rows = predict(model, heldout_samples(cfg.heldout_seed, cfg.heldout_count),
-                       cfg.batch_size, cfg.heldout_count)  # fmt: skip
+        rows = predict(
+            model,
+            heldout_samples(cfg.heldout_seed, cfg.heldout_count),
+            cfg.batch_size,
+            cfg.heldout_count,
+        )
         results["synthetic"] = pose_metrics(rows)
     for es in cfg.npz:
         from training.data.hamer_eval import HamerEvalDataset
 
         ds = HamerEvalDataset(es.npz, es.image_root)
         name = es.name or Path(es.npz).stem
-        results[name] = pose_metrics(predict(model, (ds[i] for i in range(len(ds))),
-                                             cfg.batch_size, len(ds)))  # fmt: skip
+        results[name] = pose_metrics(
+            predict(model, (ds[i] for i in range(len(ds))), cfg.batch_size, len(ds))
+        )
     (run_dir / "metrics.json").write_text(json.dumps(finite_or_null(results), indent=1))
-    flat = {f"{name}/{r['subset']}/{k}": v for name, rows in results.items() for r in rows
-            for k, v in r.items() if k not in ("subset", "count")}  # fmt: skip
+    flat = {
+        f"{name}/{r['subset']}/{k}": v
+        for name, rows in results.items()
+        for r in rows
+        for k, v in r.items()
+        if k not in ("subset", "count")
+    }
     for name, rows in results.items():
         for r in rows:
-            log.info("%s %-8s PCK@.05/.10/.15 %.3f %.3f %.3f  PA-MPJPE %.1f mm", name,
-                     r["subset"], r["pck@0.05"], r["pck@0.10"], r["pck@0.15"],
-                     r["pa_mpjpe_mm"])  # fmt: skip
+            log.info(
+                "%s %-8s PCK@.05/.10/.15 %.3f %.3f %.3f  PA-MPJPE %.1f mm",
+                name,
+                r["subset"],
+                r["pck@0.05"],
+                r["pck@0.10"],
+                r["pck@0.15"],
+                r["pa_mpjpe_mm"],
+            )
     return flat

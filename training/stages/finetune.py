@@ -38,7 +38,7 @@ from training.photometric import (
     crop_intrinsics,
     predicted_camera_vertices,
     texture_loss,
-)  # fmt: skip
+)
 from training.regressor_loop import TrainConfig, load_regressor, save_regressor, train
 from training.texture.completer import CompleterConfig, TextureCompleter
 
@@ -86,12 +86,28 @@ class Config:
     keypoints: KeypointFinetuneConfig = field(default_factory=KeypointFinetuneConfig)
 
 
-def add_texture_term(terms: dict, image, verts_cam, k, completer, mesh: MeshTopology,
-                     tc: TextureConfig, lambda_tex: float) -> dict:  # fmt: skip
+def add_texture_term(
+    terms: dict,
+    image,
+    verts_cam,
+    k,
+    completer,
+    mesh: MeshTopology,
+    tc: TextureConfig,
+    lambda_tex: float,
+) -> dict:
     """`terms` with L_tex (`training.photometric.texture_loss`) as "tex" and lambda_tex L_tex
     added to "loss": the texture term of both regressors' fine-tunes."""
-    tex = texture_loss(image, verts_cam, k, completer, mesh, max_samples=tc.max_samples,
-                       erode=tc.erode, soft_edges=tc.soft_edges)  # fmt: skip
+    tex = texture_loss(
+        image,
+        verts_cam,
+        k,
+        completer,
+        mesh,
+        max_samples=tc.max_samples,
+        erode=tc.erode,
+        soft_edges=tc.soft_edges,
+    )
     terms["tex"] = tex.loss
     terms["loss"] = terms["loss"] + lambda_tex * tex.loss
     return terms
@@ -111,8 +127,9 @@ class FinetuneModel(nn.Module):
     in eval mode (no drop path in the backbone, no dropout in a frozen completer). A regressor
     without a `backbone` (the keypoint regressor) trains whole."""
 
-    def __init__(self, regressor: nn.Module, completer: nn.Module | None,
-                 train_completer: bool) -> None:  # fmt: skip
+    def __init__(
+        self, regressor: nn.Module, completer: nn.Module | None, train_completer: bool
+    ) -> None:
         super().__init__()
         self.regressor, self.completer, self.train_completer = regressor, completer, train_completer
         if getattr(regressor, "backbone", None) is not None:
@@ -156,8 +173,10 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
     if cfg.regressor not in REGRESSORS:
         raise ValueError(f"finetune.regressor must be one of {REGRESSORS}, got {cfg.regressor!r}")
     if cfg.regressor == "image" and not cfg.texture.shape_grad:
-        raise ValueError("finetune.texture.shape_grad=false is implemented for the keypoint "
-                         "regressor only (regressor: keypoints)")  # fmt: skip
+        raise ValueError(
+            "finetune.texture.shape_grad=false is implemented for the keypoint "
+            "regressor only (regressor: keypoints)"
+        )
     if cfg.regressor == "keypoints":
         from training.keypoints import finetune as keypoint_finetune
 
@@ -193,13 +212,29 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
     if trains_completer:
         groups.append({"params": list(completer.parameters()), "lr": tc.completer_lr})
     params = [p for g in groups for p in g["params"]]
-    log.info("finetune %s: %d trainable parameters, lambda_tex=%g", cfg.variant,
-             sum(p.numel() for p in params), lambda_tex)  # fmt: skip
-    metrics = train(model, params, loss_fn, dataset, cfg.train, cfg.seed, run_dir, resolved,
-                    f"finetune[{cfg.variant}]", info, param_groups=groups)  # fmt: skip
+    log.info(
+        "finetune %s: %d trainable parameters, lambda_tex=%g",
+        cfg.variant,
+        sum(p.numel() for p in params),
+        lambda_tex,
+    )
+    metrics = train(
+        model,
+        params,
+        loss_fn,
+        dataset,
+        cfg.train,
+        cfg.seed,
+        run_dir,
+        resolved,
+        f"finetune[{cfg.variant}]",
+        info,
+        param_groups=groups,
+    )
     if info.is_main:
-        save_regressor(run_dir / "regressor.pt", regressor, base_state["asset"], cfg.train.steps,
-                       resolved)  # fmt: skip
+        save_regressor(
+            run_dir / "regressor.pt", regressor, base_state["asset"], cfg.train.steps, resolved
+        )
         if trains_completer:
             from training.stages.warmup import save_completer
 

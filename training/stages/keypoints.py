@@ -94,8 +94,9 @@ def losses(model: KeypointRegressor, layer, batch: dict, w: LossConfig) -> dict[
     return prediction_losses(pred, hand_keypoints(layer, rot, pred.betas), batch, w)
 
 
-def prediction_losses(pred, kp: torch.Tensor, batch: dict, w: LossConfig
-                      ) -> dict[str, torch.Tensor]:  # fmt: skip
+def prediction_losses(
+    pred, kp: torch.Tensor, batch: dict, w: LossConfig
+) -> dict[str, torch.Tensor]:
     """The stage's loss terms for a prediction already made and its hand keypoints `kp`
     (B, 21, 3) (the fine-tune has the full mesh at hand and takes its keypoints from it)."""
     rot = torch.cat([pred.global_orient, pred.hand_pose], 1)
@@ -106,10 +107,21 @@ def prediction_losses(pred, kp: torch.Tensor, batch: dict, w: LossConfig
     lrot = ((rot - gt_rot) ** 2).sum((-1, -2)).mean()
     lgo = ((rot[:, 0] - gt_rot[:, 0]) ** 2).sum((-1, -2)).mean()
     lbeta = ((pred.betas - batch["betas"]) ** 2).mean()
-    loss = (w.keypoints_3d * l3d + w.keypoints_2d * l2d + w.rotations * lrot
-            + w.global_orient * lgo + w.betas * lbeta)  # fmt: skip
-    return {"loss": loss, "kp3d_cm": l3d, "kp2d": l2d, "rot": lrot, "global_orient": lgo,
-            "betas": lbeta}  # fmt: skip
+    loss = (
+        w.keypoints_3d * l3d
+        + w.keypoints_2d * l2d
+        + w.rotations * lrot
+        + w.global_orient * lgo
+        + w.betas * lbeta
+    )
+    return {
+        "loss": loss,
+        "kp3d_cm": l3d,
+        "kp2d": l2d,
+        "rot": lrot,
+        "global_orient": lgo,
+        "betas": lbeta,
+    }
 
 
 @torch.no_grad()
@@ -122,8 +134,10 @@ def heldout_metrics(model: KeypointRegressor, layer, batch: dict) -> dict[str, f
     kp = hand_keypoints(layer, torch.cat([pred.global_orient, pred.hand_pose], 1), pred.betas)
     model.train()
     p, g = kp.double().numpy(), batch["keypoints_3d"].double().numpy()
-    return {"heldout/pa_mpjpe_mm": float(pa_mpjpe(p, g).mean() * 1000),
-            "heldout/mpjpe_mm": float(mpjpe(p, g).mean() * 1000)}  # fmt: skip
+    return {
+        "heldout/pa_mpjpe_mm": float(pa_mpjpe(p, g).mean() * 1000),
+        "heldout/mpjpe_mm": float(mpjpe(p, g).mean() * 1000),
+    }
 
 
 def run(cfg: Config, run_dir: Path) -> dict[str, float]:
@@ -137,8 +151,11 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
     layer = sampler.layer
     heldout = sampler.batch(np.random.default_rng(cfg.data.heldout_seed), cfg.data.heldout_count)
     model = KeypointRegressor(cfg.model)
-    log.info("keypoint regressor: %d parameters (%s)",
-             sum(p.numel() for p in model.parameters()), cfg.model)  # fmt: skip
+    log.info(
+        "keypoint regressor: %d parameters (%s)",
+        sum(p.numel() for p in model.parameters()),
+        cfg.model,
+    )
     optimizer = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lr_lambda(tc))
     resolved = {"stage": "keypoints", **to_dict(cfg)}
@@ -147,20 +164,33 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
     scalars = ScalarLog(run_dir)
     final = run_dir / "keypoint_regressor.pt"
     step, metrics = train_steps(
-        desc="keypoints", tc=tc, seed=cfg.seed, start=start, model=model, optimizer=optimizer,
-        scheduler=scheduler, ckpt_dir=ckpt_dir, resolved=resolved, scalars=scalars,
-        batch=sampler.batch, losses=lambda b: losses(model, layer, b, cfg.loss),
+        desc="keypoints",
+        tc=tc,
+        seed=cfg.seed,
+        start=start,
+        model=model,
+        optimizer=optimizer,
+        scheduler=scheduler,
+        ckpt_dir=ckpt_dir,
+        resolved=resolved,
+        scalars=scalars,
+        batch=sampler.batch,
+        losses=lambda b: losses(model, layer, b, cfg.loss),
         evaluate=lambda: heldout_metrics(model, layer, heldout),
-        save=lambda done, m: save_keypoint_regressor(final, model, cfg.data.asset, done,
-                                                     resolved, m),
-        postfix=lambda row: {"loss": f"{row['train/loss']:.3f}",
-                             "kp3d": f"{row['train/kp3d_cm']:.3f}"},
-    )  # fmt: skip
+        save=lambda done, m: save_keypoint_regressor(
+            final, model, cfg.data.asset, done, resolved, m
+        ),
+        postfix=lambda row: {
+            "loss": f"{row['train/loss']:.3f}",
+            "kp3d": f"{row['train/kp3d_cm']:.3f}",
+        },
+    )
     scalars.close()
     if start >= tc.steps:
         log.info("already trained to step %d", start)
         metrics = heldout_metrics(model, layer, heldout)
     if not final.exists() or start >= tc.steps:
-        save_keypoint_regressor(final, model, cfg.data.asset, max(start, step + 1), resolved,
-                                metrics)  # fmt: skip
+        save_keypoint_regressor(
+            final, model, cfg.data.asset, max(start, step + 1), resolved, metrics
+        )
     return metrics

@@ -39,7 +39,7 @@ from training.texture.samples import (
     collate,
     pool_path,
     view_item,
-)  # fmt: skip
+)
 
 log = logging.getLogger(__name__)
 
@@ -130,8 +130,9 @@ class ScalarLog:
 
 
 @torch.no_grad()
-def evaluate(model: TextureCompleter, pool: TexturePool, counts: list[int | None],
-             seed: int, batch: int = 8) -> dict[str, float]:  # fmt: skip
+def evaluate(
+    model: TextureCompleter, pool: TexturePool, counts: list[int | None], seed: int, batch: int = 8
+) -> dict[str, float]:
     """Mean L1 (0-255, valid texels) against the full ground truth on the held-out views:
     `l1_*` of the network's output, `l1_kept_*` with the input texels kept (what the service
     returns, `handtex.observed_texture.keep_observed`)."""
@@ -158,8 +159,15 @@ def evaluate(model: TextureCompleter, pool: TexturePool, counts: list[int | None
 def save_completer(path: Path, model: TextureCompleter, step: int, config: dict) -> None:
     """Weights + the completer config + provenance, the format `load_completer` reads."""
     tmp = path.with_name(path.name + ".tmp")
-    torch.save({"model": model.state_dict(), "completer": to_dict(model.config), "step": step,
-                "config": config}, tmp)  # fmt: skip
+    torch.save(
+        {
+            "model": model.state_dict(),
+            "completer": to_dict(model.config),
+            "step": step,
+            "config": config,
+        },
+        tmp,
+    )
     tmp.replace(path)
 
 
@@ -200,16 +208,25 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
         log.info("fresh run: weights from %s", cfg.init_from)
     scalars = ScalarLog(run_dir)
     step, metrics = train_steps(
-        desc="warmup", tc=tc, seed=cfg.seed, start=start, model=model, optimizer=optimizer,
-        scheduler=scheduler, ckpt_dir=ckpt_dir, resolved=resolved, scalars=scalars,
+        desc="warmup",
+        tc=tc,
+        seed=cfg.seed,
+        start=start,
+        model=model,
+        optimizer=optimizer,
+        scheduler=scheduler,
+        ckpt_dir=ckpt_dir,
+        resolved=resolved,
+        scalars=scalars,
         batch=sampler.batch,
-        losses=lambda b: weak_loss(model(b["uv"], b["rgb"], b["valid"]), b["target"],
-                                   b["mask"], tc.lambda_freq),
+        losses=lambda b: weak_loss(
+            model(b["uv"], b["rgb"], b["valid"]), b["target"], b["mask"], tc.lambda_freq
+        ),
         evaluate=lambda: evaluate(model, heldout, [1000, None], cfg.seed),
         save=lambda done, _: save_completer(run_dir / "completer.pt", model, done, resolved),
         postfix=lambda row: {"loss": f"{row['train/loss']:.4f}", "l1": f"{row['train/l1']:.4f}"},
         extra_row=lambda b: {"train/samples_L": float(b["uv"].shape[1])},
-    )  # fmt: skip
+    )
     scalars.close()
     if start >= tc.steps:
         log.info("already trained to step %d", start)

@@ -20,16 +20,20 @@ log = logging.getLogger("training.synth")
 def generate(args: argparse.Namespace) -> None:
     from training.synth.generate import write_shards
 
-    write_shards(args.out, args.seed, args.count, args.workers, args.per_shard, args.backgrounds,
-                 args.preset)  # fmt: skip
+    write_shards(
+        args.out, args.seed, args.count, args.workers, args.per_shard, args.backgrounds, args.preset
+    )
 
 
 def preview(args: argparse.Namespace) -> None:
     from training.synth.contact_sheet import contact_sheet
     from training.synth.generate import iter_samples
 
-    samples = list(iter_samples(args.seed, args.count, 1, args.backgrounds, desc="preview",
-                                preset_name=args.preset))  # fmt: skip
+    samples = list(
+        iter_samples(
+            args.seed, args.count, 1, args.backgrounds, desc="preview", preset_name=args.preset
+        )
+    )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     contact_sheet(samples, columns=args.columns).save(args.out)
     vis = sum(int(s.keypoint_visible.sum()) for s in samples) / (21 * len(samples))
@@ -58,11 +62,14 @@ def build_parser(preview_mode: bool) -> argparse.ArgumentParser:
         p.add_argument("--per-shard", type=int, default=1000, help="samples per shard file")
     p.add_argument("--seed", type=int, default=0, help="dataset seed")
     p.add_argument("--backgrounds", default=None, help="optional folder of background photos")
-    p.add_argument("--preset", default=None,
-                   help="engine preset (training.synth.presets: 'baseline' is the engine before "
-                   "the realism steps, '+views' ... its steps, '+held_objects' the default with "
-                   "a held object in a quarter of the hands); default: the engine's defaults, "
-                   "the realistic renders")  # fmt: skip
+    p.add_argument(
+        "--preset",
+        default=None,
+        help="engine preset (training.synth.presets: 'baseline' is the engine before "
+        "the realism steps, '+views' ... its steps, '+held_objects' the default with "
+        "a held object in a quarter of the hands); default: the engine's defaults, "
+        "the realistic renders",
+    )
     return p
 
 

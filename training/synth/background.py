@@ -63,8 +63,12 @@ class BackgroundSource:
             instead of the abstract kinds.
     """
 
-    def __init__(self, folder: str | Path | None = None, photo_prob: float = 0.5,
-                 photo_like_prob: float = 0.0):  # fmt: skip
+    def __init__(
+        self,
+        folder: str | Path | None = None,
+        photo_prob: float = 0.5,
+        photo_like_prob: float = 0.0,
+    ):
         self.photos: list[Path] = []
         if folder is not None:
             folder = Path(folder)
@@ -115,8 +119,13 @@ _WOOD = ((0.05, 0.11), (0.35, 0.7), (0.25, 0.75))
 def _hsv(rng: np.random.Generator, ranges=_MUTED) -> np.ndarray:
     (h0, h1), (s0, s1), (v0, v1) = ranges
     h, s, v = rng.uniform(h0, h1), rng.uniform(s0, s1), rng.uniform(v0, v1)
-    rgb = np.asarray(Image.new("HSV", (1, 1), (int(h * 255), int(s * 255), int(v * 255)))
-                     .convert("RGB"), np.float32)[0, 0] / 255.0  # fmt: skip
+    rgb = (
+        np.asarray(
+            Image.new("HSV", (1, 1), (int(h * 255), int(s * 255), int(v * 255))).convert("RGB"),
+            np.float32,
+        )[0, 0]
+        / 255.0
+    )
     return rgb
 
 
@@ -182,6 +191,13 @@ def photo_like(rng: np.random.Generator, size: int) -> np.ndarray:
     img = img * (rng.uniform(0.55, 0.85) + rng.uniform(0.15, 0.5) * spot[..., None])
     sigma = rng.uniform(0.0, 0.012) * size
     if sigma > 0.3:
-        img = np.asarray(Image.fromarray((np.clip(img, 0, 1) * 255).astype(np.uint8))
-                         .filter(ImageFilter.GaussianBlur(sigma)), np.float32) / 255.0  # fmt: skip
+        img = (
+            np.asarray(
+                Image.fromarray((np.clip(img, 0, 1) * 255).astype(np.uint8)).filter(
+                    ImageFilter.GaussianBlur(sigma)
+                ),
+                np.float32,
+            )
+            / 255.0
+        )
     return np.clip(img, 0, 1).astype(np.float32)

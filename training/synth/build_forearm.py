@@ -100,10 +100,15 @@ def forearm_from_body(
     out = centre - (centre @ axis)[:, None] * axis
     flip = (normal * out).sum(1) < 0
     faces[flip] = faces[flip][:, [0, 2, 1]]
-    return {"vertices": verts, "faces": faces.astype(np.int32),
-            "axial": axial.astype(np.float32), "around": around.astype(np.float32),
-            "axis": axis.astype(np.float32), "num_hand_vertices": np.int32(n_hand),
-            "alignment_scale": np.float32(scale)}  # fmt: skip
+    return {
+        "vertices": verts,
+        "faces": faces.astype(np.int32),
+        "axial": axial.astype(np.float32),
+        "around": around.astype(np.float32),
+        "axis": axis.astype(np.float32),
+        "num_hand_vertices": np.int32(n_hand),
+        "alignment_scale": np.float32(scale),
+    }
 
 
 def build(asset_name: str = "anny_right") -> dict[str, np.ndarray]:
@@ -121,19 +126,34 @@ def build(asset_name: str = "anny_right") -> dict[str, np.ndarray]:
     strongest = idx[np.arange(len(idx)), w.argmax(1)]
     labels = list(body.bone_labels)
     asset = load_asset(asset_name)
-    data = forearm_from_body(body_rest.reshape(-1, 3).numpy().astype(np.float64),
-                             body.faces.numpy(), strongest, [labels.index(b) for b in ARM_BONES],
-                             hand_rest.reshape(-1, 3).numpy().astype(np.float64),
-                             asset.vertices.astype(np.float64))  # fmt: skip
-    data["provenance"] = np.array(json.dumps({
-        "source": "anny", "anny_version": metadata.version("anny"),
-        "anny_call": "anny.Anny() (body) and anny.Anny(rig='anny-hand.R', topology='hand.R')",
-        "phenotype": "anny's default", "bones": list(ARM_BONES),
-        "hand_asset": asset_name, "hand_asset_sha256": asset.sha256,
-        "licenses": {"code": "Apache-2.0 (Anny, NAVER Corp.)",
-                     "data": "CC0-1.0 (MakeHuman / MPFB2 assets)"},
-        "builder": "python -m training.synth.build_forearm",
-    }))  # fmt: skip
+    data = forearm_from_body(
+        body_rest.reshape(-1, 3).numpy().astype(np.float64),
+        body.faces.numpy(),
+        strongest,
+        [labels.index(b) for b in ARM_BONES],
+        hand_rest.reshape(-1, 3).numpy().astype(np.float64),
+        asset.vertices.astype(np.float64),
+    )
+    data["provenance"] = np.array(
+        json.dumps(
+            {
+                "source": "anny",
+                "anny_version": metadata.version("anny"),
+                "anny_call": (
+                    "anny.Anny() (body) and anny.Anny(rig='anny-hand.R', topology='hand.R')"
+                ),
+                "phenotype": "anny's default",
+                "bones": list(ARM_BONES),
+                "hand_asset": asset_name,
+                "hand_asset_sha256": asset.sha256,
+                "licenses": {
+                    "code": "Apache-2.0 (Anny, NAVER Corp.)",
+                    "data": "CC0-1.0 (MakeHuman / MPFB2 assets)",
+                },
+                "builder": "python -m training.synth.build_forearm",
+            }
+        )
+    )
     return data
 
 
@@ -150,8 +170,13 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("ANNY_CACHE_DIR", str(Path.home() / ".cache" / "anny"))
     data = build(args.asset)
     np.savez_compressed(args.out, **data)
-    log.info("wrote %s: %d vertices, %d faces, %.3f m of arm", args.out, len(data["vertices"]),
-             len(data["faces"]), float(data["axial"].max()))  # fmt: skip
+    log.info(
+        "wrote %s: %d vertices, %d faces, %.3f m of arm",
+        args.out,
+        len(data["vertices"]),
+        len(data["faces"]),
+        float(data["axial"].max()),
+    )
     return 0
 
 

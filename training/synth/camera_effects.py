@@ -87,8 +87,9 @@ def jpeg(image: np.ndarray, quality: int) -> np.ndarray:
 def resample(image: np.ndarray, factor: float) -> np.ndarray:
     """(H, W, 3) float32 shrunk by `factor` (area) and enlarged back (bilinear)."""
     h, w = image.shape[:2]
-    small = cv2.resize(image, (max(1, round(w * factor)), max(1, round(h * factor))),
-                       interpolation=cv2.INTER_AREA)  # fmt: skip
+    small = cv2.resize(
+        image, (max(1, round(w * factor)), max(1, round(h * factor))), interpolation=cv2.INTER_AREA
+    )
     return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
 
 

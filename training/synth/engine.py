@@ -247,8 +247,9 @@ class SyntheticHands:
             self.arm_neighbours = edge_neighbours(self.arm_faces)
             hand_uv = self.uv_corners * torch.tensor([0.5, 1.0])
             arm_uv = self.forearm.uvs[self.forearm.faces]
-            arm_uv = torch.stack([0.5 + ATLAS_MARGIN + arm_uv[..., 0] * (0.5 - 2 * ATLAS_MARGIN),
-                                  arm_uv[..., 1]], -1)  # fmt: skip
+            arm_uv = torch.stack(
+                [0.5 + ATLAS_MARGIN + arm_uv[..., 0] * (0.5 - 2 * ATLAS_MARGIN), arm_uv[..., 1]], -1
+            )
             self.arm_uv_corners = torch.cat([hand_uv, arm_uv[None]], 1)
             self.face_joint = torch.cat(
                 [self.face_joint, torch.full((len(self.forearm.faces),), -1)]
@@ -293,8 +294,21 @@ class SyntheticHands:
             arm_verts = self.forearm.pose(out.vertices[0], out.transforms[0, 0], pose) + t
             arm_map = self.forearm.texture(rng, self.forearm.wrist_colour(tex, skin.mask), pose)
             arm = (arm_verts[None], arm_map)
-        return _Scene(betas, hand_pose, global_orient, tex, skin.mask, out.vertices + t, kp3d,
-                      k_full, cam_t, image_size, centre, side, arm)  # fmt: skip
+        return _Scene(
+            betas,
+            hand_pose,
+            global_orient,
+            tex,
+            skin.mask,
+            out.vertices + t,
+            kp3d,
+            k_full,
+            cam_t,
+            image_size,
+            centre,
+            side,
+            arm,
+        )
 
     def generate(self, index: int, occluders: list[Occluder] | None = None) -> HandSample:
         """Draw and render sample `index`; `occluders` replaces the random ones (for tests)."""
@@ -359,11 +373,13 @@ class SyntheticHands:
             sc = self._draw_scene(rng)
             w, h = sc.image_size
             obj = self.held_object(index, sc.keypoints_3d)
-            image, _, frags = self.render(rng, sc.vertices, sc.texture, sc.k_full, (h, w), sc.arm,
-                                          obj)  # fmt: skip
+            image, _, frags = self.render(
+                rng, sc.vertices, sc.texture, sc.k_full, (h, w), sc.arm, obj
+            )
             kp = project_points(sc.keypoints_3d, sc.k_full)
-            visible = self.keypoint_visibility(kp, sc.keypoints_3d[:, 2], frags,
-                                               np.zeros((h, w), bool))  # fmt: skip
+            visible = self.keypoint_visibility(
+                kp, sc.keypoints_3d[:, 2], frags, np.zeros((h, w), bool)
+            )
             if self.config.camera is not None:
                 side = float((kp.max(0) - kp.min(0)).max())
                 photo = apply_camera(rng, image, 1.0, self.config.camera, side)
@@ -393,8 +409,9 @@ class SyntheticHands:
             return None
         return draw_held_object(rng, keypoints_3d, cfg.held_object_front)
 
-    def finish(self, rng: np.random.Generator, image: np.ndarray, scale: float,
-               hand_px: float) -> np.ndarray:  # fmt: skip
+    def finish(
+        self, rng: np.random.Generator, image: np.ndarray, scale: float, hand_px: float
+    ) -> np.ndarray:
         """(H, W, 3) float render -> uint8 photo: the camera's effects (`scale`: output
         pixels per full-photo pixel; `hand_px`: the keypoint box side in the full photo), or
         the plain engine's Gaussian noise."""
@@ -415,8 +432,9 @@ class SyntheticHands:
         depth = f * length / (rng.uniform(*cfg.hand_fraction) * min(w, h))
         # The hand's centre at a random pixel, away from the border by about its own size.
         half = 0.5 * length * f / depth
-        px = rng.uniform([min(half, w / 2), min(half, h / 2)],
-                         [max(w - half, w / 2), max(h - half, h / 2)])  # fmt: skip
+        px = rng.uniform(
+            [min(half, w / 2), min(half, h / 2)], [max(w - half, w / 2), max(h - half, h / 2)]
+        )
         centre = np.array([(px[0] - w / 2) / f * depth, (px[1] - h / 2) / f * depth, depth])
         return k, centre - (verts.max(0) + verts.min(0)) / 2, (w, h)
 
@@ -443,9 +461,16 @@ class SyntheticHands:
         """(B, H, W) bool: pixels where the hand (not the forearm) is seen."""
         return frags.mask & (frags.face_id < self.num_hand_faces)
 
-    def render(self, rng, verts, tex: np.ndarray, k: np.ndarray, size: tuple[int, int],
-               arm: tuple[torch.Tensor, np.ndarray] | None = None,
-               obj: HeldObject | None = None):  # fmt: skip
+    def render(
+        self,
+        rng,
+        verts,
+        tex: np.ndarray,
+        k: np.ndarray,
+        size: tuple[int, int],
+        arm: tuple[torch.Tensor, np.ndarray] | None = None,
+        obj: HeldObject | None = None,
+    ):
         """Shaded, antialiased hand (and its forearm, `arm`: (1, Va, 3) vertices and map, and
         a held object `obj`) over a background, through intrinsics `k` (3, 3).
 
@@ -463,8 +488,9 @@ class SyntheticHands:
             faces, neighbours, uv_corners = self.arm_faces, self.arm_neighbours, self.arm_uv_corners
         tex_t = torch.from_numpy(np.ascontiguousarray(tex.transpose(2, 0, 1)))[None]
         if obj is not None:
-            verts, faces, neighbours, uv_corners = self._with_object(verts, faces, neighbours,
-                                                                     uv_corners, obj)  # fmt: skip
+            verts, faces, neighbours, uv_corners = self._with_object(
+                verts, faces, neighbours, uv_corners, obj
+            )
         screen, frags, albedo, n = self._surface(verts, faces, uv_corners, tex_t, k, size)
         own = None
         if obj is not None:
@@ -485,8 +511,9 @@ class SyntheticHands:
             shadow = shadow_mask(verts, faces, points, frags.mask[0], light.to_light)
             rgb = shade(light, albedo[0], n[0], points, frags.mask[0], shadow, hand_px)[None]
             if own is not None:  # the same light, without skin's wrap, with the object's sheen
-                material = dataclasses.replace(light, wrap=0.0, specular=obj.specular,
-                                               shininess=obj.shininess)  # fmt: skip
+                material = dataclasses.replace(
+                    light, wrap=0.0, specular=obj.specular, shininess=obj.shininess
+                )
                 rgb_obj = shade(material, albedo[0], n[0], points, own[0], shadow, hand_px)
                 rgb = torch.where(own[..., None], rgb_obj[None], rgb)
             # The light on the hand is scaled to the metered level; the background is a
@@ -495,8 +522,9 @@ class SyntheticHands:
             rgba = torch.cat([rgb, frags.mask[..., None].float()], -1)
             rgba = antialias(rgba, frags.face_id, frags.depth, screen, faces, neighbours)
             alpha = rgba[..., 3:].clamp(0, 1)
-            bg_t = torch.from_numpy(drop_shadow(light, bg, alpha[0, ..., 0].numpy(),
-                                                hand_px).astype(np.float32))[None]  # fmt: skip
+            bg_t = torch.from_numpy(
+                drop_shadow(light, bg, alpha[0, ..., 0].numpy(), hand_px).astype(np.float32)
+            )[None]
         img = rgba[..., :3] + (1 - alpha) * bg_t  # rgb is premultiplied by coverage
         return img[0].numpy(), alpha[0, ..., 0].numpy(), frags
 
@@ -507,8 +535,12 @@ class SyntheticHands:
         obj_nb = obj.neighbours.clone()
         obj_nb[..., 0] = torch.where(obj_nb[..., 0] >= 0, obj_nb[..., 0] + nf, obj_nb[..., 0])
         obj_nb[..., 1] = torch.where(obj_nb[..., 1] >= 0, obj_nb[..., 1] + nv, obj_nb[..., 1])
-        return (torch.cat([verts, obj.vertices], 1), torch.cat([faces, obj.faces + nv]),
-                torch.cat([neighbours, obj_nb]), torch.cat([uv_corners, obj.uv_corners], 1))
+        return (
+            torch.cat([verts, obj.vertices], 1),
+            torch.cat([faces, obj.faces + nv]),
+            torch.cat([neighbours, obj_nb]),
+            torch.cat([uv_corners, obj.uv_corners], 1),
+        )
 
     def _object_surface(self, obj: HeldObject, frags, verts, faces, uv_corners, albedo, n):
         """Where the object is seen (1, H, W) bool, and the albedo and normals (1, H, W, 3)
@@ -518,8 +550,9 @@ class SyntheticHands:
         uv = interpolate(uv_corners, frags.face_id, frags.bary)
         obj_tex = torch.from_numpy(np.ascontiguousarray(obj.albedo.transpose(2, 0, 1)))[None]
         albedo = torch.where(own[..., None], texture(obj_tex, uv, own), albedo)
-        normals = torch.cat([torch.zeros(1, verts.shape[1] - obj.vertices.shape[1], 3),
-                             obj.normals], 1)  # fmt: skip
+        normals = torch.cat(
+            [torch.zeros(1, verts.shape[1] - obj.vertices.shape[1], 3), obj.normals], 1
+        )
         n_obj = torch.nn.functional.normalize(
             interpolate(normals, frags.face_id, frags.bary, faces), dim=-1
         )

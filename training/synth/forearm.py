@@ -67,8 +67,9 @@ class Forearm:
     def __init__(self, data: dict, asset: HandAsset):
         n_hand = int(data["num_hand_vertices"])
         if n_hand != asset.num_vertices:
-            raise ValueError(f"forearm built for {n_hand} hand vertices, asset has "
-                             f"{asset.num_vertices}")  # fmt: skip
+            raise ValueError(
+                f"forearm built for {n_hand} hand vertices, asset has {asset.num_vertices}"
+            )
         self.num_hand_vertices = n_hand
         self.vertices = torch.as_tensor(np.asarray(data["vertices"], np.float32))
         self.faces = torch.as_tensor(np.asarray(data["faces"], np.int64))
@@ -138,8 +139,9 @@ class Forearm:
         nearest = d.argmin(1)  # texels off the mask are 0 (black): take the nearest valid one
         return np.median(hand_texture[rows[nearest], cols[nearest]], 0)
 
-    def texture(self, rng: np.random.Generator, wrist_rgb: np.ndarray,
-                pose: ForearmPose) -> np.ndarray:  # fmt: skip
+    def texture(
+        self, rng: np.random.Generator, wrist_rgb: np.ndarray, pose: ForearmPose
+    ) -> np.ndarray:
         """(ARM_TEXTURE, ARM_TEXTURE, 3) the arm's map: the wrist's skin colour `wrist_rgb`
         (3,), a little lighter on the palm side, blotched, and the sleeve if drawn."""
         s = ARM_TEXTURE

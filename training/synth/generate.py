@@ -16,8 +16,9 @@ log = logging.getLogger(__name__)
 _engine = None
 
 
-def init_worker(seed: int, count: int, background_folder: str | None = None,
-                preset_name: str | None = None) -> None:  # fmt: skip
+def init_worker(
+    seed: int, count: int, background_folder: str | None = None, preset_name: str | None = None
+) -> None:
     """Build this process's engine once (`preset_name`: a `training.synth.presets` name,
     None for the engine's defaults)."""
     global _engine
@@ -36,9 +37,13 @@ def make_sample(index: int) -> HandSample:
 
 
 def iter_samples(
-    seed: int, count: int, workers: int = 1, background_folder: str | None = None, desc="synth",
+    seed: int,
+    count: int,
+    workers: int = 1,
+    background_folder: str | None = None,
+    desc="synth",
     preset_name: str | None = None,
-) -> Iterator[HandSample]:  # fmt: skip
+) -> Iterator[HandSample]:
     """Samples 0..count-1 in order, from `workers` processes (same bytes for any count)."""
     init = (seed, count, background_folder, preset_name)
     if workers <= 1:
@@ -52,9 +57,14 @@ def iter_samples(
 
 
 def write_shards(
-    out: Path, seed: int, count: int, workers: int = 1, per_shard: int = 1000,
-    background_folder: str | None = None, preset_name: str | None = None,
-) -> list[Path]:  # fmt: skip
+    out: Path,
+    seed: int,
+    count: int,
+    workers: int = 1,
+    per_shard: int = 1000,
+    background_folder: str | None = None,
+    preset_name: str | None = None,
+) -> list[Path]:
     """Generate `count` samples into `out/shard-*.tar`; returns the shard paths."""
     from training.data.shards import ShardWriter
 

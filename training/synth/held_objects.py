@@ -85,8 +85,9 @@ class HeldObject:
 def weld(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """(F, 3) faces re-indexed so vertices at the same position share one id (the first
     vertex there)."""
-    _, first, inverse = np.unique(np.round(vertices, 9), axis=0, return_index=True,
-                                  return_inverse=True)  # fmt: skip
+    _, first, inverse = np.unique(
+        np.round(vertices, 9), axis=0, return_index=True, return_inverse=True
+    )
     return first[inverse.reshape(-1)][faces]
 
 
@@ -96,8 +97,9 @@ def _mesh(vertices, normals, uvs, faces) -> ObjectMesh:
     tri = v[f]
     keep = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1) > 1e-12
     f = f[keep]  # the poles' zero-area triangles
-    return ObjectMesh(v, np.asarray(normals, np.float64), np.asarray(uvs, np.float64), f,
-                      weld(v, f))  # fmt: skip
+    return ObjectMesh(
+        v, np.asarray(normals, np.float64), np.asarray(uvs, np.float64), f, weld(v, f)
+    )
 
 
 def cylinder(radius: float, height: float, segments: int = SEGMENTS) -> ObjectMesh:
@@ -121,8 +123,11 @@ def cylinder(radius: float, height: float, segments: int = SEGMENTS) -> ObjectMe
         normals.append(np.tile([0.0, 0.0, sign], (s1 + 1, 1)))
         uvs.append(np.vstack([[0.5, v], np.stack([u, np.full(s1, v)], 1)]))
         a, b = base + 1 + i, base + 2 + i
-        faces.append(np.stack([np.full(segments, base), a, b] if sign > 0
-                              else [np.full(segments, base), b, a], 1))  # fmt: skip
+        faces.append(
+            np.stack(
+                [np.full(segments, base), a, b] if sign > 0 else [np.full(segments, base), b, a], 1
+            )
+        )
     return _mesh(np.vstack(verts), np.vstack(normals), np.vstack(uvs), np.vstack(faces))
 
 
@@ -155,14 +160,18 @@ def box(size: tuple[float, float, float]) -> ObjectMesh:
             u_ax, v_ax = v_ax, u_ax
         centre = sign * eye[axis] * half[axis]
         hu, hv = half @ np.abs(u_ax), half @ np.abs(v_ax)
-        corners = [centre + (2 * a - 1) * hu * u_ax + (2 * b - 1) * hv * v_ax
-                   for a, b in ((0, 0), (1, 0), (1, 1), (0, 1))]  # fmt: skip
+        corners = [
+            centre + (2 * a - 1) * hu * u_ax + (2 * b - 1) * hv * v_ax
+            for a, b in ((0, 0), (1, 0), (1, 1), (0, 1))
+        ]
         base = 4 * k
         verts += corners
         normals += [sign * eye[axis]] * 4
         col, row = k % 3, k // 3
-        uvs += [[(col + 0.05 + 0.9 * a) / 3, (row + 0.05 + 0.9 * b) / 2]
-                for a, b in ((0, 0), (1, 0), (1, 1), (0, 1))]  # fmt: skip
+        uvs += [
+            [(col + 0.05 + 0.9 * a) / 3, (row + 0.05 + 0.9 * b) / 2]
+            for a, b in ((0, 0), (1, 0), (1, 1), (0, 1))
+        ]
         faces += [[base, base + 1, base + 2], [base, base + 2, base + 3]]
     return _mesh(np.array(verts), np.array(normals), np.array(uvs), np.array(faces))
 
@@ -191,8 +200,11 @@ def hand_length(keypoints: np.ndarray) -> float:
 
 def _rotate(v: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
     """Rodrigues: `v` (3,) rotated by `angle` about unit `axis` (3,)."""
-    return (v * np.cos(angle) + np.cross(axis, v) * np.sin(angle)
-            + axis * (axis @ v) * (1 - np.cos(angle)))  # fmt: skip
+    return (
+        v * np.cos(angle)
+        + np.cross(axis, v) * np.sin(angle)
+        + axis * (axis @ v) * (1 - np.cos(angle))
+    )
 
 
 def _frame(z: np.ndarray, x_hint: np.ndarray) -> np.ndarray:
@@ -225,8 +237,9 @@ def object_mesh(rng: np.random.Generator, kind: str, length: float) -> tuple[Obj
     return sphere(r), r
 
 
-def grasp_pose(rng: np.random.Generator, kind: str, keypoints: np.ndarray, length: float,
-               clearance: float) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+def grasp_pose(
+    rng: np.random.Generator, kind: str, keypoints: np.ndarray, length: float, clearance: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Rotation (3, 3) object -> camera and centre (3,) of an object held in the hand."""
     centre, (along, across, normal) = palm_frame(keypoints)
     middles = (keypoints[[6, 10, 14]] + keypoints[[7, 11, 15]]) / 2
@@ -248,8 +261,9 @@ def grasp_pose(rng: np.random.Generator, kind: str, keypoints: np.ndarray, lengt
     return rot, centre + 0.5 * inplane + along * shift + across * side + normal * above
 
 
-def front_pose(rng: np.random.Generator, keypoints: np.ndarray,
-               extent: float) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+def front_pose(
+    rng: np.random.Generator, keypoints: np.ndarray, extent: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Rotation (3, 3) and centre (3,) of an object between the camera and a random keypoint,
     at least its own `extent` (m, its largest half-size) in front of the hand."""
     target = keypoints[int(rng.integers(21))] + rng.normal(0.0, 0.01, 3)
@@ -265,6 +279,7 @@ def front_pose(rng: np.random.Generator, keypoints: np.ndarray,
 def object_albedo(rng: np.random.Generator, size: int = ALBEDO_SIZE) -> np.ndarray:
     """(size, size, 3) float32: plain, two-tone (split across the map's rows: a label band,
     a cap, a phone's screen) or procedural noise (wood, marble, print)."""
+
     def colour() -> np.ndarray:
         hue, sat, val = rng.random(), rng.uniform(0.0, 0.9), rng.uniform(0.12, 0.95)
         k = (np.array([5.0, 3.0, 1.0]) + hue * 6) % 6
@@ -287,8 +302,9 @@ def object_albedo(rng: np.random.Generator, size: int = ALBEDO_SIZE) -> np.ndarr
     return np.clip(out, 0.0, 1.0).astype(np.float32)
 
 
-def draw_held_object(rng: np.random.Generator, keypoints: np.ndarray,
-                     front_prob: float) -> HeldObject:  # fmt: skip
+def draw_held_object(
+    rng: np.random.Generator, keypoints: np.ndarray, front_prob: float
+) -> HeldObject:
     """One object for a right hand's camera-frame keypoints (21, 3): held in its grasp, or
     with `front_prob` in front of it. The same draws, in the same order, every call."""
     kind = KINDS[int(rng.choice(len(KINDS), p=KIND_PROBS))]
@@ -304,21 +320,40 @@ def draw_held_object(rng: np.random.Generator, keypoints: np.ndarray,
         rot, centre = grasp_pose(rng, kind, keypoints, length, clearance)
     albedo = object_albedo(rng)
     specular, shininess = rng.uniform(0.03, 0.5), rng.uniform(8.0, 80.0)
-    return place(mesh, rot, centre, albedo, kind, "front" if front else "grasp",
-                 float(specular), float(shininess))  # fmt: skip
+    return place(
+        mesh,
+        rot,
+        centre,
+        albedo,
+        kind,
+        "front" if front else "grasp",
+        float(specular),
+        float(shininess),
+    )
 
 
-def place(mesh: ObjectMesh, rotation: np.ndarray, centre: np.ndarray, albedo: np.ndarray,
-          kind: str = "box", placement: str = "front", specular: float = 0.1,
-          shininess: float = 20.0) -> HeldObject:  # fmt: skip
+def place(
+    mesh: ObjectMesh,
+    rotation: np.ndarray,
+    centre: np.ndarray,
+    albedo: np.ndarray,
+    kind: str = "box",
+    placement: str = "front",
+    specular: float = 0.1,
+    shininess: float = 20.0,
+) -> HeldObject:
     """`mesh` moved into the camera frame (object -> camera `rotation` (3, 3), `centre` (3,)),
     with its albedo map (S, S, 3) and material, ready for the engine's `render`."""
     f32 = lambda a: torch.as_tensor(np.asarray(a, np.float32))  # noqa: E731
     return HeldObject(
-        kind=kind, placement=placement,
+        kind=kind,
+        placement=placement,
         vertices=f32(mesh.vertices @ rotation.T + centre)[None],
         normals=f32(mesh.normals @ rotation.T)[None],
-        faces=torch.as_tensor(mesh.faces), neighbours=edge_neighbours(torch.as_tensor(mesh.welded)),
-        uv_corners=f32(mesh.uvs[mesh.faces])[None], albedo=np.asarray(albedo, np.float32),
-        specular=specular, shininess=shininess,
-    )  # fmt: skip
+        faces=torch.as_tensor(mesh.faces),
+        neighbours=edge_neighbours(torch.as_tensor(mesh.welded)),
+        uv_corners=f32(mesh.uvs[mesh.faces])[None],
+        albedo=np.asarray(albedo, np.float32),
+        specular=specular,
+        shininess=shininess,
+    )

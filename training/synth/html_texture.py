@@ -74,8 +74,9 @@ class HTMLTextureModel:
         value_scale: what the stored values are divided by (255 in the release files).
     """
 
-    def __init__(self, path: str | Path, size: int = 224,
-                 value_scale: float = HTML_VALUE_SCALE) -> None:  # fmt: skip
+    def __init__(
+        self, path: str | Path, size: int = 224, value_scale: float = HTML_VALUE_SCALE
+    ) -> None:
         data = safe_load(path)
         mean, basis, index_map = _validated(data, Path(path))
         self.size = size
@@ -109,8 +110,12 @@ class HTMLTextureModel:
             self._basis[:, k : k + 16] = op @ block / value_scale
         log.info(
             "HTML texture model %s: %d components, %d of %d texels valid at %d^2",
-            self.path.name, self.num_components, int(self.mask.sum()), size * size, size,
-        )  # fmt: skip
+            self.path.name,
+            self.num_components,
+            int(self.mask.sum()),
+            size * size,
+            size,
+        )
 
     @property
     def num_components(self) -> int:
@@ -131,8 +136,9 @@ class HTMLTextureModel:
         flat[self._valid] = np.clip(values, 0.0, 1.0)
         return flat.reshape(self.size, self.size, 3)
 
-    def sample(self, rng: np.random.Generator, n_components: int | None = None,
-               scale: float = 1.0) -> SkinTexture:  # fmt: skip
+    def sample(
+        self, rng: np.random.Generator, n_components: int | None = None, scale: float = 1.0
+    ) -> SkinTexture:
         """Draw alpha ~ N(0, scale^2) for the first `n_components` (default all), decode it.
 
         Returns:

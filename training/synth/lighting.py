@@ -98,14 +98,20 @@ def draw_light(rng: np.random.Generator, m: LightingModel, background: np.ndarra
     amb, contrast = rng.uniform(*m.ambient), rng.uniform(*m.sky_ground)
     drop = rng.uniform(*m.drop_shadow) if rng.random() < m.drop_shadow_prob else 0.0
     return Light(
-        to_light=to_light, up=up, key_rgb=key_rgb,
-        sky_rgb=amb * (1 + contrast) * env, ground_rgb=amb * (1 - contrast) * env,
-        wrap=rng.uniform(*m.wrap), specular=rng.uniform(*m.specular),
-        shininess=rng.uniform(*m.shininess), shadow=rng.uniform(*m.shadow),
-        shadow_blur=rng.uniform(*m.shadow_blur), drop_shadow=drop,
+        to_light=to_light,
+        up=up,
+        key_rgb=key_rgb,
+        sky_rgb=amb * (1 + contrast) * env,
+        ground_rgb=amb * (1 - contrast) * env,
+        wrap=rng.uniform(*m.wrap),
+        specular=rng.uniform(*m.specular),
+        shininess=rng.uniform(*m.shininess),
+        shadow=rng.uniform(*m.shadow),
+        shadow_blur=rng.uniform(*m.shadow_blur),
+        drop_shadow=drop,
         drop_offset=rng.uniform(0.02, 0.08),
         exposure=None if m.exposure is None else rng.uniform(*m.exposure),
-    )  # fmt: skip
+    )
 
 
 def light_basis(to_light: np.ndarray) -> np.ndarray:
@@ -116,8 +122,13 @@ def light_basis(to_light: np.ndarray) -> np.ndarray:
     return np.stack([e1, np.cross(to_light, e1), to_light])
 
 
-def shadow_mask(verts: torch.Tensor, faces: torch.Tensor, points: torch.Tensor,
-                mask: torch.Tensor, to_light: np.ndarray) -> torch.Tensor:  # fmt: skip
+def shadow_mask(
+    verts: torch.Tensor,
+    faces: torch.Tensor,
+    points: torch.Tensor,
+    mask: torch.Tensor,
+    to_light: np.ndarray,
+) -> torch.Tensor:
     """(H, W) float 1 where the key light is blocked, from an orthographic shadow map.
 
     Args:
@@ -131,8 +142,9 @@ def shadow_mask(verts: torch.Tensor, faces: torch.Tensor, points: torch.Tensor,
     # Depth = distance from the light, offset far from 0 so the rasterizer's perspective
     # correction (1/z) is nearly linear, as an orthographic map needs.
     far = 10.0
-    screen = torch.stack([(lv[:, 0] - lo[0]) * scale + 1, (lv[:, 1] - lo[1]) * scale + 1,
-                          far - lv[:, 2]], -1)[None]  # fmt: skip
+    screen = torch.stack(
+        [(lv[:, 0] - lo[0]) * scale + 1, (lv[:, 1] - lo[1]) * scale + 1, far - lv[:, 2]], -1
+    )[None]
     frags = rasterize(screen, faces, (SHADOW_MAP, SHADOW_MAP))
     depth = torch.where(frags.mask[0], frags.depth[0], torch.full_like(frags.depth[0], 1e9))
     lp = points @ basis.T
@@ -142,8 +154,15 @@ def shadow_mask(verts: torch.Tensor, faces: torch.Tensor, points: torch.Tensor,
     return ((far - lp[..., 2]) > occluder + SHADOW_BIAS).float() * mask.float()
 
 
-def shade(light: Light, albedo: torch.Tensor, normals: torch.Tensor, points: torch.Tensor,
-          mask: torch.Tensor, shadow: torch.Tensor, hand_px: float) -> torch.Tensor:  # fmt: skip
+def shade(
+    light: Light,
+    albedo: torch.Tensor,
+    normals: torch.Tensor,
+    points: torch.Tensor,
+    mask: torch.Tensor,
+    shadow: torch.Tensor,
+    hand_px: float,
+) -> torch.Tensor:
     """(H, W, 3) lit colour (not clipped) from albedo (H, W, 3), unit normals (H, W, 3),
     camera-frame points (H, W, 3), the hard shadow (H, W) and the hand's size in pixels."""
     f = lambda a: torch.as_tensor(np.asarray(a), dtype=albedo.dtype)  # noqa: E731
@@ -167,15 +186,19 @@ def shade(light: Light, albedo: torch.Tensor, normals: torch.Tensor, points: tor
     return torch.where(mask[..., None], rgb, torch.zeros_like(rgb))
 
 
-def drop_shadow(light: Light, background: np.ndarray, alpha: np.ndarray,
-                hand_px: float) -> np.ndarray:  # fmt: skip
+def drop_shadow(
+    light: Light, background: np.ndarray, alpha: np.ndarray, hand_px: float
+) -> np.ndarray:
     """The background (H, W, 3) darkened by the hand's offset, blurred silhouette (H, W)."""
     if light.drop_shadow <= 0.0:
         return background
     d = light.to_light[:2]
     d = -d / max(np.linalg.norm(d), 1e-6) * light.drop_offset * 4 * hand_px
-    shifted = cv2.warpAffine(alpha.astype(np.float32), np.float32([[1, 0, d[0]], [0, 1, d[1]]]),
-                             (alpha.shape[1], alpha.shape[0]))  # fmt: skip
+    shifted = cv2.warpAffine(
+        alpha.astype(np.float32),
+        np.float32([[1, 0, d[0]], [0, 1, d[1]]]),
+        (alpha.shape[1], alpha.shape[0]),
+    )
     soft = cv2.GaussianBlur(shifted, (0, 0), max(0.06 * hand_px, 1.0))
     return background * (1.0 - light.drop_shadow * soft[..., None])
 
@@ -185,8 +208,9 @@ def surface_points(verts: torch.Tensor, faces: torch.Tensor, frags) -> torch.Ten
     return interpolate(verts, frags.face_id, frags.bary, faces)[0]
 
 
-def metering_gain(light: Light, rgb: torch.Tensor, albedo: torch.Tensor,
-                  mask: torch.Tensor) -> float:  # fmt: skip
+def metering_gain(
+    light: Light, rgb: torch.Tensor, albedo: torch.Tensor, mask: torch.Tensor
+) -> float:
     """The exposure gain that brings the hand's median irradiance (lit colour over albedo,
     on the (H, W) `mask`) to `light.exposure`; 1 without metering. Kept in [0.5, 3]."""
     if light.exposure is None or not bool(mask.any()):

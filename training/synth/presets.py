@@ -19,10 +19,18 @@ _REALISTIC = SynthConfig()
 
 # Every realism knob at its "off" value: the engine as it was before them.
 BASELINE: dict = {
-    "view": "uniform", "egocentric_prob": 0.35, "forearm": False, "seam_fill": False,
-    "lighting": None, "photo_like_backgrounds": 0.0, "skin_corner_cases": None, "camera": None,
-    "hand_fraction": (0.12, 0.6), "pose_mode_probs": None, "held_object_prob": 0.0,
-}  # fmt: skip
+    "view": "uniform",
+    "egocentric_prob": 0.35,
+    "forearm": False,
+    "seam_fill": False,
+    "lighting": None,
+    "photo_like_backgrounds": 0.0,
+    "skin_corner_cases": None,
+    "camera": None,
+    "hand_fraction": (0.12, 0.6),
+    "pose_mode_probs": None,
+    "held_object_prob": 0.0,
+}
 
 STEPS: dict[str, tuple[str, ...]] = {
     "+views": ("view",),
@@ -49,8 +57,7 @@ STEPS: dict[str, tuple[str, ...]] = {
 # Each step adds to the one before it; the last is the engine's default.
 PRESETS: dict[str, dict] = {"baseline": BASELINE}
 for _name, _fields in STEPS.items():
-    PRESETS[_name] = {**list(PRESETS.values())[-1],
-                      **{f: getattr(_REALISTIC, f) for f in _fields}}  # fmt: skip
+    PRESETS[_name] = {**list(PRESETS.values())[-1], **{f: getattr(_REALISTIC, f) for f in _fields}}
 ABLATION: tuple[str, ...] = tuple(PRESETS)
 
 # Not steps of the ablation: what one change does at its extreme, beside the default.
@@ -63,9 +70,12 @@ VARIANTS: dict[str, dict] = {
     # Every hand with one.
     "+held_objects_all": {**PRESETS[ABLATION[-1]], "held_object_prob": 1.0},
     # Every hand holding one, none in front.
-    "+held_objects_grasp": {**PRESETS[ABLATION[-1]], "held_object_prob": 1.0,
-                            "held_object_front": 0.0},
-}  # fmt: skip
+    "+held_objects_grasp": {
+        **PRESETS[ABLATION[-1]],
+        "held_object_prob": 1.0,
+        "held_object_front": 0.0,
+    },
+}
 
 
 def preset(name: str, **overrides) -> SynthConfig:

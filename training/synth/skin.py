@@ -269,8 +269,9 @@ class _FourierNoise:
     Gaussian field with unit variance whose wavelengths lie in `wavelengths`.
     """
 
-    def __init__(self, position: np.ndarray, wavelengths: tuple[float, float], count: int,
-                 seed: int) -> None:  # fmt: skip
+    def __init__(
+        self, position: np.ndarray, wavelengths: tuple[float, float], count: int, seed: int
+    ) -> None:
         rng = np.random.default_rng(seed)
         direction = rng.normal(size=(count, 3))
         direction /= np.linalg.norm(direction, axis=1, keepdims=True)
@@ -340,8 +341,9 @@ class SkinTextureModel:
         seed: seed of the fixed per-asset noise bases (not of the samples).
     """
 
-    def __init__(self, asset: HandAsset, corner_case_rates: dict[str, float] | None = None,
-                 seed: int = 0) -> None:  # fmt: skip
+    def __init__(
+        self, asset: HandAsset, corner_case_rates: dict[str, float] | None = None, seed: int = 0
+    ) -> None:
         self.maps: TextureMaps = texture_maps(asset)
         rates = dict(CORNER_CASE_RATES)
         unknown = set(corner_case_rates or {}) - set(rates)
@@ -441,12 +443,20 @@ class SkinTextureModel:
         self._nail_ids = np.flatnonzero(nail)
 
         # One dorsal texel per finger at mid proximal phalanx (knuckle tattoos).
-        self._finger_dorsal_centre = np.array([
-            int(np.argmin(np.where(
-                (m.finger_id == f) & (m.palm_weight < 0.1),
-                np.abs(self._finger_t - 0.5) + 10 * (self._finger_t == -np.inf), np.inf)))
-            for f in range(5)
-        ])  # fmt: skip
+        self._finger_dorsal_centre = np.array(
+            [
+                int(
+                    np.argmin(
+                        np.where(
+                            (m.finger_id == f) & (m.palm_weight < 0.1),
+                            np.abs(self._finger_t - 0.5) + 10 * (self._finger_t == -np.inf),
+                            np.inf,
+                        )
+                    )
+                )
+                for f in range(5)
+            ]
+        )
 
     # ------------------------------------------------------------------ sampling
 
@@ -492,8 +502,9 @@ class SkinTextureModel:
     def _flag(self, name: str, rng: np.random.Generator, draw: Callable) -> bool:
         return bool(draw(name, lambda: bool(rng.random() < self.corner_case_rates[name])))
 
-    def _skin(self, rng: np.random.Generator, noise_rng: np.random.Generator,
-              draw: Callable) -> np.ndarray:  # fmt: skip
+    def _skin(
+        self, rng: np.random.Generator, noise_rng: np.random.Generator, draw: Callable
+    ) -> np.ndarray:
         """Bare skin (N, 3) sRGB: tone, palm, variation, knuckles, creases, tips, nails."""
         m = self.maps
         tone = float(draw("tone", lambda: rng.uniform(*TONE_RANGE)))
@@ -585,9 +596,10 @@ class SkinTextureModel:
         style = str(draw("tattoo_style", lambda: str(rng.choice(TATTOO_STYLES))))
         coloured = bool(draw("tattoo_coloured", lambda: bool(rng.random() < 0.25)))
         ink = (
-            rng.uniform(0.15, 0.8, 3).astype(np.float32) if coloured
+            rng.uniform(0.15, 0.8, 3).astype(np.float32)
+            if coloured
             else np.array([0.10, 0.12, 0.18], np.float32) * rng.uniform(0.8, 1.4)
-        )  # fmt: skip
+        )
         opacity = rng.uniform(0.6, 0.95)
         centre_weights = self._back_of_hand / self._back_of_hand.sum()
         centre = int(rng.choice(m.num_texels, p=centre_weights))
@@ -718,8 +730,9 @@ def _hsv_to_rgb(h: float, s: float, v: float) -> np.ndarray:
     i = int(h * 6.0) % 6
     f = h * 6.0 - int(h * 6.0)
     p, q, t = v * (1 - s), v * (1 - f * s), v * (1 - (1 - f) * s)
-    return np.array([(v, t, p), (q, v, p), (p, v, t), (p, q, v), (t, p, v), (v, p, q)][i],
-                    dtype=np.float32)  # fmt: skip
+    return np.array(
+        [(v, t, p), (q, v, p), (p, v, t), (p, q, v), (t, p, v), (v, p, q)][i], dtype=np.float32
+    )
 
 
 def _jsonable(value: Any) -> Any:

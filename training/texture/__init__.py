@@ -12,6 +12,10 @@ from training.texture.fourier import FourierFeatures
 from training.texture.losses import fourier_loss, masked_l1, weak_loss
 
 __all__ = [
-    "CompleterConfig", "FourierFeatures", "TextureCompleter", "fourier_loss", "masked_l1",
+    "CompleterConfig",
+    "FourierFeatures",
+    "TextureCompleter",
+    "fourier_loss",
+    "masked_l1",
     "weak_loss",
-]  # fmt: skip
+]

@@ -28,8 +28,11 @@ def _sparse(index: np.ndarray, rgb: np.ndarray, size: int) -> tuple[np.ndarray, 
 
 def mean_texture(textures: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """(N, S, S, 3) training textures -> their mean (S, S, 3), 0 outside the mask."""
-    mean = np.asarray(textures, np.float64).mean(0) if textures.dtype != np.uint8 else (
-        textures.astype(np.float64).mean(0) / 255.0)  # fmt: skip
+    mean = (
+        np.asarray(textures, np.float64).mean(0)
+        if textures.dtype != np.uint8
+        else (textures.astype(np.float64).mean(0) / 255.0)
+    )
     return (mean * mask[..., None]).astype(np.float32)
 
 
@@ -45,8 +48,9 @@ def nearest(index: np.ndarray, rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return sparse[rows, cols] * mask[..., None]
 
 
-def inpaint(index: np.ndarray, rgb: np.ndarray, mask: np.ndarray,
-            radius: int = INPAINT_RADIUS) -> np.ndarray:  # fmt: skip
+def inpaint(
+    index: np.ndarray, rgb: np.ndarray, mask: np.ndarray, radius: int = INPAINT_RADIUS
+) -> np.ndarray:
     import cv2
 
     sparse, hit = _sparse(index, rgb, mask.shape[0])

@@ -94,8 +94,9 @@ class SharedKVDecoderLayer(nn.Module):
         self.self_attn = nn.MultiheadAttention(width, heads, dropout=dropout, batch_first=True)
         self.q = nn.Linear(width, width)
         self.out = nn.Linear(width, width)
-        self.ffn = nn.Sequential(nn.Linear(width, ffn), nn.GELU(), nn.Dropout(dropout),
-                                 nn.Linear(ffn, width))  # fmt: skip
+        self.ffn = nn.Sequential(
+            nn.Linear(width, ffn), nn.GELU(), nn.Dropout(dropout), nn.Linear(ffn, width)
+        )
         self.dropout = dropout
 
     def forward(self, x: Tensor, key: Tensor, value: Tensor, attn_mask: Tensor) -> Tensor:
@@ -145,8 +146,9 @@ class TextureCompleter(nn.Module):
         self.queries = nn.Parameter(torch.randn(QUERY_GRID**2, d) * 0.02)
         ffn = cfg.ffn_mult * d
         if cfg.attention == "torch":
-            layer = nn.TransformerDecoderLayer(d, cfg.heads, ffn, cfg.dropout, activation="gelu",
-                                               batch_first=True, norm_first=True)  # fmt: skip
+            layer = nn.TransformerDecoderLayer(
+                d, cfg.heads, ffn, cfg.dropout, activation="gelu", batch_first=True, norm_first=True
+            )
             self.transformer = nn.TransformerDecoder(layer, cfg.layers, norm=nn.LayerNorm(d))
         elif cfg.attention == "shared_kv":
             self.memory_norm = nn.LayerNorm(d)
@@ -173,14 +175,14 @@ class TextureCompleter(nn.Module):
         centres = torch.stack([(cols + 0.5) / g, 1.0 - (rows + 0.5) / g], -1).reshape(-1, 2)
         d, dp = self.config.width, self.pos_embed.dim
         with torch.no_grad():
-            self.queries[:, d - dp:] = self.pos_embed(centres.float())
+            self.queries[:, d - dp :] = self.pos_embed(centres.float())
             eye = torch.eye(dp)
             if self.config.attention == "shared_kv":
-                self.kv.weight[d - dp:d, :] = 0.0
-                self.kv.weight[d - dp:d, d - dp:] = eye
+                self.kv.weight[d - dp : d, :] = 0.0
+                self.kv.weight[d - dp : d, d - dp :] = eye
                 for layer in self.layers:
-                    layer.q.weight[d - dp:, :] = 0.0
-                    layer.q.weight[d - dp:, d - dp:] = eye
+                    layer.q.weight[d - dp :, :] = 0.0
+                    layer.q.weight[d - dp :, d - dp :] = eye
 
     def embed(self, uv: Tensor, rgb: Tensor) -> Tensor:
         """Tokens E = [Conv1d(rgb) || gamma(uv)]: (B, L, d)."""

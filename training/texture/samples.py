@@ -149,15 +149,19 @@ def texel_visibility(
     return out.reshape(geometry.size, geometry.size)
 
 
-def perturbed_vertices(sample: HandSample, layer, rng: np.random.Generator,
-                       noise: PerturbConfig) -> np.ndarray:  # fmt: skip
+def perturbed_vertices(
+    sample: HandSample, layer, rng: np.random.Generator, noise: PerturbConfig
+) -> np.ndarray:
     """The sample's mesh with regressor-like errors: (V, 3) camera-frame vertices."""
     go = sample.global_orient + rng.normal(0, noise.orient, 3)
     pose = sample.hand_pose + rng.normal(0, noise.pose, 45)
     betas = sample.betas + rng.normal(0, noise.betas, 10)
     f = torch.float32
-    out = layer(torch.tensor(go[None], dtype=f), torch.tensor(pose[None], dtype=f),
-                torch.tensor(betas[None], dtype=f))  # fmt: skip
+    out = layer(
+        torch.tensor(go[None], dtype=f),
+        torch.tensor(pose[None], dtype=f),
+        torch.tensor(betas[None], dtype=f),
+    )
     verts = out.vertices[0].numpy() + sample.cam_t
     centre = verts.mean(0)
     shift = np.array([*rng.normal(0, noise.translation, 2), rng.normal(0, noise.depth) * centre[2]])
@@ -178,8 +182,11 @@ class NpzRecord:
 
     @classmethod
     def load(cls, path: Path):
-        scalars = {f.name: {"int": int, "str": str}[f.type] for f in fields(cls)
-                   if f.type in ("int", "str")}  # fmt: skip
+        scalars = {
+            f.name: {"int": int, "str": str}[f.type]
+            for f in fields(cls)
+            if f.type in ("int", "str")
+        }
         with np.load(path) as z:
             return cls(**{k: scalars[k](z[k]) if k in scalars else z[k] for k in z.files})
 
@@ -222,9 +229,13 @@ def engine_version(preset: str = "") -> str:
     source and the committed hand assets. The render-realism work changes these often, and
     a pool cached from older renders must not pass for one of today's."""
     root = Path(__file__).resolve().parents[2]
-    files = sorted([*(root / "training" / "synth").glob("*.py"),
-                    *(root / "training" / "render").glob("*.py"),
-                    *(root / "handtex" / "assets").glob("*.npz")])  # fmt: skip
+    files = sorted(
+        [
+            *(root / "training" / "synth").glob("*.py"),
+            *(root / "training" / "render").glob("*.py"),
+            *(root / "handtex" / "assets").glob("*.npz"),
+        ]
+    )
     digest = hashlib.sha1()
     for path in files:
         digest.update(path.name.encode())
@@ -250,9 +261,14 @@ def pool_path(pool_dir: str | Path, kind: str, seed: int, count: int, preset: st
     return Path(pool_dir) / f"{kind}_{seed}_{count}{tail.replace('+', 'plus')}.npz"
 
 
-def build_pool(seed: int, count: int, perturb: PerturbConfig | None = None,
-               asset: str = "anny_right", progress: bool = True,
-               preset: str = "") -> TexturePool:  # fmt: skip
+def build_pool(
+    seed: int,
+    count: int,
+    perturb: PerturbConfig | None = None,
+    asset: str = "anny_right",
+    progress: bool = True,
+    preset: str = "",
+) -> TexturePool:
     """Render `count` synthetic hands (seed stream `seed`, engine preset `preset`) into a
     `TexturePool` (~0.1 s each)."""
     from training.synth.engine import SyntheticHands, single_thread
@@ -269,26 +285,44 @@ def build_pool(seed: int, count: int, perturb: PerturbConfig | None = None,
         # Its own stream, so the perturbation does not depend on the engine's draws.
         rng = np.random.default_rng([seed, i, 7])
         with single_thread(), torch.no_grad():
-            visible.append(texel_visibility(geometry, s.vertices, ds.faces, s.intrinsics,
-                                            s.image.shape[0]))  # fmt: skip
+            visible.append(
+                texel_visibility(geometry, s.vertices, ds.faces, s.intrinsics, s.image.shape[0])
+            )
             verts = perturbed_vertices(s, ds.layer, rng, perturb)
             image = torch.from_numpy(s.image).permute(2, 0, 1)[None].float() / 255.0
-            bp = back_project(image, torch.as_tensor(verts, dtype=torch.float32)[None], ds.faces,
-                              torch.as_tensor(s.intrinsics), uvs, faces_uv)  # fmt: skip
+            bp = back_project(
+                image,
+                torch.as_tensor(verts, dtype=torch.float32)[None],
+                ds.faces,
+                torch.as_tensor(s.intrinsics),
+                uvs,
+                faces_uv,
+            )
         n = int(bp.valid[0].sum())
         bp_uv.append(bp.uv[0, :n].numpy().astype(np.float32))
         bp_rgb.append(quantize_texture(bp.rgb[0, :n].numpy()))
         offset.append(offset[-1] + n)
         textures.append(quantize_texture(s.texture))
     return TexturePool(
-        textures=np.stack(textures), mask=geometry.mask, visible=np.stack(visible),
-        bp_uv=np.concatenate(bp_uv), bp_rgb=np.concatenate(bp_rgb),
-        bp_offset=np.asarray(offset, np.int64), seed=seed, engine=engine_version(preset),
-    )  # fmt: skip
+        textures=np.stack(textures),
+        mask=geometry.mask,
+        visible=np.stack(visible),
+        bp_uv=np.concatenate(bp_uv),
+        bp_rgb=np.concatenate(bp_rgb),
+        bp_offset=np.asarray(offset, np.int64),
+        seed=seed,
+        engine=engine_version(preset),
+    )
 
 
-def cached_pool(path: Path | None, seed: int, count: int, perturb: PerturbConfig | None = None,
-                progress: bool = True, preset: str = "") -> TexturePool:  # fmt: skip
+def cached_pool(
+    path: Path | None,
+    seed: int,
+    count: int,
+    perturb: PerturbConfig | None = None,
+    progress: bool = True,
+    preset: str = "",
+) -> TexturePool:
     """`build_pool`, stored at `path` and reused when its seed, size and
     `engine_version(preset)` match (read when the pool is built: a run keeps its pool)."""
     if path is not None and path.exists():
@@ -296,9 +330,17 @@ def cached_pool(path: Path | None, seed: int, count: int, perturb: PerturbConfig
         engine = engine_version(preset)
         if pool.seed == seed and len(pool) == count and pool.engine == engine:
             return pool
-        log.info("pool %s (seed %d, %d items, engine %r) does not match seed=%d count=%d "
-                 "engine %r: rebuilding", path, pool.seed, len(pool), pool.engine, seed, count,
-                 engine)  # fmt: skip
+        log.info(
+            "pool %s (seed %d, %d items, engine %r) does not match seed=%d count=%d "
+            "engine %r: rebuilding",
+            path,
+            pool.seed,
+            len(pool),
+            pool.engine,
+            seed,
+            count,
+            engine,
+        )
     pool = build_pool(seed, count, perturb, progress=progress, preset=preset)
     if path is not None:
         pool.save(path)
@@ -330,8 +372,9 @@ def uv_to_index(uv: np.ndarray, size: int = TEXTURE_SIZE) -> np.ndarray:
     return xy[:, 1] * size + xy[:, 0]
 
 
-def texel_uv(index: np.ndarray, rng: np.random.Generator | None, jitter: float,
-             size: int = TEXTURE_SIZE) -> np.ndarray:  # fmt: skip
+def texel_uv(
+    index: np.ndarray, rng: np.random.Generator | None, jitter: float, size: int = TEXTURE_SIZE
+) -> np.ndarray:
     """(N,) flat texel ids -> (N, 2) float32 UV of their centres, jittered by +-jitter texels."""
     rows, cols = np.divmod(index, size)
     x, y = cols + 0.5, rows + 0.5
@@ -385,18 +428,22 @@ class WarmupSampler:
             observed = np.flatnonzero(self.pool.visible[int(rng.integers(n))] & self.pool.mask)
         else:
             frac = rng.uniform(0.02, 0.5)
-            observed = self.valid_index[subset(len(self.valid_index),
-                                               int(frac * len(self.valid_index)), rng)]  # fmt: skip
+            observed = self.valid_index[
+                subset(len(self.valid_index), int(frac * len(self.valid_index)), rng)
+            ]
         pick = observed[subset(len(observed), length, rng)]
         extra = self.valid_index[rng.random(len(self.valid_index)) < cfg.supervise_fraction]
         target_index = np.union1d(observed, extra)
-        return TextureItem(texel_uv(pick, rng, cfg.uv_jitter), tex[pick], target_index,
-                           tex[target_index], source)  # fmt: skip
+        return TextureItem(
+            texel_uv(pick, rng, cfg.uv_jitter), tex[pick], target_index, tex[target_index], source
+        )
 
     def batch(self, rng: np.random.Generator, size: int) -> dict[str, torch.Tensor]:
         length = self.batch_length(rng)
-        return collate([self.draw(rng, length) for _ in range(size)],
-                       observed_weight=self.config.observed_weight)  # fmt: skip
+        return collate(
+            [self.draw(rng, length) for _ in range(size)],
+            observed_weight=self.config.observed_weight,
+        )
 
 
 def scatter_mean(index: np.ndarray, rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -406,8 +453,9 @@ def scatter_mean(index: np.ndarray, rgb: np.ndarray) -> tuple[np.ndarray, np.nda
     return uniq, (sums / counts[:, None]).astype(np.float32)
 
 
-def collate(items: list[TextureItem], size: int = TEXTURE_SIZE,
-            observed_weight: float = 1.0) -> dict[str, torch.Tensor]:  # fmt: skip
+def collate(
+    items: list[TextureItem], size: int = TEXTURE_SIZE, observed_weight: float = 1.0
+) -> dict[str, torch.Tensor]:
     """Pad a list of items to one batch.
 
     Args:
@@ -433,14 +481,17 @@ def collate(items: list[TextureItem], size: int = TEXTURE_SIZE,
             _, kept = observed_texture(it.uv, it.rgb, size)
             mask[i] *= 1.0 - (1.0 - observed_weight) * kept.reshape(-1)
     return {
-        "uv": torch.from_numpy(uv), "rgb": torch.from_numpy(rgb), "valid": torch.from_numpy(valid),
+        "uv": torch.from_numpy(uv),
+        "rgb": torch.from_numpy(rgb),
+        "valid": torch.from_numpy(valid),
         "target": torch.from_numpy(target).view(b, size, size, 3).permute(0, 3, 1, 2).contiguous(),
         "mask": torch.from_numpy(mask).view(b, 1, size, size),
-    }  # fmt: skip
+    }
 
 
-def view_item(pool: TexturePool, i: int, count: int | None,
-              rng: np.random.Generator | None) -> TextureItem:  # fmt: skip
+def view_item(
+    pool: TexturePool, i: int, count: int | None, rng: np.random.Generator | None
+) -> TextureItem:
     """Evaluation item: texture i seen from its own view i, `count` visible texels (None = all),
     exact texel-centre UVs, the full ground truth attached."""
     tex = pool.textures[i].astype(np.float32) / 255.0
