@@ -55,7 +55,8 @@ test-latest:
 	$(PY) -m venv $(LATEST_VENV)
 	$(LATEST_VENV)/bin/$(LOCKED) requirements/torch-cpu.txt
 	$(LATEST_VENV)/bin/pip install -q --upgrade pip
-	$(LATEST_VENV)/bin/pip install -q --upgrade --upgrade-strategy eager -e '.[train,dev]'
+	$(LATEST_VENV)/bin/pip install -q --upgrade --upgrade-strategy eager \
+		-c requirements/torch-cpu.in -e '.[train,dev]'
 	$(LATEST_VENV)/bin/pip list --format=freeze > $(LATEST_VENV)/resolved.txt
 	$(call MEDIAPIPE_WHEEL,$(LATEST_VENV))
 	$(call LINT,$(LATEST_VENV)/bin)

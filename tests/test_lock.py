@@ -120,3 +120,13 @@ def test_the_installs_read_the_lock():
     ]
     assert "LOCKED := pip install -q --require-hashes -r" in make
     assert "SELF := pip install -q --no-deps --no-build-isolation" in make
+
+
+def test_test_latest_upgrades_everything_but_the_cpu_torch():
+    """`make test-latest` takes the newest releases, except torch: the newest on PyPI is a
+    CUDA build of several GB, so it stays the locked CPU build."""
+    make = (ROOT / "Makefile").read_text()
+    recipe = make.split("\ntest-latest:", 1)[1].split("\n\n", 1)[0]
+    assert "$(LOCKED) requirements/torch-cpu.txt" in recipe
+    assert "--upgrade-strategy eager" in recipe and "-c requirements/torch-cpu.in" in recipe
+    assert "python -m pytest" in recipe and "$(call LINT," in recipe
