@@ -10,6 +10,7 @@ into dataclasses by `from_dict`, which rejects unknown fields and checks types a
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import json
 import types
 import typing
@@ -17,6 +18,21 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+
+
+class ConfigKeyError(KeyError):
+    """A key the config does not have (a typo); `str()` is the message itself, unquoted."""
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""
+
+
+def unknown_key_message(key: str, known: list[str] | set[str], what: str = "unknown key") -> str:
+    """`key` (full dotted path) refused, with the closest known name when one is close."""
+    name = key.rsplit(".", 1)[-1]
+    close = difflib.get_close_matches(name, sorted(known), n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return f"{key}: {what}{hint}; known here: {', '.join(sorted(known))}"
 
 
 def load_config(path: str | Path) -> dict[str, Any]:
@@ -62,10 +78,12 @@ def apply_overrides(config: dict[str, Any], overrides: list[str]) -> dict[str, A
         parts = key.split(".")
         for part in parts[:-1]:
             if not isinstance(node.get(part), dict):
-                raise KeyError(f"override {key!r}: {part!r} is not a section of the config")
+                raise ConfigKeyError(f"override {key!r}: {part!r} is not a section of the config")
             node = node[part]
         if parts[-1] not in node:
-            raise KeyError(f"override {key!r}: no such key; known here: {sorted(node)}")
+            raise ConfigKeyError(
+                "override " + unknown_key_message(key, set(node), "no such key in the config")
+            )
         node[parts[-1]] = _check_type(key, node[parts[-1]], value)
     return config
 
@@ -98,10 +116,10 @@ def from_dict(cls: type, data: dict[str, Any] | None, where: str = "") -> Any:
         raise TypeError(f"{where or cls.__name__}: expected a mapping, got {data!r}")
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
-    unknown = set(data) - names
+    unknown = sorted(set(data) - names)
     if unknown:
-        raise KeyError(
-            f"{where or cls.__name__}: unknown keys {sorted(unknown)}; known: {sorted(names)}"
+        raise ConfigKeyError(
+            "; ".join(unknown_key_message(f"{where}.{k}" if where else k, names) for k in unknown)
         )
     kwargs = {k: _build(hints[k], v, f"{where}.{k}" if where else k) for k, v in data.items()}
     return cls(**kwargs)

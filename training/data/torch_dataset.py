@@ -26,6 +26,8 @@ from training.data.sample import HandSample
 
 log = logging.getLogger(__name__)
 
+SOURCES = ("synthetic", "shards", "hamer")
+
 
 @dataclass
 class DataConfig:
@@ -160,4 +162,4 @@ def build_dataset(cfg: DataConfig, seed: int = 0) -> HandDataset | HandIterableD
         from training.data.hamer_shards import HamerShards
 
         return HandIterableDataset(HamerShards(cfg.paths, min_keypoints=5), cfg.augment, seed)
-    raise ValueError(f"data.source must be synthetic, shards or hamer; got {cfg.source!r}")
+    raise ValueError(f"data.source must be one of {SOURCES}; got {cfg.source!r}")

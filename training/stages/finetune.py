@@ -164,10 +164,9 @@ def build_completer(cfg: Config, run_dir: Path) -> TextureCompleter | None:
     return load_completer(resolve_input(cfg.completer, run_dir, "warmup", "completer.pt"))
 
 
-def run(cfg: Config, run_dir: Path) -> dict[str, float]:
-    """Fine-tune (or resume) the head; writes run_dir/regressor.pt."""
-    from training.data.torch_dataset import build_dataset
-
+def validate(cfg: Config) -> None:
+    """Raise ValueError naming the key when a value is outside what the stage implements
+    (`run` calls it; so does `training.check`, before anything trains)."""
     if cfg.variant not in VARIANTS:
         raise ValueError(f"finetune.variant must be one of {VARIANTS}, got {cfg.variant!r}")
     if cfg.regressor not in REGRESSORS:
@@ -177,6 +176,13 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
             "finetune.texture.shape_grad=false is implemented for the keypoint "
             "regressor only (regressor: keypoints)"
         )
+
+
+def run(cfg: Config, run_dir: Path) -> dict[str, float]:
+    """Fine-tune (or resume) the head; writes run_dir/regressor.pt."""
+    from training.data.torch_dataset import build_dataset
+
+    validate(cfg)
     if cfg.regressor == "keypoints":
         from training.keypoints import finetune as keypoint_finetune
 
