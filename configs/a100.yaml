@@ -1,5 +1,7 @@
 # Paper-scale setup (documentation; needs GPUs, the MANO asset and HaMeR's data):
 #   base on HaMeR's checkpoint and training shards, the paper's completer, H fine-tuning.
+# Check it first, on the machine that will run it (inputs, device, one batch of data):
+#   .venv/bin/python -m training.run --config configs/a100.yaml --check
 # Single GPU:
 #   .venv/bin/python -m training.run --config configs/a100.yaml
 # 8 GPUs (HaMeR trained with 8 x batch 8), one node:
