@@ -4,7 +4,8 @@ one optimizer step each on a tiny synthetic batch, as the finetune (variant H: b
 completer frozen, L_base + lambda_tex L_tex) and warmup stages step. It shows the shapes and
 losses fit at the real size. The hand asset is the committed Anny hand: a100.yaml's MANO
 asset is the user's to build, and the asset changes only the hand layer, not the sizes.
-Time and peak memory: bench/results/a100_dry_run.md (`pytest -m slow`, ~1 min here)."""
+Time and peak memory: bench/results/a100_dry_run.md (`pytest -m slow`; ~3 min on the loaded
+2-core CPU here)."""
 
 from __future__ import annotations
 
