@@ -263,3 +263,20 @@ def test_the_cli_names_the_typo_without_a_traceback(tmp_path):
         cwd=ROOT,
     )
     assert out.returncode == 1 and "nope.yaml" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_check_alone_exits_0_on_a_good_config_and_writes_nothing(tmp_path):
+    config = ROOT / "configs" / "warmup_smoke.yaml"
+    assert main(["--config", str(config), "--check", f"run_dir={tmp_path / 'run'}"]) == 0
+    assert not (tmp_path / "run").exists()
+
+
+def test_help_explains_the_check():
+    from training.run import build_parser
+
+    text = " ".join(build_parser().format_help().split())
+    assert (
+        "--check" in text
+        and "one batch of data" in text
+        and "--config configs/a100.yaml --check" in text
+    )
