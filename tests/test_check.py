@@ -4,6 +4,7 @@ each kind of mistake refused by name before anything trains."""
 from __future__ import annotations
 
 import copy
+import shutil
 import subprocess
 import sys
 import tarfile
@@ -96,29 +97,44 @@ def test_a100_missing_files_say_what_makes_them(monkeypatch):
     assert "hamer_evaluation_data" in by_key["evaluate.npz[0].npz"]
 
 
-def test_a100_with_its_files_in_place_passes_the_file_check(tmp_path, monkeypatch):
-    """The file check reads the paths as the run does: relative to the working directory."""
-    config = load_config(A100)
-    monkeypatch.chdir(tmp_path)
-    for i, pattern in enumerate(config["base"]["data"]["paths"]):
-        shard = Path(pattern.replace("*", f"{i:06d}"))
-        shard.parent.mkdir(parents=True, exist_ok=True)
-        shard.write_bytes(b"")
-    for entry in config["evaluate"]["npz"]:
-        Path(entry["npz"]).parent.mkdir(parents=True, exist_ok=True)
-        Path(entry["npz"]).write_bytes(b"")
-        Path(entry["image_root"]).mkdir(parents=True, exist_ok=True)
-    ckpt = Path(config["base"]["model"]["hamer_checkpoint"])
-    ckpt.parent.mkdir(parents=True)
-    ckpt.write_bytes(b"")
+def test_a100_with_its_inputs_in_place_passes_every_check(tmp_path, monkeypatch):
+    """Small stand-ins for what a user supplies (HaMeR-format shards and evaluation files,
+    an asset, a checkpoint file), at a100.yaml's own paths, which the check reads as the run
+    does: relative to the working directory. On this CPU machine the device is `auto`."""
+    from _dataset_fixtures import write_eval_npz, write_hamer_shard
+
     from handtex.assets.format import ASSET_DIR
 
+    config = load_config(A100)
+    monkeypatch.chdir(tmp_path)
+    for pattern in config["base"]["data"]["paths"]:
+        shard = Path(pattern.replace("*", "000000"))
+        shard.parent.mkdir(parents=True, exist_ok=True)
+        write_hamer_shard(shard)
+    npz, images = write_eval_npz(tmp_path / "fixture")
+    for entry in config["evaluate"]["npz"]:
+        Path(entry["npz"]).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(npz, entry["npz"])
+        shutil.copytree(images, entry["image_root"], dirs_exist_ok=True)
+    ckpt = Path(config["base"]["model"]["hamer_checkpoint"])
+    ckpt.parent.mkdir(parents=True)
+    ckpt.write_bytes(b"")  # the check sees that it is there; loading it is the run's
     asset = Path(config["base"]["model"]["asset"])
     asset.parent.mkdir(parents=True)
-    asset.write_bytes((ASSET_DIR / "anny_right.npz").read_bytes())  # any valid asset file
-    lines, err = run_check(config, ("schema", "chain", "files"))
+    shutil.copy(ASSET_DIR / "anny_right.npz", asset)  # any valid asset file
+    err = failed(config)
+    assert err.group == "device"  # a100.yaml asks for CUDA
+    assert {c.key for c in err.failed} == {"base.device", "finetune.device"}
+    for stage in ("base", "finetune"):
+        config[stage]["device"] = "auto"
+    lines, err = run_check(config)
     assert err is None, err
     assert sum(c.group == "files" for c in lines) == len(PAPER_SCALE["a100.yaml"])
+    data = {c.key: c.message for c in lines if c.group == "data"}
+    assert "the first hand of 1 shard(s)" in data["finetune.data.paths[9]"]
+    assert "one batch of 8 hamer crops (8, 256, 256, 3)" in data["finetune.data"]
+    assert "one batch of 64 sample sets" in data["warmup.data"]
+    assert "the first of 2 hands" in data["evaluate.npz[3]"]
 
 
 def a100_with(edit) -> dict:
@@ -209,19 +225,33 @@ def test_the_smoke_config_passes_every_check_with_one_batch_of_each_stage(tmp_pa
     assert not (tmp_path / "run").exists()  # a check writes nothing
 
 
-def test_a_shard_that_does_not_read_fails_the_data_check(tmp_path):
+def test_each_shard_entry_and_one_batch_are_read(tmp_path):
+    """Each `paths` entry has its first sample read (a set downloaded broken is named), then
+    one batch of the whole source."""
+    from training.data.shards import ShardWriter
+    from training.synth.engine import SynthConfig, SyntheticHands
+
+    hands = SyntheticHands(SynthConfig(count=2), seed=0)
+    with ShardWriter(tmp_path / "good") as writer:
+        for i in range(2):
+            writer.write(hands[i])
     bad = tmp_path / "bad.tar"
     bad.write_bytes(b"not a tar file at all" * 50)
     empty = tmp_path / "empty.tar"
     with tarfile.open(empty, "w"):
         pass
     config = smoke(tmp_path, "stages=[base]")
-    config["base"]["data"] = {"source": "shards", "paths": [str(bad)]}
+    good = str(tmp_path / "good" / "*.tar")
+    config["base"]["data"] = {"source": "shards", "paths": [good]}
+    lines, err = run_check(config)
+    assert err is None, err
+    data = {c.key: c.message for c in lines if c.group == "data"}
+    assert set(data) == {"base.data.paths[0]", "base.data"} and "of 2 samples" in data["base.data"]
+    config["base"]["data"]["paths"] = [good, str(bad), str(empty)]
     err = failed(config)
-    assert err.group == "data" and [c.key for c in err.failed] == ["base.data"]
-    config["base"]["data"]["paths"] = [str(empty)]
-    err = failed(config)
-    assert err.group == "data" and "empty" in err.failed[0].message
+    assert err.group == "data"
+    assert [c.key for c in err.failed] == ["base.data.paths[1]", "base.data.paths[2]"]
+    assert "without a sample" in err.failed[1].message
 
 
 def test_a_run_checks_before_its_first_step(tmp_path, caplog):

@@ -514,6 +514,35 @@ def _regressor_batch(data, batch_size: int, seed: int) -> str:
     return f"one batch of {batch_size} {data.source} crops {shape} (of {size} samples)"
 
 
+def _first_sample(source: str, pattern: str) -> str:
+    """The first hand of one `paths` entry (each of HaMeR's sets is downloaded on its own,
+    and a batch from the whole stream would read only the first)."""
+    if source == "hamer":
+        from training.data.hamer_shards import HamerShards
+
+        shards = HamerShards([pattern], min_keypoints=5)  # the stage's filter
+        sample = next(iter(shards), None)
+        if sample is None:
+            raise ValueError(f"{len(shards.shards)} shard(s), no hand with 5 keypoints")
+        return f"the first hand of {len(shards.shards)} shard(s) {sample.image.shape}"
+    from training.data.shards import ShardReader
+
+    reader = ShardReader([pattern])
+    if len(reader) == 0:
+        raise ValueError(f"{len(reader.paths)} shard(s) without a sample")
+    return f"the first of {len(reader)} samples {reader[0].image.shape}"
+
+
+def _regressor_loads(name: str, cfg) -> list[tuple[str, Callable[[], str], bool]]:
+    """(key, load, needs the ones before it) for a regressor stage's data."""
+    loads = [
+        (f"{name}.data.paths[{i}]", _timed(lambda p=p: _first_sample(cfg.data.source, p)), False)
+        for i, p in enumerate(cfg.data.paths if cfg.data.source != "synthetic" else [])
+    ]
+    batch = _timed(lambda: _regressor_batch(cfg.data, cfg.train.batch_size, cfg.seed))
+    return [*loads, (f"{name}.data", batch, True)]
+
+
 def _warmup_batch(cfg) -> str:
     """One batch drawn as the stage draws them, from a 2-view pool (the run renders its full
     pools first, ~0.1 s a view, and caches them in pool_dir)."""
@@ -582,22 +611,25 @@ def _evaluate_sets(cfg) -> Iterator[tuple[str, Callable[[], str]]]:
 def _data(ctx: _Context) -> Iterator[Check]:
     for name in ctx.listed:
         cfg = ctx.parsed[name]
-        loads: list[tuple[str, Callable[[], str]]] = []
+        loads: list[tuple[str, Callable[[], str], bool]] = []
         if name in ("base", "finetune") and getattr(cfg, "regressor", "image") == "image":
-            batch = _timed(lambda c=cfg: _regressor_batch(c.data, c.train.batch_size, c.seed))
-            loads.append((f"{name}.data", batch))
+            loads.extend(_regressor_loads(name, cfg))
         elif name == "finetune":
-            loads.append(("finetune.keypoints.renders", lambda c=cfg: _renders(c)))
+            loads.append(("finetune.keypoints.renders", lambda c=cfg: _renders(c), False))
         elif name == "warmup":
-            loads.append(("warmup.data", _timed(lambda c=cfg: _warmup_batch(c))))
+            loads.append(("warmup.data", _timed(lambda c=cfg: _warmup_batch(c)), False))
         elif name == "keypoints":
-            loads.append(("keypoints.data", _timed(lambda c=cfg: _keypoint_batch(c))))
+            loads.append(("keypoints.data", _timed(lambda c=cfg: _keypoint_batch(c)), False))
         elif name == "evaluate":
-            loads.extend(_evaluate_sets(cfg))
-        for key, load in loads:
+            loads.extend((key, load, False) for key, load in _evaluate_sets(cfg))
+        failed = False
+        for key, load, after in loads:
+            if after and failed:  # it would only repeat the failure above
+                continue
             try:
                 yield Check("data", key, True, load())
             except Exception as err:  # any failure to load is the finding this check reports
+                failed = True
                 yield Check("data", key, False, f"{type(err).__name__}: {err}")
 
 
