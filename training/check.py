@@ -503,15 +503,15 @@ def _regressor_batch(data, batch_size: int, seed: int) -> str:
         items = list(itertools.islice(iter(dataset), batch_size))
         if len(items) < batch_size:
             raise ValueError(f"the stream has {len(items)} samples, fewer than a batch")
-        size = "the stream's"
+        size = "from the stream"
     else:
         if len(dataset) == 0:
             raise ValueError("the dataset is empty")
         items = [dataset[i % len(dataset)] for i in range(batch_size)]
-        size = f"{len(dataset)}"
+        size = f"of {len(dataset)} samples"
     batch = collate(items)
     shape = tuple(batch["image"].shape)
-    return f"one batch of {batch_size} {data.source} crops {shape} (of {size} samples)"
+    return f"one batch of {batch_size} {data.source} crops {shape} ({size})"
 
 
 def _first_sample(source: str, pattern: str) -> str:
