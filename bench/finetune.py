@@ -25,9 +25,10 @@ import os
 import time
 from pathlib import Path
 
+from bench.finetune_runs import COMPLETERS, pick_completer, slug, step_times
+
 RESULTS = Path(__file__).resolve().parent / "results"
 VARIANTS = ["control", "H", "H&M", "H&M*"]
-COMPLETERS = ["models/texture_completer.pt", "runs/warmup_cpu/warmup/completer.pt"]
 log = logging.getLogger("bench.finetune")
 
 
@@ -152,17 +153,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def slug(name: str) -> str:
-    return name.replace("&", "M").replace("*", "star").replace("=", "").replace(",", "_")
-
-
-def pick_completer(arg: str) -> Path:
-    for c in [arg] if arg else COMPLETERS:
-        if Path(c).exists():
-            return Path(c)
-    raise FileNotFoundError(f"no completer: pass --completer (looked for {arg or COMPLETERS})")
-
-
 def training_shards(work: Path, count: int) -> Path:
     """Render the training set once into shards (reused by every stage and re-run)."""
     from tqdm import tqdm
@@ -178,11 +168,6 @@ def training_shards(work: Path, count: int) -> Path:
                 w.write(ds[i])
         (out / "done").write_text("")
     return out
-
-
-def step_times(run_dir: Path) -> list[float]:
-    rows = [json.loads(x) for x in (run_dir / "scalars.jsonl").read_text().splitlines()]
-    return [r["time/step_s"] for r in rows if "time/step_s" in r]
 
 
 def time_steps(preset: str, completer_path: Path, batch, steps: int, max_samples: int) -> dict:

@@ -13,7 +13,8 @@ control is paired. Every model is scored on:
    what the regressor was trained for), PA-MPJPE;
 3. the real dev photos (`--root`, 18 annotated hands, no occlusion labels: All only): the
    service's path given the box (landmark network -> this regressor -> the fit,
-   `service.pipeline.Pipeline`), PCK of the regressor's own keypoints and of the fitted mesh.
+   `handtex.runtime.pipeline.Pipeline`), PCK of the regressor's own keypoints and of the
+   fitted mesh.
 Spread: mean, sample std, min and max over seeds, and the same for the paired difference to
 the control. Writes bench/results/<output>.{json,md}.
 """
@@ -27,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+RESULTS = Path(__file__).resolve().parent / "results"
 log = logging.getLogger("bench.finetune_keypoints")
 SUBSETS = ("all", "visible", "occluded")
 KEYS = ("pck@0.05", "pck@0.10", "pck@0.15", "pa_mpjpe_mm", "pa_mpvpe_mm")
@@ -62,9 +64,9 @@ class RealPhotos:
     service's default front-end settings); `score(model)` runs the rest of the service path."""
 
     def __init__(self, root: Path, model_dir: Path) -> None:
-        from bench.real import load_index, read_photo, source_of
         from handtex.frontend.pipeline import HandFrontEnd
-        from service.models import load_models
+        from handtex.runtime.models import load_models
+        from handtex.runtime.real_photos import load_index, read_photo, source_of
 
         self.models = load_models(model_dir, threads=1)
         frontend = HandFrontEnd(self.models.frontend.palm, self.models.frontend.landmarks)
@@ -89,7 +91,7 @@ class RealPhotos:
 
         from bench.real import pck_table
         from handtex.fit import hand_keypoints_2d
-        from service.pipeline import Pipeline
+        from handtex.runtime.pipeline import Pipeline
 
         models = dataclasses.replace(self.models, keypoint_session=TorchKeypointSession(model))
         pipeline = Pipeline(models)
@@ -334,7 +336,7 @@ def summarise(runs: dict[str, dict[int, dict]]) -> dict:
 def run(args) -> int:
     import torch
 
-    from bench.finetune import RESULTS, pick_completer, slug, step_times
+    from bench.finetune_runs import pick_completer, slug, step_times
     from handtex.assets import load_asset
     from training.config import from_dict, to_dict
     from training.hand import HandLayer

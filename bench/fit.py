@@ -95,8 +95,8 @@ def run(args: argparse.Namespace) -> int:
     fitter = HandFitter(asset)
     pipeline = None
     if args.start == "keypoint_regressor":  # the service's own start, through its pipeline
-        from service.models import load_models
-        from service.pipeline import Pipeline
+        from handtex.runtime.models import load_models
+        from handtex.runtime.pipeline import Pipeline
 
         pipeline = Pipeline(load_models(args.model_dir))
         if pipeline.models.keypoint_session is None:

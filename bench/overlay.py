@@ -1,10 +1,11 @@
 """What the service returns on held-out synthetic photos: input | overlay | UV texture rows.
 
-Runs the service's own pipeline (`service.pipeline.Pipeline` on `service.models.load_models`,
-the same code as POST /reconstruct, torch-free) on full-image synthetic photos of the
-held-out seed (never trained on), each with its ground-truth hand box, and writes one row per
-photo: the photo cropped around the box, the overlay (textured mesh blended over the photo)
-cropped the same way, and the completed 224 x 224 UV texture. Writes docs/<output>.png and
+Runs the service's own pipeline (`handtex.runtime.pipeline.Pipeline` on
+`handtex.runtime.models.load_models`, the same code as POST /reconstruct, torch-free) on
+full-image synthetic photos of the held-out seed (never trained on), each with its
+ground-truth hand box, and writes one row per photo: the photo cropped around the box, the
+overlay (textured mesh blended over the photo) cropped the same way, and the completed 224 x
+224 UV texture. Writes docs/<output>.png and
 bench/results/<output>.json (per-photo 2D keypoint error and timings).
 """
 
@@ -45,8 +46,8 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     from PIL import Image
 
-    from service.models import load_models
-    from service.pipeline import Pipeline, StageTimer
+    from handtex.runtime.models import load_models
+    from handtex.runtime.pipeline import Pipeline, StageTimer
     from training.synth.engine import SynthConfig, SyntheticHands
 
     pipeline = Pipeline(load_models(args.model_dir))

@@ -1,9 +1,9 @@
 """Real photos: the front end's keypoints, the detector's recall and the mesh's keypoints.
 
-Reads a folder in the format of `../shared/realhands-dev` (its README: `INDEX.json` with
-entries `image`, `keypoints_2d` (21 x [x, y, conf]) or null, `bbox` [x1, y1, x2, y2] or
-null, `side`). The photos are research-licensed: they are read where they are and never
-copied; the pictures made from them go to bench/results/ and are git-ignored.
+Reads a folder in the format of `../shared/realhands-dev` (`handtex.runtime.real_photos`:
+`INDEX.json` and the photos it names). The photos are research-licensed: they are read
+where they are and never copied; the pictures made from them go to bench/results/ and are
+git-ignored.
 
 On the annotated hands, PCK@0.05/0.10/0.15 (HaMeR's protocol, `handtex.pose_metrics.pck`:
 threshold x the annotated box's longer side, keypoints with conf > 0.5, averaged per joint):
@@ -80,36 +80,6 @@ def frontend_variants():
     }
 
 
-# -- data -------------------------------------------------------------------------------------
-
-
-def load_index(root: Path) -> list[dict]:
-    """The entries of `root/INDEX.json`, each with `path` resolved; a readable error if the
-    folder is not in the expected format."""
-    index = root / "INDEX.json"
-    if not index.is_file():
-        raise SystemExit(
-            f"{index} not found: --root must be a folder in the format of "
-            "../shared/realhands-dev (INDEX.json + photos)"
-        )
-    entries = json.loads(index.read_text())["entries"]
-    for e in entries:
-        e["path"] = root / e["image"]
-    return entries
-
-
-def read_photo(path: Path) -> np.ndarray:
-    """(H, W, 3) uint8 RGB, EXIF orientation applied (as the service does)."""
-    from PIL import Image, ImageOps
-
-    with Image.open(path) as img:
-        return np.asarray(ImageOps.exif_transpose(img).convert("RGB"))
-
-
-def source_of(entry: dict) -> str:
-    return entry.get("source_dir") or entry["image"].split("/")[0]
-
-
 # -- scoring ----------------------------------------------------------------------------------
 
 
@@ -140,8 +110,9 @@ def pck_table(preds: list[np.ndarray | None], hands: list[dict]) -> dict:
 
 def mesh_reach(rec) -> float | None:
     """How far a hand's mesh is drawn past its keypoints' box, above or below, as a share of
-    the box's longer side (what `service.pipeline.MESH_REACH` guesses before the fit, to start
-    the overlay's PNG on the other rows); None when the mesh is not in the photo."""
+    the box's longer side (what `handtex.runtime.pipeline.MESH_REACH` guesses before the
+    fit, to start the overlay's PNG on the other rows); None when the mesh is not in the
+    photo."""
     view = rec.view
     if view is None or view.frags is None or rec.hand is None:
         return None
@@ -164,11 +135,15 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from handtex.frontend.pipeline import HandFrontEnd
-    from service.models import load_models
-    from service.pipeline import MESH_REACH, Pipeline, StageTimer
+    from handtex.runtime.models import load_models
+    from handtex.runtime.pipeline import MESH_REACH, Pipeline, StageTimer
+    from handtex.runtime.real_photos import annotated, load_index, read_photo, source_of
 
-    entries = load_index(args.root)
-    labelled = [e for e in entries if e["keypoints_2d"] is not None and e["bbox"] is not None]
+    try:
+        entries = load_index(args.root)
+    except FileNotFoundError as err:
+        raise SystemExit(str(err)) from err
+    labelled = annotated(entries)
     unlabelled = [e for e in entries if e["keypoints_2d"] is None]
     models = load_models(args.model_dir, args.threads, args.frontend_dir)
     models.warm_up()

@@ -312,9 +312,9 @@ def real_hands(root: Path, frontends: dict) -> dict:
     """The same figures on the annotated real hands (bench.real's reading of the folder)."""
     from tqdm import tqdm
 
-    from bench.real import load_index, read_photo, source_of
+    from handtex.runtime.real_photos import annotated, load_index, read_photo, source_of
 
-    entries = [e for e in load_index(root) if e["keypoints_2d"] is not None and e["bbox"]]
+    entries = annotated(load_index(root))
     hands, reads = [], []
     for e in tqdm(entries, desc="real photos"):
         box = np.asarray(e["bbox"], np.float64)
@@ -347,7 +347,7 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from handtex.frontend.pipeline import FrontEndSettings, HandFrontEnd
-    from service.models import load_frontend
+    from handtex.runtime.models import load_frontend
 
     torch.set_num_threads(1)  # the engine renders single-threaded anyway (determinism)
     models = load_frontend(args.frontend_dir, args.threads)

@@ -8,7 +8,7 @@ then the fitted mesh rasterized in the photo and back-projected (`Pipeline.rende
 `Pipeline.samples`). The result is what the completer is given in the service: (u, v, rgb)
 samples with the mesh's registration errors, the render's shading baked in, and background
 where the mesh overhangs the hand. `inner` marks the samples the service keeps in its output
-(`service.pipeline.OBSERVED_ERODE` pixels inside the silhouette).
+(`handtex.runtime.pipeline.OBSERVED_ERODE` pixels inside the silhouette).
 
 Per item, how good the predicted mesh was: `pck10`, the fitted keypoints' PCK@0.10 against
 the true ones (box's longer side), `on_hand`, the share of the samples whose pixel lies
@@ -96,9 +96,9 @@ def build(
     from handtex.back_project import visible_mask
     from handtex.camera import intrinsics
     from handtex.pose_metrics import pck
-    from service.errors import RequestError
-    from service.models import load_models
-    from service.pipeline import ERODE, Pipeline
+    from handtex.runtime.errors import BadInput
+    from handtex.runtime.models import load_models
+    from handtex.runtime.pipeline import ERODE, Pipeline
     from training.synth.engine import SyntheticHands
     from training.texture.samples import engine_version, synth_config
 
@@ -115,7 +115,7 @@ def build(
             rec = pipeline.reconstruct_fitted(
                 full.image, hand, "right", full.bbox, texture=False, overlay=False
             )
-        except RequestError as err:  # e.g. a box the service refuses: no mesh, no samples
+        except BadInput as err:  # e.g. a box the service refuses: no mesh, no samples
             log.warning("item %d: %s", i, err)
             offset.append(offset[-1])
             continue

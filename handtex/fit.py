@@ -28,7 +28,7 @@ step is kept only when the true robust energy drops (LM damping otherwise).
 Left hands compose with the service as the regressor does: the service mirrors a left
 hand into a right one (x -> -x, `handtex.mirror`). `fit(..., side="left")` takes and
 returns everything in the photo's own frame (left-hand mesh, un-mirrored rotations, as
-`service.pipeline.Reconstruction` holds them) and mirrors inside: keypoints about the
+`handtex.runtime.pipeline.Reconstruction` holds them) and mirrors inside: keypoints about the
 principal point (u -> 2 cx - u, the camera-frame reflection x -> -x), world landmarks
 x -> -x, the init's rotations M R M and translation x -> -x.
 

@@ -18,8 +18,8 @@ import logging
 import sys
 from pathlib import Path
 
+from handtex.runtime.models import ModelError, load_models
 from service.config import Settings
-from service.models import ModelError, load_models
 
 log = logging.getLogger("service")
 

@@ -1,6 +1,6 @@
 """The HTTP API: `create_app(settings)` builds the FastAPI app (ARCHITECTURE.md section 7).
 
-Routes only parse and check input, call `service.pipeline`, and encode the result; every
+Routes only parse and check input, call `handtex.runtime.pipeline`, and encode the result; every
 refusal is a 4xx `{"detail": "..."}` that says what to fix (`service.errors`). Models load
 and warm up in a background thread when the app starts, so /healthz answers at once and
 /readyz turns 200 when the models are ready (requests before that get 503 + Retry-After).
@@ -24,10 +24,7 @@ from fastapi.responses import JSONResponse, Response
 from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
 
 import handtex
-from service import errors
-from service.config import Settings, env_name
-from service.encode import (
-    OverlayPNG,
+from handtex.runtime.encode import (
     PendingPNG,
     TopologyCache,
     b64,
@@ -37,13 +34,18 @@ from service.encode import (
     reconstruction_json,
     server_timing,
 )
+from handtex.runtime.errors import NoHandFound, TooLarge
+from handtex.runtime.glb import hands_glb, reconstruction_glb
+from handtex.runtime.images import ACCEPTED_TEXT, decode_image, too_large_message
+from handtex.runtime.models import ModelError
+from handtex.runtime.pipeline import Pipeline, StageTimer
+from handtex.runtime.settings import env_name, load_pipeline
+from service import errors
+from service.config import Settings
 from service.errors import RequestError
-from service.glb import hands_glb, reconstruction_glb
-from service.images import ACCEPTED_TEXT, decode_image
-from service.limits import BodyLimitMiddleware, too_large_message
+from service.limits import BodyLimitMiddleware
 from service.metrics import Metrics, MetricsMiddleware
-from service.models import ModelError, load_models
-from service.pipeline import Pipeline, StageTimer
+from service.overlay_png import OverlayPNG
 from service.schemas import (
     CompleteTextureRequest,
     HandsResponse,
@@ -190,17 +192,8 @@ class ServiceState:
         `error`, which /readyz and the compute routes report."""
         s = self.settings
         try:
-            models = load_models(s.model_dir, s.threads, s.frontend_dir)
-            ms = models.warm_up()
-            pipeline = Pipeline(
-                models,
-                s.texture_samples,
-                s.render_max_side,
-                s.overlay_alpha,
-                s.concurrency,
-                s.keep_observed,
-                s.mesh,
-            )
+            pipeline = load_pipeline(s)
+            ms = pipeline.models.warm_up()
             # One whole request's worth of work, so the first user does not pay for lazy
             # imports (trimesh alone takes ~0.3 s) and first-touch allocations.
             # The default path (a given box: landmarks, the keypoint regressor and the fit
@@ -340,7 +333,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             Form(alias="format", description="json, or glb: a textured glTF binary"),
         ] = "json",
     ) -> Response:
-        """Reconstruct the hands in `image` (module docstring of service.pipeline)."""
+        """Reconstruct the hands in `image` (module docstring of handtex.runtime.pipeline)."""
         timer = StageTimer()
         pipeline = state.require_pipeline()
         box = parse_bbox(bbox)
@@ -350,7 +343,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         with timer.stage("decode"):
             data = image.file.read(settings.max_bytes + 1)
             if len(data) > settings.max_bytes:
-                raise RequestError(413, too_large_message(None, settings.max_bytes, "image"))
+                raise TooLarge(too_large_message(None, settings.max_bytes, "image"))
             photo = decode_image(data, settings.max_pixels)
         textures: list[PendingPNG | None] = []
         overlay = OverlayPNG((photo.shape[1], photo.shape[0]))
@@ -373,11 +366,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 on_textures=encode_textures if json_out else None,
             )
         if output_format == "glb" and not result.hands:
-            raise RequestError(
-                422,
+            raise NoHandFound(
                 "no hand found in the photo, so there is no mesh for a "
                 "GLB; send a photo with a visible hand or give its "
-                "bbox",
+                "bbox"
             )
         # The encode stage ends once the JSON is written (its `timings_ms`, the body's last
         # key, is read then), so the timings the response reports include its own encoding.

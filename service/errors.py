@@ -1,5 +1,9 @@
-"""How refusals look: `RequestError(status, message)` and FastAPI handlers that always answer
+"""How refusals look: FastAPI handlers that always answer
 `{"detail": "<one sentence saying what to fix>"}`.
+
+The core's bad input (`handtex.runtime.errors.BadInput`) is answered with the status of its
+kind (`STATUS`: 413 too large, 415 unsupported image, 422 otherwise); the door's own
+refusals (API key, readiness, form fields) are `RequestError(status, message)`.
 
 FastAPI's own 422 body is a list of pydantic error objects; `validation_handler` folds it into
 one readable string ("side: Input should be 'right' or 'left', got 'middle'") so every 4xx
@@ -16,6 +20,8 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from handtex.runtime.errors import BadInput, TooLarge, UnsupportedImage
+
 log = logging.getLogger(__name__)
 
 # Extra help for fields whose generic pydantic message would not say what to send.
@@ -31,6 +37,15 @@ BODY_HINTS = {
     "(curl -F image=@hand.jpg)",
     "/complete-texture": 'send a JSON object {"uv": [[u, v], ...], "rgb": [[r, g, b], ...]}',
 }
+
+
+# The status of each kind of the core's bad input; any other kind is 422.
+STATUS: dict[type[BadInput], int] = {TooLarge: 413, UnsupportedImage: 415}
+
+
+def status_of(err: BadInput) -> int:
+    """The HTTP status that answers `err`."""
+    return next((code for kind, code in STATUS.items() if isinstance(err, kind)), 422)
 
 
 class RequestError(Exception):
@@ -76,6 +91,10 @@ async def request_error_handler(request: Request, exc: RequestError) -> JSONResp
     return JSONResponse({"detail": exc.message}, status_code=exc.status, headers=exc.headers)
 
 
+async def bad_input_handler(request: Request, exc: BadInput) -> JSONResponse:
+    return JSONResponse({"detail": exc.reason}, status_code=status_of(exc))
+
+
 async def validation_handler(request: Request, exc: RequestValidationError) -> JSONResponse:
     return JSONResponse({"detail": validation_message(list(exc.errors()))}, status_code=422)
 
@@ -107,6 +126,7 @@ async def unexpected_handler(request: Request, exc: Exception) -> JSONResponse:
 def install(app: FastAPI) -> None:
     """Register the handlers on `app`."""
     app.add_exception_handler(RequestError, request_error_handler)
+    app.add_exception_handler(BadInput, bad_input_handler)
     app.add_exception_handler(RequestValidationError, validation_handler)
     app.add_exception_handler(StarletteHTTPException, http_error_handler)
     app.add_exception_handler(Exception, unexpected_handler)

@@ -14,15 +14,9 @@ import json
 from fastapi import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from handtex.runtime.images import too_large_message
+
 FORM_OVERHEAD = 1 << 20
-
-
-def too_large_message(size: int | None, limit: int, what: str = "request body") -> str:
-    got = f"{size / 1e6:.1f} MB" if size is not None else "larger than that"
-    return (
-        f"{what} is {got}; the limit is {limit / 1e6:g} MB (HANDTEX_MAX_BYTES): "
-        "send a smaller (e.g. JPEG-compressed or downscaled) image"
-    )
 
 
 class BodyLimitMiddleware:

@@ -145,7 +145,7 @@ def test_hm_star_trains_a_completer_from_scratch(renders, tmp_path):
 
 def test_torch_session_answers_like_the_committed_graph():
     from bench.finetune_keypoints import TorchKeypointSession
-    from service.models import KEYPOINT_OUTPUTS, load_models
+    from handtex.runtime.models import KEYPOINT_OUTPUTS, load_models
 
     models = load_models(ROOT / "models", threads=1)
     kp, world = example_inputs(3, seed=1)

@@ -106,9 +106,9 @@ def samples(n=20, seed=0):
 def test_the_overlay_and_texture_pngs_are_the_pipelines_images(client, model_dir):
     # The overlay's PNG starts on the photo's rows before the hands are drawn, the texture's
     # while the overlay is drawn: the bytes must still be exactly the finished images.
-    from service.images import decode_image
-    from service.models import load_models
-    from service.pipeline import Pipeline
+    from handtex.runtime.images import decode_image
+    from handtex.runtime.models import load_models
+    from handtex.runtime.pipeline import Pipeline
 
     photo = decode_image(PHOTO, 10**8)
     box = np.array([float(v) for v in BBOX.split(",")])
@@ -130,12 +130,12 @@ def test_an_overlay_png_started_on_a_wrong_guess_of_the_hands_rows_is_still_exac
     # The photo's rows are deflated before the fit on a guess of where the mesh will be
     # drawn (`Pipeline.expected_rows`); a guess that is too small (the mesh reaches past the
     # keypoints' box, or the box shrinks to nothing) re-encodes the rows it missed.
-    import service.pipeline
-    from service.images import decode_image
-    from service.models import load_models
-    from service.pipeline import Pipeline
+    import handtex.runtime.pipeline
+    from handtex.runtime.images import decode_image
+    from handtex.runtime.models import load_models
+    from handtex.runtime.pipeline import Pipeline
 
-    monkeypatch.setattr(service.pipeline, "MESH_REACH", reach)
+    monkeypatch.setattr(handtex.runtime.pipeline, "MESH_REACH", reach)
     photo = decode_image(PHOTO, 10**8)
     want = Pipeline(load_models(model_dir)).reconstruct_hands(photo, "auto", None, "one")
     guess = Pipeline.expected_rows([want.hands[0].hand], (640, 480), 480)

@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from service.config import ENV_PREFIX, Settings
+from handtex.runtime.settings import ENV_PREFIX
+from service.config import Settings
 
 ROOT = Path(__file__).resolve().parents[1]
 # Committed by the lead separately from the code; until then their COPY may dangle.

@@ -1,4 +1,4 @@
-"""service.encode's own PNG writer: what Pillow (an independent decoder) reads back is the
+"""handtex.runtime.encode's own PNG writer: what Pillow (an independent decoder) reads back is the
 image, bit for bit, for every colour type, size and content, and floats are quantised."""
 
 import base64
@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-import service.encode as encode_module
-from service.encode import (
+import handtex.runtime.encode as encode_module
+from handtex.runtime.encode import (
     PNG_PART_BYTES,
     NonFiniteError,
     PendingPNG,
@@ -23,7 +23,7 @@ from service.encode import (
     reconstruction_json,
     server_timing,
 )
-from service.pipeline import Reconstruction
+from handtex.runtime.pipeline import Reconstruction
 
 
 def decoded(data: bytes) -> np.ndarray:

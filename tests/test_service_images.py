@@ -1,4 +1,4 @@
-"""service.images: what photos decode to, and which are refused with which status."""
+"""handtex.runtime.images: what photos decode to, and which are refused with which status."""
 
 import io
 import struct
@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from service.images import ImageError, decode_image
+from handtex.runtime.errors import BadInput, TooLarge, UnsupportedImage
+from handtex.runtime.images import decode_image
 
 MAX_PIXELS = 50_000_000
 
@@ -116,40 +117,38 @@ def test_exif_orientation_is_applied():
 
 
 @pytest.mark.parametrize(
-    "data, status, words",
+    "data, words",
     [
-        (b"", 415, "empty"),
-        (b"not an image at all", 415, "JPEG, PNG or WebP"),
-        (encode(Image.fromarray(gradient()), "GIF"), 415, "GIF images are not supported"),
-        (encode(Image.fromarray(gradient()), "BMP"), 415, "BMP images are not supported"),
-        (encode(Image.fromarray(gradient()), "TIFF"), 415, "TIFF images are not supported"),
-        (encode(Image.fromarray(gradient()), "PNG")[:80], 415, "truncated or corrupt"),
-        (encode(Image.fromarray(noise(300, 300)), "JPEG")[:20_000], 415, "truncated"),
+        (b"", "empty"),
+        (b"not an image at all", "JPEG, PNG or WebP"),
+        (encode(Image.fromarray(gradient()), "GIF"), "GIF images are not supported"),
+        (encode(Image.fromarray(gradient()), "BMP"), "BMP images are not supported"),
+        (encode(Image.fromarray(gradient()), "TIFF"), "TIFF images are not supported"),
+        (encode(Image.fromarray(gradient()), "PNG")[:80], "truncated or corrupt"),
+        (encode(Image.fromarray(noise(300, 300)), "JPEG")[:20_000], "truncated"),
     ],
     ids=["empty", "garbage", "gif", "bmp", "tiff", "truncated-png", "truncated-jpeg"],
 )
-def test_refused(data, status, words):
-    with pytest.raises(ImageError) as err:
+def test_refused(data, words):
+    with pytest.raises(UnsupportedImage) as err:  # the HTTP door answers it with a 415
         decode_image(data, MAX_PIXELS)
-    assert err.value.status == status
-    assert words in err.value.message
+    assert words in err.value.reason
 
 
-def test_too_many_pixels_is_413_before_decoding():
+def test_too_many_pixels_is_too_large_before_decoding():
     data = encode(Image.fromarray(gradient(400, 300)), "PNG")
-    with pytest.raises(ImageError) as err:
+    with pytest.raises(TooLarge) as err:  # the HTTP door answers it with a 413
         decode_image(data, max_pixels=100_000)
-    assert err.value.status == 413
-    assert "400x300" in err.value.message and "HANDTEX_MAX_PIXELS" in err.value.message
+    assert isinstance(err.value, BadInput)
+    assert "400x300" in err.value.reason and "HANDTEX_MAX_PIXELS" in err.value.reason
 
 
 @pytest.mark.parametrize("size", [(10_000, 6_000), (40_000, 40_000)], ids=["60MP", "1.6GP"])
-def test_decompression_bomb_is_413(size):
+def test_decompression_bomb_is_too_large(size):
     data = bomb_png(*size)
     assert len(data) < 300_000  # small on the wire...
-    with pytest.raises(ImageError) as err:  # ...refused before it is gigabytes in memory
+    with pytest.raises(TooLarge):  # ...refused before it is gigabytes in memory
         decode_image(data, MAX_PIXELS)
-    assert err.value.status == 413
 
 
 @pytest.mark.parametrize(
@@ -158,7 +157,7 @@ def test_decompression_bomb_is_413(size):
 )
 def test_plain_jpegs_decode_to_pillows_pixels(options):
     # The fast path (simplejpeg: an upright RGB JPEG with its end marker) against Pillow.
-    from service.images import _decode_plain_jpeg, open_image
+    from handtex.runtime.images import _decode_plain_jpeg, open_image
 
     for size in ((48, 64), (33, 17)):
         data = encode(Image.fromarray(noise(*size)), "JPEG", **options)

@@ -85,8 +85,8 @@ def test_pipeline_does_not_leak(tmp_path_factory):
     one thread: resident memory must not grow (seen: < 1 MB; 15 kB per call would be 3 MB)."""
     from PIL import Image
 
-    from service.models import load_models
-    from service.pipeline import Pipeline
+    from handtex.runtime.models import load_models
+    from handtex.runtime.pipeline import Pipeline
 
     def rss_mb() -> float:
         with open("/proc/self/statm") as f:

@@ -1,4 +1,4 @@
-"""service.pipeline on tiny ONNX models: left hands by mirroring, the camera and keypoints,
+"""handtex.runtime.pipeline on tiny ONNX models: left hands by mirroring, the camera and keypoints,
 back-projection equal to handtex's, window rasterization equal to full-image rasterization,
 the numpy vertex normals equal to torch's, and the GLB."""
 
@@ -19,9 +19,9 @@ from handtex.camera import apply_affine, bbox_to_crop, crop_matrix, intrinsics, 
 from handtex.mesh import vertex_normals
 from handtex.mirror import mirror_axis_angle, mirror_points, mirror_rotmat
 from handtex.raster import project, rasterize
-from service.glb import OPENCV_TO_GLTF, reconstruction_glb, split_seams
-from service.models import load_models
-from service.pipeline import AMBIENT, DIFFUSE, Pipeline, rotmat_to_axis_angle
+from handtex.runtime.glb import OPENCV_TO_GLTF, reconstruction_glb, split_seams
+from handtex.runtime.models import load_models
+from handtex.runtime.pipeline import AMBIENT, DIFFUSE, Pipeline, rotmat_to_axis_angle
 from training.render.normals import vertex_normals as vertex_normals_torch
 
 DATA = Path(__file__).parent / "data"
@@ -256,19 +256,18 @@ def test_all_hands_share_one_overlay_and_keep_their_sides(models, photo):
     assert one.hands[0].texture is None and one.overlay is None
 
 
-def test_no_hand_found_is_a_422_for_one_and_empty_for_all(models):
-    from service.errors import RequestError
+def test_no_hand_found_is_refused_for_one_and_empty_for_all(models):
+    from handtex.runtime.errors import BadInput, NoHandFound
 
     pipe = Pipeline(models)
     pipe.frontend = _TwoHands([])
     image = np.zeros((50, 60, 3), np.uint8)
     assert pipe.reconstruct_hands(image, "auto", None, "all").hands == []
-    with pytest.raises(RequestError, match="no hand found in the 60x50 photo") as err:
+    with pytest.raises(NoHandFound, match="no hand found in the 60x50 photo"):
         pipe.reconstruct_hands(image, "auto", None, "one")
-    assert err.value.status == 422
-    with pytest.raises(RequestError, match="hands: expected 'one' or 'all'"):
+    with pytest.raises(BadInput, match="hands: expected 'one' or 'all'"):
         pipe.reconstruct_hands(image, "auto", None, "both")
-    with pytest.raises(RequestError, match="side: expected 'auto', 'right' or 'left'"):
+    with pytest.raises(BadInput, match="side: expected 'auto', 'right' or 'left'"):
         pipe.reconstruct_hands(image, "up", None, "all")
 
 
@@ -279,7 +278,7 @@ def test_texture_keeps_the_texels_the_photo_shows(models, photo):
     kept = Pipeline(models).reconstruct(image, "right", bbox, overlay=False)
     raw = Pipeline(models, keep_observed=False).reconstruct(image, "right", bbox, overlay=False)
     view = kept.view
-    from service.pipeline import OBSERVED_ERODE
+    from handtex.runtime.pipeline import OBSERVED_ERODE
 
     uv, rgb = Pipeline(models).samples(view, kept.faces_uv, OBSERVED_ERODE)
     colour, count = splat_texels(uv, rgb, kept.texture.shape[0])
@@ -313,7 +312,7 @@ def test_fitted_mesh_meets_the_front_end_keypoints(
     """HANDTEX_MESH=fit: a hand whose keypoints and world landmarks come from our own hand
     layer (a left hand: the right one mirrored in the photo) is fitted to within a pixel,
     started from the landmarks or from the keypoint regressor (left: on the mirrored hand)."""
-    from service.pipeline import StageTimer
+    from handtex.runtime.pipeline import StageTimer
 
     models = models_with_keypoint_regressor if start == "keypoint_regressor" else models
     from handtex.camera import full_image_focal

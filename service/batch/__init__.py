@@ -1,6 +1,6 @@
 """`python -m service.batch`: photos, folders and videos through the service's pipeline, no server.
 
-The same `service.pipeline.Pipeline` as `/reconstruct` (torch-free, onnxruntime), run over
+The same `handtex.runtime.pipeline.Pipeline` as `/reconstruct` (torch-free, onnxruntime), run over
 many inputs: `inputs` finds and reads them (and picks a shard of them), `writers` writes each
 image's meshes (GLB, OBJ + MTL + texture), texture, overlay and its /reconstruct JSON,
 `runner` spreads images over worker processes with a progress bar and sums up the run

@@ -229,7 +229,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_usage(sys.stderr)
         print(f"error: {err}", file=sys.stderr)
         return 2
-    from service.models import ModelError
+    from handtex.runtime.models import ModelError
 
     log.info("%d item(s) (shard %d/%d) -> %s", len(items), index, count, args.out)
     args.out.mkdir(parents=True, exist_ok=True)

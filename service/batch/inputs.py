@@ -4,7 +4,7 @@ shard list file), the share of it this process takes (`--shard i/n`), and decode
 Order is the sorted relative path, so every process of a sharded run sees the same list and
 shard i takes items i, i + n, i + 2n, ... (round-robin: a folder sorted by name often groups
 large photos together, and round-robin spreads them). Images are decoded as the service
-decodes uploads (`service.images.decode_image`: EXIF orientation, 8-bit RGB, pixel limit);
+decodes uploads (`handtex.runtime.images.decode_image`: EXIF orientation, 8-bit RGB, pixel limit);
 OpenCV only at the video edge (BGR frames turned to RGB there).
 """
 
@@ -146,8 +146,8 @@ def read_image(path: Path, max_pixels: int):
     Raises:
         InputError: unreadable file, unsupported format, corrupt data, too many pixels.
     """
-    from service.errors import RequestError
-    from service.images import decode_image
+    from handtex.runtime.errors import BadInput
+    from handtex.runtime.images import decode_image
 
     try:
         data = path.read_bytes()
@@ -155,5 +155,5 @@ def read_image(path: Path, max_pixels: int):
         raise InputError(f"cannot read the file ({err.strerror or err})") from err
     try:
         return decode_image(data, max_pixels)
-    except RequestError as err:
-        raise InputError(err.message) from err
+    except BadInput as err:
+        raise InputError(err.reason) from err

@@ -17,12 +17,12 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from handtex.runtime.errors import BadInput, NoHandFound
 from service.batch.inputs import InputError, Item, read_image
 from service.batch.progress import Progress
 from service.batch.summary import Record
 from service.batch.video import VideoSettings, process_video
 from service.batch.writers import FORMATS, marker_path, write_image_results, write_refusal
-from service.errors import RequestError
 
 log = logging.getLogger(__name__)
 
@@ -32,7 +32,7 @@ class BatchConfig:
     """Everything a worker needs (picklable: it is sent to each worker process).
 
     hands: "one" or "all"; side: "auto", "right" or "left"; formats: `writers.FORMATS`.
-    model_dir, frontend_dir: None for the service's defaults (HANDTEX_* environment).
+    model_dir, frontend_dir: None for the core's defaults (`RuntimeSettings`: HANDTEX_*).
     threads: onnxruntime intra-op threads per model in each worker.
     """
 
@@ -53,25 +53,13 @@ class Worker:
     """The loaded pipeline of one process and the processing of one item."""
 
     def __init__(self, config: BatchConfig):
-        from service.config import Settings
-        from service.encode import TopologyCache
-        from service.models import load_models
-        from service.pipeline import Pipeline
+        from handtex.runtime.encode import TopologyCache
+        from handtex.runtime.settings import RuntimeSettings, load_pipeline
 
         self.config = config
-        s = Settings()
-        model_dir = config.model_dir or s.model_dir
-        models = load_models(
-            model_dir, config.threads or s.threads, config.frontend_dir or s.frontend_dir
-        )
-        self.pipeline = Pipeline(
-            models,
-            s.texture_samples,
-            s.render_max_side,
-            s.overlay_alpha,
-            1,
-            s.keep_observed,
-            s.mesh,
+        s = RuntimeSettings()
+        self.pipeline = load_pipeline(
+            s, config.model_dir, config.frontend_dir, config.threads, concurrency=1
         )
         self.max_pixels = s.max_pixels
         self.cache = TopologyCache()
@@ -97,15 +85,15 @@ class Worker:
                     progress,
                 )
             return self._image(item, start)
-        except (InputError, RequestError) as err:
-            reason = str(err) if isinstance(err, InputError) else err.message
+        except (InputError, BadInput) as err:
+            reason = str(err)
         except Exception as err:  # noqa: BLE001 - one item's bug must not end the run
             log.exception("%s: unexpected error", item.path)
             reason = f"unexpected {type(err).__name__}: {err}"
         return Record(item.name, str(item.path), "failed", ms=_ms(start), reason=reason)
 
     def _image(self, item: Item, start: float) -> Record:
-        from service.pipeline import StageTimer
+        from handtex.runtime.pipeline import StageTimer
 
         cfg = self.config
         timer = StageTimer()
@@ -121,17 +109,15 @@ class Worker:
                 overlay="overlay" in cfg.formats or cfg.embed_images,
                 timer=timer,
             )
-        except RequestError as err:
-            if err.status != 422 or cfg.hands != "one":
-                raise
+        except NoHandFound as err:
             # What /reconstruct answers without a hand: recorded, and counted as done.
-            marker = write_refusal(cfg.out, item.name, err.message, cfg.formats)
+            marker = write_refusal(cfg.out, item.name, err.reason, cfg.formats)
             return Record(
                 item.name,
                 str(item.path),
                 "no_hand",
                 ms=_ms(start),
-                reason=err.message,
+                reason=err.reason,
                 outputs=[str(marker)],
             )
         with timer.stage("write"):
@@ -179,10 +165,10 @@ def _process(item: Item) -> Record:
 def check_models(config: BatchConfig) -> None:
     """Load the models once here, so a missing or wrong model folder is one clear
     `ModelError` before any worker starts, not a failure per item."""
-    from service.config import Settings
-    from service.models import load_models
+    from handtex.runtime.models import load_models
+    from handtex.runtime.settings import RuntimeSettings
 
-    s = Settings()
+    s = RuntimeSettings()
     load_models(config.model_dir or s.model_dir, 1, config.frontend_dir or s.frontend_dir)
 
 

@@ -7,7 +7,7 @@ frames did. The count is capped at `max_frames`, so once a texel has been seen t
 mean becomes an exponential moving average with a window of about `max_frames` frames: a
 texel keeps following slow changes of light instead of freezing on the first frames.
 
-The pipeline takes the memory as a `service.pipeline.TexelMemory`: each frame's kept texels
+The pipeline takes the memory as a `handtex.runtime.pipeline.TexelMemory`: each frame's kept texels
 (the pixels well inside the silhouette) go in, and what comes out, one sample at the centre
 of every texel seen so far with its running colour, is what the completer is given and what
 the texture keeps (`handtex.observed_texture.keep_observed`). One sample per texel splats

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from handtex.runtime.pipeline import HandHooks, Pipeline, Reconstruction, StageTimer
 from service.batch.inputs import InputError
 from service.batch.progress import Progress
 from service.batch.smoothing import HandSmoother, SmoothingSettings
@@ -36,7 +37,6 @@ from service.batch.summary import Record, percentile
 from service.batch.texture_memory import MAX_FRAMES, EveryNthCompletion, TextureMemory
 from service.batch.tracking import HandTracker, Track
 from service.batch.writers import marker_path, write_atomic, write_hand
-from service.pipeline import HandHooks, Pipeline, Reconstruction, StageTimer
 
 log = logging.getLogger(__name__)
 

@@ -2,11 +2,11 @@
 
 Files, for an item named `NAME` (its path under the input folder, without suffix):
 
-- `NAME.json`: the body /reconstruct answers (`service.encode`; hands=one: one hand's object,
-  hands=all: `{image_size, hands, overlay_png, timings_ms}`; no hand with hands=one: the
-  422's `{"detail": ...}`). `texture_png`/`overlay_png` are null, as with `include=none`,
-  since the PNGs sit beside it, unless `--embed-images`.
-- per hand i: `NAME_hand{i}.glb` (`service.glb`), `NAME_hand{i}.obj` + `.mtl` referring to
+- `NAME.json`: the body /reconstruct answers (`handtex.runtime.encode`; hands=one: one
+  hand's object, hands=all: `{image_size, hands, overlay_png, timings_ms}`; no hand with
+  hands=one: the 422's `{"detail": ...}`). `texture_png`/`overlay_png` are null, as with
+  `include=none`, since the PNGs sit beside it, unless `--embed-images`.
+- per hand i: `NAME_hand{i}.glb` (`handtex.runtime.glb`), `NAME_hand{i}.obj` + `.mtl` referring to
   `NAME_hand{i}_texture.png`, the 224 x 224 UV texture (row 0 at v = 1).
 - `NAME_overlay.png`: the photo (at the render scale) with every hand drawn on it.
 
@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from service.encode import TopologyCache, hands_json, png_bytes, reconstruction_json
-from service.glb import OPENCV_TO_GLTF, reconstruction_glb
-from service.pipeline import HandsResult, Reconstruction
+from handtex.runtime.encode import TopologyCache, hands_json, png_bytes, reconstruction_json
+from handtex.runtime.glb import OPENCV_TO_GLTF, reconstruction_glb
+from handtex.runtime.pipeline import HandsResult, Reconstruction
 
 FORMATS = ("json", "glb", "obj", "texture", "overlay")
 OBJ_MATERIAL = "hand_skin"

@@ -80,18 +80,18 @@ def kinematic(model, state: dict, count: int, seed: int, data: dict | None = Non
 
 
 def real(model, root: Path, model_dir: Path, offset_mm: list | None = None) -> dict:
-    from bench.real import load_index, read_photo
     from handtex.camera import cam_crop_to_full, full_image_focal, perspective_projection
     from handtex.frontend.pipeline import HandFrontEnd
     from handtex.mirror import mirror_keypoints_2d, mirror_points
     from handtex.pose_metrics import pck
-    from service.models import load_models
+    from handtex.runtime.models import load_models
+    from handtex.runtime.real_photos import annotated, load_index, read_photo
     from training.hand import HandLayer
 
     models = load_models(model_dir)
     frontend = HandFrontEnd(models.frontend.palm, models.frontend.landmarks)
     layer = HandLayer()
-    entries = [e for e in load_index(root) if e["keypoints_2d"] is not None and e["bbox"]]
+    entries = annotated(load_index(root))
     gts, norms, lm_kp, mesh_kp, crop_kp, mp_kp, lefts = [], [], [], [], [], [], 0
     for e in entries:
         photo = read_photo(e["path"])
@@ -246,7 +246,7 @@ def main(argv: list[str] | None = None) -> int:
         "--model-dir",
         type=Path,
         default=Path("models"),
-        help="where the front end's models are (service.models.load_models)",
+        help="where the front end's models are (handtex.runtime.models.load_models)",
     )
     p.add_argument(
         "--data-config",

@@ -196,10 +196,10 @@ def run(cfg, run_dir: Path) -> dict[str, float]:
     from training.keypoints.model import load_keypoint_regressor, save_keypoint_regressor
     from training.keypoints.renders import load_renders
     from training.photometric import MeshTopology, predicted_camera_vertices
-    from training.stages.finetune import FinetuneModel, add_texture_term, build_completer
     from training.stages.keypoints import prediction_losses
     from training.stages.warmup import ScalarLog, lr_lambda, save_completer
     from training.step_loop import train_steps
+    from training.texture_finetune import FinetuneModel, add_texture_term, build_completer
 
     kc, tc, tex = cfg.keypoints, cfg.keypoints.train, cfg.texture
     run_dir.mkdir(parents=True, exist_ok=True)

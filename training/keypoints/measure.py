@@ -80,9 +80,9 @@ def world_rotation(world: np.ndarray, truth: np.ndarray) -> np.ndarray:
 
 
 def measure_real(root: Path, frontend) -> dict:
-    from bench.real import load_index, read_photo
+    from handtex.runtime.real_photos import annotated, load_index, read_photo
 
-    entries = [e for e in load_index(root) if e["keypoints_2d"] is not None and e["bbox"]]
+    entries = annotated(load_index(root))
     errs, presence = [], []
     for e in tqdm(entries, desc="real"):
         gt = np.asarray(e["keypoints_2d"], np.float64)
@@ -192,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO)
     from handtex.frontend.pipeline import HandFrontEnd
-    from service.models import load_models
+    from handtex.runtime.models import load_models
 
     models = load_models(args.model_dir)
     frontend = HandFrontEnd(models.frontend.palm, models.frontend.landmarks)

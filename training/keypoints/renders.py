@@ -214,7 +214,7 @@ def build(
         return RenderedSet.load(path)
     revision = engine_revision()  # before rendering: the engine this process imports now
     from handtex.frontend.pipeline import HandFrontEnd
-    from service.models import load_models
+    from handtex.runtime.models import load_models
     from training.synth.engine import SynthConfig, SyntheticHands
 
     models = load_models(model_dir, threads=1)

@@ -1,18 +1,21 @@
-"""The two ONNX models in onnxruntime, configured from their own metadata (export/onnx_export.py).
+"""The ONNX models in onnxruntime, configured from their own metadata (export/onnx_export.py).
 
-`load_models(model_dir)` opens `regressor.onnx` and `texture_completer.onnx`, reads their
-`handtex.*` metadata properties (crop size, focal length, texture size, hand asset name and
-hash), loads that hand asset and refuses to serve if the asset's hash or vertex count differ
-from what the regressor was exported with (the mesh would be garbage). Sessions are CPU,
-`ORT_ENABLE_ALL`, `threads` intra-op threads; `InferenceSession.run` is thread-safe, so one
-`Models` serves concurrent requests. `warm_up()` runs each graph once so the first request
-does not pay for onnxruntime's lazy initialisation.
+Five graphs: the regressor, the texture completer and the optional keypoint regressor in the
+model folder, and MediaPipe's palm detector and landmark network (the front end).
+`load_models(model_dir)` opens `regressor.onnx` and `texture_completer.onnx` (and
+`keypoint_regressor.onnx` when present), reads their `handtex.*` metadata properties (crop
+size, focal length, texture size, hand asset name and hash), loads that hand asset and
+refuses to serve if the asset's hash or vertex count differ from what the regressor was
+exported with (the mesh would be garbage). Sessions are CPU, `ORT_ENABLE_ALL`, `threads`
+intra-op threads; `InferenceSession.run` is thread-safe, so one `Models` serves concurrent
+requests. `warm_up()` runs each graph once so the first request does not pay for
+onnxruntime's lazy initialisation.
 
-The real-world front end (ARCHITECTURE.md section 5b) is MediaPipe's palm detector and hand
-landmark network, converted to ONNX and committed under `models/mediapipe/`
-(`python -m handtex.assets build-mediapipe`); `load_frontend` opens them and checks their
-`handtex.*` metadata. They live apart from the regressor and completer so that a user's own
-`HANDTEX_MODEL_DIR` still gets the committed front end (`HANDTEX_FRONTEND_DIR` overrides).
+The real-world front end (ARCHITECTURE.md section 5b) is converted to ONNX and committed
+under `models/mediapipe/` (`python -m handtex.assets build-mediapipe`); `load_frontend` opens
+it and checks its `handtex.*` metadata. It lives apart from the regressor and completer so
+that a user's own `HANDTEX_MODEL_DIR` still gets the committed front end
+(`HANDTEX_FRONTEND_DIR` overrides).
 """
 
 from __future__ import annotations
@@ -183,7 +186,7 @@ def default_frontend_dir(model_dir: Path) -> Path:
     own = Path(model_dir) / "mediapipe"
     if (own / PALM_FILE).is_file():
         return own
-    return Path(__file__).resolve().parents[1] / "models" / "mediapipe"
+    return Path(__file__).resolve().parents[2] / "models" / "mediapipe"
 
 
 def load_frontend(frontend_dir: str | Path, threads: int | None = None) -> FrontEndModels:

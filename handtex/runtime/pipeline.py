@@ -86,8 +86,8 @@ from handtex.mesh import vertex_normals
 from handtex.mirror import mirror_faces, mirror_keypoints_2d, mirror_points, mirror_rotmat
 from handtex.observed_texture import blend_observed, observed_texture
 from handtex.raster import Fragments, interpolate_at, project, rasterize, sample_texture
-from service.errors import RequestError
-from service.models import Models
+from handtex.runtime.errors import BadInput, NoHandFound
+from handtex.runtime.models import Models
 
 SIDES = ("right", "left")
 SIDE_CHOICES = ("auto", *SIDES)  # auto: the landmark network's handedness
@@ -226,29 +226,26 @@ def check_bbox(bbox: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
     """A hand box (4,) that makes sense for a (W, H) photo, as float64.
 
     Raises:
-        RequestError: 422 if not finite, empty, absurdly large, or outside the photo.
+        BadInput: not finite, empty, absurdly large, or outside the photo.
     """
     bbox = np.asarray(bbox, np.float64).reshape(-1)
     text = ",".join(f"{v:g}" for v in bbox)
     if bbox.shape != (4,) or not np.isfinite(bbox).all():
-        raise RequestError(422, f"bbox: expected 4 finite numbers x1,y1,x2,y2, got {text!r}")
+        raise BadInput(f"bbox: expected 4 finite numbers x1,y1,x2,y2, got {text!r}")
     x1, y1, x2, y2 = bbox
     if x2 - x1 < 1 or y2 - y1 < 1:
-        raise RequestError(
-            422,
+        raise BadInput(
             f"bbox: x2 must exceed x1 and y2 exceed y1 by at least one "
             f"pixel (x1,y1,x2,y2 = {text})",
         )
     w, h = image_size
     if x2 <= 0 or y2 <= 0 or x1 >= w or y1 >= h:
-        raise RequestError(
-            422,
+        raise BadInput(
             f"bbox {text} lies outside the {w}x{h} image; give the hand's "
             "box in the image's pixels (x right, y down)",
         )
     if max(x2 - x1, y2 - y1) > BBOX_MAX_SCALE * max(w, h):
-        raise RequestError(
-            422,
+        raise BadInput(
             f"bbox {text} is more than {BBOX_MAX_SCALE:g} times larger "
             f"than the {w}x{h} image; give the hand's box",
         )
@@ -411,7 +408,7 @@ class Pipeline:
         `hands="one"` the most confident (a 422 when there is none: nothing to reconstruct).
         """
         if hands not in HANDS_CHOICES:
-            raise RequestError(422, f"hands: expected 'one' or 'all', got {hands!r}")
+            raise BadInput(f"hands: expected 'one' or 'all', got {hands!r}")
         timer = timer or StageTimer()
         height, width = image.shape[:2]
         box = None if bbox is None else check_bbox(bbox, (width, height))
@@ -431,8 +428,7 @@ class Pipeline:
         if box is not None:
             return found
         if not found and hands == "one":
-            raise RequestError(
-                422,
+            raise NoHandFound(
                 f"no hand found in the {width}x{height} photo; send a photo "
                 "where a hand is visible, or give its box in bbox "
                 "(x1,y1,x2,y2)",
@@ -472,7 +468,7 @@ class Pipeline:
                 overlay is drawn (the service starts encoding the textures then).
         """
         if side not in SIDE_CHOICES:
-            raise RequestError(422, f"side: expected 'auto', 'right' or 'left', got {side!r}")
+            raise BadInput(f"side: expected 'auto', 'right' or 'left', got {side!r}")
         timer = timer or StageTimer()
         height, width = image.shape[:2]
         if found is None:
@@ -563,7 +559,7 @@ class Pipeline:
                 on_view: as in `reconstruct_hands`.
         """
         if side not in SIDES:
-            raise RequestError(422, f"side: expected 'right' or 'left', got {side!r}")
+            raise BadInput(f"side: expected 'right' or 'left', got {side!r}")
         timer = timer or StageTimer()
         height, width = image.shape[:2]
         size = np.array([width, height], np.float64)
@@ -638,7 +634,7 @@ class Pipeline:
         """
         hooks = hooks or HandHooks()
         if side not in SIDES:
-            raise RequestError(422, f"side: expected 'right' or 'left', got {side!r}")
+            raise BadInput(f"side: expected 'right' or 'left', got {side!r}")
         timer = timer or StageTimer()
         height, width = image.shape[:2]
         box = check_bbox(bbox, (width, height)) if bbox is not None else hand.bbox

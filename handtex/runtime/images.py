@@ -5,8 +5,8 @@ header, before any pixel is decoded, so a decompression bomb costs nothing. Then
 is turned the way a person sees it (EXIF orientation applied) and converted to 8-bit RGB:
 grayscale is replicated, 16-bit is scaled (65535 -> 255, not clipped), palette is expanded,
 CMYK converted, and transparency is composited over white, as an image viewer shows it.
-Errors are `ImageError` with the HTTP status (413 too large, 415 unsupported or undecodable)
-and a message that says what to send instead.
+Refusals are `TooLarge` (too many bytes or pixels) or `UnsupportedImage` (not a JPEG, PNG
+or WebP, corrupt or truncated), with a reason that says what to send instead.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import warnings
 import numpy as np
 from PIL import Image, ImageOps
 
-from service.errors import RequestError
+from handtex.runtime.errors import TooLarge, UnsupportedImage
 
 ACCEPTED_FORMATS = ("JPEG", "PNG", "WEBP")
 ACCEPTED_TEXT = "JPEG, PNG or WebP"
@@ -26,8 +26,13 @@ _ALPHA = {"RGBA", "LA", "PA", "La", "RGBa"}
 EXIF_ORIENTATION = 0x0112  # the EXIF tag; 1 = upright
 
 
-class ImageError(RequestError):
-    """A photo the service will not process: `status` (413 or 415) and the message."""
+def too_large_message(size: int | None, limit: int, what: str = "request body") -> str:
+    """What to say about `what` of `size` bytes (None: not known, only that it is over)."""
+    got = f"{size / 1e6:.1f} MB" if size is not None else "larger than that"
+    return (
+        f"{what} is {got}; the limit is {limit / 1e6:g} MB (HANDTEX_MAX_BYTES): "
+        "send a smaller (e.g. JPEG-compressed or downscaled) image"
+    )
 
 
 def _megapixels(pixels: int) -> str:
@@ -38,33 +43,32 @@ def open_image(data: bytes, max_pixels: int) -> Image.Image:
     """Identify `data` and check its size from the header, without decoding pixels.
 
     Raises:
-        ImageError: 415 if not a JPEG/PNG/WebP, 413 if more than `max_pixels` pixels.
+        UnsupportedImage: not a JPEG/PNG/WebP. TooLarge: more than `max_pixels` pixels.
     """
     if not data:
-        raise ImageError(415, f"the image file is empty; send a {ACCEPTED_TEXT} file")
+        raise UnsupportedImage(f"the image file is empty; send a {ACCEPTED_TEXT} file")
     try:
         with warnings.catch_warnings():
             # Our own limit is checked below; Pillow's warning would only be noise.
             warnings.simplefilter("ignore", Image.DecompressionBombWarning)
             image = Image.open(io.BytesIO(data))
     except Image.DecompressionBombError as err:
-        raise ImageError(
-            413, f"the image is too large to decode ({err}); the limit is {_megapixels(max_pixels)}"
+        raise TooLarge(
+            f"the image is too large to decode ({err}); the limit is {_megapixels(max_pixels)}"
         ) from err
     except Exception as err:  # noqa: BLE001 - whatever Pillow trips on, the bytes are bad
-        raise ImageError(
-            415, f"could not read the upload as an image; send a {ACCEPTED_TEXT} file"
+        raise UnsupportedImage(
+            f"could not read the upload as an image; send a {ACCEPTED_TEXT} file"
         ) from err
     if image.format not in ACCEPTED_FORMATS:
-        raise ImageError(
-            415, f"{image.format or 'this'} images are not supported; send a {ACCEPTED_TEXT} file"
+        raise UnsupportedImage(
+            f"{image.format or 'this'} images are not supported; send a {ACCEPTED_TEXT} file"
         )
     width, height = image.size
     if width < 1 or height < 1:
-        raise ImageError(415, f"the image has no pixels ({width}x{height})")
+        raise UnsupportedImage(f"the image has no pixels ({width}x{height})")
     if width * height > max_pixels:
-        raise ImageError(
-            413,
+        raise TooLarge(
             f"the image is {width}x{height} ({_megapixels(width * height)}); the limit is "
             f"{_megapixels(max_pixels)} (HANDTEX_MAX_PIXELS): downscale it or crop the hand",
         )
@@ -97,7 +101,7 @@ def decode_image(data: bytes, max_pixels: int) -> np.ndarray:
     """Bytes of a JPEG/PNG/WebP -> (H, W, 3) uint8 RGB as the photo is meant to be seen.
 
     Raises:
-        ImageError: 413 (too many pixels) or 415 (unsupported, corrupt or truncated).
+        TooLarge (too many pixels) or UnsupportedImage (unsupported, corrupt or truncated).
     """
     image = open_image(data, max_pixels)
     plain = _decode_plain_jpeg(data, image)
@@ -109,10 +113,9 @@ def decode_image(data: bytes, max_pixels: int) -> np.ndarray:
             image = ImageOps.exif_transpose(image)
         return to_rgb8(image)
     except Image.DecompressionBombError as err:
-        raise ImageError(413, f"the image is too large to decode: {err}") from err
+        raise TooLarge(f"the image is too large to decode: {err}") from err
     except Exception as err:  # noqa: BLE001 - a decoder failing on user bytes is bad input
-        raise ImageError(
-            415,
+        raise UnsupportedImage(
             f"the {image.format} file is truncated or corrupt ({err}); send a complete "
             f"{ACCEPTED_TEXT} file",
         ) from err

@@ -17,7 +17,7 @@ import numpy as np
 import orjson
 from isal import isal_zlib
 
-from service.pipeline import HandsResult, Pipeline, Reconstruction, RenderView
+from handtex.runtime.pipeline import HandsResult, Reconstruction
 
 # ISA-L's deflate (a zlib stream any PNG reader inflates) at its level 1: on a 640 x 480
 # overlay 1.4 ms and 177 kB, against zlib's level 1 at 6.3 ms and 189 kB (this CPU).
@@ -224,40 +224,6 @@ class PendingPNG:
                 )
             )
         return self._bytes
-
-
-class OverlayPNG:
-    """The /reconstruct overlay's PNG, encoded beside the pipeline through its hooks
-    (`Pipeline.reconstruct_hands`): the photo's rows away from the hands deflate once the
-    hands are found (`found`; a guess, `Pipeline.expected_rows`, while the fit leaves a core
-    free), those the meshes miss once every mesh is placed (`placed`, beside the completer),
-    and the rows they are drawn on after drawing (`pending`)."""
-
-    def __init__(self, image_size: tuple[int, int]) -> None:
-        self._image_size = image_size  # (W, H) of the photo
-        self._png: PendingPNG | None = None
-        self._hands = 0
-        self._views: list[RenderView] = []
-
-    def found(self, hands: list, small: np.ndarray) -> None:
-        """on_found: the hands found and the render-scale photo the overlay is drawn on."""
-        rows = Pipeline.expected_rows(hands, self._image_size, len(small))
-        self._png, self._hands = PendingPNG(small, later=rows), len(hands)
-
-    def placed(self, view: RenderView) -> None:
-        """on_view: one hand's mesh is placed; with the last one, the rows are known."""
-        self._views.append(view)
-        if self._png is not None and len(self._views) == self._hands:
-            self._png.narrow(Pipeline.drawn_rows(self._views))
-
-    def pending(self, result: HandsResult) -> PendingPNG | None:
-        """The overlay's PNG once `result.overlay` is drawn (None without an overlay)."""
-        if result.overlay is None:
-            return None
-        if self._png is None:  # no hand was found: the photo itself
-            return PendingPNG(result.overlay)
-        drawn = Pipeline.drawn_rows([rec.view for rec in result.hands])
-        return self._png.finish(result.overlay, changed=drawn)
 
 
 def png_start(

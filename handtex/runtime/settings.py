@@ -1,0 +1,113 @@
+"""What the inference core computes and with which models, read once from the environment
+(prefix `HANDTEX_`) by pydantic-settings: the settings both doors share.
+
+`RuntimeSettings` holds the model folders, onnxruntime threads, the input limits (bytes and
+pixels of a photo) and the pipeline's choices (mesh, texture samples, render size, overlay);
+`load_pipeline(settings)` opens the models and builds the `Pipeline` from them. The HTTP door
+adds its own fields (host, port, API key, ...) in `service.config.Settings`; the batch door
+reads these as they are. `HANDTEX_MODEL_DIR` defaults to the checkout's `models/` when the
+code runs from a source tree, else `./models`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from handtex.runtime.models import load_models
+from handtex.runtime.pipeline import Pipeline
+
+ENV_PREFIX = "HANDTEX_"
+_CHECKOUT = Path(__file__).resolve().parents[2]
+
+
+def default_model_dir() -> Path:
+    """`models/` of the source checkout this package runs from, else `./models`."""
+    if (_CHECKOUT / "pyproject.toml").is_file() and (_CHECKOUT / "models").is_dir():
+        return _CHECKOUT / "models"
+    return Path("models")
+
+
+def env_name(field: str) -> str:
+    """The environment variable that sets `field` (for messages)."""
+    return f"{ENV_PREFIX}{field.upper()}"
+
+
+class RuntimeSettings(BaseSettings):
+    """The core's settings; each field is `HANDTEX_<NAME>` in the environment."""
+
+    # An empty variable (compose's `${HANDTEX_API_KEY:-}`) counts as unset, not as "".
+    model_config = SettingsConfigDict(env_prefix=ENV_PREFIX, extra="ignore", env_ignore_empty=True)
+
+    model_dir: Path = Field(
+        default_factory=default_model_dir,
+        description="folder with regressor.onnx and texture_completer.onnx",
+    )
+    frontend_dir: Path | None = Field(
+        None,
+        description="folder with MediaPipe's palm_detection_full.onnx and hand_landmark_full.onnx "
+        "(default: model_dir/mediapipe if it has them, else the committed models/mediapipe)",
+    )
+    threads: int | None = Field(
+        None, ge=1, description="onnxruntime intra-op threads per model (default: all cores)"
+    )
+    concurrency: int = Field(
+        2, ge=1, description="requests computed at once; the others wait their turn"
+    )
+    max_bytes: int = Field(20_000_000, ge=1, description="largest upload or JSON body, bytes")
+    max_pixels: int = Field(50_000_000, ge=1, description="largest decoded image, pixels")
+    texture_samples: int = Field(
+        4000,
+        ge=0,
+        description="visible pixels /reconstruct feeds the completer (uniform subsample; "
+        "0 = all); the completer was warmed up on 150-6000",
+    )
+    mesh: Literal["fit", "regressor"] = Field(
+        "fit",
+        description="how /reconstruct makes each hand's mesh: fit (our hand fitted to the "
+        "landmark network's keypoints and world landmarks) or regressor (regressor.onnx on "
+        "HaMeR's crop of the hand's box, no fitting)",
+    )
+    keep_observed: bool = Field(
+        True,
+        description="/reconstruct's texture keeps the texels the photo shows (completed only "
+        "where unseen, blended at the border); false returns the completer's output as is",
+    )
+    render_max_side: int = Field(
+        1280,
+        ge=0,
+        description="back-projection and the overlay use the photo downscaled to this longer "
+        "side (0 = full resolution); geometry is always in full-resolution pixels",
+    )
+    overlay_alpha: float = Field(0.8, ge=0.0, le=1.0, description="mesh opacity in the overlay")
+
+
+def load_pipeline(
+    settings: RuntimeSettings,
+    model_dir: Path | None = None,
+    frontend_dir: Path | None = None,
+    threads: int | None = None,
+    concurrency: int | None = None,
+) -> Pipeline:
+    """The models of `settings` opened and the pipeline built on them; each argument given
+    overrides its setting (the batch door's command line does).
+
+    Raises:
+        ModelError: the model folder cannot be served (`load_models`).
+    """
+    s = settings
+    models = load_models(
+        model_dir or s.model_dir, threads or s.threads, frontend_dir or s.frontend_dir
+    )
+    return Pipeline(
+        models,
+        s.texture_samples,
+        s.render_max_side,
+        s.overlay_alpha,
+        concurrency or s.concurrency,
+        s.keep_observed,
+        s.mesh,
+    )
