@@ -98,11 +98,8 @@ class RealPhotos:
         fitted, alone = [], []
         for h in self.hands:
             hand, photo = h["hand"], h["photo"]
-            rec = pipeline.reconstruct_fitted(
-                photo, hand, hand.side, h["box"], texture=False, overlay=False
-            )
-            fitted.append(rec.keypoints_2d)
             height, width = photo.shape[:2]
+            fitted.append(pipeline.fit_hand(hand, hand.side, (width, height)).keypoints_2d)
             focal, _, k = pipeline.full_camera((width, height))
             start = pipeline.keypoint_init(hand, hand.side, (width, height), focal)
             alone.append(hand_keypoints_2d(models.asset, start, k, hand.side))  # as bench real

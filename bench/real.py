@@ -135,6 +135,7 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from handtex.frontend.pipeline import HandFrontEnd
+    from handtex.runtime.errors import NoHandFound
     from handtex.runtime.models import load_models
     from handtex.runtime.pipeline import MESH_REACH, Pipeline, StageTimer
     from handtex.runtime.real_photos import annotated, load_index, read_photo, source_of
@@ -254,7 +255,7 @@ def run(args: argparse.Namespace) -> int:
             h["photo"], "auto", h["box"], "one", texture=False, overlay=False
         )
         mesh["image_regressor"].append(reg.hands[0].keypoints_2d)
-        old = pipeline.reconstruct(h["photo"], "right", h["box"], texture=False, overlay=False)
+        old = pipeline.regress_hand(h["photo"], "right", h["box"])
         mesh["previous_default"].append(old.keypoints_2d)
         res = pipeline.reconstruct_hands(h["photo"], "auto", None, "all", texture=False)
         reach += [mesh_reach(r) for r in res.hands]
@@ -280,9 +281,7 @@ def run(args: argparse.Namespace) -> int:
                     pipeline.reconstruct_hands(
                         h["photo"], "auto", h["box"] if with_box else None, "one", timer=timer
                     )
-                except Exception as err:  # noqa: BLE001 - a missed hand is a 422 here
-                    if getattr(err, "status", None) != 422:
-                        raise
+                except NoHandFound:
                     continue
                 for k, v in timer.total().items():
                     stages.setdefault(k, []).append(v)

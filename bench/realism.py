@@ -23,8 +23,8 @@ right hands), so handedness is scored on both sides. Per configuration:
   white, the network's coloured, presence under each tile.
 
 Beside them the same figures on `--real-root` (the annotated hands of
-`../shared/realhands-dev`, read through `bench.real`; nothing of them is written but the
-numbers). Writes bench/results/<output>.{json,md}.
+`../shared/realhands-dev`, read through `handtex.runtime.real_photos`; nothing of them is
+written but the numbers). Writes bench/results/<output>.{json,md}.
 """
 
 from __future__ import annotations
@@ -309,7 +309,7 @@ def write_sheet(tiles: list[np.ndarray], path: Path, columns: int = 8) -> None:
 
 
 def real_hands(root: Path, frontends: dict) -> dict:
-    """The same figures on the annotated real hands (bench.real's reading of the folder)."""
+    """The same figures on the annotated real hands (`handtex.runtime.real_photos`)."""
     from tqdm import tqdm
 
     from handtex.runtime.real_photos import annotated, load_index, read_photo, source_of

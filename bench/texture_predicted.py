@@ -3,12 +3,13 @@
 Held-out item i of `SyntheticHands(seed)`: its full-image render (`full_image(i)`: the same
 hand, camera and texture as the crop sample, without occluders) goes through the service's
 own default path given the hand's true box: the landmark network inside the box
-(`Pipeline.find_hands`), the keypoint regressor and the fit (`Pipeline.reconstruct_fitted`),
-then the fitted mesh rasterized in the photo and back-projected (`Pipeline.render_view`,
-`Pipeline.samples`). The result is what the completer is given in the service: (u, v, rgb)
-samples with the mesh's registration errors, the render's shading baked in, and background
-where the mesh overhangs the hand. `inner` marks the samples the service keeps in its output
-(`handtex.runtime.pipeline.OBSERVED_ERODE` pixels inside the silhouette).
+(`Pipeline.find_hands`), the keypoint regressor and the fit (`Pipeline.fit_hand`,
+`fitted_hand`), then the fitted mesh rasterized in the photo and back-projected
+(`Pipeline.render_view`, `Pipeline.back_project`). The result is what the completer is given
+in the service: (u, v, rgb) samples with the mesh's registration errors, the render's
+shading baked in, and background where the mesh overhangs the hand. `inner` marks the
+samples the service keeps in its output (`handtex.runtime.pipeline.OBSERVED_ERODE` pixels
+inside the silhouette).
 
 Per item, how good the predicted mesh was: `pck10`, the fitted keypoints' PCK@0.10 against
 the true ones (box's longer side), `on_hand`, the share of the samples whose pixel lies
@@ -78,7 +79,7 @@ def shading_l1(pipeline, view, faces_uv: np.ndarray, texture: np.ndarray) -> flo
     photo-kept texel and the albedo (NaN when the true mesh shows no pixel)."""
     from training.texture.samples import scatter_mean, uv_to_index
 
-    uv, rgb = pipeline.samples(view, faces_uv)
+    uv, rgb = pipeline.back_project(view, pipeline.pixel_uv(view, faces_uv))
     if len(uv) == 0:
         return float("nan")
     index, mean = scatter_mean(uv_to_index(uv), rgb)
@@ -112,9 +113,9 @@ def build(
         height, width = full.image.shape[:2]
         try:
             hand = pipeline.find_hands(full.image, full.bbox)[0]
-            rec = pipeline.reconstruct_fitted(
-                full.image, hand, "right", full.bbox, texture=False, overlay=False
-            )
+            size = (width, height)
+            fitted = pipeline.fit_hand(hand, "right", size)
+            rec = pipeline.fitted_hand(fitted, hand, "right", size, full.bbox)
         except BadInput as err:  # e.g. a box the service refuses: no mesh, no samples
             log.warning("item %d: %s", i, err)
             offset.append(offset[-1])
@@ -122,7 +123,7 @@ def build(
         small = pipeline.downscale(full.image)
         k = intrinsics(rec.focal_length[0], rec.principal_point)
         view = pipeline.render_view(small, rec.vertices, rec.faces, k, (width, height))
-        uv, rgb = pipeline.samples(view, rec.faces_uv)
+        uv, rgb = pipeline.back_project(view, pipeline.pixel_uv(view, rec.faces_uv))
         if view.frags is None or len(uv) == 0:
             offset.append(offset[-1])
             continue

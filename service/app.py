@@ -1,10 +1,10 @@
-"""The HTTP API: `create_app(settings)` builds the FastAPI app (ARCHITECTURE.md section 7).
+"""The HTTP door: `create_app(settings)` builds the FastAPI app (ARCHITECTURE.md section 7).
 
-Routes only parse and check input, call `handtex.runtime.pipeline`, and encode the result; every
-refusal is a 4xx `{"detail": "..."}` that says what to fix (`service.errors`). Models load
-and warm up in a background thread when the app starts, so /healthz answers at once and
-/readyz turns 200 when the models are ready (requests before that get 503 + Retry-After).
-Compute routes are plain `def`s: FastAPI runs them in its thread pool, the pipeline admits
+Routes only parse and check input, call the inference core (`handtex.runtime`; /reconstruct's
+sequence of its steps and encodings is `service.reconstruct`) and answer; every refusal is a
+4xx `{"detail": "..."}` that says what to fix (`service.errors`). What routes depend on, the
+loaded pipeline with its readiness and the API key, is `service.deps`. Compute routes are
+plain `def`s: FastAPI runs them in its thread pool, the pipeline admits
 `HANDTEX_CONCURRENCY` at a time, and onnxruntime sessions are shared (thread-safe).
 """
 
@@ -12,40 +12,36 @@ from __future__ import annotations
 
 import logging
 import math
-import secrets
-import threading
-import time
 from contextlib import asynccontextmanager
 from typing import Annotated, Literal
 
 import numpy as np
 from fastapi import Depends, FastAPI, File, Form, UploadFile
 from fastapi.responses import JSONResponse, Response
-from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
 
 import handtex
 from handtex.runtime.encode import (
-    PendingPNG,
-    TopologyCache,
     b64,
-    hands_json,
     png_bytes,
-    png_start,
-    reconstruction_json,
     server_timing,
 )
-from handtex.runtime.errors import NoHandFound, TooLarge
-from handtex.runtime.glb import hands_glb, reconstruction_glb
+from handtex.runtime.errors import TooLarge
 from handtex.runtime.images import ACCEPTED_TEXT, decode_image, too_large_message
-from handtex.runtime.models import ModelError
-from handtex.runtime.pipeline import Pipeline, StageTimer
-from handtex.runtime.settings import env_name, load_pipeline
+from handtex.runtime.pipeline import HandsResult, StageTimer
+from handtex.runtime.settings import env_name
 from service import errors
 from service.config import Settings
+from service.deps import ServiceState, api_key_dependency
 from service.errors import RequestError
 from service.limits import BodyLimitMiddleware
 from service.metrics import Metrics, MetricsMiddleware
-from service.overlay_png import OverlayPNG
+from service.reconstruct import (
+    GLB_MEDIA_TYPE,
+    EncodeTimer,
+    glb_body,
+    json_body,
+    reconstruct_encoding,
+)
 from service.schemas import (
     CompleteTextureRequest,
     HandsResponse,
@@ -58,7 +54,6 @@ from service.schemas import (
 log = logging.getLogger(__name__)
 
 INCLUDE_CHOICES = ("texture", "overlay")
-GLB_MEDIA_TYPE = "model/gltf-binary"
 DESCRIPTION = """\
 Monocular 3D hand reconstruction with a learned texture prior, served by onnxruntime.
 
@@ -123,6 +118,23 @@ def parse_include(text: str | None) -> set[str]:
     return items
 
 
+def read_upload(image: UploadFile, settings: Settings) -> np.ndarray:
+    """The uploaded photo decoded (`decode_image`), refused when over `max_bytes` or
+    `max_pixels`."""
+    data = image.file.read(settings.max_bytes + 1)
+    if len(data) > settings.max_bytes:
+        raise TooLarge(too_large_message(None, settings.max_bytes, "image"))
+    return decode_image(data, settings.max_pixels)
+
+
+def observe(metrics: Metrics, result: HandsResult, timings: dict[str, float]) -> None:
+    """Count one /reconstruct answer in the metrics: its stages and each hand's samples."""
+    metrics.observe_stages(timings)
+    for rec in result.hands:
+        if rec.texture is not None:
+            metrics.samples.observe(rec.texture_samples)
+
+
 def sample_array(rows: list[list[float]], name: str, width: int) -> np.ndarray:
     """A JSON list of `width`-number samples -> (L, width) float64, or 422 naming the row."""
     for i, row in enumerate(rows):
@@ -170,97 +182,6 @@ def check_samples(req: CompleteTextureRequest, max_samples: int) -> tuple[np.nda
     return uv, rgb / top
 
 
-class ServiceState:
-    """What the routes share: settings, metrics, and the pipeline once models are ready."""
-
-    def __init__(self, settings: Settings, metrics: Metrics):
-        self.settings = settings
-        self.metrics = metrics
-        self.pipeline: Pipeline | None = None
-        self.error: str | None = None
-        self.ready = threading.Event()
-        self.topology = TopologyCache()
-        self._thread: threading.Thread | None = None
-
-    def start_loading(self) -> None:
-        if self._thread is None:
-            self._thread = threading.Thread(target=self.load, name="handtex-load", daemon=True)
-            self._thread.start()
-
-    def load(self) -> None:
-        """Load and warm up the models (runs in a background thread). A failure is kept in
-        `error`, which /readyz and the compute routes report."""
-        s = self.settings
-        try:
-            pipeline = load_pipeline(s)
-            ms = pipeline.models.warm_up()
-            # One whole request's worth of work, so the first user does not pay for lazy
-            # imports (trimesh alone takes ~0.3 s) and first-touch allocations.
-            # The default path (a given box: landmarks, the keypoint regressor and the fit
-            # or the regressor, texture, overlay), and the detector.
-            grey = np.full((256, 256, 3), 128, np.uint8)
-            pipeline.find_hands(grey, hands="all")
-            result = pipeline.reconstruct_hands(grey, "right", np.array([64.0, 64.0, 192.0, 192.0]))
-            rec = result.hands[0]
-            reconstruction_glb(rec.vertices, rec.faces, rec.uvs, rec.faces_uv, rec.texture)
-            png_bytes(result.overlay)
-        except ModelError as err:
-            self.error = str(err)
-            log.error("models not loaded: %s", err)
-            return
-        except Exception as err:  # noqa: BLE001 - a dead loader thread would hang /readyz
-            self.error = f"warm-up failed ({type(err).__name__}: {err}); see the server log"
-            log.exception("warm-up failed")
-            return
-        self.pipeline = pipeline
-        self.ready.set()
-        self.metrics.ready.set(1)
-        log.info("ready: warm-up %s ms", {k: round(v) for k, v in ms.items()})
-
-    def wait_ready(self, timeout: float | None = None) -> bool:
-        return self.ready.wait(timeout)
-
-    def require_pipeline(self) -> Pipeline:
-        if self.pipeline is None:
-            why = self.error or "the models are still loading; retry when GET /readyz is 200"
-            raise _NotReady(why)
-        return self.pipeline
-
-
-class _NotReady(RequestError):
-    def __init__(self, why: str):
-        super().__init__(503, why, headers={"Retry-After": "1"})
-
-
-def _api_key_dependency(settings: Settings):
-    """A dependency that answers 401 unless the request carries the configured API key."""
-    header = APIKeyHeader(
-        name="X-API-Key", auto_error=False, description="the key set in HANDTEX_API_KEY"
-    )
-    bearer = HTTPBearer(auto_error=False, description="alternatively: Authorization: Bearer")
-    expected = settings.api_key.get_secret_value().encode() if settings.api_key else b""
-
-    # Defaults, not Annotated: the annotations are strings (future import) and could not
-    # see these closure variables.
-    def require_api_key(
-        key: str | None = Depends(header),  # noqa: B008
-        auth: HTTPAuthorizationCredentials | None = Depends(bearer),  # noqa: B008
-    ) -> None:
-        supplied = key or (auth.credentials if auth else None)
-        if not supplied:
-            raise RequestError(
-                401,
-                "missing API key: send it in the X-API-Key header (or Authorization: Bearer <key>)",
-            )
-        if not secrets.compare_digest(supplied.encode(), expected):
-            raise RequestError(
-                401,
-                "wrong API key: check the X-API-Key header against the server's HANDTEX_API_KEY",
-            )
-
-    return require_api_key
-
-
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The service app. Models load in the background when the app starts (its lifespan)."""
     settings = settings or Settings()
@@ -279,7 +200,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     errors.install(app)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_bytes)
     app.add_middleware(MetricsMiddleware, metrics=metrics, router=app.router)
-    guarded = [Depends(_api_key_dependency(settings))] if settings.api_key else []
+    guarded = [Depends(api_key_dependency(settings))] if settings.api_key else []
 
     @app.post(
         "/reconstruct",
@@ -333,77 +254,23 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             Form(alias="format", description="json, or glb: a textured glTF binary"),
         ] = "json",
     ) -> Response:
-        """Reconstruct the hands in `image` (module docstring of handtex.runtime.pipeline)."""
+        """Reconstruct the hands in `image` (docs/pipeline.md)."""
         timer = StageTimer()
         pipeline = state.require_pipeline()
         box = parse_bbox(bbox)
-        wanted = parse_include(include)
-        if output_format == "glb":
-            wanted = {"texture"}  # a GLB is always textured; no overlay in it
+        wanted = parse_include(include) if output_format == "json" else {"texture"}
         with timer.stage("decode"):
-            data = image.file.read(settings.max_bytes + 1)
-            if len(data) > settings.max_bytes:
-                raise TooLarge(too_large_message(None, settings.max_bytes, "image"))
-            photo = decode_image(data, settings.max_pixels)
-        textures: list[PendingPNG | None] = []
-        overlay = OverlayPNG((photo.shape[1], photo.shape[0]))
-
-        def encode_textures(recs: list) -> None:  # deflating while the overlay is drawn
-            textures[:] = png_start([r.texture if "texture" in wanted else None for r in recs])
-
-        json_out = output_format == "json"
+            photo = read_upload(image, settings)
         with pipeline.slot(timer):
-            result = pipeline.reconstruct_hands(
-                photo,
-                side,
-                box,
-                hands,
-                texture="texture" in wanted,
-                overlay="overlay" in wanted,
-                timer=timer,
-                on_found=overlay.found if json_out and "overlay" in wanted else None,
-                on_view=overlay.placed if json_out and "overlay" in wanted else None,
-                on_textures=encode_textures if json_out else None,
+            encoded = reconstruct_encoding(
+                pipeline, photo, side, box, hands, wanted, output_format == "json", timer
             )
-        if output_format == "glb" and not result.hands:
-            raise NoHandFound(
-                "no hand found in the photo, so there is no mesh for a "
-                "GLB; send a photo with a visible hand or give its "
-                "bbox"
-            )
-        # The encode stage ends once the JSON is written (its `timings_ms`, the body's last
-        # key, is read then), so the timings the response reports include its own encoding.
-        encode_start = time.perf_counter()
-        taken: dict[str, float] = {}
-
-        def timings() -> dict[str, float]:
-            if not taken:
-                timer.add("encode", 1000.0 * (time.perf_counter() - encode_start))
-                taken.update(timer.total())
-            return taken
-
+        timings = EncodeTimer(timer)
         if output_format == "glb":
-            body = hands_glb(
-                [
-                    (
-                        f"hand_{i}_{rec.side}",
-                        (rec.vertices, rec.faces, rec.uvs, rec.faces_uv, rec.texture),
-                    )
-                    for i, rec in enumerate(result.hands)
-                ]
-            )
+            body = glb_body(encoded.result)
         else:
-            over = overlay.pending(result)
-            if hands == "all":
-                body = hands_json(result, state.topology, textures, over, timings)
-            else:
-                body = reconstruction_json(
-                    result.hands[0], state.topology, textures[0], over, timings
-                )
-        metrics.observe_stages(timings())
-        for rec in result.hands:
-            if rec.texture is not None:
-                metrics.samples.observe(rec.samples)
+            body = json_body(encoded, hands, state.topology, timings)
+        observe(metrics, encoded.result, timings())
         headers = {"Server-Timing": server_timing(timings())}
         if output_format == "glb":
             name = "hands.glb" if hands == "all" else "hand.glb"

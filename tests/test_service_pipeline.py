@@ -1,6 +1,6 @@
-"""handtex.runtime.pipeline on tiny ONNX models: left hands by mirroring, the camera and keypoints,
-back-projection equal to handtex's, window rasterization equal to full-image rasterization,
-the numpy vertex normals equal to torch's, and the GLB."""
+"""handtex.runtime.pipeline on tiny ONNX models: left hands by mirroring, the camera and
+keypoints, back-projection equal to handtex's, window rasterization equal to full-image
+rasterization, the numpy vertex normals equal to torch's, and the GLB."""
 
 import io
 import json
@@ -16,12 +16,13 @@ from scipy.spatial.transform import Rotation
 
 from handtex.back_project import back_project
 from handtex.camera import apply_affine, bbox_to_crop, crop_matrix, intrinsics, invert_affine
+from handtex.hand_layer import matrix_to_axis_angle
 from handtex.mesh import vertex_normals
 from handtex.mirror import mirror_axis_angle, mirror_points, mirror_rotmat
 from handtex.raster import project, rasterize
 from handtex.runtime.glb import OPENCV_TO_GLTF, reconstruction_glb, split_seams
 from handtex.runtime.models import load_models
-from handtex.runtime.pipeline import AMBIENT, DIFFUSE, Pipeline, rotmat_to_axis_angle
+from handtex.runtime.pipeline import AMBIENT, DIFFUSE, Pipeline, Reconstruction
 from training.render.normals import vertex_normals as vertex_normals_torch
 
 DATA = Path(__file__).parent / "data"
@@ -39,13 +40,27 @@ def photo():
     return image, bbox
 
 
+def regressed(
+    pipe: Pipeline, image: np.ndarray, side: str = "right", bbox=None, overlay: bool = True
+) -> Reconstruction:
+    """One hand through the image regressor and every step after it, as a door sequences
+    them (`Pipeline.reconstruct_hands` without the front end)."""
+    rec = pipe.regress_hand(image, side, bbox)
+    small = pipe.downscale(image)
+    view = pipe.render(small, rec)
+    pipe.add_texture(rec, view, pipe.texture_hand(view, rec, shade=overlay))
+    if overlay:
+        rec.overlay = pipe.composite(small.copy(), [rec])
+    return rec
+
+
 def test_left_hand_is_the_mirrored_right_hand(models, photo):
     image, bbox = photo
     width = image.shape[1]
     pipe = Pipeline(models)
-    left = pipe.reconstruct(image, "left", bbox)
+    left = regressed(pipe, image, "left", bbox)
     mirrored_box = np.array([width - bbox[2], bbox[1], width - bbox[0], bbox[3]])
-    right = pipe.reconstruct(np.ascontiguousarray(image[:, ::-1]), "right", mirrored_box)
+    right = regressed(pipe, np.ascontiguousarray(image[:, ::-1]), "right", mirrored_box)
     # The regressor saw the same crop both times; mirroring its outputs back is exact.
     np.testing.assert_allclose(left.vertices, mirror_points(right.vertices), atol=1e-5)
     np.testing.assert_allclose(left.joints, mirror_points(right.joints), atol=1e-5)
@@ -60,7 +75,8 @@ def test_left_hand_is_the_mirrored_right_hand(models, photo):
     assert (left.faces == right.faces[:, [0, 2, 1]]).all()
     assert (left.faces_uv == right.faces_uv[:, [0, 2, 1]]).all()
     # Both see the same hand pixels, so both complete (nearly) the same texture.
-    assert left.samples > 100 and abs(left.samples - right.samples) < 0.05 * right.samples
+    n_left, n_right = left.texture_samples, right.texture_samples
+    assert n_left > 100 and abs(n_left - n_right) < 0.05 * n_right
 
 
 def test_axis_angle_of_mirrored_rotations():
@@ -68,15 +84,15 @@ def test_axis_angle_of_mirrored_rotations():
     rotations = rotations * torch.det(rotations)[:, None, None]  # det +1
     r = rotations.numpy()
     np.testing.assert_allclose(
-        rotmat_to_axis_angle(mirror_rotmat(r)),
-        mirror_axis_angle(rotmat_to_axis_angle(r)),
+        matrix_to_axis_angle(mirror_rotmat(r)),
+        mirror_axis_angle(matrix_to_axis_angle(r)),
         atol=1e-9,
     )
 
 
 def test_keypoints_are_joints_through_the_camera_and_match_the_crop(models, photo):
     image, bbox = photo
-    rec = Pipeline(models).reconstruct(image, "right", bbox, texture=False, overlay=False)
+    rec = Pipeline(models).regress_hand(image, "right", bbox)
     k = intrinsics(rec.focal_length[0], rec.principal_point)
     np.testing.assert_allclose(rec.keypoints_2d, project(rec.joints, k)[:, :2], atol=1e-6)
     # The regressor's own crop-pixel keypoints, carried back to the photo, agree up to the
@@ -92,7 +108,7 @@ def test_keypoints_are_joints_through_the_camera_and_match_the_crop(models, phot
 
 def test_without_a_box_the_photo_is_the_crop(models, photo):
     image, _ = photo
-    rec = Pipeline(models).reconstruct(image, texture=False, overlay=False)
+    rec = Pipeline(models).regress_hand(image)
     centre, side = bbox_to_crop(rec.bbox)
     np.testing.assert_allclose(centre, [320, 240])
     assert side == pytest.approx(640)
@@ -101,10 +117,10 @@ def test_without_a_box_the_photo_is_the_crop(models, photo):
 def test_samples_are_handtex_back_projection(models, photo):
     image, bbox = photo
     pipe = Pipeline(models, texture_samples=0, render_max_side=0)
-    rec = pipe.reconstruct(image, "right", bbox, texture=False, overlay=False)
+    rec = pipe.regress_hand(image, "right", bbox)
     k = intrinsics(rec.focal_length[0], rec.principal_point)
     view = pipe.render_view(image, rec.vertices, rec.faces, k)
-    uv, rgb = pipe.samples(view, rec.faces_uv)
+    uv, rgb = pipe.back_project(view, pipe.pixel_uv(view, rec.faces_uv))
     want = back_project(
         image, rec.vertices, rec.faces, k, rec.uvs, rec.faces_uv, erode=1, cull_backfaces=True
     )
@@ -120,45 +136,46 @@ def test_samples_are_handtex_back_projection(models, photo):
     assert (full.face_id >= 0).sum() == (view.frags.face_id >= 0).sum()
 
 
-def test_a_view_interpolates_uv_once_per_faces_uv(models, photo):
+def test_pixel_uv_follows_the_corners_it_is_given(models, photo):
     image, bbox = photo
     pipe = Pipeline(models, render_max_side=0)
-    rec = pipe.reconstruct(image, "right", bbox, texture=False, overlay=False)
-    k = intrinsics(rec.focal_length[0], rec.principal_point)
-    view = pipe.render_view(image, rec.vertices, rec.faces, k)
-    first = pipe.pixel_uv(view, rec.faces_uv)
-    assert pipe.pixel_uv(view, rec.faces_uv) is first  # cached
+    rec = pipe.regress_hand(image, "right", bbox)
+    view = pipe.render(image, rec)
+    uv = pipe.pixel_uv(view, rec.faces_uv)
+    assert uv.shape == (int(view.frags.mask.sum()), 2) and ((uv >= 0) & (uv <= 1)).all()
     other = rec.faces_uv[:, ::-1].copy()  # another corner order: another interpolation
-    fresh = pipe.pixel_uv(pipe.render_view(image, rec.vertices, rec.faces, k), other)
-    np.testing.assert_array_equal(pipe.pixel_uv(view, other), fresh)
-    assert len(first) == int(view.frags.mask.sum())
+    assert not np.allclose(pipe.pixel_uv(view, other), uv)
+    np.testing.assert_array_equal(pipe.pixel_uv(view, rec.faces_uv), uv)
 
 
-def test_overlay_shading_is_worked_out_once_per_view(models, photo):
+def test_the_overlay_is_the_texture_shaded_from_the_camera(models, photo):
     image, bbox = photo
-    pipe = Pipeline(models, render_max_side=0)
+    pipe = Pipeline(models, render_max_side=0, overlay_alpha=1.0)
     result = pipe.reconstruct_hands(image, "right", np.asarray(bbox, float), "one")
     rec = result.hands[0]
-    cached = rec.view._shade  # computed while the completer ran
-    assert cached is not None and len(cached) == int(rec.view.frags.mask.sum())
+    shade = rec.textured.shade  # worked out while the completer ran
     k = intrinsics(rec.focal_length[0], rec.principal_point)
-    fresh = pipe.pixel_shade(
-        pipe.render_view(image, rec.vertices, rec.faces, k), rec.vertices, rec.faces
-    )
-    np.testing.assert_array_equal(cached, fresh)
-    assert pipe.pixel_shade(rec.view, rec.vertices, rec.faces) is cached
-    assert ((cached >= AMBIENT) & (cached <= AMBIENT + DIFFUSE + 1e-12)).all()
+    fresh = pipe.render_view(image, rec.vertices, rec.faces, k)
+    np.testing.assert_array_equal(shade, pipe.pixel_shade(fresh, rec.vertices, rec.faces))
+    assert ((shade >= AMBIENT) & (shade <= AMBIENT + DIFFUSE + 1e-12)).all()
+    # Fully opaque, the overlay's hand pixels are the texture at their UV times the shade.
+    from handtex.raster import sample_texture
+
+    colour = sample_texture(rec.texture, pipe.pixel_uv(fresh, rec.faces_uv))
+    want = np.round(np.clip(colour * shade, 0.0, 1.0) * 255.0)
+    drawn = result.overlay.reshape(-1, 3)[fresh.pixels]
+    np.testing.assert_array_equal(drawn, want)
 
 
 def test_subsampling_and_downscaling(models, photo):
     image, bbox = photo
     full = Pipeline(models, texture_samples=0, render_max_side=0)
     small = Pipeline(models, texture_samples=300, render_max_side=320)
-    a = full.reconstruct(image, "right", bbox)
-    b = small.reconstruct(image, "right", bbox)
+    a = regressed(full, image, "right", bbox)
+    b = regressed(small, image, "right", bbox)
     np.testing.assert_allclose(a.vertices, b.vertices)  # geometry never depends on it
     assert a.overlay.shape == (480, 640, 3) and b.overlay.shape == (240, 320, 3)
-    assert b.samples == 300 < a.samples
+    assert b.texture_samples == 300 < a.texture_samples
     assert a.texture.shape == b.texture.shape == (224, 224, 3)
     assert 0 <= a.texture.min() and a.texture.max() <= 1
     # The overlay changed the hand's pixels only.
@@ -183,7 +200,7 @@ def test_numpy_vertex_normals_match_torch(models):
 
 def test_glb_round_trip(models, photo):
     image, bbox = photo
-    rec = Pipeline(models).reconstruct(image, "left", bbox, overlay=False)
+    rec = regressed(Pipeline(models), image, "left", bbox, overlay=False)
     data = reconstruction_glb(rec.vertices, rec.faces, rec.uvs, rec.faces_uv, rec.texture)
     assert data[:4] == b"glTF"
     scene = trimesh.load(io.BytesIO(data), file_type="glb", process=False)
@@ -242,7 +259,7 @@ def test_all_hands_share_one_overlay_and_keep_their_sides(models, photo):
     changed = np.abs(result.overlay.astype(int) - image).sum(-1) > 0
     assert changed[:, :240].any() and changed[:, 240:].any()  # both hands drawn
     for rec in result.hands:  # each hand alone draws only inside its own half
-        alone = pipe.overlay(rec.view, rec.vertices, rec.faces, rec.faces_uv, rec.texture)
+        alone = pipe.composite(image.copy(), [rec])
         mine = np.abs(alone.astype(int) - image).sum(-1) > 0
         assert (changed | ~mine).all()
         half = slice(0, 240) if rec.side == "left" else slice(240, 480)
@@ -275,12 +292,13 @@ def test_texture_keeps_the_texels_the_photo_shows(models, photo):
     from handtex.observed_texture import splat_texels
 
     image, bbox = photo
-    kept = Pipeline(models).reconstruct(image, "right", bbox, overlay=False)
-    raw = Pipeline(models, keep_observed=False).reconstruct(image, "right", bbox, overlay=False)
+    kept = regressed(Pipeline(models), image, "right", bbox, overlay=False)
+    raw = regressed(Pipeline(models, keep_observed=False), image, "right", bbox, overlay=False)
     view = kept.view
     from handtex.runtime.pipeline import OBSERVED_ERODE
 
-    uv, rgb = Pipeline(models).samples(view, kept.faces_uv, OBSERVED_ERODE)
+    pipe = Pipeline(models)
+    uv, rgb = pipe.back_project(view, pipe.pixel_uv(view, kept.faces_uv), OBSERVED_ERODE)
     colour, count = splat_texels(uv, rgb, kept.texture.shape[0])
     seen = count > 0
     mean = colour[seen] / count[seen][:, None]
@@ -350,14 +368,7 @@ def test_fitted_mesh_meets_the_front_end_keypoints(
     )
     timer = StageTimer()
     pipe = Pipeline(models)
-    rec = pipe.reconstruct_fitted(
-        np.zeros((height, width, 3), np.uint8),
-        hand,
-        side,
-        texture=False,
-        overlay=False,
-        timer=timer,
-    )
+    rec = pipe.place_hand(np.zeros((height, width, 3), np.uint8), hand, side, timer=timer)
     assert ("keypoint_regressor" in timer.ms) == (start == "keypoint_regressor")
     assert np.abs(rec.keypoints_2d - uv).max() < 1.0
     assert rec.fit.residual_px_after < 0.5 and rec.side == side

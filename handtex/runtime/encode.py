@@ -402,7 +402,7 @@ def _hand_text(
             "hand_pose": _rounded(rec.hand_pose.reshape(-1), 6),
             "betas": _rounded(rec.betas.reshape(-1), 6),
         },
-        "texture_samples": int(rec.samples),
+        "texture_samples": int(rec.texture_samples),
     }
     topology = cache.text(rec.side, rec.faces, rec.uvs, rec.faces_uv)
     # The images last: written while they deflate, the rest costs no time of its own.

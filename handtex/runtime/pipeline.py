@@ -1,56 +1,9 @@
 """Photo (+ hand box) -> hands: mesh, camera, MANO parameters, completed texture, overlay.
 
-Numpy only. The steps, each timed (`StageTimer`), each one of `handtex`'s documented
-conventions:
-
-0. hands (`find_hands`, ARCHITECTURE.md section 5b): without a box, MediaPipe's palm
-   detector finds every hand and its landmark network gives each one's 21 keypoints,
-   handedness and presence (`handtex.frontend`); with a box, the landmark network reads the
-   hand inside it. The side is the landmark network's call unless the caller gives one, and
-   the hand box is the box of the 21 keypoints (HaMeR's demo crops around its keypoint
-   detector's box the same way) or the caller's box.
-1-2 (default, `mesh="fit"`): our hand model fitted to the front end's 21 keypoints and
-   metric world landmarks by a few Levenberg-Marquardt steps under the pose prior
-   (`handtex.fit`), started from the keypoint regressor (`keypoint_regressor.onnx`: the
-   front end's outputs -> pose, shape, camera) or, without that model, from the landmarks
-   by Kabsch and bone-direction IK; in HaMeR's full-image camera below; left hands are
-   mirrored into right ones for the regressor and inside the fit.
-1. (`mesh="regressor"`) crop: HaMeR's square crop around the box
-   (`handtex.camera.bbox_to_crop`, side 2 x the box's longer side), warped to the
-   regressor's input size. (`reconstruct` without a box, kept for callers that want it,
-   takes the photo's centred square, side max(W, H), and reports the box whose HaMeR crop it
-   is.) Left hands: the crop is mirrored (`crop_matrix(flip=True)`), the regressor sees a
-   right hand, and its outputs are mirrored back (`handtex.mirror`: points x -> -x,
-   rotations M R M, face winding reversed, weak-perspective tx -> -tx).
-2. (`mesh="regressor"`) regressor (ONNX). Its `vertices`/`joints` are not translated; the
-   translation for the full photo comes from its weak-perspective camera by
-   `cam_crop_to_full`, with HaMeR's full-image camera (focal 5000 / 256 x max(W, H),
-   principal point at the image centre), the camera the fit uses too. `keypoints_2d` are
-   `joints_3d` projected through that camera, in full-image pixels, so they agree with the
-   returned mesh and camera.
-3. rasterize (`handtex.raster`) the mesh in the photo, downscaled to `render_max_side`
-   (pixel coordinates and the intrinsics scale together; edges at 0 and W stay put), inside
-   the window of the projected mesh only, so a 50 MP photo costs what its hand costs; and
-   the mesh's outside only (back faces culled): through the open wrist a photo shows the
-   forearm, whose colours belong to no texel of the hand's far side (drawing both windings,
-   as the training renders do, would paint them there), and culling halves the work.
-4. back-project: each visible pixel more than one pixel inside the silhouette gives a
-   (u, v, r, g, b) sample (`handtex.back_project`'s definition, from the same fragments),
-   uniformly subsampled to `texture_samples` for the completer (warmed up on 150-6000).
-5. completer (ONNX) -> (T, T, 3) texture in [0, 1], row 0 at v = 1. No visible pixel (the
-   hand left the photo): one padding sample, so the completer returns its prior. Then the
-   texels the photo shows are put back (`handtex.observed_texture.keep_observed`, from all
-   visible pixels more than OBSERVED_ERODE pixels inside the silhouette): the texture is
-   the photo's where seen, completed only where unseen, blended over a few texels at the
-   border.
-6. overlay: the textured mesh, Lambert-shaded from the camera so its shape stays visible
-   on top of the very colours it was textured with, blended over the (downscaled) photo;
-   several hands share one overlay, drawn far to near.
-
-Video (`service.batch.video`) calls `reconstruct_hands` with the hands it tracked (`found`,
-step 0 skipped) and a `HandHooks` per hand: the fit's start (the previous frame's fit), a
-refinement of the fit (temporal smoothing) and a `TexelMemory` (the texture accumulated over
-frames); without hooks every step is as above.
+Numpy only; the steps (find the hands, fit or regress each mesh, rasterize it, back-project
+the visible pixels, complete the texture, keep the observed texels, draw the overlay) and
+their conventions are written out in docs/pipeline.md. `Pipeline` holds the loaded models
+and the settings; each step is timed by the caller's `StageTimer`.
 """
 
 from __future__ import annotations
@@ -67,7 +20,6 @@ from functools import cached_property
 import cv2
 import numpy as np
 from PIL import Image
-from scipy.spatial.transform import Rotation
 
 from handtex.back_project import background_distance
 from handtex.camera import (
@@ -82,6 +34,7 @@ from handtex.camera import (
 )
 from handtex.fit import FitResult, HandFitter, HandParams
 from handtex.frontend.pipeline import Hand, HandFrontEnd
+from handtex.hand_layer import matrix_to_axis_angle
 from handtex.mesh import vertex_normals
 from handtex.mirror import mirror_faces, mirror_keypoints_2d, mirror_points, mirror_rotmat
 from handtex.observed_texture import blend_observed, observed_texture
@@ -154,10 +107,11 @@ class Reconstruction:
             model-frame mesh to place it in the camera.
         global_orient: (3,) axis-angle; hand_pose: (15, 3) axis-angle, MANO order; betas (10,).
         texture: (T, T, 3) float in [0, 1] or None. overlay: (h, w, 3) uint8 or None.
-        samples: visible pixels given to the completer.
+        texture_samples: visible pixels given to the completer.
         hand: what the front end saw (landmarks, presence, handedness), None without it.
         fit: the fit's result (residuals, iterations) when the mesh was fitted.
         view: where the mesh is in the downscaled photo (for a shared overlay), or None.
+        textured: what `Pipeline.texture_hand` read and made of `view`, or None.
         timings_ms: this hand's stages.
     """
 
@@ -178,10 +132,11 @@ class Reconstruction:
     betas: np.ndarray
     texture: np.ndarray | None = None
     overlay: np.ndarray | None = None
-    samples: int = 0
+    texture_samples: int = 0
     hand: Hand | None = None
     fit: FitResult | None = field(default=None, repr=False)
     view: RenderView | None = field(default=None, repr=False)
+    textured: HandTexture | None = field(default=None, repr=False)
     timings_ms: dict[str, float] = field(default_factory=dict)
 
 
@@ -192,25 +147,26 @@ TexelMemory = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
 @dataclass
-class HandHooks:
-    """Per-hand state a caller threads through the pipeline (a video track's), all optional.
+class HandTexture:
+    """One hand's texture from the pixels of its view (`Pipeline.texture_hand`).
 
-    init: the fit's start instead of the keypoint regressor's (e.g. the previous frame's).
-    refine_fit: applied to the fit's result before texturing (e.g. temporal smoothing).
-    texels: `TexelMemory`: the texture is completed from and keeps what it returns.
-    complete: called instead of `Pipeline.complete` (uv (L, 2), rgb (L, 3)) -> (T, T, 3),
-        e.g. a video track's, which runs the completer only every few frames.
+    Attributes:
+        texture: (T, T, 3) float in [0, 1], row 0 at v = 1.
+        samples: how many visible pixels the completer read.
+        uv: (L, 2) UV at the view's foreground pixels (`RenderView.foreground`).
+        shade: (L, 1) the overlay's shading at those pixels, or None when not asked for.
     """
 
-    init: HandParams | None = None
-    refine_fit: Callable[[FitResult], FitResult] | None = None
-    texels: TexelMemory | None = None
-    complete: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
+    texture: np.ndarray
+    samples: int
+    uv: np.ndarray
+    shade: np.ndarray | None = None
 
 
 @dataclass
 class HandsResult:
-    """Every hand reconstructed from one photo (`Pipeline.reconstruct_hands`).
+    """Every hand reconstructed from one photo (`Pipeline.reconstruct_hands`, or a door's
+    own sequence of its steps).
 
     Attributes:
         image_size: (W, H). hands: by decreasing presence. overlay: (h, w, 3) uint8 with all
@@ -262,10 +218,24 @@ def hand_box(bbox: np.ndarray | None, image_size: tuple[int, int]) -> np.ndarray
     return np.array([w / 2 - half, h / 2 - half, w / 2 + half, h / 2 + half])
 
 
-def rotmat_to_axis_angle(rotmat: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) rotation matrices -> (..., 3) axis-angle (nearest rotation if not exact)."""
-    flat = np.asarray(rotmat, np.float64).reshape(-1, 3, 3)
-    return Rotation.from_matrix(flat).as_rotvec().reshape(*rotmat.shape[:-2], 3)
+def check_choice(name: str, value: str, choices: Sequence[str]) -> str:
+    """`value` if it is one of `choices`, else `BadInput` naming them ("side: expected
+    'auto', 'right' or 'left', got 'up'")."""
+    if value not in choices:
+        quoted = [repr(c) for c in choices]
+        listed = ", ".join(quoted[:-1]) + f" or {quoted[-1]}" if len(quoted) > 1 else quoted[0]
+        raise BadInput(f"{name}: expected {listed}, got {value!r}")
+    return value
+
+
+def hand_side(hand: Hand, side: str) -> str:
+    """The side to reconstruct a found hand as: its handedness for "auto", else `side`."""
+    return hand.side if side == "auto" else side
+
+
+def size_of(image: np.ndarray) -> tuple[int, int]:
+    """(W, H) of an (H, W, ...) image."""
+    return int(image.shape[1]), int(image.shape[0])
 
 
 def subsample(count: int, keep: int, seed: int = 0) -> np.ndarray:
@@ -287,7 +257,7 @@ class RenderView:
         scale: (sx, sy) render pixels per photo pixel.
 
     The back-projected samples, the kept texels and the overlay all read the mesh's pixels
-    of one view: `foreground` and `Pipeline.pixel_uv` compute them once per view.
+    of one view, `foreground` (computed once per view, from its own fragments).
     """
 
     image: np.ndarray
@@ -295,8 +265,6 @@ class RenderView:
     window: tuple[int, int, int, int]
     frags: Fragments | None
     scale: tuple[float, float]
-    _uv: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
-    _shade: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def rows(self) -> tuple[int, int]:
@@ -346,7 +314,7 @@ class Pipeline:
         self.render_max_side = render_max_side
         self.overlay_alpha = overlay_alpha
         self._slots = threading.BoundedSemaphore(concurrency)
-        # One helper thread per request computed at once (`texture_and_overlay`).
+        # One helper thread per request computed at once (`texture_hand`).
         self._helper = ThreadPoolExecutor(max(1, concurrency), thread_name_prefix="handtex-tex")
         asset = models.asset
         self._topology = {
@@ -407,8 +375,7 @@ class Pipeline:
         With `bbox` (4,): the one hand in it. Without: every hand the detector finds, or for
         `hands="one"` the most confident (a 422 when there is none: nothing to reconstruct).
         """
-        if hands not in HANDS_CHOICES:
-            raise BadInput(f"hands: expected 'one' or 'all', got {hands!r}")
+        check_choice("hands", hands, HANDS_CHOICES)
         timer = timer or StageTimer()
         height, width = image.shape[:2]
         box = None if bbox is None else check_bbox(bbox, (width, height))
@@ -444,216 +411,106 @@ class Pipeline:
         texture: bool = True,
         overlay: bool = True,
         timer: StageTimer | None = None,
-        found: list[Hand] | None = None,
-        hooks: Sequence[HandHooks] | None = None,
-        on_found: Callable[[list[Hand], np.ndarray], None] | None = None,
-        on_view: Callable[[RenderView], None] | None = None,
-        on_textures: Callable[[list[Reconstruction]], None] | None = None,
     ) -> HandsResult:
-        """Steps 0-6 for every hand `find_hands` gives (one overlay with all of them).
+        """Every step for every hand `find_hands` gives, one overlay with all of them: the
+        plain sequence of the steps below, for callers that need nothing between them (the
+        batch door's photos, the benchmarks). The HTTP door sequences the same steps itself
+        to encode between them (service.reconstruct).
 
         Args:
+            image: (H, W, 3) uint8 RGB photo.
             side: "auto" (each hand's handedness), "right" or "left" (every hand).
             bbox: (4,) the hand's box x1, y1, x2, y2 in pixels, or None to detect.
-            hands: "one" or "all". texture, overlay: what to compute.
-            found: the hands already found (e.g. tracked from the previous video frame):
-                step 0 is skipped. hooks: one `HandHooks` per found hand (mesh="fit").
-            on_found: called with the hands found and the render-scale photo their overlay
-                is drawn on, before any mesh is made (the service starts encoding the
-                overlay's rows away from the hands then: `expected_rows`).
-            on_view: called with each hand's `RenderView` once its mesh is rasterized and
-                back-projected, before the completer runs (the service then knows the rows
-                the hands are drawn on, `RenderView.rows`, and starts encoding the others).
-            on_textures: called with the hands once their textures are done, before the
-                overlay is drawn (the service starts encoding the textures then).
+            hands: "one" or "all". texture, overlay: what to return (an overlay is drawn
+                with the texture, which is then computed either way).
         """
-        if side not in SIDE_CHOICES:
-            raise BadInput(f"side: expected 'auto', 'right' or 'left', got {side!r}")
+        check_choice("side", side, SIDE_CHOICES)
         timer = timer or StageTimer()
-        height, width = image.shape[:2]
-        if found is None:
-            found = self.find_hands(image, bbox, hands, timer)
-        if hooks is not None and len(hooks) != len(found):
-            raise ValueError(f"hooks: {len(hooks)} for {len(found)} hands")
-        small = None
-        if (texture or overlay) and found:
-            with timer.stage("downscale"):
-                small = self.downscale(image)
-            if on_found is not None:
-                on_found(found, small)
-        # The overlay's canvas, copied from the photo on the helper thread while the hands are
-        # fitted (numpy copies without the GIL; the fit leaves a core free).
-        canvas = self._helper.submit(np.copy, small) if overlay and small is not None else None
+        found = self.find_hands(image, bbox, hands, timer)
+        small = self.timed_downscale(image, timer) if (texture or overlay) and found else None
         recs = []
-        for i, hand in enumerate(found):
+        for hand in found:
             own = StageTimer()
-            hand_side = hand.side if side == "auto" else side
-            if self.mesh == "fit":
-                rec = self.reconstruct_fitted(
-                    image,
-                    hand,
-                    hand_side,
-                    bbox,
-                    texture=texture or overlay,
-                    overlay=False,
-                    shade=overlay,
-                    timer=own,
-                    small=small,
-                    hooks=hooks[i] if hooks else None,
-                    on_view=on_view,
-                )
-            else:
-                rec = self.reconstruct(
-                    image,
-                    hand_side,
-                    bbox if bbox is not None else hand.bbox,
-                    texture=texture or overlay,
-                    overlay=False,
-                    timer=own,
-                    shade=overlay,
-                    small=small,
-                    on_view=on_view,
-                )
-            rec.hand = hand
+            rec = self.place_hand(image, hand, hand_side(hand, side), bbox, own)
+            if small is not None:
+                view = self.render(small, rec, own)
+                self.add_texture(rec, view, self.texture_hand(view, rec, own, shade=overlay))
             rec.timings_ms = own.total()
             timer.merge(own)
             recs.append(rec)
-        result = HandsResult((width, height), recs)
-        if on_textures is not None:
-            on_textures(recs)
+        result = HandsResult(size_of(image), recs)
         if overlay:
             with timer.stage("overlay"):
-                canvas = canvas.result() if canvas is not None else self.downscale(image).copy()
-                # Far to near, so a nearer hand covers a farther one where they overlap.
-                for rec in sorted(recs, key=lambda r: -float(r.translation[2])):
-                    self.draw_overlay(
-                        canvas, rec.view, rec.vertices, rec.faces, rec.faces_uv, rec.texture
-                    )
-                result.overlay = canvas
+                canvas = (small if small is not None else self.downscale(image)).copy()
+                result.overlay = self.composite(canvas, recs)
             if len(recs) == 1:
-                recs[0].overlay = canvas
+                recs[0].overlay = result.overlay
         if not texture:
             for rec in recs:
                 rec.texture = None
         return result
 
-    def reconstruct(
-        self,
-        image: np.ndarray,
-        side: str = "right",
-        bbox: np.ndarray | None = None,
-        texture: bool = True,
-        overlay: bool = True,
-        timer: StageTimer | None = None,
-        small: np.ndarray | None = None,
-        shade: bool = False,
-        on_view: Callable[[RenderView], None] | None = None,
-    ) -> Reconstruction:
-        """Steps 1-6 for one hand of known side and box on an (H, W, 3) uint8 RGB photo.
+    # -- placing a hand: fit or regressor ----------------------------------------------------
 
-        Args:
-            side: "right" or "left". bbox: (4,) x1, y1, x2, y2 pixels, or None (the photo's
-                centred square is the crop). texture, overlay: what to compute (an overlay
-                needs the texture). small: the photo already `downscale`d, if at hand.
-                shade: shade the mesh for an overlay drawn later (`texture_and_overlay`).
-                on_view: as in `reconstruct_hands`.
-        """
-        if side not in SIDES:
-            raise BadInput(f"side: expected 'right' or 'left', got {side!r}")
-        timer = timer or StageTimer()
-        height, width = image.shape[:2]
-        size = np.array([width, height], np.float64)
-        models = self.models
-        left = side == "left"
-        with timer.stage("crop"):
-            box = hand_box(bbox, (width, height))
-            centre, crop_side = bbox_to_crop(box)
-            matrix = crop_matrix(centre, crop_side, models.crop_size, flip=left)
-            crop = warp_crop(image, matrix, models.crop_size)
-        with timer.stage("regressor"):
-            out = models.regress(crop[None])
-        with timer.stage("camera"):
-            verts, joints = out["vertices"][0], out["joints"][0]
-            cam = out["cam"][0].copy()
-            orient, pose = out["global_orient"][0], out["hand_pose"][0]
-            if left:
-                verts, joints = mirror_points(verts), mirror_points(joints)
-                orient, pose = mirror_rotmat(orient), mirror_rotmat(pose)
-                cam[1] = -cam[1]
-            focal = float(full_image_focal(size, models.focal_length, models.crop_size))
-            translation = cam_crop_to_full(
-                cam, np.asarray(centre, np.float64), np.float64(crop_side), size, focal
-            )
-            verts_cam, joints_cam = verts + translation, joints + translation
-            principal = (width / 2.0, height / 2.0)
-            keypoints = perspective_projection(joints_cam, np.float64(focal), np.array(principal))
-            faces, faces_uv = self.topology(side)
-        result = Reconstruction(
-            side=side,
-            image_size=(width, height),
-            bbox=box,
-            vertices=verts_cam,
-            faces=faces,
-            uvs=self.uvs,
-            faces_uv=faces_uv,
-            joints=joints_cam,
-            keypoints_2d=keypoints,
-            focal_length=(focal, focal),
-            principal_point=principal,
-            translation=translation,
-            global_orient=rotmat_to_axis_angle(orient).reshape(3),
-            hand_pose=rotmat_to_axis_angle(pose),
-            betas=out["betas"][0],
-        )
-        return self.texture_and_overlay(
-            result, image, texture, overlay, timer, small, shade=shade, on_view=on_view
-        )
-
-    def reconstruct_fitted(
+    def place_hand(
         self,
         image: np.ndarray,
         hand: Hand,
         side: str,
         bbox: np.ndarray | None = None,
-        texture: bool = True,
-        overlay: bool = True,
         timer: StageTimer | None = None,
-        small: np.ndarray | None = None,
-        hooks: HandHooks | None = None,
-        shade: bool = False,
-        on_view: Callable[[RenderView], None] | None = None,
     ) -> Reconstruction:
-        """Steps 1-2 by fitting instead of regressing (`HANDTEX_MESH=fit`): our hand fitted to
-        the front end's 2D keypoints and metric world landmarks (`handtex.fit`, initialised
-        from the landmarks), in HaMeR's full-image camera; then steps 3-6.
+        """The mesh of one found hand in the photo's camera, by this pipeline's `mesh`: fitted
+        to the front end's keypoints (`fit_hand`, `fitted_hand`) or regressed from HaMeR's
+        crop of the box (`regress_hand`; the caller's box, else the keypoints')."""
+        if self.mesh == "fit":
+            size = size_of(image)
+            fitted = self.fit_hand(hand, side, size, timer=timer)
+            return self.fitted_hand(fitted, hand, side, size, bbox)
+        rec = self.regress_hand(image, side, bbox if bbox is not None else hand.bbox, timer)
+        rec.hand = hand
+        return rec
 
-        Args:
-            hand: the front end's hand. side: "right" or "left". bbox: the box reported (the
-                caller's, or None for the keypoints' box). hooks: a caller's per-hand state.
-                shade, on_view: as in `reconstruct`.
-        """
-        hooks = hooks or HandHooks()
-        if side not in SIDES:
-            raise BadInput(f"side: expected 'right' or 'left', got {side!r}")
+    def fit_hand(
+        self,
+        hand: Hand,
+        side: str,
+        image_size: tuple[int, int],
+        init: HandParams | None = None,
+        timer: StageTimer | None = None,
+    ) -> FitResult:
+        """Our hand fitted to the front end's 2D keypoints and metric world landmarks
+        (`handtex.fit`) in HaMeR's full-image camera of a (W, H) photo, started from `init`
+        (e.g. a video's previous frame), else from the keypoint regressor when the model
+        folder has one, else from the landmarks alone."""
+        check_choice("side", side, SIDES)
         timer = timer or StageTimer()
-        height, width = image.shape[:2]
-        box = check_bbox(bbox, (width, height)) if bbox is not None else hand.bbox
-        focal, principal, k = self.full_camera((width, height))
-        init = hooks.init
+        focal, _, k = self.full_camera(image_size)
         if init is None and self.models.keypoint_session is not None:
             with timer.stage("keypoint_regressor"):
-                init = self.keypoint_init(hand, side, (width, height), focal)
+                init = self.keypoint_init(hand, side, image_size, focal)
         with timer.stage("fit"):
             # box_side: the fit's default, the keypoints' box, which is `hand.bbox`
-            fitted = self.fitter.fit(
+            return self.fitter.fit(
                 hand.keypoints, k, world=hand.world_landmarks, side=side, init=init
             )
-            if hooks.refine_fit is not None:
-                fitted = hooks.refine_fit(fitted)
+
+    def fitted_hand(
+        self,
+        fitted: FitResult,
+        hand: Hand,
+        side: str,
+        image_size: tuple[int, int],
+        bbox: np.ndarray | None = None,
+    ) -> Reconstruction:
+        """The `Reconstruction` of a fit (`fit_hand`, perhaps smoothed since): `bbox` is the
+        box reported, the caller's, or None for the keypoints' box."""
+        box = check_bbox(bbox, image_size) if bbox is not None else hand.bbox
+        focal, principal, _ = self.full_camera(image_size)
         faces, faces_uv = self.topology(side)
-        result = Reconstruction(
+        return Reconstruction(
             side=side,
-            image_size=(width, height),
+            image_size=image_size,
             bbox=box,
             vertices=fitted.vertices,
             faces=faces,
@@ -670,17 +527,64 @@ class Pipeline:
             hand=hand,
             fit=fitted,
         )
-        return self.texture_and_overlay(
-            result,
-            image,
-            texture,
-            overlay,
-            timer,
-            small,
-            hooks.texels,
-            hooks.complete,
-            shade,
-            on_view,
+
+    def regress_hand(
+        self,
+        image: np.ndarray,
+        side: str = "right",
+        bbox: np.ndarray | None = None,
+        timer: StageTimer | None = None,
+    ) -> Reconstruction:
+        """The image regressor's mesh (`regressor.onnx`, HaMeR's BaseNet; `mesh="regressor"`)
+        for one hand of known side and box on an (H, W, 3) uint8 RGB photo: HaMeR's crop of
+        `bbox`, or without one the photo's centred square, side max(W, H)."""
+        check_choice("side", side, SIDES)
+        timer = timer or StageTimer()
+        width, height = size = size_of(image)
+        models = self.models
+        left = side == "left"
+        with timer.stage("crop"):
+            box = hand_box(bbox, size)
+            centre, crop_side = bbox_to_crop(box)
+            matrix = crop_matrix(centre, crop_side, models.crop_size, flip=left)
+            crop = warp_crop(image, matrix, models.crop_size)
+        with timer.stage("regressor"):
+            out = models.regress(crop[None])
+        with timer.stage("camera"):
+            verts, joints = out["vertices"][0], out["joints"][0]
+            cam = out["cam"][0].copy()
+            orient, pose = out["global_orient"][0], out["hand_pose"][0]
+            if left:
+                verts, joints = mirror_points(verts), mirror_points(joints)
+                orient, pose = mirror_rotmat(orient), mirror_rotmat(pose)
+                cam[1] = -cam[1]
+            focal, principal, _ = self.full_camera(size)
+            translation = cam_crop_to_full(
+                cam,
+                np.asarray(centre, np.float64),
+                np.float64(crop_side),
+                np.array([width, height], np.float64),
+                focal,
+            )
+            verts_cam, joints_cam = verts + translation, joints + translation
+            keypoints = perspective_projection(joints_cam, np.float64(focal), np.array(principal))
+            faces, faces_uv = self.topology(side)
+        return Reconstruction(
+            side=side,
+            image_size=size,
+            bbox=box,
+            vertices=verts_cam,
+            faces=faces,
+            uvs=self.uvs,
+            faces_uv=faces_uv,
+            joints=joints_cam,
+            keypoints_2d=keypoints,
+            focal_length=(focal, focal),
+            principal_point=principal,
+            translation=translation,
+            global_orient=matrix_to_axis_angle(orient).reshape(3),
+            hand_pose=matrix_to_axis_angle(pose),
+            betas=out["betas"][0],
         )
 
     def full_camera(
@@ -724,74 +628,79 @@ class Pipeline:
         )
         return right.mirrored() if side == "left" else right
 
-    def texture_and_overlay(
+    # -- texturing a placed hand: render, back-project, complete, keep the observed ----------
+
+    def timed_downscale(self, image: np.ndarray, timer: StageTimer) -> np.ndarray:
+        """`downscale` as stage `downscale`."""
+        with timer.stage("downscale"):
+            return self.downscale(image)
+
+    def render(
+        self, small: np.ndarray, rec: Reconstruction, timer: StageTimer | None = None
+    ) -> RenderView:
+        """`rec`'s mesh rasterized in `small`, its photo `downscale`d (stage `rasterize`)."""
+        with (timer or StageTimer()).stage("rasterize"):
+            k = intrinsics(rec.focal_length[0], rec.principal_point)
+            return self.render_view(small, rec.vertices, rec.faces, k, rec.image_size)
+
+    def texture_hand(
         self,
-        result: Reconstruction,
-        image: np.ndarray,
-        texture: bool,
-        overlay: bool,
-        timer: StageTimer,
-        small: np.ndarray | None = None,
+        view: RenderView,
+        rec: Reconstruction,
+        timer: StageTimer | None = None,
+        shade: bool = False,
         texels: TexelMemory | None = None,
         complete: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
-        shade: bool = False,
-        on_view: Callable[[RenderView], None] | None = None,
-    ) -> Reconstruction:
-        """Steps 3-6 for a placed mesh: rasterize, back-project, complete, keep the observed
-        texels, overlay (what `texture`/`overlay` ask; an overlay needs the texture).
+    ) -> HandTexture:
+        """The texture of a placed hand from the pixels of its `view`: back-project, complete,
+        keep the observed texels (what `keep_observed` asks), and, with `shade`, the shading
+        its overlay needs (`pixel_shade`, worked out while the completer runs).
 
         With `texels` (a video track's memory), the kept texels of this photo go into it and
         both the completer and the kept texels use what it returns instead; `complete`
-        replaces `self.complete`. `shade`: shade the mesh's pixels (`pixel_shade`) for an
-        overlay drawn later, as the overlay itself does. `on_view`: called with the view before
-        the completer runs."""
-        if not (texture or overlay):
-            return result
-        width, height = result.image_size
-        verts_cam, faces, faces_uv = result.vertices, result.faces, result.faces_uv
-        if small is None:
-            with timer.stage("downscale"):
-                small = self.downscale(image)
-        with timer.stage("rasterize"):
-            k = intrinsics(result.focal_length[0], result.principal_point)
-            view = self.render_view(small, verts_cam, faces, k, (width, height))
-        result.view = view
+        replaces `self.complete` (e.g. a track's, which completes every few frames only)."""
+        timer = timer or StageTimer()
         with timer.stage("back_project"):
-            uv, rgb = self.samples(view, faces_uv)
+            view_uv = self.pixel_uv(view, rec.faces_uv)
+            uv, rgb = self.back_project(view, view_uv)
             inner = self.inner_samples(view)
             kept_uv, kept_rgb = uv[inner], rgb[inner]
         if texels is not None:
             with timer.stage("texel_memory"):
                 uv, rgb = kept_uv, kept_rgb = texels(kept_uv, kept_rgb)
         keep = subsample(len(uv), self.texture_samples)
-        result.samples = len(keep)
-        # The photo's own texels do not depend on the completer: worked out on a helper
-        # thread while it runs (onnxruntime leaves a core idle often enough that this hides
-        # their ~2 ms instead of slowing the completer; measured here), blended in after.
+        # The photo's own texels and the overlay's shading do not depend on the completer:
+        # worked out on a helper thread while it runs (onnxruntime leaves a core idle often
+        # enough that this hides their ~2 ms instead of slowing the completer).
         observed = (
             self._helper.submit(self.observed_texels, kept_uv, kept_rgb)
             if self.keep_observed
             else None
         )
-        # So is the overlay's shading.
         shading = (
-            self._helper.submit(self.pixel_shade, view, verts_cam, faces)
-            if overlay or shade
-            else None
+            self._helper.submit(self.pixel_shade, view, rec.vertices, rec.faces) if shade else None
         )
-        if on_view is not None:  # now: the completer leaves the GIL to what it starts
-            on_view(view)
         with timer.stage("completer"):
-            result.texture = (complete or self.complete)(uv[keep], rgb[keep])
-        if shading is not None:
-            shading.result()  # cached on the view
+            texture = (complete or self.complete)(uv[keep], rgb[keep])
+        view_shade = shading.result() if shading is not None else None
         if observed is not None:
             with timer.stage("keep_observed"):
-                result.texture = blend_observed(result.texture, *observed.result())
-        if overlay:
-            with timer.stage("overlay"):
-                result.overlay = self.overlay(view, verts_cam, faces, faces_uv, result.texture)
-        return result
+                texture = blend_observed(texture, *observed.result())
+        return HandTexture(texture, len(keep), view_uv, view_shade)
+
+    @staticmethod
+    def add_texture(rec: Reconstruction, view: RenderView, textured: HandTexture) -> None:
+        """Keep a hand's `texture_hand` result and view on its `Reconstruction`."""
+        rec.view, rec.textured = view, textured
+        rec.texture, rec.texture_samples = textured.texture, textured.samples
+
+    def composite(self, canvas: np.ndarray, recs: Sequence[Reconstruction]) -> np.ndarray:
+        """Every textured hand of `recs` drawn into `canvas` (a copy of their render-scale
+        photo, C-contiguous), far to near so a nearer hand covers a farther one; `canvas`."""
+        for rec in sorted(recs, key=lambda r: -float(r.translation[2])):
+            if rec.view is not None and rec.textured is not None:
+                self.draw_overlay(canvas, rec.view, rec.textured)
+        return canvas
 
     def observed_texels(self, uv: np.ndarray, rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """`handtex.observed_texture` of the kept samples (L, 2), (L, 3), its confidence (T, T)
@@ -852,32 +761,26 @@ class Pipeline:
         return RenderView(image, k, (x0, y0, x1, y1), frags, (sx, sy))
 
     def pixel_uv(self, view: RenderView, faces_uv: np.ndarray) -> np.ndarray:
-        """(L, 2) UV at each of `view.foreground`'s pixels, interpolated once per view (and
-        per `faces_uv`, which goes with the faces the view was rasterized with)."""
-        if view._uv is None or view._uv[0] is not faces_uv:
-            ys, xs, _ = view.foreground
-            uv = (
-                np.zeros((0, 2))
-                if view.frags is None
-                else interpolate_at(self.uvs[faces_uv], view.frags.face_id, view.frags.bary, ys, xs)
-            )
-            view._uv = (faces_uv, uv)
-        return view._uv[1]
+        """(L, 2) UV at each of `view.foreground`'s pixels (`faces_uv` goes with the faces
+        the view was rasterized with)."""
+        if view.frags is None:
+            return np.zeros((0, 2))
+        ys, xs, _ = view.foreground
+        return interpolate_at(self.uvs[faces_uv], view.frags.face_id, view.frags.bary, ys, xs)
 
-    def samples(
-        self, view: RenderView, faces_uv: np.ndarray, erode: int = ERODE
+    def back_project(
+        self, view: RenderView, view_uv: np.ndarray, erode: int = ERODE
     ) -> tuple[np.ndarray, np.ndarray]:
         """(L, 2) uv and (L, 3) rgb in [0, 1] of every visible pixel (`back_project`'s
-        definition: row-major, eroded by `erode`)."""
+        definition: row-major, eroded by `erode`), from the view's `pixel_uv`."""
         ys, xs, inside = view.foreground
         keep = inside > erode
-        uv = self.pixel_uv(view, faces_uv)[keep]
         pixels = view.image.reshape(-1, view.image.shape[-1])
         rgb = pixels[view.pixels[keep]].astype(np.float64) / 255.0
-        return uv, rgb
+        return view_uv[keep], rgb
 
     def inner_samples(self, view: RenderView) -> np.ndarray:
-        """(L,) bool over `samples(view, ...)`'s pixels: those farther than `OBSERVED_ERODE`
+        """(L,) bool over `back_project(view, ...)`'s pixels: those farther than `OBSERVED_ERODE`
         inside the silhouette, whose colours are kept in the texture (both lists are
         row-major over the window, the inner set within the outer one, so the samples
         already interpolated are picked instead of back-projecting the view again)."""
@@ -903,35 +806,19 @@ class Pipeline:
 
     # -- the overlay -------------------------------------------------------------------------
 
-    def overlay(
-        self,
-        view: RenderView,
-        verts_cam: np.ndarray,
-        faces: np.ndarray,
-        faces_uv: np.ndarray,
-        texture: np.ndarray,
-    ) -> np.ndarray:
-        """(h, w, 3) uint8: the render-scale photo with the shaded, textured mesh on top."""
-        out = view.image.copy()
-        self.draw_overlay(out, view, verts_cam, faces, faces_uv, texture)
-        return out
-
     def pixel_shade(self, view: RenderView, verts_cam: np.ndarray, faces: np.ndarray) -> np.ndarray:
-        """(L, 1) the overlay's Lambert shading at `view.foreground`'s pixels, once per view.
+        """(L, 1) the overlay's Lambert shading at `view.foreground`'s pixels.
 
         Light from the camera: the surface faces it where its normal points towards -z.
         Shaded per vertex and interpolated (Gouraud): a hand's faces span a few pixels here,
         so this looks the same as shading each pixel's normal, at a third the cost."""
-        if view._shade is None:
-            ys, xs, _ = view.foreground
-            if view.frags is None:
-                view._shade = np.zeros((0, 1))
-            else:
-                lambert = np.clip(-vertex_normals(verts_cam, faces)[:, 2:], 0.0, 1.0)
-                view._shade = interpolate_at(
-                    AMBIENT + DIFFUSE * lambert, view.frags.face_id, view.frags.bary, ys, xs, faces
-                )
-        return view._shade
+        if view.frags is None:
+            return np.zeros((0, 1))
+        ys, xs, _ = view.foreground
+        lambert = np.clip(-vertex_normals(verts_cam, faces)[:, 2:], 0.0, 1.0)
+        return interpolate_at(
+            AMBIENT + DIFFUSE * lambert, view.frags.face_id, view.frags.bary, ys, xs, faces
+        )
 
     @staticmethod
     def drawn_rows(views: Sequence[RenderView | None]) -> tuple[int, int]:
@@ -956,23 +843,17 @@ class Pipeline:
         r1 = math.ceil(scale * float((boxes[:, 3] + reach).max())) + 1
         return (min(max(0, r0), height), min(max(0, r1), height))
 
-    def draw_overlay(
-        self,
-        out: np.ndarray,
-        view: RenderView,
-        verts_cam: np.ndarray,
-        faces: np.ndarray,
-        faces_uv: np.ndarray,
-        texture: np.ndarray,
-    ) -> None:
+    def draw_overlay(self, out: np.ndarray, view: RenderView, textured: HandTexture) -> None:
         """Blend the shaded, textured mesh of `view` into `out` (h, w, 3) uint8, C-contiguous
-        (`view.image`'s size), in place."""
+        (`view.image`'s size), in place; `textured` from `texture_hand(..., shade=True)`."""
         if not out.flags.c_contiguous or out.shape != view.image.shape:
             raise ValueError(f"out: expected a C-contiguous {view.image.shape} image")
         if len(view.pixels) == 0:
             return
-        colour = sample_texture(texture, self.pixel_uv(view, faces_uv))
-        lit = np.clip(colour * self.pixel_shade(view, verts_cam, faces), 0.0, 1.0) * 255.0
+        if textured.shade is None:
+            raise ValueError("textured: no shading; texture the hand with shade=True")
+        colour = sample_texture(textured.texture, textured.uv)
+        lit = np.clip(colour * textured.shade, 0.0, 1.0) * 255.0
         pixels = out.reshape(-1, out.shape[-1])  # a view of `out`: it is contiguous
         a = self.overlay_alpha
         pixels[view.pixels] = np.round(a * lit + (1.0 - a) * pixels[view.pixels])

@@ -73,7 +73,7 @@ class TextureMemory:
 
 class EveryNthCompletion:
     """A track's completer call that runs the network every `every` frames and otherwise
-    returns its last output (a `HandHooks.complete`).
+    returns its last output (`Pipeline.texture_hand`'s `complete`).
 
     Why it is safe to reuse: what the texture keeps from the photo (`keep_observed`, from the
     memory) is still this frame's; only the completer's guess for the texels no frame has

@@ -29,7 +29,14 @@ from pathlib import Path
 
 import numpy as np
 
-from handtex.runtime.pipeline import HandHooks, Pipeline, Reconstruction, StageTimer
+from handtex.runtime.pipeline import (
+    HandsResult,
+    Pipeline,
+    Reconstruction,
+    StageTimer,
+    hand_side,
+    size_of,
+)
 from service.batch.inputs import InputError
 from service.batch.progress import Progress
 from service.batch.smoothing import HandSmoother, SmoothingSettings
@@ -123,7 +130,7 @@ def frame_hand(track: Track, rec: Reconstruction) -> dict:
             "iterations": int(rec.fit.iterations),
         },
         "texture_coverage": None if track.memory is None else round(track.memory.coverage(), 5),
-        "texture_samples": int(rec.samples),
+        "texture_samples": int(rec.texture_samples),
     }
 
 
@@ -286,6 +293,55 @@ def process_video(
     )
 
 
+def reconstruct_tracks(
+    pipeline: Pipeline,
+    rgb: np.ndarray,
+    tracks: list[Track],
+    tracker: HandTracker,
+    t: float,
+    side: str,
+    completions: dict[int, EveryNthCompletion],
+    complete_every: int,
+    writer: VideoWriter | None,
+    timer: StageTimer,
+) -> HandsResult:
+    """The core's steps for the tracked hands of one frame, each with its track's state: the
+    fit starts from the track's last one and is smoothed over time, and the texture is
+    completed from (and kept in) the track's texel memory, by its own completer calls."""
+    size = size_of(rgb)
+    _, _, k = pipeline.full_camera(size)
+    small = pipeline.timed_downscale(rgb, timer) if tracks else None
+    recs = []
+    for tr in tracks:
+        own = StageTimer()
+        hand = tr.smoothed
+        hand_side_ = hand_side(hand, side)
+        if pipeline.mesh == "fit":
+            fitted = pipeline.fit_hand(hand, hand_side_, size, tracker.warm_start(tr), own)
+            if tr.smoother is not None:
+                with own.stage("fit"):
+                    fitted = tr.smoother.smooth_fit(fitted, t, k)
+            rec = pipeline.fitted_hand(fitted, hand, hand_side_, size)
+        else:
+            rec = pipeline.place_hand(rgb, hand, hand_side_, None, own)
+        if tr.id not in completions:
+            completions[tr.id] = EveryNthCompletion(pipeline.complete, complete_every)
+        view = pipeline.render(small, rec, own)
+        textured = pipeline.texture_hand(
+            view, rec, own, writer is not None, tr.memory, completions[tr.id]
+        )
+        pipeline.add_texture(rec, view, textured)
+        rec.timings_ms = own.total()
+        timer.merge(own)
+        recs.append(rec)
+    result = HandsResult(size, recs)
+    if writer is not None:
+        with timer.stage("overlay"):
+            canvas = (small if small is not None else pipeline.downscale(rgb)).copy()
+            result.overlay = pipeline.composite(canvas, recs)
+    return result
+
+
 def process_frame(
     pipeline: Pipeline,
     tracker: HandTracker,
@@ -305,35 +361,8 @@ def process_frame(
     calls = tracker.stats.detector_calls
     with timer.stage("tracking"):
         tracks = tracker.step(rgb, frame, t)
-    _, _, k = pipeline.full_camera((rgb.shape[1], rgb.shape[0]))
-    hooks = []
-    for tr in tracks:
-        refine = None
-        if tr.smoother is not None:
-
-            def refine(fitted, smoother=tr.smoother):
-                return smoother.smooth_fit(fitted, t, k)
-
-        if tr.id not in completions:
-            completions[tr.id] = EveryNthCompletion(pipeline.complete, complete_every)
-        hooks.append(
-            HandHooks(
-                init=tracker.warm_start(tr),
-                refine_fit=refine,
-                texels=tr.memory,
-                complete=completions[tr.id],
-            )
-        )
-    result = pipeline.reconstruct_hands(
-        rgb,
-        side,
-        None,
-        "all",
-        texture=True,
-        overlay=writer is not None,
-        timer=timer,
-        found=[tr.smoothed for tr in tracks],
-        hooks=hooks,
+    result = reconstruct_tracks(
+        pipeline, rgb, tracks, tracker, t, side, completions, complete_every, writer, timer
     )
     recs = {}
     for tr, rec in zip(tracks, result.hands, strict=True):
