@@ -160,9 +160,10 @@ class FitResult:
     params: HandParams | None = field(default=None, repr=False)
 
 
-def project(points: np.ndarray, k: np.ndarray) -> np.ndarray:
-    """Camera-frame points (..., N, 3) -> pixels (..., N, 2) through intrinsics K (3, 3)."""
-    z = points[..., 2:3]
+def project(points: np.ndarray, k: np.ndarray, min_depth: float | None = None) -> np.ndarray:
+    """Camera-frame points (..., N, 3) -> pixels (..., N, 2) through intrinsics K (3, 3);
+    depths below `min_depth` count as `min_depth` (the fit's steps may cross the camera)."""
+    z = points[..., 2:3] if min_depth is None else np.maximum(points[..., 2:3], min_depth)
     return np.stack([k[0, 0] * points[..., 0], k[1, 1] * points[..., 1]], -1) / z + k[:2, 2]
 
 
@@ -395,9 +396,7 @@ class _Problem:
         prior residuals (B, 55)."""
         kp = self.keypoints(xs)
         cam = kp + xs[:, None, :3]
-        cam_z = np.maximum(cam[..., 2:3], 1e-6)
-        proj = np.concatenate([self.k[0, 0] * cam[..., 0:1], self.k[1, 1] * cam[..., 1:2]], -1)
-        e2d = (proj / cam_z + self.k[:2, 2] - self.kp2d) / self.scale_2d
+        e2d = (project(cam, self.k, min_depth=1e-6) - self.kp2d) / self.scale_2d
         e3d = None
         if self.world is not None:
             e3d = (kp - kp.mean(1, keepdims=True) - self.world) / self.s.sigma_3d

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from handtex.camera import BBOX_RESCALE, CROP_SIZE
+from handtex.raster import project
 from training.data.crop import box_from_keypoints, crop_hand_sample, read_rgb, split_mano_pose
 from training.data.sample import HandSample
 
@@ -45,9 +46,8 @@ MANO_PARAM_COUNT = 61
 
 def project_keypoints(xyz: np.ndarray, intrinsics: np.ndarray) -> np.ndarray:
     """Camera-frame points (21, 3) and K (3, 3) -> (21, 3) pixels + confidence 1."""
-    uvw = np.asarray(xyz, np.float64) @ np.asarray(intrinsics, np.float64).T
-    out = np.ones((len(uvw), 3))
-    out[:, :2] = uvw[:, :2] / uvw[:, 2:3]
+    out = np.ones((len(xyz), 3))
+    out[:, :2] = project(xyz, intrinsics)[:, :2]
     return out
 
 

@@ -37,6 +37,7 @@ import numpy as np
 import torch
 from scipy import ndimage
 
+from handtex import raster
 from handtex.assets import HandAsset, load_asset
 from handtex.camera import BBOX_RESCALE, CROP_SIZE, crop_matrix
 from handtex.pose_prior import PosePrior, sample_betas, sample_global_orient
@@ -593,6 +594,6 @@ class SyntheticHands:
 
 
 def project_points(points: np.ndarray, k: np.ndarray) -> np.ndarray:
-    """Camera-frame points (N, 3) -> pixels (N, 2) with intrinsics K (3, 3)."""
-    p = points @ k.T
-    return p[:, :2] / p[:, 2:3]
+    """Camera-frame points (N, 3) -> pixels (N, 2) with intrinsics K (3, 3)
+    (`handtex.raster.project`'s pixels)."""
+    return raster.project(points, k)[:, :2]
