@@ -91,6 +91,7 @@ def turning_frames(
     """Our hand as the pipeline fits it to `photo`, with its texture, rendered over a grey
     background turning about its wrist -> middle-MCP axis from 0 to `turn_deg` degrees."""
     from handtex.hand_layer import axis_angle_to_matrix
+    from handtex.runtime.pipeline import HandTexture
 
     rec = pipeline.reconstruct_hands(photo, "right", None, "one").hands[0]
     verts, joints = rec.vertices, rec.joints
@@ -109,7 +110,9 @@ def turning_frames(
             turned = (verts - centre) @ r.T + centre
             canvas = np.full((h, w, 3), background, np.uint8)
             view = pipeline.render_view(canvas, turned, rec.faces, k, (w, h))
-            pipeline.draw_overlay(canvas, view, turned, rec.faces, rec.faces_uv, rec.texture)
+            shade = pipeline.pixel_shade(view, turned, rec.faces)
+            drawn = HandTexture(rec.texture, 0, pipeline.pixel_uv(view, rec.faces_uv), shade)
+            pipeline.draw_overlay(canvas, view, drawn)
             frames.append(canvas)
     finally:
         pipeline.overlay_alpha = saved

@@ -60,7 +60,6 @@ def run(args: argparse.Namespace) -> int:
         # What /reconstruct does with a box: the landmark network reads the hand, the hand
         # is fitted to it (HANDTEX_MESH=fit), the side is the photo's (a right hand).
         rec = pipeline.reconstruct_hands(photo.image, "right", box, "one", timer=timer).hands[0]
-        rec.overlay = pipeline.overlay(rec.view, rec.vertices, rec.faces, rec.faces_uv, rec.texture)
         # the overlay may be downscaled (render_max_side): bring it back to the photo's size
         overlay = np.asarray(Image.fromarray(rec.overlay).resize(photo.image.shape[1::-1]))
         texture = (np.clip(rec.texture, 0, 1) * 255).round().astype(np.uint8)

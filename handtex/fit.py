@@ -32,21 +32,9 @@ returns everything in the photo's own frame (left-hand mesh, un-mirrored rotatio
 principal point (u -> 2 cx - u, the camera-frame reflection x -> -x), world landmarks
 x -> -x, the init's rotations M R M and translation x -> -x.
 
-Joint definitions, measured (2026-12-15, realhands-dev, 18 hands, default settings; world
-minus fitted keypoints after removing centroids): MediaPipe's world landmarks sit 6.6 mm
-from our asset's keypoints on average; per keypoint (mm) wrist 11.4, thumb CMC/MCP/IP/tip
-9.3/6.5/6.2/10.7, index MCP..tip 6.4/7.3/5.8/5.9, middle 4.5/4.4/3.6/8.8, ring
-5.7/3.9/3.1/5.9, pinky 8.7/6.1/7.1/7.0. The systematic part is the palm: the asset's wrist
-joint lies proximal of MediaPipe's wrist (mean offset +3.4, -3.6, -6.3 mm along the asset's
-fingers, palm normal, thumb side) and its palm is larger (rest shape: wrist to index /
-middle / pinky MCP 114 / 110 / 102 mm against MediaPipe's median 102 / 97 / 85, index-pinky
-MCP width 70 against 61) while finger bones agree to ~3 mm. So the 2D residual the fit
-leaves on real photos (median 2.8 % of the box side) is largest at the MCPs and the wrist.
-The fit does not add a definition offset to the model's keypoints: the per-keypoint offset
-measured on renders (configs/keypoints_cpu.yaml `offset_mm`, which the keypoint regressor's
-training noise uses) made the fitted mesh worse on the 18 real hands (PCK@0.10 0.826 without,
-0.805 with half of it, 0.759 with all of it; 2026-12-15), so it is not a property of real
-photos that transfers.
+MediaPipe's joints are defined a little apart from our asset's (mostly at the palm), and the
+fit adds no definition offset to the model's keypoints: adding the one measured on renders
+made real photos worse (figures: bench/results/measured_defaults.md).
 """
 
 from __future__ import annotations

@@ -11,7 +11,6 @@ plain `def`s: FastAPI runs them in its thread pool, the pipeline admits
 from __future__ import annotations
 
 import logging
-import math
 from contextlib import asynccontextmanager
 from typing import Annotated, Literal
 
@@ -82,7 +81,8 @@ def _errors(*codes: int) -> dict:
 
 
 def parse_bbox(text: str | None) -> np.ndarray | None:
-    """Text "x1,y1,x2,y2" -> (4,) float64, None for absent/empty. Range checks: pipeline."""
+    """Text "x1,y1,x2,y2" -> (4,) float64, None for absent/empty; the box's checks are the
+    core's (`handtex.runtime.pipeline.check_bbox`)."""
     if text is None or not text.strip():
         return None
     parts = [p.strip() for p in text.replace(";", ",").split(",")]
@@ -95,9 +95,7 @@ def parse_bbox(text: str | None) -> np.ndarray | None:
         raise RequestError(
             422, f"bbox: expected 4 comma-separated numbers x1,y1,x2,y2, got {shown!r}"
         )
-    if not all(math.isfinite(v) for v in values):
-        raise RequestError(422, f"bbox: numbers must be finite, got {shown!r}")
-    return np.array(values)
+    return np.array(values)  # its range, finiteness included: the core's check_bbox
 
 
 def parse_include(text: str | None) -> set[str]:

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 from PIL import Image
 
-import handtex.runtime.encode as encode_module
 from handtex.runtime.encode import (
     PNG_PART_BYTES,
     NonFiniteError,
@@ -108,17 +107,22 @@ def test_reconstruction_json_rounds_and_keeps_the_contracts_key_order():
     assert body["overlay_png"] is None and body["landmarks_2d"] is None
 
 
-def test_timings_are_read_after_the_rest_of_the_body_is_written(monkeypatch):
+def test_timings_are_read_after_the_rest_of_the_body_is_written():
     order = []
-    real = encode_module._hand_text
-    monkeypatch.setattr(encode_module, "_hand_text", lambda *a: order.append("hand") or real(*a))
+
+    class WatchedPNG(PendingPNG):  # the texture's PNG, awaited while the hand is written
+        def result(self) -> bytes:
+            order.append("texture")
+            return super().result()
 
     def timings():
         order.append("timings")
         return {"encode": 2.0}
 
-    body = json.loads(reconstruction_json(_hand(), TopologyCache(), None, None, timings))
-    assert order == ["hand", "timings"] and body["timings_ms"] == {"encode": 2.0}
+    texture = WatchedPNG(np.zeros((4, 4, 3), np.uint8))
+    body = json.loads(reconstruction_json(_hand(), TopologyCache(), texture, None, timings))
+    assert order == ["texture", "timings"] and body["timings_ms"] == {"encode": 2.0}
+    assert decoded(base64.b64decode(body["texture_png"])).shape == (4, 4, 3)
 
 
 @pytest.mark.parametrize("field", ["vertices", "keypoints_2d", "betas"])

@@ -18,17 +18,11 @@ Two paths, each network call batched:
   re-cropped upright from its own keypoints, plain and mirrored, in one more call; the
   more present wins. 6 crops.
 
-Why these defaults (2026-12-15, the 18 annotated hands of realhands-dev, PCK@0.10 given the
-boxes; onnxruntime, 2 threads, about 3.4 ms per landmark crop whatever the batch):
-one upright pass 0.557 (1 crop); two upright passes 0.683 (2); 4 rotations, first pass only
-0.803 (4); 4 rotations + mirrored, first pass only 0.812 (8); 4 rotations + mirrored, the
-best one's second pass 0.837 (9), all eight second passes 0.812 (16); the default 0.834 (6).
-Three rotations (no 180) score the same on these photos but drop to 0.69 with the photos
-turned by 270 degrees; four rotations give 0.837 at every quarter turn. The mirrored
-trial is test-time augmentation: the network is not equally sure of both chiralities.
-Detector, without boxes: MediaPipe's score threshold 0.5 finds 16 of the 18 hands (IoU >=
-0.3), 0.3 finds 17, 0.2 all 18, and no false hand shows on the 22 unlabelled photos: every
-candidate must also pass the landmark network's presence; hence DETECTION_CANDIDATE_SCORE.
+Why these defaults: four rotations keep the score at every quarter turn of the photo, and
+the mirrored trial is test-time augmentation (the network is not equally sure of both
+chiralities); a low detector threshold finds every hand because each candidate must also
+pass the landmark network's presence (DETECTION_CANDIDATE_SCORE). Figures:
+bench/results/measured_defaults.md, and today's in bench/results/real.md.
 """
 
 from __future__ import annotations
@@ -79,7 +73,7 @@ LandmarkModel = Callable[[np.ndarray], dict[str, np.ndarray]]
 
 @dataclass(frozen=True)
 class FrontEndSettings:
-    """Knobs of the two paths; defaults measured on real photos (see the module docstring).
+    """Knobs of the two paths; defaults chosen on real photos (the module docstring).
 
     box_scale: crop side / longer side of a given box (first pass).
     box_rotations_deg: first-pass crop rotations for a given box (clockwise on screen).

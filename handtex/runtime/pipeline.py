@@ -54,11 +54,10 @@ ERODE = 1  # the fine-tuning loss's choice (training.photometric): edge pixels m
 OBSERVED_ERODE = 3
 NEAR = 1e-3  # metres; vertices closer than this to the camera are not drawn
 AMBIENT, DIFFUSE = 0.55, 0.45
-# How far a fitted mesh is drawn past its keypoints' box, above or below, as a share of the
-# box's longer side: 0.16 for the median hand of the real photos, 0.27 for 9 in 10, 0.45 at
-# most (52 hands, `python -m bench real`). The service starts the overlay's PNG on the rows
-# beyond this reach before the fit (`expected_rows`); a mesh that reaches farther costs only
-# the re-encoding of the rows it reached.
+# How far a fitted mesh may be drawn past its keypoints' box, as a share of the box's longer
+# side (what the real photos reach: bench/results/real.md, "mesh reach"). The HTTP door
+# starts the overlay's PNG on the rows beyond it before the fit (`expected_rows`); a mesh
+# that reaches farther costs only the re-encoding of the rows it reached.
 MESH_REACH = 0.3
 BBOX_MAX_SCALE = 8.0  # a box more than this many photo sides across is not a hand box
 

@@ -38,12 +38,8 @@ class EuroSettings:
     """One Euro knobs (module docstring). min_cutoff, d_cutoff in Hz; beta in Hz per unit of
     speed (box sides or hand lengths per second).
 
-    Defaults from a sweep (2026-12-15, `bench/results/batch.md`'s clips, 30 frames each;
-    jitter: the mesh keypoints' mean frame-to-frame motion on the still clip, unfiltered
-    0.63 px; lag: their mean distance to the unfiltered ones on the moving clip, a hand
-    moving up to about one box side per second): (min_cutoff, beta) = (1, 5) jitter 0.13 px,
-    lag 8.0 px; (1, 20) 0.20 / 3.3; (2, 20) 0.24 / 3.1; (0.5, 50) 0.25 / 1.8; (1, 50)
-    0.28 / 1.8. (1, 20): a third of the jitter for a lag of 3 % of the box side.
+    Defaults from a sweep: (1, 20) keeps a third of the jitter for a lag of 3 % of the box
+    side (figures: bench/results/measured_defaults.md).
     """
 
     min_cutoff: float = 1.0
@@ -91,10 +87,10 @@ class EuroGain:
 
     Filtering each parameter of a fit on its own breaks what ties them: the fit trades depth
     against size and one finger angle against another, and parameters filtered at different
-    rates pose a hand that no longer projects onto its keypoints (measured: the mesh's
-    keypoints jittered 2x more than unfiltered). So the mesh's parameters share one weight,
-    from one speed (the hand's keypoints, in box sides per second): the output is a blend of
-    successive fits, each consistent with its frame.
+    rates pose a hand that no longer projects onto its keypoints (the mesh's keypoints then
+    jitter more than unfiltered: bench/results/measured_defaults.md). So the mesh's
+    parameters share one weight, from one speed (the hand's keypoints, in box sides per
+    second): the output is a blend of successive fits, each consistent with its frame.
     """
 
     def __init__(self, settings: EuroSettings | None = None):
