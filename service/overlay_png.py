@@ -16,11 +16,11 @@ from handtex.runtime.pipeline import HandsResult, Pipeline, RenderView
 
 
 class OverlayPNG:
-    """The /reconstruct overlay's PNG, encoded beside the pipeline through its hooks
-    (`Pipeline.reconstruct_hands`): the photo's rows away from the hands deflate once the
-    hands are found (`found`; a guess, `Pipeline.expected_rows`, while the fit leaves a core
-    free), those the meshes miss once every mesh is placed (`placed`, beside the completer),
-    and the rows they are drawn on after drawing (`pending`)."""
+    """The /reconstruct overlay's PNG, encoded between the core's steps
+    (`service.reconstruct`): the photo's rows away from the hands deflate once the hands are
+    found (`found`; a guess, `Pipeline.expected_rows`, while the fit leaves a core free),
+    those the meshes miss once every mesh is rendered (`placed`, beside the completer), and
+    the rows they are drawn on after drawing (`pending`)."""
 
     def __init__(self, image_size: tuple[int, int]) -> None:
         self._image_size = image_size  # (W, H) of the photo
@@ -29,12 +29,13 @@ class OverlayPNG:
         self._views: list[RenderView] = []
 
     def found(self, hands: list, small: np.ndarray) -> None:
-        """on_found: the hands found and the render-scale photo the overlay is drawn on."""
+        """After `find_hands`: the hands found and the render-scale photo the overlay is drawn
+        on."""
         rows = Pipeline.expected_rows(hands, self._image_size, len(small))
         self._png, self._hands = PendingPNG(small, later=rows), len(hands)
 
     def placed(self, view: RenderView) -> None:
-        """on_view: one hand's mesh is placed; with the last one, the rows are known."""
+        """After `render`: one hand's mesh is in place; with the last one, the rows are known."""
         self._views.append(view)
         if self._png is not None and len(self._views) == self._hands:
             self._png.narrow(Pipeline.drawn_rows(self._views))
