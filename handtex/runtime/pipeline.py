@@ -98,7 +98,9 @@ class Reconstruction:
     """One hand. Shapes: V vertices, F faces, Vt UV points; camera frame = OpenCV, metres.
 
     Attributes:
-        side: "right" or "left". image_size: (W, H). bbox: (4,) hand box x1, y1, x2, y2.
+        side: "right" or "left". image_size: (W, H). bbox: (4,) the box reported, x1, y1,
+            x2, y2: the caller's, else the keypoints' (`Hand.bbox`), else (`regress_hand`
+            without a box) the box whose HaMeR crop is the photo's centred square.
         vertices: (V, 3) camera frame. faces, faces_uv: (F, 3), CCW from outside (mirrored
             winding for left hands). uvs: (Vt, 2), v up.
         joints: (21, 3) camera frame, OpenPose order. keypoints_2d: (21, 2) image pixels.
