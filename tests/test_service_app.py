@@ -123,6 +123,36 @@ def test_the_overlay_and_texture_pngs_are_the_pipelines_images(client, model_dir
         )
 
 
+def test_the_door_answers_what_the_core_encodes(client, model_dir):
+    # The HTTP door sequences the core's steps itself (to deflate PNGs between them): its
+    # body is the core's plain sequence, encoded, but for the timings and for how the PNGs
+    # are deflated (in parts there: the same pixels, other bytes).
+    from handtex.runtime.encode import TopologyCache, hands_json, png_bytes, reconstruction_json
+    from handtex.runtime.images import decode_image
+    from handtex.runtime.models import load_models
+    from handtex.runtime.pipeline import Pipeline
+
+    photo = decode_image(PHOTO, 10**8)
+    box = np.array([float(v) for v in BBOX.split(",")])
+    pipe = Pipeline(load_models(model_dir))
+    for hands in ("one", "all"):
+        want = pipe.reconstruct_hands(photo, "auto", box, hands)
+        textures = [png_bytes(r.texture) for r in want.hands]
+        if hands == "one":
+            text = reconstruction_json(
+                want.hands[0], TopologyCache(), textures[0], png_bytes(want.overlay), {}
+            )
+        else:
+            text = hands_json(want, TopologyCache(), textures, png_bytes(want.overlay), {})
+        body = post_photo(client, bbox=BBOX, hands=hands).json()
+        expected = json.loads(text)
+        for d in (body, expected, *body.get("hands", []), *expected.get("hands", [])):
+            d.pop("timings_ms", None)
+            for key in ("overlay_png", "texture_png"):
+                d[key] = png_of(d[key]).tolist() if d.get(key) else d.get(key)
+        assert body == expected
+
+
 @pytest.mark.parametrize("reach", [0.0, -0.5])
 def test_an_overlay_png_started_on_a_wrong_guess_of_the_hands_rows_is_still_exact(
     client, model_dir, monkeypatch, reach
