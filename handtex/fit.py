@@ -28,25 +28,13 @@ step is kept only when the true robust energy drops (LM damping otherwise).
 Left hands compose with the service as the regressor does: the service mirrors a left
 hand into a right one (x -> -x, `handtex.mirror`). `fit(..., side="left")` takes and
 returns everything in the photo's own frame (left-hand mesh, un-mirrored rotations, as
-`service.pipeline.Reconstruction` holds them) and mirrors inside: keypoints about the
+`handtex.runtime.pipeline.Reconstruction` holds them) and mirrors inside: keypoints about the
 principal point (u -> 2 cx - u, the camera-frame reflection x -> -x), world landmarks
 x -> -x, the init's rotations M R M and translation x -> -x.
 
-Joint definitions, measured (2026-12-15, realhands-dev, 18 hands, default settings; world
-minus fitted keypoints after removing centroids): MediaPipe's world landmarks sit 6.6 mm
-from our asset's keypoints on average; per keypoint (mm) wrist 11.4, thumb CMC/MCP/IP/tip
-9.3/6.5/6.2/10.7, index MCP..tip 6.4/7.3/5.8/5.9, middle 4.5/4.4/3.6/8.8, ring
-5.7/3.9/3.1/5.9, pinky 8.7/6.1/7.1/7.0. The systematic part is the palm: the asset's wrist
-joint lies proximal of MediaPipe's wrist (mean offset +3.4, -3.6, -6.3 mm along the asset's
-fingers, palm normal, thumb side) and its palm is larger (rest shape: wrist to index /
-middle / pinky MCP 114 / 110 / 102 mm against MediaPipe's median 102 / 97 / 85, index-pinky
-MCP width 70 against 61) while finger bones agree to ~3 mm. So the 2D residual the fit
-leaves on real photos (median 2.8 % of the box side) is largest at the MCPs and the wrist.
-The fit does not add a definition offset to the model's keypoints: the per-keypoint offset
-measured on renders (configs/keypoints_cpu.yaml `offset_mm`, which the keypoint regressor's
-training noise uses) made the fitted mesh worse on the 18 real hands (PCK@0.10 0.826 without,
-0.805 with half of it, 0.759 with all of it; 2026-12-15), so it is not a property of real
-photos that transfers.
+MediaPipe's joints are defined a little apart from our asset's (mostly at the palm), and the
+fit adds no definition offset to the model's keypoints: adding the one measured on renders
+made real photos worse (figures: bench/results/measured_defaults.md).
 """
 
 from __future__ import annotations
@@ -160,9 +148,10 @@ class FitResult:
     params: HandParams | None = field(default=None, repr=False)
 
 
-def project(points: np.ndarray, k: np.ndarray) -> np.ndarray:
-    """Camera-frame points (..., N, 3) -> pixels (..., N, 2) through intrinsics K (3, 3)."""
-    z = points[..., 2:3]
+def project(points: np.ndarray, k: np.ndarray, min_depth: float | None = None) -> np.ndarray:
+    """Camera-frame points (..., N, 3) -> pixels (..., N, 2) through intrinsics K (3, 3);
+    depths below `min_depth` count as `min_depth` (the fit's steps may cross the camera)."""
+    z = points[..., 2:3] if min_depth is None else np.maximum(points[..., 2:3], min_depth)
     return np.stack([k[0, 0] * points[..., 0], k[1, 1] * points[..., 1]], -1) / z + k[:2, 2]
 
 
@@ -395,9 +384,7 @@ class _Problem:
         prior residuals (B, 55)."""
         kp = self.keypoints(xs)
         cam = kp + xs[:, None, :3]
-        cam_z = np.maximum(cam[..., 2:3], 1e-6)
-        proj = np.concatenate([self.k[0, 0] * cam[..., 0:1], self.k[1, 1] * cam[..., 1:2]], -1)
-        e2d = (proj / cam_z + self.k[:2, 2] - self.kp2d) / self.scale_2d
+        e2d = (project(cam, self.k, min_depth=1e-6) - self.kp2d) / self.scale_2d
         e3d = None
         if self.world is not None:
             e3d = (kp - kp.mean(1, keepdims=True) - self.world) / self.s.sigma_3d

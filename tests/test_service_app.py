@@ -106,9 +106,9 @@ def samples(n=20, seed=0):
 def test_the_overlay_and_texture_pngs_are_the_pipelines_images(client, model_dir):
     # The overlay's PNG starts on the photo's rows before the hands are drawn, the texture's
     # while the overlay is drawn: the bytes must still be exactly the finished images.
-    from service.images import decode_image
-    from service.models import load_models
-    from service.pipeline import Pipeline
+    from handtex.runtime.images import decode_image
+    from handtex.runtime.models import load_models
+    from handtex.runtime.pipeline import Pipeline
 
     photo = decode_image(PHOTO, 10**8)
     box = np.array([float(v) for v in BBOX.split(",")])
@@ -123,6 +123,36 @@ def test_the_overlay_and_texture_pngs_are_the_pipelines_images(client, model_dir
         )
 
 
+def test_the_door_answers_what_the_core_encodes(client, model_dir):
+    # The HTTP door sequences the core's steps itself (to deflate PNGs between them): its
+    # body is the core's plain sequence, encoded, but for the timings and for how the PNGs
+    # are deflated (in parts there: the same pixels, other bytes).
+    from handtex.runtime.encode import TopologyCache, hands_json, png_bytes, reconstruction_json
+    from handtex.runtime.images import decode_image
+    from handtex.runtime.models import load_models
+    from handtex.runtime.pipeline import Pipeline
+
+    photo = decode_image(PHOTO, 10**8)
+    box = np.array([float(v) for v in BBOX.split(",")])
+    pipe = Pipeline(load_models(model_dir))
+    for hands in ("one", "all"):
+        want = pipe.reconstruct_hands(photo, "auto", box, hands)
+        textures = [png_bytes(r.texture) for r in want.hands]
+        if hands == "one":
+            text = reconstruction_json(
+                want.hands[0], TopologyCache(), textures[0], png_bytes(want.overlay), {}
+            )
+        else:
+            text = hands_json(want, TopologyCache(), textures, png_bytes(want.overlay), {})
+        body = post_photo(client, bbox=BBOX, hands=hands).json()
+        expected = json.loads(text)
+        for d in (body, expected, *body.get("hands", []), *expected.get("hands", [])):
+            d.pop("timings_ms", None)
+            for key in ("overlay_png", "texture_png"):
+                d[key] = png_of(d[key]).tolist() if d.get(key) else d.get(key)
+        assert body == expected
+
+
 @pytest.mark.parametrize("reach", [0.0, -0.5])
 def test_an_overlay_png_started_on_a_wrong_guess_of_the_hands_rows_is_still_exact(
     client, model_dir, monkeypatch, reach
@@ -130,12 +160,12 @@ def test_an_overlay_png_started_on_a_wrong_guess_of_the_hands_rows_is_still_exac
     # The photo's rows are deflated before the fit on a guess of where the mesh will be
     # drawn (`Pipeline.expected_rows`); a guess that is too small (the mesh reaches past the
     # keypoints' box, or the box shrinks to nothing) re-encodes the rows it missed.
-    import service.pipeline
-    from service.images import decode_image
-    from service.models import load_models
-    from service.pipeline import Pipeline
+    import handtex.runtime.pipeline
+    from handtex.runtime.images import decode_image
+    from handtex.runtime.models import load_models
+    from handtex.runtime.pipeline import Pipeline
 
-    monkeypatch.setattr(service.pipeline, "MESH_REACH", reach)
+    monkeypatch.setattr(handtex.runtime.pipeline, "MESH_REACH", reach)
     photo = decode_image(PHOTO, 10**8)
     want = Pipeline(load_models(model_dir)).reconstruct_hands(photo, "auto", None, "one")
     guess = Pipeline.expected_rows([want.hands[0].hand], (640, 480), 480)
@@ -411,8 +441,8 @@ BAD_PHOTOS = [
     ({"bbox": "abc"}, 422, "bbox: expected 4 comma-separated numbers x1,y1,x2,y2, got 'abc'"),
     ({"bbox": "1,2,3"}, 422, "expected 4 comma-separated numbers"),
     ({"bbox": "1,2,3,4,5"}, 422, "expected 4 comma-separated numbers"),
-    ({"bbox": "10,nan,50,60"}, 422, "bbox: numbers must be finite"),
-    ({"bbox": "10,10,inf,60"}, 422, "bbox: numbers must be finite"),
+    ({"bbox": "10,nan,50,60"}, 422, "bbox: expected 4 finite numbers x1,y1,x2,y2"),
+    ({"bbox": "10,10,inf,60"}, 422, "bbox: expected 4 finite numbers x1,y1,x2,y2"),
     ({"bbox": "50,50,40,60"}, 422, "x2 must exceed x1"),
     ({"bbox": "5000,5000,5100,5100"}, 422, "lies outside the 640x480 image"),
     ({"bbox": "-1e9,-1e9,1e9,1e9"}, 422, "larger than the 640x480 image"),
