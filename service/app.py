@@ -16,10 +16,9 @@ import secrets
 import threading
 import time
 from contextlib import asynccontextmanager
-from typing import Annotated, Literal
 
 import numpy as np
-from fastapi import Depends, FastAPI, File, Form, UploadFile
+from fastapi import Depends, FastAPI
 from fastapi.responses import JSONResponse, Response
 from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
 
@@ -39,24 +38,33 @@ from service.encode import (
 )
 from service.errors import RequestError
 from service.glb import hands_glb, reconstruction_glb
-from service.images import ACCEPTED_TEXT, decode_image
+from service.images import decode_image
 from service.limits import BodyLimitMiddleware, too_large_message
 from service.metrics import Metrics, MetricsMiddleware
 from service.models import ModelError, load_models
 from service.pipeline import Pipeline, StageTimer
 from service.schemas import (
+    BBOX_RE,
+    COMPLETE_TEXTURE_RESPONSES,
+    GLB_MEDIA_TYPE,
+    INCLUDE_CHOICES,
+    READYZ_RESPONSES,
+    RECONSTRUCT_RESPONSES,
+    BboxForm,
     CompleteTextureRequest,
+    FormatForm,
+    HandsForm,
     HandsResponse,
     Health,
-    Problem,
+    ImageFile,
+    IncludeForm,
     ReconstructResponse,
-    TextureResponse,
+    SideForm,
+    install_limits,
 )
 
 log = logging.getLogger(__name__)
 
-INCLUDE_CHOICES = ("texture", "overlay")
-GLB_MEDIA_TYPE = "model/gltf-binary"
 DESCRIPTION = """\
 Monocular 3D hand reconstruction with a learned texture prior, served by onnxruntime.
 
@@ -70,18 +78,6 @@ Monocular 3D hand reconstruction with a learned texture prior, served by onnxrun
 Conventions: OpenCV camera (x right, y down, z forward, metres); image pixels x right,
 y down, pixel centres at +0.5; UV u right, v up. Errors are `{"detail": "..."}`.
 """
-
-
-def _errors(*codes: int) -> dict:
-    text = {
-        400: "body cannot be parsed",
-        401: "API key missing or wrong",
-        413: "too large",
-        415: "unsupported image",
-        422: "malformed input",
-        503: "models not ready yet",
-    }
-    return {c: {"model": Problem, "description": text[c]} for c in codes}
 
 
 def parse_bbox(text: str | None) -> np.ndarray | None:
@@ -100,6 +96,10 @@ def parse_bbox(text: str | None) -> np.ndarray | None:
         )
     if not all(math.isfinite(v) for v in values):
         raise RequestError(422, f"bbox: numbers must be finite, got {shown!r}")
+    if not BBOX_RE.fullmatch(text):  # what float() reads beyond the schema's pattern
+        raise RequestError(
+            422, f"bbox: write the numbers as plain decimals (e.g. 120,80.5,360,330), got {shown!r}"
+        )
     return np.array(values)
 
 
@@ -284,6 +284,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.service = state
     errors.install(app)
+    install_limits(app, settings.max_samples)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_bytes)
     app.add_middleware(MetricsMiddleware, metrics=metrics, router=app.router)
     guarded = [Depends(_api_key_dependency(settings))] if settings.api_key else []
@@ -293,52 +294,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         response_model=ReconstructResponse | HandsResponse,
         dependencies=guarded,
         summary="Photo -> 3D hand meshes, cameras, MANO parameters, textures and overlay",
-        responses={
-            200: {
-                "content": {GLB_MEDIA_TYPE: {"schema": {"type": "string", "format": "binary"}}},
-                "description": "JSON (one hand's object for hands=one, {image_size, hands, "
-                "overlay_png, timings_ms} for hands=all), or with format=glb "
-                "a textured glTF binary with one mesh per hand",
-            },
-            **_errors(400, 401, 413, 415, 422, 503),
-        },
+        responses=RECONSTRUCT_RESPONSES,
     )
     def reconstruct(
-        image: Annotated[UploadFile, File(description=f"the photo: {ACCEPTED_TEXT}")],
-        bbox: Annotated[
-            str | None,
-            Form(
-                description="hand box 'x1,y1,x2,y2' in pixels; without it the hand detector "
-                "finds the hands",
-                examples=["120,80,360,330"],
-            ),
-        ] = None,
-        side: Annotated[
-            Literal["auto", "right", "left"],
-            Form(
-                description="which hand: auto (the landmark network's handedness), or right/left "
-                "for every hand"
-            ),
-        ] = "auto",
-        hands: Annotated[
-            Literal["one", "all"],
-            Form(
-                description="one: the hand in bbox, or the detected hand of highest presence (422 "
-                "if none); all: every detected hand, answered as {image_size, hands: [...]}"
-            ),
-        ] = "one",
-        include: Annotated[
-            str | None,
-            Form(
-                description="comma list of texture,overlay to include (default both); 'none' "
-                "skips the texture completion",
-                examples=["texture,overlay"],
-            ),
-        ] = None,
-        output_format: Annotated[
-            Literal["json", "glb"],
-            Form(alias="format", description="json, or glb: a textured glTF binary"),
-        ] = "json",
+        image: ImageFile,
+        bbox: BboxForm = None,
+        side: SideForm = "auto",
+        hands: HandsForm = "one",
+        include: IncludeForm = None,
+        output_format: FormatForm = "json",
     ) -> Response:
         """Reconstruct the hands in `image` (module docstring of service.pipeline)."""
         timer = StageTimer()
@@ -423,20 +387,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         "/complete-texture",
         dependencies=guarded,
         summary="Sparse UV-RGB samples -> full UV texture (PNG, or JSON with base64)",
-        responses={
-            200: {
-                "content": {
-                    "image/png": {"schema": {"type": "string", "format": "binary"}},
-                    "application/json": {
-                        "schema": TextureResponse.model_json_schema(
-                            ref_template="#/components/schemas/{model}"
-                        )
-                    },
-                },
-                "description": "the texture, row 0 at v = 1",
-            },
-            **_errors(400, 401, 413, 422, 503),
-        },
+        responses=COMPLETE_TEXTURE_RESPONSES,
     )
     def complete_texture(req: CompleteTextureRequest) -> Response:
         """Complete a texture from samples (uv in [0, 1]^2, v up; rgb in `rgb_range`)."""
@@ -468,7 +419,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @app.get(
         "/readyz",
         response_model=Health,
-        responses=_errors(503),
+        responses=READYZ_RESPONSES,
         summary="Readiness: models loaded and warmed up",
     )
     def readyz() -> Response:
