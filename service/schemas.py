@@ -36,7 +36,7 @@ INCLUDE_CHOICES = ("texture", "overlay")
 # that every number the pattern admits is finite as a float (1e999 or 400 digits would not be).
 _BBOX_NUMBER = r"[+-]?(?:[0-9]{1,15}(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]{1,2})?"
 # Empty (or blank: a form field left empty) means no box; else 4 numbers, "," or ";" between.
-BBOX_PATTERN = rf"^\s*(?:(?:{_BBOX_NUMBER})\s*[,;]\s*){{3}}(?:{_BBOX_NUMBER})\s*$|^\s*$"
+BBOX_PATTERN = rf"^\s*(?:(?:{_BBOX_NUMBER}\s*[,;]\s*){{3}}{_BBOX_NUMBER}\s*)?$"
 BBOX_RE = re.compile(BBOX_PATTERN)
 
 
