@@ -362,7 +362,7 @@ ERROR_EXAMPLES: dict[str, dict[int, dict[str, str]]] = {
             "box outside the photo": "bbox 120,80,360,330 lies outside the 1x1 image; give "
             "the hand's box in the image's pixels (x right, y down)",
             "no hand": "no hand found in the 640x480 photo; send a photo where a hand is "
-            "visible, or give its box in bbox",
+            "visible, or give its box in bbox (x1,y1,x2,y2)",
             "unknown side": "side: Input should be 'auto', 'right' or 'left', got 'middle'",
             "no image": "image: required; send the photo as the multipart/form-data file "
             "field 'image'",
