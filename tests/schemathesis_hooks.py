@@ -9,11 +9,16 @@ generated and must be refused. Each rule is stated in the field's description:
 - /reconstruct: the photo shows a hand (with `hands=one` and no box, one must be found) and
   the box lies inside it: schemathesis' 1x1 sample images and random bytes cannot be a photo
   of a hand, so the image is tests/data/hand.jpg and a given box is that photo's hand box.
+
+With `HANDTEX_FUZZ_LOG` set to a file, each exchange is appended to it as a JSON line (path,
+mode, the form's hands/format, status, content type), so a test can tell which answers the
+run saw and checked.
 """
 
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import schemathesis
@@ -58,3 +63,22 @@ def _photo_rules(case):
         if isinstance(body.get("bbox"), str) and body["bbox"].strip():
             body["bbox"] = PHOTO_BOX
     return case
+
+
+@schemathesis.hook
+def after_call(context, case, response):
+    log = os.environ.get("HANDTEX_FUZZ_LOG")
+    if not log:
+        return
+    form = case.body if isinstance(case.body, dict) else {}
+    line = {
+        "method": case.method,
+        "path": case.path,
+        "mode": case.meta.generation.mode.value if case.meta is not None else None,
+        "hands": form.get("hands") if isinstance(form.get("hands"), str) else None,
+        "format": form.get("format") if isinstance(form.get("format"), str) else None,
+        "status": response.status_code,
+        "content_type": response.headers.get("content-type", [""])[0].split(";")[0],
+    }
+    with open(log, "a") as f:
+        f.write(json.dumps(line) + "\n")
