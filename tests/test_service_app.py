@@ -416,6 +416,8 @@ BAD_PHOTOS = [
     ({"bbox": "50,50,40,60"}, 422, "x2 must exceed x1"),
     ({"bbox": "5000,5000,5100,5100"}, 422, "lies outside the 640x480 image"),
     ({"bbox": "-1e9,-1e9,1e9,1e9"}, 422, "larger than the 640x480 image"),
+    ({"bbox": "100_0,10,200,100"}, 422, "bbox: write the numbers as plain decimals"),
+    ({"bbox": "10,10,200,1e100"}, 422, "bbox: write the numbers as plain decimals"),
     ({"side": "middle"}, 422, "side: Input should be 'auto', 'right' or 'left', got 'middle'"),
     ({"side": "Right "}, 422, "side: Input should be 'auto', 'right' or 'left', got 'Right '"),
     ({"hands": "two"}, 422, "hands: Input should be 'one' or 'all', got 'two'"),
@@ -467,6 +469,9 @@ BAD_SAMPLES = [
     ({"uv": [[0.5, 0.5]], "rgb": [[1, 1]]}, 422, "rgb[0]: expected 3 numbers, got 2"),
     ({"uv": [[0.5, "a"]], "rgb": [[1, 1, 1]]}, 422, "uv.0.1: Input should be a valid number"),
     ({"uv": "nope", "rgb": [[1, 1, 1]]}, 422, "uv: Input should be a valid list"),
+    # JSON numbers only, as the schema says: no "0.5" strings, no booleans.
+    ({"uv": [["0.5", 0.5]], "rgb": [[1, 1, 1]]}, 422, "uv.0.0: Input should be a valid number"),
+    ({"uv": [[0.5, 0.5]], "rgb": [[1, True, 1]]}, 422, "rgb.0.1: Input should be a valid number"),
     ({"rgb": [[1, 1, 1]]}, 422, "uv: required"),
     (
         {"uv": [[0.5, 0.5]], "rgb": [[1, 1, 1]], "rgb_range": "0-100"},
