@@ -96,7 +96,7 @@ def parse_bbox(text: str | None) -> np.ndarray | None:
         )
     if not all(math.isfinite(v) for v in values):
         raise RequestError(422, f"bbox: numbers must be finite, got {shown!r}")
-    if not BBOX_RE.search(text):  # what float() reads beyond the schema's pattern
+    if not BBOX_RE.search(text):  # float() also reads 1_0, 1e100, non-ASCII digits
         raise RequestError(
             422, f"bbox: write the numbers as plain decimals (e.g. 120,80.5,360,330), got {shown!r}"
         )
