@@ -35,8 +35,6 @@ from handtex.runtime.pipeline import (
 )
 from service.overlay_png import OverlayPNG
 
-GLB_MEDIA_TYPE = "model/gltf-binary"
-
 
 @dataclass
 class Encoded:
