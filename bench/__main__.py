@@ -23,6 +23,7 @@ BENCHES: dict[str, str] = {
     "service": "bench.service",
     "synth": "bench.synth",
     "texture": "bench.texture",
+    "texture-real": "bench.texture_real",
 }
 
 

@@ -9,7 +9,8 @@ training: the warm-up trains on seed 0 and monitors seed 1000003). Two input sou
   service predicts for it (`bench.texture_predicted`): shading, registration errors and
   background included, as in the service.
 Either is subsampled to 200 / 500 / 1000 / 2000 or all samples. Every method (the completer
-and the fills: mean texture, mean colour, nearest, Telea inpainting, all given the same
+and the fills: mean texture, mean colour, nearest, Telea and Navier-Stokes inpainting,
+pull-push, all given the same
 samples in the same run) keeps the observed texels in its output
 (`handtex.observed_texture.keep_observed`, the service's rule), so the comparison is on what
 was not seen. Scores against the full ground-truth texture on the seen texels (those the
@@ -32,7 +33,8 @@ from pathlib import Path
 from bench.machine import timed_runs
 
 DENSITIES: list[int | None] = [200, 500, 1000, 2000, None]
-BASELINES = ["mean_texture", "mean_color", "nearest", "inpaint"]
+# inpaint: Telea; navier_stokes and pull_push: `handtex.texture_fill` (issue 23)
+BASELINES = ["mean_texture", "mean_color", "nearest", "inpaint", "navier_stokes", "pull_push"]
 METHODS = ["completer", *BASELINES]
 RAW = "completer_raw"  # the network's output without the kept texels
 REGIONS = ("seen", "unseen", "all")
@@ -97,13 +99,14 @@ def _pool(args, seed: int, count: int):
 def predict(model, items, batch: int = 8):
     import torch
 
+    from training.stages.warmup import complete
     from training.texture.samples import collate
 
     out = []
     with torch.no_grad():
         for s in range(0, len(items), batch):
-            b = collate(items[s : s + batch])
-            out += list(model(b["uv"], b["rgb"], b["valid"]).permute(0, 2, 3, 1).numpy())
+            b = collate(items[s : s + batch], fill=model.takes_fill)
+            out += list(complete(model, b).permute(0, 2, 3, 1).numpy())
     return out
 
 
@@ -179,6 +182,7 @@ def density_rows(args, model, heldout, mean_tex, predicted=None) -> tuple[list[d
     import numpy as np
     from tqdm import tqdm
 
+    from handtex import texture_fill
     from handtex.observed_texture import keep_observed
     from training.texture import baselines
 
@@ -194,8 +198,8 @@ def density_rows(args, model, heldout, mean_tex, predicted=None) -> tuple[list[d
             counts[f"{source}/{key}"] = float(np.mean([len(c.item.uv) for c in cases]))
             items = [c.item for c in cases]
             raw = {"completer": predict(model, items), "mean_texture": [mean_tex] * len(items)}
-            for name in ("mean_color", "nearest", "inpaint"):
-                fn = getattr(baselines, name)
+            for name in BASELINES[1:]:
+                fn = getattr(baselines, name, None) or getattr(texture_fill, name)
                 raw[name] = [fn(it.target_index, it.target_rgb, mask) for it in items]
             scores = {m: [] for m in [*METHODS, RAW]}
             for j, case in enumerate(tqdm(cases, desc=f"{source} {key}", leave=False)):

@@ -1,0 +1,560 @@
+"""Real photos: how well a texture prior predicts the skin a photo does not show.
+
+No ground-truth texture is needed: each annotated hand of a folder in the format of
+`../shared/realhands-dev` goes through the service's own pipeline with its box (front end,
+keypoint regressor, fit, rasterize, back-project); its inner samples (the pixels the
+service keeps in the texture, `Pipeline.inner_samples`) are the photo's own texels. Some
+are hidden, every method predicts them from the rest, and the score is the mean absolute
+error in 0-255 levels at the hidden pixels (each looked up at its texel), per hand, then
+averaged over hands. Protocols:
+  (a) cells: the UV square cut into G x G cells (`--grid`), a seeded share (`--share`) of
+      the occupied cells hidden (`training.texture.samples.holdout_cells`), per seed;
+  (b) density: N of the hand's seen texels given (per-texel mean colours at texel centres),
+      every other seen texel scored, for each N of `--densities`;
+  (c) far field: (a)'s hidden pixels whose texel is more than k texels (`--far`) from
+      every given texel.
+Methods: each completer as the service runs it (`Pipeline.complete` on a seeded subsample
+of `texture_samples` of the given pixels, then the given texels blended in by
+`handtex.observed_texture`, what `/reconstruct` returns) and raw (its network output);
+mean colour, nearest given texel, Telea and Navier-Stokes inpainting (OpenCV), pull-push
+(normalised convolution, `handtex.texture_fill`). Per protocol: the mean, standard
+deviation and median over hands, and for each completer the share of hands on which it beats
+the best fill (the fill with the lowest mean), and its mean over the best fill's.
+Also, on the texture `/reconstruct` returns from all samples: the border jump (mean colour
+difference between each completed texel within `--ring` texels of the seen region and its
+nearest seen texel) and the off-skin share (`handtex.texture_quality`).
+Writes bench/results/<output>.{json,md} and a contact sheet <output>_sheet.png (git-ignored
+as bench/results/real_*.png: the photos are research-licensed): per hand, photo crop |
+overlay | texture | protocol (a)'s error map (seed 0; grey = given, black = off the hand).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from bench.machine import onnx_machine_info
+
+RESULTS = Path(__file__).resolve().parent / "results"
+FILLS = ("mean_color", "nearest", "telea", "navier_stokes", "pull_push")
+log = logging.getLogger("bench.texture_real")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--root",
+        type=Path,
+        default=Path("../shared/realhands-dev"),
+        help="folder with INDEX.json and the photos (annotated hands: those with a bbox)",
+    )
+    parser.add_argument(
+        "--model-dir", type=Path, default=Path("models"), help="the service's models"
+    )
+    parser.add_argument(
+        "--completer",
+        action="append",
+        default=[],
+        metavar="NAME=PATH",
+        help="also score this completer (an exported .onnx or a save_completer .pt) under "
+        "NAME, run the way the service runs the default one; repeatable",
+    )
+    parser.add_argument("--threads", type=int, default=1, help="onnxruntime / torch threads")
+    parser.add_argument("--grid", type=int, default=6, help="(a): cells per side of the UV square")
+    parser.add_argument("--share", type=float, default=0.35, help="(a): share of cells hidden")
+    parser.add_argument("--seeds", type=int, default=3, help="(a), (b): seeds 0..N-1")
+    parser.add_argument(
+        "--densities", type=int, nargs="+", default=[200, 500, 1000, 2000], help="(b): N"
+    )
+    parser.add_argument("--far", type=float, nargs="+", default=[4.0, 8.0], help="(c): k texels")
+    parser.add_argument(
+        "--ring", type=int, default=3, help="border jump: completed texels this close to seen"
+    )
+    parser.add_argument(
+        "--timing-repeat", type=int, default=5, help="completer timings per hand at 4000 samples"
+    )
+    parser.add_argument("--limit", type=int, default=0, help="first N hands only (0: all)")
+    parser.add_argument("--tile", type=int, default=220, help="contact sheet tile side")
+    parser.add_argument(
+        "--output",
+        default="texture_real",
+        help="results file stem (the sheet is bench/results/real_<output>_sheet.png)",
+    )
+
+
+# -- the photo's texels ---------------------------------------------------------------------
+
+
+class RealHand:
+    """One annotated hand through the service: its inner samples and what the sheet shows.
+
+    Attributes:
+        uv (L, 2), rgb (L, 3) in [0, 1]: the inner samples. index (L,): their flat texel ids.
+        texture (T, T, 3): what /reconstruct returned. crop, overlay: (h, w, 3) uint8.
+    """
+
+    def __init__(self, name, uv, rgb, index, texture, crop, overlay) -> None:
+        self.name, self.uv, self.rgb, self.index = name, uv, rgb, index
+        self.texture, self.crop, self.overlay = texture, crop, overlay
+        self.textures: dict[str, np.ndarray] = {}  # completer -> served, all samples
+        self.error_maps: dict[str, np.ndarray] = {}  # completer -> (a)'s seed-0 error map
+
+
+def collect(pipeline, entries: list[dict]) -> list[RealHand]:
+    from tqdm import tqdm
+
+    from bench.real import read_photo
+    from service.errors import RequestError
+    from training.texture.samples import uv_to_index
+
+    hands = []
+    size = pipeline.models.texture_size
+    for e in tqdm(entries, desc="hands"):
+        photo = read_photo(e["path"])
+        box = np.asarray(e["bbox"], np.float64)
+        try:
+            res = pipeline.reconstruct_hands(photo, "auto", box, "one")
+        except RequestError as err:
+            log.warning("%s: %s", e["image"], err)
+            continue
+        rec = res.hands[0]
+        uv, rgb = pipeline.samples(rec.view, rec.faces_uv)
+        inner = pipeline.inner_samples(rec.view)
+        if inner.sum() < 100:
+            log.warning("%s: %d inner samples, skipped", e["image"], int(inner.sum()))
+            continue
+        sx, sy = rec.view.scale
+        x0, y0, x1, y1 = (box * [sx, sy, sx, sy]).round().astype(int)
+        small = rec.view.image
+        pad = int(0.15 * max(x1 - x0, y1 - y0))
+        ys = slice(max(0, y0 - pad), min(small.shape[0], y1 + pad))
+        xs = slice(max(0, x0 - pad), min(small.shape[1], x1 + pad))
+        hands.append(
+            RealHand(
+                e["image"],
+                uv[inner].astype(np.float32),
+                rgb[inner].astype(np.float32),
+                uv_to_index(uv[inner], size),
+                rec.texture,
+                small[ys, xs].copy(),
+                res.overlay[ys, xs].copy(),
+            )
+        )
+    return hands
+
+
+# -- methods --------------------------------------------------------------------------------
+
+Texels = tuple[np.ndarray, np.ndarray]  # flat ids (N,), mean colours (N, 3)
+
+
+def fill(name: str, texels: Texels, mask: np.ndarray) -> np.ndarray:
+    """(T, T, 3) classical fill `name` of the given texels."""
+    from handtex import texture_fill
+    from training.texture import baselines
+
+    index, rgb = texels
+    if name == "mean_color":
+        return baselines.mean_color(index, rgb, mask)
+    if name == "nearest":
+        return baselines.nearest(index, rgb, mask)
+    if name == "telea":
+        return baselines.inpaint(index, rgb, mask)
+    if name == "navier_stokes":
+        return texture_fill.navier_stokes(index, rgb, mask)
+    if name == "pull_push":
+        return texture_fill.pull_push(index, rgb, mask)
+    raise ValueError(name)
+
+
+class Completer:
+    """A completer run as the service runs its own: (uv (L, 2), rgb (L, 3)) -> (T, T, 3)."""
+
+    def __init__(self, name: str, run: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> None:
+        self.name, self.run = name, run
+
+
+def open_completer(name: str, path: Path, pipeline, threads: int) -> Completer:
+    """`--completer NAME=PATH`: an ONNX graph in a copy of `pipeline`, or a .pt file in torch."""
+    import dataclasses
+
+    if path.suffix == ".pt":
+        import torch
+
+        from training.stages.warmup import load_completer
+
+        torch.set_num_threads(threads)
+        model = load_completer(path)
+
+        def run(uv: np.ndarray, rgb: np.ndarray) -> np.ndarray:
+            from handtex.texture_fill import completer_fills
+
+            valid = np.ones(len(uv), bool)
+            if len(uv) == 0:
+                uv, rgb, valid = np.full((1, 2), 0.5), np.zeros((1, 3)), np.zeros(1, bool)
+            fill = (
+                torch.from_numpy(completer_fills(uv[None], rgb[None], valid[None], 224))
+                if model.takes_fill
+                else None
+            )
+            with torch.no_grad():
+                out = model(
+                    torch.as_tensor(uv, dtype=torch.float32)[None],
+                    torch.as_tensor(rgb, dtype=torch.float32)[None],
+                    torch.as_tensor(valid)[None],
+                    fill,
+                )
+            return np.clip(out[0].permute(1, 2, 0).numpy(), 0.0, 1.0)
+
+        return Completer(name, run)
+    import onnxruntime as ort
+
+    from service.pipeline import Pipeline
+
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = threads
+    session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+    other = Pipeline(dataclasses.replace(pipeline.models, completer_session=session))
+    return Completer(name, other.complete)
+
+
+def predict(
+    completer: Completer, pipeline, uv: np.ndarray, rgb: np.ndarray, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """(raw, as served) textures from given pixels uv (L, 2), rgb (L, 3)."""
+    from handtex.observed_texture import blend_observed
+    from service.pipeline import subsample
+
+    keep = subsample(len(uv), pipeline.texture_samples, seed)
+    raw = completer.run(uv[keep], rgb[keep])
+    observed, confidence = pipeline.observed_texels(uv, rgb)
+    return raw, blend_observed(raw, observed, confidence)
+
+
+def texel_means(index: np.ndarray, rgb: np.ndarray) -> Texels:
+    from training.texture.samples import scatter_mean
+
+    return scatter_mean(index, rgb)
+
+
+def centre_uv(index: np.ndarray, size: int) -> np.ndarray:
+    rows, cols = np.divmod(index, size)
+    return np.stack([(cols + 0.5) / size, 1.0 - (rows + 0.5) / size], -1).astype(np.float32)
+
+
+def score(texture: np.ndarray, index: np.ndarray, rgb: np.ndarray) -> float:
+    """Mean |texture at each pixel's texel - its colour|, 0-255 levels."""
+    pred = texture.reshape(-1, 3)[index]
+    return float(np.abs(pred - rgb).mean() * 255.0)
+
+
+def far_from(given: np.ndarray, size: int) -> np.ndarray:
+    """(T * T,) distance in texels from each texel to the nearest given one."""
+    from scipy.ndimage import distance_transform_edt
+
+    seen = np.zeros(size * size, bool)
+    seen[given] = True
+    return distance_transform_edt(~seen.reshape(size, size)).reshape(-1)
+
+
+# -- protocols ------------------------------------------------------------------------------
+
+
+def run_hand(hand: RealHand, pipeline, completers: list[Completer], mask, args) -> dict:
+    """Every protocol's per-method L1 for one hand: {protocol: {method: L1 or NaN}}."""
+    from training.texture.samples import holdout_cells, subset
+
+    size = mask.shape[0]
+    out: dict[str, dict[str, list[float]]] = {}
+
+    def add(protocol: str, method: str, value: float) -> None:
+        out.setdefault(protocol, {}).setdefault(method, []).append(value)
+
+    def all_methods(given_uv, given_rgb, texels, seed):
+        """Every method's texture from the given pixels (completers) and texels (fills)."""
+        textures = {name: fill(name, texels, mask) for name in FILLS}
+        for c in completers:
+            raw, served = predict(c, pipeline, given_uv, given_rgb, seed)
+            textures[c.name], textures[f"{c.name} raw"] = served, raw
+        return textures
+
+    for seed in range(args.seeds):
+        rng = np.random.default_rng([23, seed])
+        held = holdout_cells(hand.index, args.grid, args.share, rng, size)
+        given = ~held
+        texels = texel_means(hand.index[given], hand.rgb[given])
+        textures = all_methods(hand.uv[given], hand.rgb[given], texels, seed)
+        dist = far_from(texels[0], size)[hand.index[held]]
+        for name, tex in textures.items():
+            add("a", name, score(tex, hand.index[held], hand.rgb[held]))
+            for k in args.far:
+                far = dist > k
+                value = (
+                    score(tex, hand.index[held][far], hand.rgb[held][far]) if far.any() else np.nan
+                )
+                add(f"c{k:g}", name, value)
+        if seed == 0:
+            for c in completers:
+                hand.error_maps[c.name] = error_map(textures[c.name], hand, held, mask)
+    seen_index, seen_rgb = texel_means(hand.index, hand.rgb)
+    for n in args.densities:
+        for seed in range(args.seeds):
+            rng = np.random.default_rng([23, n, seed])
+            if n >= len(seen_index):
+                for name in list(out["a"]):
+                    add(f"b{n}", name, np.nan)
+                continue
+            pick = np.zeros(len(seen_index), bool)
+            pick[subset(len(seen_index), n, rng)] = True
+            texels = (seen_index[pick], seen_rgb[pick])
+            uv = centre_uv(texels[0], size)
+            textures = all_methods(uv, texels[1], texels, seed)
+            for name, tex in textures.items():
+                add(f"b{n}", name, score(tex, seen_index[~pick], seen_rgb[~pick]))
+    return {
+        p: {m: float(np.nanmean(v)) if np.isfinite(v).any() else np.nan for m, v in ms.items()}
+        for p, ms in out.items()
+    }
+
+
+def error_map(tex: np.ndarray, hand: RealHand, held, mask) -> np.ndarray:
+    """(T, T, 3) uint8 of a served texture's error on the hidden texels (seed 0): 0-64
+    levels black to yellow-white, given texels grey-blue, the rest of the layout dark grey,
+    off-layout black."""
+    size = mask.shape[0]
+    index, rgb = texel_means(hand.index[held], hand.rgb[held])
+    err = np.abs(tex.reshape(-1, 3)[index] - rgb).mean(1) * 255.0
+    img = np.zeros((size * size, 3), np.float32)
+    img[mask.reshape(-1)] = (40, 40, 40)
+    img[hand.index[~held]] = (90, 110, 150)
+    level = np.clip(err / 64.0, 0, 1) * 255
+    img[index] = np.stack([level, level * 0.85, level * 0.3], -1)
+    return img.reshape(size, size, 3).astype(np.uint8)
+
+
+def summarise(per_hand: list[dict], completers: list[Completer]) -> dict:
+    """{protocol: {methods: {name: mean, std, median}, best_fill, wins: {completer: ...}}}."""
+    report = {}
+    for protocol in per_hand[0]:
+        methods = per_hand[0][protocol].keys()
+        table = {}
+        for m in methods:
+            v = np.array([h[protocol][m] for h in per_hand], np.float64)
+            ok = np.isfinite(v)
+            table[m] = {
+                "mean": round(float(v[ok].mean()), 3) if ok.any() else None,
+                "std": round(float(v[ok].std()), 3) if ok.any() else None,
+                "median": round(float(np.median(v[ok])), 3) if ok.any() else None,
+                "hands": int(ok.sum()),
+            }
+        fills = [f for f in FILLS if table[f]["mean"] is not None]
+        best = min(fills, key=lambda f: table[f]["mean"]) if fills else None
+        wins = {}
+        for c in completers:
+            for name in (c.name, f"{c.name} raw"):
+                pairs = [
+                    (h[protocol][name], h[protocol][best])
+                    for h in per_hand
+                    if np.isfinite(h[protocol][name]) and np.isfinite(h[protocol][best])
+                ]
+                if not pairs or table[name]["mean"] is None:
+                    continue
+                a = np.array(pairs)
+                wins[name] = {
+                    "share_of_hands_beating_best_fill": round(float((a[:, 0] < a[:, 1]).mean()), 3),
+                    "ratio_to_best_fill": round(table[name]["mean"] / table[best]["mean"], 3),
+                }
+        report[protocol] = {"methods": table, "best_fill": best, "wins": wins}
+    return report
+
+
+# -- seams and background -------------------------------------------------------------------
+
+
+def texture_quality(
+    hands: list[RealHand], pipeline, completers: list[Completer], ring: int
+) -> dict:
+    """Border jump and off-skin share of each completer's served texture from all of a
+    hand's inner samples: {completer: {border_jump, off_skin_share_seen, ..._all, per_hand}}."""
+    from handtex.texture_quality import border_jump, off_skin_share
+
+    mask = pipeline.uv_mask
+    out = {}
+    for c in completers:
+        rows = []
+        for h in hands:
+            _, served = predict(c, pipeline, h.uv, h.rgb, 0)
+            h.textures[c.name] = served
+            _, confidence = pipeline.observed_texels(h.uv, h.rgb)
+            seen = confidence >= 0.5
+            rows.append(
+                {
+                    "border_jump": border_jump(served, seen, mask, ring),
+                    "off_skin_share_seen": off_skin_share(served, seen & mask, h.rgb),
+                    "off_skin_share_all": off_skin_share(served, mask, h.rgb),
+                }
+            )
+        out[c.name] = {
+            **{k: round(float(np.nanmean([r[k] for r in rows])), 4) for k in rows[0]},
+            "per_hand": rows,
+        }
+    return out
+
+
+def completer_timing(hands: list[RealHand], completers: list[Completer], repeat: int) -> dict:
+    """p50 ms of each completer at 4000 of a hand's samples (or all, if fewer)."""
+    from service.pipeline import subsample
+
+    out = {}
+    for c in completers:
+        ms = []
+        for h in hands:
+            keep = subsample(len(h.uv), 4000)
+            c.run(h.uv[keep], h.rgb[keep])
+            for _ in range(repeat):
+                start = time.perf_counter()
+                c.run(h.uv[keep], h.rgb[keep])
+                ms.append(1000 * (time.perf_counter() - start))
+        out[c.name] = round(float(np.median(ms)), 2)
+    return out
+
+
+# -- output ---------------------------------------------------------------------------------
+
+
+def write_sheet(hands: list[RealHand], path: Path, tile: int) -> None:
+    from PIL import Image
+
+    def fit(img: np.ndarray) -> np.ndarray:
+        im = Image.fromarray(img)
+        im.thumbnail((tile, tile))
+        out = np.full((tile, tile, 3), 255, np.uint8)
+        a = np.asarray(im)
+        out[: a.shape[0], : a.shape[1]] = a
+        return out
+
+    rows = []
+    for h in hands:
+        tiles = [h.crop, h.overlay]
+        for name, texture in h.textures.items():
+            tiles += [(np.clip(texture, 0, 1) * 255).round().astype(np.uint8), h.error_maps[name]]
+        rows.append(np.concatenate([fit(t) for t in tiles], 1))
+    Image.fromarray(np.concatenate(rows, 0)).save(path)
+
+
+def markdown(report: dict) -> str:
+    lines = [
+        "# Texture prior on real photos (`python -m bench texture-real`)",
+        "",
+        f"Command: `{report['command']}`",
+        f"{report['hands']} annotated hands of `{report['root']}`; L1 in 0-255 levels at the "
+        "hidden pixels, mean over hands (std, median); a completer's *served* row is what "
+        "`/reconstruct` returns (given texels blended in), *raw* its network output.",
+        "",
+    ]
+    titles = {
+        "a": f"(a) UV cells: {report['grid']} x {report['grid']}, {report['share']:.0%} hidden, "
+        f"{report['seeds']} seeds",
+    }
+    for p, block in report["protocols"].items():
+        title = titles.get(p)
+        if title is None and p.startswith("b"):
+            title = f"(b) {p[1:]} seen texels given, the rest of the seen texels scored"
+        if title is None:
+            title = f"(c) far field: (a)'s hidden pixels more than {p[1:]} texels from any given"
+        lines += [
+            f"## {title}",
+            "",
+            "| method | L1 mean | std | median | hands |",
+            "|---|---|---|---|---|",
+        ]
+        for m, row in sorted(block["methods"].items(), key=lambda kv: kv[1]["mean"] or 1e9):
+            bold = "**" if m == block["best_fill"] else ""
+            cells = f"{row['mean']} | {row['std']} | {row['median']} | {row['hands']}"
+            lines.append(f"| {bold}{m}{bold} | {cells} |")
+        lines.append("")
+        for name, w in block["wins"].items():
+            lines.append(
+                f"- {name}: {w['ratio_to_best_fill']} x the best fill ({block['best_fill']}), "
+                f"better on {w['share_of_hands_beating_best_fill']:.0%} of hands"
+            )
+        lines.append("")
+    lines += [
+        "## Seams and background (served texture from all inner samples)",
+        "",
+        f"Border jump: completed texels within {report['ring']} texels of the seen region "
+        "against their nearest seen texel, 0-255. Off-skin: share of texels whose "
+        "chromaticity is far from the hand's median (`handtex.texture_quality`).",
+        "",
+        "| completer | border jump | off-skin share, seen | off-skin share, all |",
+        "|---|---|---|---|",
+        *[
+            f"| {k} | {q['border_jump']} | {q['off_skin_share_seen']} | {q['off_skin_share_all']} |"
+            for k, q in report["quality"].items()
+        ],
+        "",
+        "## Completer time at 4000 samples (p50 ms, this CPU)",
+        "",
+        *[f"- {k}: {v}" for k, v in report["completer_ms_p50"].items()],
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    import sys
+
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    from tqdm import tqdm
+
+    from bench.real import load_index
+    from service.models import load_models
+    from service.pipeline import Pipeline
+
+    entries = [e for e in load_index(args.root) if e["bbox"] is not None]
+    entries = entries[: args.limit] if args.limit > 0 else entries
+    models = load_models(args.model_dir, args.threads)
+    models.warm_up()
+    pipeline = Pipeline(models)
+    if pipeline.uv_mask is None:
+        raise SystemExit("the completer's texture size does not match the asset's UV mask")
+    hands = collect(pipeline, entries)
+    if not hands:
+        raise SystemExit(f"no annotated hand of {args.root} gave samples")
+    completers = [Completer("completer", pipeline.complete)]
+    for spec in args.completer:
+        name, _, path = spec.partition("=")
+        if not path:
+            raise SystemExit(f"--completer takes NAME=PATH, got {spec!r}")
+        completers.append(open_completer(name, Path(path), pipeline, args.threads))
+    per_hand = [
+        run_hand(h, pipeline, completers, pipeline.uv_mask, args) for h in tqdm(hands, desc="score")
+    ]
+    report = {
+        "command": "python -m bench texture-real "
+        + " ".join(sys.argv[2:] if len(sys.argv) > 2 else []),
+        "root": str(args.root),
+        "hands": len(hands),
+        "grid": args.grid,
+        "share": args.share,
+        "seeds": args.seeds,
+        "ring": args.ring,
+        "completers": {c.name: ("models" if c.name == "completer" else "") for c in completers},
+        "protocols": summarise(per_hand, completers),
+        "per_hand": [{"hand": h.name, **p} for h, p in zip(hands, per_hand, strict=True)],
+        "quality": texture_quality(hands, pipeline, completers, args.ring),
+        "completer_ms_p50": completer_timing(hands, completers, args.timing_repeat),
+        "machine": onnx_machine_info(),
+    }
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / f"{args.output}.json").write_text(json.dumps(report, indent=1, default=float))
+    (RESULTS / f"{args.output}.md").write_text(markdown(report))
+    sheet = RESULTS / f"real_{args.output}_sheet.png"
+    write_sheet(hands, sheet, args.tile)
+    log.info("wrote %s.{json,md} and %s", RESULTS / args.output, sheet)
+    return 0
