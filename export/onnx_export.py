@@ -326,11 +326,18 @@ def export_completer(
         "valid": {0: "B", 1: "L"},
         "texture": {0: "B"},
     }
+    inputs, names = (uv, rgb, valid), COMPLETER_INPUT_NAMES
+    if model.takes_fill:  # a residual completer: its classical fill is a fourth input
+        from handtex.texture_fill import COMPLETER_FILL_INPUT, completer_fills
+
+        fill = completer_fills(uv.numpy(), rgb.numpy(), valid.numpy(), TEXTURE_SIZE)
+        inputs, names = (*inputs, torch.from_numpy(fill)), (*names, COMPLETER_FILL_INPUT)
+        axes[COMPLETER_FILL_INPUT] = {0: "B"}
     return _export(
         model,
-        (uv, rgb, valid),
+        inputs,
         Path(path),
-        COMPLETER_INPUT_NAMES,
+        names,
         COMPLETER_OUTPUT_NAMES,
         axes,
         completer_metadata(model.config, asset, prov),

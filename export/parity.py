@@ -20,6 +20,8 @@ import torch
 from torch import nn
 
 from handtex.camera import CROP_SIZE
+from handtex.texture_fill import COMPLETER_FILL_INPUT, completer_fills
+from training.texture.completer import TEXTURE_SIZE
 
 log = logging.getLogger(__name__)
 
@@ -132,9 +134,12 @@ def completer_parity(
     for b in batches:
         for length in lengths:
             uv, rgb, valid, counts = padded_samples(b, length, seed + 7 * b + length)
-            (got,) = sess.run(["texture"], {"uv": uv, "rgb": rgb, "valid": valid})
+            feed = {"uv": uv, "rgb": rgb, "valid": valid}
+            if model.takes_fill:  # a residual completer's fourth input
+                feed[COMPLETER_FILL_INPUT] = completer_fills(uv, rgb, valid, TEXTURE_SIZE)
+            (got,) = sess.run(["texture"], feed)
             with torch.no_grad():
-                want = model(*map(torch.from_numpy, (uv, rgb, valid))).numpy()
+                want = model(*map(torch.from_numpy, feed.values())).numpy()
             if got.shape != want.shape:
                 raise ParityError(f"texture: onnx shape {got.shape} != torch {want.shape}")
             worst["texture"] = max(worst["texture"], _max_abs(got, want))
@@ -146,6 +151,8 @@ def completer_parity(
                     "rgb": rgb[i : i + 1, :n],
                     "valid": valid[i : i + 1, :n],
                 }
+                if model.takes_fill:
+                    feed[COMPLETER_FILL_INPUT] = completer_fills(*feed.values(), TEXTURE_SIZE)
                 (alone,) = sess.run(["texture"], feed)
                 worst["padding"] = max(worst["padding"], _max_abs(got[i : i + 1], alone))
     log.info("completer parity (B in %s, L in %s): %s", list(batches), list(lengths), worst)

@@ -27,6 +27,7 @@ import numpy as np
 
 from handtex.assets import HandAsset, load_asset
 from handtex.files import file_sha256
+from handtex.texture_fill import COMPLETER_FILL_INPUT, completer_fills
 
 log = logging.getLogger(__name__)
 
@@ -275,6 +276,8 @@ class Models:
             "rgb": np.ascontiguousarray(rgb, np.float32),
             "valid": np.ascontiguousarray(valid, np.bool_),
         }
+        if COMPLETER_FILL_INPUT in self.completer_file.inputs:  # a residual completer (issue 23)
+            feed[COMPLETER_FILL_INPUT] = completer_fills(uv, rgb, valid, self.texture_size)
         (texture,) = self.completer_session.run(["texture"], feed)
         return texture
 

@@ -109,3 +109,46 @@ def test_fourier_query_init_places_queries_on_their_cells():
     torch.testing.assert_close(net.queries[:1, d - dp :], net.pos_embed(centre))
     out = net(torch.rand(1, 30, 2), torch.rand(1, 30, 3), torch.ones(1, 30, dtype=torch.bool))
     assert torch.isfinite(out).all()
+
+
+RESIDUAL = dict(TINY, fill="nearest", head_channels=4)
+
+
+def _fill_batch(uv, rgb, valid):
+    from handtex.texture_fill import completer_fills
+
+    return torch.from_numpy(completer_fills(uv.numpy(), rgb.numpy(), valid.numpy(), 224))
+
+
+def test_a_fresh_residual_completer_returns_the_nearest_fill():
+    torch.manual_seed(0)
+    model = TextureCompleter(CompleterConfig(**RESIDUAL)).eval()
+    uv, rgb = torch.rand(2, 300, 2), torch.rand(2, 300, 3)
+    valid = torch.ones(2, 300, dtype=torch.bool)
+    valid[1, 100:] = False
+    fill = _fill_batch(uv, rgb, valid)
+    with torch.no_grad():
+        out = model(uv, rgb, valid, fill)
+    assert torch.allclose(out, fill[:, :3], atol=1e-5)
+    with pytest.raises(ValueError, match="fill"):
+        model(uv, rgb, valid)
+
+
+def test_the_residual_head_changes_the_output_and_padding_does_not():
+    torch.manual_seed(0)
+    model = TextureCompleter(CompleterConfig(**RESIDUAL)).eval()
+    torch.nn.init.normal_(model.head[-1].weight, std=0.1)
+    uv, rgb = torch.rand(1, 200, 2), torch.rand(1, 200, 3)
+    valid = torch.ones(1, 200, dtype=torch.bool)
+    padded_uv = torch.cat([uv, torch.rand(1, 50, 2)], 1)
+    padded_rgb = torch.cat([rgb, torch.rand(1, 50, 3)], 1)
+    padded_valid = torch.cat([valid, torch.zeros(1, 50, dtype=torch.bool)], 1)
+    with torch.no_grad():
+        fill = _fill_batch(uv, rgb, valid)
+        out = model(uv, rgb, valid, fill)
+        padded = model(
+            padded_uv, padded_rgb, padded_valid, _fill_batch(padded_uv, padded_rgb, padded_valid)
+        )
+    assert (out - fill[:, :3]).abs().max() > 1e-3
+    assert torch.allclose(out, padded, atol=1e-5)
+    assert out.min() >= 0 and out.max() <= 1

@@ -10,6 +10,7 @@ from training.texture.samples import (
     WarmupSampler,
     build_pool,
     collate,
+    holdout_cells,
     scatter_mean,
     texel_uv,
     uv_to_index,
@@ -94,3 +95,27 @@ def test_baselines_fill_the_mask(pool):
     np.testing.assert_allclose(
         mean[mask], pool.textures.astype(float).mean(0)[mask] / 255, atol=1e-5
     )
+
+
+def test_holdout_cells_hide_whole_cells_in_the_asked_share():
+    rng = np.random.default_rng(0)
+    index = np.flatnonzero(rng.random(224 * 224) < 0.3)
+    held = holdout_cells(index, 6, 0.35, np.random.default_rng(1))
+    rows, cols = np.divmod(index, 224)
+    cell = (rows * 6 // 224) * 6 + cols * 6 // 224
+    held_cells = set(cell[held].tolist())
+    assert held_cells.isdisjoint(cell[~held].tolist())  # a cell is hidden whole or not at all
+    assert len(held_cells) == round(0.35 * 36)
+    again = holdout_cells(index, 6, 0.35, np.random.default_rng(1))
+    assert (held == again).all()
+
+
+def test_cell_holdout_keeps_the_hidden_texels_in_the_target(pool):
+    cfg = SampleConfig(mix=[0, 0, 1], min_samples=5000, max_samples=5000, cell_holdout=1.0)
+    sampler = WarmupSampler(pool, cfg, fill=True)
+    item = sampler.draw(np.random.default_rng(4), 5000)
+    given = set(uv_to_index(item.uv).tolist())
+    hidden = set(item.target_index.tolist()) - given
+    assert len(hidden) > 0.1 * len(item.target_index)  # whole cells are missing from the input
+    b = sampler.batch(np.random.default_rng(5), 2)
+    assert b["fill"].shape == (2, 4, 224, 224)

@@ -80,6 +80,7 @@ class TrainConfig:
     checkpoint_every: int = 200
     keep_checkpoints: int = 3
     max_minutes: float = 0.0  # stop (with a checkpoint) after this wall time; 0 = no limit
+    train_only: str = ""  # train only parameters under this module prefix ("head"); "" = all
 
 
 @dataclass
@@ -129,6 +130,11 @@ class ScalarLog:
             self.tb.close()
 
 
+def complete(model: TextureCompleter, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+    """The model on a `collate` batch (with its `fill` when the model takes one)."""
+    return model(batch["uv"], batch["rgb"], batch["valid"], batch.get("fill"))
+
+
 @torch.no_grad()
 def evaluate(
     model: TextureCompleter, pool: TexturePool, counts: list[int | None], seed: int, batch: int = 8
@@ -144,8 +150,8 @@ def evaluate(
         for start in range(0, len(pool), batch):
             stop = min(len(pool), start + batch)
             items = [view_item(pool, i, count, rng) for i in range(start, stop)]
-            b = collate(items)
-            pred = model(b["uv"], b["rgb"], b["valid"]).permute(0, 2, 3, 1).numpy()
+            b = collate(items, fill=model.takes_fill)
+            pred = complete(model, b).permute(0, 2, 3, 1).numpy()
             for p, it in zip(pred, items, strict=True):
                 errors.append(l1_255(p, it.texture, pool.mask))
                 merged = keep_observed(p, it.uv, it.rgb, pool.mask)
@@ -195,17 +201,29 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
         return cached_pool(path, seed, count, d.perturb, preset=d.engine_preset)
 
     train_pool, heldout = pool(d.train_seed, d.train_count), pool(d.heldout_seed, d.heldout_count)
-    sampler = WarmupSampler(train_pool, d.sampling)
     model = TextureCompleter(cfg.model)
+    sampler = WarmupSampler(train_pool, d.sampling, fill=model.takes_fill)
     log.info("completer: %d parameters (%s)", count_parameters(model), cfg.model)
-    optimizer = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
+    params = list(model.parameters())
+    if tc.train_only:  # e.g. the residual head over a frozen warmed-up prior
+        for name, p in model.named_parameters():
+            p.requires_grad_(name.startswith(tc.train_only + "."))
+        params = [p for p in params if p.requires_grad]
+        log.info("training %d parameters of %s only", sum(p.numel() for p in params), tc.train_only)
+    optimizer = torch.optim.AdamW(params, lr=tc.lr, weight_decay=tc.weight_decay)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lr_lambda(tc))
     resolved = {"stage": "warmup", **to_dict(cfg)}
     ckpt_dir = run_dir / "checkpoints"
     start = resume(ckpt_dir, model, optimizer, scheduler)
     if start == 0 and cfg.init_from:
-        model.load_state_dict(load_completer(cfg.init_from).state_dict())
-        log.info("fresh run: weights from %s", cfg.init_from)
+        # Non-strict: a residual model (`fill: pullpush`) starts from a plain completer's
+        # weights, its head from zero (the fill itself).
+        missing, unexpected = model.load_state_dict(
+            load_completer(cfg.init_from).state_dict(), strict=False
+        )
+        if unexpected:
+            raise ValueError(f"{cfg.init_from} has weights this model lacks: {unexpected}")
+        log.info("fresh run: weights from %s (new: %s)", cfg.init_from, missing or "none")
     scalars = ScalarLog(run_dir)
     step, metrics = train_steps(
         desc="warmup",
@@ -219,9 +237,7 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
         resolved=resolved,
         scalars=scalars,
         batch=sampler.batch,
-        losses=lambda b: weak_loss(
-            model(b["uv"], b["rgb"], b["valid"]), b["target"], b["mask"], tc.lambda_freq
-        ),
+        losses=lambda b: weak_loss(complete(model, b), b["target"], b["mask"], tc.lambda_freq),
         evaluate=lambda: evaluate(model, heldout, [1000, None], cfg.seed),
         save=lambda done, _: save_completer(run_dir / "completer.pt", model, done, resolved),
         postfix=lambda row: {"loss": f"{row['train/loss']:.4f}", "l1": f"{row['train/l1']:.4f}"},

@@ -30,6 +30,21 @@ memory token is appended to every row and never masked: a row with no valid samp
 attends to it alone (the prior texture) instead of producing NaN from an all -inf softmax.
 Cost: linear in L (each of the 49 queries attends to L keys per layer; the K/V projection
 and the embedding are O(L d)); the decoder is independent of L.
+
+Residual mode (`fill="nearest"`, issue 23): a fourth input, `fill` (B, 4, T, T), holds a
+classical fill of the samples computed outside the graph (`handtex.texture_fill.
+completer_fill`: each texel's nearest sampled texel's colour, and the distance to it in
+texels). The transformer and decoder run as in the paper's network on the raw colours (the
+units they were warmed up in) and give their features and RGB prior; everything the head
+reads is normalised per hand (minus the samples' mean colour, over their spread,
+`training.texture.fill.colour_stats`): the prior, the nearest fill, a pull-push fill of the
+samples computed in the graph (`training.texture.fill`), log(1 + distance) and the
+pull-push weights at four levels (how directly each texel was seen). The head, a small
+dilated CNN at half resolution, predicts a correction to the nearest fill, upsampled to full
+resolution; the output is the corrected fill de-normalised (mean + spread x value), clamped
+to [0, 1] outside training. The head's last conv starts at zero, so a fresh model outputs
+exactly the nearest fill: it cannot start worse than it. (An in-graph pull-push base was
+tried first: on real photos' UV-cell hold-out it is 1.2-1.9 x worse than nearest.)
 """
 
 from __future__ import annotations
@@ -40,11 +55,13 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from training.texture.fill import colour_stats, pull_push, splat
 from training.texture.fourier import FourierFeatures
 
 TEXTURE_SIZE = 224
 QUERY_GRID = 7  # 7 * 2^5 = 224
 UPSAMPLE_STAGES = 5
+FILL_WEIGHT_LEVELS = 4  # the residual head sees the fill's weights at 224, 112, 56, 28
 
 
 @dataclass
@@ -61,6 +78,9 @@ class CompleterConfig:
         decoder_channels: output channels of the 5 pixel-shuffle stages (14 -> 224 px).
         attention: "shared_kv" (fast, default) or "torch" (`nn.TransformerDecoder`).
         dropout: attention/FFN dropout (0: the warm-up data is plentiful).
+        fill: "none" (the paper's network) or "nearest" (residual mode over the `fill`
+            input, with per-hand colour normalisation in and out, module docstring).
+        head_channels: width of the residual head (fill = "pullpush" only).
     """
 
     embed_exp: int = 6
@@ -73,6 +93,8 @@ class CompleterConfig:
     attention: str = "shared_kv"
     dropout: float = 0.0
     query_init: str = "random"
+    fill: str = "none"
+    head_channels: int = 16
 
     @property
     def width(self) -> int:
@@ -160,6 +182,21 @@ class TextureCompleter(nn.Module):
         else:
             raise ValueError(f"attention must be 'shared_kv' or 'torch', got {cfg.attention!r}")
         self.decoder = upsample_decoder(d, list(cfg.decoder_channels))
+        if cfg.fill == "nearest":
+            # decoder features + prior, nearest, pull-push (3 each) + log distance + 4 weights
+            c_in = cfg.decoder_channels[-1] + 3 * 3 + 1 + FILL_WEIGHT_LEVELS
+            h = cfg.head_channels
+            self.head = nn.Sequential(
+                nn.Conv2d(c_in, h, 3, padding=1),
+                nn.GELU(),
+                nn.Conv2d(h, h, 3, padding=2, dilation=2),
+                nn.GELU(),
+                nn.Conv2d(h, 3, 3, padding=1),
+            )
+            nn.init.zeros_(self.head[-1].weight)
+            nn.init.zeros_(self.head[-1].bias)
+        elif cfg.fill != "none":
+            raise ValueError(f"fill must be 'none' or 'nearest', got {cfg.fill!r}")
         if cfg.query_init == "fourier":
             self._fourier_query_init()
         elif cfg.query_init != "random":
@@ -209,10 +246,45 @@ class TextureCompleter(nn.Module):
             x = layer(x, k, v, mask)
         return self.final_norm(x)
 
-    def forward(self, uv: Tensor, rgb: Tensor, valid: Tensor) -> Tensor:
+    @property
+    def takes_fill(self) -> bool:
+        """Whether `forward` needs the `fill` input (residual mode)."""
+        return self.config.fill != "none"
+
+    def forward(self, uv: Tensor, rgb: Tensor, valid: Tensor, fill: Tensor | None = None) -> Tensor:
+        """(B, 3, 224, 224) texture; `fill` (B, 4, 224, 224) only in residual mode."""
+        if self.config.fill == "none":
+            z = self.encode(uv, rgb, valid)
+            grid = z.transpose(1, 2).reshape(z.shape[0], -1, QUERY_GRID, QUERY_GRID)
+            return torch.sigmoid(self.decoder(grid))
+        if fill is None:
+            raise ValueError("a residual completer needs its fill input (completer_fill)")
+        mean, scale = colour_stats(rgb, valid)
+        mean_map, scale_map = mean[..., None, None], scale[..., None, None]
+        # The transformer sees the colours it was trained on; its prior is read relative to
+        # the hand's own colour statistics.
         z = self.encode(uv, rgb, valid)
         grid = z.transpose(1, 2).reshape(z.shape[0], -1, QUERY_GRID, QUERY_GRID)
-        return torch.sigmoid(self.decoder(grid))
+        features = self.decoder[:-1](grid)  # (B, C, 224, 224), before the RGB conv
+        prior = (torch.sigmoid(self.decoder[-1](features)) - mean_map) / scale_map
+        normal = (rgb - mean[:, None]) / scale[:, None]
+        # Empty texels (no level sees a sample) get 0: the hand's mean colour.
+        colour_sum, count = splat(uv, normal, valid, TEXTURE_SIZE)
+        smooth, weights = pull_push(colour_sum, count)
+        size = smooth.shape[-2:]
+        levels = [weights[0]] + [
+            F.interpolate(w, size=size, mode="bilinear", align_corners=False)
+            for w in weights[1:FILL_WEIGHT_LEVELS]
+        ]
+        base = (fill[:, :3] - mean_map) / scale_map
+        distance = torch.log1p(fill[:, 3:4])
+        inputs = torch.cat([features, prior, base, smooth, distance, *levels], 1)
+        # The correction is computed at half resolution (4x cheaper) and upsampled: the
+        # nearest fill keeps the samples' own detail at full resolution.
+        correction = self.head(F.avg_pool2d(inputs, 2))
+        correction = F.interpolate(correction, size=size, mode="bilinear", align_corners=False)
+        out = mean_map + scale_map * (base + correction)
+        return out if self.training else out.clamp(0.0, 1.0)
 
 
 def count_parameters(module: nn.Module) -> int:

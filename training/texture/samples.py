@@ -89,6 +89,11 @@ class SampleConfig:
             not all exact centres (back-projected UVs are continuous).
         observed_weight: loss weight where the input samples' texels are kept at inference
             (module docstring); 1.0 = every supervised texel weighs the same.
+        cell_holdout: chance per "view" / "perturbed_gt" item that its input leaves out whole
+            UV cells (`holdout_cells`: a g x g grid, g uniform in `cell_grid`, a share
+            uniform in `cell_share` of the occupied cells) while its target keeps them: the
+            hold-out objective of `bench texture-real` (a), on renders, where what is unseen
+            comes in patches, not as scattered texels.
     """
 
     mix: list[float] = field(default_factory=lambda: [0.45, 0.15, 0.40])
@@ -98,6 +103,9 @@ class SampleConfig:
     color_prob: float = 0.7
     uv_jitter: float = 0.5
     observed_weight: float = 1.0
+    cell_holdout: float = 0.0
+    cell_grid: list[int] = field(default_factory=lambda: [4, 8])
+    cell_share: list[float] = field(default_factory=lambda: [0.2, 0.5])
 
 
 class TexelGeometry:
@@ -392,8 +400,11 @@ def subset(n: int, k: int, rng: np.random.Generator) -> np.ndarray:
 class WarmupSampler:
     """Draws `TextureItem`s from a pool, deterministically from the rng it is given."""
 
-    def __init__(self, pool: TexturePool, config: SampleConfig | None = None) -> None:
+    def __init__(
+        self, pool: TexturePool, config: SampleConfig | None = None, fill: bool = False
+    ) -> None:
         self.pool = pool
+        self.fill = fill  # batches carry the residual completer's `fill` input
         self.config = config or SampleConfig()
         self.valid_index = np.flatnonzero(pool.mask)
         mix = np.asarray(self.config.mix, np.float64)
@@ -420,8 +431,11 @@ class WarmupSampler:
             else:
                 if rng.random() < cfg.color_prob:
                     rgb = randomize_colors(rgb[:, None], rng)[:, 0]
-                pick = subset(len(uv), length, rng)
                 index, target = scatter_mean(uv_to_index(uv), rgb)
+                given = np.arange(len(uv))
+                if rng.random() < cfg.cell_holdout:
+                    given = given[~self.held_cells(uv_to_index(uv), rng)]
+                pick = given[subset(len(given), length, rng)]
                 return TextureItem(uv[pick], rgb[pick], index, target, source)
         tex = self.texture(int(rng.integers(n)), rng).reshape(-1, 3)
         if source == "view":
@@ -431,19 +445,46 @@ class WarmupSampler:
             observed = self.valid_index[
                 subset(len(self.valid_index), int(frac * len(self.valid_index)), rng)
             ]
-        pick = observed[subset(len(observed), length, rng)]
+        given = observed
+        if source == "view" and rng.random() < cfg.cell_holdout:
+            given = observed[~self.held_cells(observed, rng)]
+        pick = given[subset(len(given), length, rng)]
         extra = self.valid_index[rng.random(len(self.valid_index)) < cfg.supervise_fraction]
         target_index = np.union1d(observed, extra)
         return TextureItem(
             texel_uv(pick, rng, cfg.uv_jitter), tex[pick], target_index, tex[target_index], source
         )
 
+    def held_cells(self, index: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """(N,) bool: which of the texels `index` (flat ids) fall in held-out cells
+        (`SampleConfig.cell_holdout`); never all of them."""
+        lo, hi = self.config.cell_grid
+        share_lo, share_hi = self.config.cell_share
+        grid = int(rng.integers(lo, hi + 1))
+        held = holdout_cells(index, grid, rng.uniform(share_lo, share_hi), rng, TEXTURE_SIZE)
+        return held if not held.all() else np.zeros_like(held)
+
     def batch(self, rng: np.random.Generator, size: int) -> dict[str, torch.Tensor]:
         length = self.batch_length(rng)
         return collate(
             [self.draw(rng, length) for _ in range(size)],
             observed_weight=self.config.observed_weight,
+            fill=self.fill,
         )
+
+
+def holdout_cells(
+    index: np.ndarray, grid: int, share: float, rng: np.random.Generator, size: int = TEXTURE_SIZE
+) -> np.ndarray:
+    """Cut the T x T texture into grid x grid cells and hold out round(share x occupied)
+    of the cells the texels `index` (N,) occupy (at least one): (N,) bool, True = held out.
+    `bench texture-real`'s protocol (a) and the training's `cell_holdout` both use it."""
+    rows, cols = np.divmod(np.asarray(index, np.int64), size)
+    cell = (rows * grid // size) * grid + cols * grid // size
+    occupied = np.unique(cell)
+    count = max(1, int(round(share * len(occupied))))
+    held = rng.choice(occupied, size=min(count, len(occupied)), replace=False)
+    return np.isin(cell, held)
 
 
 def scatter_mean(index: np.ndarray, rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -454,16 +495,21 @@ def scatter_mean(index: np.ndarray, rgb: np.ndarray) -> tuple[np.ndarray, np.nda
 
 
 def collate(
-    items: list[TextureItem], size: int = TEXTURE_SIZE, observed_weight: float = 1.0
+    items: list[TextureItem],
+    size: int = TEXTURE_SIZE,
+    observed_weight: float = 1.0,
+    fill: bool = False,
 ) -> dict[str, torch.Tensor]:
     """Pad a list of items to one batch.
 
     Args:
         observed_weight: see `SampleConfig`; < 1 makes M a weight map (1 where nothing is
             kept, observed_weight where the input samples are kept in full).
+        fill: add each item's `handtex.texture_fill.completer_fill` of its input samples.
     Returns:
         uv (B, L, 2), rgb (B, L, 3) float32 (0 where padded), valid (B, L) bool,
-        target (B, 3, S, S) float32 sparse map T*, mask (B, 1, S, S) float32 M.
+        target (B, 3, S, S) float32 sparse map T*, mask (B, 1, S, S) float32 M;
+        with `fill`, fill (B, 4, S, S) float32.
     """
     b = len(items)
     length = max([len(it.uv) for it in items] + [1])
@@ -480,7 +526,14 @@ def collate(
         if observed_weight < 1.0 and n:
             _, kept = observed_texture(it.uv, it.rgb, size)
             mask[i] *= 1.0 - (1.0 - observed_weight) * kept.reshape(-1)
-    return {
+    batch = {}
+    if fill:
+        from handtex.texture_fill import completer_fill
+
+        batch["fill"] = torch.from_numpy(
+            np.stack([completer_fill(it.uv, it.rgb, size) for it in items])
+        )
+    return batch | {
         "uv": torch.from_numpy(uv),
         "rgb": torch.from_numpy(rgb),
         "valid": torch.from_numpy(valid),
