@@ -380,29 +380,36 @@ def texture_quality(
     hands: list[RealHand], pipeline, completers: list[Completer], ring: int
 ) -> dict:
     """Border jump and off-skin share of each completer's served texture from all of a
-    hand's inner samples: {completer: {border_jump, off_skin_share_seen, ..._all, per_hand}}."""
-    from handtex.texture_quality import border_jump, off_skin_share
+    hand's inner samples, and from those `handtex.texture_quality.skin_samples` keeps
+    ("+ skin filter"): {row: {border_jump, off_skin_share_seen, ..._all, per_hand}}. The
+    skin reference is always that of all the hand's samples."""
+    from handtex.texture_quality import border_jump, off_skin_share, skin_samples
 
     mask = pipeline.uv_mask
     out = {}
     for c in completers:
-        rows = []
-        for h in hands:
-            _, served = predict(c, pipeline, h.uv, h.rgb, 0)
-            h.textures[c.name] = served
-            _, confidence = pipeline.observed_texels(h.uv, h.rgb)
-            seen = confidence >= 0.5
-            rows.append(
-                {
-                    "border_jump": border_jump(served, seen, mask, ring),
-                    "off_skin_share_seen": off_skin_share(served, seen & mask, h.rgb),
-                    "off_skin_share_all": off_skin_share(served, mask, h.rgb),
-                }
-            )
-        out[c.name] = {
-            **{k: round(float(np.nanmean([r[k] for r in rows])), 4) for k in rows[0]},
-            "per_hand": rows,
-        }
+        for filtered in (False, True):
+            rows = []
+            for h in hands:
+                keep = skin_samples(h.rgb) if filtered else np.ones(len(h.rgb), bool)
+                _, served = predict(c, pipeline, h.uv[keep], h.rgb[keep], 0)
+                if not filtered:
+                    h.textures[c.name] = served
+                _, confidence = pipeline.observed_texels(h.uv[keep], h.rgb[keep])
+                seen = confidence >= 0.5
+                rows.append(
+                    {
+                        "border_jump": border_jump(served, seen, mask, ring),
+                        "off_skin_share_seen": off_skin_share(served, seen & mask, h.rgb),
+                        "off_skin_share_all": off_skin_share(served, mask, h.rgb),
+                        "samples_dropped": float(1.0 - keep.mean()),
+                    }
+                )
+            name = f"{c.name} + skin filter" if filtered else c.name
+            out[name] = {
+                **{k: round(float(np.nanmean([r[k] for r in rows])), 4) for k in rows[0]},
+                "per_hand": rows,
+            }
     return out
 
 
@@ -491,10 +498,12 @@ def markdown(report: dict) -> str:
         "against their nearest seen texel, 0-255. Off-skin: share of texels whose "
         "chromaticity is far from the hand's median (`handtex.texture_quality`).",
         "",
-        "| completer | border jump | off-skin share, seen | off-skin share, all |",
-        "|---|---|---|---|",
+        "| completer | border jump | off-skin share, seen | off-skin share, all "
+        "| samples dropped |",
+        "|---|---|---|---|---|",
         *[
-            f"| {k} | {q['border_jump']} | {q['off_skin_share_seen']} | {q['off_skin_share_all']} |"
+            f"| {k} | {q['border_jump']} | {q['off_skin_share_seen']} | "
+            f"{q['off_skin_share_all']} | {q['samples_dropped']} |"
             for k, q in report["quality"].items()
         ],
         "",

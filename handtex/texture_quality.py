@@ -62,3 +62,12 @@ def off_skin_share(
     if not region.any():
         return float("nan")
     return float(off_skin(texture[region], skin_reference(samples), limit).mean())
+
+
+def skin_samples(rgb: np.ndarray, limit: float = OFF_SKIN_CHROMA) -> np.ndarray:
+    """(L,) bool: which of a hand's samples (L, 3) are on its skin (not `off_skin` of the
+    samples' own `skin_reference`). The service drops the others before completing and
+    keeping texels: background where the fitted mesh overhangs the hand (issue 23)."""
+    if len(rgb) == 0:
+        return np.ones(0, bool)
+    return ~off_skin(np.asarray(rgb), skin_reference(np.asarray(rgb)), limit)

@@ -1,0 +1,55 @@
+"""bench texture-real's scoring (no photos needed: the protocols on a made-up hand)."""
+
+import argparse
+
+import numpy as np
+
+from bench import texture_real as tr
+
+
+def test_summarise_counts_wins_against_the_best_fill():
+    names = [*tr.FILLS, "completer", "completer raw"]
+    per_hand = []
+    for h in range(4):
+        row = {m: 20.0 for m in names}
+        row["nearest"] = 10.0  # the best fill
+        row["completer"] = 9.0 if h < 3 else 11.0  # wins on 3 of 4 hands
+        per_hand.append({"a": row})
+    out = tr.summarise(per_hand, [tr.Completer("completer", None)])["a"]
+    assert out["best_fill"] == "nearest"
+    assert out["wins"]["completer"]["share_of_hands_beating_best_fill"] == 0.75
+    assert out["wins"]["completer"]["ratio_to_best_fill"] == round(9.5 / 10.0, 3)
+    assert out["methods"]["completer"]["std"] == round(float(np.std([9, 9, 9, 11])), 3)
+
+
+class _Pipeline:
+    """What run_hand uses of the service's Pipeline."""
+
+    texture_samples = 4000
+
+    def observed_texels(self, uv, rgb):
+        from handtex.observed_texture import observed_texture
+
+        return observed_texture(uv, rgb, 224)
+
+
+def test_run_hand_scores_every_protocol_and_a_perfect_completer_scores_zero():
+    size = 224
+    rng = np.random.default_rng(0)
+    mask = np.zeros((size, size), bool)
+    mask[20:200, 20:200] = True
+    index = rng.choice(np.flatnonzero(mask), 3000, replace=False)
+    truth = np.zeros((size * size, 3), np.float32)
+    truth[:] = (0.7, 0.5, 0.4)
+    truth[: size * size // 2] = (0.5, 0.35, 0.3)  # two tones: the fills err at the step
+    rows, cols = np.divmod(index, size)
+    uv = np.stack([(cols + 0.5) / size, 1 - (rows + 0.5) / size], -1).astype(np.float32)
+    hand = tr.RealHand("made-up", uv, truth[index], index, None, None, None)
+    oracle = tr.Completer("oracle", lambda u, c: truth.reshape(size, size, 3))
+    args = argparse.Namespace(grid=6, share=0.35, seeds=2, far=[4.0], densities=[200, 5000])
+    out = tr.run_hand(hand, _Pipeline(), [oracle], mask, args)
+    assert set(out) == {"a", "c4", "b200", "b5000"}
+    assert out["a"]["oracle raw"] == 0.0
+    assert out["a"]["mean_color"] > 5.0
+    assert np.isnan(out["b5000"]["nearest"])  # more texels asked than the hand shows
+    assert hand.error_maps["oracle"].shape == (size, size, 3)
