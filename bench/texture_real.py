@@ -25,7 +25,9 @@ difference between each completed texel within `--ring` texels of the seen regio
 nearest seen texel) and the off-skin share (`handtex.texture_quality`).
 Writes bench/results/<output>.{json,md} and a contact sheet <output>_sheet.png (git-ignored
 as bench/results/real_*.png: the photos are research-licensed): per hand, photo crop |
-overlay | texture | protocol (a)'s error map (seed 0; grey = given, black = off the hand).
+overlay | then per completer its served texture (off the UV layout grey) | protocol (a)'s
+error map (seed 0: hidden texels black (0) to yellow (64+ levels), given texels blue-grey,
+the rest of the layout dark grey).
 """
 
 from __future__ import annotations
@@ -434,7 +436,7 @@ def completer_timing(hands: list[RealHand], completers: list[Completer], repeat:
 # -- output ---------------------------------------------------------------------------------
 
 
-def write_sheet(hands: list[RealHand], path: Path, tile: int) -> None:
+def write_sheet(hands: list[RealHand], path: Path, tile: int, mask: np.ndarray) -> None:
     from PIL import Image
 
     def fit(img: np.ndarray) -> np.ndarray:
@@ -449,7 +451,8 @@ def write_sheet(hands: list[RealHand], path: Path, tile: int) -> None:
     for h in hands:
         tiles = [h.crop, h.overlay]
         for name, texture in h.textures.items():
-            tiles += [(np.clip(texture, 0, 1) * 255).round().astype(np.uint8), h.error_maps[name]]
+            shown = np.where(mask[..., None], np.clip(texture, 0, 1), 0.25)  # off-layout grey
+            tiles += [(shown * 255).round().astype(np.uint8), h.error_maps[name]]
         rows.append(np.concatenate([fit(t) for t in tiles], 1))
     Image.fromarray(np.concatenate(rows, 0)).save(path)
 
@@ -564,6 +567,6 @@ def run(args: argparse.Namespace) -> int:
     (RESULTS / f"{args.output}.json").write_text(json.dumps(report, indent=1, default=float))
     (RESULTS / f"{args.output}.md").write_text(markdown(report))
     sheet = RESULTS / f"real_{args.output}_sheet.png"
-    write_sheet(hands, sheet, args.tile)
+    write_sheet(hands, sheet, args.tile, pipeline.uv_mask)
     log.info("wrote %s.{json,md} and %s", RESULTS / args.output, sheet)
     return 0

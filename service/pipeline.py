@@ -36,7 +36,8 @@ conventions:
    as the training renders do, would paint them there), and culling halves the work.
 4. back-project: each visible pixel more than one pixel inside the silhouette gives a
    (u, v, r, g, b) sample (`handtex.back_project`'s definition, from the same fragments),
-   uniformly subsampled to `texture_samples` for the completer (warmed up on 150-6000).
+   uniformly subsampled to `texture_samples` for the completer (warmed up on 150-6000);
+   samples whose colour is far from the hand's own skin are dropped first (`skin_filter`).
 5. completer (ONNX) -> (T, T, 3) texture in [0, 1], row 0 at v = 1. No visible pixel (the
    hand left the photo): one padding sample, so the completer returns its prior. Then the
    texels the photo shows are put back (`handtex.observed_texture.keep_observed`, from all
@@ -86,6 +87,7 @@ from handtex.mesh import vertex_normals
 from handtex.mirror import mirror_faces, mirror_keypoints_2d, mirror_points, mirror_rotmat
 from handtex.observed_texture import blend_observed, observed_texture
 from handtex.raster import Fragments, interpolate_at, project, rasterize, sample_texture
+from handtex.texture_quality import skin_samples
 from service.errors import RequestError
 from service.models import Models
 
@@ -338,11 +340,15 @@ class Pipeline:
         concurrency: int = 2,
         keep_observed: bool = True,
         mesh: str = "fit",
+        skin_filter: bool = True,
     ):
         if mesh not in MESH_CHOICES:
             raise ValueError(f"mesh: expected one of {MESH_CHOICES}, got {mesh!r}")
         self.models = models
         self.keep_observed = keep_observed
+        # Drop back-projected samples whose colour is far from the hand's own skin
+        # (`handtex.texture_quality.skin_samples`; issue 23, bench/results/texture_real.md).
+        self.skin_filter = skin_filter
         self.mesh = mesh
         self.fitter = HandFitter(models.asset)
         self.texture_samples = texture_samples
@@ -763,6 +769,9 @@ class Pipeline:
         with timer.stage("back_project"):
             uv, rgb = self.samples(view, faces_uv)
             inner = self.inner_samples(view)
+            if self.skin_filter:  # background where the fitted mesh overhangs the hand
+                on_skin = skin_samples(rgb)
+                uv, rgb, inner = uv[on_skin], rgb[on_skin], inner[on_skin]
             kept_uv, kept_rgb = uv[inner], rgb[inner]
         if texels is not None:
             with timer.stage("texel_memory"):

@@ -64,6 +64,10 @@ def test_committed_completer_matches_its_checkpoint_and_a_re_export(tmp_path):
     fresh = export_completer_checkpoint(MODELS / "texture_completer.pt", tmp_path, None, 17, False)
     uv, rgb, valid, _ = padded_samples(2, 500, seed=3)
     feeds = {"uv": uv, "rgb": rgb, "valid": valid}
+    if model.takes_fill:  # a residual completer (training.texture.completer)
+        from handtex.texture_fill import COMPLETER_FILL_INPUT, completer_fills
+
+        feeds[COMPLETER_FILL_INPUT] = completer_fills(uv, rgb, valid, 224)
     a = session(COMPLETER).run(None, feeds)[0]
     b = session(fresh["path"]).run(None, feeds)[0]
     assert a.shape == (2, 3, 224, 224)

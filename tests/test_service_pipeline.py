@@ -272,12 +272,45 @@ def test_no_hand_found_is_a_422_for_one_and_empty_for_all(models):
         pipe.reconstruct_hands(image, "up", None, "all")
 
 
+def test_the_skin_filter_keeps_skin_texels_and_drops_background_ones(models, photo):
+    from handtex.observed_texture import splat_texels
+    from handtex.texture_quality import skin_samples
+    from service.pipeline import OBSERVED_ERODE
+
+    image, bbox = photo
+    pipe = Pipeline(models)
+    rec = pipe.reconstruct(image, "right", bbox, overlay=False)
+    _, every = pipe.samples(rec.view, rec.faces_uv)
+    uv, rgb = pipe.samples(rec.view, rec.faces_uv, OBSERVED_ERODE)
+    on = ~off_skin_of(rgb, every)
+    size = rec.texture.shape[0]
+    colour, count = splat_texels(uv[on], rgb[on], size)
+    off_colour, off_count = splat_texels(uv[~on], rgb[~on], size)
+    skin, background = count > 0, (off_count > 0) & (count == 0)
+    assert skin.sum() > 100 and background.sum() > 20  # the tiny model's mesh overhangs
+    err_skin = np.abs(rec.texture[skin] - colour[skin] / count[skin][:, None]).mean()
+    err_bg = np.abs(
+        rec.texture[background] - off_colour[background] / off_count[background][:, None]
+    )
+    assert err_skin < 0.02 < err_bg.mean()
+    assert skin_samples(every).mean() < 1.0
+
+
+def off_skin_of(rgb, reference_samples):
+    from handtex.texture_quality import off_skin, skin_reference
+
+    return off_skin(rgb, skin_reference(reference_samples))
+
+
 def test_texture_keeps_the_texels_the_photo_shows(models, photo):
     from handtex.observed_texture import splat_texels
 
     image, bbox = photo
-    kept = Pipeline(models).reconstruct(image, "right", bbox, overlay=False)
-    raw = Pipeline(models, keep_observed=False).reconstruct(image, "right", bbox, overlay=False)
+    # the skin filter off: every texel the photo shows is kept (with it: the next test)
+    kept = Pipeline(models, skin_filter=False).reconstruct(image, "right", bbox, overlay=False)
+    raw = Pipeline(models, keep_observed=False, skin_filter=False).reconstruct(
+        image, "right", bbox, overlay=False
+    )
     view = kept.view
     from service.pipeline import OBSERVED_ERODE
 
