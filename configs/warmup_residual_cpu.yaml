@@ -14,7 +14,10 @@
 #   what real photos give), supervised on every texel the render shows;
 # - cell_holdout 0.6: inputs with whole UV cells missing, the targets keeping them (what
 #   is unseen in a photo comes in patches);
-# - engine_preset "+framing": the realism chain's renders (lights, cameras, backgrounds).
+# - engine_preset "+framing": the realism chain's renders (lights, cameras, backgrounds);
+# - 1900 steps at batch 8, lr 2e-3: what an hour of one thread of this shared CPU gave
+#   (1.2-2.4 s/step under load); the committed run was started with steps 2800 and resumed
+#   at step 500 with 1900 so that its cosine decay ends inside the hour.
 run_dir: runs/warmup_residual
 seed: 23
 stages: [warmup]
@@ -45,7 +48,7 @@ warmup:
       color_prob: 0.7
       cell_holdout: 0.6
   train:
-    steps: 2800
+    steps: 1900
     batch_size: 8
     lr: 0.002
     warmup_steps: 100
@@ -54,5 +57,5 @@ warmup:
     log_every: 20
     eval_every: 600
     checkpoint_every: 100
-    max_minutes: 58
+    max_minutes: 60
     train_only: head
