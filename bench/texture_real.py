@@ -221,7 +221,11 @@ def open_completer(name: str, path: Path, pipeline, threads: int) -> Completer:
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = threads
     session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
-    other = Pipeline(dataclasses.replace(pipeline.models, completer_session=session))
+    # the file's inputs say whether it takes a fill (`Models.complete`)
+    inputs = {i.name: list(i.shape) for i in session.get_inputs()}
+    file = dataclasses.replace(pipeline.models.completer_file, path=path, inputs=inputs)
+    models = dataclasses.replace(pipeline.models, completer_session=session, completer_file=file)
+    other = Pipeline(models)
     return Completer(name, other.complete)
 
 
