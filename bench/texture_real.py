@@ -177,8 +177,11 @@ def fill(name: str, texels: Texels, mask: np.ndarray) -> np.ndarray:
 class Completer:
     """A completer run as the service runs its own: (uv (L, 2), rgb (L, 3)) -> (T, T, 3)."""
 
-    def __init__(self, name: str, run: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> None:
+    def __init__(
+        self, name: str, run: Callable[[np.ndarray, np.ndarray], np.ndarray], pipeline=None
+    ) -> None:
         self.name, self.run = name, run
+        self.pipeline = pipeline  # the service's pipeline running it (ONNX files only)
 
 
 def open_completer(name: str, path: Path, pipeline, threads: int) -> Completer:
@@ -226,7 +229,7 @@ def open_completer(name: str, path: Path, pipeline, threads: int) -> Completer:
     file = dataclasses.replace(pipeline.models.completer_file, path=path, inputs=inputs)
     models = dataclasses.replace(pipeline.models, completer_session=session, completer_file=file)
     other = Pipeline(models)
-    return Completer(name, other.complete)
+    return Completer(name, other.complete, other)
 
 
 def predict(
@@ -437,6 +440,31 @@ def completer_timing(hands: list[RealHand], completers: list[Completer], repeat:
     return out
 
 
+def reconstruct_timing(entries: list[dict], completers: list[Completer], repeat: int) -> dict:
+    """p50 ms per stage of `/reconstruct` (the service's pipeline, box given) with each ONNX
+    completer, over the annotated photos, runs interleaved so both see the same load."""
+    from bench.real import read_photo
+    from service.pipeline import StageTimer
+
+    photos = [(read_photo(e["path"]), np.asarray(e["bbox"], np.float64)) for e in entries]
+    stages: dict[str, dict[str, list[float]]] = {c.name: {} for c in completers if c.pipeline}
+    for photo, box in photos:
+        for r in range(repeat + 1):
+            for c in completers:
+                if c.pipeline is None:
+                    continue
+                timer = StageTimer()
+                c.pipeline.reconstruct_hands(photo, "auto", box, "one", timer=timer)
+                if r == 0:
+                    continue  # warm
+                for k, v in timer.total().items():
+                    stages[c.name].setdefault(k, []).append(v)
+    return {
+        name: {k: round(float(np.median(v)), 2) for k, v in per.items()}
+        for name, per in stages.items()
+    }
+
+
 # -- output ---------------------------------------------------------------------------------
 
 
@@ -518,6 +546,13 @@ def markdown(report: dict) -> str:
         "",
         *[f"- {k}: {v}" for k, v in report["completer_ms_p50"].items()],
         "",
+        "## `/reconstruct` stages (p50 ms over the annotated photos, box given, this CPU)",
+        "",
+        *[
+            f"- {k}: " + ", ".join(f"{s} {ms}" for s, ms in v.items())
+            for k, v in report["reconstruct_stage_ms_p50"].items()
+        ],
+        "",
     ]
     return "\n".join(lines)
 
@@ -542,7 +577,7 @@ def run(args: argparse.Namespace) -> int:
     hands = collect(pipeline, entries)
     if not hands:
         raise SystemExit(f"no annotated hand of {args.root} gave samples")
-    completers = [Completer("completer", pipeline.complete)]
+    completers = [Completer("completer", pipeline.complete, pipeline)]
     for spec in args.completer:
         name, _, path = spec.partition("=")
         if not path:
@@ -565,6 +600,7 @@ def run(args: argparse.Namespace) -> int:
         "per_hand": [{"hand": h.name, **p} for h, p in zip(hands, per_hand, strict=True)],
         "quality": texture_quality(hands, pipeline, completers, args.ring),
         "completer_ms_p50": completer_timing(hands, completers, args.timing_repeat),
+        "reconstruct_stage_ms_p50": reconstruct_timing(entries, completers, 2),
         "machine": onnx_machine_info(),
     }
     RESULTS.mkdir(exist_ok=True)

@@ -80,7 +80,9 @@ class TrainConfig:
     checkpoint_every: int = 200
     keep_checkpoints: int = 3
     max_minutes: float = 0.0  # stop (with a checkpoint) after this wall time; 0 = no limit
-    train_only: str = ""  # train only parameters under this module prefix ("head"); "" = all
+    train_only: str = (
+        ""  # train only parameters under these module prefixes ("head,coarse"); "" = all
+    )
 
 
 @dataclass
@@ -207,7 +209,7 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
     params = list(model.parameters())
     if tc.train_only:  # e.g. the residual head over a frozen warmed-up prior
         for name, p in model.named_parameters():
-            p.requires_grad_(name.startswith(tc.train_only + "."))
+            p.requires_grad_(name.split(".")[0] in tc.train_only.split(","))
         params = [p for p in params if p.requires_grad]
         log.info("training %d parameters of %s only", sum(p.numel() for p in params), tc.train_only)
     optimizer = torch.optim.AdamW(params, lr=tc.lr, weight_decay=tc.weight_decay)

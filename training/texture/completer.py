@@ -80,7 +80,10 @@ class CompleterConfig:
         dropout: attention/FFN dropout (0: the warm-up data is plentiful).
         fill: "none" (the paper's network) or "nearest" (residual mode over the `fill`
             input, with per-hand colour normalisation in and out, module docstring).
-        head_channels: width of the residual head (fill = "pullpush" only).
+        head_channels: width of the residual head (residual mode only).
+        head_coarse: width of the head's coarse branch at 28 x 28 (0: none): three dilated
+            convs whose upsampled output joins the head's input, so the correction can
+            depend on what lies 50+ texels away (a hidden patch's far side).
     """
 
     embed_exp: int = 6
@@ -95,6 +98,7 @@ class CompleterConfig:
     query_init: str = "random"
     fill: str = "none"
     head_channels: int = 16
+    head_coarse: int = 0
 
     @property
     def width(self) -> int:
@@ -185,9 +189,18 @@ class TextureCompleter(nn.Module):
         if cfg.fill == "nearest":
             # decoder features + prior, nearest, pull-push (3 each) + log distance + 4 weights
             c_in = cfg.decoder_channels[-1] + 3 * 3 + 1 + FILL_WEIGHT_LEVELS
-            h = cfg.head_channels
+            h, hc = cfg.head_channels, cfg.head_coarse
+            if hc:
+                self.coarse = nn.Sequential(
+                    nn.Conv2d(c_in, hc, 3, padding=1),
+                    nn.GELU(),
+                    nn.Conv2d(hc, hc, 3, padding=2, dilation=2),
+                    nn.GELU(),
+                    nn.Conv2d(hc, hc, 3, padding=2, dilation=2),
+                    nn.GELU(),
+                )
             self.head = nn.Sequential(
-                nn.Conv2d(c_in, h, 3, padding=1),
+                nn.Conv2d(c_in + hc, h, 3, padding=1),
                 nn.GELU(),
                 nn.Conv2d(h, h, 3, padding=2, dilation=2),
                 nn.GELU(),
@@ -281,7 +294,14 @@ class TextureCompleter(nn.Module):
         inputs = torch.cat([features, prior, base, smooth, distance, *levels], 1)
         # The correction is computed at half resolution (4x cheaper) and upsampled: the
         # nearest fill keeps the samples' own detail at full resolution.
-        correction = self.head(F.avg_pool2d(inputs, 2))
+        half = F.avg_pool2d(inputs, 2)
+        if self.config.head_coarse:
+            coarse = self.coarse(F.avg_pool2d(half, 4))
+            coarse = F.interpolate(
+                coarse, size=half.shape[-2:], mode="bilinear", align_corners=False
+            )
+            half = torch.cat([half, coarse], 1)
+        correction = self.head(half)
         correction = F.interpolate(correction, size=size, mode="bilinear", align_corners=False)
         out = mean_map + scale_map * (base + correction)
         return out if self.training else out.clamp(0.0, 1.0)
