@@ -80,6 +80,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--timing-repeat", type=int, default=5, help="completer timings per hand at 4000 samples"
     )
+    parser.add_argument(
+        "--skin-filter",
+        action="store_true",
+        help="the photo's texels are the inner samples the service keeps with its skin filter "
+        "(handtex.texture_quality.skin_samples) instead of all of them",
+    )
     parser.add_argument("--limit", type=int, default=0, help="first N hands only (0: all)")
     parser.add_argument("--tile", type=int, default=220, help="contact sheet tile side")
     parser.add_argument(
@@ -107,10 +113,11 @@ class RealHand:
         self.error_maps: dict[str, np.ndarray] = {}  # completer -> (a)'s seed-0 error map
 
 
-def collect(pipeline, entries: list[dict]) -> list[RealHand]:
+def collect(pipeline, entries: list[dict], skin_filter: bool = False) -> list[RealHand]:
     from tqdm import tqdm
 
     from bench.real import read_photo
+    from handtex.texture_quality import skin_samples
     from service.errors import RequestError
     from training.texture.samples import uv_to_index
 
@@ -127,6 +134,8 @@ def collect(pipeline, entries: list[dict]) -> list[RealHand]:
         rec = res.hands[0]
         uv, rgb = pipeline.samples(rec.view, rec.faces_uv)
         inner = pipeline.inner_samples(rec.view)
+        if skin_filter:  # what the service keeps with its skin filter on
+            inner &= skin_samples(rgb)
         if inner.sum() < 100:
             log.warning("%s: %d inner samples, skipped", e["image"], int(inner.sum()))
             continue
@@ -494,7 +503,9 @@ def markdown(report: dict) -> str:
         "# Texture prior on real photos (`python -m bench texture-real`)",
         "",
         f"Command: `{report['command']}`",
-        f"{report['hands']} annotated hands of `{report['root']}`; L1 in 0-255 levels at the "
+        f"{report['hands']} annotated hands of `{report['root']}`"
+        + (" (their samples through the service's skin filter)" if report["skin_filter"] else "")
+        + "; L1 in 0-255 levels at the "
         "hidden pixels, mean over hands (std, median); a completer's *served* row is what "
         "`/reconstruct` returns (given texels blended in), *raw* its network output.",
         "",
@@ -574,7 +585,7 @@ def run(args: argparse.Namespace) -> int:
     pipeline = Pipeline(models)
     if pipeline.uv_mask is None:
         raise SystemExit("the completer's texture size does not match the asset's UV mask")
-    hands = collect(pipeline, entries)
+    hands = collect(pipeline, entries, args.skin_filter)
     if not hands:
         raise SystemExit(f"no annotated hand of {args.root} gave samples")
     completers = [Completer("completer", pipeline.complete, pipeline)]
@@ -591,6 +602,7 @@ def run(args: argparse.Namespace) -> int:
         + " ".join(sys.argv[2:] if len(sys.argv) > 2 else []),
         "root": str(args.root),
         "hands": len(hands),
+        "skin_filter": args.skin_filter,
         "grid": args.grid,
         "share": args.share,
         "seeds": args.seeds,
