@@ -1,5 +1,6 @@
 stage: warmup
-seed: 0
+seed: 23
+init_from: models/texture_completer.pt
 model:
   embed_exp: 6
   layers: 8
@@ -15,22 +16,34 @@ model:
   - 8
   attention: shared_kv
   dropout: 0.0
+  query_init: random
+  fill: nearest
+  head_channels: 16
 data:
   train_seed: 0
   train_count: 1200
   heldout_seed: 1000003
   heldout_count: 32
   pool_dir: runs/pools
+  engine_preset: +framing
   sampling:
     mix:
-    - 0.45
-    - 0.15
-    - 0.4
+    - 0.35
+    - 0.05
+    - 0.6
     min_samples: 150
     max_samples: 6000
     supervise_fraction: 0.5
     color_prob: 0.7
     uv_jitter: 0.5
+    observed_weight: 1.0
+    cell_holdout: 0.6
+    cell_grid:
+    - 4
+    - 8
+    cell_share:
+    - 0.2
+    - 0.5
   perturb:
     pose: 0.08
     orient: 0.05
@@ -39,16 +52,17 @@ data:
     depth: 0.02
     scale: 0.03
 train:
-  steps: 3000
-  batch_size: 16
+  steps: 1900
+  batch_size: 8
   lr: 0.002
   weight_decay: 0.01
-  warmup_steps: 200
+  warmup_steps: 100
   grad_clip: 1.0
   lambda_freq: 0.5
-  threads: 2
+  threads: 1
   log_every: 20
-  eval_every: 250
-  checkpoint_every: 200
+  eval_every: 600
+  checkpoint_every: 100
   keep_checkpoints: 3
-  max_minutes: 55.0
+  max_minutes: 60.0
+  train_only: head
