@@ -107,9 +107,10 @@ def texel_means(uv: np.ndarray, rgb: np.ndarray, size: int) -> tuple[np.ndarray,
 
 
 def nearest_with_distance(index: np.ndarray, rgb: np.ndarray, size: int) -> np.ndarray:
-    """(4, T, T) float32: the colour of each texel's nearest given texel (Euclidean, by
-    OpenCV's labelled distance transform; ties and a few texels of sparse sets may take a
-    neighbour within a texel of the exact nearest) and the distance to it in texels. No
+    """(4, T, T) float32: the colour of each texel's nearest given texel and the distance to
+    it in texels, by OpenCV's labelled distance transform (Euclidean through a 5 x 5 mask:
+    the distance is within a texel plus 2% of the exact one, and ties or near-ties may pick
+    another texel about as near; `tests/test_texture_fill.py`). No
     given texel: grey 0.5 at distance T everywhere. The completer's residual mode
     (`training.texture.completer`, `fill: nearest`) takes this as its `fill` input."""
     import cv2
