@@ -27,7 +27,7 @@ from pathlib import Path
 
 RESULTS = Path(__file__).resolve().parent / "results"
 VARIANTS = ["control", "H", "H&M", "H&M*"]
-COMPLETERS = ["models/texture_completer.pt", "runs/warmup_cpu/warmup/completer.pt"]
+COMPLETERS = ["models/texture_prior.pt", "runs/warmup_cpu/warmup/completer.pt"]
 log = logging.getLogger("bench.finetune")
 
 

@@ -1,5 +1,5 @@
 # The default regressor trained on this 2-core CPU: base -> finetune (H) -> evaluate, with
-# the committed texture completer (models/texture_completer.pt, from configs/warmup_cpu.yaml)
+# the committed texture prior (models/texture_prior.pt, from configs/warmup_cpu.yaml)
 # standing in for the warmup stage (add `warmup` to `stages` and set finetune.completer:
 # warmup to retrain it, ~2 h more).
 #   nohup .venv/bin/python -m training.run --config configs/cpu.yaml > runs/cpu.log 2>&1 &
@@ -71,7 +71,7 @@ warmup:   # the same section as configs/warmup_cpu.yaml (the paper's best comple
 finetune:
   variant: H              # the paper's best; H&M, H&M* or control for the ablation
   init: base              # runs/cpu/base/regressor.pt
-  completer: models/texture_completer.pt   # or `warmup` (runs/cpu/warmup/completer.pt)
+  completer: models/texture_prior.pt   # or `warmup` (runs/cpu/warmup/completer.pt)
   texture: {lambda_tex: 0.1, max_samples: 2000, erode: 1, soft_edges: true,
             completer_lr: 0.0001}
   data:

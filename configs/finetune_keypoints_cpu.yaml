@@ -12,7 +12,7 @@ stages: [finetune]
 finetune:
   regressor: keypoints
   variant: H
-  completer: models/texture_completer.pt    # the committed warmed-up completer
+  completer: models/texture_prior.pt    # the committed warmed-up completer (the prior alone, MODEL_CARD.md)
   texture:
     # At the committed regressor, the L_base terms' gradient norm is ~250x L_tex's (median
     # over 8 training batches, bench finetune_keypoints' gradient_balance): 0.1, the image

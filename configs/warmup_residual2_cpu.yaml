@@ -18,7 +18,7 @@
 # - head_coarse 16 (the difference from configs/warmup_residual_cpu.yaml): a coarse branch
 #   at 28 x 28 in the head, so a correction can see a hidden patch's far side: the first
 #   residual model lost to Telea on real photos' far field (bench/results/texture_real.md);
-# - 2000 steps at batch 8, lr 2e-3, at most 36 minutes of one thread of this shared CPU.
+# - 1600 steps at batch 8, lr 2e-3, at most 30 minutes of one thread of this shared CPU.
 run_dir: runs/warmup_residual2
 seed: 23
 stages: [warmup]
@@ -50,7 +50,7 @@ warmup:
       color_prob: 0.7
       cell_holdout: 0.6
   train:
-    steps: 2000
+    steps: 1600
     batch_size: 8
     lr: 0.002
     warmup_steps: 100
@@ -59,5 +59,5 @@ warmup:
     log_every: 20
     eval_every: 600
     checkpoint_every: 100
-    max_minutes: 36
+    max_minutes: 30
     train_only: head,coarse

@@ -130,8 +130,8 @@ def test_a_fresh_residual_completer_returns_the_nearest_fill():
     with torch.no_grad():
         out = model(uv, rgb, valid, fill)
     assert torch.allclose(out, fill[:, :3], atol=1e-5)
-    with pytest.raises(ValueError, match="fill"):
-        model(uv, rgb, valid)
+    with torch.no_grad():  # without the input, the model computes the same fill itself
+        assert torch.equal(model(uv, rgb, valid), out)
 
 
 def test_the_residual_head_changes_the_output_and_padding_does_not():

@@ -98,7 +98,7 @@ def _tiny(run_dir: Path, folder: Path, variant: str, steps: int) -> list[str]:
         "finetune.keypoints.renders.heldout_count=4",
         f"finetune.keypoints.renders.model_dir={ROOT / 'models'}",
         f"finetune.keypoints.init={COMMITTED}",
-        f"finetune.completer={ROOT / 'models' / 'texture_completer.pt'}",
+        f"finetune.completer={ROOT / 'models' / 'texture_prior.pt'}",
         "finetune.texture.max_samples=300",
         "finetune.keypoints.train.batch_size=2",
         f"finetune.keypoints.train.steps={steps}",

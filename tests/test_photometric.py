@@ -99,7 +99,7 @@ def test_subsample_keeps_only_valid():
     assert u.shape == (2, 10, 2) and v[0].all() and v[1].sum() == 5
 
 
-TRAINED = Path(__file__).resolve().parents[1] / "models" / "texture_completer.pt"
+TRAINED = Path(__file__).resolve().parents[1] / "models" / "texture_prior.pt"
 
 
 @pytest.mark.skipif(not TRAINED.exists(), reason="no trained completer committed yet")

@@ -8,9 +8,11 @@ Variants (`variant`), as in the paper's ablation:
   gain of `H` can be told apart from the extra training.
 Starts from `init` ("base": the `base` stage's `regressor.pt` next to this stage dir, or a
 path) and `completer` ("warmup": `../warmup/completer.pt`, or a path such as
-`models/texture_completer.pt`). L_tex is `training.photometric.texture_loss` on the
-predicted mesh in the crop camera. Outputs: `checkpoints/`, `tb/`, `scalars.jsonl`,
-`regressor.pt` and, for the variants that train it, `completer.pt`.
+`models/texture_prior.pt`; not the residual `texture_completer.pt`, which copies its samples,
+so that its L_tex barely depends on where the mesh is: MODEL_CARD.md). L_tex is
+`training.photometric.texture_loss` on the predicted mesh in the crop camera. Outputs:
+`checkpoints/`, `tb/`, `scalars.jsonl`, `regressor.pt` and, for the variants that train it,
+`completer.pt`.
 
 `regressor: keypoints` fine-tunes the keypoint regressor instead (the landmark network as the
 frozen backbone, on renders it has read; `training.keypoints.finetune`, section `keypoints`),

@@ -264,14 +264,30 @@ class TextureCompleter(nn.Module):
         """Whether `forward` needs the `fill` input (residual mode)."""
         return self.config.fill != "none"
 
+    @staticmethod
+    def fill_of(uv: Tensor, rgb: Tensor, valid: Tensor) -> Tensor:
+        """The residual mode's `fill` input (B, 4, 224, 224) of the samples, computed in numpy
+        (`handtex.texture_fill.completer_fills`): no gradient flows through it (the nearest
+        colours are copies of the samples'; the head's other inputs carry the gradient)."""
+        from handtex.texture_fill import completer_fills
+
+        fill = completer_fills(
+            uv.detach().cpu().numpy(),
+            rgb.detach().cpu().numpy(),
+            valid.detach().cpu().numpy().astype(bool),
+            TEXTURE_SIZE,
+        )
+        return torch.from_numpy(fill).to(device=rgb.device, dtype=rgb.dtype)
+
     def forward(self, uv: Tensor, rgb: Tensor, valid: Tensor, fill: Tensor | None = None) -> Tensor:
-        """(B, 3, 224, 224) texture; `fill` (B, 4, 224, 224) only in residual mode."""
+        """(B, 3, 224, 224) texture; `fill` (B, 4, 224, 224) in residual mode only (computed
+        from the samples when not given, `fill_of`; the ONNX graph takes it as an input)."""
         if self.config.fill == "none":
             z = self.encode(uv, rgb, valid)
             grid = z.transpose(1, 2).reshape(z.shape[0], -1, QUERY_GRID, QUERY_GRID)
             return torch.sigmoid(self.decoder(grid))
-        if fill is None:
-            raise ValueError("a residual completer needs its fill input (completer_fill)")
+        if fill is None:  # callers in training (photometric loss, fine-tuning) pass none
+            fill = self.fill_of(uv, rgb, valid)
         mean, scale = colour_stats(rgb, valid)
         mean_map, scale_map = mean[..., None, None], scale[..., None, None]
         # The transformer sees the colours it was trained on; its prior is read relative to
