@@ -19,6 +19,7 @@ model:
   query_init: random
   fill: nearest
   head_channels: 16
+  head_coarse: 16
 data:
   train_seed: 0
   train_count: 1200
@@ -52,7 +53,7 @@ data:
     depth: 0.02
     scale: 0.03
 train:
-  steps: 1900
+  steps: 1600
   batch_size: 8
   lr: 0.002
   weight_decay: 0.01
@@ -64,5 +65,5 @@ train:
   eval_every: 600
   checkpoint_every: 100
   keep_checkpoints: 3
-  max_minutes: 60.0
-  train_only: head
+  max_minutes: 30.0
+  train_only: head,coarse
