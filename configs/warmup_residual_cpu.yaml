@@ -6,7 +6,7 @@
 # (init_from is read only by a fresh run). Why each change (models/MODEL_CARD.md):
 # - fill nearest: a fresh head outputs the nearest fill exactly, so the model starts where the
 #   classical fills are on real photos and learns only what improves on them;
-# - init_from + train_only head: the transformer and decoder are the committed completer's,
+# - init_from + train_only head: the transformer and decoder are the previous default's,
 #   frozen; only the residual head (4k parameters) is trained: on this shared CPU a step of
 #   the whole network took 10-20 s, the head alone ~1.5 s;
 # - mix 0.35 / 0.05 / 0.60: more of the "perturbed_gt" source, the renders' photo colours
@@ -22,7 +22,7 @@ run_dir: runs/warmup_residual
 seed: 23
 stages: [warmup]
 warmup:
-  init_from: models/texture_completer.pt
+  init_from: models/texture_prior.pt  # the previous default (what the run started from)
   model:
     embed_exp: 6
     layers: 8
