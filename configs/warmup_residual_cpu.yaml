@@ -7,7 +7,7 @@
 # - fill nearest: a fresh head outputs the nearest fill exactly, so the model starts where the
 #   classical fills are on real photos and learns only what improves on them;
 # - init_from + train_only head: the transformer and decoder are the previous default's,
-#   frozen; only the residual head (4k parameters) is trained: on this shared CPU a step of
+#   frozen; only the residual head (5,939 parameters) is trained: on this shared CPU a step of
 #   the whole network took 10-20 s, the head alone ~1.5 s;
 # - mix 0.35 / 0.05 / 0.60: more of the "perturbed_gt" source, the renders' photo colours
 #   back-projected through a misplaced mesh (lit skin, shadows, background at the edges:
