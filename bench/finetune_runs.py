@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-COMPLETERS = ["models/texture_completer.pt", "runs/warmup_cpu/warmup/completer.pt"]
+COMPLETERS = ["models/texture_prior.pt", "runs/warmup_cpu/warmup/completer.pt"]
 
 
 def slug(name: str) -> str:

@@ -41,6 +41,7 @@ from handtex.observed_texture import blend_observed, observed_texture
 from handtex.raster import Fragments, interpolate_at, project, rasterize, sample_texture
 from handtex.runtime.errors import BadInput, NoHandFound
 from handtex.runtime.models import Models
+from handtex.texture_quality import skin_samples
 
 SIDES = ("right", "left")
 SIDE_CHOICES = ("auto", *SIDES)  # auto: the landmark network's handedness
@@ -304,11 +305,15 @@ class Pipeline:
         concurrency: int = 2,
         keep_observed: bool = True,
         mesh: str = "fit",
+        skin_filter: bool = True,
     ):
         if mesh not in MESH_CHOICES:
             raise ValueError(f"mesh: expected one of {MESH_CHOICES}, got {mesh!r}")
         self.models = models
         self.keep_observed = keep_observed
+        # Drop back-projected samples whose colour is far from the hand's own skin
+        # (`handtex.texture_quality.skin_samples`; issue 23, bench/results/texture_real.md).
+        self.skin_filter = skin_filter
         self.mesh = mesh
         self.fitter = HandFitter(models.asset)
         self.texture_samples = texture_samples
@@ -665,6 +670,9 @@ class Pipeline:
             view_uv = self.pixel_uv(view, rec.faces_uv)
             uv, rgb = self.back_project(view, view_uv)
             inner = self.inner_samples(view)
+            if self.skin_filter:  # background where the fitted mesh overhangs the hand
+                on_skin = skin_samples(rgb)
+                uv, rgb, inner = uv[on_skin], rgb[on_skin], inner[on_skin]
             kept_uv, kept_rgb = uv[inner], rgb[inner]
         if texels is not None:
             with timer.stage("texel_memory"):
