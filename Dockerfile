@@ -4,7 +4,7 @@
 #     docker build -t handtex . && docker run -p 8000:8000 handtex
 # `train` (docker build --target train, or `docker compose --profile train`) adds the
 # `train` and `export` extras (torch from PyPI, CUDA build) for training and export.
-# Both install from the committed lock (requirements/, `make lock`): every package pinned and
+# Both install from the committed lock (requirements-*.txt, `make lock`): every package pinned and
 # checked against its hash, then the project itself with nothing more from the registries.
 # There is no Docker engine in CI: .ci/serve_smoke replays the serve stage's COPY, RUN pip
 # and CMD steps in a fresh venv and probes the running service, so keep those steps plain.
@@ -12,8 +12,8 @@
 FROM python:3.11-slim AS train
 ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1
 WORKDIR /app
-COPY requirements/train-cuda.txt requirements/
-RUN pip install --require-hashes -r requirements/train-cuda.txt
+COPY requirements-train-cuda.txt ./
+RUN pip install --require-hashes -r requirements-train-cuda.txt
 COPY pyproject.toml README.md ./
 COPY handtex handtex
 COPY training training
@@ -30,8 +30,8 @@ FROM python:3.11-slim AS serve
 ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1 \
     HANDTEX_HOST=0.0.0.0 HANDTEX_PORT=8000 HANDTEX_MODEL_DIR=/app/models
 WORKDIR /app
-COPY requirements/serve.txt requirements/
-RUN pip install --require-hashes -r requirements/serve.txt
+COPY requirements-serve.txt ./
+RUN pip install --require-hashes -r requirements-serve.txt
 COPY pyproject.toml README.md ./
 COPY handtex handtex
 COPY service service

@@ -1,8 +1,9 @@
 # Two entry points a newcomer needs: `make test` (install + tests) and `make run` (serve the
-# committed models on 127.0.0.1:8000). Every install comes from the committed lock in
-# requirements/ (each package pinned with its hashes; `make lock` refreshes it, see
-# requirements/README.md): the CPU torch first, so that nothing later pulls a multi-GB CUDA
-# build; the service gets its own environment with the `serve` set only: no torch at all.
+# committed models on 127.0.0.1:8000). Every install comes from the committed lock,
+# requirements-*.txt (each package pinned with its hashes; `make lock` refreshes it from the
+# inputs in requirements/, see requirements/README.md): the CPU torch first, so that nothing
+# later pulls a multi-GB CUDA build; the service gets its own environment with the `serve`
+# set only: no torch at all.
 PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
@@ -17,7 +18,7 @@ SELF := pip install -q --no-deps --no-build-isolation
 # hash-checked, for the parity tests against its .tflite originals
 # (tests/test_mediapipe_models.py; they skip without it, or take $HANDTEX_MEDIAPIPE_WHEEL).
 MEDIAPIPE_WHEEL = ls $(1)/wheels/mediapipe-*.whl >/dev/null 2>&1 || \
-	$(1)/bin/pip download -q --no-deps --require-hashes -r requirements/mediapipe-wheel.txt \
+	$(1)/bin/pip download -q --no-deps --require-hashes -r requirements-mediapipe-wheel.txt \
 	-d $(1)/wheels
 # The lint step of every test run.
 LINT = $(1)/ruff check . && $(1)/ruff format --check .
@@ -27,9 +28,9 @@ LINT = $(1)/ruff check . && $(1)/ruff format --check .
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
 
-$(VENV)/.installed-test: $(BIN)/python pyproject.toml requirements/torch-cpu.txt requirements/test.txt
-	$(BIN)/$(LOCKED) requirements/torch-cpu.txt
-	$(BIN)/$(LOCKED) requirements/test.txt
+$(VENV)/.installed-test: $(BIN)/python pyproject.toml requirements-torch-cpu.txt requirements-test.txt
+	$(BIN)/$(LOCKED) requirements-torch-cpu.txt
+	$(BIN)/$(LOCKED) requirements-test.txt
 	$(BIN)/$(SELF) -e .
 	$(BIN)/pip check
 	$(call MEDIAPIPE_WHEEL,$(VENV))
@@ -53,7 +54,7 @@ lint: $(VENV)/.installed-test
 test-latest:
 	rm -rf $(LATEST_VENV)
 	$(PY) -m venv $(LATEST_VENV)
-	$(LATEST_VENV)/bin/$(LOCKED) requirements/torch-cpu.txt
+	$(LATEST_VENV)/bin/$(LOCKED) requirements-torch-cpu.txt
 	$(LATEST_VENV)/bin/pip install -q --upgrade pip
 	$(LATEST_VENV)/bin/pip install -q --upgrade --upgrade-strategy eager \
 		-c requirements/torch-cpu.in -e '.[train,dev]'
@@ -73,21 +74,21 @@ COMPILE := $(BIN)/uv pip compile --quiet --generate-hashes --python-version 3.11
 lock: $(BIN)/python
 	$(BIN)/pip install -q '$(UV)'
 	$(COMPILE) requirements/torch-cpu.in --find-links $(TORCH_WHEELS) --no-emit-find-links \
-		-o requirements/torch-cpu.txt
+		-o requirements-torch-cpu.txt
 	$(COMPILE) pyproject.toml requirements/build.in --extra train --extra dev \
-		-c requirements/torch-cpu.txt -c requirements/constraints.in --find-links $(TORCH_WHEELS) --no-emit-find-links \
-		-o requirements/test.txt
-	$(COMPILE) pyproject.toml requirements/build.in --extra serve -c requirements/test.txt \
-		-o requirements/serve.txt
+		-c requirements-torch-cpu.txt -c requirements/constraints.in --find-links $(TORCH_WHEELS) --no-emit-find-links \
+		-o requirements-test.txt
+	$(COMPILE) pyproject.toml requirements/build.in --extra serve -c requirements-test.txt \
+		-o requirements-serve.txt
 	$(COMPILE) pyproject.toml requirements/build.in --extra train --extra export \
-		-c requirements/torch-cuda.in -c requirements/constraints.in -o requirements/train-cuda.txt
-	$(COMPILE) requirements/mediapipe-wheel.in --no-deps -o requirements/mediapipe-wheel.txt
+		-c requirements/torch-cuda.in -c requirements/constraints.in -o requirements-train-cuda.txt
+	$(COMPILE) requirements/mediapipe-wheel.in --no-deps -o requirements-mediapipe-wheel.txt
 
 $(SERVE_BIN)/python:
 	$(PY) -m venv $(SERVE_VENV)
 
-$(SERVE_VENV)/.installed-serve: $(SERVE_BIN)/python pyproject.toml requirements/serve.txt
-	$(SERVE_BIN)/$(LOCKED) requirements/serve.txt
+$(SERVE_VENV)/.installed-serve: $(SERVE_BIN)/python pyproject.toml requirements-serve.txt
+	$(SERVE_BIN)/$(LOCKED) requirements-serve.txt
 	$(SERVE_BIN)/$(SELF) -e .
 	touch $@
 

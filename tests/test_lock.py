@@ -1,4 +1,4 @@
-"""The committed lock (requirements/*.txt, `make lock`): complete, hashed, and in step with
+"""The committed lock (requirements-*.txt, `make lock`): complete, hashed, and in step with
 pyproject.toml and with itself, so that every install takes the same files next month."""
 
 import re
@@ -12,9 +12,8 @@ from packaging.utils import canonicalize_name
 from packaging.version import Version
 
 ROOT = Path(__file__).resolve().parents[1]
-LOCKS = ROOT / "requirements"
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
-# lock file -> the extras of pyproject.toml it locks, beside the core dependencies
+# lock (requirements-<name>) -> the extras of pyproject.toml it locks, beside the core ones
 SETS = {
     "test.txt": ("train", "dev"),
     "serve.txt": ("serve",),
@@ -42,7 +41,7 @@ def parse_lock(path: Path) -> dict[str, tuple[str, list[str]]]:
     return pins
 
 
-LOCKED = {name: parse_lock(LOCKS / name) for name in [*SETS, "torch-cpu.txt"]}
+LOCKED = {name: parse_lock(ROOT / f"requirements-{name}") for name in [*SETS, "torch-cpu.txt"]}
 
 
 def extra_requirements(extras) -> list[Requirement]:
@@ -68,7 +67,8 @@ def test_every_package_is_pinned_with_sha256_hashes(name):
     assert pins, f"{name} is empty"
     for package, (_, hashes) in pins.items():
         assert hashes and all(h.startswith("sha256:") for h in hashes), package
-    assert "make lock" in (LOCKS / name).read_text().split("\n", 3)[1]  # how to refresh it
+    header = (ROOT / f"requirements-{name}").read_text().split("\n", 3)[1]
+    assert "make lock" in header  # how to refresh it
 
 
 @pytest.mark.parametrize("name", sorted(SETS))
@@ -114,8 +114,8 @@ def test_the_installs_read_the_lock():
     lines = [line.strip() for line in test_install.splitlines()[1:]]
     # the CPU torch first, then the rest, then the project without its dependencies
     assert lines[:3] == [
-        "$(BIN)/$(LOCKED) requirements/torch-cpu.txt",
-        "$(BIN)/$(LOCKED) requirements/test.txt",
+        "$(BIN)/$(LOCKED) requirements-torch-cpu.txt",
+        "$(BIN)/$(LOCKED) requirements-test.txt",
         "$(BIN)/$(SELF) -e .",
     ]
     assert "LOCKED := pip install -q --require-hashes -r" in make
@@ -127,6 +127,6 @@ def test_test_latest_upgrades_everything_but_the_cpu_torch():
     CUDA build of several GB, so it stays the locked CPU build."""
     make = (ROOT / "Makefile").read_text()
     recipe = make.split("\ntest-latest:", 1)[1].split("\n\n", 1)[0]
-    assert "$(LOCKED) requirements/torch-cpu.txt" in recipe
+    assert "$(LOCKED) requirements-torch-cpu.txt" in recipe
     assert "--upgrade-strategy eager" in recipe and "-c requirements/torch-cpu.in" in recipe
     assert "python -m pytest" in recipe and "$(call LINT," in recipe

@@ -60,7 +60,7 @@ def test_serve_stage_installs_the_locked_serve_set_only():
     runs = _first("serve", "RUN")
     installs = [r for r in runs if r.startswith("pip install")]
     assert installs == [
-        "pip install --require-hashes -r requirements/serve.txt",
+        "pip install --require-hashes -r requirements-serve.txt",
         "pip install --no-deps --no-build-isolation .",
     ]
     assert not any("torch" in r or "train" in r for r in runs)
@@ -69,7 +69,7 @@ def test_serve_stage_installs_the_locked_serve_set_only():
 def test_train_stage_installs_the_locked_cuda_set():
     installs = [r for r in _first("train", "RUN") if r.startswith("pip install")]
     assert installs == [
-        "pip install --require-hashes -r requirements/train-cuda.txt",
+        "pip install --require-hashes -r requirements-train-cuda.txt",
         "pip install --no-deps --no-build-isolation .",
     ]
 
@@ -148,7 +148,7 @@ def test_makefile_run_uses_its_own_torch_free_venv():
     assert "$(SERVE_BIN)/python -m service" in recipe
     assert "SERVE_VENV ?= .venv-serve" in text
     install = text.split("$(SERVE_VENV)/.installed-serve:", 1)[1].split("\n\n", 1)[0]
-    assert "$(SERVE_BIN)/$(LOCKED) requirements/serve.txt" in install
+    assert "$(SERVE_BIN)/$(LOCKED) requirements-serve.txt" in install
     assert "LOCKED := pip install -q --require-hashes -r" in text
     assert "torch" not in install.lower()
 
