@@ -1,4 +1,5 @@
-"""The ONNX format of every graph HandTex writes: one opset and one IR version, stated here.
+"""The ONNX format of every graph HandTex writes (one opset, one IR version), and the image
+regressor's input and output names, stated here once.
 
 `onnx.helper.make_model` stamps the installed onnx release's newest opset unless told
 otherwise (onnx 1.24.0: opset 29, which onnxruntime 1.32 refuses), so a graph built without
@@ -12,3 +13,16 @@ that builds a graph by hand take them from here (`tests/test_onnx_format.py` che
 ONNX_OPSET = 17
 # IR 8 is the oldest that carries opset 17: the widest range of onnxruntime versions loads it.
 ONNX_IR_VERSION = 8
+
+# The image regressor's graph (`regressor.onnx`): what the export writes (training.models,
+# export) and the runtime reads (handtex.runtime.models), stated once for both sides.
+REGRESSOR_INPUT_NAME = "image"
+REGRESSOR_OUTPUT_NAMES = (
+    "vertices",
+    "joints",
+    "keypoints_2d",
+    "cam",
+    "global_orient",
+    "hand_pose",
+    "betas",
+)

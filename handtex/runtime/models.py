@@ -30,21 +30,13 @@ import numpy as np
 
 from handtex.assets import HandAsset, load_asset
 from handtex.files import file_sha256
+from handtex.onnx_format import REGRESSOR_INPUT_NAME, REGRESSOR_OUTPUT_NAMES
 from handtex.texture_fill import COMPLETER_FILL_INPUT, completer_fills
 
 log = logging.getLogger(__name__)
 
 REGRESSOR_FILE = "regressor.onnx"
 COMPLETER_FILE = "texture_completer.onnx"
-REGRESSOR_OUTPUTS = (
-    "vertices",
-    "joints",
-    "keypoints_2d",
-    "cam",
-    "global_orient",
-    "hand_pose",
-    "betas",
-)
 KEYPOINT_REGRESSOR_FILE = "keypoint_regressor.onnx"
 KEYPOINT_OUTPUTS = ("cam", "crop_center", "crop_size", "global_orient", "hand_pose", "betas")
 PALM_FILE = "palm_detection_full.onnx"
@@ -269,8 +261,10 @@ class Models:
 
     def regress(self, crops: np.ndarray) -> dict[str, np.ndarray]:
         """(B, crop, crop, 3) uint8 RGB crops -> the regressor's outputs by name (float64)."""
-        outs = self.regressor_session.run(list(REGRESSOR_OUTPUTS), {"image": crops})
-        return {n: o.astype(np.float64) for n, o in zip(REGRESSOR_OUTPUTS, outs, strict=True)}
+        outs = self.regressor_session.run(
+            list(REGRESSOR_OUTPUT_NAMES), {REGRESSOR_INPUT_NAME: crops}
+        )
+        return {n: o.astype(np.float64) for n, o in zip(REGRESSOR_OUTPUT_NAMES, outs, strict=True)}
 
     def complete(self, uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray) -> np.ndarray:
         """uv (B, L, 2), rgb (B, L, 3) in [0, 1], valid (B, L) -> textures (B, 3, T, T)."""

@@ -47,6 +47,7 @@ from handtex.camera import (
     perspective_projection,
     weak_perspective_to_translation,
 )
+from handtex.onnx_format import REGRESSOR_INPUT_NAME, REGRESSOR_OUTPUT_NAMES
 from handtex.skeleton import NUM_JOINTS
 from training.hand import HandLayer
 from training.models.head import HandHead, identity_rot6d
@@ -73,16 +74,8 @@ log = logging.getLogger(__name__)
 UINT8_MAX = 255.0
 PRINCIPAL_POINT = (CROP_SIZE / 2.0, CROP_SIZE / 2.0)  # crop centre, continuous pixel coords
 MANO_OFFSET_KEY = "mano_wrist_offset"  # HandAsset.provenance key written by build_mano
-ONNX_INPUT_NAME = "image"
-ONNX_OUTPUT_NAMES = (
-    "vertices",
-    "joints",
-    "keypoints_2d",
-    "cam",
-    "global_orient",
-    "hand_pose",
-    "betas",
-)
+ONNX_INPUT_NAME = REGRESSOR_INPUT_NAME  # the ONNX contract, shared with the runtime
+ONNX_OUTPUT_NAMES = REGRESSOR_OUTPUT_NAMES
 
 
 @dataclass(frozen=True)
