@@ -56,6 +56,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="folder with INDEX.json and the photos (annotated hands: those with a bbox)",
     )
     parser.add_argument(
+        "--renders",
+        type=int,
+        default=0,
+        metavar="N",
+        help="instead of --root, N realistic renders of the synthetic engine (their boxes "
+        "from their keypoints): lit skin the engine knows, a set to choose methods on "
+        "that is not the measuring set",
+    )
+    parser.add_argument(
+        "--render-seed", type=int, default=2323, help="--renders: the engine's seed"
+    )
+    parser.add_argument(
         "--model-dir", type=Path, default=Path("models"), help="the service's models"
     )
     parser.add_argument(
@@ -86,6 +98,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="the photo's texels are the inner samples the service keeps with its skin filter "
         "(handtex.texture_quality.skin_samples) instead of all of them",
     )
+    parser.add_argument(
+        "--delight",
+        action="store_true",
+        help="also score every method de-lit: the lighting fitted to the given texels on the "
+        "fitted mesh's normals (handtex.lighting), the fill or completion made in albedo and "
+        "relit",
+    )
     parser.add_argument("--limit", type=int, default=0, help="first N hands only (0: all)")
     parser.add_argument("--tile", type=int, default=220, help="contact sheet tile side")
     parser.add_argument(
@@ -106,8 +125,9 @@ class RealHand:
         texture (T, T, 3): what /reconstruct returned. crop, overlay: (h, w, 3) uint8.
     """
 
-    def __init__(self, name, uv, rgb, index, texture, crop, overlay) -> None:
+    def __init__(self, name, uv, rgb, index, texture, crop, overlay, normals) -> None:
         self.name, self.uv, self.rgb, self.index = name, uv, rgb, index
+        self.normals = normals  # (T, T, 3) the fitted mesh's camera-frame texel normals
         self.texture, self.crop, self.overlay = texture, crop, overlay
         self.textures: dict[str, np.ndarray] = {}  # completer -> served, all samples
         self.error_maps: dict[str, np.ndarray] = {}  # completer -> (a)'s seed-0 error map
@@ -124,7 +144,7 @@ def collect(pipeline, entries: list[dict], skin_filter: bool = False) -> list[Re
     hands = []
     size = pipeline.models.texture_size
     for e in tqdm(entries, desc="hands"):
-        photo = read_photo(e["path"])
+        photo = e["photo"] if "photo" in e else read_photo(e["path"])
         box = np.asarray(e["bbox"], np.float64)
         try:
             res = pipeline.reconstruct_hands(photo, "auto", box, "one")
@@ -154,9 +174,31 @@ def collect(pipeline, entries: list[dict], skin_filter: bool = False) -> list[Re
                 rec.texture,
                 small[ys, xs].copy(),
                 res.overlay[ys, xs].copy(),
+                pipeline.surface.texel_normals(rec.vertices, rec.faces),
             )
         )
     return hands
+
+
+def render_entries(count: int, seed: int) -> list[dict]:
+    """`count` photos of the engine's default (most realistic) configuration at `seed`, as
+    entries of `collect` ({image, photo, bbox}); every other one mirrored to a left hand."""
+    from tqdm import tqdm
+
+    from training.synth.engine import SyntheticHands
+    from training.synth.presets import ABLATION, preset
+
+    engine = SyntheticHands(preset(ABLATION[-1], count=count), seed)
+    out = []
+    for i in tqdm(range(count), desc="renders"):
+        full = engine.full_image(i)
+        photo, box = full.image, full.bbox.astype(np.float64)
+        if i % 2:
+            photo = np.ascontiguousarray(photo[:, ::-1])
+            w = photo.shape[1]
+            box = np.array([w - box[2], box[1], w - box[0], box[3]])
+        out.append({"image": f"render_{seed}_{i:04d}", "photo": photo, "bbox": box})
+    return out
 
 
 # -- methods --------------------------------------------------------------------------------
@@ -244,14 +286,27 @@ def open_completer(name: str, path: Path, pipeline, threads: int) -> Completer:
 def predict(
     completer: Completer, pipeline, uv: np.ndarray, rgb: np.ndarray, seed: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(raw, as served) textures from given pixels uv (L, 2), rgb (L, 3)."""
+    """(raw, as served) textures from given pixels uv (L, 2), rgb (L, 3): the service's
+    `Pipeline.complete_samples` with this completer; raw is its network output."""
+    own = completer.pipeline or pipeline
+    done = own.complete_samples(uv, rgb, complete=completer.run, seed=seed)
+    return done.raw, done.texture
+
+
+def predict_delit(
+    completer: Completer, pipeline, uv: np.ndarray, rgb: np.ndarray, seed: int, normals
+) -> np.ndarray:
+    """--delight: the texture completed in albedo and relit (`handtex.lighting`, fitted to
+    the given pixels on the fitted mesh's texel `normals`), the given texels blended in."""
+    from handtex.lighting import fit_lighting, sample_normals, sample_shading, shading_map
     from handtex.observed_texture import blend_observed
     from handtex.runtime.pipeline import subsample
 
+    lighting = fit_lighting(sample_normals(normals, uv), rgb)
+    albedo = np.clip(rgb / sample_shading(lighting, normals, uv)[:, None], 0.0, 1.0)
     keep = subsample(len(uv), pipeline.texture_samples, seed)
-    raw = completer.run(uv[keep], rgb[keep])
-    observed, confidence = pipeline.observed_texels(uv, rgb)
-    return raw, blend_observed(raw, observed, confidence)
+    raw = completer.run(uv[keep], albedo[keep]) * shading_map(lighting, normals)[..., None]
+    return blend_observed(raw, *pipeline.observed_texels(uv, rgb))
 
 
 def texel_means(index: np.ndarray, rgb: np.ndarray) -> Texels:
@@ -299,6 +354,19 @@ def run_hand(hand: RealHand, pipeline, completers: list[Completer], mask, args) 
         for c in completers:
             raw, served = predict(c, pipeline, given_uv, given_rgb, seed)
             textures[c.name], textures[f"{c.name} raw"] = served, raw
+        if args.delight:  # de-lighting alone, with a classical fill
+            from handtex.lighting import fit_lighting, sample_normals, sample_shading, shading_map
+
+            lighting = fit_lighting(sample_normals(hand.normals, given_uv), given_rgb)
+            centres = centre_uv(texels[0], size)
+            albedo = texels[1] / sample_shading(lighting, hand.normals, centres)[:, None]
+            shade = shading_map(lighting, hand.normals)[..., None]
+            for name in FILLS:
+                textures[f"{name} de-lit"] = fill(name, (texels[0], albedo), mask) * shade
+            for c in completers:
+                textures[f"{c.name} de-lit"] = predict_delit(
+                    c, pipeline, given_uv, given_rgb, seed, hand.normals
+                )
         return textures
 
     for seed in range(args.seeds):
@@ -455,7 +523,10 @@ def reconstruct_timing(entries: list[dict], completers: list[Completer], repeat:
     from handtex.runtime.pipeline import StageTimer
     from handtex.runtime.real_photos import read_photo
 
-    photos = [(read_photo(e["path"]), np.asarray(e["bbox"], np.float64)) for e in entries]
+    photos = [
+        (e["photo"] if "photo" in e else read_photo(e["path"]), np.asarray(e["bbox"], np.float64))
+        for e in entries
+    ]
     stages: dict[str, dict[str, list[float]]] = {c.name: {} for c in completers if c.pipeline}
     for photo, box in photos:
         for r in range(repeat + 1):
@@ -578,7 +649,11 @@ def run(args: argparse.Namespace) -> int:
     from handtex.runtime.pipeline import Pipeline
     from handtex.runtime.real_photos import load_index
 
-    entries = [e for e in load_index(args.root) if e["bbox"] is not None]
+    if args.renders > 0:
+        entries = render_entries(args.renders, args.render_seed)
+        args.root = f"renders: {args.renders} of seed {args.render_seed}"
+    else:
+        entries = [e for e in load_index(args.root) if e["bbox"] is not None]
     entries = entries[: args.limit] if args.limit > 0 else entries
     models = load_models(args.model_dir, args.threads)
     models.warm_up()

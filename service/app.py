@@ -42,6 +42,7 @@ from service.reconstruct import (
 from service.schemas import (
     BBOX_RE,
     COMPLETE_TEXTURE_RESPONSES,
+    DEFAULT_INCLUDE,
     GLB_MEDIA_TYPE,
     INCLUDE_CHOICES,
     READYZ_RESPONSES,
@@ -103,9 +104,9 @@ def parse_bbox(text: str | None) -> np.ndarray | None:
 
 def parse_include(text: str | None) -> set[str]:
     """Comma list "texture,overlay" -> the set; absent (or empty: a form cannot tell the
-    two apart) means both, "none" neither."""
+    two apart) means `DEFAULT_INCLUDE`, "none" nothing."""
     if text is None or not text.strip():
-        return set(INCLUDE_CHOICES)
+        return set(DEFAULT_INCLUDE)
     items = {p.strip().lower() for p in text.split(",") if p.strip()}
     if items == {"none"}:
         return set()
@@ -114,7 +115,7 @@ def parse_include(text: str | None) -> set[str]:
         raise RequestError(
             422,
             f"include: unknown item(s) {', '.join(map(repr, unknown))}; use a comma "
-            f"list of {' and '.join(INCLUDE_CHOICES)}, or none",
+            f"list of {', '.join(INCLUDE_CHOICES)}, or none",
         )
     return items
 

@@ -44,6 +44,7 @@ class Encoded:
     result: HandsResult
     textures: list[PendingPNG | None] = field(default_factory=list)
     overlay: OverlayPNG | None = None
+    albedos: list[PendingPNG | None] = field(default_factory=list)
 
 
 def reconstruct_encoding(
@@ -57,12 +58,13 @@ def reconstruct_encoding(
     timer: StageTimer,
 ) -> Encoded:
     """The hands of `photo` (`Pipeline.reconstruct_hands`'s steps and arguments; `wanted`:
-    "texture" and/or "overlay"), their PNGs started as soon as their rows are final when
-    `encode` (a JSON answer)."""
+    any of "texture", "overlay", "albedo"), their PNGs started as soon as their rows are
+    final when `encode` (a JSON answer)."""
     check_choice("side", side, SIDE_CHOICES)
-    texture, overlay = "texture" in wanted, "overlay" in wanted
+    texture, overlay, albedo = "texture" in wanted, "overlay" in wanted, "albedo" in wanted
     found = pipeline.find_hands(photo, box, hands, timer)
-    small = pipeline.timed_downscale(photo, timer) if (texture or overlay) and found else None
+    textured = texture or overlay or albedo
+    small = pipeline.timed_downscale(photo, timer) if textured and found else None
     overlay_png = OverlayPNG(size_of(photo)) if encode and overlay else None
     if overlay_png is not None and small is not None:
         overlay_png.found(found, small)
@@ -74,22 +76,26 @@ def reconstruct_encoding(
             view = pipeline.render(small, rec, own)
             if overlay_png is not None:
                 overlay_png.placed(view)
-            pipeline.add_texture(rec, view, pipeline.texture_hand(view, rec, own, overlay))
+            done = pipeline.texture_hand(view, rec, own, overlay, albedo=albedo)
+            pipeline.add_texture(rec, view, done)
         rec.timings_ms = own.total()
         timer.merge(own)
         recs.append(rec)
     out = Encoded(HandsResult(size_of(photo), recs), overlay=overlay_png)
     if encode:  # deflating while the overlay is drawn
         out.textures = png_start([r.texture if texture else None for r in recs])
+        out.albedos = png_start([r.albedo if albedo else None for r in recs])
     if overlay:
         with timer.stage("overlay"):
             canvas = (small if small is not None else pipeline.downscale(photo)).copy()
             out.result.overlay = pipeline.composite(canvas, recs)
         if len(recs) == 1:
             recs[0].overlay = out.result.overlay
-    if not texture:
-        for rec in recs:
+    for rec in recs:
+        if not texture:
             rec.texture = None
+        if not albedo:
+            rec.albedo = None
     return out
 
 
@@ -132,5 +138,7 @@ def json_body(encoded: Encoded, hands: str, topology: TopologyCache, timings: En
     result = encoded.result
     over = encoded.overlay.pending(result) if encoded.overlay is not None else None
     if hands == "all":
-        return hands_json(result, topology, encoded.textures, over, timings)
-    return reconstruction_json(result.hands[0], topology, encoded.textures[0], over, timings)
+        return hands_json(result, topology, encoded.textures, over, timings, encoded.albedos)
+    return reconstruction_json(
+        result.hands[0], topology, encoded.textures[0], over, timings, encoded.albedos[0]
+    )

@@ -28,7 +28,8 @@ from handtex.runtime.pipeline import BBOX_MAX_SCALE
 from handtex.skeleton import NUM_BETAS, NUM_JOINTS, NUM_KEYPOINTS
 
 GLB_MEDIA_TYPE = "model/gltf-binary"
-INCLUDE_CHOICES = ("texture", "overlay")
+INCLUDE_CHOICES = ("texture", "overlay", "albedo")
+DEFAULT_INCLUDE = ("texture", "overlay")  # include absent or empty
 
 # -- /reconstruct's form fields ---------------------------------------------------------------
 
@@ -49,7 +50,7 @@ def _comma_list(item: str) -> str:
     return rf"\s*(?:{item})?\s*(?:,\s*(?:{item})?\s*)*"
 
 
-# What `service.app.parse_include` accepts: a comma list of texture/overlay, or of none, any
+# What `service.app.parse_include` accepts: a comma list of texture/overlay/albedo, or of none, any
 # case, blanks around items and empty items ignored.
 INCLUDE_PATTERN = (
     rf"^(?:{_comma_list('|'.join(map(_any_case, INCLUDE_CHOICES)))}"
@@ -92,9 +93,10 @@ HandsForm = Annotated[
 IncludeForm = Annotated[
     str | None,
     Form(
-        description="comma list of what to include: texture, overlay (any case and order); "
-        "'none' skips the texture completion; empty or absent: both",
-        examples=["texture,overlay", "texture", "none"],
+        description="comma list of what to include: texture, overlay, albedo (the texture "
+        "with the photo's fitted lighting divided out; any case and order); 'none' skips the "
+        "texture completion; empty or absent: texture,overlay",
+        examples=["texture,overlay", "texture,albedo", "none"],
     ),
     WithJsonSchema({"type": "string", "pattern": INCLUDE_PATTERN}),
 ]
@@ -227,6 +229,21 @@ class Mano(BaseModel):
     )
 
 
+class LightingReport(BaseModel):
+    """The photo's lighting as fitted to the hand's seen texels (handtex.lighting): grey
+    shading s(n) = clamp(sum_k coefficients[k] Y_k(n), clamp[0], clamp[1]) of the mesh's unit
+    normal n in the camera frame (x right, y down, z forward), Y the real spherical
+    harmonics of order <= 2 in the order 1; y, z, x; xy, yz, 3z^2 - 1, xz, x^2 - y^2, with
+    their usual constants. texture = albedo x s(n); the median s over the seen texels is 1."""
+
+    model: Literal["sh2_grey"] = Field(description="the lighting model")
+    coefficients: list[float] = Field(min_length=9, max_length=9, description="(9,) SH weights")
+    clamp: list[float] = Field(
+        min_length=2, max_length=2, description="[lo, hi]: the shading range seen"
+    )
+    samples: int = Field(ge=0, description="samples fitted to (0: no fit, shading 1)")
+
+
 class FitReport(BaseModel):
     """The Levenberg-Marquardt fit of the hand to the landmark keypoints (handtex.fit)."""
 
@@ -287,9 +304,17 @@ class ReconstructResponse(BaseModel):
     camera: Camera
     mano: Mano
     texture_samples: int = Field(ge=0, description="visible pixels the texture was completed from")
+    lighting: LightingReport | None = Field(
+        description="the lighting fitted to the seen skin and divided out before completing; "
+        "null when no texture was computed"
+    )
     texture_png: str | None = Field(
-        description="base64 PNG, the completed UV texture (224x224, row 0 at v = 1); null "
-        "when not included"
+        description="base64 PNG, the completed UV texture (224x224, row 0 at v = 1), lit as "
+        "the photo is; null when not included"
+    )
+    albedo_png: str | None = Field(
+        description="base64 PNG, the same texture with `lighting` divided out (the skin under "
+        "its median light); null unless include has albedo"
     )
     overlay_png: str | None = Field(
         description="base64 PNG, the textured mesh blended over the photo (downscaled to "

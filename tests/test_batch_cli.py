@@ -52,6 +52,7 @@ def test_every_output_of_each_photo_and_the_corrupt_file_reported(first_run):
             "_hand0.obj",
             "_hand0.mtl",
             "_hand0_texture.png",
+            "_hand0_albedo.png",
             "_overlay.png",
         ):
             assert (out / f"{name}{suffix}").is_file(), f"{name}{suffix}"
@@ -63,6 +64,10 @@ def test_json_is_what_reconstruct_answers(first_run):
     body = ReconstructResponse.model_validate_json((out / "hand.json").read_text())
     assert body.side in ("right", "left") and body.texture_png is None
     assert len(body.vertices) > 1000 and len(body.joints_3d) == 21
+    # --format all has albedo: its PNG beside the JSON, with the lighting it divides out.
+    assert body.albedo_png is None and body.lighting.samples > 0
+    albedo = np.asarray(Image.open(out / "hand_hand0_albedo.png"))
+    assert albedo.shape == (224, 224, 3)
     x1, y1, x2, y2 = body.bbox
     assert 300 < x1 < x2 < 500 and 140 < y1 < y2 < 280  # the hand of hand.json, 338-465 x
 

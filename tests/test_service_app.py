@@ -40,7 +40,9 @@ CONTRACT_KEYS = [
     "camera",
     "mano",
     "texture_samples",
+    "lighting",
     "texture_png",
+    "albedo_png",
     "overlay_png",
     "timings_ms",
 ]
@@ -289,6 +291,36 @@ def test_reconstruct_include_and_side(client):
     assert body["texture_png"] is None and body["overlay_png"]
     body = post_photo(client, include="").json()  # an empty form field is an absent one
     assert body["texture_png"] and body["overlay_png"]
+
+
+def test_reconstruct_albedo_and_lighting_on_request(client, model_dir):
+    from handtex.runtime.images import decode_image
+    from handtex.runtime.models import load_models
+    from handtex.runtime.pipeline import Pipeline
+
+    body = post_photo(client, bbox=BBOX).json()  # the default: texture and overlay
+    assert body["albedo_png"] is None and body["lighting"] is None
+    body = post_photo(client, bbox=BBOX, include="texture,ALBEDO").json()
+    assert body["overlay_png"] is None and body["texture_png"]
+    assert body["lighting"]["model"] == "sh2_grey" and len(body["lighting"]["coefficients"]) == 9
+    assert body["lighting"]["samples"] > 0
+    # The PNG is the core's albedo, and asking for it leaves the texture as it was.
+    photo = decode_image(PHOTO, 10**8)
+    box = np.array([float(v) for v in BBOX.split(",")])
+    want = Pipeline(load_models(model_dir)).reconstruct_hands(photo, "auto", box, albedo=True)
+    rec = want.hands[0]
+    np.testing.assert_array_equal(
+        png_of(body["albedo_png"]), np.round(rec.albedo * 255).astype(np.uint8)
+    )
+    np.testing.assert_array_equal(
+        png_of(body["texture_png"]), np.round(rec.texture * 255).astype(np.uint8)
+    )
+    assert body["lighting"] == rec.lighting.to_json()
+    # Only the albedo: the texture is computed but not sent.
+    body = post_photo(client, bbox=BBOX, include="albedo").json()
+    assert body["texture_png"] is None and body["albedo_png"] and body["lighting"]
+    body = post_photo(client, bbox=BBOX, include="albedo", hands="all").json()
+    assert body["hands"][0]["albedo_png"] and body["overlay_png"] is None
 
 
 def test_reconstruct_glb(client):

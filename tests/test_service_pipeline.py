@@ -417,3 +417,36 @@ def test_fitted_mesh_meets_the_front_end_keypoints(
         side_px = np.ptp(uv, axis=0).max()
         assert np.linalg.norm(wrist[:2] / wrist[2] - uv[0]) < 0.2 * side_px
     assert rec.vertices[:, 2].min() > 0  # in front of the camera
+
+
+def test_the_albedo_is_the_texture_with_the_seen_lighting_divided_out(models, photo):
+    from handtex.lighting import shading_map
+
+    image, bbox = photo
+    pipe = Pipeline(models, skin_filter=False)  # the samples below are the pipeline's own
+    if pipe.surface is None:
+        pytest.skip("the tiny completer's texture is not the asset's UV layout")
+    rec = pipe.regress_hand(image, "right", bbox)
+    view = pipe.render(pipe.downscale(image), rec)
+    plain = pipe.texture_hand(view, rec)
+    done = pipe.texture_hand(view, rec, albedo=True)
+    # Asking for the albedo does not change the texture.
+    np.testing.assert_array_equal(done.texture, plain.texture)
+    assert plain.albedo is None and plain.lighting is None
+    assert done.albedo.shape == done.texture.shape and done.lighting.samples > 0
+    # In a texel the photo covers, albedo x shading is the texture (its seen colours, each
+    # de-lit by the texel's own normal); where nothing was seen, both are the completer's.
+    from handtex.observed_texture import splat_texels
+
+    uv, rgb = pipe.back_project(view, pipe.pixel_uv(view, rec.faces_uv))
+    inner = pipe.inner_samples(view)
+    _, confidence = pipe.observed_texels(uv[inner], rgb[inner])
+    _, count = splat_texels(uv[inner], rgb[inner], confidence.shape[0])
+    normals = pipe.surface.texel_normals(rec.vertices, rec.faces)
+    relit = np.clip(done.albedo * shading_map(done.lighting, normals)[..., None], 0, 1)
+    seen = (confidence == 1.0) & (count > 0) & (done.albedo < 1.0).all(-1)
+    assert seen.sum() > 100
+    np.testing.assert_allclose(relit[seen], done.texture[seen], atol=1e-4)
+    unseen = confidence == 0.0
+    np.testing.assert_allclose(done.albedo[unseen], done.texture[unseen], atol=1e-6)
+    assert done.samples == plain.samples

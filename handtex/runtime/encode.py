@@ -326,13 +326,15 @@ def reconstruction_json(
     texture_png: Png,
     overlay_png: Png,
     timings_ms: Timings,
+    albedo_png: Png = None,
 ) -> bytes:
     """The /reconstruct body (schemas.ReconstructResponse, keys in the contract's order).
 
-    texture_png, overlay_png: PNG bytes, `PendingPNG`s (awaited once the rest is written) or
-    None. timings_ms: the stage timings, or a callable giving them once all else is written.
+    texture_png, overlay_png, albedo_png: PNG bytes, `PendingPNG`s (awaited once the rest is
+    written) or None. timings_ms: the stage timings, or a callable giving them once all else
+    is written.
     """
-    body = _hand_text(rec, cache, texture_png, overlay_png)
+    body = _hand_text(rec, cache, texture_png, overlay_png, albedo_png)
     return b"".join((*body, b', "timings_ms": ', _dumps(_timings(timings_ms)), b"}"))
 
 
@@ -342,14 +344,21 @@ def hands_json(
     texture_pngs: list[Png],
     overlay_png: Png,
     timings_ms: Timings,
+    albedo_pngs: list[Png] | None = None,
 ) -> bytes:
     """The /reconstruct body for hands=all (schemas.HandsResponse); `timings_ms` as in
-    `reconstruction_json`."""
+    `reconstruction_json`; `albedo_pngs` one per hand, or None for none."""
+    albedos = albedo_pngs if albedo_pngs is not None else [None] * len(result.hands)
     hands = [
         b"".join(
-            (*_hand_text(rec, cache, tex, None), b', "timings_ms": ', _dumps(rec.timings_ms), b"}")
+            (
+                *_hand_text(rec, cache, tex, None, albedo),
+                b', "timings_ms": ',
+                _dumps(rec.timings_ms),
+                b"}",
+            )
         )
-        for rec, tex in zip(result.hands, texture_pngs, strict=True)
+        for rec, tex, albedo in zip(result.hands, texture_pngs, albedos, strict=True)
     ]
     w, h = result.image_size
     head = f'{{"image_size": [{int(w)}, {int(h)}], "hands": ['.encode()
@@ -367,7 +376,11 @@ def hands_json(
 
 
 def _hand_text(
-    rec: Reconstruction, cache: TopologyCache, texture_png: Png, overlay_png: Png
+    rec: Reconstruction,
+    cache: TopologyCache,
+    texture_png: Png,
+    overlay_png: Png,
+    albedo_png: Png = None,
 ) -> tuple[bytes, ...]:
     """One hand's JSON object up to, not including, its `timings_ms` and closing brace, in
     pieces: the caller joins the body once (each `+` of half a megabyte is a copy)."""
@@ -403,6 +416,7 @@ def _hand_text(
             "betas": _rounded(rec.betas.reshape(-1), 6),
         },
         "texture_samples": int(rec.texture_samples),
+        "lighting": None if rec.lighting is None else rec.lighting.to_json(),
     }
     topology = cache.text(rec.side, rec.faces, rec.uvs, rec.faces_uv)
     # The images last: written while they deflate, the rest costs no time of its own.
@@ -414,6 +428,8 @@ def _hand_text(
         _dumps(tail)[1:-1],
         b', "texture_png": ',
         *_png_json(texture_png),
+        b', "albedo_png": ',
+        *_png_json(albedo_png),
         b', "overlay_png": ',
         *_png_json(overlay_png),
     )

@@ -35,6 +35,13 @@ from handtex.camera import (
 from handtex.fit import FitResult, HandFitter, HandParams
 from handtex.frontend.pipeline import Hand, HandFrontEnd
 from handtex.hand_layer import matrix_to_axis_angle
+from handtex.lighting import (
+    Lighting,
+    UVSurface,
+    fit_lighting,
+    sample_normals,
+    sample_shading,
+)
 from handtex.mesh import vertex_normals
 from handtex.mirror import mirror_faces, mirror_keypoints_2d, mirror_points, mirror_rotmat
 from handtex.observed_texture import blend_observed, observed_texture
@@ -44,6 +51,7 @@ from handtex.runtime.models import Models
 from handtex.texture_quality import skin_samples
 
 SIDES = ("right", "left")
+LIGHTING_SAMPLES = 5000  # kept samples the lighting is fitted to (9 unknowns)
 SIDE_CHOICES = ("auto", *SIDES)  # auto: the landmark network's handedness
 HANDS_CHOICES = ("one", "all")  # one: the given box or the most confident hand
 # How the mesh is made from a found hand: "fit" our hand model to the front end's keypoints
@@ -110,6 +118,9 @@ class Reconstruction:
         global_orient: (3,) axis-angle; hand_pose: (15, 3) axis-angle, MANO order; betas (10,).
         texture: (T, T, 3) float in [0, 1] or None. overlay: (h, w, 3) uint8 or None.
         texture_samples: visible pixels given to the completer.
+        albedo: (T, T, 3) the texture with the photo's fitted lighting divided out, or None
+            (`Completed.albedo`). lighting: that lighting (`handtex.lighting.Lighting`), or
+            None when not de-lit.
         hand: what the front end saw (landmarks, presence, handedness), None without it.
         fit: the fit's result (residuals, iterations) when the mesh was fitted.
         view: where the mesh is in the downscaled photo (for a shared overlay), or None.
@@ -135,6 +146,8 @@ class Reconstruction:
     texture: np.ndarray | None = None
     overlay: np.ndarray | None = None
     texture_samples: int = 0
+    albedo: np.ndarray | None = None
+    lighting: Lighting | None = None
     hand: Hand | None = None
     fit: FitResult | None = field(default=None, repr=False)
     view: RenderView | None = field(default=None, repr=False)
@@ -157,12 +170,38 @@ class HandTexture:
         samples: how many visible pixels the completer read.
         uv: (L, 2) UV at the view's foreground pixels (`RenderView.foreground`).
         shade: (L, 1) the overlay's shading at those pixels, or None when not asked for.
+        albedo: (T, T, 3) the texture de-lit (`Completed.albedo`). lighting: its lighting or
+            None (`Completed.lighting`).
     """
 
     texture: np.ndarray
     samples: int
     uv: np.ndarray
     shade: np.ndarray | None = None
+    albedo: np.ndarray | None = None
+    lighting: Lighting | None = None
+
+
+@dataclass
+class Completed:
+    """A texture completed from samples (`Pipeline.complete_samples`).
+
+    Attributes:
+        texture: (T, T, 3) in [0, 1], lit as the photo is (row 0 at v = 1).
+        albedo: (T, T, 3) the same with the seen texels' fitted lighting divided out
+            (`handtex.lighting`'s scale: the skin under its median light), or None when no
+            normals were given.
+        lighting: the fitted lighting, or None.
+        samples: how many samples the completer read.
+        raw: (T, T, 3) the completer's own output, before the observed texels are blended
+            in (what the texture benchmarks score as "raw").
+    """
+
+    texture: np.ndarray
+    albedo: np.ndarray | None
+    lighting: Lighting | None
+    samples: int
+    raw: np.ndarray
 
 
 @dataclass
@@ -341,6 +380,16 @@ class Pipeline:
             self._timed("landmark_network", models.frontend.landmarks),
         )
 
+    @cached_property
+    def surface(self) -> UVSurface | None:
+        """Texel -> (face, barycentrics) of the completer's texture, for the posed normals
+        the lighting is fitted to (`handtex.lighting`); None when its size is not the
+        asset's layout. Built on first use (about 0.6 s)."""
+        if self.uv_mask is None:
+            return None
+        faces, faces_uv = self._topology["right"]
+        return UVSurface(self.uvs, faces_uv, faces, self.models.texture_size)
+
     @contextmanager
     def slot(self, timer: StageTimer) -> Iterator[None]:
         """Hold one of the `concurrency` compute slots (time spent waiting: stage `queue`)."""
@@ -417,6 +466,7 @@ class Pipeline:
         texture: bool = True,
         overlay: bool = True,
         timer: StageTimer | None = None,
+        albedo: bool = False,
     ) -> HandsResult:
         """Every step for every hand `find_hands` gives, one overlay with all of them: the
         plain sequence of the steps below, for callers that need nothing between them (the
@@ -427,20 +477,23 @@ class Pipeline:
             image: (H, W, 3) uint8 RGB photo.
             side: "auto" (each hand's handedness), "right" or "left" (every hand).
             bbox: (4,) the hand's box x1, y1, x2, y2 in pixels, or None to detect.
-            hands: "one" or "all". texture, overlay: what to return (an overlay is drawn
-                with the texture, which is then computed either way).
+            hands: "one" or "all". texture, overlay, albedo: what to return (an overlay is
+                drawn with the texture, which is then computed either way; the albedo is
+                the texture de-lit, `complete_samples`).
         """
         check_choice("side", side, SIDE_CHOICES)
         timer = timer or StageTimer()
         found = self.find_hands(image, bbox, hands, timer)
-        small = self.timed_downscale(image, timer) if (texture or overlay) and found else None
+        textured = texture or overlay or albedo
+        small = self.timed_downscale(image, timer) if textured and found else None
         recs = []
         for hand in found:
             own = StageTimer()
             rec = self.place_hand(image, hand, hand_side(hand, side), bbox, own)
             if small is not None:
                 view = self.render(small, rec, own)
-                self.add_texture(rec, view, self.texture_hand(view, rec, own, shade=overlay))
+                done = self.texture_hand(view, rec, own, shade=overlay, albedo=albedo)
+                self.add_texture(rec, view, done)
             rec.timings_ms = own.total()
             timer.merge(own)
             recs.append(rec)
@@ -453,7 +506,7 @@ class Pipeline:
                 recs[0].overlay = result.overlay
         if not texture:
             for rec in recs:
-                rec.texture = None
+                rec.texture = rec.albedo = None
         return result
 
     # -- placing a hand: fit or regressor ----------------------------------------------------
@@ -657,10 +710,12 @@ class Pipeline:
         shade: bool = False,
         texels: TexelMemory | None = None,
         complete: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+        albedo: bool = False,
     ) -> HandTexture:
         """The texture of a placed hand from the pixels of its `view`: back-project, complete,
-        keep the observed texels (what `keep_observed` asks), and, with `shade`, the shading
-        its overlay needs (`pixel_shade`, worked out while the completer runs).
+        keep the observed texels (what `keep_observed` asks); with `shade`, also the shading
+        its overlay needs (`pixel_shade`), and with `albedo` the photo's lighting and the
+        texture without it (`complete_samples`), both worked out while the completer runs.
 
         With `texels` (a video track's memory), the kept texels of this photo go into it and
         both the completer and the kept texels use what it returns instead; `complete`
@@ -673,35 +728,95 @@ class Pipeline:
             if self.skin_filter:  # background where the fitted mesh overhangs the hand
                 on_skin = skin_samples(rgb)
                 uv, rgb, inner = uv[on_skin], rgb[on_skin], inner[on_skin]
-            kept_uv, kept_rgb = uv[inner], rgb[inner]
+        normals = None
+        if albedo and self.surface is not None:
+            with timer.stage("lighting"):
+                normals = self.surface.texel_normals(rec.vertices, rec.faces)
+        shading = (
+            self._helper.submit(self.pixel_shade, view, rec.vertices, rec.faces) if shade else None
+        )
+        done = self.complete_samples(
+            uv, rgb, normals, kept=inner, texels=texels, complete=complete, timer=timer
+        )
+        view_shade = shading.result() if shading is not None else None
+        return HandTexture(
+            done.texture, done.samples, view_uv, view_shade, done.albedo, done.lighting
+        )
+
+    def complete_samples(
+        self,
+        uv: np.ndarray,
+        rgb: np.ndarray,
+        normals: np.ndarray | None = None,
+        kept: np.ndarray | None = None,
+        texels: TexelMemory | None = None,
+        complete: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+        seed: int = 0,
+        timer: StageTimer | None = None,
+    ) -> Completed:
+        """A whole texture from one photo's samples uv (L, 2), rgb (L, 3) in [0, 1].
+
+        A seeded subsample of `texture_samples` is completed (`complete`, default
+        `self.complete`) and the kept samples' texels blended in (`handtex.observed_texture`)
+        when `keep_observed`. `texels` (a video track's memory), if given, takes the kept
+        samples and returns those to use.
+
+        With the texel `normals` (T, T, 3) of the posed mesh (`UVSurface.texel_normals`), the
+        photo's lighting is also fitted to the kept samples (`handtex.lighting`) and the
+        albedo is the completed texture with the kept texels de-lit: seen skin without its
+        shading, the rest the completer's colour (it predicts the skin under the photo's
+        typical light, which is the albedo's scale). Completing in albedo instead was
+        measured and does not do better on real photos (bench/results/texture_real.md).
+
+        kept: (L,) bool, the samples whose colours the texture keeps (default: all).
+        """
+        timer = timer or StageTimer()
+        kept = np.ones(len(uv), bool) if kept is None else kept
+        kept_uv, kept_rgb = uv[kept], rgb[kept]
         if texels is not None:
             with timer.stage("texel_memory"):
                 uv, rgb = kept_uv, kept_rgb = texels(kept_uv, kept_rgb)
-        keep = subsample(len(uv), self.texture_samples)
-        # The photo's own texels and the overlay's shading do not depend on the completer:
-        # worked out on a helper thread while it runs (onnxruntime leaves a core idle often
-        # enough that this hides their ~2 ms instead of slowing the completer).
+        keep = subsample(len(uv), self.texture_samples, seed)
+        # The photo's own texels (and its lighting) do not depend on the completer: worked
+        # out on a helper thread while it runs (onnxruntime leaves a core idle often enough
+        # that this hides their ~2 ms instead of slowing the completer).
         observed = (
             self._helper.submit(self.observed_texels, kept_uv, kept_rgb)
             if self.keep_observed
             else None
         )
-        shading = (
-            self._helper.submit(self.pixel_shade, view, rec.vertices, rec.faces) if shade else None
+        delit = (
+            None
+            if normals is None
+            else self._helper.submit(self.delit_texels, kept_uv, kept_rgb, normals, seed)
         )
         with timer.stage("completer"):
-            texture = (complete or self.complete)(uv[keep], rgb[keep])
-        view_shade = shading.result() if shading is not None else None
-        if observed is not None:
-            with timer.stage("keep_observed"):
-                texture = blend_observed(texture, *observed.result())
-        return HandTexture(texture, len(keep), view_uv, view_shade)
+            raw = (complete or self.complete)(uv[keep], rgb[keep])
+        texture, albedo, lighting = raw, None, None
+        with timer.stage("keep_observed"):
+            if observed is not None:
+                texture = blend_observed(raw, *observed.result())
+            if delit is not None:
+                lighting, seen = delit.result()
+                albedo = blend_observed(raw, *seen)
+        return Completed(texture, albedo, lighting, len(keep), raw)
+
+    def delit_texels(
+        self, uv: np.ndarray, rgb: np.ndarray, normals: np.ndarray, seed: int = 0
+    ) -> tuple[Lighting, tuple[np.ndarray, np.ndarray]]:
+        """The lighting fitted to samples uv (L, 2), rgb (L, 3) on texel `normals` (at most
+        `LIGHTING_SAMPLES` of them), and `observed_texels` of their de-lit colours."""
+        fit = subsample(len(uv), LIGHTING_SAMPLES, seed)
+        lighting = fit_lighting(sample_normals(normals, uv[fit]), rgb[fit])
+        albedo = np.clip(rgb / sample_shading(lighting, normals, uv)[:, None], 0.0, 1.0)
+        return lighting, self.observed_texels(uv, albedo)
 
     @staticmethod
     def add_texture(rec: Reconstruction, view: RenderView, textured: HandTexture) -> None:
         """Keep a hand's `texture_hand` result and view on its `Reconstruction`."""
         rec.view, rec.textured = view, textured
         rec.texture, rec.texture_samples = textured.texture, textured.samples
+        rec.albedo, rec.lighting = textured.albedo, textured.lighting
 
     def composite(self, canvas: np.ndarray, recs: Sequence[Reconstruction]) -> np.ndarray:
         """Every textured hand of `recs` drawn into `canvas` (a copy of their render-scale

@@ -10,6 +10,8 @@ Per image, in DIR (the input's relative path without suffix as NAME):
                             --embed-images; with --hands one and no hand: {"detail": ...})
   NAME_hand{i}.glb          textured glTF binary of hand i
   NAME_hand{i}.obj/.mtl     Wavefront OBJ + material, with NAME_hand{i}_texture.png
+  NAME_hand{i}_albedo.png   with --format ...,albedo: the texture, the fitted lighting
+                            divided out (NAME.json's `lighting`)
   NAME_overlay.png          the photo with every hand drawn on it
 Per video: NAME.jsonl (one JSON line per frame, hands by track id), NAME_track{id}.glb/.obj
 and _texture.png (the track's last mesh, texture accumulated over its frames),

@@ -108,6 +108,7 @@ class Worker:
                 texture=True,
                 overlay="overlay" in cfg.formats or cfg.embed_images,
                 timer=timer,
+                albedo="albedo" in cfg.formats,
             )
         except NoHandFound as err:
             # What /reconstruct answers without a hand: recorded, and counted as done.

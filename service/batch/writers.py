@@ -5,9 +5,11 @@ Files, for an item named `NAME` (its path under the input folder, without suffix
 - `NAME.json`: the body /reconstruct answers (`handtex.runtime.encode`; hands=one: one
   hand's object, hands=all: `{image_size, hands, overlay_png, timings_ms}`; no hand with
   hands=one: the 422's `{"detail": ...}`). `texture_png`/`overlay_png` are null, as with
-  `include=none`, since the PNGs sit beside it, unless `--embed-images`.
+  `include=none`, since the PNGs sit beside it, unless `--embed-images`; `lighting` is the
+  lighting fitted to the hand's skin (`handtex.lighting`).
 - per hand i: `NAME_hand{i}.glb` (`handtex.runtime.glb`), `NAME_hand{i}.obj` + `.mtl` referring to
-  `NAME_hand{i}_texture.png`, the 224 x 224 UV texture (row 0 at v = 1).
+  `NAME_hand{i}_texture.png`, the 224 x 224 UV texture (row 0 at v = 1), and with format
+  `albedo`, `NAME_hand{i}_albedo.png`: that texture with the fitted lighting divided out.
 - `NAME_overlay.png`: the photo (at the render scale) with every hand drawn on it.
 
 Each file is written to a temporary name and renamed, and the image's JSON (or, when JSON is
@@ -27,7 +29,7 @@ from handtex.runtime.encode import TopologyCache, hands_json, png_bytes, reconst
 from handtex.runtime.glb import OPENCV_TO_GLTF, reconstruction_glb
 from handtex.runtime.pipeline import HandsResult, Reconstruction
 
-FORMATS = ("json", "glb", "obj", "texture", "overlay")
+FORMATS = ("json", "glb", "obj", "texture", "overlay", "albedo")
 OBJ_MATERIAL = "hand_skin"
 
 
@@ -100,6 +102,10 @@ def write_hand(
         texture_png = texture_png or png_bytes(rec.texture)
         write_atomic(base.with_name(f"{base.name}_texture.png"), texture_png)
         written.append(base.with_name(f"{base.name}_texture.png"))
+    if "albedo" in formats and rec.albedo is not None:
+        path = base.with_name(f"{base.name}_albedo.png")
+        write_atomic(path, png_bytes(rec.albedo))
+        written.append(path)
     if "glb" in formats:
         glb = reconstruction_glb(rec.vertices, rec.faces, rec.uvs, rec.faces_uv, rec.texture)
         write_atomic(base.with_suffix(".glb"), glb)
@@ -139,10 +145,18 @@ def write_image_results(
     if "json" in formats:
         texs = textures if embed_images else [None] * len(textures)
         over = overlay if embed_images else None
+        albedos = [
+            png_bytes(r.albedo)
+            if embed_images and "albedo" in formats and r.albedo is not None
+            else None
+            for r in result.hands
+        ]
         if hands == "all":
-            body = hands_json(result, cache, texs, over, timings_ms)
+            body = hands_json(result, cache, texs, over, timings_ms, albedos)
         else:
-            body = reconstruction_json(result.hands[0], cache, texs[0], over, timings_ms)
+            body = reconstruction_json(
+                result.hands[0], cache, texs[0], over, timings_ms, albedos[0]
+            )
         write_atomic(marker, body)
     else:
         write_atomic(marker, b"")
