@@ -125,9 +125,10 @@ class RealHand:
         texture (T, T, 3): what /reconstruct returned. crop, overlay: (h, w, 3) uint8.
     """
 
-    def __init__(self, name, uv, rgb, index, texture, crop, overlay, normals) -> None:
+    def __init__(self, name, uv, rgb, index, texture, crop, overlay, normals, facing) -> None:
         self.name, self.uv, self.rgb, self.index = name, uv, rgb, index
         self.normals = normals  # (T, T, 3) the fitted mesh's camera-frame texel normals
+        self.facing = facing  # (L,) cosine of each sample's view angle (Pipeline.facing)
         self.texture, self.crop, self.overlay = texture, crop, overlay
         self.textures: dict[str, np.ndarray] = {}  # completer -> served, all samples
         self.error_maps: dict[str, np.ndarray] = {}  # completer -> (a)'s seed-0 error map
@@ -175,6 +176,7 @@ def collect(pipeline, entries: list[dict], skin_filter: bool = False) -> list[Re
                 small[ys, xs].copy(),
                 res.overlay[ys, xs].copy(),
                 pipeline.surface.texel_normals(rec.vertices, rec.faces),
+                pipeline.facing(rec.view, rec)[inner],
             )
         )
     return hands
@@ -459,6 +461,10 @@ def summarise(per_hand: list[dict], completers: list[Completer]) -> dict:
     return report
 
 
+# The texels the quality rows complete from: all inner samples, those the skin filter keeps,
+# and those the service keeps (skin filter, then no sample seen beyond GRAZING_COS).
+FILTERS = ("", "+ skin filter", "+ skin and grazing filters (the service)")
+
 # -- seams and background -------------------------------------------------------------------
 
 
@@ -466,18 +472,24 @@ def texture_quality(
     hands: list[RealHand], pipeline, completers: list[Completer], ring: int
 ) -> dict:
     """Border jump and off-skin share of each completer's served texture from all of a
-    hand's inner samples, and from those `handtex.texture_quality.skin_samples` keeps
-    ("+ skin filter"): {row: {border_jump, off_skin_share_seen, ..._all, per_hand}}. The
-    skin reference is always that of all the hand's samples."""
+    hand's inner samples, from those `handtex.texture_quality.skin_samples` keeps
+    ("+ skin filter"), and from those the service keeps (`FILTERS`): {row: {border_jump,
+    off_skin_share_seen, ..._all, samples_dropped, per_hand}}. The skin reference of the
+    off-skin share is always that of all the hand's samples."""
+    from handtex.runtime.pipeline import GRAZING_COS
     from handtex.texture_quality import border_jump, off_skin_share, skin_samples
 
     mask = pipeline.uv_mask
     out = {}
     for c in completers:
-        for filtered in (False, True):
+        for filtered in FILTERS:
             rows = []
             for h in hands:
-                keep = skin_samples(h.rgb) if filtered else np.ones(len(h.rgb), bool)
+                keep = np.ones(len(h.rgb), bool)
+                if filtered == FILTERS[2]:  # in the service's order: grazing, then skin
+                    keep = h.facing >= GRAZING_COS
+                if filtered:
+                    keep[keep] = skin_samples(h.rgb[keep])
                 _, served = predict(c, pipeline, h.uv[keep], h.rgb[keep], 0)
                 if not filtered:
                     h.textures[c.name] = served
@@ -491,7 +503,7 @@ def texture_quality(
                         "samples_dropped": float(1.0 - keep.mean()),
                     }
                 )
-            name = f"{c.name} + skin filter" if filtered else c.name
+            name = f"{c.name} {filtered}" if filtered else c.name
             out[name] = {
                 **{k: round(float(np.nanmean([r[k] for r in rows])), 4) for k in rows[0]},
                 "per_hand": rows,

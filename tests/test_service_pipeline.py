@@ -423,7 +423,7 @@ def test_the_albedo_is_the_texture_with_the_seen_lighting_divided_out(models, ph
     from handtex.lighting import shading_map
 
     image, bbox = photo
-    pipe = Pipeline(models, skin_filter=False)  # the samples below are the pipeline's own
+    pipe = Pipeline(models, skin_filter=False, grazing_cos=0.0)  # the samples below are its own
     if pipe.surface is None:
         pytest.skip("the tiny completer's texture is not the asset's UV layout")
     rec = pipe.regress_hand(image, "right", bbox)
@@ -450,3 +450,41 @@ def test_the_albedo_is_the_texture_with_the_seen_lighting_divided_out(models, ph
     unseen = confidence == 0.0
     np.testing.assert_allclose(done.albedo[unseen], done.texture[unseen], atol=1e-6)
     assert done.samples == plain.samples
+
+
+def test_facing_is_the_cosine_between_the_surface_and_its_ray(models):
+    from types import SimpleNamespace
+
+    from handtex.camera import intrinsics
+
+    pipe = Pipeline(models)
+    k = intrinsics(500.0, (64.0, 64.0))
+    square = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], np.float64) * 0.05
+    faces = np.array([[0, 2, 1], [0, 3, 2]])  # wound so that the normal faces the camera
+    image = np.zeros((128, 128, 3), np.uint8)
+    for degrees in (0.0, 60.0):
+        t = np.radians(degrees)
+        rot = np.array([[np.cos(t), 0, np.sin(t)], [0, 1, 0], [-np.sin(t), 0, np.cos(t)]])
+        verts = square @ rot.T + [0, 0, 0.5]
+        view = pipe.render_view(image, verts, faces, k)
+        cos = pipe.facing(view, SimpleNamespace(vertices=verts, faces=faces))
+        assert len(cos) > 100
+        # off the optical axis a ray leans a few degrees: the cosine moves a little
+        np.testing.assert_allclose(np.median(cos), np.cos(t), atol=0.02)
+
+
+def test_samples_seen_at_grazing_angles_are_dropped(models, photo):
+    from handtex.runtime.pipeline import GRAZING_COS
+
+    image, bbox = photo
+    pipe = Pipeline(models, skin_filter=False, texture_samples=0)  # 0: every sample
+    rec = pipe.regress_hand(image, "right", bbox)
+    view = pipe.render(pipe.downscale(image), rec)
+    cos = pipe.facing(view, rec)
+    uv, _ = pipe.back_project(view, pipe.pixel_uv(view, rec.faces_uv))
+    assert cos.shape == (len(uv),) and cos.max() > 0.9
+    grazing = cos < GRAZING_COS
+    assert 0 < grazing.sum() < 0.5 * len(cos)
+    assert pipe.texture_hand(view, rec).samples == (~grazing).sum()
+    everything = Pipeline(models, skin_filter=False, texture_samples=0, grazing_cos=0.0)
+    assert everything.texture_hand(view, rec).samples == len(uv)

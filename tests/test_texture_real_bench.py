@@ -1,10 +1,12 @@
 """bench texture-real's scoring (no photos needed: the protocols on a made-up hand)."""
 
 import argparse
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
 from bench import texture_real as tr
+from handtex.runtime.pipeline import Pipeline
 
 
 def test_summarise_counts_wins_against_the_best_fill():
@@ -23,9 +25,12 @@ def test_summarise_counts_wins_against_the_best_fill():
 
 
 class _Pipeline:
-    """What run_hand uses of the service's Pipeline."""
+    """What run_hand uses of the service's Pipeline: its completion, without models."""
 
     texture_samples = 4000
+    keep_observed = True
+    _helper = ThreadPoolExecutor(1)
+    complete_samples = Pipeline.complete_samples
 
     def observed_texels(self, uv, rgb):
         from handtex.observed_texture import observed_texture
@@ -44,9 +49,11 @@ def test_run_hand_scores_every_protocol_and_a_perfect_completer_scores_zero():
     truth[: size * size // 2] = (0.5, 0.35, 0.3)  # two tones: the fills err at the step
     rows, cols = np.divmod(index, size)
     uv = np.stack([(cols + 0.5) / size, 1 - (rows + 0.5) / size], -1).astype(np.float32)
-    hand = tr.RealHand("made-up", uv, truth[index], index, None, None, None)
+    hand = tr.RealHand("made-up", uv, truth[index], index, None, None, None, None, None)
     oracle = tr.Completer("oracle", lambda u, c: truth.reshape(size, size, 3))
-    args = argparse.Namespace(grid=6, share=0.35, seeds=2, far=[4.0], densities=[200, 5000])
+    args = argparse.Namespace(
+        grid=6, share=0.35, seeds=2, far=[4.0], densities=[200, 5000], delight=False
+    )
     out = tr.run_hand(hand, _Pipeline(), [oracle], mask, args)
     assert set(out) == {"a", "c4", "b200", "b5000"}
     assert out["a"]["oracle raw"] == 0.0

@@ -61,6 +61,10 @@ ERODE = 1  # the fine-tuning loss's choice (training.photometric): edge pixels m
 # The texels kept from the photo come from farther inside the silhouette: where the fitted
 # mesh overhangs the hand's outline by a pixel or two, its edge would carry background.
 OBSERVED_ERODE = 3
+# A sample whose surface is seen at more than acos(GRAZING_COS) ~ 75 degrees from its
+# viewing ray is dropped: there one pixel spans many texels, and a mesh that sits a little
+# off the hand puts background colours there (issue 23's fridge streaks). 0 keeps all.
+GRAZING_COS = 0.25
 NEAR = 1e-3  # metres; vertices closer than this to the camera are not drawn
 AMBIENT, DIFFUSE = 0.55, 0.45
 # How far a fitted mesh may be drawn past its keypoints' box, as a share of the box's longer
@@ -345,6 +349,7 @@ class Pipeline:
         keep_observed: bool = True,
         mesh: str = "fit",
         skin_filter: bool = True,
+        grazing_cos: float = GRAZING_COS,
     ):
         if mesh not in MESH_CHOICES:
             raise ValueError(f"mesh: expected one of {MESH_CHOICES}, got {mesh!r}")
@@ -353,6 +358,7 @@ class Pipeline:
         # Drop back-projected samples whose colour is far from the hand's own skin
         # (`handtex.texture_quality.skin_samples`; issue 23, bench/results/texture_real.md).
         self.skin_filter = skin_filter
+        self.grazing_cos = grazing_cos  # samples seen more obliquely are dropped
         self.mesh = mesh
         self.fitter = HandFitter(models.asset)
         self.texture_samples = texture_samples
@@ -725,6 +731,9 @@ class Pipeline:
             view_uv = self.pixel_uv(view, rec.faces_uv)
             uv, rgb = self.back_project(view, view_uv)
             inner = self.inner_samples(view)
+            if self.grazing_cos > 0:
+                facing = self.facing(view, rec) >= self.grazing_cos
+                uv, rgb, inner = uv[facing], rgb[facing], inner[facing]
             if self.skin_filter:  # background where the fitted mesh overhangs the hand
                 on_skin = skin_samples(rgb)
                 uv, rgb, inner = uv[on_skin], rgb[on_skin], inner[on_skin]
@@ -902,6 +911,36 @@ class Pipeline:
         pixels = view.image.reshape(-1, view.image.shape[-1])
         rgb = pixels[view.pixels[keep]].astype(np.float64) / 255.0
         return view_uv[keep], rgb
+
+    def facing(self, view: RenderView, rec: Reconstruction, erode: int = ERODE) -> np.ndarray:
+        """(L,) cosine between each `back_project(view, ..., erode)` pixel's surface normal
+        (the mesh's vertex normals, interpolated) and the ray back to the camera: 1 facing
+        it, 0 at the silhouette's grazing angle."""
+        if view.frags is None:
+            return np.zeros(0)
+        ys, xs, inside = view.foreground
+        keep = inside > erode
+        ys, xs = ys[keep], xs[keep]
+        n = interpolate_at(
+            vertex_normals(rec.vertices, rec.faces),
+            view.frags.face_id,
+            view.frags.bary,
+            ys,
+            xs,
+            rec.faces,
+        )
+        x0, y0 = view.window[:2]
+        k = view.k
+        ray = np.stack(
+            [
+                (xs + x0 + 0.5 - k[0, 2]) / k[0, 0],
+                (ys + y0 + 0.5 - k[1, 2]) / k[1, 1],
+                np.ones(len(xs)),
+            ],
+            1,
+        )
+        dot = -(n * ray).sum(1)
+        return dot / np.maximum(np.linalg.norm(n, axis=1) * np.linalg.norm(ray, axis=1), 1e-12)
 
     def inner_samples(self, view: RenderView) -> np.ndarray:
         """(L,) bool over `back_project(view, ...)`'s pixels: those farther than `OBSERVED_ERODE`
