@@ -125,8 +125,11 @@ class RealHand:
         texture (T, T, 3): what /reconstruct returned. crop, overlay: (h, w, 3) uint8.
     """
 
-    def __init__(self, name, uv, rgb, index, texture, crop, overlay, normals, facing) -> None:
+    def __init__(
+        self, name, uv, rgb, index, texture, crop, overlay, normals, facing, on_hand=None
+    ) -> None:
         self.name, self.uv, self.rgb, self.index = name, uv, rgb, index
+        self.on_hand = on_hand  # (L,) bool, renders only: the sample's pixel is the true hand's
         self.normals = normals  # (T, T, 3) the fitted mesh's camera-frame texel normals
         self.facing = facing  # (L,) cosine of each sample's view angle (Pipeline.facing)
         self.texture, self.crop, self.overlay = texture, crop, overlay
@@ -177,16 +180,20 @@ def collect(pipeline, entries: list[dict], skin_filter: bool = False) -> list[Re
                 res.overlay[ys, xs].copy(),
                 pipeline.surface.texel_normals(rec.vertices, rec.faces),
                 pipeline.facing(rec.view, rec)[inner],
+                on_true_hand(rec.view, e["hand_mask"])[inner] if "hand_mask" in e else None,
             )
         )
     return hands
 
 
-def render_entries(count: int, seed: int) -> list[dict]:
+def render_entries(count: int, seed: int, faces: np.ndarray) -> list[dict]:
     """`count` photos of the engine's default (most realistic) configuration at `seed`, as
-    entries of `collect` ({image, photo, bbox}); every other one mirrored to a left hand."""
+    entries of `collect` ({image, photo, bbox, hand_mask}: the (H, W) pixels of the true
+    hand mesh, `faces` its topology, not its forearm's or a held object's); every other one
+    mirrored to a left hand."""
     from tqdm import tqdm
 
+    from handtex.raster import project, rasterize
     from training.synth.engine import SyntheticHands
     from training.synth.presets import ABLATION, preset
 
@@ -195,12 +202,31 @@ def render_entries(count: int, seed: int) -> list[dict]:
     for i in tqdm(range(count), desc="renders"):
         full = engine.full_image(i)
         photo, box = full.image, full.bbox.astype(np.float64)
+        screen = project(full.vertices.astype(np.float64), full.intrinsics.astype(np.float64))
+        hand = rasterize(screen, faces, photo.shape[:2]).face_id >= 0
         if i % 2:
-            photo = np.ascontiguousarray(photo[:, ::-1])
+            photo, hand = np.ascontiguousarray(photo[:, ::-1]), hand[:, ::-1]
             w = photo.shape[1]
             box = np.array([w - box[2], box[1], w - box[0], box[3]])
-        out.append({"image": f"render_{seed}_{i:04d}", "photo": photo, "bbox": box})
+        out.append(
+            {"image": f"render_{seed}_{i:04d}", "photo": photo, "bbox": box, "hand_mask": hand}
+        )
     return out
+
+
+def on_true_hand(view, hand_mask: np.ndarray) -> np.ndarray:
+    """(L,) bool over `Pipeline.back_project(view, ...)`'s samples: whether each one's pixel,
+    taken back to the full photo, is in `hand_mask` (H, W)."""
+    from handtex.runtime.pipeline import ERODE
+
+    ys, xs, inside = view.foreground
+    keep = inside > ERODE
+    x0, y0 = view.window[:2]
+    sx, sy = view.scale
+    h, w = hand_mask.shape
+    col = np.clip(((xs[keep] + x0 + 0.5) / sx).astype(int), 0, w - 1)
+    row = np.clip(((ys[keep] + y0 + 0.5) / sy).astype(int), 0, h - 1)
+    return hand_mask[row, col]
 
 
 # -- methods --------------------------------------------------------------------------------
@@ -495,14 +521,18 @@ def texture_quality(
                     h.textures[c.name] = served
                 _, confidence = pipeline.observed_texels(h.uv[keep], h.rgb[keep])
                 seen = confidence >= 0.5
-                rows.append(
-                    {
-                        "border_jump": border_jump(served, seen, mask, ring),
-                        "off_skin_share_seen": off_skin_share(served, seen & mask, h.rgb),
-                        "off_skin_share_all": off_skin_share(served, mask, h.rgb),
-                        "samples_dropped": float(1.0 - keep.mean()),
-                    }
-                )
+                row = {
+                    "border_jump": border_jump(served, seen, mask, ring),
+                    "off_skin_share_seen": off_skin_share(served, seen & mask, h.rgb),
+                    "off_skin_share_all": off_skin_share(served, mask, h.rgb),
+                    "samples_dropped": float(1.0 - keep.mean()),
+                }
+                if h.on_hand is not None:  # renders: what the filters keep, by the truth
+                    off = ~h.on_hand
+                    row["off_hand_kept"] = float(off[keep].mean()) if keep.any() else np.nan
+                    row["off_hand_dropped"] = float((~keep)[off].mean()) if off.any() else np.nan
+                    row["hand_dropped"] = float((~keep)[h.on_hand].mean())
+                rows.append(row)
             name = f"{c.name} {filtered}" if filtered else c.name
             out[name] = {
                 **{k: round(float(np.nanmean([r[k] for r in rows])), 4) for k in rows[0]},
@@ -636,6 +666,7 @@ def markdown(report: dict) -> str:
             for k, q in report["quality"].items()
         ],
         "",
+        *truth_lines(report["quality"]),
         "## Completer time at 4000 samples (p50 ms, this CPU)",
         "",
         *[f"- {k}: {v}" for k, v in report["completer_ms_p50"].items()],
@@ -651,6 +682,26 @@ def markdown(report: dict) -> str:
     return "\n".join(lines)
 
 
+def truth_lines(quality: dict) -> list[str]:
+    """Renders only: what each filter keeps, by the true hand mask."""
+    rows = [(k, q) for k, q in quality.items() if "off_hand_kept" in q]
+    if not rows:
+        return []
+    return [
+        "By the renders' true hand mask (the inner samples whose pixel is not the hand's: "
+        "background, forearm or a held object):",
+        "",
+        "| completer | off-hand share of the kept samples | off-hand samples dropped "
+        "| hand samples dropped |",
+        "|---|---|---|---|",
+        *[
+            f"| {k} | {q['off_hand_kept']} | {q['off_hand_dropped']} | {q['hand_dropped']} |"
+            for k, q in rows
+        ],
+        "",
+    ]
+
+
 def run(args: argparse.Namespace) -> int:
     import sys
 
@@ -661,14 +712,14 @@ def run(args: argparse.Namespace) -> int:
     from handtex.runtime.pipeline import Pipeline
     from handtex.runtime.real_photos import load_index
 
+    models = load_models(args.model_dir, args.threads)
+    models.warm_up()
     if args.renders > 0:
-        entries = render_entries(args.renders, args.render_seed)
+        entries = render_entries(args.renders, args.render_seed, models.asset.faces)
         args.root = f"renders: {args.renders} of seed {args.render_seed}"
     else:
         entries = [e for e in load_index(args.root) if e["bbox"] is not None]
     entries = entries[: args.limit] if args.limit > 0 else entries
-    models = load_models(args.model_dir, args.threads)
-    models.warm_up()
     pipeline = Pipeline(models)
     if pipeline.uv_mask is None:
         raise SystemExit("the completer's texture size does not match the asset's UV mask")

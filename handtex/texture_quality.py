@@ -9,8 +9,12 @@
   overhangs the hand). The hand's skin reference is the median chromaticity (r, g) =
   (R, G) / (R + G + B) of its own samples; a texel is off-skin when its chromaticity is
   more than `OFF_SKIN_CHROMA` from it (lighting and shadows scale R, G and B together and
-  move chromaticity little; a blue or green fridge moves it far). Texels darker than
-  `DARK` (R + G + B, 0-3) are not judged: their chromaticity is noise.
+  move chromaticity little; a blue or green fridge moves it far). A step towards green or
+  blue (less red than green, relative to the hand: r - g falls) counts twice
+  (`TOWARDS_GREEN`): skin of every tone has R > G > B, and a pale grey-green background
+  (dirt, a wall, a sleeve) sits that way from pale skin, within the plain distance; a step
+  along the skin's own red-yellow direction (tone, blood, warm light) counts once. Texels
+  darker than `DARK` (R + G + B, 0-3) are not judged: their chromaticity is noise.
 Textures are (T, T, 3) floats in [0, 1]; masks (T, T) bool; UV convention `handtex.uv`.
 """
 
@@ -20,6 +24,11 @@ import numpy as np
 from scipy.ndimage import distance_transform_edt
 
 OFF_SKIN_CHROMA = 0.08  # skin of one hand spreads about 0.02-0.04 here (real dev photos)
+# The factor a chromaticity step towards green / blue counts (module docstring), chosen on
+# renders (`python -m bench texture-real --renders 40`, their true hand masks): the
+# background kept falls from 1.06% to 0.65% of the samples, the hand's samples dropped
+# rise from 2.0% to 4.7%.
+TOWARDS_GREEN = 2.0
 DARK = 0.15
 
 
@@ -50,9 +59,13 @@ def skin_reference(rgb: np.ndarray) -> np.ndarray:
 
 
 def off_skin(rgb: np.ndarray, reference: np.ndarray, limit: float = OFF_SKIN_CHROMA) -> np.ndarray:
-    """(..., 3) colours -> (...) bool, far from the skin `reference` chromaticity."""
-    far = np.linalg.norm(chromaticity(rgb) - reference, axis=-1) > limit
-    return far & (rgb.sum(-1) > DARK)
+    """(..., 3) colours -> (...) bool, far from the skin `reference` chromaticity (the
+    distance of the module docstring: a step towards green counts `TOWARDS_GREEN` times)."""
+    step = chromaticity(rgb) - reference
+    # the component along (1, -1) / sqrt(2), negative when r - g falls: scaled up
+    greener = np.minimum(step[..., 0] - step[..., 1], 0.0) / np.sqrt(2.0)
+    distance2 = (step**2).sum(-1) + (TOWARDS_GREEN**2 - 1.0) * greener**2
+    return (distance2 > limit**2) & (rgb.sum(-1) > DARK)
 
 
 def off_skin_share(

@@ -29,3 +29,21 @@ def test_off_skin_finds_blue_but_not_shadowed_skin():
     texture = np.tile(skin, (T, T, 1))
     texture[:8] = (0.2, 0.6, 0.3)
     assert abs(off_skin_share(texture, np.ones((T, T), bool), samples) - 8 / T) < 1e-9
+
+
+def test_a_step_towards_green_counts_more_than_one_along_the_skin_tones():
+    from handtex.texture_quality import OFF_SKIN_CHROMA, chromaticity, off_skin
+
+    skin = np.array([0.80, 0.62, 0.52])  # pale skin
+    reference = chromaticity(skin)
+    # Two colours equally far from it in chromaticity: one redder (warm light, blood), one
+    # greener (a pale grey-green ground), the step within the plain limit.
+    total = skin.sum()
+    step = 0.6 * OFF_SKIN_CHROMA / np.sqrt(2.0)
+    redder = np.array([reference[0] + step, reference[1] - step])
+    greener = np.array([reference[0] - step, reference[1] + step])
+    colours = np.array([[*c, 1.0 - c.sum()] for c in (redder, greener)]) * total
+    np.testing.assert_allclose(
+        np.linalg.norm(chromaticity(colours) - reference, axis=1), 0.6 * OFF_SKIN_CHROMA
+    )
+    assert off_skin(colours, reference).tolist() == [False, True]
