@@ -495,17 +495,42 @@ FILTERS = ("", "+ skin filter", "+ skin and grazing filters (the service)")
 
 
 def texture_quality(
-    hands: list[RealHand], pipeline, completers: list[Completer], ring: int
+    hands: list[RealHand], pipeline, completers: list[Completer], ring: int, delight=False
 ) -> dict:
     """Border jump and off-skin share of each completer's served texture from all of a
     hand's inner samples, from those `handtex.texture_quality.skin_samples` keeps
-    ("+ skin filter"), and from those the service keeps (`FILTERS`): {row: {border_jump,
+    ("+ skin filter"), and from those the service keeps (`FILTERS`); with `delight`, also
+    completed in albedo and relit (`predict_delit`): {row: {border_jump,
     off_skin_share_seen, ..._all, samples_dropped, per_hand}}. The skin reference of the
     off-skin share is always that of all the hand's samples."""
     from handtex.runtime.pipeline import GRAZING_COS
     from handtex.texture_quality import border_jump, off_skin_share, skin_samples
 
     mask = pipeline.uv_mask
+
+    def row(h: RealHand, served: np.ndarray, keep: np.ndarray) -> dict:
+        _, confidence = pipeline.observed_texels(h.uv[keep], h.rgb[keep])
+        seen = confidence >= 0.5
+        out = {
+            "border_jump": border_jump(served, seen, mask, ring),
+            "off_skin_share_seen": off_skin_share(served, seen & mask, h.rgb),
+            "off_skin_share_all": off_skin_share(served, mask, h.rgb),
+            "samples_dropped": float(1.0 - keep.mean()),
+        }
+        if h.on_hand is not None:  # renders: what the filters keep, by the truth
+            off = ~h.on_hand
+            out["off_hand_kept"] = float(off[keep].mean()) if keep.any() else np.nan
+            out["off_hand_dropped"] = float((~keep)[off].mean()) if off.any() else np.nan
+            out["hand_dropped"] = float((~keep)[h.on_hand].mean())
+        return out
+
+    def mean(rows: list[dict]) -> dict:
+        keys = rows[0]
+        return {
+            **{k: round(float(np.nanmean([r[k] for r in rows])), 4) for k in keys},
+            "per_hand": rows,
+        }
+
     out = {}
     for c in completers:
         for filtered in FILTERS:
@@ -519,25 +544,15 @@ def texture_quality(
                 _, served = predict(c, pipeline, h.uv[keep], h.rgb[keep], 0)
                 if not filtered:
                     h.textures[c.name] = served
-                _, confidence = pipeline.observed_texels(h.uv[keep], h.rgb[keep])
-                seen = confidence >= 0.5
-                row = {
-                    "border_jump": border_jump(served, seen, mask, ring),
-                    "off_skin_share_seen": off_skin_share(served, seen & mask, h.rgb),
-                    "off_skin_share_all": off_skin_share(served, mask, h.rgb),
-                    "samples_dropped": float(1.0 - keep.mean()),
-                }
-                if h.on_hand is not None:  # renders: what the filters keep, by the truth
-                    off = ~h.on_hand
-                    row["off_hand_kept"] = float(off[keep].mean()) if keep.any() else np.nan
-                    row["off_hand_dropped"] = float((~keep)[off].mean()) if off.any() else np.nan
-                    row["hand_dropped"] = float((~keep)[h.on_hand].mean())
-                rows.append(row)
-            name = f"{c.name} {filtered}" if filtered else c.name
-            out[name] = {
-                **{k: round(float(np.nanmean([r[k] for r in rows])), 4) for k in rows[0]},
-                "per_hand": rows,
-            }
+                rows.append(row(h, served, keep))
+            out[f"{c.name} {filtered}" if filtered else c.name] = mean(rows)
+        if delight:  # completed in albedo and relit, from all inner samples
+            every = [np.ones(len(h.rgb), bool) for h in hands]
+            rows = [
+                row(h, predict_delit(c, pipeline, h.uv, h.rgb, 0, h.normals), k)
+                for h, k in zip(hands, every, strict=True)
+            ]
+            out[f"{c.name} de-lit"] = mean(rows)
     return out
 
 
@@ -748,7 +763,7 @@ def run(args: argparse.Namespace) -> int:
         "completers": {c.name: ("models" if c.name == "completer" else "") for c in completers},
         "protocols": summarise(per_hand, completers),
         "per_hand": [{"hand": h.name, **p} for h, p in zip(hands, per_hand, strict=True)],
-        "quality": texture_quality(hands, pipeline, completers, args.ring),
+        "quality": texture_quality(hands, pipeline, completers, args.ring, args.delight),
         "completer_ms_p50": completer_timing(hands, completers, args.timing_repeat),
         "reconstruct_stage_ms_p50": reconstruct_timing(entries, completers, 2),
         "machine": onnx_machine_info(),
