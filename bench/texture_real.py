@@ -576,7 +576,8 @@ def completer_timing(hands: list[RealHand], completers: list[Completer], repeat:
 
 def reconstruct_timing(entries: list[dict], completers: list[Completer], repeat: int) -> dict:
     """p50 ms per stage of `/reconstruct` (the service's pipeline, box given) with each ONNX
-    completer, over the annotated photos, runs interleaved so both see the same load."""
+    completer, and with the default one asked for the albedo too (`include=albedo`), over
+    the annotated photos, runs interleaved so all see the same load."""
     from handtex.runtime.pipeline import StageTimer
     from handtex.runtime.real_photos import read_photo
 
@@ -584,18 +585,18 @@ def reconstruct_timing(entries: list[dict], completers: list[Completer], repeat:
         (e["photo"] if "photo" in e else read_photo(e["path"]), np.asarray(e["bbox"], np.float64))
         for e in entries
     ]
-    stages: dict[str, dict[str, list[float]]] = {c.name: {} for c in completers if c.pipeline}
+    runs = [(c.name, c.pipeline, False) for c in completers if c.pipeline is not None]
+    runs.insert(1, (f"{runs[0][0]} + albedo", runs[0][1], True))
+    stages: dict[str, dict[str, list[float]]] = {name: {} for name, _, _ in runs}
     for photo, box in photos:
         for r in range(repeat + 1):
-            for c in completers:
-                if c.pipeline is None:
-                    continue
+            for name, pipeline, albedo in runs:
                 timer = StageTimer()
-                c.pipeline.reconstruct_hands(photo, "auto", box, "one", timer=timer)
+                pipeline.reconstruct_hands(photo, "auto", box, "one", timer=timer, albedo=albedo)
                 if r == 0:
                     continue  # warm
                 for k, v in timer.total().items():
-                    stages[c.name].setdefault(k, []).append(v)
+                    stages[name].setdefault(k, []).append(v)
     return {
         name: {k: round(float(np.median(v)), 2) for k, v in per.items()}
         for name, per in stages.items()

@@ -60,3 +60,19 @@ def test_run_hand_scores_every_protocol_and_a_perfect_completer_scores_zero():
     assert out["a"]["mean_color"] > 5.0
     assert np.isnan(out["b5000"]["nearest"])  # more texels asked than the hand shows
     assert hand.error_maps["oracle"].shape == (size, size, 3)
+
+
+def test_on_true_hand_looks_each_sample_up_in_the_full_photo():
+    from types import SimpleNamespace
+
+    # A 4 x 4 render window at (2, 1) of a photo downscaled by 2: pixel (x, y) of the window
+    # is photo pixel ((x + 2 + 0.5) * 2, (y + 1 + 0.5) * 2), rounded down.
+    ys, xs = np.nonzero(np.ones((4, 4), bool))
+    inside = np.full(16, 5.0)
+    inside[0] = 1.0  # within ERODE of the silhouette: not a back-projected sample
+    view = SimpleNamespace(foreground=(ys, xs, inside), window=(2, 1, 6, 5), scale=(0.5, 0.5))
+    mask = np.zeros((20, 20), bool)
+    mask[2 * (1 + 2) + 1, 2 * (2 + 3) + 1] = True  # window pixel (x 3, y 2)
+    got = tr.on_true_hand(view, mask)
+    assert got.shape == (15,) and got.sum() == 1
+    assert got[2 * 4 + 3 - 1]  # row-major, less the dropped first pixel
