@@ -25,9 +25,9 @@ from scipy.ndimage import distance_transform_edt
 
 OFF_SKIN_CHROMA = 0.08  # skin of one hand spreads about 0.02-0.04 here (real dev photos)
 # The factor a chromaticity step towards green / blue counts (module docstring), chosen on
-# renders (`python -m bench texture-real --renders 40`, their true hand masks): the
-# background kept falls from 1.06% to 0.65% of the samples, the hand's samples dropped
-# rise from 2.0% to 4.7%.
+# renders by their true hand masks (models/MODEL_CARD.md: from 1 to 2 the off-hand share
+# of the kept samples fell from 1.06% to 0.65%, the hand's samples dropped rose from 2.0%
+# to 4.7%; `python -m bench texture-real --renders 40` reports the default's).
 TOWARDS_GREEN = 2.0
 DARK = 0.15
 
