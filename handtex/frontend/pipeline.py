@@ -13,6 +13,10 @@ Two paths, each network call batched:
   landmarks), then a second landmark pass on the upright rect from the first pass's
   landmarks, cropped plain and mirrored, the more present kept. One detector call (B = 1),
   then two landmark calls: 1 + 2 crops per candidate palm (at most `max_hands`).
+  Small hands: after the whole photo, overlapping tile grids (2 x 2, then 3 x 3) each get
+  one more detector call, only while fewer hands than wanted are found and only where the
+  tiles show the detector more pixels than the whole photo did (`detector_passes`); a tile
+  palm that is a palm already seen (`handtex.frontend.nms.same_palm`) gets no crops.
 - `landmarks_in_box(image, bbox)`: the caller's axis-aligned hand box. First pass: the box
   at 0, 90, 180 and 270 degrees in one call; second pass: the most present first pass
   re-cropped upright from its own keypoints, plain and mirrored, in one more call; the
@@ -44,7 +48,13 @@ from handtex.frontend.landmarks import (
     right_hand_score,
     world_landmarks_to_image,
 )
-from handtex.frontend.nms import NMS_IOU_THRESHOLD, box_iou, weighted_nms
+from handtex.frontend.nms import (
+    NMS_IOU_THRESHOLD,
+    SAME_PALM_DISTANCE,
+    box_iou,
+    same_palm,
+    weighted_nms,
+)
 from handtex.frontend.palm import (
     PALM_INPUT_SIZE,
     PalmDetections,
@@ -64,6 +74,10 @@ log = logging.getLogger(__name__)
 # Lower than MediaPipe's MIN_SCORE (0.5): see the module docstring.
 DETECTION_CANDIDATE_SCORE = 0.2
 MIN_RECT_SIDE = 4.0  # pixels; a landmark rect smaller than this is not a hand
+TILING_CHOICES = ("never", "auto", "always")
+# A tile a third of the photo's side or more on each side overlaps its neighbours by half:
+# any hand smaller than the overlap lies whole in one tile.
+TILE_SIDE = 1.5
 
 # (H, W, 3) uint8 RGB array, or the same photo as an RGB PIL image.
 ImageLike = np.ndarray | Image.Image
@@ -82,16 +96,28 @@ class FrontEndSettings:
         second pass; 0 keeps the best first pass as it is.
     mirror_second_pass: each second pass crops its upright rect both plain and mirrored
         (else with the mirroring of the first pass it comes from).
-    detector_mirror: the detector also sees the mirrored photo.
-    detector_tiles: n > 1 adds an n x n grid of overlapping square tiles of the photo, for
-        small hands (each tile 1.5 / n of the photo's longer side). All views go through one
-        detector call and one NMS.
+    detector_mirror: the detector also sees the mirrored photo (in the whole-photo pass).
+    detector_tiles: tile grids tried after the whole photo, for small hands, in order: n
+        gives square tiles of side 1.5 / n of the photo's longer side spread over the photo
+        (`tile_views`), one detector call per grid.
+    tiling: "auto" runs a grid only while fewer hands than wanted are found and only if its
+        tiles are at least `min_tile_side` photo pixels (else they only upsample what the
+        whole photo showed); "always" runs every grid; "never" none (MediaPipe's chain).
+    min_tile_side: photo pixels a tile needs for "auto" (the detector's input side: a tile
+        smaller than that adds no pixels).
     min_detection_score: palm candidates kept before NMS. MediaPipe's 0.5 misses hands
         that its landmark network then finds; candidates are verified by presence anyway.
     nms_iou: the palm detector's NMS threshold (palm_detection_cpu.pbtxt).
+    same_palm_distance: palms merge only if their wrist and middle MCP also agree within
+        this share of the palm box (`handtex.frontend.nms`), so touching hands stay two;
+        None: IoU alone, MediaPipe's rule.
     presence_threshold: a detected hand is kept above it (hand_landmark_cpu.pbtxt).
-    max_hands: detections that get landmark crops, best first.
-    duplicate_iou: two detected hands whose keypoint boxes overlap more are one hand.
+    max_hands: hands returned at most, and the palms of one detector pass that get
+        landmark crops, best first.
+    duplicate_iou: two detected hands whose keypoint boxes overlap more are one hand...
+    duplicate_distance: ...if their keypoints also lie within this share of the box's
+        longer side of each other on average (None: the boxes alone). Interlaced hands
+        share a box but not their keypoints; two detections of one hand converge on both.
     """
 
     box_scale: float = 1.4
@@ -100,12 +126,24 @@ class FrontEndSettings:
     box_second_passes: int = 1
     mirror_second_pass: bool = True
     detector_mirror: bool = False
-    detector_tiles: int = 1
+    detector_tiles: tuple[int, ...] = (2, 3)
+    tiling: str = "auto"
+    min_tile_side: float = float(PALM_INPUT_SIZE)
     min_detection_score: float = DETECTION_CANDIDATE_SCORE
     nms_iou: float = NMS_IOU_THRESHOLD
+    same_palm_distance: float | None = SAME_PALM_DISTANCE
     presence_threshold: float = PRESENCE_THRESHOLD
     max_hands: int = 4
     duplicate_iou: float = 0.5
+    duplicate_distance: float | None = 0.25
+
+    def __post_init__(self) -> None:
+        if self.tiling not in TILING_CHOICES:
+            raise ValueError(f"tiling must be one of {TILING_CHOICES}, not {self.tiling!r}")
+        if any(int(n) != n or n < 2 for n in self.detector_tiles):
+            raise ValueError(f"detector_tiles are grid sizes >= 2, not {self.detector_tiles}")
+        if self.max_hands < 1:
+            raise ValueError(f"max_hands must be at least 1, not {self.max_hands}")
 
     def box_first_pass_crops(self) -> int:
         return len(self.box_rotations_deg) * (2 if self.mirror_first_pass else 1)
@@ -131,6 +169,8 @@ class Hand:
     side: "right" or "left" -- the caller's when given, else from `right_score`.
     rect: the final landmark crop's rotated rect; mirrored: whether that crop was mirrored.
     detection_box, detection_score: the palm detection behind the hand (None for a given box).
+    detector_pass: the detector pass that found it ("photo", "tiles 2x2", ...; None for a
+        given box or a tracked hand).
     """
 
     keypoints: np.ndarray
@@ -143,6 +183,7 @@ class Hand:
     mirrored: bool = False
     detection_box: np.ndarray | None = None
     detection_score: float | None = None
+    detector_pass: str | None = None
     crops: int = field(default=0, repr=False)  # landmark crops spent on this hand
 
     @property
@@ -158,6 +199,20 @@ class Hand:
     def bbox(self) -> np.ndarray:
         """(4,) [x1, y1, x2, y2] tight around the 21 keypoints."""
         return np.concatenate([self.keypoints.min(0), self.keypoints.max(0)])
+
+
+@dataclass(frozen=True)
+class DetectorPass:
+    """One detector call: its views, batched, and what to call it.
+
+    name: "photo" (the letterboxed photo, and its mirror) or "tiles NxN".
+    views: (V, 2, 3) image -> detector input affines (input pixels).
+    mirrored: views[1] is views[0] mirrored (its input is a flip, not a second warp).
+    """
+
+    name: str
+    views: np.ndarray
+    mirrored: bool = False
 
 
 @dataclass
@@ -185,24 +240,51 @@ class HandFrontEnd:
         self.anchors = ssd_anchors()
 
     # -- detector -------------------------------------------------------------------------
-    def detect_palms(self, image: ImageLike) -> PalmDetections:
-        """Palm detections in image pixels, best first, after weighted NMS.
+    def detector_passes(self, width: int, height: int) -> list[DetectorPass]:
+        """The detector passes a `width` x `height` photo can get, in order: the whole photo,
+        then each grid of `detector_tiles` that `tiling` allows for this size ("auto": tiles
+        of at least `min_tile_side` pixels; whether a grid runs also depends on the hands
+        found before it, `detect_hands`)."""
+        s = self.settings
+        passes = [
+            DetectorPass(
+                "photo",
+                np.stack(detector_views(width, height, s.detector_mirror)),
+                s.detector_mirror,
+            )
+        ]
+        if s.tiling == "never":
+            return passes
+        for n in s.detector_tiles:
+            side = tile_side(width, height, n)
+            if s.tiling == "auto" and side < s.min_tile_side:
+                continue
+            passes.append(DetectorPass(f"tiles {n}x{n}", np.stack(tile_views(width, height, n))))
+        return passes
+
+    def detect_palms(
+        self, image: ImageLike, detector_pass: DetectorPass | None = None
+    ) -> PalmDetections:
+        """Palm detections in image pixels, best first, after weighted NMS: one detector call.
 
         Args:
             image: (H, W, 3) uint8 RGB (or an RGB PIL image).
+            detector_pass: which views (default: the whole photo, `detector_passes(...)[0]`).
         """
         if self.palm_model is None:
             raise ValueError("this front end has no palm model")
         s = self.settings
         photo = _as_array(image)
-        views = detector_views(photo.shape[1], photo.shape[0], s.detector_mirror, s.detector_tiles)
+        if detector_pass is None:
+            detector_pass = self.detector_passes(photo.shape[1], photo.shape[0])[0]
+        views = detector_pass.views
         batch = np.empty(
             (len(views), PALM_INPUT_SIZE, PALM_INPUT_SIZE, *photo.shape[2:]), photo.dtype
         )
         warp_crop(photo, views[0], PALM_INPUT_SIZE, out=batch[0])
-        if s.detector_mirror:  # views[1]: the letterboxed view mirrored, i.e. flipped (tested)
+        if detector_pass.mirrored:  # views[1]: views[0] mirrored, i.e. flipped (tested)
             _flip_into(batch[0], batch[1])
-        for i in range(2 if s.detector_mirror else 1, len(views)):
+        for i in range(2 if detector_pass.mirrored else 1, len(views)):
             warp_crop(photo, views[i], PALM_INPUT_SIZE, out=batch[i])
         box_regressors, score_logits = self.palm_model(batch)
         parts = []
@@ -218,20 +300,54 @@ class HandFrontEnd:
             to_image[:, :2] *= PALM_INPUT_SIZE
             parts.append(det.transformed(to_image))
         # IoU does not change under the views' scale and shift, so NMS in image pixels is
-        # MediaPipe's NMS in its normalised frame.
-        return weighted_nms(PalmDetections.concatenate(parts), s.nms_iou)
+        # MediaPipe's NMS in its normalised frame; a tile's palm and the same palm in another
+        # tile merge here.
+        return weighted_nms(
+            PalmDetections.concatenate(parts), s.nms_iou, same_palm_distance=s.same_palm_distance
+        )
 
-    def detect_hands(self, image: ImageLike, side: str | None = None) -> list[Hand]:
-        """Every hand the detector finds, by decreasing presence.
+    def detect_hands(
+        self, image: ImageLike, side: str | None = None, wanted: int | None = None
+    ) -> list[Hand]:
+        """Every hand the detector finds (at most `max_hands`), by decreasing presence.
 
         Args:
             image: (H, W, 3) uint8 RGB (or an RGB PIL image).
             side: "right"/"left" to impose a side on every hand, None to take the network's.
+            wanted: with tiling "auto", the tile passes stop once this many hands are found
+                (default `max_hands`; 1 for a caller that keeps only the best hand).
         """
         _check_side(side)
         image = _as_array(image)
-        palms = self.detect_palms(image)
-        palms = palms.take(np.arange(min(len(palms), self.settings.max_hands)))
+        s = self.settings
+        wanted = s.max_hands if wanted is None else max(1, min(wanted, s.max_hands))
+        hands: list[Hand] = []
+        seen: PalmDetections | None = None
+        for i, detector_pass in enumerate(self.detector_passes(image.shape[1], image.shape[0])):
+            if i > 0 and s.tiling == "auto" and len(hands) >= wanted:
+                break
+            palms = self.detect_palms(image, detector_pass)
+            if seen is not None and len(seen) and len(palms):
+                # A palm an earlier pass already cropped would only find that hand again.
+                new = [
+                    not same_palm(palms.take([j]), seen, s.nms_iou, s.same_palm_distance).any()
+                    for j in range(len(palms))
+                ]
+                palms = palms.take(np.flatnonzero(new))
+            seen = palms if seen is None else PalmDetections.concatenate([seen, palms])
+            palms = palms.take(np.arange(min(len(palms), s.max_hands)))
+            found = self._hands_from_palms(image, palms, side, detector_pass.name)
+            if found:
+                log.debug(
+                    "%s: %d hand(s) from %d palm(s)", detector_pass.name, len(found), len(palms)
+                )
+            hands = self._drop_duplicates(hands + found)
+        return hands[: s.max_hands]
+
+    def _hands_from_palms(
+        self, image: np.ndarray, palms: PalmDetections, side: str | None, name: str
+    ) -> list[Hand]:
+        """The two landmark passes on each palm's hand rect; the hands present enough."""
         if not len(palms):
             return []
         rects = [palm_to_hand_rect(b, k) for b, k in zip(palms.boxes, palms.keypoints, strict=True)]
@@ -246,8 +362,10 @@ class HandFrontEnd:
         for i in range(len(first)):
             best = max(second[i * per_hand : (i + 1) * per_hand], key=lambda c: c.presence)
             if best.presence > self.settings.presence_threshold:
-                hands.append(self._hand(best, side, 1 + per_hand, palms.boxes[i], palms.scores[i]))
-        return self._drop_duplicates(hands)
+                hand = self._hand(best, side, 1 + per_hand, palms.boxes[i], palms.scores[i])
+                hand.detector_pass = name
+                hands.append(hand)
+        return hands
 
     # -- given box ------------------------------------------------------------------------
     def landmarks_in_box(self, image: ImageLike, bbox, side: str | None = None) -> Hand:
@@ -367,16 +485,15 @@ class HandFrontEnd:
         )
 
     def _drop_duplicates(self, hands: list[Hand]) -> list[Hand]:
-        """Most present first; a hand whose keypoint box overlaps a kept one is dropped.
+        """Most present first; a hand that is a kept one again (`same_hand`) is dropped.
 
-        Two palm detections of one hand (e.g. palm and back, or two fists) converge on the
-        same keypoints after the landmark passes.
+        Two palm detections of one hand (e.g. palm and back, or two fists, or a photo's and a
+        tile's) converge on the same keypoints after the landmark passes.
         """
+        s = self.settings
         kept: list[Hand] = []
         for hand in sorted(hands, key=lambda h: -h.presence):
-            if kept and box_iou(hand.bbox, np.stack([k.bbox for k in kept])).max() > (
-                self.settings.duplicate_iou
-            ):
+            if any(same_hand(hand, k, s.duplicate_iou, s.duplicate_distance) for k in kept):
                 log.debug("dropped a duplicate hand at %s", hand.bbox.round(1).tolist())
                 continue
             kept.append(hand)
@@ -393,29 +510,58 @@ def _flip_into(image: np.ndarray, out: np.ndarray) -> None:
         out[...] = flipped
 
 
-def detector_views(
-    width: int, height: int, mirror: bool = False, tiles: int = 1
-) -> list[np.ndarray]:
-    """Image -> detector input affines (2, 3): the letterboxed photo, its mirror, and tiles.
+def same_hand(a: Hand, b: Hand, iou: float, distance: float | None) -> bool:
+    """Whether two detected hands are one: keypoint boxes with IoU above `iou` and, unless
+    `distance` is None, keypoints (21, 2) within `distance` x the larger box's longer side
+    of each other on average."""
+    if box_iou(a.bbox, b.bbox[None])[0] <= iou:
+        return False
+    if distance is None:
+        return True
+    side = max(float(np.max(h.bbox[2:] - h.bbox[:2])) for h in (a, b))
+    return float(np.linalg.norm(a.keypoints - b.keypoints, axis=-1).mean()) <= distance * side
 
-    Tiles are squares of side 1.5 / tiles x the longer side, spread evenly over the
-    letterboxed square (so neighbours overlap by half a tile for tiles = 2), black outside.
-    """
+
+def detector_views(width: int, height: int, mirror: bool = False) -> list[np.ndarray]:
+    """Image -> detector input affines (2, 3) of the whole-photo pass: the letterboxed photo
+    and, with `mirror`, its mirror."""
     size = PALM_INPUT_SIZE
     full = letterbox_matrix(width, height, size)
     views = [full]
     if mirror:
         views.append(np.array([[-1.0, 0.0, size], [0.0, 1.0, 0.0]]) @ np.vstack([full, [0, 0, 1]]))
-    if tiles > 1:
-        long_side = float(max(width, height))
-        side = min(1.5 / tiles, 1.0) * long_side
-        origin = np.array([width, height]) / 2.0 - long_side / 2.0
-        for row in range(tiles):
-            for col in range(tiles):
-                corner = origin + np.array([col, row]) * (long_side - side) / (tiles - 1)
-                k = size / side
-                views.append(np.array([[k, 0.0, -k * corner[0]], [0.0, k, -k * corner[1]]]))
     return views
+
+
+def tile_side(width: int, height: int, tiles: int) -> float:
+    """The side in photo pixels of a tile of the `tiles` x `tiles` grid (`tile_views`)."""
+    return min(TILE_SIDE / tiles, 1.0) * float(max(width, height))
+
+
+def tile_views(width: int, height: int, tiles: int) -> list[np.ndarray]:
+    """Image -> detector input affines (2, 3) of an n x n grid of square tiles, row-major.
+
+    Each tile has side `tile_side` (1.5 / n of the photo's longer side), so neighbours along
+    the longer side overlap by half a tile for n = 3 (two thirds for n = 2). Along the
+    shorter side the tiles keep that stride and only as many rows (or columns) are used as
+    cover it, spread evenly; a side shorter than a tile gets one, centred (black outside).
+    """
+    size = PALM_INPUT_SIZE
+    side = tile_side(width, height, tiles)
+    stride = (max(width, height) - side) / (tiles - 1)
+    corners_per_axis = []
+    for extent in (width, height):
+        if extent <= side:
+            corners_per_axis.append(np.array([(extent - side) / 2.0]))
+            continue
+        count = int(math.ceil((extent - side) / stride - 1e-9)) + 1
+        corners_per_axis.append(np.linspace(0.0, extent - side, count))
+    k = size / side
+    return [
+        np.array([[k, 0.0, -k * x], [0.0, k, -k * y]])
+        for y in corners_per_axis[1]
+        for x in corners_per_axis[0]
+    ]
 
 
 def _as_array(image: ImageLike) -> np.ndarray:

@@ -33,7 +33,7 @@ from handtex.camera import (
     warp_crop,
 )
 from handtex.fit import FitResult, HandFitter, HandParams
-from handtex.frontend.pipeline import Hand, HandFrontEnd
+from handtex.frontend.pipeline import FrontEndSettings, Hand, HandFrontEnd
 from handtex.hand_layer import matrix_to_axis_angle
 from handtex.mesh import vertex_normals
 from handtex.mirror import mirror_faces, mirror_keypoints_2d, mirror_points, mirror_rotmat
@@ -306,6 +306,7 @@ class Pipeline:
         keep_observed: bool = True,
         mesh: str = "fit",
         skin_filter: bool = True,
+        frontend: FrontEndSettings | None = None,
     ):
         if mesh not in MESH_CHOICES:
             raise ValueError(f"mesh: expected one of {MESH_CHOICES}, got {mesh!r}")
@@ -339,6 +340,7 @@ class Pipeline:
         self.frontend = HandFrontEnd(
             self._timed("palm_detector", models.frontend.palm),
             self._timed("landmark_network", models.frontend.landmarks),
+            frontend,
         )
 
     @contextmanager
@@ -392,7 +394,8 @@ class Pipeline:
             if box is not None:
                 found = [self.frontend.landmarks_in_box(image, box)]
             else:
-                found = self.frontend.detect_hands(image)
+                # One hand wanted: the tile passes run only when the photo shows none.
+                found = self.frontend.detect_hands(image, wanted=1 if hands == "one" else None)
         finally:
             self._local.timer = None
         spent = 1000.0 * (time.perf_counter() - start)
