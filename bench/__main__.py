@@ -18,6 +18,7 @@ BENCHES: dict[str, str] = {
     "overlay": "bench.overlay",
     "raster": "bench.raster",
     "real": "bench.real",
+    "recall": "bench.recall",
     "realism": "bench.realism",
     "runtime": "bench.runtime",
     "service": "bench.service",

@@ -51,7 +51,6 @@ from handtex.frontend.landmarks import (
 from handtex.frontend.nms import (
     NMS_IOU_THRESHOLD,
     SAME_PALM_DISTANCE,
-    box_iou,
     same_palm,
     weighted_nms,
 )
@@ -114,10 +113,13 @@ class FrontEndSettings:
     presence_threshold: a detected hand is kept above it (hand_landmark_cpu.pbtxt).
     max_hands: hands returned at most, and the palms of one detector pass that get
         landmark crops, best first.
-    duplicate_iou: two detected hands whose keypoint boxes overlap more are one hand...
+    duplicate_cover: a less present hand with more than this share of its keypoint box
+        inside a kept hand's box is that hand again (`same_hand`)...
     duplicate_distance: ...if their keypoints also lie within this share of the box's
         longer side of each other on average (None: the boxes alone). Interlaced hands
-        share a box but not their keypoints; two detections of one hand converge on both.
+        share a box but not their keypoints; two detections of one hand converge on both...
+    partial_area: ...or if its box is smaller than this share of the kept one's: the landmark
+        network read a part of the hand (two fingers, a fist's knuckles) as a small hand.
     """
 
     box_scale: float = 1.4
@@ -134,8 +136,9 @@ class FrontEndSettings:
     same_palm_distance: float | None = SAME_PALM_DISTANCE
     presence_threshold: float = PRESENCE_THRESHOLD
     max_hands: int = 4
-    duplicate_iou: float = 0.5
+    duplicate_cover: float = 0.5
     duplicate_distance: float | None = 0.25
+    partial_area: float = 0.6
 
     def __post_init__(self) -> None:
         if self.tiling not in TILING_CHOICES:
@@ -336,7 +339,7 @@ class HandFrontEnd:
                 palms = palms.take(np.flatnonzero(new))
             seen = palms if seen is None else PalmDetections.concatenate([seen, palms])
             palms = palms.take(np.arange(min(len(palms), s.max_hands)))
-            found = self._hands_from_palms(image, palms, side, detector_pass.name)
+            found = self.hands_from_palms(image, palms, side, detector_pass.name)
             if found:
                 log.debug(
                     "%s: %d hand(s) from %d palm(s)", detector_pass.name, len(found), len(palms)
@@ -344,10 +347,20 @@ class HandFrontEnd:
             hands = self._drop_duplicates(hands + found)
         return hands[: s.max_hands]
 
-    def _hands_from_palms(
-        self, image: np.ndarray, palms: PalmDetections, side: str | None, name: str
+    def hands_from_palms(
+        self,
+        image: ImageLike,
+        palms: PalmDetections,
+        side: str | None = None,
+        detector_pass: str = "photo",
     ) -> list[Hand]:
-        """The two landmark passes on each palm's hand rect; the hands present enough."""
+        """The two landmark passes (1 + 2 crops) on each palm's hand rect, two landmark calls;
+        the hands present enough, in the palms' order, each marked as `detector_pass`'s.
+
+        Args:
+            image: (H, W, 3) uint8 RGB; palms: detections in its pixels (`detect_palms`).
+        """
+        image = _as_array(image)
         if not len(palms):
             return []
         rects = [palm_to_hand_rect(b, k) for b, k in zip(palms.boxes, palms.keypoints, strict=True)]
@@ -363,7 +376,7 @@ class HandFrontEnd:
             best = max(second[i * per_hand : (i + 1) * per_hand], key=lambda c: c.presence)
             if best.presence > self.settings.presence_threshold:
                 hand = self._hand(best, side, 1 + per_hand, palms.boxes[i], palms.scores[i])
-                hand.detector_pass = name
+                hand.detector_pass = detector_pass
                 hands.append(hand)
         return hands
 
@@ -493,7 +506,10 @@ class HandFrontEnd:
         s = self.settings
         kept: list[Hand] = []
         for hand in sorted(hands, key=lambda h: -h.presence):
-            if any(same_hand(hand, k, s.duplicate_iou, s.duplicate_distance) for k in kept):
+            if any(
+                same_hand(hand, k, s.duplicate_cover, s.duplicate_distance, s.partial_area)
+                for k in kept
+            ):
                 log.debug("dropped a duplicate hand at %s", hand.bbox.round(1).tolist())
                 continue
             kept.append(hand)
@@ -510,16 +526,24 @@ def _flip_into(image: np.ndarray, out: np.ndarray) -> None:
         out[...] = flipped
 
 
-def same_hand(a: Hand, b: Hand, iou: float, distance: float | None) -> bool:
-    """Whether two detected hands are one: keypoint boxes with IoU above `iou` and, unless
-    `distance` is None, keypoints (21, 2) within `distance` x the larger box's longer side
-    of each other on average."""
-    if box_iou(a.bbox, b.bbox[None])[0] <= iou:
+def same_hand(
+    hand: Hand, kept: Hand, cover: float, distance: float | None, partial_area: float = 0.0
+) -> bool:
+    """Whether `hand` is `kept` found again: more than `cover` of its keypoint box inside
+    kept's, and either its box is smaller than `partial_area` x kept's (a part of the hand
+    read as a small hand) or, unless `distance` is None, their keypoints (21, 2) lie within
+    `distance` x the larger box's longer side of each other on average."""
+    box, other = hand.bbox, kept.bbox
+    inter = np.prod(
+        np.clip(np.minimum(box[2:], other[2:]) - np.maximum(box[:2], other[:2]), 0, None)
+    )
+    area, kept_area = (float(np.prod(b[2:] - b[:2])) for b in (box, other))
+    if area <= 0.0 or inter <= cover * area:
         return False
-    if distance is None:
+    if distance is None or area < partial_area * kept_area:
         return True
-    side = max(float(np.max(h.bbox[2:] - h.bbox[:2])) for h in (a, b))
-    return float(np.linalg.norm(a.keypoints - b.keypoints, axis=-1).mean()) <= distance * side
+    side = max(float(np.max(b[2:] - b[:2])) for b in (box, other))
+    return float(np.linalg.norm(hand.keypoints - kept.keypoints, axis=-1).mean()) <= distance * side
 
 
 def detector_views(width: int, height: int, mirror: bool = False) -> list[np.ndarray]:
