@@ -3,7 +3,14 @@
 import numpy as np
 import pytest
 
-from handtex.frontend.nms import box_iou, weighted_nms
+from handtex.frontend.nms import (
+    NMS_IOU_THRESHOLD,
+    SAME_PALM_DISTANCE,
+    box_iou,
+    palm_keypoint_distance,
+    same_palm,
+    weighted_nms,
+)
 from handtex.frontend.palm import PalmDetections
 
 
@@ -49,3 +56,47 @@ def test_degenerate_best_box_is_its_own_cluster():
     dets.boxes[2] = [5, 5, 5, 5]
     out = weighted_nms(dets)
     assert len(out) == 3 and out.scores[0] == pytest.approx(0.9)
+
+
+def _palm(box, wrist, mcp):
+    """One palm detection: its box, wrist (keypoint 0) and middle MCP (keypoint 2); the other
+    palm keypoints at the box centre."""
+    box = np.asarray(box, float)
+    keypoints = np.tile((box[:2] + box[2:]) / 2, (7, 1))
+    keypoints[0], keypoints[2] = wrist, mcp
+    return box, keypoints
+
+
+def _touching_hands():
+    """A handshake: two palms on one another (box IoU 0.75, far above MediaPipe's 0.3),
+    fingers pointing opposite ways, and hand A seen again by a tile (a few pixels off)."""
+    a = _palm([0, 0, 100, 100], [0, 50], [100, 50])  # fingers to the right
+    b = _palm([10, 5, 110, 105], [110, 55], [10, 55])  # fingers to the left
+    a_tile = _palm([3, 2, 104, 101], [2, 52], [103, 49])
+    boxes = np.stack([a[0], b[0], a_tile[0]])
+    keypoints = np.stack([a[1], b[1], a_tile[1]])
+    return PalmDetections(boxes, keypoints, np.array([0.9, 0.8, 0.7]))
+
+
+def test_touching_hands_stay_two_where_iou_alone_merges_them():
+    dets = _touching_hands()
+    assert box_iou(dets.boxes[0], dets.boxes[1:2])[0] > 0.7
+    mediapipe = weighted_nms(dets, NMS_IOU_THRESHOLD)
+    assert len(mediapipe) == 1  # one box between the two hands: hand B is lost
+    ours = weighted_nms(dets, NMS_IOU_THRESHOLD, same_palm_distance=SAME_PALM_DISTANCE)
+    assert len(ours) == 2
+    # Hand A merged with its tile twin (weights 0.9 and 0.7), hand B untouched.
+    np.testing.assert_allclose(ours.boxes[0], (0.9 * dets.boxes[0] + 0.7 * dets.boxes[2]) / 1.6)
+    np.testing.assert_allclose(ours.boxes[1], dets.boxes[1])
+    np.testing.assert_allclose(ours.keypoints[1, [0, 2]], [[110, 55], [10, 55]])
+
+
+def test_same_palm_and_keypoint_distance():
+    dets = _touching_hands()
+    a = dets.take([0])
+    np.testing.assert_array_equal(same_palm(a, dets), [True, False, True])
+    np.testing.assert_array_equal(same_palm(a, dets, same_palm_distance=None), [True] * 3)
+    dist = palm_keypoint_distance(dets.boxes[0], dets.keypoints[0], dets.keypoints)
+    np.testing.assert_allclose(dist, [0.0, np.hypot(110, 5) / 100, np.hypot(3, 1) / 100])
+    # A degenerate box matches nothing (not even itself by keypoints).
+    assert np.isinf(palm_keypoint_distance(np.zeros(4), dets.keypoints[0], dets.keypoints)).all()

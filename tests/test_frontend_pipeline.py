@@ -16,9 +16,13 @@ from handtex.frontend.anchors import ssd_anchors
 from handtex.frontend.palm import PALM_INPUT_SIZE, letterbox_matrix
 from handtex.frontend.pipeline import (
     FrontEndSettings,
+    Hand,
     HandFrontEnd,
     detector_views,
     keypoints_in_crop,
+    same_hand,
+    tile_side,
+    tile_views,
 )
 from handtex.frontend.roi import landmarks_rotation
 
@@ -32,6 +36,8 @@ HAND = np.array(
     dtype=float,
 )  # fmt: skip
 HALF = 2  # painted squares are 5 x 5 pixels
+# MediaPipe's chain: the whole photo only (FakePalm answers in the letterboxed view alone).
+WHOLE_PHOTO = FrontEndSettings(tiling="never")
 
 
 def paint(points: np.ndarray, shape=(480, 640)) -> tuple[np.ndarray, np.ndarray]:
@@ -193,7 +199,7 @@ def test_detect_hands_from_one_palm(angle_deg):
     box, kp = _palm_for(pts)
     palm = FakePalm((640, 480), [box], [kp], [3.0])
     fake = FakeLandmarks()
-    front = HandFrontEnd(palm, fake)
+    front = HandFrontEnd(palm, fake, WHOLE_PHOTO)
     palms = front.detect_palms(image)
     assert len(palms) == 1 and palms.scores[0] == pytest.approx(1 / (1 + math.exp(-3.0)))
     np.testing.assert_allclose(palms.boxes[0], box, atol=1e-3)
@@ -225,7 +231,7 @@ def test_detect_hands_merges_duplicates_and_drops_absent_hands():
         index=(1000, 1500, 10),
     )
     fake = FakeLandmarks()
-    hands = HandFrontEnd(palm, fake).detect_hands(image)
+    hands = HandFrontEnd(palm, fake, WHOLE_PHOTO).detect_hands(image)
     assert fake.batches == [3, 6]
     assert len(hands) == 1
     np.testing.assert_allclose(hands[0].keypoints, HAND + 0.5, atol=1.0)
@@ -255,15 +261,9 @@ def test_settings_crop_counts():
 
 
 def test_detector_views():
-    full, mirrored, *tiles = detector_views(640, 480, mirror=True, tiles=2)
+    full, mirrored = detector_views(640, 480, mirror=True)
     np.testing.assert_allclose(full, letterbox_matrix(640, 480))
     np.testing.assert_allclose(apply_affine(mirrored, np.array([[0.0, 240.0]])), [[192, 96]])
-    # 2 x 2 tiles of side 0.75 x 640 = 480 over the letterboxed 640 x 640 square.
-    assert len(tiles) == 4
-    np.testing.assert_allclose(
-        apply_affine(tiles[0], np.array([[0.0, -80], [480, 400]])), [[0, 0], [192, 192]]
-    )  # noqa: E501
-    np.testing.assert_allclose(apply_affine(tiles[3], np.array([[160.0, 80]])), [[0, 0]])
     assert len(detector_views(640, 480)) == 1
 
 
@@ -284,10 +284,183 @@ def test_detect_hands_with_all_views_in_one_call_and_a_pil_photo():
     image, pts = paint(HAND)
     box, kp = _palm_for(pts)
     palm = FakePalm((640, 480), [box], [kp], [3.0])
-    front = HandFrontEnd(
-        palm, FakeLandmarks(), FrontEndSettings(detector_mirror=True, detector_tiles=2)
-    )
-    hands = front.detect_hands(Image.fromarray(image))
-    assert palm.calls == 1 and palm.batch == 6
+    front = HandFrontEnd(palm, FakeLandmarks(), FrontEndSettings(detector_mirror=True))
+    hands = front.detect_hands(Image.fromarray(image), wanted=1)  # wanted: no tile passes
+    assert palm.calls == 1 and palm.batch == 2
     assert len(hands) == 1
     np.testing.assert_allclose(hands[0].keypoints, pts, atol=1.0)
+
+
+# -- tiles: a fake detector that sees the painted palm in whatever view it is given ----------
+
+PALM_POINTS = [0, 1, 5, 9, 13, 17]  # wrist, thumb CMC, the four MCPs
+
+
+def paint_big(points, shape, half):
+    """`paint` with squares of side 2 * half + 1 on a photo of `shape`."""
+    image = np.zeros((*shape, 3), np.uint8)
+    cells = np.floor(points).astype(int)
+    for j, (c, r) in enumerate(cells):
+        image[r - half : r + half + 1, c - half : c + half + 1] = (10 + 10 * j, 255, 0)
+    return image, cells + 0.5
+
+
+class SeeingPalm:
+    """A palm detector that finds the painted palm in each view by its colour code (red /
+    green survives the views' blurring onto black) and, like the real one, misses palms
+    smaller than `min_palm` input pixels (wrist to middle MCP). Records each call's batch."""
+
+    def __init__(self, min_palm=12.0):
+        self.min_palm, self.batches = min_palm, []
+        self.anchor = ssd_anchors()[1000, :2]
+
+    def __call__(self, images):
+        self.batches.append(len(images))
+        raw = np.zeros((len(images), 2016, 18), np.float32)
+        logits = np.full((len(images), 2016), -20.0, np.float32)
+        for b, view in enumerate(images):
+            r, g, blue = (view[..., c].astype(float) for c in range(3))
+            code = 255.0 * r / np.maximum(g, 1.0)
+            found = []
+            for j in PALM_POINTS:
+                ys, xs = np.nonzero((g > 100) & (blue < 30) & (np.abs(code - (10 + 10 * j)) <= 3))
+                if len(xs) == 0:
+                    break
+                found.append([xs.mean() + 0.5, ys.mean() + 0.5])
+            if len(found) < len(PALM_POINTS):
+                continue
+            found = np.array(found)
+            if np.linalg.norm(found[3] - found[0]) < self.min_palm:
+                continue
+            box = np.r_[found.min(0), found.max(0)] / PALM_INPUT_SIZE
+            kp = np.tile(found.mean(0), (7, 1))
+            kp[0], kp[2] = found[0], found[3]
+            raw[b, 1000, :2] = ((box[:2] + box[2:]) / 2 - self.anchor) * PALM_INPUT_SIZE
+            raw[b, 1000, 2:4] = (box[2:] - box[:2]) * PALM_INPUT_SIZE
+            raw[b, 1000, 4:] = (kp - self.anchor * PALM_INPUT_SIZE).ravel()
+            logits[b, 1000] = 3.0
+        return raw, logits
+
+
+def test_tile_views_cover_the_photo_with_overlapping_squares():
+    # 3 x 3 on a square photo: tiles of half its side every quarter side.
+    views = tile_views(800, 800, 3)
+    assert len(views) == 9 and tile_side(800, 800, 3) == 400
+    corners = [apply_affine(invert_affine(v), np.array([[0.0, 0.0]]))[0] for v in views]
+    np.testing.assert_allclose(corners[:3], [[0, 0], [200, 0], [400, 0]])
+    np.testing.assert_allclose(corners[-1], [400, 400])
+    np.testing.assert_allclose(apply_affine(views[4], np.array([[600.0, 600]])), [[192, 192]])
+    # A wide photo keeps the stride along its short side: 3 x 2 tiles, not 3 x 3 over padding.
+    wide = tile_views(1920, 1080, 3)
+    corners = np.array([apply_affine(invert_affine(v), np.array([[0.0, 0.0]]))[0] for v in wide])
+    assert len(wide) == 6
+    np.testing.assert_allclose(sorted(set(corners[:, 1])), [0, 1080 - 960])
+    # 2 x 2 there: tiles taller than the photo, one row, centred.
+    two = tile_views(1920, 1080, 2)
+    assert len(two) == 2
+    np.testing.assert_allclose(
+        apply_affine(invert_affine(two[0]), np.array([[0.0, 0]])), [[0, -180]]
+    )
+    # Every pixel of the photo is in some tile.
+    for w, h, n in [(1920, 1080, 3), (1920, 1080, 2), (333, 517, 3), (640, 480, 2)]:
+        ys, xs = np.mgrid[0:h:7, 0:w:7]
+        pts = np.c_[xs.ravel(), ys.ravel()] + 0.5
+        inside = np.zeros(len(pts), bool)
+        for v in tile_views(w, h, n):
+            q = apply_affine(v, pts)
+            inside |= np.all((q >= 0) & (q <= PALM_INPUT_SIZE), axis=1)
+        assert inside.all()
+
+
+def test_detector_passes_follow_the_tiling_setting_and_the_photo_size():
+    def names(settings, w, h):
+        return [p.name for p in HandFrontEnd(None, FakeLandmarks(), settings).detector_passes(w, h)]
+
+    auto = FrontEndSettings()
+    assert names(auto, 640, 480) == ["photo", "tiles 2x2", "tiles 3x3"]
+    assert names(auto, 300, 300) == ["photo", "tiles 2x2"]  # 3 x 3 tiles: 150 px < 192
+    assert names(auto, 224, 224) == ["photo"]  # tiles would only upsample the photo
+    assert names(FrontEndSettings(tiling="always"), 224, 224) == ["photo", "tiles 2x2", "tiles 3x3"]
+    assert names(FrontEndSettings(tiling="never"), 4000, 3000) == ["photo"]
+    assert names(FrontEndSettings(detector_tiles=(4,)), 4000, 3000) == ["photo", "tiles 4x4"]
+
+
+@pytest.mark.parametrize(
+    "bad", [dict(tiling="sometimes"), dict(detector_tiles=(1,)), dict(max_hands=0)]
+)
+def test_settings_refuse_bad_tiling(bad):
+    with pytest.raises(ValueError):
+        FrontEndSettings(**bad)
+
+
+def _small_hand():
+    """A 1920 x 1440 photo with one hand whose palm is 84 px (wrist to middle MCP): 8 px in
+    the whole photo's 192 px view, 11 px in a 2 x 2 tile, 17 px in a 3 x 3 tile."""
+    points = HAND + np.array([900.0, 500.0])  # inside one 3 x 3 tile and one 2 x 2 tile
+    return paint_big(points, (1440, 1920), half=4)
+
+
+def test_a_small_hand_is_found_by_the_tiles_alone():
+    image, pts = _small_hand()
+    palm, fake = SeeingPalm(), FakeLandmarks()
+    hands = HandFrontEnd(palm, fake).detect_hands(image)
+    # One call per pass: the photo, 2 tiles of 1440 px (one row), 3 x 2 tiles of 960 px.
+    assert palm.batches == [1, 2, 6]
+    assert len(hands) == 1 and hands[0].detector_pass == "tiles 3x3"
+    np.testing.assert_allclose(hands[0].keypoints, pts, atol=1.5)
+    # The hand lies in two overlapping 3 x 3 tiles: their palms merged into one candidate
+    # (1 + 2 landmark crops).
+    assert fake.batches == [1, 2]
+    # MediaPipe's chain never sees it.
+    palm = SeeingPalm()
+    assert HandFrontEnd(palm, FakeLandmarks(), WHOLE_PHOTO).detect_hands(image) == []
+    assert palm.batches == [1]
+
+
+def test_tiles_stop_once_enough_hands_are_found():
+    # A hand with a 168 px palm: 25 px in the whole photo's view, which finds it.
+    image, pts = paint_big((HAND - HAND.mean(0)) * 2.0 + [640.0, 480.0], (960, 1280), half=4)
+    palm, fake = SeeingPalm(), FakeLandmarks()
+    front = HandFrontEnd(palm, fake)
+    hands = front.detect_hands(image, wanted=1)
+    assert palm.batches == [1] and len(hands) == 1 and hands[0].detector_pass == "photo"
+    # Wanting more hands than found runs the tiles; the tiles see that palm again, and a palm
+    # already cropped gets no more crops.
+    palm.batches, fake.batches = [], []
+    hands = front.detect_hands(image)
+    assert palm.batches == [1, 2, 6] and fake.batches == [1, 2]
+    assert len(hands) == 1
+    np.testing.assert_allclose(hands[0].keypoints, pts, atol=2.0)  # a crop pixel: ~2 px
+
+
+def _found(keypoints, presence=0.99):
+    from handtex.frontend.roi import bbox_to_rect
+
+    kp = np.asarray(keypoints, float)
+    return Hand(
+        keypoints=kp,
+        landmarks=np.c_[kp, np.zeros(21)],
+        world_landmarks=np.zeros((21, 3)),
+        presence=presence,
+        right_score=0.9,
+        side="right",
+        rect=bbox_to_rect(np.r_[kp.min(0), kp.max(0)]),
+    )
+
+
+def test_same_hand_drops_repeats_and_partial_readings_but_keeps_interlaced_hands():
+    s = FrontEndSettings()
+    args = (s.duplicate_cover, s.duplicate_distance, s.partial_area)
+    hand = _found(HAND)
+    # Read again a few pixels off: the same hand.
+    assert same_hand(_found(HAND + 2.0, 0.9), hand, *args)
+    # Two fingers read as a small hand inside it (box 1/10 of the hand's): the same hand.
+    fingers = HAND[[5, 9]].mean(0) + (HAND - HAND.mean(0)) * 0.3
+    assert same_hand(_found(fingers, 0.7), hand, *args)
+    # The other hand of an interlaced pair: the same box, its wrist where this one's fingers
+    # are (the hand turned half round about its centre) -- two hands.
+    other = rotate(HAND, math.pi, pivot=HAND.mean(0))
+    assert not same_hand(_found(other, 0.95), hand, *args)
+    assert same_hand(_found(other, 0.95), hand, s.duplicate_cover, None)  # boxes alone: one
+    # Side by side, a third overlapping: two hands.
+    assert not same_hand(_found(HAND + [60.0, 0.0], 0.9), hand, *args)

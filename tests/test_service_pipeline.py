@@ -222,7 +222,7 @@ class _TwoHands:
     def __init__(self, hands):
         self.hands = hands
 
-    def detect_hands(self, image):
+    def detect_hands(self, image, side=None, wanted=None):
         return list(self.hands)
 
     def landmarks_in_box(self, image, bbox):
