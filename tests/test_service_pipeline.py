@@ -223,6 +223,7 @@ class _TwoHands:
         self.hands = hands
 
     def detect_hands(self, image, side=None, wanted=None):
+        self.wanted = wanted
         return list(self.hands)
 
     def landmarks_in_box(self, image, bbox):
@@ -276,12 +277,19 @@ def test_all_hands_share_one_overlay_and_keep_their_sides(models, photo):
 def test_no_hand_found_is_refused_for_one_and_empty_for_all(models):
     from handtex.runtime.errors import BadInput, NoHandFound
 
+    from handtex.frontend.pipeline import FrontEndSettings
+
+    assert Pipeline(models).frontend.settings.tiling == "auto"
+    chain = Pipeline(models, frontend=FrontEndSettings(tiling="never"))
+    assert chain.frontend.settings.tiling == "never"
     pipe = Pipeline(models)
     pipe.frontend = _TwoHands([])
     image = np.zeros((50, 60, 3), np.uint8)
     assert pipe.reconstruct_hands(image, "auto", None, "all").hands == []
+    assert pipe.frontend.wanted is None  # every hand: the tile passes may run
     with pytest.raises(NoHandFound, match="no hand found in the 60x50 photo"):
         pipe.reconstruct_hands(image, "auto", None, "one")
+    assert pipe.frontend.wanted == 1  # one hand: no tile pass once the photo shows one
     with pytest.raises(BadInput, match="hands: expected 'one' or 'all'"):
         pipe.reconstruct_hands(image, "auto", None, "both")
     with pytest.raises(BadInput, match="side: expected 'auto', 'right' or 'left'"):

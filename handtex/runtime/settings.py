@@ -17,6 +17,7 @@ from typing import Literal
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from handtex.frontend.pipeline import FrontEndSettings
 from handtex.runtime.models import load_models
 from handtex.runtime.pipeline import Pipeline
 
@@ -83,6 +84,13 @@ class RuntimeSettings(BaseSettings):
         "side (0 = full resolution); geometry is always in full-resolution pixels",
     )
     overlay_alpha: float = Field(0.8, ge=0.0, le=1.0, description="mesh opacity in the overlay")
+    detector_tiling: Literal["never", "auto", "always"] = Field(
+        "auto",
+        description="palm detection on overlapping 2x2 and 3x3 tiles after the whole photo, "
+        "for small hands: auto runs them only while fewer hands than wanted are found (for "
+        "hands=one: none) and only on photos large enough to show the tiles more pixels; "
+        "never is MediaPipe's whole-photo detector alone (bench/results/recall.md)",
+    )
 
 
 def load_pipeline(
@@ -110,4 +118,5 @@ def load_pipeline(
         concurrency or s.concurrency,
         s.keep_observed,
         s.mesh,
+        frontend=FrontEndSettings(tiling=s.detector_tiling),
     )
