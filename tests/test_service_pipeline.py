@@ -275,9 +275,8 @@ def test_all_hands_share_one_overlay_and_keep_their_sides(models, photo):
 
 
 def test_no_hand_found_is_refused_for_one_and_empty_for_all(models):
-    from handtex.runtime.errors import BadInput, NoHandFound
-
     from handtex.frontend.pipeline import FrontEndSettings
+    from handtex.runtime.errors import BadInput, NoHandFound
 
     assert Pipeline(models).frontend.settings.tiling == "auto"
     chain = Pipeline(models, frontend=FrontEndSettings(tiling="never"))
