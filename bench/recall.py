@@ -95,10 +95,21 @@ def variants() -> dict:
     from handtex.frontend.pipeline import FrontEndSettings
 
     return {
+        # main before issue 24 but for its duplicate rule (keypoint-box IoU, here the share
+        # of the less present box inside the other: the figures of main's own code are in
+        # the results' notes)
+        "before: whole photo, 4 hands, IoU-only rules": FrontEndSettings(
+            tiling="never",
+            max_hands=4,
+            same_palm_distance=None,
+            duplicate_distance=None,
+            partial_area=0.0,
+        ),
         "whole photo only": FrontEndSettings(tiling="never"),
         "default": FrontEndSettings(),
         "every tile pass": FrontEndSettings(tiling="always"),
-        "default, max_hands 8": FrontEndSettings(max_hands=8),
+        "default, tile presence 0.5": FrontEndSettings(tile_presence_threshold=0.5),
+        "default, max_hands 4": FrontEndSettings(max_hands=4),
         "default, IoU-only palm NMS": FrontEndSettings(same_palm_distance=None),
     }
 
@@ -312,7 +323,7 @@ def pass_costs(frontend, photos: dict[str, np.ndarray]) -> dict:
     for photo in photos.values():
         seen = None
         allowed = {p.name for p in auto.detector_passes(photo.shape[1], photo.shape[0])}
-        for detector_pass in front.detector_passes(photo.shape[1], photo.shape[0]):
+        for i, detector_pass in enumerate(front.detector_passes(photo.shape[1], photo.shape[0])):
             if detector_pass.name not in allowed:
                 continue
             start = time.perf_counter()
@@ -326,7 +337,8 @@ def pass_costs(frontend, photos: dict[str, np.ndarray]) -> dict:
                 palms = palms.take(np.flatnonzero(new))
             seen = palms if seen is None else PalmDetections.concatenate([seen, palms])
             palms = palms.take(np.arange(min(len(palms), s.max_hands)))
-            hands = front.hands_from_palms(photo, palms, None, detector_pass.name)
+            threshold = s.presence_threshold if i == 0 else s.tile_presence_threshold
+            hands = front.hands_from_palms(photo, palms, None, detector_pass.name, threshold)
             end = time.perf_counter()
             row = out.setdefault(detector_pass.name, {})
             key = "with_a_hand" if hands else "without_a_hand"

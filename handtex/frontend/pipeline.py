@@ -111,8 +111,12 @@ class FrontEndSettings:
         this share of the palm box (`handtex.frontend.nms`), so touching hands stay two;
         None: IoU alone, MediaPipe's rule.
     presence_threshold: a detected hand is kept above it (hand_landmark_cpu.pbtxt).
+    tile_presence_threshold: the same for a hand first found by a tile pass: its palm is one
+        of many more candidates (several views, each magnified), so it needs more evidence;
+        0.9 rather than 0.5 dropped the tiles' hands on hand-free photos
+        (bench/results/recall.md).
     max_hands: hands returned at most, and the palms of one detector pass that get
-        landmark crops, best first.
+        landmark crops, best first (MediaPipe's num_hands; 8 rather than 4 for group photos).
     duplicate_cover: a less present hand with more than this share of its keypoint box
         inside a kept hand's box is that hand again (`same_hand`)...
     duplicate_distance: ...if their keypoints also lie within this share of the box's
@@ -135,7 +139,8 @@ class FrontEndSettings:
     nms_iou: float = NMS_IOU_THRESHOLD
     same_palm_distance: float | None = SAME_PALM_DISTANCE
     presence_threshold: float = PRESENCE_THRESHOLD
-    max_hands: int = 4
+    tile_presence_threshold: float = 0.9
+    max_hands: int = 8
     duplicate_cover: float = 0.5
     duplicate_distance: float | None = 0.25
     partial_area: float = 0.6
@@ -339,7 +344,8 @@ class HandFrontEnd:
                 palms = palms.take(np.flatnonzero(new))
             seen = palms if seen is None else PalmDetections.concatenate([seen, palms])
             palms = palms.take(np.arange(min(len(palms), s.max_hands)))
-            found = self.hands_from_palms(image, palms, side, detector_pass.name)
+            threshold = s.presence_threshold if i == 0 else s.tile_presence_threshold
+            found = self.hands_from_palms(image, palms, side, detector_pass.name, threshold)
             if found:
                 log.debug(
                     "%s: %d hand(s) from %d palm(s)", detector_pass.name, len(found), len(palms)
@@ -353,14 +359,19 @@ class HandFrontEnd:
         palms: PalmDetections,
         side: str | None = None,
         detector_pass: str = "photo",
+        presence_threshold: float | None = None,
     ) -> list[Hand]:
         """The two landmark passes (1 + 2 crops) on each palm's hand rect, two landmark calls;
-        the hands present enough, in the palms' order, each marked as `detector_pass`'s.
+        the hands present above `presence_threshold` (default the settings'), in the palms'
+        order, each marked as `detector_pass`'s.
 
         Args:
             image: (H, W, 3) uint8 RGB; palms: detections in its pixels (`detect_palms`).
         """
         image = _as_array(image)
+        threshold = self.settings.presence_threshold
+        if presence_threshold is not None:
+            threshold = presence_threshold
         if not len(palms):
             return []
         rects = [palm_to_hand_rect(b, k) for b, k in zip(palms.boxes, palms.keypoints, strict=True)]
@@ -374,7 +385,7 @@ class HandFrontEnd:
         hands = []
         for i in range(len(first)):
             best = max(second[i * per_hand : (i + 1) * per_hand], key=lambda c: c.presence)
-            if best.presence > self.settings.presence_threshold:
+            if best.presence > threshold:
                 hand = self._hand(best, side, 1 + per_hand, palms.boxes[i], palms.scores[i])
                 hand.detector_pass = detector_pass
                 hands.append(hand)
