@@ -25,8 +25,11 @@ Two paths, each network call batched:
 Why these defaults: four rotations keep the score at every quarter turn of the photo, and
 the mirrored trial is test-time augmentation (the network is not equally sure of both
 chiralities); a low detector threshold finds every hand because each candidate must also
-pass the landmark network's presence (DETECTION_CANDIDATE_SCORE). Figures:
-bench/results/measured_defaults.md, and today's in bench/results/real.md.
+pass the landmark network's presence (DETECTION_CANDIDATE_SCORE). The tiles find hands too
+small for the detector's 192 px view of the whole photo (its palms fade below about a dozen
+input pixels); their hands need a higher presence (`tile_presence_threshold`). Figures:
+bench/results/measured_defaults.md, today's in bench/results/real.md, the tiles' recall, false
+hands and cost in bench/results/recall.md.
 """
 
 from __future__ import annotations
