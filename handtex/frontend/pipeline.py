@@ -26,8 +26,9 @@ Why these defaults: four rotations keep the score at every quarter turn of the p
 the mirrored trial is test-time augmentation (the network is not equally sure of both
 chiralities); a low detector threshold finds every hand because each candidate must also
 pass the landmark network's presence (DETECTION_CANDIDATE_SCORE). The tiles find hands too
-small for the detector's 192 px view of the whole photo (its palms fade below about a dozen
-input pixels); their hands need a higher presence (`tile_presence_threshold`). Figures:
+small for the detector's 192 px view of the whole photo (a 40 px hand in a 1280 px photo is
+6 px there, 18 px in a 3 x 3 tile); their hands need a higher presence
+(`tile_presence_threshold`). Figures:
 bench/results/measured_defaults.md, today's in bench/results/real.md, the tiles' recall, false
 hands and cost in bench/results/recall.md.
 """
