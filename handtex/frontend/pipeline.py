@@ -27,7 +27,7 @@ the mirrored trial is test-time augmentation (the network is not equally sure of
 chiralities); a low detector threshold finds every hand because each candidate must also
 pass the landmark network's presence (DETECTION_CANDIDATE_SCORE). The tiles find hands too
 small for the detector's 192 px view of the whole photo (a 40 px hand in a 1280 px photo is
-6 px there, 18 px in a 3 x 3 tile); their hands need a higher presence
+6 px there, 12 px in a 3 x 3 tile); their hands need a higher presence
 (`tile_presence_threshold`). Figures:
 bench/results/measured_defaults.md, today's in bench/results/real.md, the tiles' recall, false
 hands and cost in bench/results/recall.md.
