@@ -10,9 +10,10 @@ on three sets:
    (`bench/data/visible_hands.json`: a rough centre per visible hand); a found hand is
    correct when its keypoint box holds a visible hand's centre that no more present found
    hand took, else it is false (a duplicate or not a hand);
-3. hand-free photos (`--hand-free`, default: the sample images shipped in the scikit-image
-   and matplotlib wheels when those packages are importable, read where they are): every
-   hand found there is false.
+3. hand-free photos (`--hand-free`, default: the sample images shipped in the scikit-image,
+   matplotlib and scikit-learn wheels when those packages are importable, read where they
+   are; their licences are listed with them in the results): every hand found there is
+   false.
 Cost, on the same photos in the same run: each variant's detect_hands ms, detector calls
 and landmark crops; each detector pass's own ms (its detector call with its NMS, and the
 landmark passes on its new palms), for photos where it finds a hand and where it does not;
@@ -61,6 +62,8 @@ SAMPLE_LICENCES = {
     "rocket.jpg": "public domain (SpaceX)",
     "text.png": "public domain",
     "grace_hopper.jpg": "public domain (US Navy photo)",
+    "china.jpg": "CC BY 2.0 (danielbuechele, sklearn's README.txt)",
+    "flower.jpg": "CC BY 2.0 (vultilion, sklearn's README.txt)",
 }
 log = logging.getLogger("bench.recall")
 
@@ -77,8 +80,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=Path,
         action="append",
         default=None,
-        help="folder of photos without hands (repeatable; default: the sample data of "
-        "installed scikit-image and matplotlib)",
+        help="folder of photos without hands (repeatable; default: the sample images of "
+        "installed scikit-image, matplotlib and scikit-learn)",
     )
     parser.add_argument("--frontend-dir", type=Path, default=Path("models/mediapipe"))
     parser.add_argument("--model-dir", type=Path, default=Path("models"))
@@ -122,7 +125,11 @@ def default_hand_free() -> list[Path]:
     import importlib.util
 
     folders = []
-    for package, sub in (("skimage", "data"), ("matplotlib", "mpl-data/sample_data")):
+    for package, sub in (
+        ("skimage", "data"),
+        ("matplotlib", "mpl-data/sample_data"),
+        ("sklearn", "datasets/images"),
+    ):
         spec = importlib.util.find_spec(package)
         if spec is not None and spec.submodule_search_locations:
             folder = Path(next(iter(spec.submodule_search_locations))) / sub
