@@ -182,15 +182,29 @@ def recall(found: list[list], boxes: list[np.ndarray]) -> dict:
 
 def match_visible(hands: list, centres: list[list[float]]) -> tuple[int, int]:
     """(correct, false) found hands: most present first, a hand is correct when its keypoint
-    box holds a visible centre not taken yet (the nearest to its box centre)."""
+    box holds a visible centre not taken yet; of several, it takes the one inside the fewest
+    other found hands' boxes, then the nearest to its box centre (so that a large box does
+    not take a neighbour's hand). Two detections of one hand over two overlapping visible
+    hands can still both count: the centres are rough, not boxes."""
+
+    def holds(box, c):
+        return bool(np.all(c >= box[:2]) and np.all(c <= box[2:]))
+
     free = [np.asarray(c, np.float64) for c in centres]
+    order = sorted(hands, key=lambda h: -h.presence)
     correct = 0
-    for hand in sorted(hands, key=lambda h: -h.presence):
+    for k, hand in enumerate(order):
         box = hand.bbox
-        inside = [i for i, c in enumerate(free) if np.all(c >= box[:2]) and np.all(c <= box[2:])]
+        inside = [i for i, c in enumerate(free) if holds(box, c)]
         if inside:
             mid = (box[:2] + box[2:]) / 2.0
-            free.pop(min(inside, key=lambda i: float(np.linalg.norm(free[i] - mid))))
+            others = [h.bbox for h in order[k + 1 :]]
+
+            def cost(i, mid=mid, others=others):
+                shared = sum(holds(b, free[i]) for b in others)
+                return shared, float(np.linalg.norm(free[i] - mid))
+
+            free.pop(min(inside, key=cost))
             correct += 1
     return correct, len(hands) - correct
 
