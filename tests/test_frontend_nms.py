@@ -98,5 +98,10 @@ def test_same_palm_and_keypoint_distance():
     np.testing.assert_array_equal(same_palm(a, dets, same_palm_distance=None), [True] * 3)
     dist = palm_keypoint_distance(dets.boxes[0], dets.keypoints[0], dets.keypoints)
     np.testing.assert_allclose(dist, [0.0, np.hypot(110, 5) / 100, np.hypot(3, 1) / 100])
+    # A weak candidate (under MediaPipe's 0.5) over hand A is that palm whatever its
+    # keypoints say: they are noise, and it must not cost another hand its crop.
+    weak = dets.take([1])
+    weak.scores[:] = 0.3
+    assert same_palm(a, weak)[0] and same_palm(weak, dets.take([0]))[0]
     # A degenerate box matches nothing (not even itself by keypoints).
     assert np.isinf(palm_keypoint_distance(np.zeros(4), dets.keypoints[0], dets.keypoints)).all()

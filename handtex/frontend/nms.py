@@ -14,15 +14,17 @@ a detection joins a cluster only if it is also the same palm by its keypoints: i
 middle-finger MCP within that share of the best box's longer side of the best one's (the
 palm's own landmarks, as OKS-based NMS in pose estimation uses a person's keypoints). The
 same palm seen in several detector views (whole photo, tiles) agrees on them to a few
-percent; two hands have their wrists a palm apart. Tested on a constructed pair in
-tests/test_frontend_nms.py.
+percent; two hands have their wrists a palm apart. Only palms confident enough to stand on
+their own (both scores >= MediaPipe's MIN_SCORE, 0.5) are kept apart so: a weak candidate's
+keypoints are noise, and left unmerged it would take a landmark crop from another hand.
+Tested on a constructed pair in tests/test_frontend_nms.py.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from handtex.frontend.palm import PalmDetections
+from handtex.frontend.palm import MIN_SCORE, PalmDetections
 
 NMS_IOU_THRESHOLD = 0.3
 # Half a palm: the same palm across views agrees far better, two palms differ by about one.
@@ -66,12 +68,14 @@ def same_palm(
     same_palm_distance: float | None = SAME_PALM_DISTANCE,
 ) -> np.ndarray:
     """(N,) bool: which of `others` are the palm of `detection` (one detection): box IoU
-    above `iou_threshold` and, unless `same_palm_distance` is None, keypoints that agree."""
+    above `iou_threshold` and, unless `same_palm_distance` is None or one of the two scores
+    is under MIN_SCORE, keypoints that agree (the module docstring)."""
     box = detection.boxes[0]
     match = box_iou(box, others.boxes) > iou_threshold
     if same_palm_distance is not None:
         near = palm_keypoint_distance(box, detection.keypoints[0], others.keypoints)
-        match &= near <= same_palm_distance
+        weak = (others.scores < MIN_SCORE) | (detection.scores[0] < MIN_SCORE)
+        match &= (near <= same_palm_distance) | weak
     return match
 
 
