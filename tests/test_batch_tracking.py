@@ -39,7 +39,8 @@ class ScriptedFrontEnd:
     frame: int = 0
     detector_frames: list[int] = field(default_factory=list)
 
-    def detect_hands(self, image, side=None):
+    def detect_hands(self, image, side=None, wanted=None):
+        assert wanted is not None  # the tracker says how many hands it tracks at most
         self.detector_frames.append(self.frame)
         return list(self.detections.get(self.frame, []))
 

@@ -142,7 +142,8 @@ class HandTracker:
     def _detect(self, image: np.ndarray, frame: int, t: float) -> None:
         self._last_detection = frame
         self.stats.detector_calls += 1
-        for hand in self.frontend.detect_hands(image):
+        # The detector finds the tracked hands again too: the tile passes stop at max_hands.
+        for hand in self.frontend.detect_hands(image, wanted=self.max_hands):
             live = self.live()
             if len(live) >= self.max_hands:
                 break
