@@ -78,8 +78,8 @@ log = logging.getLogger(__name__)
 DETECTION_CANDIDATE_SCORE = 0.2
 MIN_RECT_SIDE = 4.0  # pixels; a landmark rect smaller than this is not a hand
 TILING_CHOICES = ("never", "auto", "always")
-# A tile a third of the photo's side or more on each side overlaps its neighbours by half:
-# any hand smaller than the overlap lies whole in one tile.
+# An n x n grid's tiles are TILE_SIDE / n of the photo's longer side: neighbours then overlap
+# by half a tile or more (n <= 3), so a hand smaller than the overlap lies whole in one tile.
 TILE_SIDE = 1.5
 
 # (H, W, 3) uint8 RGB array, or the same photo as an RGB PIL image.
