@@ -356,8 +356,8 @@ def pass_costs(frontend, photos: dict[str, np.ndarray]) -> dict:
                     for j in range(len(palms))
                 ]
                 palms = palms.take(np.flatnonzero(new))
-            seen = palms if seen is None else PalmDetections.concatenate([seen, palms])
             palms = palms.take(np.arange(min(len(palms), s.max_hands)))
+            seen = palms if seen is None else PalmDetections.concatenate([seen, palms])
             threshold = s.presence_threshold if i == 0 else s.tile_presence_threshold
             hands = front.hands_from_palms(photo, palms, None, detector_pass.name, threshold)
             end = time.perf_counter()

@@ -346,8 +346,9 @@ class HandFrontEnd:
                     for j in range(len(palms))
                 ]
                 palms = palms.take(np.flatnonzero(new))
-            seen = palms if seen is None else PalmDetections.concatenate([seen, palms])
+            # Only the palms cropped now count as seen: one past the cap may get a tile's turn.
             palms = palms.take(np.arange(min(len(palms), s.max_hands)))
+            seen = palms if seen is None else PalmDetections.concatenate([seen, palms])
             threshold = s.presence_threshold if i == 0 else s.tile_presence_threshold
             found = self.hands_from_palms(image, palms, side, detector_pass.name, threshold)
             if found:
