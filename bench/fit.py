@@ -31,6 +31,9 @@ import numpy as np
 
 RESULTS = Path(__file__).resolve().parent / "results"
 WIDTH, HEIGHT = 640, 480
+# Renders no training uses: the fit's corrections learn on 3_000_031
+# (training.keypoints.fit_correction), bench realism scores 3_000_017 and calibrates on 3_000_019.
+RENDER_SEED = 3_000_029
 log = logging.getLogger("bench.fit")
 
 
@@ -53,6 +56,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(--model-dir/keypoint_regressor.onnx) or the landmarks alone",
     )
     parser.add_argument("--model-dir", type=Path, default=Path("models"))
+    parser.add_argument(
+        "--renders",
+        type=int,
+        default=0,
+        help="also score this many realistic renders end to end (front end + fit) against "
+        "MediaPipe's world landmarks; 0: the kinematic held-out only",
+    )
+    parser.add_argument(
+        "--render-seed", type=int, default=RENDER_SEED, help="engine seed of the scored renders"
+    )
     parser.add_argument("--output", default="fit", help="results file stem")
 
 
@@ -171,6 +184,13 @@ def run(args: argparse.Namespace) -> int:
         },
         "machine": {"cores": os.cpu_count(), "loadavg_1_5_15": load_average()},
     }
+    if args.renders:
+        from handtex.runtime.models import load_models
+
+        models = pipeline.models if pipeline is not None else load_models(args.model_dir)
+        report["renders"] = score_renders(args, models)
+        report["command"] += f" --renders {args.renders}"
+        report["machine"]["loadavg_1_5_15"] = load_average()
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / f"{args.output}.json").write_text(json.dumps(report, indent=1))
     (RESULTS / f"{args.output}.md").write_text(markdown(report))
@@ -209,5 +229,163 @@ def markdown(r: dict) -> str:
             f"Fit: {f['ms']['p50']} ms p50 ({f['ms']['p90']} p90); 2D residual after it, median "
             f"{f['residual_box_median']} of the box.",
             "",
+            *(renders_markdown(r["renders"]) if "renders" in r else []),
+            "",
         ]
     )
+
+
+# -- realistic renders end to end -------------------------------------------------------------
+
+
+def truth_on_landmark_definitions(render, asset, offsets: np.ndarray) -> np.ndarray:
+    """A render's true keypoints (21, 3) moved onto the landmark network's joint definitions
+    (`offsets` (21, 3), bone frames, as the fit uses them), in the photo's frame (a left
+    render's mirrored): the fair truth for MediaPipe's own world landmarks."""
+    from handtex.fit import keypoint_bone_frames
+    from handtex.hand_layer import forward
+
+    out = forward(
+        asset, render.global_orient, render.hand_pose.reshape(15, 3), render.betas, skin=False
+    )
+    rot = out.transforms[keypoint_bone_frames(asset.parents), :3, :3]
+    move = np.einsum("kij,kj->ki", rot, offsets)
+    if render.side == "left":  # the pose is the unmirrored right hand's
+        move = move * np.array([-1.0, 1.0, 1.0])
+    return render.keypoints_3d + move
+
+
+def score_renders(args: argparse.Namespace, models) -> dict:
+    """`args.renders` realistic renders (seed `args.render_seed`, half mirrored into left
+    hands) through the service's front end (given the true keypoints' box, side from the
+    landmark network) and fit; PA-MPJPE (mm) of the fitted mesh's keypoints against the
+    render's 3D truth, beside MediaPipe's world landmarks of the same crops (the kept crop's,
+    and the crops' fused), and the fit's levers one at a time."""
+    from tqdm import tqdm
+
+    from handtex.fit_correction import FitCorrection, fuse_world_landmarks
+    from handtex.pose_metrics import pa_mpjpe, pck
+    from handtex.runtime.pipeline import Pipeline
+    from training.keypoints.renders import full_renders
+
+    service = Pipeline(models)
+    correction = service.fit_correction
+    offsets = correction.definition_offsets
+    plain = FitCorrection()
+    levers = {  # name -> (pipeline, world landmarks it fits to)
+        "fit, kept crop's world landmarks, no corrections (before issue 24)": (
+            Pipeline(models, fit_correction=plain),
+            lambda h, side: h.world_landmarks,
+        ),
+        "fit, fused world landmarks": (
+            Pipeline(models, fit_correction=plain),
+            lambda h, side: fuse_world_landmarks(h.crop_world, h.crop_presence),
+        ),
+        "fit, fused + definition offsets": (
+            Pipeline(models, fit_correction=FitCorrection(definition_offsets=offsets)),
+            lambda h, side: fuse_world_landmarks(h.crop_world, h.crop_presence),
+        ),
+        "fit, fused + offsets + world correction (the service's)": (service, service.fit_world),
+    }
+    err: dict[str, list[float]] = {
+        "mediapipe_world": [],
+        "mediapipe_world_on_its_definitions": [],
+        "mediapipe_world_fused": [],
+        "world_corrected": [],
+        **{name: [] for name in levers},
+    }
+    pred2d: dict[str, list[np.ndarray]] = {"landmarks": [], "fit (the service's)": []}
+    truth2d, norms, sides_ok, fit_ms = [], [], [], []
+
+    def pa(a: np.ndarray, b: np.ndarray) -> float:
+        return float(1000.0 * pa_mpjpe(a[None], b[None])[0])
+
+    for r in tqdm(full_renders(args.render_seed, args.renders), total=args.renders, desc="renders"):
+        size = (r.image.shape[1], r.image.shape[0])
+        hand = service.find_hands(r.image, r.box)[0]
+        side = hand.side
+        sides_ok.append(side == r.side)
+        truth = r.keypoints_3d
+        err["mediapipe_world"].append(pa(hand.world_landmarks, truth))
+        if offsets is not None:
+            moved = truth_on_landmark_definitions(r, models.asset, offsets)
+            err["mediapipe_world_on_its_definitions"].append(pa(hand.world_landmarks, moved))
+        fused = fuse_world_landmarks(hand.crop_world, hand.crop_presence)
+        err["mediapipe_world_fused"].append(pa(fused, truth))
+        err["world_corrected"].append(pa(service.fit_world(hand, side), truth))
+        for name, (pipe, world_of) in levers.items():
+            focal, _, k = pipe.full_camera(size)
+            init = pipe.keypoint_init(hand, side, size, focal)
+            fit = pipe.fitter.fit(
+                hand.keypoints, k, world=world_of(hand, side), side=side, init=init
+            )
+            err[name].append(pa(fit.keypoints, truth))
+            if pipe is service:
+                pred2d["fit (the service's)"].append(fit.keypoints_2d)
+                fit_ms.append(fit.ms)
+        pred2d["landmarks"].append(hand.keypoints)
+        truth2d.append(r.keypoints_2d)
+        norms.append(float(np.max(r.box[2:] - r.box[:2])))
+    out = {
+        "renders": args.renders,
+        "seed": args.render_seed,
+        "pa_mpjpe_mm": {k: _stats(np.asarray(v)) for k, v in err.items() if v},
+        "handedness_accuracy": round(float(np.mean(sides_ok)), 4),
+        "fit_ms": _stats(np.asarray(fit_ms)),
+        "pck_2d": {},
+        "correction": {k: v for k, v in correction.info.items() if k != "asset_sha256"},
+    }
+    gt = np.stack(truth2d)
+    for name, preds in pred2d.items():
+        table = pck(np.stack(preds), gt, np.ones(gt.shape[:2]), np.asarray(norms), (0.05, 0.10))
+        out["pck_2d"][name] = {f"pck@{t:.2f}": round(v, 4) for t, v in table.items()}
+    ours = out["pa_mpjpe_mm"]["fit, fused + offsets + world correction (the service's)"]["mean"]
+    for ref in ("mediapipe_world", "mediapipe_world_on_its_definitions"):
+        if ref in out["pa_mpjpe_mm"]:
+            mp = out["pa_mpjpe_mm"][ref]["mean"]
+            out[f"lower_than_{ref}"] = round(1.0 - ours / mp, 4)
+    return out
+
+
+def renders_markdown(r: dict) -> list[str]:
+    """The renders section of fit.md."""
+    e = r["pa_mpjpe_mm"]
+    lines = [
+        "",
+        f"## Realistic renders end to end (`--renders {r['renders']}`, engine seed {r['seed']})",
+        "",
+        "Full synthetic photos of the engine's default configuration, every other one mirrored "
+        "into a left hand, through the service's front end (given the true keypoints' box, "
+        f"side from the landmark network: right {r['handedness_accuracy']:.1%} of the time) "
+        "and fit. PA-MPJPE against the render's 3D keypoints (our asset's joint definitions); "
+        "*on its definitions*: MediaPipe's world landmarks against the truth moved onto "
+        "MediaPipe's joint definitions by the offsets the fit learned (a fairer reference for "
+        "MediaPipe, which is not trained to our asset's joints).",
+        "",
+        "| 3D keypoints | PA-MPJPE mm (mean / p50 / p90) |",
+        "|---|---|",
+    ]
+    for name, s in e.items():
+        label = name.replace("_", " ")
+        lines.append(f"| {label} | {s['mean']} / {s['p50']} / {s['p90']} |")
+    lines += [""]
+    for ref in ("mediapipe_world", "mediapipe_world_on_its_definitions"):
+        key = f"lower_than_{ref}"
+        if key in r:
+            lines.append(f"- The service's fit is {r[key]:.1%} lower than {ref.replace('_', ' ')}.")
+    lines += ["", "| 2D keypoints on the renders | PCK@0.05 | PCK@0.10 |", "|---|---|---|"]
+    for name, t in r["pck_2d"].items():
+        lines.append(f"| {name} | {t['pck@0.05']} | {t['pck@0.10']} |")
+    c = r["correction"]
+    lines += [
+        "",
+        f"Fit: {r['fit_ms']['p50']} ms p50 ({r['fit_ms']['p90']} p90) under the machine's load.",
+        "",
+        f"Corrections (models/fit_correction.npz): {c.get('data', 'none')}; command "
+        f"`{c.get('command', '')}`; offsets from {c.get('offset_renders')} well-read right "
+        f"hands; world correction ridge {c.get('ridge')}, validation PA-MPJPE "
+        f"{c.get('validation_pa_mpjpe_mm_fused')} mm fused -> "
+        f"{(c.get('validation_pa_mpjpe_mm_by_ridge') or {}).get(str(c.get('ridge')))} mm "
+        "corrected.",
+    ]
+    return lines

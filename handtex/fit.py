@@ -60,6 +60,29 @@ MIN_DEPTH = 0.02  # metres; the fit keeps the wrist at least this far in front o
 _JOINT_KEYPOINTS = np.argsort(MANO_TO_OPENPOSE)[:16]  # MANO joint j -> keypoint index
 
 
+def keypoint_bone_frames(parents: np.ndarray) -> np.ndarray:
+    """(21,) per OpenPose keypoint, the MANO joint whose posed frame carries its definition
+    offset: the bone that ends at the keypoint (a joint's parent; a fingertip's last finger
+    joint), the wrist's own frame for the wrist. A keypoint's offset moves with that bone,
+    so a bent finger carries its knuckle's offset along.
+
+    Args:
+        parents: (16,) the asset's MANO parents (-1 for the wrist).
+    """
+    parents = np.asarray(parents, np.int64)
+    last = {int(p): j for j, p in enumerate(parents) if p >= 0}  # parent -> its child
+    frames = np.empty(21, np.int64)
+    for kp, j in enumerate(MANO_TO_OPENPOSE):
+        if j < 16:
+            frames[kp] = max(int(parents[j]), 0)
+        else:  # a fingertip: the chain's last joint (the one without a child)
+            chain = int(MANO_TO_OPENPOSE[kp - 1])
+            while chain in last:
+                chain = last[chain]
+            frames[kp] = chain
+    return frames
+
+
 @dataclass(frozen=True)
 class FitSettings:
     """Weights and scales of the energy (see the module docstring) and the solver's budget.
@@ -122,7 +145,10 @@ class FitResult:
     global_orient (3,) axis-angle and global_orient_rotmat (3, 3); hand_pose (15, 3)
     axis-angle and hand_pose_rotmat (15, 3, 3); angles (15, 3) anatomical (flex, abd,
     twist) radians of the right hand fitted; betas (10,); translation (3,); vertices (V, 3)
-    and keypoints (21, 3) in the camera frame; keypoints_2d (21, 2) pixels.
+    and keypoints (21, 3) in the camera frame, on our asset's joint definitions;
+    landmark_keypoints (21, 3) the same moved onto the landmark network's definitions
+    (`HandFitter.offsets`; equal to keypoints without offsets) and keypoints_2d (21, 2)
+    their pixels, which is what the fit matched to the given 2D keypoints.
     residual_px_before/after: the confidence-weighted mean 2D distance (pixels) between
     the model's and the given keypoints; residual_box_*: the same / box side.
     iterations: LM iterations run; ms: wall time of `fit`; side: "right" or "left".
@@ -138,6 +164,7 @@ class FitResult:
     vertices: np.ndarray
     keypoints: np.ndarray
     keypoints_2d: np.ndarray
+    landmark_keypoints: np.ndarray
     residual_px_before: float
     residual_px_after: float
     residual_box_before: float
@@ -211,9 +238,24 @@ def solve_translation(
 class HandFitter:
     """Fits one asset's hand; holds the prior and the energy's constants."""
 
-    def __init__(self, asset: HandAsset, settings: FitSettings | None = None):
+    def __init__(
+        self,
+        asset: HandAsset,
+        settings: FitSettings | None = None,
+        definition_offsets: np.ndarray | None = None,
+    ):
+        """`definition_offsets`: (21, 3) metres, where the landmark network puts each
+        keypoint against our asset's, in the posed frame of the keypoint's bone
+        (`keypoint_bone_frames`); the fit matches the asset's keypoints moved by them to the
+        given 2D keypoints and world landmarks. None: no offset."""
         self.asset = asset
         self.settings = settings or FitSettings()
+        self.offsets = (
+            None
+            if definition_offsets is None
+            else np.asarray(definition_offsets, np.float64).reshape(21, 3)
+        )
+        self.bone_frames = keypoint_bone_frames(asset.parents)
         self.prior = PosePrior.from_asset(asset)
         lo, hi = self.prior.limits[..., 0], self.prior.limits[..., 1]
         self.angle_lo, self.angle_hi = lo.reshape(-1), hi.reshape(-1)
@@ -221,6 +263,15 @@ class HandFitter:
         big = np.full(6, np.inf)
         self.lower = np.concatenate([-big, self.angle_lo, np.full(NUM_BETAS, -BETA_LIMIT)])
         self.upper = np.concatenate([big, self.angle_hi, np.full(NUM_BETAS, BETA_LIMIT)])
+
+    def moved_keypoints(self, keypoints: np.ndarray, transforms: np.ndarray) -> np.ndarray:
+        """The asset's keypoints (..., 21, 3) moved onto the landmark network's definitions
+        by the offsets in their bones' posed frames (transforms (..., 16, 4, 4), the hand
+        layer's); unchanged without offsets."""
+        if self.offsets is None:
+            return keypoints
+        rot = transforms[..., self.bone_frames, :3, :3]  # (..., 21, 3, 3)
+        return keypoints + np.einsum("...kij,kj->...ki", rot, self.offsets)
 
     # -- initialisation ------------------------------------------------------------------
     def init_from_landmarks(
@@ -320,9 +371,11 @@ class HandFitter:
         out = forward(self.asset, params.global_orient, params.hand_pose, params.betas)
         verts = out.vertices + params.translation
         kps = out.keypoints + params.translation
+        moved = self.moved_keypoints(out.keypoints, out.transforms) + params.translation
         after = problem.residual_px(x)
         if side == "left":
             params, verts, kps = params.mirrored(), mirror_points(verts), mirror_points(kps)
+            moved = mirror_points(moved)
         ms = 1000.0 * (time.perf_counter() - start)
         return FitResult(
             global_orient=matrix_to_axis_angle(params.global_orient),
@@ -334,7 +387,8 @@ class HandFitter:
             translation=params.translation,
             vertices=verts,
             keypoints=kps,
-            keypoints_2d=project(kps, k),
+            keypoints_2d=project(moved, k),
+            landmark_keypoints=moved,
             residual_px_before=before,
             residual_px_after=after,
             residual_box_before=before / box_side,
@@ -374,10 +428,12 @@ class _Problem:
         return HandParams(go, self.f.prior.angles_to_rotmats(x[6:51].reshape(15, 3)), x[51:], x[:3])
 
     def keypoints(self, xs: np.ndarray) -> np.ndarray:
-        """(B, 61) -> model keypoints (B, 21, 3) in camera axes, before translation."""
+        """(B, 61) -> model keypoints (B, 21, 3) in camera axes, before translation, on the
+        landmark network's definitions (`HandFitter.offsets`)."""
         go = axis_angle_to_matrix(xs[:, 3:6]) @ self.rot_ref
         hp = self.f.prior.angles_to_rotmats(xs[:, 6:51].reshape(-1, 15, 3))
-        return forward(self.f.asset, go, hp, xs[:, 51:], skin=False).keypoints
+        out = forward(self.f.asset, go, hp, xs[:, 51:], skin=False)
+        return self.f.moved_keypoints(out.keypoints, out.transforms)
 
     def errors(self, xs: np.ndarray):
         """Per-keypoint data errors in sigmas: 2D (B, 21, 2), 3D (B, 21, 3) or None; and the

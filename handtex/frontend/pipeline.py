@@ -131,6 +131,9 @@ class Hand:
     side: "right" or "left" -- the caller's when given, else from `right_score`.
     rect: the final landmark crop's rotated rect; mirrored: whether that crop was mirrored.
     detection_box, detection_score: the palm detection behind the hand (None for a given box).
+    crop_landmarks (C, 21, 3), crop_world (C, 21, 3), crop_presence (C,): every landmark crop
+    read for this hand (both passes, the kept one included), for callers that combine them
+    (the fit fuses their world landmarks, `handtex.fit_correction`).
     """
 
     keypoints: np.ndarray
@@ -144,6 +147,9 @@ class Hand:
     detection_box: np.ndarray | None = None
     detection_score: float | None = None
     crops: int = field(default=0, repr=False)  # landmark crops spent on this hand
+    crop_landmarks: np.ndarray | None = field(default=None, repr=False)
+    crop_world: np.ndarray | None = field(default=None, repr=False)
+    crop_presence: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def handedness_score(self) -> float:
@@ -246,7 +252,10 @@ class HandFrontEnd:
         for i in range(len(first)):
             best = max(second[i * per_hand : (i + 1) * per_hand], key=lambda c: c.presence)
             if best.presence > self.settings.presence_threshold:
-                hands.append(self._hand(best, side, 1 + per_hand, palms.boxes[i], palms.scores[i]))
+                own = [first[i], *second[i * per_hand : (i + 1) * per_hand]]
+                hands.append(
+                    self._hand(best, side, 1 + per_hand, palms.boxes[i], palms.scores[i], own)
+                )
         return self._drop_duplicates(hands)
 
     # -- given box ------------------------------------------------------------------------
@@ -272,7 +281,7 @@ class HandFrontEnd:
         crops = s.box_crops()
         n_second = min(s.box_second_passes, len(first))
         if n_second == 0:
-            return self._hand(max(first, key=lambda c: c.presence), side, crops)
+            return self._hand(max(first, key=lambda c: c.presence), side, crops, readings=first)
         order = np.argsort([-c.presence for c in first], kind="stable")[:n_second]
         upright = [_next_rect(first[i]) for i in order]
         rects, mirrored = [], []
@@ -281,7 +290,8 @@ class HandFrontEnd:
                 rects.append(rect)
                 mirrored.append(flip)
         second = self._landmarks(image, rects, mirrored)
-        return self._hand(max(second, key=lambda c: c.presence), side, crops)
+        best = max(second, key=lambda c: c.presence)
+        return self._hand(best, side, crops, readings=[*first, *second])
 
     # -- video ----------------------------------------------------------------------------
     def track_hands(
@@ -350,8 +360,14 @@ class HandFrontEnd:
 
     @staticmethod
     def _hand(
-        crop: _Crop, side: str | None, crops: int, box=None, score: float | None = None
+        crop: _Crop,
+        side: str | None,
+        crops: int,
+        box=None,
+        score: float | None = None,
+        readings: Sequence[_Crop] = (),
     ) -> Hand:
+        readings = list(readings) or [crop]
         return Hand(
             keypoints=crop.landmarks[:, :2].copy(),
             landmarks=crop.landmarks,
@@ -364,6 +380,9 @@ class HandFrontEnd:
             detection_box=None if box is None else np.asarray(box, dtype=np.float64),
             detection_score=None if score is None else float(score),
             crops=crops,
+            crop_landmarks=np.stack([c.landmarks for c in readings]),
+            crop_world=np.stack([c.world for c in readings]),
+            crop_presence=np.array([c.presence for c in readings]),
         )
 
     def _drop_duplicates(self, hands: list[Hand]) -> list[Hand]:

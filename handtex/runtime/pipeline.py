@@ -33,6 +33,7 @@ from handtex.camera import (
     warp_crop,
 )
 from handtex.fit import FitResult, HandFitter, HandParams
+from handtex.fit_correction import FitCorrection, fuse_world_landmarks, load_fit_correction
 from handtex.frontend.pipeline import Hand, HandFrontEnd
 from handtex.hand_layer import matrix_to_axis_angle
 from handtex.mesh import vertex_normals
@@ -306,6 +307,7 @@ class Pipeline:
         keep_observed: bool = True,
         mesh: str = "fit",
         skin_filter: bool = True,
+        fit_correction: FitCorrection | None = None,
     ):
         if mesh not in MESH_CHOICES:
             raise ValueError(f"mesh: expected one of {MESH_CHOICES}, got {mesh!r}")
@@ -315,7 +317,14 @@ class Pipeline:
         # (`handtex.texture_quality.skin_samples`; issue 23, bench/results/texture_real.md).
         self.skin_filter = skin_filter
         self.mesh = mesh
-        self.fitter = HandFitter(models.asset)
+        # The fit's corrections of the landmark network, learned on renders
+        # (handtex.fit_correction): the model folder's fit_correction.npz unless given.
+        self.fit_correction = fit_correction or load_fit_correction(
+            models.regressor_file.path.parent, models.asset.sha256
+        )
+        self.fitter = HandFitter(
+            models.asset, definition_offsets=self.fit_correction.definition_offsets
+        )
         self.texture_samples = texture_samples
         self.render_max_side = render_max_side
         self.overlay_alpha = overlay_alpha
@@ -498,8 +507,17 @@ class Pipeline:
         with timer.stage("fit"):
             # box_side: the fit's default, the keypoints' box, which is `hand.bbox`
             return self.fitter.fit(
-                hand.keypoints, k, world=hand.world_landmarks, side=side, init=init
+                hand.keypoints, k, world=self.fit_world(hand, side), side=side, init=init
             )
+
+    def fit_world(self, hand: Hand, side: str) -> np.ndarray:
+        """The world landmarks (21, 3) the fit matches: the hand's crops' fused
+        (`fuse_world_landmarks`) and corrected (`FitCorrection.correct_world`), centred; the
+        final crop's alone for a hand without its crops' readings (e.g. a caller's `Hand`)."""
+        world = hand.world_landmarks
+        if hand.crop_world is not None and hand.crop_presence is not None:
+            world = fuse_world_landmarks(hand.crop_world, hand.crop_presence)
+        return self.fit_correction.correct_world(world, side)
 
     def fitted_hand(
         self,

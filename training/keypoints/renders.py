@@ -258,3 +258,59 @@ def build(
         float(np.median(merged["presence"])),
     )
     return RenderedSet(**merged, meta=meta)
+
+
+@dataclass
+class FullRender:
+    """One synthetic photo for end-to-end 3D scoring: image (H, W, 3) uint8; keypoints_2d
+    (21, 2) pixels and keypoints_3d (21, 3) metres in its camera frame (our asset's joint
+    definitions), intrinsics (3, 3) and the keypoints' box (4,); side "right" or "left" (a
+    left hand is the engine's right hand mirrored in the photo, x -> W - x, its 3D truth
+    x -> -x); the right hand's pose: global_orient (3,) and hand_pose (45,) axis-angle in
+    the camera frame of the unmirrored render, betas (10,); index: the engine's sample."""
+
+    image: np.ndarray
+    keypoints_2d: np.ndarray
+    keypoints_3d: np.ndarray
+    intrinsics: np.ndarray
+    box: np.ndarray
+    side: str
+    global_orient: np.ndarray
+    hand_pose: np.ndarray
+    betas: np.ndarray
+    index: int
+
+
+def full_renders(seed: int, count: int, synth_config=None, mirror_every_other: bool = True):
+    """Yield `count` `FullRender`s of `SyntheticHands(synth_config, seed).full_image` (the
+    engine's default, realistic configuration unless given), every other one mirrored into a
+    left hand (the engine makes right hands; photos show both)."""
+    from training.synth.engine import SynthConfig, SyntheticHands
+
+    ds = SyntheticHands(synth_config or SynthConfig(count=count), seed)
+    for i in range(count):
+        full = ds.full_image(i)
+        # The hand's pose, drawn again from the sample's own rng without rendering (the
+        # full image draws the same scene first).
+        scene = ds._draw_scene(ds.rng(i))
+        image = full.image
+        kp2d = full.keypoints_2d.astype(np.float64)
+        kp3d = full.keypoints_3d.astype(np.float64)
+        side = "right"
+        if mirror_every_other and i % 2:
+            image = np.ascontiguousarray(image[:, ::-1])
+            kp2d = np.stack([image.shape[1] - kp2d[:, 0], kp2d[:, 1]], 1)
+            kp3d = kp3d * np.array([-1.0, 1.0, 1.0])
+            side = "left"
+        yield FullRender(
+            image=image,
+            keypoints_2d=kp2d,
+            keypoints_3d=kp3d,
+            intrinsics=full.intrinsics.astype(np.float64),
+            box=np.concatenate([kp2d.min(0), kp2d.max(0)]),
+            side=side,
+            global_orient=np.asarray(scene.global_orient, np.float64).reshape(3),
+            hand_pose=np.asarray(scene.hand_pose, np.float64).reshape(45),
+            betas=np.asarray(scene.betas, np.float64).reshape(10),
+            index=i,
+        )

@@ -1,0 +1,136 @@
+"""What the fit corrects in the landmark network's readings before it fits (numpy only).
+
+Two corrections, both learned on renders of our synthetic engine (never on real photos;
+`python -m training.keypoints.fit_correction` writes them to `models/fit_correction.npz`):
+
+- joint-definition offsets (21, 3) metres: where the landmark network puts each keypoint
+  against our asset's, in the posed frame of the keypoint's bone
+  (`handtex.fit.keypoint_bone_frames`); `handtex.fit.HandFitter` moves the model's
+  keypoints by them before matching the 2D keypoints and world landmarks;
+- a linear correction of the world landmarks' systematic 3D errors (their scale, the palm's
+  shape, the depth of bent fingers): world landmarks (21, 3) are turned into the palm
+  frame of the rest hand (Kabsch of the wrist and four MCPs), corrected there by
+  w + [w, 1] @ A (A (64, 63), ridge regression on renders against the true keypoints on our
+  asset's definitions), and turned back. A right-hand map: a left hand's landmarks are
+  mirrored (x -> -x) before and after.
+
+`fuse_world_landmarks` combines the world landmarks of the several crops the front end reads
+per hand (rotations, mirror: `handtex.frontend.pipeline.Hand.crop_world`) into one: each
+crop's centred landmarks rotated onto the most present one's (Kabsch), averaged with their
+presences as weights. The crops disagree mostly by their rotation (the network reads the
+hand's 3D orientation less well than its shape), so the shape is averaged after it.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from handtex.mirror import mirror_points
+
+FILE_NAME = "fit_correction.npz"
+PALM_KEYPOINTS = (0, 5, 9, 13, 17)  # wrist and the four finger MCPs: the rigid palm
+MIN_PRESENCE = 0.5  # crops less sure than this that they hold a hand are not fused
+
+
+def kabsch_rotation(source: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Rotation R (3, 3) minimising |R (s - mean s) - (t - mean t)|^2 over points (N, 3)."""
+    s = source - source.mean(0)
+    t = target - target.mean(0)
+    u, _, vt = np.linalg.svd(t.T @ s)
+    d = np.sign(np.linalg.det(u @ vt))
+    return u @ np.diag([1.0, 1.0, d]) @ vt
+
+
+def fuse_world_landmarks(
+    crop_world: np.ndarray, crop_presence: np.ndarray, min_presence: float = MIN_PRESENCE
+) -> np.ndarray:
+    """One hand's world landmarks (21, 3), centred, from its crops' (C, 21, 3).
+
+    Every crop's centred landmarks are rotated onto the most present crop's (Kabsch over all
+    21 points) and averaged, weighted by presence; crops below `min_presence` are left out
+    unless none is above it (then the most present alone is returned).
+    """
+    world = np.asarray(crop_world, np.float64).reshape(-1, 21, 3)
+    presence = np.asarray(crop_presence, np.float64).reshape(-1)
+    world = world - world.mean(1, keepdims=True)
+    best = int(np.argmax(presence))
+    keep = np.flatnonzero(presence >= min_presence)
+    if len(keep) < 2:
+        return world[best]
+    ref = world[best]
+    aligned = np.stack([w @ kabsch_rotation(w, ref).T for w in world[keep]])
+    return np.average(aligned, axis=0, weights=presence[keep])
+
+
+def palm_frame(world: np.ndarray, template: np.ndarray) -> np.ndarray:
+    """Rotation R (3, 3) taking the palm template (5, 3) onto `world`'s palm: world @ R is
+    the landmarks (21, 3) in the template's frame."""
+    return kabsch_rotation(template, world[list(PALM_KEYPOINTS)])
+
+
+@dataclass(frozen=True)
+class FitCorrection:
+    """Learned corrections (see the module docstring).
+
+    definition_offsets: (21, 3) metres, bone frames. world_matrix: (64, 63) the linear
+    correction in the palm frame (the last row is the bias), or None. palm_template: (5, 3)
+    the palm frame's points (the rest hand's wrist and MCPs, centred). info: provenance
+    (data, seeds, command, figures).
+    """
+
+    definition_offsets: np.ndarray | None = None
+    world_matrix: np.ndarray | None = None
+    palm_template: np.ndarray | None = None
+    info: dict = field(default_factory=dict)
+
+    def correct_world(self, world: np.ndarray, side: str = "right") -> np.ndarray:
+        """World landmarks (21, 3) metres (any centre) -> corrected, centred (21, 3); the
+        landmarks, centred, when there is no world correction."""
+        w = np.asarray(world, np.float64).reshape(21, 3)
+        w = w - w.mean(0)
+        if self.world_matrix is None:
+            return w
+        if side == "left":
+            w = mirror_points(w)
+        rot = palm_frame(w, self.palm_template)
+        canon = (w @ rot).reshape(-1)
+        fixed = (canon + np.append(canon, 1.0) @ self.world_matrix).reshape(21, 3) @ rot.T
+        fixed = fixed - fixed.mean(0)
+        return mirror_points(fixed) if side == "left" else fixed
+
+    def save(self, path: str | Path) -> None:
+        arrays = {
+            k: v
+            for k, v in (
+                ("definition_offsets", self.definition_offsets),
+                ("world_matrix", self.world_matrix),
+                ("palm_template", self.palm_template),
+            )
+            if v is not None
+        }
+        np.savez(path, **arrays, info=np.asarray(json.dumps(self.info)))
+
+    @classmethod
+    def load(cls, path: str | Path) -> FitCorrection:
+        with np.load(path) as z:
+            arrays = {k: z[k].astype(np.float64) for k in z.files if k != "info"}
+            info = json.loads(str(z["info"])) if "info" in z.files else {}
+        return cls(**arrays, info=info)
+
+
+def load_fit_correction(model_dir: str | Path, asset_sha256: str | None = None) -> FitCorrection:
+    """`model_dir/fit_correction.npz`, or no correction when the folder has none. A file made
+    for another hand asset (its info's `asset_sha256`) is refused: its offsets and palm frame
+    belong to that asset's joints."""
+    path = Path(model_dir) / FILE_NAME
+    if not path.is_file():
+        return FitCorrection()
+    correction = FitCorrection.load(path)
+    made_for = correction.info.get("asset_sha256")
+    if asset_sha256 is not None and made_for not in (None, asset_sha256):
+        raise ValueError(f"{path} was made for hand asset {made_for}, not {asset_sha256}")
+    return correction
