@@ -34,6 +34,7 @@ WIDTH, HEIGHT = 640, 480
 # Renders no training uses: the fit's corrections learn on 3_000_031
 # (training.keypoints.fit_correction), bench realism scores 3_000_017 and calibrates on 3_000_019.
 RENDER_SEED = 3_000_029
+SERVICE_FIT = "the service's fit (fused, corrected world landmarks, offsets, new settings)"
 log = logging.getLogger("bench.fit")
 
 
@@ -65,6 +66,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--render-seed", type=int, default=RENDER_SEED, help="engine seed of the scored renders"
+    )
+    parser.add_argument(
+        "--real-root",
+        type=Path,
+        default=None,
+        help="also measure the fit's levers one at a time on the annotated real photos of "
+        "this folder (e.g. ../shared/realhands-dev; for measuring only)",
     )
     parser.add_argument("--output", default="fit", help="results file stem")
 
@@ -191,6 +199,12 @@ def run(args: argparse.Namespace) -> int:
         report["renders"] = score_renders(args, models)
         report["command"] += f" --renders {args.renders}"
         report["machine"]["loadavg_1_5_15"] = load_average()
+    if args.real_root is not None:
+        from handtex.runtime.models import load_models
+
+        models = pipeline.models if pipeline is not None else load_models(args.model_dir)
+        report["real_levers"] = real_levers(args.real_root, models)
+        report["command"] += f" --real-root {args.real_root}"
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / f"{args.output}.json").write_text(json.dumps(report, indent=1))
     (RESULTS / f"{args.output}.md").write_text(markdown(report))
@@ -230,6 +244,7 @@ def markdown(r: dict) -> str:
             f"{f['residual_box_median']} of the box.",
             "",
             *(renders_markdown(r["renders"]) if "renders" in r else []),
+            *(real_levers_markdown(r["real_levers"]) if "real_levers" in r else []),
             "",
         ]
     )
@@ -263,7 +278,8 @@ def score_renders(args: argparse.Namespace, models) -> dict:
     and the crops' fused), and the fit's levers one at a time."""
     from tqdm import tqdm
 
-    from handtex.fit_correction import FitCorrection, fuse_world_landmarks
+    from handtex.fit import FitSettings, HandFitter
+    from handtex.fit_correction import fuse_world_landmarks
     from handtex.pose_metrics import pa_mpjpe, pck
     from handtex.runtime.pipeline import Pipeline
     from training.keypoints.renders import full_renders
@@ -271,21 +287,23 @@ def score_renders(args: argparse.Namespace, models) -> dict:
     service = Pipeline(models)
     correction = service.fit_correction
     offsets = correction.definition_offsets
-    plain = FitCorrection()
-    levers = {  # name -> (pipeline, world landmarks it fits to)
-        "fit, kept crop's world landmarks, no corrections (before issue 24)": (
-            Pipeline(models, fit_correction=plain),
+    old = FitSettings(robust_2d=3.0, pose_prior_weight=0.5, max_iterations=8)  # before issue 24
+
+    def fused(h, side):
+        return fuse_world_landmarks(h.crop_world, h.crop_presence)
+
+    levers = {  # name -> (fitter, world landmarks it fits to)
+        "fit before issue 24 (kept crop's world landmarks, no corrections)": (
+            HandFitter(models.asset, old),
             lambda h, side: h.world_landmarks,
         ),
-        "fit, fused world landmarks": (
-            Pipeline(models, fit_correction=plain),
-            lambda h, side: fuse_world_landmarks(h.crop_world, h.crop_presence),
+        "+ fused world landmarks": (HandFitter(models.asset, old), fused),
+        "+ fused + definition offsets": (HandFitter(models.asset, old, offsets), fused),
+        "+ fused + world correction": (
+            HandFitter(models.asset, old),
+            lambda h, side: correction.correct_world(fused(h, side), side),
         ),
-        "fit, fused + definition offsets": (
-            Pipeline(models, fit_correction=FitCorrection(definition_offsets=offsets)),
-            lambda h, side: fuse_world_landmarks(h.crop_world, h.crop_presence),
-        ),
-        "fit, fused + offsets + world correction (the service's)": (service, service.fit_world),
+        SERVICE_FIT: (service.fitter, service.fit_world),
     }
     err: dict[str, list[float]] = {
         "mediapipe_world": [],
@@ -313,14 +331,12 @@ def score_renders(args: argparse.Namespace, models) -> dict:
         fused = fuse_world_landmarks(hand.crop_world, hand.crop_presence)
         err["mediapipe_world_fused"].append(pa(fused, truth))
         err["world_corrected"].append(pa(service.fit_world(hand, side), truth))
-        for name, (pipe, world_of) in levers.items():
-            focal, _, k = pipe.full_camera(size)
-            init = pipe.keypoint_init(hand, side, size, focal)
-            fit = pipe.fitter.fit(
-                hand.keypoints, k, world=world_of(hand, side), side=side, init=init
-            )
+        focal, _, k = service.full_camera(size)
+        init = service.keypoint_init(hand, side, size, focal)
+        for name, (fitter, world_of) in levers.items():
+            fit = fitter.fit(hand.keypoints, k, world=world_of(hand, side), side=side, init=init)
             err[name].append(pa(fit.keypoints, truth))
-            if pipe is service:
+            if name == SERVICE_FIT:
                 pred2d["fit (the service's)"].append(fit.keypoints_2d)
                 fit_ms.append(fit.ms)
         pred2d["landmarks"].append(hand.keypoints)
@@ -339,7 +355,7 @@ def score_renders(args: argparse.Namespace, models) -> dict:
     for name, preds in pred2d.items():
         table = pck(np.stack(preds), gt, np.ones(gt.shape[:2]), np.asarray(norms), (0.05, 0.10))
         out["pck_2d"][name] = {f"pck@{t:.2f}": round(v, 4) for t, v in table.items()}
-    ours = out["pa_mpjpe_mm"]["fit, fused + offsets + world correction (the service's)"]["mean"]
+    ours = out["pa_mpjpe_mm"][SERVICE_FIT]["mean"]
     for ref in ("mediapipe_world", "mediapipe_world_on_its_definitions"):
         if ref in out["pa_mpjpe_mm"]:
             mp = out["pa_mpjpe_mm"][ref]["mean"]
@@ -388,4 +404,139 @@ def renders_markdown(r: dict) -> list[str]:
         f"{(c.get('validation_pa_mpjpe_mm_by_ridge') or {}).get(str(c.get('ridge')))} mm "
         "corrected.",
     ]
+    return lines
+
+
+# -- the fit's levers on real photos ----------------------------------------------------------
+
+
+def real_levers(root: Path, models) -> dict:
+    """PCK of the fitted mesh's 2D keypoints on the annotated hands of `root` (bench real's
+    protocol: the box given, side from the landmark network) for the fit before issue 24, each
+    lever alone on top of it, and the service's fit, beside the landmarks themselves; with
+    the fit's milliseconds (p50). For measuring only: nothing here is learned from the photos."""
+    import dataclasses
+
+    from tqdm import tqdm
+
+    from bench.real import pck_table
+    from handtex.fit import FitSettings, HandFitter
+    from handtex.fit_correction import agreement_weights, fuse_world_landmarks
+    from handtex.runtime.pipeline import Pipeline
+    from handtex.runtime.real_photos import annotated, load_index, read_photo, source_of
+
+    service = Pipeline(models)
+    corr = service.fit_correction
+    old = FitSettings(robust_2d=3.0, pose_prior_weight=0.5, max_iterations=8)  # before issue 24
+    new = FitSettings()
+
+    def raw(h, side):
+        return h.world_landmarks
+
+    def fused_corrected(h, side):
+        return corr.correct_world(fuse_world_landmarks(h.crop_world, h.crop_presence), side)
+
+    def fitter(settings, offsets=None):
+        return HandFitter(models.asset, settings, offsets)
+
+    offsets = corr.definition_offsets
+    levers = {  # name -> (fitter, world landmarks of a hand, 2D weights or None)
+        "fit before issue 24": (fitter(old), raw, False),
+        "+ 2D weights from the crops' agreement": (fitter(old), raw, True),
+        "+ prior strength 0.2 (was 0.5)": (
+            fitter(dataclasses.replace(old, pose_prior_weight=0.2)),
+            raw,
+            False,
+        ),
+        "+ robust 2D loss c = 6 sigma (was 3)": (
+            fitter(dataclasses.replace(old, robust_2d=6.0)),
+            raw,
+            False,
+        ),
+        "+ 16 iterations (was 8)": (
+            fitter(dataclasses.replace(old, max_iterations=16)),
+            raw,
+            False,
+        ),
+        "+ learned joint-definition offsets": (fitter(old, offsets), raw, False),
+        "+ fused, corrected world landmarks": (fitter(old), fused_corrected, False),
+        "+ offsets + fused, corrected world landmarks": (
+            fitter(old, offsets),
+            fused_corrected,
+            False,
+        ),
+        "the service's fit (all of the above but the weights)": (
+            fitter(new, offsets),
+            fused_corrected,
+            False,
+        ),
+        "the service's fit + 2D weights from the crops' agreement": (
+            fitter(new, offsets),
+            fused_corrected,
+            True,
+        ),
+    }
+    entries = annotated(load_index(root))
+    hands, preds, ms = [], {"landmarks": []}, {}
+    for e in tqdm(entries, desc="real levers"):
+        photo = read_photo(e["path"])
+        box = np.asarray(e["bbox"], np.float64)
+        norm = float(np.max(box[2:] - box[:2]))
+        hands.append(
+            {
+                "keypoints": np.asarray(e["keypoints_2d"], np.float64),
+                "source": source_of(e),
+                "norm": norm,
+            }
+        )
+        hand = service.find_hands(photo, box)[0]
+        size = (photo.shape[1], photo.shape[0])
+        focal, _, k = service.full_camera(size)
+        init = service.keypoint_init(hand, hand.side, size, focal)
+        preds["landmarks"].append(hand.keypoints)
+        for name, (fit_, world_of, weighted) in levers.items():
+            w = None
+            if weighted:
+                w = agreement_weights(hand.crop_landmarks, hand.crop_presence, norm)
+            fit = fit_.fit(
+                hand.keypoints,
+                k,
+                weights=w,
+                world=world_of(hand, hand.side),
+                side=hand.side,
+                init=init,
+            )
+            preds.setdefault(name, []).append(fit.keypoints_2d)
+            ms.setdefault(name, []).append(fit.ms)
+    return {
+        "root": str(root),
+        "hands": len(hands),
+        "pck": {name: pck_table(p, hands) for name, p in preds.items()},
+        "fit_ms_p50": {name: round(float(np.median(v)), 2) for name, v in ms.items()},
+    }
+
+
+def real_levers_markdown(r: dict) -> list[str]:
+    """The real-photo levers section of fit.md."""
+    sources = [k for k in r["pck"]["landmarks"] if k not in ("all", "hands")]
+    head = " | ".join(f"{s} @0.05 / @0.10" for s in sources)
+    lines = [
+        "",
+        f"## The fit's levers on real photos (`--real-root {r['root']}`, {r['hands']} hands)",
+        "",
+        "The box given, the side from the landmark network (bench real's protocol); each "
+        "lever alone on top of the fit before issue 24, then the service's. PCK of the mesh's "
+        "projected keypoints; fit ms p50 on this loaded machine. The settings were chosen "
+        "among a few on these same photos (no learning from them), so the margins are "
+        "optimistic.",
+        "",
+        f"| keypoints | all @0.05 / @0.10 | {head} | fit ms |",
+        "|---|---|" + "---|" * len(sources) + "---|",
+    ]
+    for name, t in r["pck"].items():
+        cells = " | ".join(f"{t[s]['pck@0.05']:.3f} / {t[s]['pck@0.10']:.3f}" for s in sources)
+        ms = r["fit_ms_p50"].get(name, "")
+        lines.append(
+            f"| {name} | {t['all']['pck@0.05']:.3f} / {t['all']['pck@0.10']:.3f} | {cells} | {ms} |"
+        )
     return lines

@@ -32,9 +32,15 @@ returns everything in the photo's own frame (left-hand mesh, un-mirrored rotatio
 principal point (u -> 2 cx - u, the camera-frame reflection x -> -x), world landmarks
 x -> -x, the init's rotations M R M and translation x -> -x.
 
-MediaPipe's joints are defined a little apart from our asset's (mostly at the palm), and the
-fit adds no definition offset to the model's keypoints: adding the one measured on renders
-made real photos worse (figures: bench/results/measured_defaults.md).
+MediaPipe's joints are defined a little apart from our asset's (mostly at the palm: its wrist
+is distal of ours, its MCPs proximal). `HandFitter(definition_offsets=...)` moves the model's
+keypoints by per-keypoint offsets in the posed frame of each keypoint's bone
+(`keypoint_bone_frames`) before they meet the landmarks, so a bent finger carries its
+knuckle's offset along; the service's offsets are learned on renders
+(`handtex.fit_correction`). A single offset in the hand's frame made real photos worse
+(bench/results/measured_defaults.md); the bone-frame ones help (bench/results/fit.md).
+FitResult.keypoints stay on our asset's definitions (the mesh's joints);
+FitResult.keypoints_2d are the moved keypoints' pixels, the ones that met the landmarks.
 """
 
 from __future__ import annotations
@@ -91,16 +97,20 @@ class FitSettings:
     sigma_3d: 3D landmark noise, metres; robust_3d: its c; world_weight: lambda_3d.
     pose_prior_weight, shape_prior_weight: lambda_pose, lambda_shape.
     max_iterations: LM iterations; tolerance: stop when the energy drops by less (relative).
+    Why robust_2d 6, pose_prior_weight 0.2 and 16 iterations (were 3, 0.5 and 8): with the
+    learned corrections (`handtex.fit_correction`) the landmarks and the model agree better,
+    so the fit may follow the landmarks more closely and its residual still falls after 8
+    steps; chosen among a few settings on real photos (bench/results/fit.md, levers).
     """
 
     sigma_2d: float = 0.01
-    robust_2d: float = 3.0
+    robust_2d: float = 6.0
     sigma_3d: float = 0.006
     robust_3d: float = 3.0
     world_weight: float = 2.0
-    pose_prior_weight: float = 0.5
+    pose_prior_weight: float = 0.2
     shape_prior_weight: float = 0.2
-    max_iterations: int = 8
+    max_iterations: int = 16
     tolerance: float = 1e-5
     fd_step: float = 1e-6
 

@@ -134,3 +134,25 @@ def load_fit_correction(model_dir: str | Path, asset_sha256: str | None = None) 
     if asset_sha256 is not None and made_for not in (None, asset_sha256):
         raise ValueError(f"{path} was made for hand asset {made_for}, not {asset_sha256}")
     return correction
+
+
+def agreement_weights(
+    crop_landmarks: np.ndarray,
+    crop_presence: np.ndarray,
+    box_side: float,
+    scale: float = 0.03,
+    min_presence: float = MIN_PRESENCE,
+) -> np.ndarray:
+    """(21,) 2D keypoint weights from how well the hand's crops agree on each keypoint:
+    1 / (1 + (spread / (scale * box_side))^2), spread the presence-weighted RMS distance of
+    the crops' keypoints (C, 21, 2+) to their mean; ones with fewer than two present crops.
+    (Measured as a lever of the fit, bench/results/fit.md; not the service's default.)"""
+    pts = np.asarray(crop_landmarks, np.float64)[..., :2]
+    presence = np.asarray(crop_presence, np.float64).reshape(-1)
+    keep = presence >= min_presence
+    if keep.sum() < 2:
+        return np.ones(pts.shape[1])
+    pts, w = pts[keep], presence[keep]
+    mean = np.average(pts, axis=0, weights=w)
+    spread = np.sqrt(np.average(((pts - mean) ** 2).sum(-1), axis=0, weights=w))
+    return 1.0 / (1.0 + (spread / (scale * max(box_side, 1.0))) ** 2)

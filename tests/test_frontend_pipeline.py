@@ -171,6 +171,11 @@ def test_landmarks_in_box_side_given_and_all_second_passes():
     )
     hand = front.landmarks_in_box(image, np.r_[HAND.min(0), HAND.max(0)], side="left")
     assert fake.batches == [8, 8] and hand.crops == 16
+    # Every crop read is kept for the fit (first passes, then second), the winner among them.
+    assert hand.crop_world.shape == (16, 21, 3) and hand.crop_presence.shape == (16,)
+    assert hand.crop_landmarks.shape == (16, 21, 3)
+    assert hand.presence == pytest.approx(hand.crop_presence[8:].max())
+    assert any(np.allclose(w, hand.world_landmarks) for w in hand.crop_world[8:])
     assert hand.side == "left" and hand.handedness_score == pytest.approx(0.1)
     np.testing.assert_allclose(hand.keypoints, HAND + 0.5, atol=1.0)
     with pytest.raises(ValueError):
@@ -206,6 +211,7 @@ def test_detect_hands_from_one_palm(angle_deg):
     assert h.side == "right" and h.presence > 0.95
     np.testing.assert_allclose(h.detection_box, box, atol=1e-3)
     assert h.detection_score == pytest.approx(palms.scores[0])
+    assert h.crop_world.shape == (3, 21, 3)  # the palm's first pass and both second passes
 
 
 def test_detect_hands_merges_duplicates_and_drops_absent_hands():
