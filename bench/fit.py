@@ -287,7 +287,7 @@ def score_renders(args: argparse.Namespace, models) -> dict:
     service = Pipeline(models)
     correction = service.fit_correction
     offsets = correction.definition_offsets
-    old = FitSettings(robust_2d=3.0, pose_prior_weight=0.5, max_iterations=8)  # before issue 24
+    old = FitSettings(pose_prior_weight=0.5, max_iterations=8)  # before issue 24
 
     def fused(h, side):
         return fuse_world_landmarks(h.crop_world, h.crop_presence)
@@ -427,7 +427,7 @@ def real_levers(root: Path, models) -> dict:
 
     service = Pipeline(models)
     corr = service.fit_correction
-    old = FitSettings(robust_2d=3.0, pose_prior_weight=0.5, max_iterations=8)  # before issue 24
+    old = FitSettings(pose_prior_weight=0.5, max_iterations=8)  # before issue 24
     new = FitSettings()
 
     def raw(h, side):
@@ -448,7 +448,7 @@ def real_levers(root: Path, models) -> dict:
             raw,
             False,
         ),
-        "+ robust 2D loss c = 6 sigma (was 3)": (
+        "+ looser robust 2D loss, c = 6 sigma (not taken: kinematic 5.3 mm)": (
             fitter(dataclasses.replace(old, robust_2d=6.0)),
             raw,
             False,
@@ -465,7 +465,7 @@ def real_levers(root: Path, models) -> dict:
             fused_corrected,
             False,
         ),
-        "the service's fit (all of the above but the weights)": (
+        "the service's fit (offsets, fused corrected world, prior 0.2, 16 iterations)": (
             fitter(new, offsets),
             fused_corrected,
             False,

@@ -97,14 +97,15 @@ class FitSettings:
     sigma_3d: 3D landmark noise, metres; robust_3d: its c; world_weight: lambda_3d.
     pose_prior_weight, shape_prior_weight: lambda_pose, lambda_shape.
     max_iterations: LM iterations; tolerance: stop when the energy drops by less (relative).
-    Why robust_2d 6, pose_prior_weight 0.2 and 16 iterations (were 3, 0.5 and 8): with the
-    learned corrections (`handtex.fit_correction`) the landmarks and the model agree better,
-    so the fit may follow the landmarks more closely and its residual still falls after 8
-    steps; chosen among a few settings on real photos (bench/results/fit.md, levers).
+    Why pose_prior_weight 0.2 and 16 iterations (were 0.5 and 8): with the learned
+    corrections (`handtex.fit_correction`) the landmarks and the model agree better, so the
+    prior may step back, and the residual still falls after 8 steps; chosen among a few
+    settings (bench/results/fit.md, levers). A looser robust loss (c = 6) follows real
+    landmarks closer but takes in the outliers: kinematic PA-MPJPE 5.3 mm against 4.8.
     """
 
     sigma_2d: float = 0.01
-    robust_2d: float = 6.0
+    robust_2d: float = 3.0
     sigma_3d: float = 0.006
     robust_3d: float = 3.0
     world_weight: float = 2.0

@@ -31,7 +31,7 @@ log = logging.getLogger(__name__)
 
 SEED = 3_000_031  # renders of no other stage or benchmark (bench fit --renders: 3_000_029)
 WELL_READ_PCK = 0.8
-RIDGE = (1e-6, 1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 1e-2)
+RIDGE = (1e-8, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2)
 READ_FIELDS = (
     "keypoints_2d",
     "keypoints_3d",
