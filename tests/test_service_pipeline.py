@@ -417,3 +417,30 @@ def test_fitted_mesh_meets_the_front_end_keypoints(
         side_px = np.ptp(uv, axis=0).max()
         assert np.linalg.norm(wrist[:2] / wrist[2] - uv[0]) < 0.2 * side_px
     assert rec.vertices[:, 2].min() > 0  # in front of the camera
+
+
+def test_the_fit_meets_the_crops_fused_and_corrected_world_landmarks(models, tmp_path):
+    from handtex.fit_correction import fuse_world_landmarks, load_fit_correction
+
+    # A model folder without fit_correction.npz: fused, centred, no offsets.
+    pipe = Pipeline(models)
+    assert pipe.fit_correction.world_matrix is None and pipe.fitter.offsets is None
+    rng = np.random.default_rng(0)
+    crops = rng.normal(0, 0.03, (1, 21, 3)) + rng.normal(0, 0.002, (6, 21, 3))
+    hand = type("H", (), {})()
+    hand.world_landmarks, hand.crop_world = crops[3], crops
+    hand.crop_presence = np.linspace(0.6, 0.99, 6)
+    np.testing.assert_allclose(
+        pipe.fit_world(hand, "right"), fuse_world_landmarks(crops, hand.crop_presence)
+    )
+    hand.crop_world = hand.crop_presence = None  # a caller's hand without its crops
+    np.testing.assert_allclose(
+        pipe.fit_world(hand, "left"), crops[3] - crops[3].mean(0), atol=1e-12
+    )
+    # The committed corrections belong to the default asset and reach the fitter.
+    shipped = load_fit_correction(Path(__file__).parents[1] / "models", models.asset.sha256)
+    assert shipped.world_matrix.shape == (64, 63) and shipped.definition_offsets.shape == (21, 3)
+    pipe = Pipeline(models, fit_correction=shipped)
+    np.testing.assert_array_equal(pipe.fitter.offsets, shipped.definition_offsets)
+    fixed = pipe.fit_world(hand, "right")
+    np.testing.assert_allclose(fixed, shipped.correct_world(crops[3]))
