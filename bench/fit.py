@@ -328,8 +328,7 @@ def score_renders(args: argparse.Namespace, models) -> dict:
         if offsets is not None:
             moved = truth_on_landmark_definitions(r, models.asset, offsets)
             err["mediapipe_world_on_its_definitions"].append(pa(hand.world_landmarks, moved))
-        fused = fuse_world_landmarks(hand.crop_world, hand.crop_presence)
-        err["mediapipe_world_fused"].append(pa(fused, truth))
+        err["mediapipe_world_fused"].append(pa(fused(hand, side), truth))
         err["world_corrected"].append(pa(service.fit_world(hand, side), truth))
         focal, _, k = service.full_camera(size)
         init = service.keypoint_init(hand, side, size, focal)
