@@ -15,7 +15,14 @@ photo (the service's camera), posed by the numpy hand layer; no rendering. The f
 Reports PA-MPJPE and PA-MPVPE (handtex.pose_metrics, mm), the share of hands whose
 wrist-to-middle-tip length is within 10% of the truth, the same for the initialisation
 start alone (the service's keypoint regressor by default, or `init_from_landmarks`), and
-the fit's milliseconds. Writes bench/results/fit.{json,md}.
+the fit's milliseconds.
+
+`--renders N` adds realistic renders end to end (`score_renders`): N full photos of the
+synthetic engine (seed `RENDER_SEED`, which no training uses) through the service's front
+end and fit, PA-MPJPE of the fitted mesh's keypoints against the render's 3D truth beside
+MediaPipe's world landmarks of the same crops, and the fit's levers one at a time.
+`--real-root DIR` adds the fit's levers on the annotated real photos of DIR (`real_levers`,
+bench real's protocol; for measuring only). Writes bench/results/fit.{json,md}.
 """
 
 from __future__ import annotations

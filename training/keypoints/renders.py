@@ -12,6 +12,9 @@ onto the image that was read.
 The cache is one `.npz` (written once; `build` resumes from its chunk files) with the
 engine's commit recorded, so a cache made on another engine is never silently reused:
 `cache_path` puts the synth engine's git revision in the file name.
+
+`full_renders` yields whole synthetic photos with their 3D truth and pose instead (for
+`bench fit --renders` and `training.keypoints.fit_correction`).
 """
 
 from __future__ import annotations
