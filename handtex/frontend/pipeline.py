@@ -183,6 +183,9 @@ class Hand:
     detection_box, detection_score: the palm detection behind the hand (None for a given box).
     detector_pass: the detector pass that found it ("photo", "tiles 2x2", ...; None for a
         given box or a tracked hand).
+    crop_landmarks (C, 21, 3), crop_world (C, 21, 3), crop_presence (C,): every landmark crop
+    read for this hand (both passes, the kept one included), for callers that combine them
+    (the fit fuses their world landmarks, `handtex.fit_correction`).
     """
 
     keypoints: np.ndarray
@@ -197,6 +200,9 @@ class Hand:
     detection_score: float | None = None
     detector_pass: str | None = None
     crops: int = field(default=0, repr=False)  # landmark crops spent on this hand
+    crop_landmarks: np.ndarray | None = field(default=None, repr=False)
+    crop_world: np.ndarray | None = field(default=None, repr=False)
+    crop_presence: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def handedness_score(self) -> float:
@@ -391,7 +397,8 @@ class HandFrontEnd:
         for i in range(len(first)):
             best = max(second[i * per_hand : (i + 1) * per_hand], key=lambda c: c.presence)
             if best.presence > threshold:
-                hand = self._hand(best, side, 1 + per_hand, palms.boxes[i], palms.scores[i])
+                own = [first[i], *second[i * per_hand : (i + 1) * per_hand]]
+                hand = self._hand(best, side, 1 + per_hand, palms.boxes[i], palms.scores[i], own)
                 hand.detector_pass = detector_pass
                 hands.append(hand)
         return hands
@@ -419,7 +426,7 @@ class HandFrontEnd:
         crops = s.box_crops()
         n_second = min(s.box_second_passes, len(first))
         if n_second == 0:
-            return self._hand(max(first, key=lambda c: c.presence), side, crops)
+            return self._hand(max(first, key=lambda c: c.presence), side, crops, readings=first)
         order = np.argsort([-c.presence for c in first], kind="stable")[:n_second]
         upright = [_next_rect(first[i]) for i in order]
         rects, mirrored = [], []
@@ -428,7 +435,8 @@ class HandFrontEnd:
                 rects.append(rect)
                 mirrored.append(flip)
         second = self._landmarks(image, rects, mirrored)
-        return self._hand(max(second, key=lambda c: c.presence), side, crops)
+        best = max(second, key=lambda c: c.presence)
+        return self._hand(best, side, crops, readings=[*first, *second])
 
     # -- video ----------------------------------------------------------------------------
     def track_hands(
@@ -497,8 +505,14 @@ class HandFrontEnd:
 
     @staticmethod
     def _hand(
-        crop: _Crop, side: str | None, crops: int, box=None, score: float | None = None
+        crop: _Crop,
+        side: str | None,
+        crops: int,
+        box=None,
+        score: float | None = None,
+        readings: Sequence[_Crop] = (),
     ) -> Hand:
+        readings = list(readings) or [crop]
         return Hand(
             keypoints=crop.landmarks[:, :2].copy(),
             landmarks=crop.landmarks,
@@ -511,6 +525,9 @@ class HandFrontEnd:
             detection_box=None if box is None else np.asarray(box, dtype=np.float64),
             detection_score=None if score is None else float(score),
             crops=crops,
+            crop_landmarks=np.stack([c.landmarks for c in readings]),
+            crop_world=np.stack([c.world for c in readings]),
+            crop_presence=np.array([c.presence for c in readings]),
         )
 
     def _drop_duplicates(self, hands: list[Hand]) -> list[Hand]:

@@ -33,6 +33,7 @@ from handtex.camera import (
     warp_crop,
 )
 from handtex.fit import FitResult, HandFitter, HandParams
+from handtex.fit_correction import FitCorrection, fuse_world_landmarks, load_fit_correction
 from handtex.frontend.pipeline import FrontEndSettings, Hand, HandFrontEnd
 from handtex.hand_layer import matrix_to_axis_angle
 from handtex.lighting import (
@@ -351,6 +352,7 @@ class Pipeline:
         skin_filter: bool = True,
         grazing_cos: float = GRAZING_COS,
         frontend: FrontEndSettings | None = None,
+        fit_correction: FitCorrection | None = None,
     ):
         if mesh not in MESH_CHOICES:
             raise ValueError(f"mesh: expected one of {MESH_CHOICES}, got {mesh!r}")
@@ -361,7 +363,14 @@ class Pipeline:
         self.skin_filter = skin_filter
         self.grazing_cos = grazing_cos  # samples seen more obliquely are dropped
         self.mesh = mesh
-        self.fitter = HandFitter(models.asset)
+        # The fit's corrections of the landmark network, learned on renders
+        # (handtex.fit_correction): the model folder's fit_correction.npz unless given.
+        self.fit_correction = fit_correction or load_fit_correction(
+            models.regressor_file.path.parent, models.asset.sha256
+        )
+        self.fitter = HandFitter(
+            models.asset, definition_offsets=self.fit_correction.definition_offsets
+        )
         self.texture_samples = texture_samples
         self.render_max_side = render_max_side
         self.overlay_alpha = overlay_alpha
@@ -560,8 +569,17 @@ class Pipeline:
         with timer.stage("fit"):
             # box_side: the fit's default, the keypoints' box, which is `hand.bbox`
             return self.fitter.fit(
-                hand.keypoints, k, world=hand.world_landmarks, side=side, init=init
+                hand.keypoints, k, world=self.fit_world(hand, side), side=side, init=init
             )
+
+    def fit_world(self, hand: Hand, side: str) -> np.ndarray:
+        """The world landmarks (21, 3) the fit matches: the hand's crops' fused
+        (`fuse_world_landmarks`) and corrected (`FitCorrection.correct_world`), centred; the
+        final crop's alone for a hand without its crops' readings (e.g. a caller's `Hand`)."""
+        world = hand.world_landmarks
+        if hand.crop_world is not None and hand.crop_presence is not None:
+            world = fuse_world_landmarks(hand.crop_world, hand.crop_presence)
+        return self.fit_correction.correct_world(world, side)
 
     def fitted_hand(
         self,
