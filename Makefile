@@ -10,6 +10,7 @@ BIN := $(VENV)/bin
 SERVE_VENV ?= .venv-serve
 SERVE_BIN := $(SERVE_VENV)/bin
 LATEST_VENV ?= .venv-latest
+MEDIAPIPE_VENV ?= .venv-mediapipe
 # A locked set: pinned versions, every file checked against its hash.
 LOCKED := pip install -q --require-hashes -r
 # The project itself, once its locked dependencies are in: nothing more from the registries.
@@ -23,7 +24,7 @@ MEDIAPIPE_WHEEL = ls $(1)/wheels/mediapipe-*.whl >/dev/null 2>&1 || \
 # The lint step of every test run.
 LINT = $(1)/ruff check . && $(1)/ruff format --check .
 
-.PHONY: test test-latest lint lock venv run serve-venv serve-smoke clean
+.PHONY: test test-latest lint lock venv venv-mediapipe run serve-venv serve-smoke clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -94,6 +95,17 @@ $(SERVE_VENV)/.installed-serve: $(SERVE_BIN)/python pyproject.toml requirements-
 
 serve-venv: $(SERVE_VENV)/.installed-serve
 
+# MediaPipe Hands in its own runtime, the anchor `python -m bench service --photos` times
+# /reconstruct against: the pinned wheel (hash-checked by `make venv`) with the dependencies
+# it asks for, in a venv of its own (its protobuf, jax and opencv pins must not enter the
+# project's lock); the bench runs it as a worker process.
+$(MEDIAPIPE_VENV)/.installed: $(VENV)/.installed-test
+	$(PY) -m venv $(MEDIAPIPE_VENV)
+	$(MEDIAPIPE_VENV)/bin/pip install -q $(VENV)/wheels/mediapipe-*.whl
+	touch $@
+
+venv-mediapipe: $(MEDIAPIPE_VENV)/.installed
+
 # Settings come from the environment: HANDTEX_HOST, HANDTEX_PORT, HANDTEX_MODEL_DIR,
 # HANDTEX_THREADS, HANDTEX_API_KEY, ... (`$(SERVE_BIN)/python -m service --help`).
 run: $(SERVE_VENV)/.installed-serve
@@ -104,4 +116,4 @@ serve-smoke:
 	.ci/serve_smoke
 
 clean:
-	rm -rf $(VENV) $(SERVE_VENV) $(LATEST_VENV) build *.egg-info
+	rm -rf $(VENV) $(SERVE_VENV) $(LATEST_VENV) $(MEDIAPIPE_VENV) build *.egg-info

@@ -1,5 +1,11 @@
 """The HTTP service end to end: latency, throughput and where /reconstruct's time goes.
 
+Two modes. With `--photos DIR` (bench/service_photos.py): /reconstruct on a folder of real
+photos, with and without boxes, include=none and include=texture,overlay, beside MediaPipe
+Hands on the same photos in the same run, with the committed photo as a second line; writes
+bench/results/service.{json,md}. Without it, the load test below on the committed photo
+(writes bench/results/service_load.{json,md}).
+
 Starts `python -m service` in a subprocess (torch blocked, as users run it) on a free port
 of 127.0.0.1 with the models of `--model-dir`, then, for each endpoint and each client count
 in `--clients`, sends `--requests` requests from that many concurrent clients (threads, one
@@ -12,7 +18,7 @@ ends when the whole response has arrived (the client's own parsing of it is not 
 The server's own stage timings (its `Server-Timing` header, the same as the body's
 `timings_ms`, the JSON's encoding included) give the share of /reconstruct time spent
 outside the ONNX models and the fit (at one client, so no queueing is counted). Writes
-bench/results/service.json and a table in service.md beside it.
+bench/results/service_load.json and a table in service_load.md beside it.
 
 Clients and server share the CPU: on a 2-core machine the client threads take a little of
 it, so these are lower bounds of what the server alone would do.
@@ -146,6 +152,8 @@ class LiveServer:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from bench import service_photos
+
     parser.add_argument(
         "--model-dir",
         type=Path,
@@ -173,9 +181,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--output",
         type=Path,
-        default=RESULTS / "service.json",
-        help="JSON file to write (and a .md beside it)",
+        default=None,
+        help="JSON file to write (and a .md beside it); default bench/results/service.json "
+        "with --photos, else bench/results/service_load.json",
     )
+    service_photos.add_arguments(parser)
 
 
 def _percentile(values: list[float], q: float) -> float:
@@ -262,6 +272,13 @@ def run_clients(send, clients: int, requests: int, warmup: int) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     from bench.machine import machine_info
+
+    if args.photos is not None:
+        from bench import service_photos
+
+        args.output = args.output or RESULTS / "service.json"
+        return service_photos.run(args)
+    args.output = args.output or RESULTS / "service_load.json"
 
     for name in ("regressor.onnx", "texture_completer.onnx"):
         if not (args.model_dir / name).is_file():
