@@ -99,7 +99,9 @@ def main(argv: list[str] | None = None) -> int:
         log.debug("malloc arenas capped at %d", MALLOC_ARENAS)
     if args.check:
         try:
-            models = load_models(settings.model_dir, settings.threads, settings.frontend_dir)
+            models = load_models(
+                settings.model_dir, settings.threads, settings.frontend_dir, settings.ort_cache_dir
+            )
             models.warm_up()
         except ModelError as err:
             print(f"error: {err}", file=sys.stderr)

@@ -32,7 +32,7 @@ MODELS_DIR = ROOT / "models" / "mediapipe"
 DATA = ROOT / "tests" / "data"
 MODELS = {m.name: m for m in bm.MODELS}
 
-# Max |diff| against LiteRT, per output. Measured (models/mediapipe/README.md): 1.3e-3, 3.1e-4,
+# Max |diff| against LiteRT, per output. Measured (models/mediapipe/README.md): 1.4e-3, 3.4e-4,
 # 2.2e-4 px, 1.4e-7, 3.2e-6, 4.4e-7 m, i.e. ~1e-5 of each output's range: float32 summation
 # order (MLAS vs XNNPACK). The bounds leave 4x or more for other CPUs' kernels and stay far
 # below what a real conversion error gives (pixels, whole logits, probabilities off by 0.1).
@@ -503,8 +503,20 @@ def _mean_case(keep: bool, axes):
     return build
 
 
+def _prelu_channel_pad_case(m: TinyTFLite, rng) -> int:
+    """PReLU with per-channel slopes of both signs and above 1 (MediaPipe's palm detector has
+    -1.09 to 3.07) on values of both signs, then zero channels padded after and before."""
+    x = m.tensor([1, 6, 5, 3])
+    centred = m.op("ADD", [x, m.const(np.full(3, -0.5))], [1, 6, 5, 3], "AddOptions")
+    slope = m.const(np.array([[[-1.0, 0.25, 3.0]]]))
+    act = m.op("PRELU", [centred, slope], [1, 6, 5, 3])
+    pads = m.const(np.array([[0, 0], [0, 0], [0, 0], [2, 3]]))
+    return m.op("PAD", [act, pads], [1, 6, 5, 8], "PadOptions")
+
+
 TINY_CASES = {
     "conv_same_stride2_then_depthwise_x2_dilated": _conv_case,
+    "prelu_per_channel_then_channel_pad": _prelu_channel_pad_case,
     "maxpool_avgpool_same_then_pad": _pool_pad_case,
     "resize_align_corners": _resize_case("align_corners"),
     "resize_half_pixel": _resize_case("half"),
@@ -539,3 +551,28 @@ def test_converter_on_tiny_graphs_matches_litert(case):
         interp.invoke()
         ref = interp.get_tensor(interp.get_output_details()[0]["index"])
         np.testing.assert_allclose(ours[i : i + 1], ref, rtol=1e-5, atol=1e-5, err_msg=case)
+
+
+def test_nchwc_friendly_prelu_and_pad_agree_with_the_plain_form():
+    """Converter version 2's PReLU (two 1x1 depthwise convs) and channel padding (a 1x1
+    identity conv) give version 1's element-wise graph's values, and leave no Pad or Neg for
+    onnxruntime's layout pass to stop at."""
+    pytest.importorskip("tflite")
+    pytest.importorskip("onnx")
+    from handtex.assets.tflite_onnx import OutputSpec, convert_tflite
+
+    rng = np.random.default_rng(7)
+    m = TinyTFLite()
+    out = _prelu_channel_pad_case(m, rng)
+    data = m.finish([0], [out])
+    spec = [OutputSpec(f"t{out}", "y", ("B", 6, 5, 8), "")]
+    plain = convert_tflite(data, spec, nchwc_friendly=False)
+    friendly = convert_tflite(data, spec)
+    ops = {n.op_type for n in friendly.graph.node}
+    assert not ops & {"Pad", "Neg", "Sub"}, ops
+    assert {"Pad", "Neg"} <= {n.op_type for n in plain.graph.node}
+    images = rng.integers(0, 256, (4, 6, 5, 3), dtype=np.uint8)
+    (a,) = bm.onnx_session(plain.SerializeToString()).run(None, {"image": images})
+    (b,) = bm.onnx_session(friendly.SerializeToString()).run(None, {"image": images})
+    np.testing.assert_allclose(b, a, rtol=1e-6, atol=1e-6)
+    assert (a[..., :2] == 0).all() and (a[..., -3:] == 0).all()  # the padded channels

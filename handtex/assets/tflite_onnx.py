@@ -13,9 +13,11 @@ scaled to the model's float range and transposed to NCHW once; every 4D tensor t
 NCHW, and the layout-sensitive ops are remapped explicitly (PAD paddings, CONCATENATION and
 MEAN axes, PRELU/ADD constants) or see the tensor transposed back to NHWC first (RESHAPE,
 FULLY_CONNECTED, graph outputs), so every non-4D tensor and every output has TFLite's
-layout. TF's SAME padding is written as explicit, possibly asymmetric pads
-(`same_padding`). The batch is the symbolic dimension `B`: reshapes take it from their input
-(-1 or 0), so one call runs several crops.
+layout. PRELU and channel PADs are written as 1x1 convolutions that onnxruntime's CPU
+provider keeps in its own blocked layout (NCHWc), as it keeps the convolutions around them.
+TF's SAME padding is written as explicit, possibly asymmetric pads (`same_padding`). The
+batch is the symbolic dimension `B`: reshapes take it from their input (-1 or 0), so one
+call runs several crops.
 """
 
 from __future__ import annotations
@@ -28,7 +30,8 @@ import numpy as np
 from handtex.onnx_format import ONNX_IR_VERSION, ONNX_OPSET
 
 CONVERTER_NAME = "handtex.assets.tflite_onnx"
-CONVERTER_VERSION = "1"
+# 2: PReLU and channel padding written to stay in onnxruntime's NCHWc layout (convert_prelu).
+CONVERTER_VERSION = "2"
 NHWC_TO_NCHW = (0, 3, 1, 2)
 NCHW_TO_NHWC = (0, 2, 3, 1)
 # An NHWC axis -> the same axis of the NCHW tensor.
@@ -85,7 +88,7 @@ def _op_names() -> dict[int, str]:
 class _Converter:
     """One conversion: the TFLite subgraph 0 walked in order, ONNX nodes appended."""
 
-    def __init__(self, tflite_bytes: bytes):
+    def __init__(self, tflite_bytes: bytes, nchwc_friendly: bool = True):
         import tflite
 
         self.tfl = tflite
@@ -102,6 +105,7 @@ class _Converter:
         self.layout: dict[int, str] = {}  # tensor index -> "NCHW" or "NHWC" (TFLite's)
         self._cache: dict[tuple, str] = {}
         self._counter = 0
+        self.nchwc_friendly = nchwc_friendly
 
     # -- tensors -------------------------------------------------------------------------
     def shape(self, t: int) -> list[int]:
@@ -309,8 +313,26 @@ class _Converter:
 
     def convert_prelu(self, op) -> None:
         x, alpha = (int(i) for i in op.InputsAsNumpy())
-        slope = self.aligned_const(alpha, len(self.shape(x)), "NCHW")
         x_name = self.value(x, "NCHW")
+        per_channel = self.per_channel(alpha, x)
+        if self.nchwc_friendly and per_channel is not None:
+            # prelu(x) = x + (1 - slope) * relu(-x), written as two 1x1 depthwise convolutions
+            # (weights -1, then 1 - slope) and an Add: onnxruntime's CPU provider keeps all
+            # three in its blocked NCHWc layout (the Relu and the Add fuse into the convs),
+            # where the Relu/Neg/Mul/Sub form below made it convert the tensor out of NCHWc
+            # and back around every PReLU (74 reorder nodes in the palm detector, 17 now).
+            # Exact for x >= 0; for x < 0 float rounding only (bench/results/networks.md).
+            channels = len(per_channel)
+            negate = self.add_initializer(np.full((channels, 1, 1, 1), -1.0, np.float32), "neg")
+            gain = self.add_initializer(
+                (1.0 - per_channel).reshape(channels, 1, 1, 1).astype(np.float32), "prelu"
+            )
+            conv = {"kernel_shape": [1, 1], "group": channels}
+            negative = self.node("Relu", [self.node("Conv", [x_name, negate], **conv)])
+            out = self.node("Add", [self.node("Conv", [negative, gain], **conv), x_name])
+            self.finish(op, out, "NCHW")
+            return
+        slope = self.aligned_const(alpha, len(self.shape(x)), "NCHW")
         # relu(x) - slope * relu(-x): bit-identical to PRelu (negation is exact, one of the two
         # terms is 0), and on onnxruntime's CPU provider much faster: its PRelu with a
         # per-channel slope was 40 % of the palm detector's time.
@@ -319,9 +341,39 @@ class _Converter:
         out = self.node("Sub", [positive, self.node("Mul", [negative, slope])])
         self.finish(op, out, "NCHW")
 
+    def per_channel(self, const: int, x: int) -> np.ndarray | None:
+        """A constant that varies only along the channels of 4D NHWC activation x, as its
+        (C,) vector; None for any other shape (or when x is not 4D)."""
+        value = self.const(const)
+        shape = self.shape(x)
+        if value is None or len(shape) != 4 or value.ndim > 4:
+            return None
+        full = value.reshape((1,) * (4 - value.ndim) + value.shape)
+        if full.shape[:3] != (1, 1, 1) or full.shape[3] not in (1, shape[3]):
+            return None
+        return np.broadcast_to(full.reshape(-1), (shape[3],)).astype(np.float64)
+
     def convert_pad(self, op) -> None:
         x, paddings = (int(i) for i in op.InputsAsNumpy()[:2])
         pads = np.asarray(self.const(paddings), dtype=np.int64)  # [rank, 2] NHWC order
+        if (
+            self.nchwc_friendly
+            and len(self.shape(x)) == 4
+            and not pads[:3].any()
+            and (pads[3] >= 0).all()
+        ):
+            # Zero channels added to a residual (the palm detector's downsampling blocks):
+            # a 1x1 convolution with identity weights between zero rows gives the same
+            # tensor exactly (x * 1 plus zeros), and onnxruntime keeps it in NCHWc, where a Pad
+            # node has it convert the tensor out of that layout and back.
+            before, after = (int(p) for p in pads[3])
+            channels = self.shape(x)[3]
+            weights = np.zeros((before + channels + after, channels, 1, 1), np.float32)
+            weights[before + np.arange(channels), np.arange(channels)] = 1.0
+            w = self.add_initializer(weights, "padw")
+            out = self.node("Conv", [self.value(x, "NCHW"), w], kernel_shape=[1, 1])
+            self.finish(op, out, "NCHW")
+            return
         if len(self.shape(x)) == 4:
             pads = pads[list(NHWC_TO_NCHW)]
         pads_name = self.add_initializer(np.concatenate([pads[:, 0], pads[:, 1]]), "pads")
@@ -512,6 +564,7 @@ def convert_tflite(
     input_range: tuple[float, float] = (0.0, 1.0),
     graph_name: str = "converted",
     metadata: dict[str, str] | None = None,
+    nchwc_friendly: bool = True,
 ):
     """Convert a float TFLite image model to an `onnx.ModelProto` with a uint8 input.
 
@@ -523,13 +576,16 @@ def convert_tflite(
         input_range: the float range the model expects: pixel p becomes
             lo + p * (hi - lo) / 255, as MediaPipe's ImageToTensorCalculator maps it.
         metadata: written as the model's `metadata_props`.
+        nchwc_friendly: write PReLU and channel padding as ops that onnxruntime's CPU
+            provider keeps in its NCHWc layout (converter version 2); False gives version
+            1's graph, for measuring the difference.
     Returns:
         onnx.ModelProto, opset 17, fp32 weights, batch dimension "B"; `onnx.checker`-clean.
     """
     import onnx
     from onnx import TensorProto, helper
 
-    conv = _Converter(tflite_bytes)
+    conv = _Converter(tflite_bytes, nchwc_friendly)
     g = conv.g
     if g.InputsLength() != 1:
         raise UnsupportedTFLite("exactly one image input is supported")

@@ -7,7 +7,8 @@ model folder, and MediaPipe's palm detector and landmark network (the front end)
 size, focal length, texture size, hand asset name and hash), loads that hand asset and
 refuses to serve if the asset's hash or vertex count differ from what the regressor was
 exported with (the mesh would be garbage). Sessions are CPU, `ORT_ENABLE_ALL`, `threads`
-intra-op threads; `InferenceSession.run` is thread-safe, so one `Models` serves concurrent
+intra-op threads, the optimised graphs optionally cached on disk (`onnx_session`);
+`InferenceSession.run` is thread-safe, so one `Models` serves concurrent
 requests. `warm_up()` runs each graph once so the first request does not pay for
 onnxruntime's lazy initialisation.
 
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -87,13 +89,16 @@ class ModelFile:
         }
 
 
-def _session(path: Path, threads: int | None, hint: str | None = None):
+def session_options(threads: int | None):
+    """The options every HandTex session runs with (CPU provider)."""
     import onnxruntime as ort
 
     opts = ort.SessionOptions()
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     if threads:
         opts.intra_op_num_threads = threads
+    # One request's graphs run one after another and each graph is a chain (no branches worth
+    # running in parallel), so inter-op threads would only wait; the cores go to intra-op.
     opts.inter_op_num_threads = 1
     opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     # A request runs four sessions one after another; a session's pool threads that spin-wait
@@ -101,11 +106,76 @@ def _session(path: Path, threads: int | None, hint: str | None = None):
     # 87 ms on 2 cores without spinning, the regressor alone 36 -> 24 ms).
     opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
     opts.log_severity_level = 3  # unused-initializer notices are the exporter's, not ours
+    return opts
+
+
+def _cpu_key() -> str:
+    """What an ORT_ENABLE_ALL graph depends on besides the model: onnxruntime's version and
+    the CPU (its NCHWc blocking and kernels follow the instruction set)."""
+    import hashlib
+    import platform
+
+    import onnxruntime as ort
+
     try:
-        return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        cpu = "".join(
+            line
+            for line in Path("/proc/cpuinfo").read_text().splitlines()
+            if line.startswith(("model name", "flags"))
+        )
+    except OSError:
+        cpu = platform.processor()
+    text = f"{ort.__version__}|{platform.machine()}|{cpu}"
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def cached_graph_path(path: Path, cache_dir: Path) -> Path:
+    """Where the optimised graph of `path` is cached: keyed by the model's content, the
+    onnxruntime version and the CPU, so a changed model or machine never reads a stale one."""
+    return Path(cache_dir) / f"{path.stem}.{file_sha256(path)[:16]}.{_cpu_key()}.ort.onnx"
+
+
+def onnx_session(
+    path: Path, threads: int | None, hint: str | None = None, cache_dir: Path | None = None
+):
+    """An onnxruntime CPU session on `path` with `session_options(threads)`.
+
+    With `cache_dir`, the graph onnxruntime optimises (ORT_ENABLE_ALL: constant folding,
+    fusions, the NCHWc layout) is saved there on the first load and later loads open the
+    saved graph with the optimiser off: the same nodes, without the optimiser's start-up cost
+    (bench/results/ort_cache.md). The saved graph is specific to this onnxruntime and CPU
+    (`cached_graph_path`), which is why it is a cache and not a committed file.
+
+    Raises:
+        ModelError: onnxruntime cannot load the file (the message ends with `hint`).
+    """
+    import onnxruntime as ort
+
+    opts = session_options(threads)
+    source = Path(path)
+    if cache_dir is not None:
+        cached = cached_graph_path(source, cache_dir)
+        if cached.is_file():
+            opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
+            source = cached
+        else:
+            Path(cache_dir).mkdir(parents=True, exist_ok=True)
+            # written under a temporary name and renamed, so a concurrent start never reads
+            # a half-written graph
+            partial = cached.with_suffix(f".{os.getpid()}.partial")
+            opts.optimized_model_filepath = str(partial)
+    try:
+        session = ort.InferenceSession(str(source), opts, providers=["CPUExecutionProvider"])
     except Exception as err:  # noqa: BLE001 - onnxruntime raises its own exception types
-        why = f"{path}: onnxruntime cannot load it ({err}); {hint or EXPORT_HINT}"
+        why = f"{source}: onnxruntime cannot load it ({err}); {hint or EXPORT_HINT}"
         raise ModelError(why) from err
+    if cache_dir is not None and source == Path(path):
+        try:
+            os.replace(partial, cached)
+            log.info("cached the optimised graph of %s in %s", path, cached)
+        except OSError as err:  # a read-only cache: serve anyway, optimising at each start
+            log.warning("could not cache the optimised graph of %s: %s", path, err)
+    return session
 
 
 def _describe(path: Path, sess) -> ModelFile:
@@ -182,8 +252,11 @@ def default_frontend_dir(model_dir: Path) -> Path:
     return Path(__file__).resolve().parents[2] / "models" / "mediapipe"
 
 
-def load_frontend(frontend_dir: str | Path, threads: int | None = None) -> FrontEndModels:
-    """Open the palm detector and the landmark network in `frontend_dir`.
+def load_frontend(
+    frontend_dir: str | Path, threads: int | None = None, cache_dir: Path | None = None
+) -> FrontEndModels:
+    """Open the palm detector and the landmark network in `frontend_dir` (optimised graphs
+    cached in `cache_dir`, see `onnx_session`).
 
     Raises:
         ModelError: a file is missing or unreadable, or its metadata is not HandTex's.
@@ -193,7 +266,7 @@ def load_frontend(frontend_dir: str | Path, threads: int | None = None) -> Front
     missing = [str(p) for p in paths.values() if not p.is_file()]
     if missing:
         raise ModelError(f"missing front-end model(s): {', '.join(missing)}; {FRONTEND_HINT}")
-    sessions = {n: _session(p, threads, FRONTEND_HINT) for n, p in paths.items()}
+    sessions = {n: onnx_session(p, threads, FRONTEND_HINT, cache_dir) for n, p in paths.items()}
     files = {n: _describe(paths[n], sessions[n]) for n in paths}
     sizes = {}
     for name, outputs in ((PALM_FILE, PALM_OUTPUTS), (LANDMARK_FILE, LANDMARK_OUTPUTS)):
@@ -322,22 +395,27 @@ class Models:
 
 
 def load_models(
-    model_dir: str | Path, threads: int | None = None, frontend_dir: str | Path | None = None
+    model_dir: str | Path,
+    threads: int | None = None,
+    frontend_dir: str | Path | None = None,
+    cache_dir: str | Path | None = None,
 ) -> Models:
     """Open both graphs in `model_dir` and check that they fit together and fit the asset;
-    open the front end in `frontend_dir` (default: `default_frontend_dir(model_dir)`).
+    open the front end in `frontend_dir` (default: `default_frontend_dir(model_dir)`); with
+    `cache_dir`, every optimised graph is cached there (`onnx_session`).
 
     Raises:
         ModelError: a file is missing, unreadable, lacks HandTex metadata, or the models
             disagree with each other or with the hand asset.
     """
     model_dir = Path(model_dir)
+    cache_dir = Path(cache_dir) if cache_dir is not None else None
     paths = {name: model_dir / name for name in (REGRESSOR_FILE, COMPLETER_FILE)}
     missing = [str(p) for p in paths.values() if not p.is_file()]
     if missing:
         raise ModelError(f"missing model file(s): {', '.join(missing)}; {EXPORT_HINT}")
-    reg_sess = _session(paths[REGRESSOR_FILE], threads)
-    com_sess = _session(paths[COMPLETER_FILE], threads)
+    reg_sess = onnx_session(paths[REGRESSOR_FILE], threads, cache_dir=cache_dir)
+    com_sess = onnx_session(paths[COMPLETER_FILE], threads, cache_dir=cache_dir)
     reg = _describe(paths[REGRESSOR_FILE], reg_sess)
     com = _describe(paths[COMPLETER_FILE], com_sess)
     for file, kind in ((reg, "regressor"), (com, "texture_completer")):
@@ -370,7 +448,7 @@ def load_models(
     kp_sess, kp_file = None, None
     kp_path = model_dir / KEYPOINT_REGRESSOR_FILE
     if kp_path.is_file():  # optional: without it the fit starts from the landmarks alone
-        kp_sess = _session(kp_path, threads)
+        kp_sess = onnx_session(kp_path, threads, cache_dir=cache_dir)
         kp_file = _describe(kp_path, kp_sess)
         if _meta(kp_file, "asset_sha256") != asset.sha256:
             raise ModelError(
@@ -390,7 +468,7 @@ def load_models(
         focal_length=float(_meta(reg, "focal_length")),
         texture_size=texture,
         threads=threads,
-        frontend=load_frontend(frontend_dir or default_frontend_dir(model_dir), threads),
+        frontend=load_frontend(frontend_dir or default_frontend_dir(model_dir), threads, cache_dir),
         keypoint_session=kp_sess,
         keypoint_file=kp_file,
     )

@@ -54,6 +54,12 @@ class RuntimeSettings(BaseSettings):
     threads: int | None = Field(
         None, ge=1, description="onnxruntime intra-op threads per model (default: all cores)"
     )
+    ort_cache_dir: Path | None = Field(
+        None,
+        description="folder where onnxruntime's optimised graph of each model is saved on the "
+        "first start and read on later ones (a quicker start; keyed by model, onnxruntime "
+        "and CPU); unset: every start optimises the graphs again",
+    )
     concurrency: int = Field(
         2, ge=1, description="requests computed at once; the others wait their turn"
     )
@@ -100,7 +106,10 @@ def load_pipeline(
     """
     s = settings
     models = load_models(
-        model_dir or s.model_dir, threads or s.threads, frontend_dir or s.frontend_dir
+        model_dir or s.model_dir,
+        threads or s.threads,
+        frontend_dir or s.frontend_dir,
+        s.ort_cache_dir,
     )
     return Pipeline(
         models,
