@@ -100,7 +100,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.check:
         try:
             models = load_models(
-                settings.model_dir, settings.threads, settings.frontend_dir, settings.ort_cache_dir
+                settings.model_dir,
+                settings.threads,
+                settings.frontend_dir,
+                settings.ort_cache_dir,
+                settings.split_crops,
             )
             models.warm_up()
         except ModelError as err:

@@ -25,6 +25,7 @@ import json
 import logging
 import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -215,6 +216,10 @@ class FrontEndModels:
     landmark_file: ModelFile
     palm_size: int
     landmark_size: int
+    # Two one-thread sessions of the landmark network and the pool that runs them at once:
+    # a call with several crops runs as two halves side by side (`landmarks`).
+    landmark_halves: tuple = ()
+    _pool: ThreadPoolExecutor | None = None
 
     def palm(self, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(B, 192, 192, 3) uint8 letterboxed photos -> raw (B, 2016, 18) box regressors and
@@ -225,8 +230,24 @@ class FrontEndModels:
 
     def landmarks(self, images: np.ndarray) -> dict[str, np.ndarray]:
         """(B, 224, 224, 3) uint8 crops -> landmarks (B, 21, 3) crop pixels, presence (B,),
-        handedness (B,), world_landmarks (B, 21, 3) metres (float64)."""
-        outs = self.landmark_session.run(list(LANDMARK_OUTPUTS), {"image": images})
+        handedness (B,), world_landmarks (B, 21, 3) metres (float64).
+
+        With `landmark_halves`, B >= 2 crops run as two halves at once, one thread each: on
+        2 cores two small convolutions side by side keep both cores busier than one batched
+        call split op by op between two threads (bench/results/service.md, `split`)."""
+        names = list(LANDMARK_OUTPUTS)
+        if self.landmark_halves and len(images) >= 2:
+            k = (len(images) + 1) // 2
+            parts = [
+                self._pool.submit(session.run, names, {"image": part})
+                for session, part in zip(
+                    self.landmark_halves, (images[:k], images[k:]), strict=True
+                )
+            ]
+            halves = [p.result() for p in parts]
+            outs = [np.concatenate(pair) for pair in zip(*halves, strict=True)]
+        else:
+            outs = self.landmark_session.run(names, {"image": images})
         return {n: o.astype(np.float64) for n, o in zip(LANDMARK_OUTPUTS, outs, strict=True)}
 
     def warm_up(self) -> dict[str, float]:
@@ -234,6 +255,8 @@ class FrontEndModels:
         self.palm(np.zeros((1, self.palm_size, self.palm_size, 3), np.uint8))
         mid = time.perf_counter()
         self.landmarks(np.zeros((1, self.landmark_size, self.landmark_size, 3), np.uint8))
+        if self.landmark_halves:  # the two one-thread sessions allocate on their first call
+            self.landmarks(np.zeros((2, self.landmark_size, self.landmark_size, 3), np.uint8))
         end = time.perf_counter()
         return {"palm_detector": 1000 * (mid - start), "landmarks": 1000 * (end - mid)}
 
@@ -253,10 +276,15 @@ def default_frontend_dir(model_dir: Path) -> Path:
 
 
 def load_frontend(
-    frontend_dir: str | Path, threads: int | None = None, cache_dir: Path | None = None
+    frontend_dir: str | Path,
+    threads: int | None = None,
+    cache_dir: Path | None = None,
+    split_crops: bool = False,
 ) -> FrontEndModels:
     """Open the palm detector and the landmark network in `frontend_dir` (optimised graphs
-    cached in `cache_dir`, see `onnx_session`).
+    cached in `cache_dir`, see `onnx_session`); with `split_crops`, also two one-thread
+    landmark sessions that run the halves of a multi-crop call at once
+    (`FrontEndModels.landmarks`).
 
     Raises:
         ModelError: a file is missing or unreadable, or its metadata is not HandTex's.
@@ -285,6 +313,12 @@ def load_frontend(
                 f"{FRONTEND_HINT}"
             )
         sizes[name] = int(file.inputs["image"][1])
+    halves, pool = (), None
+    if split_crops:
+        halves = tuple(
+            onnx_session(paths[LANDMARK_FILE], 1, FRONTEND_HINT, cache_dir) for _ in range(2)
+        )
+        pool = ThreadPoolExecutor(2, thread_name_prefix="handtex-landmarks")
     return FrontEndModels(
         palm_session=sessions[PALM_FILE],
         landmark_session=sessions[LANDMARK_FILE],
@@ -292,6 +326,8 @@ def load_frontend(
         landmark_file=files[LANDMARK_FILE],
         palm_size=sizes[PALM_FILE],
         landmark_size=sizes[LANDMARK_FILE],
+        landmark_halves=halves,
+        _pool=pool,
     )
 
 
@@ -399,10 +435,12 @@ def load_models(
     threads: int | None = None,
     frontend_dir: str | Path | None = None,
     cache_dir: str | Path | None = None,
+    split_crops: bool = False,
 ) -> Models:
     """Open both graphs in `model_dir` and check that they fit together and fit the asset;
     open the front end in `frontend_dir` (default: `default_frontend_dir(model_dir)`); with
-    `cache_dir`, every optimised graph is cached there (`onnx_session`).
+    `cache_dir`, every optimised graph is cached there (`onnx_session`); `split_crops`: see
+    `load_frontend`.
 
     Raises:
         ModelError: a file is missing, unreadable, lacks HandTex metadata, or the models

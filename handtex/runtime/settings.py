@@ -60,6 +60,12 @@ class RuntimeSettings(BaseSettings):
         "first start and read on later ones (a quicker start; keyed by model, onnxruntime "
         "and CPU); unset: every start optimises the graphs again",
     )
+    split_crops: bool = Field(
+        False,
+        description="the landmark network runs a call of several crops (the given box's four "
+        "rotations, the second pass's plain and mirrored crop) as two halves at once on two "
+        "one-thread sessions instead of one batched call on `threads` threads",
+    )
     concurrency: int = Field(
         2, ge=1, description="requests computed at once; the others wait their turn"
     )
@@ -110,6 +116,7 @@ def load_pipeline(
         threads or s.threads,
         frontend_dir or s.frontend_dir,
         s.ort_cache_dir,
+        s.split_crops,
     )
     return Pipeline(
         models,
