@@ -51,6 +51,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--repeats", type=int, default=40, help="timed calls per method")
     parser.add_argument("--batch", type=int, nargs="+", default=[1, 4], help="crops per call (B)")
     parser.add_argument("--pause", type=float, default=0.01, help="seconds between two calls")
+    parser.add_argument(
+        "--startup",
+        type=int,
+        default=0,
+        help="also time load_models N times without and with the optimised-graph cache",
+    )
+    parser.add_argument("--model-dir", type=Path, default=ROOT / "models")
     parser.add_argument("--note", action="append", default=[], help="a note for the results")
     parser.add_argument("--output", default="networks", help="results file stem")
 
@@ -95,6 +102,32 @@ def split_runner(path: Path, threads: int):
         return [f.result() for f in futures]
 
     return run
+
+
+def time_startup(model_dir: Path, threads: int, repeats: int) -> dict:
+    """ms to open every model of `model_dir` (and the front end): optimised at each load
+    against read from a warm optimised-graph cache, interleaved."""
+    import tempfile
+
+    from handtex.runtime.models import load_models
+
+    with tempfile.TemporaryDirectory(prefix="handtex-ort-cache-") as cache:
+        load_models(model_dir, threads, cache_dir=cache)  # fills the cache
+        times: dict[str, list[float]] = {"optimised at load": [], "from the cache": []}
+        for r in range(repeats):
+            order = list(times)[r % 2 :] + list(times)[: r % 2]
+            for name in order:
+                start = time.perf_counter()
+                load_models(
+                    model_dir, threads, cache_dir=cache if name == "from the cache" else None
+                )
+                times[name].append(1000.0 * (time.perf_counter() - start))
+    out = {
+        k: {"p50_ms": round(float(np.median(v)), 1), "min_ms": round(min(v), 1)}
+        for k, v in times.items()
+    }
+    log.info("startup %s", out)
+    return out
 
 
 def run(args: argparse.Namespace) -> int:
@@ -149,6 +182,8 @@ def run(args: argparse.Namespace) -> int:
             }
             log.info("%s B=%d %s", model.name, b, {m: v["p50_ms"] for m, v in rows[b].items()})
         report["models"][model.name] = {"max_abs_diff_vs_litert": parity, "batches": rows}
+    if args.startup:
+        report["startup"] = time_startup(args.model_dir, args.threads, args.startup)
     report["machine"] = onnx_machine_info() | {
         "loadavg_before": load_before,
         "loadavg_after": load_average(),
@@ -187,6 +222,15 @@ def markdown(report: dict) -> str:
                     f"| {name} | {b} | {meth} | {t['p50_ms']} | {t['min_ms']} | "
                     f"{t['p50_ms_per_crop']} |"
                 )
+    if report.get("startup"):
+        lines += [
+            "",
+            "Opening every model of the service (`load_models`), ms:",
+            "",
+            "| | p50 | min |",
+            "|---|---|---|",
+        ]
+        lines += [f"| {k} | {v['p50_ms']} | {v['min_ms']} |" for k, v in report["startup"].items()]
     lines += ["", "Max |diff| against LiteRT on the parity inputs:", ""]
     for name, r in report["models"].items():
         for graph, diffs in r["max_abs_diff_vs_litert"].items():

@@ -144,7 +144,7 @@ def onnx_session(
     With `cache_dir`, the graph onnxruntime optimises (ORT_ENABLE_ALL: constant folding,
     fusions, the NCHWc layout) is saved there on the first load and later loads open the
     saved graph with the optimiser off: the same nodes, without the optimiser's start-up cost
-    (bench/results/ort_cache.md). The saved graph is specific to this onnxruntime and CPU
+    (bench/results/networks.md, startup). The saved graph is specific to this onnxruntime and CPU
     (`cached_graph_path`), which is why it is a cache and not a committed file.
 
     Raises:
