@@ -460,14 +460,14 @@ def _pool_pad_case(m: TinyTFLite, rng) -> int:
     return m.op("PAD", [a, pads], [1, 8, 5, 6], "PadOptions")
 
 
-def _resize_case(mode: str):
+def _resize_case(mode: str, out_hw=(9, 11)):
     def build(m: TinyTFLite, rng) -> int:
         x = m.tensor([1, 5, 6, 2])
         flags = {"AlignCorners": mode == "align_corners", "HalfPixelCenters": mode == "half"}
         return m.op(
             "RESIZE_BILINEAR",
-            [x, m.const(np.array([9, 11]))],
-            [1, 9, 11, 2],
+            [x, m.const(np.array(out_hw))],
+            [1, *out_hw, 2],
             "ResizeBilinearOptions",
             **flags,
         )
@@ -521,6 +521,8 @@ TINY_CASES = {
     "resize_align_corners": _resize_case("align_corners"),
     "resize_half_pixel": _resize_case("half"),
     "resize_asymmetric": _resize_case("asymmetric"),
+    "resize_half_pixel_x2_constant_scales": _resize_case("half", (10, 12)),
+    "resize_asymmetric_x2_x3_constant_scales": _resize_case("asymmetric", (10, 18)),
     "concat_channels_add_mul_reshape_dense": _concat_reshape_dense_case,
     "mean_hw_keepdims": _mean_case(True, [1, 2]),
     "mean_channels": _mean_case(False, [3]),

@@ -13,8 +13,9 @@ scaled to the model's float range and transposed to NCHW once; every 4D tensor t
 NCHW, and the layout-sensitive ops are remapped explicitly (PAD paddings, CONCATENATION and
 MEAN axes, PRELU/ADD constants) or see the tensor transposed back to NHWC first (RESHAPE,
 FULLY_CONNECTED, graph outputs), so every non-4D tensor and every output has TFLite's
-layout. PRELU and channel PADs are written as 1x1 convolutions that onnxruntime's CPU
-provider keeps in its own blocked layout (NCHWc), as it keeps the convolutions around them.
+layout. PRELU and channel PADs are written as 1x1 convolutions and integer resizes with
+constant scales, which onnxruntime's CPU provider keeps in its own blocked layout (NCHWc), as
+it keeps the convolutions around them.
 TF's SAME padding is written as explicit, possibly asymmetric pads (`same_padding`). The
 batch is the symbolic dimension `B`: reshapes take it from their input (-1 or 0), so one
 call runs several crops.
@@ -30,7 +31,7 @@ import numpy as np
 from handtex.onnx_format import ONNX_IR_VERSION, ONNX_OPSET
 
 CONVERTER_NAME = "handtex.assets.tflite_onnx"
-# 2: PReLU and channel padding written to stay in onnxruntime's NCHWc layout (convert_prelu).
+# 2: PReLU, channel padding and integer resizes written to stay in onnxruntime's NCHWc layout.
 CONVERTER_VERSION = "2"
 NHWC_TO_NCHW = (0, 3, 1, 2)
 NCHW_TO_NHWC = (0, 2, 3, 1)
@@ -320,7 +321,7 @@ class _Converter:
             # (weights -1, then 1 - slope) and an Add: onnxruntime's CPU provider keeps all
             # three in its blocked NCHWc layout (the Relu and the Add fuse into the convs),
             # where the Relu/Neg/Mul/Sub form below made it convert the tensor out of NCHWc
-            # and back around every PReLU (74 reorder nodes in the palm detector, 17 now).
+            # and back around every PReLU (74 reorder nodes in the palm detector; 4 now).
             # Exact for x >= 0; for x < 0 float rounding only (bench/results/networks.md).
             channels = len(per_channel)
             negate = self.add_initializer(np.full((channels, 1, 1, 1), -1.0, np.float32), "neg")
@@ -391,13 +392,22 @@ class _Converter:
         else:
             mode = "asymmetric"
         x_name = self.value(x, "NCHW")
-        # sizes = [B, C] of the input + the constant [H, W]: the batch stays symbolic.
-        shape = self.node("Shape", [x_name], end=2)
-        hw = self.add_initializer(np.asarray(self.const(size), dtype=np.int64), "hw")
-        sizes = self.node("Concat", [shape, hw], axis=0)
+        in_hw = np.asarray(self.shape(x)[1:3], dtype=np.int64)
+        out_hw = np.asarray(self.const(size), dtype=np.int64)
+        if self.nchwc_friendly and (out_hw % in_hw == 0).all():
+            # An integer zoom as constant scales: the same sampling grid as the sizes below
+            # (out = in * scale exactly), and onnxruntime runs a Resize with constant scales
+            # in NCHWc (its Upsample), where sizes computed from Shape keep it in NCHW.
+            scales = np.concatenate([[1.0, 1.0], out_hw // in_hw]).astype(np.float32)
+            inputs = [x_name, "", self.add_initializer(scales, "scales")]
+        else:
+            # sizes = [B, C] of the input + the constant [H, W]: the batch stays symbolic.
+            shape = self.node("Shape", [x_name], end=2)
+            hw = self.add_initializer(out_hw, "hw")
+            inputs = [x_name, "", "", self.node("Concat", [shape, hw], axis=0)]
         out = self.node(
             "Resize",
-            [x_name, "", "", sizes],
+            inputs,
             mode="linear",
             coordinate_transformation_mode=mode,
         )
@@ -576,9 +586,9 @@ def convert_tflite(
         input_range: the float range the model expects: pixel p becomes
             lo + p * (hi - lo) / 255, as MediaPipe's ImageToTensorCalculator maps it.
         metadata: written as the model's `metadata_props`.
-        nchwc_friendly: write PReLU and channel padding as ops that onnxruntime's CPU
-            provider keeps in its NCHWc layout (converter version 2); False gives version
-            1's graph, for measuring the difference.
+        nchwc_friendly: write PReLU, channel padding and integer resizes as ops that
+            onnxruntime's CPU provider keeps in its NCHWc layout (converter version 2); False
+            gives version 1's graph, for measuring the difference.
     Returns:
         onnx.ModelProto, opset 17, fp32 weights, batch dimension "B"; `onnx.checker`-clean.
     """
