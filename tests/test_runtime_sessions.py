@@ -44,6 +44,13 @@ def test_cached_graph_is_written_once_then_read_with_the_same_outputs(tmp_path):
     assert meta["handtex.model"] == "palm_detection_full"
 
 
+def test_an_unwritable_cache_still_gives_a_session(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    session = onnx_session(MODELS / PALM_FILE, 1, cache_dir=blocker / "cache")
+    assert session.get_inputs()[0].name == "image"
+
+
 def test_cache_key_follows_the_model_content(tmp_path):
     a = tmp_path / "a.onnx"
     a.write_bytes((MODELS / PALM_FILE).read_bytes())

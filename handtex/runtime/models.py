@@ -153,28 +153,31 @@ def onnx_session(
     import onnxruntime as ort
 
     opts = session_options(threads)
-    source = Path(path)
+    source, partial = Path(path), None
     if cache_dir is not None:
         cached = cached_graph_path(source, cache_dir)
         if cached.is_file():
             opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
             source = cached
         else:
-            Path(cache_dir).mkdir(parents=True, exist_ok=True)
-            # written under a temporary name and renamed, so a concurrent start never reads
-            # a half-written graph
-            partial = cached.with_suffix(f".{os.getpid()}.partial")
-            opts.optimized_model_filepath = str(partial)
+            try:
+                Path(cache_dir).mkdir(parents=True, exist_ok=True)
+                # written under a temporary name and renamed, so a concurrent start never
+                # reads a half-written graph
+                partial = cached.with_suffix(f".{os.getpid()}.partial")
+                opts.optimized_model_filepath = str(partial)
+            except OSError as err:  # an unwritable cache: serve anyway, optimising each start
+                log.warning("no optimised-graph cache in %s: %s", cache_dir, err)
     try:
         session = ort.InferenceSession(str(source), opts, providers=["CPUExecutionProvider"])
     except Exception as err:  # noqa: BLE001 - onnxruntime raises its own exception types
         why = f"{source}: onnxruntime cannot load it ({err}); {hint or EXPORT_HINT}"
         raise ModelError(why) from err
-    if cache_dir is not None and source == Path(path):
+    if partial is not None:
         try:
             os.replace(partial, cached)
             log.info("cached the optimised graph of %s in %s", path, cached)
-        except OSError as err:  # a read-only cache: serve anyway, optimising at each start
+        except OSError as err:
             log.warning("could not cache the optimised graph of %s: %s", path, err)
     return session
 
