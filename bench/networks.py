@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import shlex
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -188,7 +189,7 @@ def run(args: argparse.Namespace) -> int:
         "loadavg_before": load_before,
         "loadavg_after": load_average(),
     }
-    report["command"] = "python -m bench networks " + " ".join(sys.argv[2:])
+    report["command"] = "python -m bench networks " + shlex.join(sys.argv[2:])
     report["notes"] = args.note
     out = RESULTS / f"{args.output}.json"
     out.write_text(json.dumps(report, indent=2) + "\n")

@@ -34,6 +34,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import shlex
 import statistics
 import subprocess
 import sys
@@ -364,7 +365,7 @@ def run(args: argparse.Namespace) -> int:
         }
     result = {
         "machine": machine_info() | {"loadavg_before": load_before},
-        "command": "python -m bench service " + " ".join(sys.argv[2:]),
+        "command": "python -m bench service " + shlex.join(sys.argv[2:]),
         "photos": str(args.photos),
         "dev_photos": len(dev_names),
         "dev_photos_with_box": len(box_names),
