@@ -127,7 +127,7 @@ class Photo:
 
 def photos_of(folder: Path) -> list[Photo]:
     """The folder's photos (INDEX.json order) and the committed single photo at the end."""
-    from bench.service import PHOTO, PHOTO_META
+    from bench.live_server import PHOTO, PHOTO_META
     from handtex.runtime.real_photos import load_index
 
     try:
@@ -241,8 +241,8 @@ def summarise(samples: list[Sample], mediapipe: dict[str, float] | None) -> dict
 def run(args: argparse.Namespace) -> int:
     import httpx
 
+    from bench.live_server import LiveServer, server_timings
     from bench.machine import load_average, machine_info
-    from bench.service import LiveServer, server_timings
 
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     logging.getLogger("httpx").setLevel(logging.WARNING)  # one line per request otherwise
