@@ -235,9 +235,10 @@ class FrontEndModels:
         """(B, 224, 224, 3) uint8 crops -> landmarks (B, 21, 3) crop pixels, presence (B,),
         handedness (B,), world_landmarks (B, 21, 3) metres (float64).
 
-        With `landmark_halves`, B >= 2 crops run as two halves at once, one thread each: on
-        2 cores two small convolutions side by side keep both cores busier than one batched
-        call split op by op between two threads (bench/results/service.md, `split`)."""
+        With `landmark_halves`, B >= 2 crops run as two halves at once, one thread each
+        instead of one batched call split op by op between two threads: 10 % faster per call
+        at B = 4 alone, no measurable change inside /reconstruct on a shared 2-core machine
+        (bench/results/issue25.md), hence off by default."""
         names = list(LANDMARK_OUTPUTS)
         if self.landmark_halves and len(images) >= 2:
             k = (len(images) + 1) // 2
