@@ -1,5 +1,11 @@
 """The HTTP service end to end: latency, throughput and where /reconstruct's time goes.
 
+Two modes. With `--photos DIR` (bench/service_photos.py): /reconstruct on a folder of real
+photos, with and without boxes, include=none and include=texture,overlay, beside MediaPipe
+Hands on the same photos in the same run, with the committed photo as a second line; writes
+bench/results/service.{json,md}. Without it, the load test below on the committed photo
+(writes bench/results/service_load.{json,md}).
+
 Starts `python -m service` in a subprocess (torch blocked, as users run it) on a free port
 of 127.0.0.1 with the models of `--model-dir`, then, for each endpoint and each client count
 in `--clients`, sends `--requests` requests from that many concurrent clients (threads, one
@@ -12,7 +18,7 @@ ends when the whole response has arrived (the client's own parsing of it is not 
 The server's own stage timings (its `Server-Timing` header, the same as the body's
 `timings_ms`, the JSON's encoding included) give the share of /reconstruct time spent
 outside the ONNX models and the fit (at one client, so no queueing is counted). Writes
-bench/results/service.json and a table in service.md beside it.
+bench/results/service_load.json and a table in service_load.md beside it.
 
 Clients and server share the CPU: on a 2-core machine the client threads take a little of
 it, so these are lower bounds of what the server alone would do.
@@ -22,130 +28,33 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import socket
 import statistics
-import subprocess
 import sys
-import tempfile
 import threading
 import time
 from pathlib import Path
 
 import numpy as np
 
+from bench.live_server import BLOCK_TORCH, PHOTO, PHOTO_META, LiveServer, free_port, server_timings
+
+# The live server moved to bench.live_server (bench.service_photos needs it too, and imports
+# nothing of this module); the tests and older scripts still import it from here.
+__all__ = ["BLOCK_TORCH", "LiveServer", "add_arguments", "free_port", "run", "server_timings"]
+
 RESULTS = Path(__file__).resolve().parent / "results"
 ROOT = Path(__file__).resolve().parents[1]
-PHOTO = ROOT / "tests" / "data" / "hand.jpg"
-PHOTO_META = ROOT / "tests" / "data" / "hand.json"
 ONNX_STAGES = ("regressor", "completer", "palm_detector", "landmark_network", "keypoint_regressor")
 MODEL_STAGES = (*ONNX_STAGES, "fit")  # the models and the fitting: the issue's "inside" share
 # The method's own numpy image work on the fitted mesh (rasterizing it, back-projecting the
 # photo into UV, keeping the seen texels, drawing the overlay): outside the models, but not
 # glue. The rest (decode, encode, crops, queueing) is the I/O share.
 RENDER_STAGES = ("rasterize", "back_project", "keep_observed", "overlay")
-# The service process, with torch made unimportable: a stray import fails loudly. A finder
-# that refuses it, not sys.modules["torch"] = None, which breaks scipy's "is this a torch
-# array?" probes (they look torch up in sys.modules).
-BLOCK_TORCH = """
-import sys
-class _NoTorch:
-    def find_spec(self, name, path=None, target=None):
-        if name == "torch" or name.startswith("torch."):
-            raise ImportError(f"{name} is blocked: the service must not import torch")
-sys.meta_path.insert(0, _NoTorch())
-"""
-BOOT = BLOCK_TORCH + "from service.__main__ import main\nsys.exit(main())\n"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class LiveServer:
-    """`python -m service` in a subprocess on 127.0.0.1, ready when the context is entered.
-
-    Attributes:
-        url: base URL; process: the Popen; log: its stdout+stderr file.
-    """
-
-    def __init__(
-        self, model_dir: str | Path, env: dict[str, str] | None = None, ready_timeout: float = 120.0
-    ):
-        self.model_dir = Path(model_dir)
-        self.extra_env = env or {}
-        self.ready_timeout = ready_timeout
-        self.port = free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        self.process: subprocess.Popen | None = None
-        self._log = tempfile.NamedTemporaryFile("w+", prefix="handtex-serve-", suffix=".log")
-
-    def __enter__(self) -> LiveServer:
-        env = {
-            **os.environ,
-            "HANDTEX_MODEL_DIR": str(self.model_dir),
-            "HANDTEX_HOST": "127.0.0.1",
-            "HANDTEX_PORT": str(self.port),
-            "HANDTEX_LOG_LEVEL": "warning",
-            **self.extra_env,
-        }
-        self.process = subprocess.Popen(
-            [sys.executable, "-c", BOOT],
-            env=env,
-            cwd=ROOT,
-            stdout=self._log,
-            stderr=subprocess.STDOUT,
-        )
-        try:
-            self.wait_ready()
-        except BaseException:
-            self.stop()
-            raise
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
-    def wait_ready(self) -> None:
-        import httpx
-
-        deadline = time.monotonic() + self.ready_timeout
-        while time.monotonic() < deadline:
-            if self.process.poll() is not None:
-                raise RuntimeError(f"service exited ({self.process.returncode}):\n{self.log()}")
-            try:
-                if httpx.get(self.url + "/readyz", timeout=2).status_code == 200:
-                    return
-            except httpx.HTTPError:
-                pass
-            time.sleep(0.1)
-        raise TimeoutError(f"service not ready after {self.ready_timeout} s:\n{self.log()}")
-
-    def log(self) -> str:
-        self._log.flush()
-        return Path(self._log.name).read_text()[-4000:]
-
-    def rss_bytes(self) -> int:
-        """Resident memory of the server process (Linux /proc)."""
-        for line in Path(f"/proc/{self.process.pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) * 1024
-        raise RuntimeError("no VmRSS")
-
-    def stop(self) -> None:
-        if self.process is not None and self.process.poll() is None:
-            self.process.terminate()
-            try:
-                self.process.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait()
-        self._log.close()
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from bench import service_photos
+
     parser.add_argument(
         "--model-dir",
         type=Path,
@@ -173,24 +82,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--output",
         type=Path,
-        default=RESULTS / "service.json",
-        help="JSON file to write (and a .md beside it)",
+        default=None,
+        help="JSON file to write (and a .md beside it); default bench/results/service.json "
+        "with --photos, else bench/results/service_load.json",
     )
+    service_photos.add_arguments(parser)
 
 
 def _percentile(values: list[float], q: float) -> float:
     return round(float(np.percentile(values, q)), 2)
-
-
-def server_timings(response) -> dict[str, float]:
-    """The `Server-Timing` header (name;dur=ms, ...) as {stage: ms}: the same stages as the
-    body's `timings_ms`, read without parsing a half-megabyte JSON body on the client."""
-    stages = {}
-    for item in response.headers.get("server-timing", "").split(","):
-        name, _, duration = item.strip().partition(";dur=")
-        if name and duration:
-            stages[name] = float(duration)
-    return stages
 
 
 def run_clients(send, clients: int, requests: int, warmup: int) -> dict:
@@ -262,6 +162,13 @@ def run_clients(send, clients: int, requests: int, warmup: int) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     from bench.machine import machine_info
+
+    if args.photos is not None:
+        from bench import service_photos
+
+        args.output = args.output or RESULTS / "service.json"
+        return service_photos.run(args)
+    args.output = args.output or RESULTS / "service_load.json"
 
     for name in ("regressor.onnx", "texture_completer.onnx"):
         if not (args.model_dir / name).is_file():

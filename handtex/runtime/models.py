@@ -7,7 +7,8 @@ model folder, and MediaPipe's palm detector and landmark network (the front end)
 size, focal length, texture size, hand asset name and hash), loads that hand asset and
 refuses to serve if the asset's hash or vertex count differ from what the regressor was
 exported with (the mesh would be garbage). Sessions are CPU, `ORT_ENABLE_ALL`, `threads`
-intra-op threads; `InferenceSession.run` is thread-safe, so one `Models` serves concurrent
+intra-op threads, the optimised graphs optionally cached on disk (`onnx_session`);
+`InferenceSession.run` is thread-safe, so one `Models` serves concurrent
 requests. `warm_up()` runs each graph once so the first request does not pay for
 onnxruntime's lazy initialisation.
 
@@ -22,7 +23,9 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -87,13 +90,16 @@ class ModelFile:
         }
 
 
-def _session(path: Path, threads: int | None, hint: str | None = None):
+def session_options(threads: int | None):
+    """The options every HandTex session runs with (CPU provider)."""
     import onnxruntime as ort
 
     opts = ort.SessionOptions()
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     if threads:
         opts.intra_op_num_threads = threads
+    # One request's graphs run one after another and each graph is a chain (no branches worth
+    # running in parallel), so inter-op threads would only wait; the cores go to intra-op.
     opts.inter_op_num_threads = 1
     opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     # A request runs four sessions one after another; a session's pool threads that spin-wait
@@ -101,11 +107,79 @@ def _session(path: Path, threads: int | None, hint: str | None = None):
     # 87 ms on 2 cores without spinning, the regressor alone 36 -> 24 ms).
     opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
     opts.log_severity_level = 3  # unused-initializer notices are the exporter's, not ours
+    return opts
+
+
+def _cpu_key() -> str:
+    """What an ORT_ENABLE_ALL graph depends on besides the model: onnxruntime's version and
+    the CPU (its NCHWc blocking and kernels follow the instruction set)."""
+    import hashlib
+    import platform
+
+    import onnxruntime as ort
+
     try:
-        return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        cpu = "".join(
+            line
+            for line in Path("/proc/cpuinfo").read_text().splitlines()
+            if line.startswith(("model name", "flags"))
+        )
+    except OSError:
+        cpu = platform.processor()
+    text = f"{ort.__version__}|{platform.machine()}|{cpu}"
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def cached_graph_path(path: Path, cache_dir: Path) -> Path:
+    """Where the optimised graph of `path` is cached: keyed by the model's content, the
+    onnxruntime version and the CPU, so a changed model or machine never reads a stale one."""
+    return Path(cache_dir) / f"{path.stem}.{file_sha256(path)[:16]}.{_cpu_key()}.ort.onnx"
+
+
+def onnx_session(
+    path: Path, threads: int | None, hint: str | None = None, cache_dir: Path | None = None
+):
+    """An onnxruntime CPU session on `path` with `session_options(threads)`.
+
+    With `cache_dir`, the graph onnxruntime optimises (ORT_ENABLE_ALL: constant folding,
+    fusions, the NCHWc layout) is saved there on the first load and later loads open the
+    saved graph with the optimiser off: the same nodes, without the optimiser's start-up cost
+    (bench/results/networks.md, startup). The saved graph is specific to this onnxruntime and CPU
+    (`cached_graph_path`), which is why it is a cache and not a committed file.
+
+    Raises:
+        ModelError: onnxruntime cannot load the file (the message ends with `hint`).
+    """
+    import onnxruntime as ort
+
+    opts = session_options(threads)
+    source, partial = Path(path), None
+    if cache_dir is not None:
+        cached = cached_graph_path(source, cache_dir)
+        if cached.is_file():
+            opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
+            source = cached
+        else:
+            try:
+                Path(cache_dir).mkdir(parents=True, exist_ok=True)
+                # written under a temporary name and renamed, so a concurrent start never
+                # reads a half-written graph
+                partial = cached.with_suffix(f".{os.getpid()}.partial")
+                opts.optimized_model_filepath = str(partial)
+            except OSError as err:  # an unwritable cache: serve anyway, optimising each start
+                log.warning("no optimised-graph cache in %s: %s", cache_dir, err)
+    try:
+        session = ort.InferenceSession(str(source), opts, providers=["CPUExecutionProvider"])
     except Exception as err:  # noqa: BLE001 - onnxruntime raises its own exception types
-        why = f"{path}: onnxruntime cannot load it ({err}); {hint or EXPORT_HINT}"
+        why = f"{source}: onnxruntime cannot load it ({err}); {hint or EXPORT_HINT}"
         raise ModelError(why) from err
+    if partial is not None:
+        try:
+            os.replace(partial, cached)
+            log.info("cached the optimised graph of %s in %s", path, cached)
+        except OSError as err:
+            log.warning("could not cache the optimised graph of %s: %s", path, err)
+    return session
 
 
 def _describe(path: Path, sess) -> ModelFile:
@@ -145,6 +219,10 @@ class FrontEndModels:
     landmark_file: ModelFile
     palm_size: int
     landmark_size: int
+    # Two one-thread sessions of the landmark network and the pool that runs them at once:
+    # a call with several crops runs as two halves side by side (`landmarks`).
+    landmark_halves: tuple = ()
+    _pool: ThreadPoolExecutor | None = None
 
     def palm(self, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(B, 192, 192, 3) uint8 letterboxed photos -> raw (B, 2016, 18) box regressors and
@@ -155,8 +233,25 @@ class FrontEndModels:
 
     def landmarks(self, images: np.ndarray) -> dict[str, np.ndarray]:
         """(B, 224, 224, 3) uint8 crops -> landmarks (B, 21, 3) crop pixels, presence (B,),
-        handedness (B,), world_landmarks (B, 21, 3) metres (float64)."""
-        outs = self.landmark_session.run(list(LANDMARK_OUTPUTS), {"image": images})
+        handedness (B,), world_landmarks (B, 21, 3) metres (float64).
+
+        With `landmark_halves`, B >= 2 crops run as two halves at once, one thread each
+        instead of one batched call split op by op between two threads: 10 % faster per call
+        at B = 4 alone, no measurable change inside /reconstruct on a shared 2-core machine
+        (bench/results/issue25.md), hence off by default."""
+        names = list(LANDMARK_OUTPUTS)
+        if self.landmark_halves and len(images) >= 2:
+            k = (len(images) + 1) // 2
+            parts = [
+                self._pool.submit(session.run, names, {"image": part})
+                for session, part in zip(
+                    self.landmark_halves, (images[:k], images[k:]), strict=True
+                )
+            ]
+            halves = [p.result() for p in parts]
+            outs = [np.concatenate(pair) for pair in zip(*halves, strict=True)]
+        else:
+            outs = self.landmark_session.run(names, {"image": images})
         return {n: o.astype(np.float64) for n, o in zip(LANDMARK_OUTPUTS, outs, strict=True)}
 
     def warm_up(self) -> dict[str, float]:
@@ -164,6 +259,8 @@ class FrontEndModels:
         self.palm(np.zeros((1, self.palm_size, self.palm_size, 3), np.uint8))
         mid = time.perf_counter()
         self.landmarks(np.zeros((1, self.landmark_size, self.landmark_size, 3), np.uint8))
+        if self.landmark_halves:  # the two one-thread sessions allocate on their first call
+            self.landmarks(np.zeros((2, self.landmark_size, self.landmark_size, 3), np.uint8))
         end = time.perf_counter()
         return {"palm_detector": 1000 * (mid - start), "landmarks": 1000 * (end - mid)}
 
@@ -182,8 +279,16 @@ def default_frontend_dir(model_dir: Path) -> Path:
     return Path(__file__).resolve().parents[2] / "models" / "mediapipe"
 
 
-def load_frontend(frontend_dir: str | Path, threads: int | None = None) -> FrontEndModels:
-    """Open the palm detector and the landmark network in `frontend_dir`.
+def load_frontend(
+    frontend_dir: str | Path,
+    threads: int | None = None,
+    cache_dir: Path | None = None,
+    split_crops: bool = False,
+) -> FrontEndModels:
+    """Open the palm detector and the landmark network in `frontend_dir` (optimised graphs
+    cached in `cache_dir`, see `onnx_session`); with `split_crops`, also two one-thread
+    landmark sessions that run the halves of a multi-crop call at once
+    (`FrontEndModels.landmarks`).
 
     Raises:
         ModelError: a file is missing or unreadable, or its metadata is not HandTex's.
@@ -193,7 +298,7 @@ def load_frontend(frontend_dir: str | Path, threads: int | None = None) -> Front
     missing = [str(p) for p in paths.values() if not p.is_file()]
     if missing:
         raise ModelError(f"missing front-end model(s): {', '.join(missing)}; {FRONTEND_HINT}")
-    sessions = {n: _session(p, threads, FRONTEND_HINT) for n, p in paths.items()}
+    sessions = {n: onnx_session(p, threads, FRONTEND_HINT, cache_dir) for n, p in paths.items()}
     files = {n: _describe(paths[n], sessions[n]) for n in paths}
     sizes = {}
     for name, outputs in ((PALM_FILE, PALM_OUTPUTS), (LANDMARK_FILE, LANDMARK_OUTPUTS)):
@@ -212,6 +317,12 @@ def load_frontend(frontend_dir: str | Path, threads: int | None = None) -> Front
                 f"{FRONTEND_HINT}"
             )
         sizes[name] = int(file.inputs["image"][1])
+    halves, pool = (), None
+    if split_crops:
+        halves = tuple(
+            onnx_session(paths[LANDMARK_FILE], 1, FRONTEND_HINT, cache_dir) for _ in range(2)
+        )
+        pool = ThreadPoolExecutor(2, thread_name_prefix="handtex-landmarks")
     return FrontEndModels(
         palm_session=sessions[PALM_FILE],
         landmark_session=sessions[LANDMARK_FILE],
@@ -219,6 +330,8 @@ def load_frontend(frontend_dir: str | Path, threads: int | None = None) -> Front
         landmark_file=files[LANDMARK_FILE],
         palm_size=sizes[PALM_FILE],
         landmark_size=sizes[LANDMARK_FILE],
+        landmark_halves=halves,
+        _pool=pool,
     )
 
 
@@ -322,22 +435,29 @@ class Models:
 
 
 def load_models(
-    model_dir: str | Path, threads: int | None = None, frontend_dir: str | Path | None = None
+    model_dir: str | Path,
+    threads: int | None = None,
+    frontend_dir: str | Path | None = None,
+    cache_dir: str | Path | None = None,
+    split_crops: bool = False,
 ) -> Models:
     """Open both graphs in `model_dir` and check that they fit together and fit the asset;
-    open the front end in `frontend_dir` (default: `default_frontend_dir(model_dir)`).
+    open the front end in `frontend_dir` (default: `default_frontend_dir(model_dir)`); with
+    `cache_dir`, every optimised graph is cached there (`onnx_session`); `split_crops`: see
+    `load_frontend`.
 
     Raises:
         ModelError: a file is missing, unreadable, lacks HandTex metadata, or the models
             disagree with each other or with the hand asset.
     """
     model_dir = Path(model_dir)
+    cache_dir = Path(cache_dir) if cache_dir is not None else None
     paths = {name: model_dir / name for name in (REGRESSOR_FILE, COMPLETER_FILE)}
     missing = [str(p) for p in paths.values() if not p.is_file()]
     if missing:
         raise ModelError(f"missing model file(s): {', '.join(missing)}; {EXPORT_HINT}")
-    reg_sess = _session(paths[REGRESSOR_FILE], threads)
-    com_sess = _session(paths[COMPLETER_FILE], threads)
+    reg_sess = onnx_session(paths[REGRESSOR_FILE], threads, cache_dir=cache_dir)
+    com_sess = onnx_session(paths[COMPLETER_FILE], threads, cache_dir=cache_dir)
     reg = _describe(paths[REGRESSOR_FILE], reg_sess)
     com = _describe(paths[COMPLETER_FILE], com_sess)
     for file, kind in ((reg, "regressor"), (com, "texture_completer")):
@@ -370,7 +490,7 @@ def load_models(
     kp_sess, kp_file = None, None
     kp_path = model_dir / KEYPOINT_REGRESSOR_FILE
     if kp_path.is_file():  # optional: without it the fit starts from the landmarks alone
-        kp_sess = _session(kp_path, threads)
+        kp_sess = onnx_session(kp_path, threads, cache_dir=cache_dir)
         kp_file = _describe(kp_path, kp_sess)
         if _meta(kp_file, "asset_sha256") != asset.sha256:
             raise ModelError(
@@ -390,7 +510,7 @@ def load_models(
         focal_length=float(_meta(reg, "focal_length")),
         texture_size=texture,
         threads=threads,
-        frontend=load_frontend(frontend_dir or default_frontend_dir(model_dir), threads),
+        frontend=load_frontend(frontend_dir or default_frontend_dir(model_dir), threads, cache_dir),
         keypoint_session=kp_sess,
         keypoint_file=kp_file,
     )

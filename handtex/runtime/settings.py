@@ -55,6 +55,18 @@ class RuntimeSettings(BaseSettings):
     threads: int | None = Field(
         None, ge=1, description="onnxruntime intra-op threads per model (default: all cores)"
     )
+    ort_cache_dir: Path | None = Field(
+        None,
+        description="folder where onnxruntime's optimised graph of each model is saved on the "
+        "first start and read on later ones (a quicker start; keyed by model, onnxruntime "
+        "and CPU); unset: every start optimises the graphs again",
+    )
+    split_crops: bool = Field(
+        False,
+        description="the landmark network runs a call of several crops (the given box's four "
+        "rotations, the second pass's plain and mirrored crop) as two halves at once on two "
+        "one-thread sessions instead of one batched call on `threads` threads",
+    )
     concurrency: int = Field(
         2, ge=1, description="requests computed at once; the others wait their turn"
     )
@@ -108,7 +120,11 @@ def load_pipeline(
     """
     s = settings
     models = load_models(
-        model_dir or s.model_dir, threads or s.threads, frontend_dir or s.frontend_dir
+        model_dir or s.model_dir,
+        threads or s.threads,
+        frontend_dir or s.frontend_dir,
+        s.ort_cache_dir,
+        s.split_crops,
     )
     return Pipeline(
         models,
