@@ -29,20 +29,12 @@ from pathlib import Path
 
 import numpy as np
 
+from handtex.fit import kabsch
 from handtex.mirror import mirror_points
 
 FILE_NAME = "fit_correction.npz"
 PALM_KEYPOINTS = (0, 5, 9, 13, 17)  # wrist and the four finger MCPs: the rigid palm
 MIN_PRESENCE = 0.5  # crops less sure than this that they hold a hand are not fused
-
-
-def kabsch_rotation(source: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """Rotation R (3, 3) minimising |R (s - mean s) - (t - mean t)|^2 over points (N, 3)."""
-    s = source - source.mean(0)
-    t = target - target.mean(0)
-    u, _, vt = np.linalg.svd(t.T @ s)
-    d = np.sign(np.linalg.det(u @ vt))
-    return u @ np.diag([1.0, 1.0, d]) @ vt
 
 
 def fuse_world_landmarks(
@@ -62,14 +54,14 @@ def fuse_world_landmarks(
     if len(keep) < 2:
         return world[best]
     ref = world[best]
-    aligned = np.stack([w @ kabsch_rotation(w, ref).T for w in world[keep]])
+    aligned = np.stack([w @ kabsch(w, ref).T for w in world[keep]])
     return np.average(aligned, axis=0, weights=presence[keep])
 
 
 def palm_frame(world: np.ndarray, template: np.ndarray) -> np.ndarray:
     """Rotation R (3, 3) taking the palm template (5, 3) onto `world`'s palm: world @ R is
     the landmarks (21, 3) in the template's frame."""
-    return kabsch_rotation(template, world[list(PALM_KEYPOINTS)])
+    return kabsch(template, world[list(PALM_KEYPOINTS)])
 
 
 @dataclass(frozen=True)

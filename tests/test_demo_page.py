@@ -333,6 +333,13 @@ def _canvas_pixels(driver, canvas_id: str) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(base64.b64decode(url.split(",", 1)[1]))).convert("RGB"))
 
 
+def _changed_share(a: np.ndarray, b: np.ndarray, levels: int = 8) -> float:
+    """Share of the pixels of two canvas images (H, W, 3) that differ by more than `levels`
+    in some channel: a moved view changes the hand's pixels, however small the hand is drawn
+    (a mean over the canvas would depend on that size)."""
+    return float((np.abs(a.astype(int) - b).max(-1) > levels).mean())
+
+
 def _record_requests(driver) -> None:
     """Wrap the page's fetch so that every multipart request's text fields are kept."""
     driver.execute_script(
@@ -464,10 +471,10 @@ def test_viewer_orbits_and_zooms(browser, reconstructed):
         80, 30
     ).release().perform()
     orbited = _canvas_pixels(browser, "mesh-canvas")
-    assert np.abs(orbited.astype(int) - before).mean() > 1, "dragging did not orbit"
+    assert _changed_share(orbited, before) > 0.01, "dragging did not orbit"
     ActionChains(browser).scroll_from_origin(ScrollOrigin.from_element(canvas), 0, -300).perform()
     zoomed = _canvas_pixels(browser, "mesh-canvas")
-    assert np.abs(zoomed.astype(int) - orbited).mean() > 1, "the wheel did not zoom"
+    assert _changed_share(zoomed, orbited) > 0.01, "the wheel did not zoom"
     _by_id(browser, "reset-view").click()
 
 
