@@ -102,6 +102,9 @@ class FitSettings:
     prior may step back, and the residual still falls after 8 steps; chosen among a few
     settings (bench/results/fit.md, levers). A looser robust loss (c = 6) follows real
     landmarks closer but takes in the outliers: kinematic PA-MPJPE 5.3 mm against 4.8.
+    Why tolerance 1e-4 (was 1e-5): half the real photos' fits ran all 16 iterations for
+    drops too small to move a keypoint; at 1e-4 the fit takes a third less time with the
+    same kinematic error and bench real's PCK within 0.003 (bench/results/fit_tolerance.md).
     """
 
     sigma_2d: float = 0.01
@@ -112,7 +115,7 @@ class FitSettings:
     pose_prior_weight: float = 0.2
     shape_prior_weight: float = 0.2
     max_iterations: int = 16
-    tolerance: float = 1e-5
+    tolerance: float = 1e-4
     fd_step: float = 1e-6
 
 
