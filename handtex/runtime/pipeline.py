@@ -69,10 +69,11 @@ GRAZING_COS = 0.25
 NEAR = 1e-3  # metres; vertices closer than this to the camera are not drawn
 AMBIENT, DIFFUSE = 0.55, 0.45
 # How far a fitted mesh may be drawn past its keypoints' box, as a share of the box's longer
-# side (what the real photos reach: bench/results/real.md, "mesh reach"). The HTTP door
-# starts the overlay's PNG on the rows beyond it before the fit (`expected_rows`); a mesh
-# that reaches farther costs only the re-encoding of the rows it reached.
-MESH_REACH = 0.3
+# side (what the real photos reach: bench/results/real.md, "mesh reach": 9 in 10 within
+# 0.347 since issue 24's fit, 0.271 before it). The HTTP door starts the overlay's PNG on
+# the rows beyond it before the fit (`expected_rows`); a mesh that reaches farther costs only
+# the re-encoding of the rows it reached.
+MESH_REACH = 0.35
 BBOX_MAX_SCALE = 8.0  # a box more than this many photo sides across is not a hand box
 
 
