@@ -326,12 +326,11 @@ def predict_delit(
 ) -> np.ndarray:
     """--delight: the texture completed in albedo and relit (`handtex.lighting`, fitted to
     the given pixels on the fitted mesh's texel `normals`), the given texels blended in."""
-    from handtex.lighting import fit_lighting, sample_normals, sample_shading, shading_map
+    from handtex.lighting import delight, shading_map
     from handtex.observed_texture import blend_observed
     from handtex.runtime.pipeline import subsample
 
-    lighting = fit_lighting(sample_normals(normals, uv), rgb)
-    albedo = np.clip(rgb / sample_shading(lighting, normals, uv)[:, None], 0.0, 1.0)
+    lighting, albedo = delight(normals, uv, rgb)
     keep = subsample(len(uv), pipeline.texture_samples, seed)
     raw = completer.run(uv[keep], albedo[keep]) * shading_map(lighting, normals)[..., None]
     return blend_observed(raw, *pipeline.observed_texels(uv, rgb))

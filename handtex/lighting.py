@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from handtex.mesh import vertex_normals
-from handtex.uv import uv_rasterize
+from handtex.uv import uv_rasterize, uv_to_index
 
 SH_BANDS = 2  # order <= 2: 9 coefficients
 # Ridge per band, as a share of the number of texels: the constant term is free, the linear
@@ -171,19 +171,10 @@ class UVSurface:
         return out.reshape(self.size, self.size, 3)
 
 
-def texel_index(uv: np.ndarray, size: int) -> np.ndarray:
-    """(L, 2) uv -> (L,) flat id of the texel each falls in (`handtex.uv` convention)."""
-    from handtex.uv import uv_to_texel
-
-    xy = np.floor(uv_to_texel(np.asarray(uv, np.float64), size, size)).astype(np.int64)
-    np.clip(xy, 0, size - 1, out=xy)
-    return xy[:, 1] * size + xy[:, 0]
-
-
 def sample_normals(normals_map: np.ndarray, uv: np.ndarray) -> np.ndarray:
     """(L, 3) normals of samples uv (L, 2): their texels' (`UVSurface.texel_normals`), NaN
     off the layout."""
-    return normals_map.reshape(-1, 3)[texel_index(uv, normals_map.shape[0])]
+    return normals_map.reshape(-1, 3)[uv_to_index(uv, normals_map.shape[0])]
 
 
 def sample_shading(lighting: Lighting, normals_map: np.ndarray, uv: np.ndarray) -> np.ndarray:
@@ -202,3 +193,15 @@ def shading_map(lighting: Lighting, normals_map: np.ndarray) -> np.ndarray:
     ok = np.isfinite(normals_map).all(-1)
     out[ok] = lighting.shading(normals_map[ok])
     return out
+
+
+def delight(
+    normals_map: np.ndarray, uv: np.ndarray, rgb: np.ndarray, fit: np.ndarray | None = None
+) -> tuple[Lighting, np.ndarray]:
+    """Fit the lighting of samples uv (L, 2), rgb (L, 3) in [0, 1] on the texel normals
+    (`UVSurface.texel_normals`) and take it out: (lighting, (L, 3) albedo in [0, 1], each
+    colour over its texel's shading). fit: indices of the samples fitted to (default all)."""
+    chosen = slice(None) if fit is None else fit
+    lighting = fit_lighting(sample_normals(normals_map, uv[chosen]), rgb[chosen])
+    albedo = np.clip(rgb / sample_shading(lighting, normals_map, uv)[:, None], 0.0, 1.0)
+    return lighting, albedo

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from handtex.uv import uv_to_texel
+from handtex.uv import uv_to_index
 
 FILL_SIGMA = 1.0  # texels: the gap between splats that is filled from neighbours
 DENSE_FRACTION = 0.5  # a neighbourhood with this share of texels hit counts as fully seen
@@ -33,9 +33,7 @@ def splat_texels(uv: np.ndarray, rgb: np.ndarray, size: int) -> tuple[np.ndarray
     Returns:
         colour_sum (T, T, 3) float32, count (T, T) float32.
     """
-    xy = np.floor(uv_to_texel(np.asarray(uv, np.float64), size, size)).astype(np.int64)
-    np.clip(xy, 0, size - 1, out=xy)
-    flat = xy[:, 1] * size + xy[:, 0]
+    flat = uv_to_index(uv, size)
     count = np.bincount(flat, minlength=size * size).astype(np.float32)
     rgb = np.asarray(rgb, np.float64)
     colour = np.empty((size * size, 3), np.float32)

@@ -94,11 +94,9 @@ def navier_stokes(
 def texel_means(uv: np.ndarray, rgb: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
     """Samples uv (L, 2), rgb (L, 3) -> the flat ids (N,) of the texels they fall in and
     each texel's mean colour (N, 3)."""
-    from handtex.uv import uv_to_texel
+    from handtex.uv import uv_to_index
 
-    xy = np.floor(uv_to_texel(np.asarray(uv, np.float64), size, size)).astype(np.int64)
-    np.clip(xy, 0, size - 1, out=xy)
-    flat = xy[:, 1] * size + xy[:, 0]
+    flat = uv_to_index(uv, size)
     count = np.bincount(flat, minlength=size * size)
     index = np.flatnonzero(count)
     rgb = np.asarray(rgb, np.float64)

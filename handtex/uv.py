@@ -16,6 +16,14 @@ def uv_to_texel(uv: np.ndarray, height: int, width: int) -> np.ndarray:
     return np.stack([uv[..., 0] * width, (1.0 - uv[..., 1]) * height], axis=-1)
 
 
+def uv_to_index(uv: np.ndarray, size: int) -> np.ndarray:
+    """UV (L, 2) -> (L,) flat id (row * size + col) of the texel of a square texture each
+    falls in, clamped to the texture (computed in float64)."""
+    xy = np.floor(uv_to_texel(np.asarray(uv, np.float64), size, size)).astype(np.int64)
+    np.clip(xy, 0, size - 1, out=xy)
+    return xy[:, 1] * size + xy[:, 0]
+
+
 def texel_centres_uv(height: int, width: int) -> np.ndarray:
     """UV of every texel centre, (H, W, 2)."""
     cols = (np.arange(width) + 0.5) / width

@@ -32,3 +32,14 @@ def test_coverage_of_one_triangle():
     expected = (cols + 0.5) / 8 + (1 - (rows + 0.5) / 8) <= 1.0 + 1e-9
     np.testing.assert_array_equal(mask, expected)
     assert mask[7, 0] and not mask[0, 7]
+
+
+def test_uv_to_index_is_the_flat_id_of_the_texel_centre_it_lies_in():
+    from handtex.uv import uv_to_index
+
+    size = 8
+    centres = texel_centres_uv(size, size).reshape(-1, 2)
+    np.testing.assert_array_equal(uv_to_index(centres, size), np.arange(size * size))
+    # v up: (0, 1) is the top-left texel, (1, 0) the bottom-right; outside clamps to the edge
+    corners = np.array([[0.0, 1.0], [1.0, 0.0], [-0.5, 1.5], [1.5, -0.5]])
+    assert uv_to_index(corners, size).tolist() == [0, size * size - 1, 0, size * size - 1]

@@ -39,9 +39,7 @@ from handtex.hand_layer import matrix_to_axis_angle
 from handtex.lighting import (
     Lighting,
     UVSurface,
-    fit_lighting,
-    sample_normals,
-    sample_shading,
+    delight,
 )
 from handtex.mesh import vertex_normals
 from handtex.mirror import mirror_faces, mirror_keypoints_2d, mirror_points, mirror_rotmat
@@ -797,7 +795,7 @@ class Pipeline:
         albedo is the completed texture with the kept texels de-lit: seen skin without its
         shading, the rest the completer's colour (it predicts the skin under the photo's
         typical light, which is the albedo's scale). Completing in albedo instead was
-        measured and does not do better on real photos (bench/results/texture_real.md).
+        measured and does not do better on real photos (bench/results/texture_real_delight.md).
 
         kept: (L,) bool, the samples whose colours the texture keeps (default: all).
         """
@@ -837,9 +835,7 @@ class Pipeline:
     ) -> tuple[Lighting, tuple[np.ndarray, np.ndarray]]:
         """The lighting fitted to samples uv (L, 2), rgb (L, 3) on texel `normals` (at most
         `LIGHTING_SAMPLES` of them), and `observed_texels` of their de-lit colours."""
-        fit = subsample(len(uv), LIGHTING_SAMPLES, seed)
-        lighting = fit_lighting(sample_normals(normals, uv[fit]), rgb[fit])
-        albedo = np.clip(rgb / sample_shading(lighting, normals, uv)[:, None], 0.0, 1.0)
+        lighting, albedo = delight(normals, uv, rgb, subsample(len(uv), LIGHTING_SAMPLES, seed))
         return lighting, self.observed_texels(uv, albedo)
 
     @staticmethod
