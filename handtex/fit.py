@@ -20,8 +20,9 @@ of real hands; a PCA of its samples would encode the sampler's modes. Limits are
 of the prior that is anatomical, and the ridge only decides what the evidence leaves open
 (twist mostly, whose ranges are a few degrees).
 
-The Jacobian is by forward differences, all 61 perturbations in one batched call of the
-numpy hand layer's keypoint-only path (`handtex.hand_layer.forward(skin=False)`); the
+The Jacobian is analytic (`handtex.fit_jacobian`) for an asset without pose correctives
+(the embedded hand), else by forward differences, all 61 perturbations in one batched call
+of the numpy hand layer's keypoint-only path (`handtex.hand_layer.forward(skin=False)`); the
 robust loss enters the Gauss-Newton steps as iteratively reweighted least squares, and a
 step is kept only when the true robust energy drops (LM damping otherwise).
 
@@ -51,6 +52,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from handtex.assets import HandAsset
+from handtex.fit_jacobian import KeypointJacobian, keypoint_frames
 from handtex.hand_layer import axis_angle_to_matrix, forward, joint_levels, matrix_to_axis_angle
 from handtex.mirror import mirror_points, mirror_rotmat
 from handtex.pose_prior import PosePrior
@@ -271,6 +273,14 @@ class HandFitter:
         )
         self.bone_frames = keypoint_bone_frames(asset.parents)
         self.prior = PosePrior.from_asset(asset)
+        # The analytic Jacobian where it is exact (no pose correctives, each keypoint on one
+        # bone: `handtex.fit_jacobian`), else forward differences.
+        frames = keypoint_frames(asset, self.bone_frames)
+        self.keypoint_jacobian = (
+            KeypointJacobian(asset, self.prior, frames)
+            if asset.posedirs is None and frames is not None
+            else None
+        )
         lo, hi = self.prior.limits[..., 0], self.prior.limits[..., 1]
         self.angle_lo, self.angle_hi = lo.reshape(-1), hi.reshape(-1)
         self.angle_sigma = (hi - lo).reshape(-1) / 2.0
@@ -383,10 +393,10 @@ class HandFitter:
         x, iterations = problem.solve(x)
         params = problem.params(x)
         out = forward(self.asset, params.global_orient, params.hand_pose, params.betas)
+        after = problem.residual_px(x)
         verts = out.vertices + params.translation
         kps = out.keypoints + params.translation
         moved = self.moved_keypoints(out.keypoints, out.transforms) + params.translation
-        after = problem.residual_px(x)
         if side == "left":
             params, verts, kps = params.mirrored(), mirror_points(verts), mirror_points(kps)
             moved = mirror_points(moved)
@@ -426,6 +436,21 @@ class HandFitter:
         return world, kp2d, k, weights
 
 
+@dataclass
+class _Errors:
+    """One `_Problem.errors` evaluation of B parameter vectors: the data errors in sigmas,
+    2D e2d (B, 21, 2) and 3D e3d (B, 21, 3) or None; the prior residuals (B, 55); and the
+    geometry behind them, which the analytic Jacobian reuses: the moved keypoints (B, 21, 3)
+    before translation, the joints' transforms (B, 16, 4, 4) and posed positions (B, 16, 3)."""
+
+    e2d: np.ndarray
+    e3d: np.ndarray | None
+    prior: np.ndarray
+    keypoints: np.ndarray
+    transforms: np.ndarray
+    joints: np.ndarray
+
+
 class _Problem:
     """One fit's energy over x = [t (3), w (3), angles (45), betas (10)] (right hand)."""
 
@@ -436,23 +461,25 @@ class _Problem:
         self.world = None if world is None else world - world.mean(0)
         self.scale_2d = self.s.sigma_2d * box_side
         self.rot_ref = rot_ref.copy()
+        # The prior's rows of the Jacobian: linear in the angles and betas, so constant.
+        self.prior_jacobian = np.zeros((55, NUM_PARAMS))
+        self.prior_jacobian[np.arange(45), 6 + np.arange(45)] = (
+            np.sqrt(self.s.pose_prior_weight) / fitter.angle_sigma
+        )
+        self.prior_jacobian[45 + np.arange(NUM_BETAS), 51 + np.arange(NUM_BETAS)] = np.sqrt(
+            self.s.shape_prior_weight
+        )
 
     def params(self, x: np.ndarray) -> HandParams:
         go = axis_angle_to_matrix(x[3:6]) @ self.rot_ref
         return HandParams(go, self.f.prior.angles_to_rotmats(x[6:51].reshape(15, 3)), x[51:], x[:3])
 
-    def keypoints(self, xs: np.ndarray) -> np.ndarray:
-        """(B, 61) -> model keypoints (B, 21, 3) in camera axes, before translation, on the
-        landmark network's definitions (`HandFitter.offsets`)."""
+    def errors(self, xs: np.ndarray) -> _Errors:
+        """The data errors and prior residuals of a batch of parameter vectors (B, 61)."""
         go = axis_angle_to_matrix(xs[:, 3:6]) @ self.rot_ref
         hp = self.f.prior.angles_to_rotmats(xs[:, 6:51].reshape(-1, 15, 3))
         out = forward(self.f.asset, go, hp, xs[:, 51:], skin=False)
-        return self.f.moved_keypoints(out.keypoints, out.transforms)
-
-    def errors(self, xs: np.ndarray):
-        """Per-keypoint data errors in sigmas: 2D (B, 21, 2), 3D (B, 21, 3) or None; and the
-        prior residuals (B, 55)."""
-        kp = self.keypoints(xs)
+        kp = self.f.moved_keypoints(out.keypoints, out.transforms)
         cam = kp + xs[:, None, :3]
         e2d = (project(cam, self.k, min_depth=1e-6) - self.kp2d) / self.scale_2d
         e3d = None
@@ -465,45 +492,77 @@ class _Problem:
             ],
             axis=1,
         )
-        return e2d, e3d, prior
+        return _Errors(e2d, e3d, prior, kp, out.transforms, out.joints)
 
-    def energy(self, e2d, e3d, prior) -> np.ndarray:
+    def energy(self, errs: _Errors) -> np.ndarray:
         """Robust energy (B,)."""
         c2 = self.s.robust_2d**2
-        out = (self.w * c2 * np.log1p((e2d**2).sum(-1) / c2)).sum(-1)
-        if e3d is not None:
+        out = (self.w * c2 * np.log1p((errs.e2d**2).sum(-1) / c2)).sum(-1)
+        if errs.e3d is not None:
             c3 = self.s.robust_3d**2
-            out = out + self.s.world_weight * (c3 * np.log1p((e3d**2).sum(-1) / c3)).sum(-1)
-        return out + (prior**2).sum(-1)
+            out = out + self.s.world_weight * (c3 * np.log1p((errs.e3d**2).sum(-1) / c3)).sum(-1)
+        return out + (errs.prior**2).sum(-1)
 
-    def weighted_residuals(self, e2d, e3d, prior, irls2d, irls3d) -> np.ndarray:
+    def weighted_residuals(self, errs: _Errors, irls2d, irls3d) -> np.ndarray:
         """(B, M) residuals whose squares the Gauss-Newton model sums (IRLS weights fixed)."""
+        e2d, e3d = errs.e2d, errs.e3d
         parts = [(e2d * np.sqrt(self.w * irls2d)[:, None]).reshape(e2d.shape[0], -1)]
         if e3d is not None:
             parts.append(
                 (e3d * np.sqrt(self.s.world_weight * irls3d)[:, None]).reshape(e3d.shape[0], -1)
             )
-        parts.append(prior)
+        parts.append(errs.prior)
         return np.concatenate(parts, axis=1)
+
+    def jacobian(self, x: np.ndarray, errs: _Errors, irls2d, irls3d) -> np.ndarray:
+        """(M, P) d(weighted residuals)/dx at x (w = 0; `errs` its `errors`), IRLS weights
+        fixed: analytic (`handtex.fit_jacobian`) where it applies, else by forward
+        differences (`jacobian_fd`)."""
+        kj = self.f.keypoint_jacobian
+        if kj is None:
+            return self.jacobian_fd(x, irls2d, irls3d)
+        s = self.s
+        kp = errs.keypoints[0]
+        d_kp = np.zeros((21, 3, NUM_PARAMS))
+        d_kp[..., 3:] = kj(errs.transforms[0, :, :3, :3], errs.joints[0], kp, x[6:51].reshape(15, 3))
+        d_cam = d_kp.copy()
+        d_cam[..., :3] += np.eye(3)
+        cam = kp + x[:3]
+        z = np.maximum(cam[:, 2], 1e-6)
+        dz = (cam[:, 2] > 1e-6)[:, None] * d_cam[:, 2]  # (21, P): none where the depth is held
+        d2d = np.empty((21, 2, NUM_PARAMS))
+        for c in range(2):
+            d2d[:, c] = self.k[c, c] * (d_cam[:, c] / z[:, None] - (cam[:, c] / z**2)[:, None] * dz)
+        d2d *= (np.sqrt(self.w * irls2d) / self.scale_2d)[:, None, None]
+        parts = [d2d.reshape(42, NUM_PARAMS)]
+        if self.world is not None:
+            d3d = d_kp - d_kp.mean(0)
+            d3d *= (np.sqrt(s.world_weight * irls3d) / s.sigma_3d)[:, None, None]
+            parts.append(d3d.reshape(63, NUM_PARAMS))
+        parts.append(self.prior_jacobian)
+        return np.concatenate(parts, axis=0)
+
+    def jacobian_fd(self, x: np.ndarray, irls2d, irls3d) -> np.ndarray:
+        """(M, P) the same by forward differences: all 61 perturbations in one batched call."""
+        xs = np.repeat(x[None], NUM_PARAMS + 1, axis=0)
+        xs[1:] += np.eye(NUM_PARAMS) * self.s.fd_step
+        res = self.weighted_residuals(self.errors(xs), irls2d, irls3d)
+        return (res[1:] - res[0]).T / self.s.fd_step
 
     def solve(self, x: np.ndarray) -> tuple[np.ndarray, int]:
         s = self.s
         lower, upper = self.f.lower.copy(), self.f.upper.copy()
         lam = 1e-3
         errs = self.errors(x[None])
-        cost = float(self.energy(*errs)[0])
-        eye = np.eye(NUM_PARAMS)
+        cost = float(self.energy(errs)[0])
         iterations = 0
         while iterations < s.max_iterations:
             iterations += 1
-            e2d, e3d, _ = errs
+            e2d, e3d = errs.e2d, errs.e3d
             irls2d = 1.0 / (1.0 + (e2d[0] ** 2).sum(-1) / s.robust_2d**2)
             irls3d = None if e3d is None else 1.0 / (1.0 + (e3d[0] ** 2).sum(-1) / s.robust_3d**2)
-            xs = np.repeat(x[None], NUM_PARAMS + 1, axis=0)
-            xs[1:] += eye * s.fd_step
-            res = self.weighted_residuals(*self.errors(xs), irls2d, irls3d)
-            r0 = res[0]
-            jac = (res[1:] - r0).T / s.fd_step  # (M, P)
+            r0 = self.weighted_residuals(errs, irls2d, irls3d)[0]
+            jac = self.jacobian(x, errs, irls2d, irls3d)  # (M, P)
             a = jac.T @ jac
             g = jac.T @ r0
             # Bounds (joint limits, betas): a parameter on its bound that the gradient pushes
@@ -518,7 +577,7 @@ class _Problem:
                 x_new = np.clip(x + step, lower, upper)
                 x_new[2] = max(x_new[2], MIN_DEPTH)
                 errs_new = self.errors(x_new[None])
-                cost_new = float(self.energy(*errs_new)[0])
+                cost_new = float(self.energy(errs_new)[0])
                 if cost_new < cost:
                     improved = True
                     lam = max(lam / 5.0, 1e-7)
@@ -537,7 +596,7 @@ class _Problem:
 
     def residual_px(self, x: np.ndarray) -> float:
         """Confidence-weighted mean 2D distance (pixels) of the model's keypoints."""
-        e2d = self.errors(x[None])[0][0]
+        e2d = self.errors(x[None]).e2d[0]
         dist = np.linalg.norm(e2d, axis=-1) * self.scale_2d
         return float(np.sum(self.w * dist) / max(np.sum(self.w), 1e-12))
 

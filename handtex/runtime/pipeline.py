@@ -32,6 +32,7 @@ from handtex.camera import (
     perspective_projection,
     warp_crop,
 )
+from handtex.blas import limit_blas_threads
 from handtex.fit import FitResult, HandFitter, HandParams
 from handtex.fit_correction import FitCorrection, fuse_world_landmarks, load_fit_correction
 from handtex.frontend.pipeline import FrontEndSettings, Hand, HandFrontEnd
@@ -355,6 +356,9 @@ class Pipeline:
     ):
         if mesh not in MESH_CHOICES:
             raise ValueError(f"mesh: expected one of {MESH_CHOICES}, got {mesh!r}")
+        # numpy's BLAS on one thread: the fit's small solves only wait on a second one
+        # while onnxruntime keeps the other core busy (handtex.blas; process-wide).
+        limit_blas_threads()
         self.models = models
         self.keep_observed = keep_observed
         # Drop back-projected samples whose colour is far from the hand's own skin
