@@ -524,7 +524,9 @@ class _Problem:
         s = self.s
         kp = errs.keypoints[0]
         d_kp = np.zeros((21, 3, NUM_PARAMS))
-        d_kp[..., 3:] = kj(errs.transforms[0, :, :3, :3], errs.joints[0], kp, x[6:51].reshape(15, 3))
+        d_kp[..., 3:] = kj(
+            errs.transforms[0, :, :3, :3], errs.joints[0], kp, x[6:51].reshape(15, 3)
+        )
         d_cam = d_kp.copy()
         d_cam[..., :3] += np.eye(3)
         cam = kp + x[:3]

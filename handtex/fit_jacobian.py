@@ -23,8 +23,8 @@ The geometry, once (G_j: joint j's posed rotation, p_j its posed position, par(j
 
 Valid for assets without pose correctives (`asset.posedirs is None`, e.g. the embedded
 anny hand) whose keypoints each ride on one bone: MANO's posedirs move the tips with the
-pose as well, and `handtex.fit` falls back to forward differences for any other asset. `tests/test_fit.py` holds this equal to
-forward differences.
+pose as well, and `handtex.fit` falls back to forward differences for any other asset.
+`tests/test_fit_jacobian.py` holds this equal to forward differences.
 """
 
 from __future__ import annotations
@@ -84,8 +84,9 @@ class KeypointJacobian:
         self.tip_kp = np.flatnonzero(mano >= NUM_JOINTS)
         self.j_shapedirs = arr.j_shapedirs  # (16, 3, K)
         # a tip's rest vertex minus its frame's rest joint, per beta: (5, 3, K)
-        self.tip_dirs = arr.shapedirs[arr.tip_vertex_ids[mano[self.tip_kp] - NUM_JOINTS]] - (
-            arr.j_shapedirs[self.frames[self.tip_kp]]
+        self.tip_dirs = (
+            arr.shapedirs[arr.tip_vertex_ids[mano[self.tip_kp] - NUM_JOINTS]]
+            - (arr.j_shapedirs[self.frames[self.tip_kp]])
         )
 
     def __call__(

@@ -92,9 +92,7 @@ def test_the_analytic_fit_lands_where_the_differences_fit_does(asset):
     numeric = HandFitter(asset, definition_offsets=offsets(5))
     numeric.keypoint_jacobian = None
     prob, x, _ = problem(fitter, 4, world=True)
-    start = fitter.prior.rotmats_to_angles(
-        fitter.prior.angles_to_rotmats(x[6:51].reshape(15, 3))
-    )
+    start = fitter.prior.rotmats_to_angles(fitter.prior.angles_to_rotmats(x[6:51].reshape(15, 3)))
     assert np.allclose(start, x[6:51].reshape(15, 3))
     kp2d, world = prob.kp2d, prob.world
     a = fitter.fit(kp2d, K, world=world, weights=prob.w)

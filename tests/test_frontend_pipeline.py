@@ -13,7 +13,7 @@ import pytest
 
 from handtex.camera import apply_affine, invert_affine, warp_crop
 from handtex.frontend.anchors import ssd_anchors
-from handtex.frontend.palm import PALM_INPUT_SIZE, letterbox_matrix
+from handtex.frontend.palm import PALM_INPUT_SIZE, PalmDetections, letterbox_matrix
 from handtex.frontend.pipeline import (
     FrontEndSettings,
     Hand,
@@ -239,6 +239,49 @@ def test_detect_hands_merges_duplicates_and_drops_absent_hands():
     fake = FakeLandmarks()
     hands = HandFrontEnd(palm, fake, WHOLE_PHOTO).detect_hands(image)
     assert fake.batches == [3, 6]
+    assert len(hands) == 1
+    np.testing.assert_allclose(hands[0].keypoints, HAND + 0.5, atol=1.0)
+
+
+def test_one_hand_wanted_gives_the_second_pass_to_the_most_present_palm_first():
+    image, _ = paint(HAND)
+    box, kp = _palm_for(HAND)
+    far_box = np.array([500.0, 20.0, 560.0, 80.0])  # empty corner: presence 0
+    far_kp = np.tile([530.0, 50.0], (7, 1))
+    far_kp[2] = [530.0, 30.0]
+    # The empty corner scores higher at the detector; the first pass ranks it below the hand.
+    palm = FakePalm((640, 480), [far_box, box], [far_kp, kp], [5.0, 2.0], index=(10, 1000))
+    fake = FakeLandmarks()
+    hands = HandFrontEnd(palm, fake, WHOLE_PHOTO).detect_hands(image, wanted=1)
+    assert fake.batches == [2, 2]  # both palms' first passes, then the hand's second pass
+    assert len(hands) == 1
+    np.testing.assert_allclose(hands[0].keypoints, HAND + 0.5, atol=1.0)
+    # every hand wanted (the default): every palm's second pass, in one call
+    fake = FakeLandmarks()
+    assert len(HandFrontEnd(palm, fake, WHOLE_PHOTO).detect_hands(image)) == 1
+    assert fake.batches == [2, 4]
+
+
+def test_the_other_palms_get_their_second_pass_when_the_best_first_pass_was_not_a_hand():
+    image, _ = paint(HAND)
+    box, kp = _palm_for(HAND)
+    far_box = np.array([500.0, 20.0, 560.0, 80.0])
+    far_kp = np.tile([530.0, 50.0], (7, 1))
+    far_kp[2] = [530.0, 30.0]
+    palms = PalmDetections(np.stack([box, far_box]), np.stack([kp, far_kp]), np.array([0.9, 0.8]))
+    fake, calls = FakeLandmarks(), []
+
+    def first_pass_fooled(images):
+        """The first pass reads the empty corner as more present than the hand."""
+        out = fake(images)
+        calls.append(len(images))
+        if len(calls) == 1:
+            out["presence"][:] = [0.6, 1.0]
+        return out
+
+    front = HandFrontEnd(None, first_pass_fooled, WHOLE_PHOTO)
+    hands = front.hands_from_palms(image, palms, wanted=1)
+    assert calls == [2, 2, 2]  # first passes; the corner's second pass; then the hand's
     assert len(hands) == 1
     np.testing.assert_allclose(hands[0].keypoints, HAND + 0.5, atol=1.0)
 

@@ -333,11 +333,14 @@ class HandFrontEnd:
             image: (H, W, 3) uint8 RGB (or an RGB PIL image).
             side: "right"/"left" to impose a side on every hand, None to take the network's.
             wanted: with tiling "auto", the tile passes stop once this many hands are found
-                (default `max_hands`; 1 for a caller that keeps only the best hand).
+                (default `max_hands`; 1 for a caller that keeps only the best hand); fewer
+                than `max_hands` also ranks each pass's palms by their first landmark pass
+                and gives the second pass to the best first (`hands_from_palms`).
         """
         _check_side(side)
         image = _as_array(image)
         s = self.settings
+        few = wanted is not None and wanted < s.max_hands  # e.g. the best hand alone
         wanted = s.max_hands if wanted is None else max(1, min(wanted, s.max_hands))
         hands: list[Hand] = []
         seen: PalmDetections | None = None
@@ -356,7 +359,14 @@ class HandFrontEnd:
             palms = palms.take(np.arange(min(len(palms), s.max_hands)))
             seen = palms if seen is None else PalmDetections.concatenate([seen, palms])
             threshold = s.presence_threshold if i == 0 else s.tile_presence_threshold
-            found = self.hands_from_palms(image, palms, side, detector_pass.name, threshold)
+            found = self.hands_from_palms(
+                image,
+                palms,
+                side,
+                detector_pass.name,
+                threshold,
+                wanted - len(hands) if few else None,
+            )
             if found:
                 log.debug(
                     "%s: %d hand(s) from %d palm(s)", detector_pass.name, len(found), len(palms)
@@ -371,10 +381,19 @@ class HandFrontEnd:
         side: str | None = None,
         detector_pass: str = "photo",
         presence_threshold: float | None = None,
+        wanted: int | None = None,
     ) -> list[Hand]:
-        """The two landmark passes (1 + 2 crops) on each palm's hand rect, two landmark calls;
-        the hands present above `presence_threshold` (default the settings'), in the palms'
-        order, each marked as `detector_pass`'s.
+        """The two landmark passes (1 + 2 crops) on each palm's hand rect; the hands present
+        above `presence_threshold` (default the settings'), in the palms' order, each marked
+        as `detector_pass`'s.
+
+        First pass: every palm's rect, one landmark call. Second pass: with `wanted` (fewer
+        hands wanted than there are palms, e.g. 1 for a caller that keeps the best hand),
+        first the `wanted` palms whose first pass is most present, in one call, and the
+        others in one more call only if those did not give enough hands; else every palm in
+        one call. Why: a photo's extra palm candidates (a second hand, a face, a knee) cost
+        two crops each in the second pass, and the first pass's presence already ranks them
+        (bench/results/service_adaptive.md).
 
         Args:
             image: (H, W, 3) uint8 RGB; palms: detections in its pixels (`detect_palms`).
@@ -388,20 +407,30 @@ class HandFrontEnd:
         rects = [palm_to_hand_rect(b, k) for b, k in zip(palms.boxes, palms.keypoints, strict=True)]
         first = self._landmarks(image, rects, [False] * len(rects))
         flips = (False, True) if self.settings.mirror_second_pass else (False,)
-        upright = [_next_rect(c) for c in first]
-        second = self._landmarks(
-            image, [r for r in upright for _ in flips], [f for _ in first for f in flips]
-        )
         per_hand = len(flips)
-        hands = []
-        for i in range(len(first)):
-            best = max(second[i * per_hand : (i + 1) * per_hand], key=lambda c: c.presence)
-            if best.presence > threshold:
-                own = [first[i], *second[i * per_hand : (i + 1) * per_hand]]
-                hand = self._hand(best, side, 1 + per_hand, palms.boxes[i], palms.scores[i], own)
-                hand.detector_pass = detector_pass
-                hands.append(hand)
-        return hands
+        if wanted is None or wanted >= len(first):
+            rounds = [list(range(len(first)))]
+        else:
+            order = sorted(range(len(first)), key=lambda i: -first[i].presence)
+            rounds = [order[:wanted], order[wanted:]]
+        found: dict[int, Hand] = {}
+        for ids in rounds:
+            if wanted is not None and len(found) >= wanted:
+                break
+            upright = [_next_rect(first[i]) for i in ids]
+            second = self._landmarks(
+                image, [r for r in upright for _ in flips], [f for _ in ids for f in flips]
+            )
+            for n, i in enumerate(ids):
+                own = second[n * per_hand : (n + 1) * per_hand]
+                best = max(own, key=lambda c: c.presence)
+                if best.presence > threshold:
+                    hand = self._hand(
+                        best, side, 1 + per_hand, palms.boxes[i], palms.scores[i], [first[i], *own]
+                    )
+                    hand.detector_pass = detector_pass
+                    found[i] = hand
+        return [found[i] for i in sorted(found)]
 
     # -- given box ------------------------------------------------------------------------
     def landmarks_in_box(self, image: ImageLike, bbox, side: str | None = None) -> Hand:

@@ -22,6 +22,7 @@ import numpy as np
 from PIL import Image
 
 from handtex.back_project import background_distance
+from handtex.blas import limit_blas_threads
 from handtex.camera import (
     BBOX_RESCALE,
     bbox_to_crop,
@@ -32,7 +33,6 @@ from handtex.camera import (
     perspective_projection,
     warp_crop,
 )
-from handtex.blas import limit_blas_threads
 from handtex.fit import FitResult, HandFitter, HandParams
 from handtex.fit_correction import FitCorrection, fuse_world_landmarks, load_fit_correction
 from handtex.frontend.pipeline import FrontEndSettings, Hand, HandFrontEnd
