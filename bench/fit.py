@@ -42,6 +42,7 @@ WIDTH, HEIGHT = 640, 480
 # (training.keypoints.fit_correction), bench realism scores 3_000_017 and calibrates on 3_000_019.
 RENDER_SEED = 3_000_029
 SERVICE_FIT = "the service's fit (fused, corrected world landmarks, offsets, new settings)"
+ROBUST3_FIT = "the service's fit at the robust 2D loss c = 3 sigma (before 2026-12-23)"
 log = logging.getLogger("bench.fit")
 
 
@@ -283,6 +284,8 @@ def score_renders(args: argparse.Namespace, models) -> dict:
     landmark network) and fit; PA-MPJPE (mm) of the fitted mesh's keypoints against the
     render's 3D truth, beside MediaPipe's world landmarks of the same crops (the kept crop's,
     and the crops' fused), and the fit's levers one at a time."""
+    import dataclasses
+
     from tqdm import tqdm
 
     from handtex.fit import FitSettings, HandFitter
@@ -294,7 +297,8 @@ def score_renders(args: argparse.Namespace, models) -> dict:
     service = Pipeline(models)
     correction = service.fit_correction
     offsets = correction.definition_offsets
-    old = FitSettings(pose_prior_weight=0.5, max_iterations=8)  # before issue 24
+    # before issue 24 (its robust 2D loss too; the stopping rule is today's)
+    old = FitSettings(pose_prior_weight=0.5, max_iterations=8, robust_2d=3.0)
 
     def fused(h, side):
         return fuse_world_landmarks(h.crop_world, h.crop_presence)
@@ -310,6 +314,10 @@ def score_renders(args: argparse.Namespace, models) -> dict:
             HandFitter(models.asset, old),
             lambda h, side: correction.correct_world(fused(h, side), side),
         ),
+        ROBUST3_FIT: (
+            HandFitter(models.asset, dataclasses.replace(FitSettings(), robust_2d=3.0), offsets),
+            service.fit_world,
+        ),
         SERVICE_FIT: (service.fitter, service.fit_world),
     }
     err: dict[str, list[float]] = {
@@ -319,7 +327,11 @@ def score_renders(args: argparse.Namespace, models) -> dict:
         "world_corrected": [],
         **{name: [] for name in levers},
     }
-    pred2d: dict[str, list[np.ndarray]] = {"landmarks": [], "fit (the service's)": []}
+    pred2d: dict[str, list[np.ndarray]] = {
+        "landmarks": [],
+        ROBUST3_FIT: [],
+        "fit (the service's)": [],
+    }
     truth2d, norms, sides_ok, fit_ms = [], [], [], []
 
     def pa(a: np.ndarray, b: np.ndarray) -> float:
@@ -345,6 +357,8 @@ def score_renders(args: argparse.Namespace, models) -> dict:
             if name == SERVICE_FIT:
                 pred2d["fit (the service's)"].append(fit.keypoints_2d)
                 fit_ms.append(fit.ms)
+            elif name == ROBUST3_FIT:
+                pred2d[ROBUST3_FIT].append(fit.keypoints_2d)
         pred2d["landmarks"].append(hand.keypoints)
         truth2d.append(r.keypoints_2d)
         norms.append(float(np.max(r.box[2:] - r.box[:2])))
@@ -433,8 +447,10 @@ def real_levers(root: Path, models) -> dict:
 
     service = Pipeline(models)
     corr = service.fit_correction
-    old = FitSettings(pose_prior_weight=0.5, max_iterations=8)  # before issue 24
+    # before issue 24 (its robust 2D loss too; the stopping rule is today's)
+    old = FitSettings(pose_prior_weight=0.5, max_iterations=8, robust_2d=3.0)
     new = FitSettings()
+    robust3 = dataclasses.replace(new, robust_2d=3.0)
 
     def raw(h, side):
         return h.world_landmarks
@@ -471,7 +487,12 @@ def real_levers(root: Path, models) -> dict:
             fused_corrected,
             False,
         ),
-        "the service's fit (offsets, fused corrected world, prior 0.2, 16 iterations)": (
+        "the service's fit at the robust 2D loss c = 3 sigma (before 2026-12-23)": (
+            fitter(robust3, offsets),
+            fused_corrected,
+            False,
+        ),
+        "the service's fit (offsets, fused corrected world, prior 0.2, 16 iterations, c = 4)": (
             fitter(new, offsets),
             fused_corrected,
             False,

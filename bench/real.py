@@ -12,7 +12,8 @@ threshold x the annotated box's longer side, keypoints with conf > 0.5, averaged
    photo), with how many crops each runs and its time;
 2. the detector path without boxes: recall (a detected hand whose keypoint box has
    IoU >= 0.3 with the annotated box), then PCK of the matched hands, and PCK counting a
-   missed hand's keypoints as wrong;
+   missed hand's keypoints as wrong; the same for the one hand `/reconstruct` keeps by
+   default (hands=one);
 3. the mesh's projected keypoints (`/reconstruct`'s `keypoints_2d`) with the box given and
    the side from the landmark network, beside the previous default (the regressor on the box
    alone, side right, no front end);
@@ -199,6 +200,18 @@ def run(args: argparse.Namespace) -> int:
         ious.append(round(iou, 3))
         detected.append(best.keypoints if best is not None and iou >= MATCH_IOU else None)
     matched = [i for i, d in enumerate(detected) if d is not None]
+    # The service's default without a box: the one most present hand (hands=one), whose
+    # second landmark pass goes to the best first pass (`HandFrontEnd.hands_from_palms`).
+    one, one_ms = [], []
+    for h in tqdm(hands, desc="detector, one hand"):
+        start = time.perf_counter()
+        try:
+            best = pipeline.find_hands(h["photo"], hands="one")[0]
+        except NoHandFound:
+            best = None
+        one_ms.append(1000.0 * (time.perf_counter() - start))
+        ok = best is not None and box_iou(best.bbox, h["box"]) >= MATCH_IOU
+        one.append(best.keypoints if ok else None)
     report["detector"] = {
         "recall@iou0.3": round(len(matched) / len(hands), 4),
         "ious": ious,
@@ -207,6 +220,11 @@ def run(args: argparse.Namespace) -> int:
         else None,
         "pck_missed_as_wrong": pck_table(detected, hands),
         "ms_p50": p50(det_ms),
+        "one_hand": {
+            "found": sum(d is not None for d in one),
+            "pck_missed_as_wrong": pck_table(one, hands),
+            "ms_p50": p50(one_ms),
+        },
     }
 
     # 3. the mesh's keypoints: fitted (the default, started from the keypoint regressor),
@@ -485,6 +503,16 @@ def markdown(report: dict) -> str:
             row("landmarks, detector (matched hands)", det["pck_matched"], f"{det['ms_p50']} ms")
         )
     lines.append(row("landmarks, detector (missed = wrong)", det["pck_missed_as_wrong"]))
+    if "one_hand" in det:
+        one = det["one_hand"]
+        lines.append(
+            row(
+                "landmarks, detector, the one hand /reconstruct keeps (missed = wrong)",
+                one["pck_missed_as_wrong"],
+                f"{one['found']}/{report['annotated_hands']} the annotated hand, "
+                f"{one['ms_p50']} ms",
+            )
+        )
     mesh = report["mesh_keypoints"]
     before, after = mesh["fit_residual_box_median_before_after"]
     labels = {
