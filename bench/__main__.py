@@ -15,6 +15,7 @@ BENCHES: dict[str, str] = {
     "batch": "bench.batch",
     "finetune": "bench.finetune",
     "fit": "bench.fit",
+    "fit-speed": "bench.fit_speed",
     "networks": "bench.networks",
     "overlay": "bench.overlay",
     "raster": "bench.raster",

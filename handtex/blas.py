@@ -5,7 +5,7 @@ Jacobian) and its 61 x 61 solves. With both cores free that buys nothing; with t
 busy (onnxruntime's pool of the same request, a second request, any other process) its
 threads wait on each other: on the 2-core machine under load, J^T J took 2.7 ms on two
 threads against 27 us on one, and the whole fit 108 ms against 34
-(`bench/results/fit_speed.md`). The core's heavy work runs in onnxruntime and OpenCV, which
+(`python -m bench fit-speed`, `bench/results/fit_speed.md`). The core's heavy work runs in onnxruntime and OpenCV, which
 keep their own threads, so numpy's BLAS has nothing to gain from more than one.
 
 The setting is process-wide: OpenBLAS (pthreads) has one, and threadpoolctl lets only the
