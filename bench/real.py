@@ -201,17 +201,29 @@ def run(args: argparse.Namespace) -> int:
         detected.append(best.keypoints if best is not None and iou >= MATCH_IOU else None)
     matched = [i for i, d in enumerate(detected) if d is not None]
     # The service's default without a box: the one most present hand (hands=one), whose
-    # second landmark pass goes to the best first pass (`HandFrontEnd.hands_from_palms`).
-    one, one_ms = [], []
-    for h in tqdm(hands, desc="detector, one hand"):
-        start = time.perf_counter()
-        try:
-            best = pipeline.find_hands(h["photo"], hands="one")[0]
-        except NoHandFound:
-            best = None
-        one_ms.append(1000.0 * (time.perf_counter() - start))
-        ok = best is not None and box_iou(best.bbox, h["box"]) >= MATCH_IOU
-        one.append(best.keypoints if ok else None)
+    # second landmark pass goes to the best first pass (`HandFrontEnd.hands_from_palms`);
+    # and the same without the second pass's mirrored crop (what that crop buys).
+    one_hand = {}
+    plain = dataclasses.replace(pipeline.frontend.settings, mirror_second_pass=False)
+    for name, front in (
+        ("default", pipeline.frontend),
+        (
+            "no mirrored second pass",
+            HandFrontEnd(models.frontend.palm, models.frontend.landmarks, plain),
+        ),
+    ):
+        found, ms = [], []
+        for h in tqdm(hands, desc=f"detector, one hand, {name}"):
+            start = time.perf_counter()
+            best = next(iter(front.detect_hands(h["photo"], wanted=1)), None)
+            ms.append(1000.0 * (time.perf_counter() - start))
+            ok = best is not None and box_iou(best.bbox, h["box"]) >= MATCH_IOU
+            found.append(best.keypoints if ok else None)
+        one_hand[name] = {
+            "found": sum(d is not None for d in found),
+            "pck_missed_as_wrong": pck_table(found, hands),
+            "ms_p50": p50(ms),
+        }
     report["detector"] = {
         "recall@iou0.3": round(len(matched) / len(hands), 4),
         "ious": ious,
@@ -220,11 +232,7 @@ def run(args: argparse.Namespace) -> int:
         else None,
         "pck_missed_as_wrong": pck_table(detected, hands),
         "ms_p50": p50(det_ms),
-        "one_hand": {
-            "found": sum(d is not None for d in one),
-            "pck_missed_as_wrong": pck_table(one, hands),
-            "ms_p50": p50(one_ms),
-        },
+        "one_hand": one_hand,
     }
 
     # 3. the mesh's keypoints: fitted (the default, started from the keypoint regressor),
@@ -503,14 +511,13 @@ def markdown(report: dict) -> str:
             row("landmarks, detector (matched hands)", det["pck_matched"], f"{det['ms_p50']} ms")
         )
     lines.append(row("landmarks, detector (missed = wrong)", det["pck_missed_as_wrong"]))
-    if "one_hand" in det:
-        one = det["one_hand"]
+    for name, one in det.get("one_hand", {}).items():
         lines.append(
             row(
-                "landmarks, detector, the one hand /reconstruct keeps (missed = wrong)",
+                f"landmarks, detector, the one hand /reconstruct keeps, {name} (missed = wrong)",
                 one["pck_missed_as_wrong"],
                 f"{one['found']}/{report['annotated_hands']} the annotated hand, "
-                f"{one['ms_p50']} ms",
+                f"{one['ms_p50']} ms (front end, both networks)",
             )
         )
     mesh = report["mesh_keypoints"]
