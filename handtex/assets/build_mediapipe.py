@@ -1,4 +1,5 @@
-"""Build MediaPipe's palm detector and hand landmark network as ONNX, from the pinned wheel.
+"""Build MediaPipe's hand networks (and the body networks Holistic finds hands with) as ONNX,
+from the pinned wheel.
 
 The two real-world-trained hand networks we ship are inside the official `mediapipe==0.10.21`
 wheel on PyPI (Apache-2.0): `mediapipe/modules/palm_detection/palm_detection_full.tflite` and
@@ -6,8 +7,11 @@ wheel on PyPI (Apache-2.0): `mediapipe/modules/palm_detection/palm_detection_ful
 (downloaded by pip, or a path), checks each `.tflite` against its pinned sha256, converts it
 with our own converter (`handtex.assets.tflite_onnx`: fp32 weights, opset 17) and writes
 `palm_detection_full.onnx`, `hand_landmark_full.onnx`, `provenance.json` and MediaPipe's
-`LICENSE` (copied from the wheel) into `models/mediapipe/`. `--measure` also records parity
-against the `.tflite` through LiteRT (`ai-edge-litert`, the `dev` extra) and timings.
+`LICENSE` (copied from the wheel) into `models/mediapipe/`; with them the body networks of
+MediaPipe Holistic (`pose_detection.onnx`, `pose_landmark_full.onnx`, `hand_recrop.onnx`,
+`BODY_MODELS`), from which `handtex.frontend.pose` derives hand regions. `--measure` also
+records parity against the `.tflite` through LiteRT (`ai-edge-litert`, the `dev` extra) and
+timings.
 
 The committed graphs' contract (also in `models/mediapipe/README.md` and each graph's
 `handtex.*` metadata): input `image` uint8 [B, H, W, 3] RGB, scaled to the model's float range
@@ -144,6 +148,106 @@ HAND_LANDMARKS = MediaPipeModel(
 
 MODELS = (PALM_DETECTOR, HAND_LANDMARKS)
 
+# Hand regions from the body, as MediaPipe Holistic finds them (issue 24): the pose detector,
+# the pose landmark network and Holistic's hand re-crop network, from the same wheel. Their
+# options are MediaPipe's graph configs as compiled into the wheel's framework bindings
+# (PoseDetectionCpu, PoseLandmarkByRoiCpu, HandRecropByRoiCpu); the decoding and the ROI rules
+# are `handtex.frontend.pose`.
+POSE_DETECTOR = MediaPipeModel(
+    name="pose_detection",
+    wheel_path="mediapipe/modules/pose_detection/pose_detection.tflite",
+    sha256="9ba9dd3d42efaaba86b4ff0122b06f29c4122e756b329d89dca1e297fd8f866c",
+    input_size=224,
+    input_range=(-1.0, 1.0),  # PoseDetectionCpu: output_tensor_float_range -1..1
+    outputs=(
+        OutputSpec(
+            "Identity",
+            "pose_regressors",
+            ("B", 2254, 12),
+            "raw SSD regressors per anchor, 224-px units, x before y: person box (dx, dy, w, "
+            "h) from the anchor centre, then 4 keypoints (dx, dy) from the anchor centre: hip "
+            "centre, a point on the full-body circle, shoulder centre, a point on the "
+            "upper-body circle",
+        ),
+        OutputSpec(
+            "Identity_1",
+            "pose_logits",
+            ("B", 2254),
+            "raw person score logit per anchor (sigmoid, after clipping to +-100, gives the "
+            "score; MediaPipe keeps >= 0.5)",
+        ),
+    ),
+    description="MediaPipe pose detector, 224x224 RGB letterboxed photo -> 2254 SSD anchors",
+)
+
+POSE_LANDMARKS = MediaPipeModel(
+    name="pose_landmark_full",
+    wheel_path="mediapipe/modules/pose_landmark/pose_landmark_full.tflite",
+    sha256="e9a5c5cb17f736fafd4c2ec1da3b3d331d6edbe8a0d32395855aeb2cdfd64b9f",
+    input_size=256,
+    input_range=(0.0, 1.0),  # PoseLandmarkByRoiCpu: output_tensor_float_range 0..1
+    # TensorsToPoseLandmarksAndSegmentation's split order: landmarks, pose flag,
+    # segmentation, heatmap, world landmarks.
+    outputs=(
+        OutputSpec(
+            "Identity",
+            "pose_landmarks",
+            ("B", 39, 5),
+            "33 BlazePose keypoints and 6 auxiliary ones: x, y in input pixels (0..256), z "
+            "relative depth (pixel scale), visibility logit, presence logit (MediaPipe applies "
+            "a sigmoid to both)",
+        ),
+        OutputSpec(
+            "Identity_1",
+            "pose_presence",
+            ("B",),
+            "probability that a person is in the crop (already a sigmoid; MediaPipe keeps > 0.5)",
+        ),
+        OutputSpec(
+            "Identity_2",
+            "segmentation",
+            ("B", 256, 256),
+            "person segmentation logits in input pixels (MediaPipe applies a sigmoid)",
+        ),
+        OutputSpec(
+            "Identity_3",
+            "heatmap",
+            ("B", 64, 64, 39),
+            "per-keypoint heatmaps at 1/4 of the input (MediaPipe refines x, y from them)",
+        ),
+        OutputSpec(
+            "Identity_4",
+            "pose_world_landmarks",
+            ("B", 39, 3),
+            "the keypoints in metres, origin at the hips' centre, axes of the crop",
+        ),
+    ),
+    description="MediaPipe pose landmark network (full), 256x256 RGB person crop -> 39 keypoints",
+)
+
+HAND_RECROP = MediaPipeModel(
+    name="hand_recrop",
+    wheel_path="mediapipe/modules/holistic_landmark/hand_recrop.tflite",
+    sha256="67d996ce96f9d36fe17d2693022c6da93168026ab2f028f9e2365398d8ac7d5d",
+    input_size=256,
+    input_range=(0.0, 1.0),  # HandRecropByRoiCpu: output_tensor_float_range 0..1
+    outputs=(
+        OutputSpec(
+            "output_crop",
+            "recrop_keypoints",
+            ("B", 2, 2),
+            "2 points (x, y) in input pixels (0..256): the hand's centre, then a point whose "
+            "distance from it is half the hand rect's side (Holistic turns centre -> point to "
+            "point down, -90 degrees)",
+        ),
+    ),
+    description="MediaPipe Holistic hand re-crop network, 256x256 RGB crop around a pose "
+    "wrist -> 2 alignment points",
+)
+
+BODY_MODELS = (POSE_DETECTOR, POSE_LANDMARKS, HAND_RECROP)
+ALL_MODELS = MODELS + BODY_MODELS
+
 
 class ChecksumMismatch(ValueError):
     """A file in the wheel is not the one the pins name."""
@@ -275,7 +379,7 @@ def build(wheel: Path, out: Path = MODELS_DIR) -> dict:
         "date": datetime.now(UTC).isoformat(timespec="seconds"),
         "models": {},
     }
-    for model in MODELS:
+    for model in ALL_MODELS:
         proto = convert_model(wheel, model)
         path = out / model.onnx_file
         data = proto.SerializeToString()
@@ -402,7 +506,7 @@ def time_crops(tflite_bytes: bytes, session, images: np.ndarray, threads: int, r
 def measure(wheel: Path, out: Path = MODELS_DIR, threads: int = 2, repeats: int = 100) -> dict:
     """Parity (max |diff| per output on `parity_inputs`) and ms per crop, ONNX vs LiteRT."""
     report = {"threads": threads, "repeats": repeats, "models": {}}
-    for model in MODELS:
+    for model in ALL_MODELS:
         data = read_tflite(wheel, model)
         images = parity_inputs(model.input_size)
         session = onnx_session(str(out / model.onnx_file), threads)
@@ -425,7 +529,8 @@ def measure(wheel: Path, out: Path = MODELS_DIR, threads: int = 2, repeats: int 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = (
-        f"Convert MediaPipe's palm detector and hand landmark network from the pinned "
+        f"Convert MediaPipe's palm detector and hand landmark network (and Holistic's pose "
+        f"detector, pose landmark network and hand re-crop network) from the pinned "
         f"{WHEEL_REQUIREMENT} wheel into ONNX graphs under --out, after checking each "
         f".tflite's sha256; writes {PROVENANCE_FILE} beside them. Needs the `mediapipe-build` "
         f"extra (and `dev` for --measure)."

@@ -79,6 +79,63 @@ class UnsupportedTFLite(ValueError):
     """The graph uses an op, option or tensor type this converter does not handle."""
 
 
+def densify(
+    values: np.ndarray,
+    shape: Sequence[int],
+    traversal_order: Sequence[int],
+    block_map: Sequence[int],
+    dims: Sequence[tuple],
+) -> np.ndarray:
+    """TFLite's sparse tensor storage expanded to the dense array (what DENSIFY computes).
+
+    TFLite stores a sparse tensor as its non-zero values in traversal order over the
+    "expanded" dimensions (the tensor's n dimensions, then one per block of `block_map`:
+    block k splits dimension `block_map[k]`), each traversed dimension either dense (every
+    index) or CSR (`segments[p]` .. `segments[p + 1]` of `indices` under parent position
+    p), as TFLite's `FormatConverter` reads it.
+
+    Args:
+        values: the stored values, in storage order.
+        shape: the dense tensor's shape.
+        traversal_order: expanded dimension of each traversed level.
+        block_map: the tensor dimension each block dimension splits.
+        dims: per level, (format "dense" or "csr", dense size, segments, indices).
+    """
+    n = len(shape)
+    if sorted(traversal_order) != list(range(n + len(block_map))) or len(dims) != len(
+        traversal_order
+    ):
+        raise UnsupportedTFLite(f"sparsity: traversal order {list(traversal_order)}")
+    positions = np.zeros(1, np.int64)
+    levels: list[np.ndarray] = []  # each level's index, one row per stored element so far
+    for fmt, size, segments, indices in dims:
+        if fmt == "dense":
+            count = len(positions)
+            positions = (positions[:, None] * size + np.arange(size)).reshape(-1)
+            levels = [np.repeat(level, size) for level in levels]
+            levels.append(np.tile(np.arange(size), count))
+        else:
+            starts, stops = segments[positions], segments[positions + 1]
+            counts = stops - starts
+            parent = np.repeat(np.arange(len(positions)), counts)
+            first = np.repeat(np.cumsum(counts) - counts, counts)
+            positions = starts[parent] + np.arange(int(counts.sum())) - first
+            levels = [level[parent] for level in levels]
+            levels.append(indices[positions])
+    if len(positions) != len(values):
+        raise UnsupportedTFLite(f"sparsity: {len(values)} values for {len(positions)} places")
+    expanded = [None] * len(traversal_order)
+    for level, dim in zip(levels, traversal_order, strict=True):
+        expanded[dim] = level
+    index = [expanded[d] for d in range(n)]
+    for k, dim in enumerate(block_map):
+        block = dims[list(traversal_order).index(n + k)][1]
+        index[dim] = index[dim] * block + expanded[n + k]
+    dense = np.zeros(tuple(shape), values.dtype)
+    dense[tuple(index)] = values
+    return dense
+
+
 def _op_names() -> dict[int, str]:
     import tflite
 
@@ -128,7 +185,51 @@ class _Converter:
             return None
         if tensor.Type() not in _TFLITE_DTYPES:
             raise UnsupportedTFLite(f"tensor {self.tensor_name(t)!r}: type {tensor.Type()}")
-        return np.frombuffer(raw, dtype=_TFLITE_DTYPES[tensor.Type()]).reshape(self.shape(t))
+        values = np.frombuffer(raw, dtype=_TFLITE_DTYPES[tensor.Type()])
+        sparsity = tensor.Sparsity()
+        if sparsity is not None:  # stored sparse (the weights a DENSIFY op expands)
+            return densify(values, self.shape(t), *self.sparsity_format(sparsity))
+        return values.reshape(self.shape(t))
+
+    def sparsity_format(self, sparsity) -> tuple[list[int], list[int], list[tuple]]:
+        """A tensor's `SparsityParameters` as `densify`'s arguments (after values and
+        shape): traversal order, block map, and one (format, dense size, segments, indices)
+        per traversed dimension."""
+        tfl = self.tfl
+        vectors = {
+            tfl.SparseIndexVector.Int32Vector: tfl.Int32Vector,
+            tfl.SparseIndexVector.Uint16Vector: tfl.Uint16Vector,
+            tfl.SparseIndexVector.Uint8Vector: tfl.Uint8Vector,
+        }
+
+        def index_vector(kind: int, table) -> np.ndarray | None:
+            if kind == tfl.SparseIndexVector.NONE or table is None:
+                return None
+            if kind not in vectors:
+                raise UnsupportedTFLite(f"sparse index vector type {kind}")
+            vector = vectors[kind]()
+            vector.Init(table.Bytes, table.Pos)
+            return np.asarray(vector.ValuesAsNumpy(), dtype=np.int64).reshape(-1)
+
+        order = [int(d) for d in sparsity.TraversalOrderAsNumpy()]
+        blocks = [int(d) for d in sparsity.BlockMapAsNumpy()] if sparsity.BlockMapLength() else []
+        dims = []
+        for i in range(sparsity.DimMetadataLength()):
+            meta = sparsity.DimMetadata(i)
+            if meta.Format() not in (tfl.DimensionType.DENSE, tfl.DimensionType.SPARSE_CSR):
+                raise UnsupportedTFLite(f"sparse dimension format {meta.Format()}")
+            sparse = meta.Format() == tfl.DimensionType.SPARSE_CSR
+            dims.append(
+                (
+                    "csr" if sparse else "dense",
+                    int(meta.DenseSize()),
+                    index_vector(meta.ArraySegmentsType(), meta.ArraySegments())
+                    if sparse
+                    else None,
+                    index_vector(meta.ArrayIndicesType(), meta.ArrayIndices()) if sparse else None,
+                )
+            )
+        return order, blocks, dims
 
     def const(self, t: int) -> np.ndarray | None:
         if t in self.consts:
@@ -501,7 +602,7 @@ class _Converter:
     def fold_dequantize(self, op) -> None:
         """DEQUANTIZE of a constant becomes a float32 constant (no node)."""
         src, dst = int(op.Inputs(0)), int(op.Outputs(0))
-        value = self.buffer_value(src)
+        value = self.const(src)  # stored, or folded (a DENSIFY's output)
         if value is None:
             raise UnsupportedTFLite("DEQUANTIZE of an activation (a quantized model)")
         if value.dtype == np.float16:
@@ -517,6 +618,82 @@ class _Converter:
             (value.astype(np.float32) - np.reshape(zero, bshape)) * np.reshape(scale, bshape)
         ).astype(np.float32)
 
+    def fold_densify(self, op) -> None:
+        """DENSIFY of a sparse constant becomes its dense constant (no node); `buffer_value`
+        expands the sparse storage (`densify`)."""
+        src, dst = int(op.Inputs(0)), int(op.Outputs(0))
+        if self.g.Tensors(src).Sparsity() is None or self.const(src) is None:
+            raise UnsupportedTFLite("DENSIFY of a tensor that is not a sparse constant")
+        value = self.const(src)
+        if list(value.shape) != self.shape(dst):
+            raise UnsupportedTFLite(f"DENSIFY {list(value.shape)} -> {self.shape(dst)}")
+        self.consts[dst] = value
+
+    def convert_depth_to_space(self, op) -> None:
+        # TF's DepthToSpace reads input channel (i * block + j) * C_out + c for output pixel
+        # (h * block + i, w * block + j), channel c: ONNX's DCR mode on the NCHW tensor.
+        x = int(op.Inputs(0))
+        block = self.options(op, "DepthToSpaceOptions").BlockSize()
+        if len(self.shape(x)) != 4 or block < 1:
+            raise UnsupportedTFLite(f"DEPTH_TO_SPACE of {self.shape(x)}, block {block}")
+        out = self.node("DepthToSpace", [self.value(x, "NCHW")], blocksize=block, mode="DCR")
+        self.finish(op, out, "NCHW")
+
+    def convert_strided_slice(self, op) -> None:
+        """STRIDED_SLICE with constant begin, end and positive strides: an ONNX Slice (and a
+        Squeeze for shrunk axes). Ellipsis, new axes, `offset` and slicing the batch are
+        refused."""
+        x, *bounds = (int(i) for i in op.InputsAsNumpy())
+        values = [self.const(t) for t in bounds]
+        if len(values) != 3 or any(v is None for v in values):
+            raise UnsupportedTFLite("STRIDED_SLICE with computed begin, end or strides")
+        begin, end, strides = (np.asarray(v, dtype=np.int64).reshape(-1) for v in values)
+        o = self.options(op, "StridedSliceOptions")
+        if o.EllipsisMask() or o.NewAxisMask() or o.Offset():
+            raise UnsupportedTFLite("STRIDED_SLICE with an ellipsis, new axes or offset")
+        shape = self.shape(x)
+        rank = len(shape)
+        if not len(begin) == len(end) == len(strides) == rank:
+            raise UnsupportedTFLite(f"STRIDED_SLICE of {shape} with {len(begin)} bounds")
+        slices = []  # (axis, start, stop, step) of each axis that is cut
+        shrink = []
+        for axis in range(rank):
+            step = int(strides[axis])
+            if step <= 0:
+                raise UnsupportedTFLite("STRIDED_SLICE with a zero or negative stride")
+            lo = None if o.BeginMask() >> axis & 1 else int(begin[axis])
+            hi = None if o.EndMask() >> axis & 1 else int(end[axis])
+            if o.ShrinkAxisMask() >> axis & 1:
+                lo = int(begin[axis]) % shape[axis]  # one index, the axis dropped after
+                hi, step = lo + 1, 1
+                shrink.append(axis)
+            start, stop, step = slice(lo, hi, step).indices(shape[axis])
+            if (start, stop, step) == (0, shape[axis], 1):
+                continue
+            if axis == 0:
+                raise UnsupportedTFLite("STRIDED_SLICE of the batch axis")
+            slices.append((axis, start, stop, step))
+        layout = "NCHW" if rank == 4 and not shrink and self.layout[x] == "NCHW" else "NHWC"
+        name = self.value(x, layout)
+        if slices:
+            axes = [NHWC_AXIS_IN_NCHW[a] if layout == "NCHW" else a for a, *_ in slices]
+            ints = lambda v: self.add_initializer(np.asarray(v, dtype=np.int64), "slice")  # noqa: E731
+            name = self.node(
+                "Slice",
+                [
+                    name,
+                    ints([s[1] for s in slices]),
+                    ints([s[2] for s in slices]),
+                    ints(axes),
+                    ints([s[3] for s in slices]),
+                ],
+            )
+        if shrink:
+            name = self.node("Squeeze", [name, self.add_initializer(np.asarray(shrink), "axes")])
+        if not slices and not shrink:
+            name = self.node("Identity", [name])
+        self.finish(op, name, layout)
+
     def finish(self, op, name: str, layout: str) -> None:
         self.produce(int(op.Outputs(0)), name, layout)
 
@@ -529,6 +706,9 @@ class _Converter:
             raise UnsupportedTFLite(f"{name} with {op.OutputsLength()} outputs")
         handlers = {
             "DEQUANTIZE": self.fold_dequantize,
+            "DENSIFY": self.fold_densify,
+            "DEPTH_TO_SPACE": self.convert_depth_to_space,
+            "STRIDED_SLICE": self.convert_strided_slice,
             "CONV_2D": lambda o: self.convert_conv(o, depthwise=False),
             "DEPTHWISE_CONV_2D": lambda o: self.convert_conv(o, depthwise=True),
             "MAX_POOL_2D": lambda o: self.convert_pool(o, "MaxPool"),
@@ -550,7 +730,7 @@ class _Converter:
         if name not in handlers:
             raise UnsupportedTFLite(f"TFLite op {name} is not supported by {CONVERTER_NAME}")
         out = int(op.Outputs(0))
-        if name != "DEQUANTIZE" and self.g.Tensors(out).Type() != 0:
+        if name not in ("DEQUANTIZE", "DENSIFY") and self.g.Tensors(out).Type() != 0:
             raise UnsupportedTFLite(f"{name} output {self.tensor_name(out)!r} is not float32")
         handlers[name](op)
 
