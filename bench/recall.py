@@ -91,6 +91,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--tile", type=int, default=360, help="contact sheet tile height")
     parser.add_argument("--output", default="recall", help="results file stem")
+    parser.add_argument(
+        "--variants",
+        nargs="+",
+        default=None,
+        help="run only these front-end variants (names of `variants()`; default all)",
+    )
 
 
 def variants() -> dict:
@@ -114,7 +120,22 @@ def variants() -> dict:
         "default, tile presence 0.5": FrontEndSettings(tile_presence_threshold=0.5),
         "default, max_hands 4": FrontEndSettings(max_hands=4),
         "default, IoU-only palm NMS": FrontEndSettings(same_palm_distance=None),
+        # Hand regions from the body (handtex.frontend.pose): the default's palm passes, then
+        # the pose pass ("auto": while fewer hands than wanted; "always": on every photo).
+        "default + pose": FrontEndSettings(pose="auto"),
+        "default + pose, wrist visibility 0.1": FrontEndSettings(
+            pose="auto", pose_hand_visibility=0.1
+        ),
+        "whole photo + pose": FrontEndSettings(tiling="never", pose="auto"),
     }
+
+
+# The variants that get the pose networks (the others run without them, as before).
+POSE_VARIANT_NAMES = (
+    "default + pose",
+    "default + pose, wrist visibility 0.1",
+    "whole photo + pose",
+)
 
 
 # -- photo sets -------------------------------------------------------------------------------
@@ -233,7 +254,8 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from handtex.frontend.pipeline import HandFrontEnd
-    from handtex.runtime.models import load_frontend
+    from handtex.frontend.pose import PoseModels
+    from handtex.runtime.models import load_frontend, load_pose_models
     from handtex.runtime.real_photos import annotated, load_index, read_photo
 
     try:
@@ -261,9 +283,14 @@ def run(args: argparse.Namespace) -> int:
         "variants": {},
     }
     found_default = {}
-    for name, settings in variants().items():
+    pose_models = load_pose_models(args.frontend_dir, args.threads)
+    chosen = {k: v for k, v in variants().items() if args.variants is None or k in args.variants}
+    for name, settings in chosen.items():
         palm, landmarks = _Counting(frontend.palm), _Counting(frontend.landmarks)
-        front = HandFrontEnd(palm, landmarks, settings)
+        pose = None
+        if name in POSE_VARIANT_NAMES and pose_models is not None:
+            pose = PoseModels(*(_Counting(m) for m in vars(pose_models).values()))
+        front = HandFrontEnd(palm, landmarks, settings, pose)
         ms: dict[str, list[float]] = {"annotated": [], "unlabelled": [], "hand_free": []}
 
         def detect(photo, kind, front=front, ms=ms):
@@ -311,11 +338,21 @@ def run(args: argparse.Namespace) -> int:
                 "detector_calls_per_photo": round(palm.calls / photos_run, 2),
                 "detector_images_per_photo": round(palm.images / photos_run, 2),
                 "landmark_crops_per_photo": round(landmarks.images / photos_run, 2),
+                "pose_detector_calls_per_photo": round(pose.detector.calls / photos_run, 2)
+                if pose
+                else 0.0,
+                "pose_landmark_crops_per_photo": round(pose.landmarks.images / photos_run, 2)
+                if pose
+                else 0.0,
+                "recrop_crops_per_photo": round(pose.recrop.images / photos_run, 2)
+                if pose
+                else 0.0,
             },
         }
-    report["passes"] = pass_costs(
-        frontend, {**{e["image"]: photos[e["image"]] for e in entries}, **free}
-    )
+    everything = {**{e["image"]: photos[e["image"]] for e in entries}, **free}
+    report["passes"] = pass_costs(frontend, everything)
+    if pose_models is not None:
+        report["passes"]["pose"] = pose_pass_costs(frontend, pose_models, everything)
     report["reconstruct_ms"] = reconstruct_costs(args, labelled, unlabelled, photos)
     report["pictures"] = write_sheet(unlabelled, photos, found_default, visible, args)
     report["machine"] = onnx_machine_info()
@@ -381,6 +418,53 @@ def pass_costs(frontend, photos: dict[str, np.ndarray]) -> dict:
     }
 
 
+def pose_pass_costs(frontend, pose_models, photos: dict[str, np.ndarray]) -> dict:
+    """The pose pass on its own, on every photo after the default's palm passes: ms of the
+    pose networks (detector, and pose landmarks when it finds a person), and of the re-crop
+    and landmark passes on the pose hands the palm passes did not find; split by whether it
+    found a hand."""
+    from handtex.frontend.pipeline import HandFrontEnd
+    from handtex.frontend.pose import covered, visible_hands
+
+    front = HandFrontEnd(frontend.palm, frontend.landmarks, None, pose_models)
+    s = front.settings
+    row: dict[str, list[float]] = {}
+    people_per_photo, crops = [], []
+    for photo in photos.values():
+        found = _palm_hands(front, photo)
+        start = time.perf_counter()
+        people = front.body.people(photo, s.pose_max_people)
+        mid = time.perf_counter()
+        boxes = [h.bbox for h in found]
+        todo = [h for h in visible_hands(people, s.pose_hand_visibility) if not covered(h, boxes)]
+        rects = front.body.hand_rects(photo, todo)
+        hands = front.hands_from_rects(photo, rects, None, "pose", s.pose_presence_threshold)
+        end = time.perf_counter()
+        key = "with_a_hand" if front._drop_duplicates(found + hands) != found else "without_a_hand"
+        row.setdefault(f"detector_ms_{key}", []).append(1000.0 * (mid - start))
+        row.setdefault(f"landmarks_ms_{key}", []).append(1000.0 * (end - mid))
+        people_per_photo.append(len(people))
+        crops.append(len(todo))
+    return {
+        "photos": len(photos),
+        "views_p50": 1.0,
+        "people_mean": round(float(np.mean(people_per_photo)), 2),
+        "pose_hands_cropped_mean": round(float(np.mean(crops)), 2),
+        **{k: p50(v) for k, v in row.items()},
+        **{f"photos_{k.split('_ms_')[1]}": len(v) for k, v in row.items() if "detector" in k},
+    }
+
+
+def _palm_hands(front, photo):
+    """The default's palm passes alone (the pose pass off)."""
+    saved = front.body
+    front.body = None
+    try:
+        return front.detect_hands(photo)
+    finally:
+        front.body = saved
+
+
 def reconstruct_costs(args, labelled, unlabelled, photos) -> dict:
     """/reconstruct's ms p50 (core pipeline, texture and overlay), tiles off vs default,
     interleaved photo by photo: with the annotated box, and without a box for hands "one"
@@ -390,11 +474,12 @@ def reconstruct_costs(args, labelled, unlabelled, photos) -> dict:
     from handtex.runtime.models import load_models
     from handtex.runtime.pipeline import Pipeline
 
-    models = load_models(args.model_dir, args.threads, args.frontend_dir)
+    models = load_models(args.model_dir, args.threads, args.frontend_dir, pose=True)
     models.warm_up()
     pipelines = {
         "whole photo only": Pipeline(models, frontend=FrontEndSettings(tiling="never")),
         "default": Pipeline(models),
+        "default + pose": Pipeline(models, frontend=FrontEndSettings(pose="auto")),
     }
     cases = [("with_box", e, e["bbox"], "one") for e in labelled]
     cases += [("without_box_one", e, None, "one") for e in labelled + unlabelled]
@@ -422,6 +507,9 @@ def reconstruct_costs(args, labelled, unlabelled, photos) -> dict:
             "default_p50": p50(list(new)),
             "extra_ms_p50": p50(list(new - base)),
             "extra_ms_mean": round(float(np.mean(new - base)), 2),
+            "default + pose_p50": p50(per["default + pose"]),
+            "pose_extra_ms_p50": p50(list(np.array(per["default + pose"]) - new)),
+            "pose_extra_ms_mean": round(float(np.mean(np.array(per["default + pose"]) - new)), 2),
         }
     return out
 
@@ -486,7 +574,15 @@ def markdown(report: dict) -> str:
             f"| {u['correct']} / {u['visible']} | {u['false']} "
             f"| {f['hands_found']} ({f['photos_with_a_hand']}/{f['photos']}) "
             f"| {t['annotated']} / {t['unlabelled']} / {t['hand_free']} "
-            f"| {c['detector_images_per_photo']}, {c['landmark_crops_per_photo']} |"
+            f"| {c['detector_images_per_photo']}, {c['landmark_crops_per_photo']}"
+            + (
+                f"; pose: {c['pose_detector_calls_per_photo']} detector, "
+                f"{c['pose_landmark_crops_per_photo']} pose crops, "
+                f"{c['recrop_crops_per_photo']} re-crops"
+                if c.get("pose_detector_calls_per_photo")
+                else ""
+            )
+            + " |"
         )
     lines += [
         "",
@@ -516,6 +612,19 @@ def markdown(report: dict) -> str:
         lines.append(
             f"| {label} | {r['photos']} | {r['whole photo only_p50']} | {r['default_p50']} "
             f"| {r['extra_ms_p50']} | {r['extra_ms_mean']} |"
+        )
+    lines += [
+        "",
+        "The pose pass in /reconstruct: the default against the default + pose (auto), the "
+        "same photos in the same turns, ms:",
+        "",
+        "| request | photos | default p50 | default + pose p50 | extra p50 | extra mean |",
+        "|---|---|---|---|---|---|",
+    ]
+    for label, r in report["reconstruct_ms"].items():
+        lines.append(
+            f"| {label} | {r['photos']} | {r['default_p50']} | {r.get('default + pose_p50')} "
+            f"| {r.get('pose_extra_ms_p50')} | {r.get('pose_extra_ms_mean')} |"
         )
     lines += ["", "Unlabelled photos, correct / found / visible per front end:", ""]
     names = list(report["variants"])

@@ -64,6 +64,12 @@ from handtex.frontend.palm import (
     decode_palm_detections,
     letterbox_matrix,
 )
+from handtex.frontend.pose import (
+    BodyPass,
+    PoseModels,
+    covered,
+    visible_hands,
+)
 from handtex.frontend.roi import (
     RotatedRect,
     bbox_to_rect,
@@ -78,6 +84,7 @@ log = logging.getLogger(__name__)
 DETECTION_CANDIDATE_SCORE = 0.2
 MIN_RECT_SIDE = 4.0  # pixels; a landmark rect smaller than this is not a hand
 TILING_CHOICES = ("never", "auto", "always")
+POSE_CHOICES = ("never", "auto", "always")
 # An n x n grid's tiles are TILE_SIDE / n of the photo's longer side: neighbours then overlap
 # by half a tile or more (n <= 3), so a hand smaller than the overlap lies whole in one tile.
 TILE_SIDE = 1.5
@@ -128,6 +135,15 @@ class FrontEndSettings:
         share a box but not their keypoints; two detections of one hand converge on both...
     partial_area: ...or if its box is smaller than this share of the kept one's: the landmark
         network read a part of the hand (two fingers, a fist's knuckles) as a small hand.
+    pose: hand regions from the body (`handtex.frontend.pose`, MediaPipe Holistic's chain),
+        for a front end given the pose networks: "auto" runs the pose pass after the
+        detector passes only while fewer hands than wanted are found, "always" on every
+        photo, "never" not at all; either way only the visible pose hands that no found
+        hand covers get landmark crops. Never with a given box.
+    pose_max_people: people the pose landmark network reads at most (best detections).
+    pose_hand_visibility: a pose hand is tried when its wrist's visibility is above this
+        (MediaPipe Holistic: 0.1; higher, fewer crops on hands the pose only guesses).
+    pose_presence_threshold: a hand from the pose is kept above this landmark presence.
     """
 
     box_scale: float = 1.4
@@ -148,10 +164,18 @@ class FrontEndSettings:
     duplicate_cover: float = 0.5
     duplicate_distance: float | None = 0.25
     partial_area: float = 0.6
+    pose: str = "never"
+    pose_max_people: int = 2
+    pose_hand_visibility: float = 0.5
+    pose_presence_threshold: float = PRESENCE_THRESHOLD
 
     def __post_init__(self) -> None:
         if self.tiling not in TILING_CHOICES:
             raise ValueError(f"tiling must be one of {TILING_CHOICES}, not {self.tiling!r}")
+        if self.pose not in POSE_CHOICES:
+            raise ValueError(f"pose must be one of {POSE_CHOICES}, not {self.pose!r}")
+        if self.pose_max_people < 1:
+            raise ValueError(f"pose_max_people must be at least 1, not {self.pose_max_people}")
         if any(int(n) != n or n < 2 for n in self.detector_tiles):
             raise ValueError(f"detector_tiles are grid sizes >= 2, not {self.detector_tiles}")
         if self.max_hands < 1:
@@ -251,11 +275,14 @@ class HandFrontEnd:
         palm_model: PalmModel | None,
         landmark_model: LandmarkModel,
         settings: FrontEndSettings | None = None,
+        pose_models: PoseModels | None = None,
     ) -> None:
         self.palm_model = palm_model
         self.landmark_model = landmark_model
         self.settings = settings or FrontEndSettings()
         self.anchors = ssd_anchors()
+        # Hand regions from the body (settings.pose), when the pose networks are given.
+        self.body = BodyPass(pose_models) if pose_models is not None else None
 
     # -- detector -------------------------------------------------------------------------
     def detector_passes(self, width: int, height: int) -> list[DetectorPass]:
@@ -362,7 +389,64 @@ class HandFrontEnd:
                     "%s: %d hand(s) from %d palm(s)", detector_pass.name, len(found), len(palms)
                 )
             hands = self._drop_duplicates(hands + found)
+        if self.pose_pass_runs(len(hands), wanted):
+            hands = self._drop_duplicates(hands + self.hands_from_body(image, hands, side))
         return hands[: s.max_hands]
+
+    def pose_pass_runs(self, found: int, wanted: int) -> bool:
+        """Whether `detect_hands` runs the pose pass after its detector passes found `found`
+        hands of `wanted` (settings.pose; never without the pose networks)."""
+        mode = self.settings.pose
+        if self.body is None or mode == "never":
+            return False
+        return mode == "always" or found < wanted
+
+    def hands_from_body(
+        self, image: ImageLike, found: Sequence[Hand] = (), side: str | None = None
+    ) -> list[Hand]:
+        """Hands from the pose (`handtex.frontend.pose`): the people's visible hands that no
+        `found` hand covers, each re-cropped and read by the landmark network's two passes
+        (`hands_from_rects`); those present above `pose_presence_threshold`, marked "pose".
+        Calls: pose detector, pose landmarks (if a person), re-crop and two landmark calls
+        (if a hand is left to look for)."""
+        if self.body is None:
+            return []
+        s = self.settings
+        image = _as_array(image)
+        people = self.body.people(image, s.pose_max_people)
+        boxes = [h.bbox for h in found]
+        todo = [h for h in visible_hands(people, s.pose_hand_visibility) if not covered(h, boxes)]
+        log.debug("pose: %d people, %d hand(s) to look for", len(people), len(todo))
+        rects = self.body.hand_rects(image, todo)
+        return self.hands_from_rects(image, rects, side, "pose", s.pose_presence_threshold)
+
+    def hands_from_rects(
+        self,
+        image: np.ndarray,
+        rects: Sequence[RotatedRect],
+        side: str | None,
+        detector_pass: str,
+        presence_threshold: float,
+    ) -> list[Hand]:
+        """`hands_from_palms`'s two landmark passes on given hand rects (1 + 2 crops each)."""
+        if not rects:
+            return []
+        first = self._landmarks(image, list(rects), [False] * len(rects))
+        flips = (False, True) if self.settings.mirror_second_pass else (False,)
+        upright = [_next_rect(c) for c in first]
+        second = self._landmarks(
+            image, [r for r in upright for _ in flips], [f for _ in first for f in flips]
+        )
+        per_hand = len(flips)
+        hands = []
+        for i in range(len(first)):
+            own = second[i * per_hand : (i + 1) * per_hand]
+            best = max(own, key=lambda c: c.presence)
+            if best.presence > presence_threshold:
+                hand = self._hand(best, side, 1 + per_hand, readings=[first[i], *own])
+                hand.detector_pass = detector_pass
+                hands.append(hand)
+        return hands
 
     def hands_from_palms(
         self,

@@ -223,6 +223,9 @@ class FrontEndModels:
     # a call with several crops runs as two halves side by side (`landmarks`).
     landmark_halves: tuple = ()
     _pool: ThreadPoolExecutor | None = None
+    # MediaPipe Holistic's body networks (`load_pose_models`), for the front end's hand
+    # regions from the body; None: no pose pass.
+    pose: object | None = None
 
     def palm(self, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(B, 192, 192, 3) uint8 letterboxed photos -> raw (B, 2016, 18) box regressors and
@@ -277,6 +280,41 @@ def default_frontend_dir(model_dir: Path) -> Path:
     if (own / PALM_FILE).is_file():
         return own
     return Path(__file__).resolve().parents[2] / "models" / "mediapipe"
+
+
+POSE_DETECTOR_FILE = "pose_detection.onnx"
+POSE_LANDMARK_FILE = "pose_landmark_full.onnx"
+HAND_RECROP_FILE = "hand_recrop.onnx"
+POSE_FILES = (POSE_DETECTOR_FILE, POSE_LANDMARK_FILE, HAND_RECROP_FILE)
+
+
+def load_pose_models(
+    frontend_dir: str | Path, threads: int | None = None, cache_dir: Path | None = None
+):
+    """MediaPipe Holistic's body networks in `frontend_dir` as `handtex.frontend.pose`'s
+    `PoseModels` callables (the front end's hand regions from the body), or None when the
+    folder lacks any of them (a front end without the pose pass)."""
+    from handtex.frontend.pose import PoseModels
+
+    paths = [Path(frontend_dir) / name for name in POSE_FILES]
+    if not all(p.is_file() for p in paths):
+        return None
+    detector, landmarks, recrop = (
+        onnx_session(p, threads, FRONTEND_HINT, cache_dir) for p in paths
+    )
+
+    def detect(images: np.ndarray):
+        regressors, logits = detector.run(["pose_regressors", "pose_logits"], {"image": images})
+        return regressors, logits.reshape(len(images), -1)
+
+    def read(images: np.ndarray) -> dict[str, np.ndarray]:
+        names = ["pose_landmarks", "pose_presence"]
+        return dict(zip(names, landmarks.run(names, {"image": images}), strict=True))
+
+    def point(images: np.ndarray) -> np.ndarray:
+        return recrop.run(["recrop_keypoints"], {"image": images})[0]
+
+    return PoseModels(detect, read, point)
 
 
 def load_frontend(
@@ -440,11 +478,13 @@ def load_models(
     frontend_dir: str | Path | None = None,
     cache_dir: str | Path | None = None,
     split_crops: bool = False,
+    pose: bool = False,
 ) -> Models:
     """Open both graphs in `model_dir` and check that they fit together and fit the asset;
     open the front end in `frontend_dir` (default: `default_frontend_dir(model_dir)`); with
     `cache_dir`, every optimised graph is cached there (`onnx_session`); `split_crops`: see
-    `load_frontend`.
+    `load_frontend`; `pose`: also open the body networks there (`load_pose_models`), when
+    present.
 
     Raises:
         ModelError: a file is missing, unreadable, lacks HandTex metadata, or the models
@@ -514,6 +554,10 @@ def load_models(
         keypoint_session=kp_sess,
         keypoint_file=kp_file,
     )
+    if pose:
+        models.frontend.pose = load_pose_models(
+            frontend_dir or default_frontend_dir(model_dir), threads, cache_dir
+        )
     log.info(
         "loaded %s and %s (asset %s, crop %d, texture %d)",
         reg.path,

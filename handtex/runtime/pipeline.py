@@ -390,10 +390,14 @@ class Pipeline:
         # from the front end's numpy work around them (stage frontend), so the stages stay
         # disjoint. Each request computes in one thread: the timer is thread-local.
         self._local = threading.local()
+        pose = getattr(models.frontend, "pose", None)
+        if pose is not None:  # the body networks, one stage (`handtex.frontend.pose`)
+            pose = type(pose)(*(self._timed("pose_networks", m) for m in vars(pose).values()))
         self.frontend = HandFrontEnd(
             self._timed("palm_detector", models.frontend.palm),
             self._timed("landmark_network", models.frontend.landmarks),
             frontend,
+            pose,
         )
 
     @cached_property

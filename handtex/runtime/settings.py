@@ -103,6 +103,14 @@ class RuntimeSettings(BaseSettings):
         "hands=one: none) and only on photos large enough to show the tiles more pixels; "
         "never is MediaPipe's whole-photo detector alone (bench/results/recall.md)",
     )
+    detector_pose: Literal["never", "auto", "always"] = Field(
+        "never",
+        description="hand regions from the body (MediaPipe Holistic's pose -> wrist -> hand "
+        "rect, models/mediapipe's pose networks) after the palm passes: auto runs it only "
+        "while fewer hands than wanted are found (for hands=one: none), always on every "
+        "photo without a box; either way only the pose's visible hands no found hand covers "
+        "get landmark crops; never: no pose networks loaded (bench/results/recall.md)",
+    )
 
 
 def load_pipeline(
@@ -125,6 +133,7 @@ def load_pipeline(
         frontend_dir or s.frontend_dir,
         s.ort_cache_dir,
         s.split_crops,
+        pose=s.detector_pose != "never",
     )
     return Pipeline(
         models,
@@ -134,5 +143,5 @@ def load_pipeline(
         concurrency or s.concurrency,
         s.keep_observed,
         s.mesh,
-        frontend=FrontEndSettings(tiling=s.detector_tiling),
+        frontend=FrontEndSettings(tiling=s.detector_tiling, pose=s.detector_pose),
     )
