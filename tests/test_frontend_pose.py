@@ -11,6 +11,7 @@ the painted hand. A wrong rect, matrix or direction anywhere puts the hand off i
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -303,3 +304,33 @@ def test_settings_check_the_pose_choice():
     with pytest.raises(ValueError, match="pose_max_people"):
         FrontEndSettings(pose_max_people=0)
     assert FrontEndSettings().pose == "never"
+
+
+def test_a_recrop_that_points_nowhere_gives_no_crop():
+    class Nowhere(FakeRecrop):
+        def __call__(self, images):
+            self.images += len(images)
+            return np.full((len(images), 2, 2), 128.0, np.float32)  # both points on one spot
+
+    front, image, _, models, landmarks = front_end(
+        FrontEndSettings(tiling="never", pose="auto"), recrop=Nowhere()
+    )
+    assert front.detect_hands(image) == []
+    assert models.recrop.images == 1 and landmarks.batches == []
+
+
+def test_runtime_setting_and_loader(monkeypatch, tmp_path):
+    from handtex.runtime.models import load_pose_models
+    from handtex.runtime.settings import RuntimeSettings
+
+    assert RuntimeSettings().detector_pose == "never"
+    monkeypatch.setenv("HANDTEX_DETECTOR_POSE", "auto")
+    assert RuntimeSettings().detector_pose == "auto"
+    assert load_pose_models(tmp_path) is None  # no body networks there: no pose pass
+    pytest.importorskip("onnxruntime")
+    models = load_pose_models(Path(__file__).resolve().parents[1] / "models" / "mediapipe", 1)
+    regressors, logits = models.detector(np.zeros((1, 224, 224, 3), np.uint8))
+    assert regressors.shape == (1, POSE_NUM_ANCHORS, 12) and logits.shape == (1, POSE_NUM_ANCHORS)
+    out = models.landmarks(np.zeros((2, 256, 256, 3), np.uint8))
+    assert out["pose_landmarks"].shape == (2, 39, 5) and out["pose_presence"].shape == (2,)
+    assert models.recrop(np.zeros((1, 256, 256, 3), np.uint8)).shape == (1, 2, 2)

@@ -6,7 +6,11 @@ same computation as ONNX opset 17 nodes, with a uint8 image input and outputs na
 they are. Written for the op set of MediaPipe's `palm_detection_full` and
 `hand_landmark_full` (CONV_2D, DEPTHWISE_CONV_2D, PRELU, ADD, MAX_POOL_2D, PAD,
 RESIZE_BILINEAR, RESHAPE, CONCATENATION, MEAN, FULLY_CONNECTED, LOGISTIC, DEQUANTIZE) plus a
-few trivial element-wise ones; any other op is refused with its name, never guessed.
+few trivial element-wise ones, and for Holistic's body networks (`pose_detection`,
+`pose_landmark_full`, `hand_recrop`) DENSIFY (sparse constants, folded dense at conversion:
+`densify`), DEPTH_TO_SPACE and STRIDED_SLICE (constant bounds); any other op is refused with
+its name, never guessed. Converter version 2 still: the new ops change no graph it made
+before (the palm and landmark graphs rebuild byte for byte).
 
 Convention: TFLite is NHWC, ONNX convolutions are NCHW. The image `[B, H, W, 3]` uint8 RGB is
 scaled to the model's float range and transposed to NCHW once; every 4D tensor then stays

@@ -417,7 +417,13 @@ class HandFrontEnd:
         boxes = [h.bbox for h in found]
         todo = [h for h in visible_hands(people, s.pose_hand_visibility) if not covered(h, boxes)]
         log.debug("pose: %d people, %d hand(s) to look for", len(people), len(todo))
-        rects = self.body.hand_rects(image, todo)
+        # A re-crop that points nowhere (its two points on one spot) gives no hand rect.
+        rects = [
+            r
+            for r in self.body.hand_rects(image, todo)
+            if all(map(math.isfinite, (r.cx, r.cy, r.width, r.rotation)))
+            and r.width >= MIN_RECT_SIDE
+        ]
         return self.hands_from_rects(image, rects, side, "pose", s.pose_presence_threshold)
 
     def hands_from_rects(

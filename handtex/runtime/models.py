@@ -265,7 +265,13 @@ class FrontEndModels:
         if self.landmark_halves:  # the two one-thread sessions allocate on their first call
             self.landmarks(np.zeros((2, self.landmark_size, self.landmark_size, 3), np.uint8))
         end = time.perf_counter()
-        return {"palm_detector": 1000 * (mid - start), "landmarks": 1000 * (end - mid)}
+        times = {"palm_detector": 1000 * (mid - start), "landmarks": 1000 * (end - mid)}
+        if self.pose is not None:  # the body networks allocate on their first call too
+            self.pose.detector(np.zeros((1, 224, 224, 3), np.uint8))
+            self.pose.landmarks(np.zeros((1, 256, 256, 3), np.uint8))
+            self.pose.recrop(np.zeros((1, 256, 256, 3), np.uint8))
+            times["pose_networks"] = 1000 * (time.perf_counter() - end)
+        return times
 
     def describe(self) -> dict:
         return {
