@@ -440,7 +440,8 @@ def pose_pass_costs(frontend, pose_models, photos: dict[str, np.ndarray]) -> dic
         rects = front.body.hand_rects(photo, todo)
         hands = front.hands_from_rects(photo, rects, None, "pose", s.pose_presence_threshold)
         end = time.perf_counter()
-        key = "with_a_hand" if front._drop_duplicates(found + hands) != found else "without_a_hand"
+        new = len(front._drop_duplicates(found + hands)) > len(found)  # a hand not found before
+        key = "with_a_hand" if new else "without_a_hand"
         row.setdefault(f"detector_ms_{key}", []).append(1000.0 * (mid - start))
         row.setdefault(f"landmarks_ms_{key}", []).append(1000.0 * (end - mid))
         people_per_photo.append(len(people))

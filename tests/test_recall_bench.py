@@ -49,3 +49,12 @@ def test_hand_free_photos_skip_icons_and_hands(tmp_path):
     photos = hand_free_photos([folder])
     assert sorted(photos) == [f"{tmp_path.name}/data/grass.png", f"{tmp_path.name}/data/moon.png"]
     assert photos[f"{tmp_path.name}/data/moon.png"].shape == (100, 100, 3)
+
+
+def test_pose_variants_get_the_pose_pass_and_the_others_do_not():
+    from bench.recall import POSE_VARIANT_NAMES, variants
+
+    all_variants = variants()
+    assert set(POSE_VARIANT_NAMES) <= set(all_variants)
+    for name, settings in all_variants.items():
+        assert (settings.pose != "never") == (name in POSE_VARIANT_NAMES), name
