@@ -334,3 +334,10 @@ def test_runtime_setting_and_loader(monkeypatch, tmp_path):
     out = models.landmarks(np.zeros((2, 256, 256, 3), np.uint8))
     assert out["pose_landmarks"].shape == (2, 39, 5) and out["pose_presence"].shape == (2,)
     assert models.recrop(np.zeros((1, 256, 256, 3), np.uint8)).shape == (1, 2, 2)
+
+
+def test_a_given_box_runs_no_pose_network():
+    front, image, painted, models, _ = front_end(FrontEndSettings(tiling="never", pose="always"))
+    hand = front.landmarks_in_box(image, np.r_[HAND.min(0), HAND.max(0)])
+    np.testing.assert_allclose(hand.keypoints, painted, atol=1.0)
+    assert models.detector.calls == 0 and models.landmarks.images == 0
