@@ -29,17 +29,14 @@ MODELS = {m.name: m for m in bm.BODY_MODELS}
 # Max |diff| against LiteRT, per output, on parity_inputs (noise, flat, gradient, checker,
 # disc) and a real photo. Measured (models/mediapipe/README.md): pose regressors 5.7e-3 and
 # logits 1.9e-3 (values up to ~490 and ~400); pose landmarks 0.19 (a z of a noise image,
-# values up to ~660; x, y on photos <= 1e-3 px), presence 3.9e-5, segmentation logits 1.3
-# (values up to ~1700), heatmap 2.1e-3, world 2.9e-3 m (values up to 4.5: noise); re-crop
-# 7.6e-5 px. That is ~1e-5 .. 1e-3 of each output's range: float32 summation order through
-# deep decoders (MLAS vs XNNPACK); the bounds leave 2-4x.
+# values up to ~660; x, y on photos <= 1e-3 px), presence 3.9e-5, world 2.9e-3 m (values up
+# to 4.5: noise); re-crop 7.6e-5 px. That is ~1e-5 .. 1e-3 of each output's range: float32
+# summation order through deep networks (MLAS vs XNNPACK); the bounds leave 2-4x.
 PARITY_TOLERANCE = {
     "pose_regressors": 2e-2,
     "pose_logits": 1e-2,
     "pose_landmarks": 0.5,
     "pose_presence": 2e-4,
-    "segmentation": 5.0,
-    "heatmap": 1e-2,
     "pose_world_landmarks": 1e-2,
     "recrop_keypoints": 1e-3,
 }

@@ -217,3 +217,43 @@ def test_an_unknown_op_is_still_refused_by_name():
     out = m.op("SPACE_TO_DEPTH", [x], [1, 2, 2, 8], "SpaceToDepthOptions", BlockSize=2)
     with pytest.raises(UnsupportedTFLite, match="SPACE_TO_DEPTH"):
         convert_tflite(m.finish([0], [out]), [OutputSpec(f"t{out}", "y", ("B", 2, 2, 8), "")])
+
+
+def test_unused_outputs_are_pruned_and_must_be_named():
+    """The pose landmark network's segmentation and heatmap branches are left out this way:
+    the kept output is unchanged, the other branch's nodes and weights are gone, and a
+    TFLite output neither mapped nor named unused is still an error."""
+    pytest.importorskip("tflite")
+    onnx = pytest.importorskip("onnx")
+    from handtex.assets.tflite_onnx import OutputSpec, convert_tflite
+
+    rng = np.random.default_rng(5)
+    m = TinyTFLite()
+    x = m.tensor([1, 4, 4, 3])
+    kept = m.op("LOGISTIC", [x], [1, 4, 4, 3])
+    w = m.const(rng.normal(size=(5, 1, 1, 3)))
+    branch = m.op(
+        "CONV_2D",
+        [x, w, m.const(np.zeros(5))],
+        [1, 4, 4, 5],
+        "Conv2DOptions",
+        Padding=1,
+        StrideH=1,
+        StrideW=1,
+    )
+    data = m.finish([0], [kept, branch])
+    spec = [OutputSpec(f"t{kept}", "y", ("B", 4, 4, 3), "")]
+    with pytest.raises(ValueError, match="unmapped"):
+        convert_tflite(data, spec)
+    with pytest.raises(ValueError, match="unknown"):
+        convert_tflite(data, spec, unused_outputs=[f"t{branch}", "no_such_output"])
+    full = convert_tflite(data, [*spec, OutputSpec(f"t{branch}", "z", ("B", 4, 4, 5), "")])
+    pruned = convert_tflite(data, spec, unused_outputs=[f"t{branch}"])
+    assert "Conv" in {n.op_type for n in full.graph.node}
+    assert "Conv" not in {n.op_type for n in pruned.graph.node}
+    assert len(pruned.graph.initializer) < len(full.graph.initializer)
+    onnx.checker.check_model(pruned, full_check=True)
+    images = rng.integers(0, 256, (2, 4, 4, 3), dtype=np.uint8)
+    (a, _) = bm.onnx_session(full.SerializeToString()).run(None, {"image": images})
+    (b,) = bm.onnx_session(pruned.SerializeToString()).run(None, {"image": images})
+    np.testing.assert_array_equal(a, b)

@@ -76,6 +76,8 @@ class MediaPipeModel:
     input_range: tuple[float, float]  # what MediaPipe's graph config feeds it
     outputs: tuple[OutputSpec, ...]
     description: str
+    # TFLite outputs we leave out (their branches pruned): what the front end never reads.
+    unused_outputs: tuple[str, ...] = ()
 
     @property
     def onnx_file(self) -> str:
@@ -187,7 +189,10 @@ POSE_LANDMARKS = MediaPipeModel(
     input_size=256,
     input_range=(0.0, 1.0),  # PoseLandmarkByRoiCpu: output_tensor_float_range 0..1
     # TensorsToPoseLandmarksAndSegmentation's split order: landmarks, pose flag,
-    # segmentation, heatmap, world landmarks.
+    # segmentation, heatmap, world landmarks. The segmentation mask and the heatmaps
+    # (MediaPipe refines x, y with them) are left out: the hand regions need neither, and
+    # their decoders were 37 % of the network's time (58 -> 36 ms, one thread).
+    unused_outputs=("Identity_2", "Identity_3"),
     outputs=(
         OutputSpec(
             "Identity",
@@ -202,18 +207,6 @@ POSE_LANDMARKS = MediaPipeModel(
             "pose_presence",
             ("B",),
             "probability that a person is in the crop (already a sigmoid; MediaPipe keeps > 0.5)",
-        ),
-        OutputSpec(
-            "Identity_2",
-            "segmentation",
-            ("B", 256, 256),
-            "person segmentation logits in input pixels (MediaPipe applies a sigmoid)",
-        ),
-        OutputSpec(
-            "Identity_3",
-            "heatmap",
-            ("B", 64, 64, 39),
-            "per-keypoint heatmaps at 1/4 of the input (MediaPipe refines x, y from them)",
         ),
         OutputSpec(
             "Identity_4",
@@ -333,7 +326,11 @@ def model_metadata(model: MediaPipeModel, wheel: Path) -> dict[str, str]:
         "handtex.opset": str(ONNX_OPSET),
         "handtex.license": "Apache-2.0",
         "handtex.license_holder": "The MediaPipe Authors (Google LLC)",
-    }
+    } | (
+        {"handtex.source_outputs_left_out": json.dumps(list(model.unused_outputs))}
+        if model.unused_outputs
+        else {}
+    )
 
 
 def convert_model(wheel: Path, model: MediaPipeModel):
@@ -348,6 +345,7 @@ def convert_model(wheel: Path, model: MediaPipeModel):
         input_range=model.input_range,
         graph_name=model.name,
         metadata=model_metadata(model, wheel),
+        unused_outputs=model.unused_outputs,
     )
 
 

@@ -742,6 +742,17 @@ class _Converter:
 TensorList = list[tuple[str, list[int]]]
 
 
+def _prune(nodes: list, initializers: list, outputs: Sequence[OutputSpec]) -> tuple[list, list]:
+    """The nodes (in order) and initializers the graph outputs need, walking back from them."""
+    needed = {spec.name for spec in outputs}
+    kept = []
+    for node in reversed(nodes):
+        if any(name in needed for name in node.output):
+            kept.append(node)
+            needed.update(name for name in node.input if name)
+    return kept[::-1], [t for t in initializers if t.name in needed]
+
+
 def tflite_io(tflite_bytes: bytes) -> tuple[TensorList, TensorList]:
     """The (name, shape) of a TFLite model's inputs and outputs, in the model's order."""
     conv = _Converter(tflite_bytes)
@@ -759,6 +770,7 @@ def convert_tflite(
     graph_name: str = "converted",
     metadata: dict[str, str] | None = None,
     nchwc_friendly: bool = True,
+    unused_outputs: Sequence[str] = (),
 ):
     """Convert a float TFLite image model to an `onnx.ModelProto` with a uint8 input.
 
@@ -773,6 +785,9 @@ def convert_tflite(
         nchwc_friendly: write PReLU, channel padding and integer resizes as ops that
             onnxruntime's CPU provider keeps in its NCHWc layout (converter version 2); False
             gives version 1's graph, for measuring the difference.
+        unused_outputs: TFLite outputs left out on purpose (named, so that none is dropped
+            by mistake); the nodes and weights only they need are pruned (onnxruntime runs
+            every node of a graph whatever outputs a call asks for).
     Returns:
         onnx.ModelProto, opset 17, fp32 weights, batch dimension "B"; `onnx.checker`-clean.
     """
@@ -801,8 +816,8 @@ def convert_tflite(
         conv.convert_op(g.Operators(i))
 
     by_name = {conv.tensor_name(int(t)): int(t) for t in g.OutputsAsNumpy()}
-    missing = set(by_name) - {s.tflite_name for s in outputs}
-    unknown = {s.tflite_name for s in outputs} - set(by_name)
+    missing = set(by_name) - {s.tflite_name for s in outputs} - set(unused_outputs)
+    unknown = ({s.tflite_name for s in outputs} | set(unused_outputs)) - set(by_name)
     if missing or unknown:
         raise ValueError(
             f"output specs: unmapped TFLite outputs {sorted(missing)}, "
@@ -820,6 +835,8 @@ def convert_tflite(
             helper.make_tensor_value_info(spec.name, TensorProto.FLOAT, list(spec.shape), spec.doc)
         )
 
+    if unused_outputs:
+        conv.nodes, conv.initializers = _prune(conv.nodes, conv.initializers, outputs)
     graph_input = helper.make_tensor_value_info(
         input_name,
         TensorProto.UINT8,
