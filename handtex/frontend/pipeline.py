@@ -436,34 +436,6 @@ class HandFrontEnd:
         ]
         return self.hands_from_rects(image, rects, side, "pose", s.pose_presence_threshold)
 
-    def hands_from_rects(
-        self,
-        image: np.ndarray,
-        rects: Sequence[RotatedRect],
-        side: str | None,
-        detector_pass: str,
-        presence_threshold: float,
-    ) -> list[Hand]:
-        """`hands_from_palms`'s two landmark passes on given hand rects (1 + 2 crops each)."""
-        if not rects:
-            return []
-        first = self._landmarks(image, list(rects), [False] * len(rects))
-        flips = (False, True) if self.settings.mirror_second_pass else (False,)
-        upright = [_next_rect(c) for c in first]
-        second = self._landmarks(
-            image, [r for r in upright for _ in flips], [f for _ in first for f in flips]
-        )
-        per_hand = len(flips)
-        hands = []
-        for i in range(len(first)):
-            own = second[i * per_hand : (i + 1) * per_hand]
-            best = max(own, key=lambda c: c.presence)
-            if best.presence > presence_threshold:
-                hand = self._hand(best, side, 1 + per_hand, readings=[first[i], *own])
-                hand.detector_pass = detector_pass
-                hands.append(hand)
-        return hands
-
     def hands_from_palms(
         self,
         image: ImageLike,
@@ -473,29 +445,48 @@ class HandFrontEnd:
         presence_threshold: float | None = None,
         wanted: int | None = None,
     ) -> list[Hand]:
-        """The two landmark passes (1 + 2 crops) on each palm's hand rect; the hands present
-        above `presence_threshold` (default the settings'), in the palms' order, each marked
-        as `detector_pass`'s.
-
-        First pass: every palm's rect, one landmark call. Second pass: with `wanted` (fewer
-        hands wanted than there are palms, e.g. 1 for a caller that keeps the best hand),
-        first the `wanted` palms whose first pass is most present, in one call, and the
-        others in one more call only if those did not give enough hands; else every palm in
-        one call. Why: a photo's extra palm candidates (a second hand, a face, a knee) cost
-        two crops each in the second pass, and the first pass's presence already ranks them
-        (bench/results/service_adaptive.md).
+        """The two landmark passes (`hands_from_rects`) on each palm's hand rect, each hand
+        carrying its palm's box and score.
 
         Args:
             image: (H, W, 3) uint8 RGB; palms: detections in its pixels (`detect_palms`).
+        """
+        if not len(palms):
+            return []
+        rects = [palm_to_hand_rect(b, k) for b, k in zip(palms.boxes, palms.keypoints, strict=True)]
+        return self.hands_from_rects(
+            image, rects, side, detector_pass, presence_threshold, wanted, palms
+        )
+
+    def hands_from_rects(
+        self,
+        image: ImageLike,
+        rects: Sequence[RotatedRect],
+        side: str | None = None,
+        detector_pass: str = "photo",
+        presence_threshold: float | None = None,
+        wanted: int | None = None,
+        palms: PalmDetections | None = None,
+    ) -> list[Hand]:
+        """The two landmark passes (1 + 2 crops) on hand rects (a palm's, or one from the
+        body, `handtex.frontend.pose`); the hands present above `presence_threshold`
+        (default the settings'), in the rects' order, each marked as `detector_pass`'s and
+        with the box and score of `palms` (one per rect) when given.
+
+        First pass: every rect, one landmark call. Second pass: with `wanted` (fewer hands
+        wanted than there are rects, e.g. 1 for a caller that keeps the best hand), first
+        the `wanted` rects whose first pass is most present, in one call, and the others in
+        one more call only if those did not give enough hands; else every rect in one call.
+        Why: a photo's extra palm candidates (a second hand, a face, a knee) cost two crops
+        each in the second pass, and the first pass's presence already ranks them.
         """
         image = _as_array(image)
         threshold = self.settings.presence_threshold
         if presence_threshold is not None:
             threshold = presence_threshold
-        if not len(palms):
+        if not len(rects):
             return []
-        rects = [palm_to_hand_rect(b, k) for b, k in zip(palms.boxes, palms.keypoints, strict=True)]
-        first = self._landmarks(image, rects, [False] * len(rects))
+        first = self._landmarks(image, list(rects), [False] * len(rects))
         flips = (False, True) if self.settings.mirror_second_pass else (False,)
         per_hand = len(flips)
         if wanted is None or wanted >= len(first):
@@ -515,9 +506,9 @@ class HandFrontEnd:
                 own = second[n * per_hand : (n + 1) * per_hand]
                 best = max(own, key=lambda c: c.presence)
                 if best.presence > threshold:
-                    hand = self._hand(
-                        best, side, 1 + per_hand, palms.boxes[i], palms.scores[i], [first[i], *own]
-                    )
+                    box = None if palms is None else palms.boxes[i]
+                    score = None if palms is None else palms.scores[i]
+                    hand = self._hand(best, side, 1 + per_hand, box, score, [first[i], *own])
                     hand.detector_pass = detector_pass
                     found[i] = hand
         return [found[i] for i in sorted(found)]
