@@ -759,8 +759,12 @@ class Pipeline:
             view_uv = self.pixel_uv(view, rec.faces_uv)
             uv, rgb = self.back_project(view, view_uv)
             inner = self.inner_samples(view)
+            # The mesh's vertex normals, once for the grazing filter and the overlay's shading.
+            normals_v = (
+                vertex_normals(rec.vertices, rec.faces) if self.grazing_cos > 0 or shade else None
+            )
             if self.grazing_cos > 0:
-                facing = self.facing(view, rec) >= self.grazing_cos
+                facing = self.facing(view, rec, normals=normals_v) >= self.grazing_cos
                 uv, rgb, inner = uv[facing], rgb[facing], inner[facing]
             if self.skin_filter:  # background where the fitted mesh overhangs the hand
                 on_skin = skin_samples(rgb)
@@ -770,7 +774,9 @@ class Pipeline:
             with timer.stage("lighting"):
                 normals = self.surface.texel_normals(rec.vertices, rec.faces)
         shading = (
-            self._helper.submit(self.pixel_shade, view, rec.vertices, rec.faces) if shade else None
+            self._helper.submit(self.pixel_shade, view, rec.vertices, rec.faces, normals_v)
+            if shade
+            else None
         )
         done = self.complete_samples(
             uv, rgb, normals, kept=inner, texels=texels, complete=complete, timer=timer
@@ -938,17 +944,23 @@ class Pipeline:
         rgb = pixels[view.pixels[keep]].astype(np.float64) / 255.0
         return view_uv[keep], rgb
 
-    def facing(self, view: RenderView, rec: Reconstruction, erode: int = ERODE) -> np.ndarray:
+    def facing(
+        self,
+        view: RenderView,
+        rec: Reconstruction,
+        erode: int = ERODE,
+        normals: np.ndarray | None = None,
+    ) -> np.ndarray:
         """(L,) cosine between each `back_project(view, ..., erode)` pixel's surface normal
-        (the mesh's vertex normals, interpolated) and the ray back to the camera: 1 facing
-        it, 0 at the silhouette's grazing angle."""
+        (the mesh's vertex normals, interpolated; `normals` (V, 3) if already computed) and
+        the ray back to the camera: 1 facing it, 0 at the silhouette's grazing angle."""
         if view.frags is None:
             return np.zeros(0)
         ys, xs, inside = view.foreground
         keep = inside > erode
         ys, xs = ys[keep], xs[keep]
         n = interpolate_at(
-            vertex_normals(rec.vertices, rec.faces),
+            vertex_normals(rec.vertices, rec.faces) if normals is None else normals,
             view.frags.face_id,
             view.frags.bary,
             ys,
@@ -995,8 +1007,15 @@ class Pipeline:
 
     # -- the overlay -------------------------------------------------------------------------
 
-    def pixel_shade(self, view: RenderView, verts_cam: np.ndarray, faces: np.ndarray) -> np.ndarray:
-        """(L, 1) the overlay's Lambert shading at `view.foreground`'s pixels.
+    def pixel_shade(
+        self,
+        view: RenderView,
+        verts_cam: np.ndarray,
+        faces: np.ndarray,
+        normals: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """(L, 1) the overlay's Lambert shading at `view.foreground`'s pixels (`normals`
+        (V, 3): the vertex normals of `verts_cam`, if already computed).
 
         Light from the camera: the surface faces it where its normal points towards -z.
         Shaded per vertex and interpolated (Gouraud): a hand's faces span a few pixels here,
@@ -1004,7 +1023,9 @@ class Pipeline:
         if view.frags is None:
             return np.zeros((0, 1))
         ys, xs, _ = view.foreground
-        lambert = np.clip(-vertex_normals(verts_cam, faces)[:, 2:], 0.0, 1.0)
+        if normals is None:
+            normals = vertex_normals(verts_cam, faces)
+        lambert = np.clip(-normals[:, 2:], 0.0, 1.0)
         return interpolate_at(
             AMBIENT + DIFFUSE * lambert, view.frags.face_id, view.frags.bary, ys, xs, faces
         )
