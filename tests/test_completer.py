@@ -152,3 +152,90 @@ def test_the_residual_head_changes_the_output_and_padding_does_not():
     assert (out - fill[:, :3]).abs().max() > 1e-3
     assert torch.allclose(out, padded, atol=1e-5)
     assert out.min() >= 0 and out.max() <= 1
+
+
+@pytest.fixture(scope="module")
+def lit_pool():
+    from training.texture.samples import build_pool
+
+    return build_pool(seed=5, count=2, progress=False, preset="+framing", lit=True)
+
+
+def test_lit_textures_match_the_render_better_than_the_albedo(lit_pool):
+    # "lit targets" (issue 23): the engine's light baked into the texture. At the texels the
+    # true mesh back-projects from the render, the lit texture is nearer the photo's colours
+    # than the albedo is.
+    from handtex.assets import load_asset
+    from training.data.shards import quantize_texture
+    from training.render import back_project
+    from training.synth.engine import SyntheticHands
+    from training.texture.samples import (
+        SceneCapture,
+        TexelGeometry,
+        lit_texture,
+        synth_config,
+        uv_to_index,
+    )
+
+    assert lit_pool.has_lit and lit_pool.lit.shape == lit_pool.textures.shape
+    mask = lit_pool.mask
+    assert (lit_pool.lit[:, ~mask] == lit_pool.textures[:, ~mask]).all()
+    ds = SyntheticHands(synth_config(2, "+framing"), seed=5)
+    hand = load_asset("anny_right")
+    geometry, capture = TexelGeometry(hand), SceneCapture()
+    uvs = torch.as_tensor(hand.uvs, dtype=torch.float32)
+    faces_uv = torch.as_tensor(hand.faces_uv, dtype=torch.long)
+    for i in range(2):
+        with capture:
+            s = ds[i]
+        assert capture.light is not None and capture.camera is not None
+        lit = lit_texture(geometry, s.texture, s.vertices, ds.faces, capture).reshape(-1, 3)
+        image = torch.from_numpy(s.image.copy()).permute(2, 0, 1)[None].float() / 255.0
+        with torch.no_grad():
+            bp = back_project(
+                image,
+                torch.as_tensor(s.vertices)[None],
+                ds.faces,
+                torch.as_tensor(s.intrinsics),
+                uvs,
+                faces_uv,
+            )
+        n = int(bp.valid[0].sum())
+        idx, rgb = uv_to_index(bp.uv[0, :n].numpy()), bp.rgb[0, :n].numpy()
+        albedo = s.texture.reshape(-1, 3)
+        assert np.abs(lit[idx] - rgb).mean() < 0.8 * np.abs(albedo[idx] - rgb).mean()
+        assert (
+            quantize_texture(lit).reshape(lit_pool.lit[i].shape) == lit_pool.lit[i]
+        ).mean() > 0.99
+
+
+def test_a_lit_pool_builds_the_same_renders(lit_pool):
+    # SceneCapture only records the engine's draws: the pool's other arrays do not change.
+    from training.texture.samples import build_pool
+
+    plain = build_pool(seed=5, count=2, progress=False, preset="+framing")
+    assert not plain.has_lit
+    assert (plain.textures == lit_pool.textures).all()
+    assert (plain.bp_rgb == lit_pool.bp_rgb).all() and (plain.visible == lit_pool.visible).all()
+
+
+def test_lit_view_items_come_from_the_lit_texture(lit_pool):
+    from training.texture.samples import SampleConfig, WarmupSampler
+
+    cfg = SampleConfig(mix=[0, 0, 0, 1], color_prob=0.0, cell_holdout=1.0)
+    sampler = WarmupSampler(lit_pool, cfg)
+    rng = np.random.default_rng(0)
+    item = sampler.draw(rng, 400)
+    assert item.source == "lit_view" and len(item.uv) <= 400
+    # the targets are one pool item's lit texture, and reach beyond what that view sees
+    matches = [
+        np.allclose(item.target_rgb, lit_pool.lit[j].reshape(-1, 3)[item.target_index] / 255.0)
+        for j in range(len(lit_pool))
+    ]
+    assert any(matches)
+    j = matches.index(True)
+    assert not lit_pool.visible[j].reshape(-1)[item.target_index].all()
+    with pytest.raises(ValueError, match="lit textures"):
+        from training.texture.samples import build_pool
+
+        WarmupSampler(build_pool(seed=5, count=1, progress=False), cfg)

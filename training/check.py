@@ -192,9 +192,10 @@ def _validate(name: str, cfg) -> str:
         if cfg.data.engine_preset:
             _check_engine_preset("warmup.data.engine_preset", cfg.data.engine_preset)
         sampling = cfg.data.sampling
-        if len(sampling.mix) != len(SOURCES) or min(sampling.mix) < 0 or sum(sampling.mix) <= 0:
+        n = len(sampling.mix)  # 3 weights: no "lit_view"
+        if n not in (3, len(SOURCES)) or min(sampling.mix) < 0 or sum(sampling.mix) <= 0:
             raise ValueError(
-                f"warmup.data.sampling.mix: {len(SOURCES)} non-negative weights "
+                f"warmup.data.sampling.mix: {len(SOURCES)} (or 3) non-negative weights "
                 f"{SOURCES}, not all 0; got {sampling.mix}"
             )
         if not 0 < sampling.min_samples <= sampling.max_samples:
@@ -551,7 +552,8 @@ def _warmup_batch(cfg) -> str:
     from training.texture.samples import WarmupSampler, build_pool
 
     d = cfg.data
-    pool = build_pool(d.train_seed, 2, d.perturb, progress=False, preset=d.engine_preset)
+    lit = len(d.sampling.mix) > 3 and d.sampling.mix[3] > 0  # "lit_view" items
+    pool = build_pool(d.train_seed, 2, d.perturb, progress=False, preset=d.engine_preset, lit=lit)
     batch = WarmupSampler(pool, d.sampling).batch(
         np.random.default_rng([cfg.seed, 0]), cfg.train.batch_size
     )

@@ -199,8 +199,10 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
     d = cfg.data
 
     def pool(seed: int, count: int) -> TexturePool:
-        path = pool_path(pool_dir, "pool", seed, count, d.engine_preset) if pool_dir else None
-        return cached_pool(path, seed, count, d.perturb, preset=d.engine_preset)
+        # Lit textures only for a training pool whose mix draws "lit_view" items.
+        lit = seed == d.train_seed and len(d.sampling.mix) > 3 and d.sampling.mix[3] > 0
+        path = pool_path(pool_dir, "pool", seed, count, d.engine_preset, lit) if pool_dir else None
+        return cached_pool(path, seed, count, d.perturb, preset=d.engine_preset, lit=lit)
 
     train_pool, heldout = pool(d.train_seed, d.train_count), pool(d.heldout_seed, d.heldout_count)
     model = TextureCompleter(cfg.model)

@@ -7,6 +7,10 @@ Sources (each item records which one in `source`):
   mesh projects inside the crop and is not behind the z-buffer there. A visibility mask
   depends only on the view, so any pool view is paired with any pool texture.
 - "random" (a): the same textures sampled at random texels anywhere in the UV mask.
+- "lit_view": like "view", but the texture is the render's own *lit* texture
+  (`lit_texture`: the engine's light, shadow, metering and camera gain baked into every
+  texel), seen from its own view, so the targets on the unseen side are the lit skin a photo
+  would show there (issue 23's "lit targets").
 - "perturbed_gt" (b): the synthetic image back-projected (`training.render.back_project`)
   with a *perturbed* ground-truth mesh (pose, shape, rotation, translation, scale noise),
   standing in for BaseNet predictions until a trained regressor exists: samples include
@@ -53,7 +57,7 @@ from training.synth.skin import randomize_colors
 log = logging.getLogger(__name__)
 
 TEXTURE_SIZE = 224
-SOURCES = ("view", "random", "perturbed_gt")
+SOURCES = ("view", "random", "perturbed_gt", "lit_view")
 
 
 @dataclass
@@ -79,7 +83,9 @@ class SampleConfig:
     """How warm-up items are drawn.
 
     Attributes:
-        mix: probability of each source in `SOURCES` order ("view", "random", "perturbed_gt").
+        mix: probability of each source in `SOURCES` order ("view", "random", "perturbed_gt",
+            "lit_view"; a 3-entry mix has no "lit_view", which needs a pool built with lit
+            textures: `build_pool(lit=True)`).
         min_samples, max_samples: L is log-uniform in this range, drawn once per batch (so a
             batch pads little) and capped by what an item observed.
         supervise_fraction: fraction of all texels added to the observed set of parametric
@@ -211,6 +217,9 @@ class TexturePool(NpzRecord):
         seed: the SyntheticHands seed.
         engine: `engine_version()` of the code that rendered it ("" for pools written before
             it was recorded).
+        lit: (N, S, S, 3) uint8 lit ground-truth textures (`lit_texture`: view i's light,
+            shadow and metering baked into every texel of texture i), or (0, 1, 1, 3) for a
+            pool built without them (`build_pool(lit=False)`, pools written before them).
     """
 
     textures: np.ndarray
@@ -221,9 +230,15 @@ class TexturePool(NpzRecord):
     bp_offset: np.ndarray
     seed: int
     engine: str = ""
+    lit: np.ndarray = field(default_factory=lambda: np.zeros((0, 1, 1, 3), np.uint8))
 
     def __len__(self) -> int:
         return len(self.textures)
+
+    @property
+    def has_lit(self) -> bool:
+        """Whether the pool holds lit ground-truth textures (`lit_texture`)."""
+        return len(self.lit) == len(self.textures) and len(self.textures) > 0
 
     def back_projected(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         """View i's perturbed-GT samples: uv (M, 2) float32, rgb (M, 3) float32 in [0, 1]."""
@@ -262,11 +277,108 @@ def synth_config(count: int, preset: str = "", asset: str = "anny_right"):
     return named(preset, count=count, asset=asset)
 
 
-def pool_path(pool_dir: str | Path, kind: str, seed: int, count: int, preset: str = "") -> Path:
+def pool_path(
+    pool_dir: str | Path, kind: str, seed: int, count: int, preset: str = "", lit: bool = False
+) -> Path:
     """Where a cached pool of `kind` ("pool", "predicted") lives: one file per seed, size and
-    engine preset (the engine's source is checked inside the file)."""
+    engine preset (the engine's source is checked inside the file), and `_lit` for a pool
+    with lit textures."""
     tail = f"_{preset}" if preset else ""
-    return Path(pool_dir) / f"{kind}_{seed}_{count}{tail.replace('+', 'plus')}.npz"
+    lit_tail = "_lit" if lit else ""
+    return Path(pool_dir) / f"{kind}_{seed}_{count}{tail.replace('+', 'plus')}{lit_tail}.npz"
+
+
+class SceneCapture:
+    """Records what the realistic engine drew for the sample it renders: its light
+    (`draw_light`), the metering gain (`metering_gain`) and the camera's exposure / white
+    balance gain and gamma (`apply_camera`'s first draws, replayed from a copy of its rng), by
+    wrapping those names in `training.synth.engine` while the context is open. The engine's
+    draws are unchanged: the wrappers call the originals with the same arguments."""
+
+    def __init__(self) -> None:
+        self.light = None
+        self.metering = 1.0
+        self.camera: tuple[np.ndarray, float] | None = None
+
+    def reset(self) -> None:
+        self.light, self.metering, self.camera = None, 1.0, None
+
+    def __enter__(self) -> SceneCapture:
+        from training.synth import engine
+
+        self._engine = engine
+        self._saved = (engine.draw_light, engine.metering_gain, engine.apply_camera)
+        draw_light, metering_gain, apply_camera = self._saved
+
+        def draw(rng, model, background):
+            self.light = draw_light(rng, model, background)
+            return self.light
+
+        def meter(*args, **kwargs):
+            self.metering = metering_gain(*args, **kwargs)
+            return self.metering
+
+        def camera(rng, image, scale, fx, *args, **kwargs):
+            replay = np.random.Generator(type(rng.bit_generator)())
+            replay.bit_generator.state = rng.bit_generator.state
+            replay.random(4)
+            replay.uniform(*fx.defocus_sigma)
+            replay.uniform(*fx.motion_length), replay.uniform(0.0, np.pi)
+            gain = replay.uniform(*fx.exposure) * (1.0 + replay.normal(0.0, fx.white_balance, 3))
+            self.camera = (gain.astype(np.float32), float(replay.uniform(*fx.gamma)))
+            return apply_camera(rng, image, scale, fx, *args, **kwargs)
+
+        engine.draw_light, engine.metering_gain, engine.apply_camera = draw, meter, camera
+        return self
+
+    def __exit__(self, *exc) -> None:
+        e = self._engine
+        e.draw_light, e.metering_gain, e.apply_camera = self._saved
+
+
+def lit_texture(
+    geometry: TexelGeometry,
+    albedo: np.ndarray,
+    verts: np.ndarray,
+    faces: torch.Tensor,
+    capture: SceneCapture,
+) -> np.ndarray:
+    """(S, S, 3) float32 in [0, 1]: the albedo texture lit as the engine lit its render, at
+    every valid texel (the lead "lit targets" of issue 23): each texel's point and normal on
+    the posed mesh (V, 3) under the captured light (`training.synth.lighting.shade`: the
+    environment, the key light with wrap and sheen, the key light's shadow map of the hand,
+    softened in UV), the metering gain, then the camera's exposure, white balance and
+    gamma. Not modelled: the forearm's and held objects' shadows, blur, noise, JPEG. Without
+    a captured light (the plain engine) the albedo comes back."""
+    from training.render.normals import vertex_normals
+    from training.synth.lighting import shade, shadow_mask
+
+    if capture.light is None:
+        return albedo.astype(np.float32)
+    size = geometry.size
+    v = torch.as_tensor(verts, dtype=torch.float32)[None]
+    vn = vertex_normals(v, faces)[0].numpy()
+    corners = vn[geometry.faces[geometry.face]]  # (N, 3, 3)
+    normal = np.einsum("nk,nkc->nc", geometry.bary, corners)
+    normal /= np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-9)
+    points = np.zeros((size * size, 3), np.float32)
+    normals = np.zeros((size * size, 3), np.float32)
+    points[geometry.index] = geometry.positions(verts)
+    normals[geometry.index] = normal
+    points_t = torch.from_numpy(points).view(size, size, 3)
+    normals_t = torch.from_numpy(normals).view(size, size, 3)
+    mask_t = torch.from_numpy(geometry.mask)
+    shadow = shadow_mask(v, faces, points_t, mask_t, capture.light.to_light)
+    albedo_t = torch.as_tensor(albedo, dtype=torch.float32)
+    # The shadow's softness is a share of the hand's size: the layout spans about half the
+    # UV square, so half of its side stands for the hand's size in pixels.
+    rgb = shade(capture.light, albedo_t, normals_t, points_t, mask_t, shadow, size / 2)
+    rgb = rgb.numpy() * capture.metering
+    if capture.camera is not None:
+        gain, gamma = capture.camera
+        rgb = np.clip(rgb * gain, 0.0, 1.0) ** np.float32(gamma)
+    rgb = np.clip(rgb, 0.0, 1.0)
+    return np.where(geometry.mask[..., None], rgb, albedo).astype(np.float32)
 
 
 def build_pool(
@@ -276,9 +388,11 @@ def build_pool(
     asset: str = "anny_right",
     progress: bool = True,
     preset: str = "",
+    lit: bool = False,
 ) -> TexturePool:
     """Render `count` synthetic hands (seed stream `seed`, engine preset `preset`) into a
-    `TexturePool` (~0.1 s each)."""
+    `TexturePool` (~0.1 s each; ~1 s with the realism presets); `lit`: also each sample's
+    `lit_texture`."""
     from training.synth.engine import SyntheticHands, single_thread
 
     perturb = perturb or PerturbConfig()
@@ -287,9 +401,16 @@ def build_pool(
     geometry = TexelGeometry(hand)
     uvs = torch.as_tensor(hand.uvs, dtype=torch.float32)
     faces_uv = torch.as_tensor(hand.faces_uv, dtype=torch.long)
-    textures, visible, bp_uv, bp_rgb, offset = [], [], [], [], [0]
+    textures, visible, bp_uv, bp_rgb, offset, lits = [], [], [], [], [0], []
+    capture = SceneCapture()
     for i in tqdm(range(count), desc=f"texture pool seed={seed}", disable=not progress):
-        s = ds[i]
+        capture.reset()
+        with capture:
+            s = ds[i]
+        if lit:
+            with single_thread(), torch.no_grad():
+                tex = lit_texture(geometry, s.texture, s.vertices, ds.faces, capture)
+            lits.append(quantize_texture(tex))
         # Its own stream, so the perturbation does not depend on the engine's draws.
         rng = np.random.default_rng([seed, i, 7])
         with single_thread(), torch.no_grad():
@@ -320,6 +441,7 @@ def build_pool(
         bp_offset=np.asarray(offset, np.int64),
         seed=seed,
         engine=engine_version(preset),
+        lit=np.stack(lits) if lits else np.zeros((0, 1, 1, 3), np.uint8),
     )
 
 
@@ -330,13 +452,16 @@ def cached_pool(
     perturb: PerturbConfig | None = None,
     progress: bool = True,
     preset: str = "",
+    lit: bool = False,
 ) -> TexturePool:
     """`build_pool`, stored at `path` and reused when its seed, size and
-    `engine_version(preset)` match (read when the pool is built: a run keeps its pool)."""
+    `engine_version(preset)` match, and it holds lit textures if `lit` asks for them (read
+    when the pool is built: a run keeps its pool)."""
     if path is not None and path.exists():
         pool = TexturePool.load(path)
         engine = engine_version(preset)
-        if pool.seed == seed and len(pool) == count and pool.engine == engine:
+        fits = pool.seed == seed and len(pool) == count and pool.engine == engine
+        if fits and (pool.has_lit or not lit):
             return pool
         log.info(
             "pool %s (seed %d, %d items, engine %r) does not match seed=%d count=%d "
@@ -349,7 +474,7 @@ def cached_pool(
             count,
             engine,
         )
-    pool = build_pool(seed, count, perturb, progress=progress, preset=preset)
+    pool = build_pool(seed, count, perturb, progress=progress, preset=preset, lit=lit)
     if path is not None:
         pool.save(path)
     return pool
@@ -407,7 +532,10 @@ class WarmupSampler:
         self.fill = fill  # batches carry the residual completer's `fill` input
         self.config = config or SampleConfig()
         self.valid_index = np.flatnonzero(pool.mask)
-        mix = np.asarray(self.config.mix, np.float64)
+        mix = np.zeros(len(SOURCES))
+        mix[: len(self.config.mix)] = self.config.mix  # a 3-entry mix: no "lit_view"
+        if mix[3] > 0 and not pool.has_lit:
+            raise ValueError('the mix asks for "lit_view" items but the pool has no lit textures')
         self.mix = mix / mix.sum()
 
     def batch_length(self, rng: np.random.Generator) -> int:
@@ -424,6 +552,8 @@ class WarmupSampler:
         source = SOURCES[int(rng.choice(len(SOURCES), p=self.mix))]
         n = len(self.pool)
         cfg = self.config
+        if source == "lit_view":
+            return self.draw_lit(rng, length)
         if source == "perturbed_gt":
             uv, rgb = self.pool.back_projected(int(rng.integers(n)))
             if len(uv) == 0:  # the perturbed mesh left the crop: fall back to a view
@@ -453,6 +583,32 @@ class WarmupSampler:
         target_index = np.union1d(observed, extra)
         return TextureItem(
             texel_uv(pick, rng, cfg.uv_jitter), tex[pick], target_index, tex[target_index], source
+        )
+
+    def draw_lit(self, rng: np.random.Generator, length: int) -> TextureItem:
+        """A "lit_view" item: render j's lit texture (`lit_texture`: its light baked into
+        every texel) at the texels its own view sees (so the lit side is the seen side, as in
+        a photo), whole UV cells held out at `cell_holdout`; the target is the lit texture at
+        the seen texels and at a `supervise_fraction` of all the others."""
+        cfg = self.config
+        j = int(rng.integers(len(self.pool)))
+        tex = self.pool.lit[j].astype(np.float32) / 255.0
+        if rng.random() < cfg.color_prob:
+            tex = randomize_colors(tex, rng, mask=self.pool.mask)
+        tex = tex.reshape(-1, 3)
+        observed = np.flatnonzero(self.pool.visible[j] & self.pool.mask)
+        given = observed
+        if rng.random() < cfg.cell_holdout:
+            given = observed[~self.held_cells(observed, rng)]
+        pick = given[subset(len(given), length, rng)]
+        extra = self.valid_index[rng.random(len(self.valid_index)) < cfg.supervise_fraction]
+        target_index = np.union1d(observed, extra)
+        return TextureItem(
+            texel_uv(pick, rng, cfg.uv_jitter),
+            tex[pick],
+            target_index,
+            tex[target_index],
+            "lit_view",
         )
 
     def held_cells(self, index: np.ndarray, rng: np.random.Generator) -> np.ndarray:
