@@ -84,6 +84,10 @@ class CompleterConfig:
         head_coarse: width of the head's coarse branch at 28 x 28 (0: none): three dilated
             convs whose upsampled output joins the head's input, so the correction can
             depend on what lies 50+ texels away (a hidden patch's far side).
+        head_far: width of a far branch at 14 x 14 (0: none): four convs (three dilated)
+            on the head's inputs pooled 16 x, whose 3-channel output (zero at the start) is
+            upsampled and added to the head's correction: a model with it, loaded from one
+            without, starts as that model.
     """
 
     embed_exp: int = 6
@@ -99,6 +103,7 @@ class CompleterConfig:
     fill: str = "none"
     head_channels: int = 16
     head_coarse: int = 0
+    head_far: int = 0
 
     @property
     def width(self) -> int:
@@ -208,6 +213,20 @@ class TextureCompleter(nn.Module):
             )
             nn.init.zeros_(self.head[-1].weight)
             nn.init.zeros_(self.head[-1].bias)
+            if cfg.head_far:
+                hf = cfg.head_far
+                self.far = nn.Sequential(
+                    nn.Conv2d(c_in, hf, 3, padding=1),
+                    nn.GELU(),
+                    nn.Conv2d(hf, hf, 3, padding=2, dilation=2),
+                    nn.GELU(),
+                    nn.Conv2d(hf, hf, 3, padding=2, dilation=2),
+                    nn.GELU(),
+                    nn.Conv2d(hf, 3, 3, padding=1),
+                )
+                # Starts at zero: a model with it, loaded from one without, is that model.
+                nn.init.zeros_(self.far[-1].weight)
+                nn.init.zeros_(self.far[-1].bias)
         elif cfg.fill != "none":
             raise ValueError(f"fill must be 'none' or 'nearest', got {cfg.fill!r}")
         if cfg.query_init == "fourier":
@@ -318,6 +337,11 @@ class TextureCompleter(nn.Module):
             )
             half = torch.cat([half, coarse], 1)
         correction = self.head(half)
+        if self.config.head_far:
+            far = self.far(F.avg_pool2d(half[:, : inputs.shape[1]], 8))  # 14 x 14
+            correction = correction + F.interpolate(
+                far, size=half.shape[-2:], mode="bilinear", align_corners=False
+            )
         correction = F.interpolate(correction, size=size, mode="bilinear", align_corners=False)
         out = mean_map + scale_map * (base + correction)
         return out if self.training else out.clamp(0.0, 1.0)
