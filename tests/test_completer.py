@@ -154,6 +154,21 @@ def test_the_residual_head_changes_the_output_and_padding_does_not():
     assert out.min() >= 0 and out.max() <= 1
 
 
+def test_a_far_branch_starts_as_the_model_it_is_loaded_from():
+    torch.manual_seed(0)
+    base = TextureCompleter(CompleterConfig(**RESIDUAL, head_coarse=8)).eval()
+    torch.nn.init.normal_(base.head[-1].weight, std=0.1)
+    far = TextureCompleter(CompleterConfig(**RESIDUAL, head_coarse=8, head_far=8)).eval()
+    missing, unexpected = far.load_state_dict(base.state_dict(), strict=False)
+    assert not unexpected and missing and all(k.startswith("far.") for k in missing)
+    uv, rgb = torch.rand(2, 300, 2), torch.rand(2, 300, 3)
+    valid = torch.ones(2, 300, dtype=torch.bool)
+    with torch.no_grad():
+        assert torch.equal(far(uv, rgb, valid), base(uv, rgb, valid))
+        torch.nn.init.normal_(far.far[-1].weight, std=0.1)
+        assert (far(uv, rgb, valid) - base(uv, rgb, valid)).abs().max() > 1e-3
+
+
 @pytest.fixture(scope="module")
 def lit_pool():
     from training.texture.samples import build_pool
