@@ -1,5 +1,5 @@
 stage: warmup
-seed: 23
+seed: 2323
 init_from: models/texture_completer.pt
 model:
   embed_exp: 6
@@ -20,6 +20,7 @@ model:
   fill: nearest
   head_channels: 16
   head_coarse: 16
+  head_far: 16
 data:
   train_seed: 0
   train_count: 1200
@@ -53,17 +54,17 @@ data:
     depth: 0.02
     scale: 0.03
 train:
-  steps: 1600
+  steps: 2500
   batch_size: 8
-  lr: 0.002
+  lr: 0.001
   weight_decay: 0.01
-  warmup_steps: 100
+  warmup_steps: 50
   grad_clip: 1.0
   lambda_freq: 0.5
   threads: 1
   log_every: 20
-  eval_every: 600
+  eval_every: 1000
   checkpoint_every: 100
   keep_checkpoints: 3
-  max_minutes: 30.0
-  train_only: head,coarse
+  max_minutes: 32.0
+  train_only: head,coarse,far
