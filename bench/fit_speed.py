@@ -12,7 +12,8 @@ processes hits them alike:
 - `differences, BLAS default`: the fit before 2026-12-23.
 Reports each mode's p50 / p90 ms per fit (the fastest round's) and its iterations, and how far
 each mode's fitted 2D keypoints lie from the service's (pixels: the Jacobians agree, so the
-fits must too). Writes bench/results/<output>.{json,md}.
+fits must too). `--busy N` keeps N other cores busy meanwhile, as a service's other work does.
+Writes bench/results/<output>.{json,md}.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import multiprocessing
 import shlex
 import sys
 import time
@@ -41,7 +43,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--root", type=Path, default=Path("../shared/realhands-dev"))
     parser.add_argument("--model-dir", type=Path, default=Path("models"))
     parser.add_argument("--rounds", type=int, default=5, help="interleaved rounds per mode")
+    parser.add_argument(
+        "--busy",
+        type=int,
+        default=0,
+        help="processes that spin on a core each while the fits are timed (what a service's "
+        "other work does to BLAS threads); 0: none",
+    )
     parser.add_argument("--output", default="fit_speed", help="results file stem")
+
+
+def _spin() -> None:
+    """A busy core (the `--busy` processes)."""
+    while True:
+        pass
 
 
 def run(args: argparse.Namespace) -> int:
@@ -79,6 +94,9 @@ def run(args: argparse.Namespace) -> int:
     analytic = fitter.keypoint_jacobian
     ms = {name: [] for name, _, _ in MODES}
     iterations, keypoints = {}, {}
+    spinners = [multiprocessing.Process(target=_spin, daemon=True) for _ in range(args.busy)]
+    for p in spinners:
+        p.start()
     try:
         for _ in tqdm(range(args.rounds), desc="rounds"):
             for name, use_analytic, threads in MODES:
@@ -94,6 +112,8 @@ def run(args: argparse.Namespace) -> int:
                 ms[name].append(times)
                 iterations[name], keypoints[name] = float(np.mean(its)), np.stack(kps)
     finally:
+        for p in spinners:
+            p.terminate()
         fitter.keypoint_jacobian = analytic
         threadpool_limits(limits=1, user_api="blas")  # the core's setting (handtex.blas)
     service = keypoints[MODES[0][0]]
@@ -102,6 +122,7 @@ def run(args: argparse.Namespace) -> int:
         "machine": onnx_machine_info(),
         "hands": len(cases),
         "blas_default_threads": default_threads,
+        "busy_processes": args.busy,
         "modes": {},
     }
     for name, rounds in ms.items():
@@ -129,7 +150,8 @@ def markdown(r: dict) -> str:
         "",
         f"Machine: {m['cpu']}, {m['cores']} cores, load {m['loadavg_1_5_15']} (1/5/15 min). "
         f"{r['hands']} hands the detector found on the photos; the same inputs in every mode, "
-        f"interleaved; BLAS default: {r['blas_default_threads']} threads.",
+        f"interleaved; BLAS default: {r['blas_default_threads']} threads; "
+        f"{r['busy_processes']} process(es) spinning on a core meanwhile (`--busy`).",
         "",
         "| mode | p50 ms | p90 ms | round p50s | iterations | max px from the service's |",
         "|---|---|---|---|---|---|",
