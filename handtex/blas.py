@@ -3,10 +3,11 @@
 Why: OpenBLAS threads a product as small as the fit's normal equations (J^T J of a 160 x 61
 Jacobian) and its 61 x 61 solves. With both cores free that buys nothing; with the other core
 busy (onnxruntime's pool of the same request, a second request, any other process) its
-threads wait on each other, and the fit took several times longer on two BLAS threads than
-on one (`python -m bench fit-speed`, `bench/results/fit_speed.md`). The core's heavy work
-runs in onnxruntime and OpenCV, which keep their own threads, so numpy's BLAS has nothing
-to gain from more than one.
+threads wait on each other. On the 67 dev hands with one other core kept busy
+(`python -m bench fit-speed --busy 1`, `bench/results/fit_speed_busy.md`) the fit took
+p50 14.5 ms on one BLAS thread against 32.9 on the default two; on the idle machine the two
+are level (13.2 / 13.5 ms, `fit_speed.md`). The core's heavy work runs in onnxruntime and
+OpenCV, which keep their own threads, so numpy's BLAS has nothing to gain from more than one.
 
 The setting is process-wide: OpenBLAS (pthreads) has one, and threadpoolctl lets only the
 thread that first sets it change it again, so a per-call limit around each fit (which runs
