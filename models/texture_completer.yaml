@@ -54,17 +54,17 @@ data:
     depth: 0.02
     scale: 0.03
 train:
-  steps: 2500
+  steps: 1600
   batch_size: 8
-  lr: 0.001
+  lr: 0.0005
   weight_decay: 0.01
   warmup_steps: 50
   grad_clip: 1.0
   lambda_freq: 0.5
-  threads: 1
+  threads: 2
   log_every: 20
-  eval_every: 1000
+  eval_every: 800
   checkpoint_every: 100
   keep_checkpoints: 3
-  max_minutes: 32.0
+  max_minutes: 14.0
   train_only: head,coarse,far
