@@ -1,14 +1,12 @@
 """The committed body networks of MediaPipe Holistic (models/mediapipe/: pose detector, pose
-landmark network, hand re-crop network), as tests/test_mediapipe_models.py checks the hand
-networks: contract, metadata, hashes against provenance.json and the README, batch agreement,
-a real photo read as a person, and parity with the `.tflite` originals through LiteRT (with
-the pinned wheel: `make venv` fetches it; skipped with the reason otherwise).
+landmark network, hand re-crop network): batch agreement, a blank read as no person, and
+parity with the `.tflite` originals through LiteRT (with the pinned wheel: `make venv`
+fetches it; skipped with the reason otherwise). Their contract, metadata and hashes are
+tests/test_mediapipe_models.py's, which checks every committed front-end graph.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +15,6 @@ from PIL import Image
 from test_mediapipe_models import find_wheel
 
 from handtex.assets import build_mediapipe as bm
-from handtex.onnx_format import ONNX_OPSET
 
 ort = pytest.importorskip("onnxruntime")
 
@@ -65,53 +62,6 @@ def wheel() -> Path:
             f"no {bm.WHEEL_REQUIREMENT} wheel: run `make venv` or set HANDTEX_MEDIAPIPE_WHEEL"
         )
     return path
-
-
-@pytest.mark.parametrize("name", MODELS)
-def test_graph_contract(name):
-    model = MODELS[name]
-    sess = session(model)
-    (inp,) = sess.get_inputs()
-    size = model.input_size
-    assert (inp.name, inp.type, inp.shape) == ("image", "tensor(uint8)", ["B", size, size, 3])
-    outs = [(o.name, o.type, o.shape) for o in sess.get_outputs()]
-    assert outs == [(o.name, "tensor(float)", list(o.shape)) for o in model.outputs]
-    results = run(model, np.zeros((2, size, size, 3), np.uint8))
-    for spec in model.outputs:
-        assert results[spec.name].shape == (2, *spec.shape[1:]), spec.name
-        assert np.isfinite(results[spec.name]).all()
-
-
-@pytest.mark.parametrize("name", MODELS)
-def test_graph_checker_opset_and_metadata(name):
-    onnx = pytest.importorskip("onnx")
-    model = MODELS[name]
-    proto = onnx.load(str(MODELS_DIR / model.onnx_file))
-    onnx.checker.check_model(proto, full_check=True)
-    assert [(o.domain, o.version) for o in proto.opset_import] == [("", ONNX_OPSET)]
-    assert {t.data_type for t in proto.graph.initializer} <= {
-        onnx.TensorProto.FLOAT,
-        onnx.TensorProto.INT64,
-    }
-    meta = {p.key: p.value for p in proto.metadata_props}
-    assert meta["handtex.model"] == model.name
-    assert meta["handtex.source"] == bm.WHEEL_REQUIREMENT
-    assert meta["handtex.source_path"] == model.wheel_path
-    assert meta["handtex.source_sha256"] == model.sha256
-    assert meta["handtex.license"] == "Apache-2.0"
-    assert json.loads(meta["handtex.input_range"]) == list(model.input_range)
-    assert list(json.loads(meta["handtex.outputs"])) == [o.name for o in model.outputs]
-
-
-def test_hashes_match_provenance_and_readme():
-    prov = json.loads((MODELS_DIR / "provenance.json").read_text())
-    readme = (MODELS_DIR / "README.md").read_text()
-    for name, model in MODELS.items():
-        entry = prov["models"][name]
-        assert entry["source_sha256"] == model.sha256
-        data = (MODELS_DIR / entry["onnx"]).read_bytes()
-        assert hashlib.sha256(data).hexdigest() == entry["onnx_sha256"], f"{name} changed"
-        assert entry["onnx_sha256"] in readme and entry["source_sha256"] in readme
 
 
 @pytest.mark.parametrize("name", MODELS)

@@ -31,6 +31,9 @@ ROOT = Path(__file__).resolve().parent.parent
 MODELS_DIR = ROOT / "models" / "mediapipe"
 DATA = ROOT / "tests" / "data"
 MODELS = {m.name: m for m in bm.MODELS}
+# Every committed front-end graph: the hand networks and MediaPipe Holistic's body networks
+# (tests/test_mediapipe_body_models.py tests what is the body networks' own).
+ALL_MODELS = {m.name: m for m in (*bm.MODELS, *bm.BODY_MODELS)}
 
 # Max |diff| against LiteRT, per output. Measured (models/mediapipe/README.md): 1.4e-3, 3.4e-4,
 # 2.2e-4 px, 1.4e-7, 3.2e-6, 4.4e-7 m, i.e. ~1e-5 of each output's range: float32 summation
@@ -114,9 +117,9 @@ def wheel() -> Path:
 # -- the committed graphs -------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("name", ALL_MODELS)
 def test_graph_contract(name):
-    model = MODELS[name]
+    model = ALL_MODELS[name]
     sess = session(model)
     (inp,) = sess.get_inputs()
     size = model.input_size
@@ -129,10 +132,10 @@ def test_graph_contract(name):
         assert np.isfinite(results[spec.name]).all()
 
 
-@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("name", ALL_MODELS)
 def test_graph_checker_opset_and_metadata(name):
     onnx = pytest.importorskip("onnx")
-    model = MODELS[name]
+    model = ALL_MODELS[name]
     proto = onnx.load(str(MODELS_DIR / model.onnx_file))
     onnx.checker.check_model(proto, full_check=True)
     assert [(o.domain, o.version) for o in proto.opset_import] == [("", ONNX_OPSET)]
@@ -142,13 +145,14 @@ def test_graph_checker_opset_and_metadata(name):
         onnx.TensorProto.INT64,
     }
     meta = {p.key: p.value for p in proto.metadata_props}
-    assert meta["handtex.source"] == "mediapipe==0.10.21"
+    assert meta["handtex.model"] == model.name
+    assert meta["handtex.source"] == "mediapipe==0.10.21" == bm.WHEEL_REQUIREMENT
     assert meta["handtex.source_path"] == model.wheel_path
     assert meta["handtex.source_sha256"] == model.sha256
     assert meta["handtex.converter"] == "handtex.assets.tflite_onnx"
     assert meta["handtex.license"] == "Apache-2.0"
     assert meta["handtex.input_size"] == str(model.input_size)
-    assert json.loads(meta["handtex.input_range"]) == [0.0, 1.0]
+    assert json.loads(meta["handtex.input_range"]) == list(model.input_range)
     assert list(json.loads(meta["handtex.outputs"])) == [o.name for o in model.outputs]
     assert meta["handtex.source_wheel"].startswith("mediapipe-0.10.21-")
 
@@ -156,7 +160,7 @@ def test_graph_checker_opset_and_metadata(name):
 def test_hashes_match_provenance_and_licence():
     prov = json.loads((MODELS_DIR / "provenance.json").read_text())
     assert prov["source"]["requirement"] == bm.WHEEL_REQUIREMENT
-    for name, model in MODELS.items():
+    for name, model in ALL_MODELS.items():
         entry = prov["models"][name]
         assert entry["source_sha256"] == model.sha256
         data = (MODELS_DIR / entry["onnx"]).read_bytes()
