@@ -111,8 +111,8 @@ class FitSettings:
     2D keypoints scored PCK@0.10 0.730 at 3 against the landmarks' own 0.734; 4 gives 0.737
     and PA-MPJPE 11.82 mm (11.85 at 3), 5 gives 0.741 but the kinematic held-out's 5.10 mm
     (over its 5 mm bar; 4.92 at 4, 4.77 at 3). Issue 24's notes, bench/results/fit.md.
-    limit_margin_deg: the fit's joint bounds are the prior's limits widened by this much
-    (0: the limits; 5 and 10 degrees changed the renders' PCK@0.10 by +0.002 / +0.001).
+    The joint bounds are the prior's limits: widening them by 5 or 10 degrees changed the
+    renders' PCK@0.10 by +0.002 / +0.001 (not taken).
     """
 
     sigma_2d: float = 0.01
@@ -124,7 +124,6 @@ class FitSettings:
     shape_prior_weight: float = 0.2
     max_iterations: int = 16
     tolerance: float = 1e-4
-    limit_margin_deg: float = 0.0
     fd_step: float = 1e-6
 
 
@@ -289,8 +288,7 @@ class HandFitter:
             else None
         )
         lo, hi = self.prior.limits[..., 0], self.prior.limits[..., 1]
-        margin = np.deg2rad(self.settings.limit_margin_deg)
-        self.angle_lo, self.angle_hi = lo.reshape(-1) - margin, hi.reshape(-1) + margin
+        self.angle_lo, self.angle_hi = lo.reshape(-1), hi.reshape(-1)
         self.angle_sigma = (hi - lo).reshape(-1) / 2.0
         big = np.full(6, np.inf)
         self.lower = np.concatenate([-big, self.angle_lo, np.full(NUM_BETAS, -BETA_LIMIT)])
