@@ -64,6 +64,19 @@ UPSAMPLE_STAGES = 5
 FILL_WEIGHT_LEVELS = 4  # the residual head sees the fill's weights at 224, 112, 56, 28
 
 
+def _dilated_branch(c_in: int, width: int) -> list:
+    """The head's wide-view layers (its coarse and far branches): a 3 x 3 conv to `width`
+    channels, then two 3 x 3 convs dilated by 2, each followed by GELU."""
+    return [
+        nn.Conv2d(c_in, width, 3, padding=1),
+        nn.GELU(),
+        nn.Conv2d(width, width, 3, padding=2, dilation=2),
+        nn.GELU(),
+        nn.Conv2d(width, width, 3, padding=2, dilation=2),
+        nn.GELU(),
+    ]
+
+
 @dataclass
 class CompleterConfig:
     """Completer hyper-parameters (defaults: the paper's best row, K = 8, e = 6).
@@ -196,14 +209,7 @@ class TextureCompleter(nn.Module):
             c_in = cfg.decoder_channels[-1] + 3 * 3 + 1 + FILL_WEIGHT_LEVELS
             h, hc = cfg.head_channels, cfg.head_coarse
             if hc:
-                self.coarse = nn.Sequential(
-                    nn.Conv2d(c_in, hc, 3, padding=1),
-                    nn.GELU(),
-                    nn.Conv2d(hc, hc, 3, padding=2, dilation=2),
-                    nn.GELU(),
-                    nn.Conv2d(hc, hc, 3, padding=2, dilation=2),
-                    nn.GELU(),
-                )
+                self.coarse = nn.Sequential(*_dilated_branch(c_in, hc))
             self.head = nn.Sequential(
                 nn.Conv2d(c_in + hc, h, 3, padding=1),
                 nn.GELU(),
@@ -215,15 +221,7 @@ class TextureCompleter(nn.Module):
             nn.init.zeros_(self.head[-1].bias)
             if cfg.head_far:
                 hf = cfg.head_far
-                self.far = nn.Sequential(
-                    nn.Conv2d(c_in, hf, 3, padding=1),
-                    nn.GELU(),
-                    nn.Conv2d(hf, hf, 3, padding=2, dilation=2),
-                    nn.GELU(),
-                    nn.Conv2d(hf, hf, 3, padding=2, dilation=2),
-                    nn.GELU(),
-                    nn.Conv2d(hf, 3, 3, padding=1),
-                )
+                self.far = nn.Sequential(*_dilated_branch(c_in, hf), nn.Conv2d(hf, 3, 3, padding=1))
                 # Starts at zero: a model with it, loaded from one without, is that model.
                 nn.init.zeros_(self.far[-1].weight)
                 nn.init.zeros_(self.far[-1].bias)
