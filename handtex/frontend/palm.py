@@ -25,7 +25,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from handtex.camera import apply_affine, warp_crop
-from handtex.frontend.anchors import PALM_NUM_ANCHORS
 
 PALM_INPUT_SIZE = 192
 PALM_NUM_KEYPOINTS = 7
@@ -107,8 +106,12 @@ def decode_palm_detections(
     anchors: np.ndarray,
     min_score: float = MIN_SCORE,
     scale: float = BOX_SCALE,
+    num_keypoints: int = PALM_NUM_KEYPOINTS,
 ) -> PalmDetections:
     """One image's raw detector outputs -> its palm detections, normalised input frame.
+
+    The same SSD decoding serves MediaPipe's pose detector (`handtex.frontend.pose`: its own
+    anchors, `scale` and `num_keypoints`).
 
     Args:
         box_regressors: (2016, 18) per anchor [dx, dy, w, h, then 7 x (dx, dy)], input
@@ -120,7 +123,8 @@ def decode_palm_detections(
         and keypoints normalised to the input square. Boxes with a negative or NaN size
         are dropped, as MediaPipe does.
     """
-    logits = np.asarray(score_logits).reshape(PALM_NUM_ANCHORS)
+    num_anchors = len(anchors)
+    logits = np.asarray(score_logits).reshape(num_anchors)
     # Only the anchors that score, a few of 2016, are decoded (the same arithmetic on fewer
     # rows): those whose logit reaches min_score's, less a margin for rounding, then exactly.
     floor = math.log(min_score / (1.0 - min_score)) - 1e-3 if 0.0 < min_score < 1.0 else -np.inf
@@ -128,14 +132,14 @@ def decode_palm_detections(
     scores = sigmoid_scores(logits.take(candidates))
     scoring = scores >= min_score
     candidates, scores = candidates[scoring], scores[scoring]
-    raw = np.asarray(box_regressors).reshape(PALM_NUM_ANCHORS, -1).take(candidates, axis=0)
+    raw = np.asarray(box_regressors).reshape(num_anchors, -1).take(candidates, axis=0)
     raw = raw.astype(np.float64)
     a = np.asarray(anchors, dtype=np.float64).take(candidates, axis=0)
     anchor_xy, anchor_wh = a[:, None, :2], a[:, None, 2:]
     centre = raw[:, None, 0:2] / scale * anchor_wh + anchor_xy  # (N, 1, 2)
     size = raw[:, None, 2:4] / scale * anchor_wh
     boxes = np.concatenate([centre - size / 2.0, centre + size / 2.0], axis=1).reshape(-1, 4)
-    offsets = raw[:, 4 : 4 + 2 * PALM_NUM_KEYPOINTS].reshape(-1, PALM_NUM_KEYPOINTS, 2)
+    offsets = raw[:, 4 : 4 + 2 * num_keypoints].reshape(-1, num_keypoints, 2)
     keypoints = offsets / scale * anchor_wh + anchor_xy
     with np.errstate(invalid="ignore"):
         keep = (size[:, 0, 0] >= 0.0) & (size[:, 0, 1] >= 0.0)

@@ -41,7 +41,12 @@ import numpy as np
 from handtex.camera import apply_affine, invert_affine, warp_crop
 from handtex.frontend.anchors import SsdAnchorOptions, ssd_anchors
 from handtex.frontend.nms import weighted_nms
-from handtex.frontend.palm import PalmDetections, letterbox_matrix, sigmoid_scores
+from handtex.frontend.palm import (
+    PalmDetections,
+    decode_palm_detections,
+    letterbox_matrix,
+    sigmoid_scores,
+)
 from handtex.frontend.roi import RotatedRect, rect_to_crop_matrix, transform_rect, upright_rotation
 
 log = logging.getLogger(__name__)
@@ -140,22 +145,12 @@ def decode_pose_detections(
     min_score: float = POSE_MIN_SCORE,
 ) -> PalmDetections:
     """One image's raw pose detector outputs -> detections in the normalised input frame
-    (boxes (N, 4), keypoints (N, 4, 2), scores), in anchor order; the same arithmetic as the
-    palm decoder (`handtex.frontend.palm.decode_palm_detections`), 224-px units."""
-    logits = np.asarray(logits, dtype=np.float64).reshape(-1)
-    scores = sigmoid_scores(logits)
-    keep = np.flatnonzero(scores >= min_score)
-    raw = np.asarray(regressors, dtype=np.float64).reshape(len(logits), -1)[keep]
-    a = np.asarray(anchors, dtype=np.float64)[keep]
-    anchor_xy, anchor_wh = a[:, None, :2], a[:, None, 2:]
-    centre = raw[:, None, 0:2] / POSE_BOX_SCALE * anchor_wh + anchor_xy
-    size = raw[:, None, 2:4] / POSE_BOX_SCALE * anchor_wh
-    boxes = np.concatenate([centre - size / 2.0, centre + size / 2.0], axis=1).reshape(-1, 4)
-    offsets = raw[:, 4 : 4 + 2 * POSE_NUM_KEYPOINTS].reshape(-1, POSE_NUM_KEYPOINTS, 2)
-    keypoints = offsets / POSE_BOX_SCALE * anchor_wh + anchor_xy
-    with np.errstate(invalid="ignore"):
-        valid = (size[:, 0, 0] >= 0.0) & (size[:, 0, 1] >= 0.0)
-    return PalmDetections(boxes, keypoints, scores[keep]).take(np.flatnonzero(valid))
+    (boxes (N, 4), keypoints (N, 4, 2), scores), in anchor order: the palm decoder
+    (`handtex.frontend.palm.decode_palm_detections`) with the pose detector's anchors, box
+    scale (224-px units) and 4 keypoints."""
+    return decode_palm_detections(
+        regressors, logits, anchors, min_score, POSE_BOX_SCALE, POSE_NUM_KEYPOINTS
+    )
 
 
 def alignment_rect(start, end, target: float = math.pi / 2.0) -> RotatedRect:
