@@ -78,6 +78,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="also score this completer (an exported .onnx or a save_completer .pt) under "
         "NAME, run the way the service runs the default one; repeatable",
     )
+    parser.add_argument(
+        "--samples",
+        type=int,
+        nargs="+",
+        default=[],
+        metavar="N",
+        help="also score the default completer given N of the pixels instead of the "
+        "service's texture_samples (one row per N: what fewer samples cost)",
+    )
     parser.add_argument("--threads", type=int, default=1, help="onnxruntime / torch threads")
     parser.add_argument("--grid", type=int, default=6, help="(a): cells per side of the UV square")
     parser.add_argument("--share", type=float, default=0.35, help="(a): share of cells hidden")
@@ -90,7 +99,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--ring", type=int, default=3, help="border jump: completed texels this close to seen"
     )
     parser.add_argument(
-        "--timing-repeat", type=int, default=5, help="completer timings per hand at 4000 samples"
+        "--timing-repeat",
+        type=int,
+        default=5,
+        help="completer timings per hand, at each completer's samples",
     )
     parser.add_argument(
         "--skin-filter",
@@ -555,15 +567,19 @@ def texture_quality(
     return out
 
 
-def completer_timing(hands: list[RealHand], completers: list[Completer], repeat: int) -> dict:
-    """p50 ms of each completer at 4000 of a hand's samples (or all, if fewer)."""
+def completer_timing(
+    hands: list[RealHand], completers: list[Completer], repeat: int, pipeline
+) -> dict:
+    """p50 ms of each completer at its pipeline's `texture_samples` of a hand's samples (or
+    all, if fewer): 4000 for the service's."""
     from handtex.runtime.pipeline import subsample
 
     out = {}
     for c in completers:
+        samples = (c.pipeline or pipeline).texture_samples
         ms = []
         for h in hands:
-            keep = subsample(len(h.uv), 4000)
+            keep = subsample(len(h.uv), samples)
             c.run(h.uv[keep], h.rgb[keep])
             for _ in range(repeat):
                 start = time.perf_counter()
@@ -682,7 +698,7 @@ def markdown(report: dict) -> str:
         ],
         "",
         *truth_lines(report["quality"]),
-        "## Completer time at 4000 samples (p50 ms, this CPU)",
+        "## Completer time at its samples (the service: 4000; p50 ms, this CPU)",
         "",
         *[f"- {k}: {v}" for k, v in report["completer_ms_p50"].items()],
         "",
@@ -742,6 +758,9 @@ def run(args: argparse.Namespace) -> int:
     if not hands:
         raise SystemExit(f"no annotated hand of {args.root} gave samples")
     completers = [Completer("completer", pipeline.complete, pipeline)]
+    for n in args.samples:
+        fewer = Pipeline(models, texture_samples=n)
+        completers.append(Completer(f"completer at {n} samples", fewer.complete, fewer))
     for spec in args.completer:
         name, _, path = spec.partition("=")
         if not path:
@@ -764,7 +783,7 @@ def run(args: argparse.Namespace) -> int:
         "protocols": summarise(per_hand, completers),
         "per_hand": [{"hand": h.name, **p} for h, p in zip(hands, per_hand, strict=True)],
         "quality": texture_quality(hands, pipeline, completers, args.ring, args.delight),
-        "completer_ms_p50": completer_timing(hands, completers, args.timing_repeat),
+        "completer_ms_p50": completer_timing(hands, completers, args.timing_repeat, pipeline),
         "reconstruct_stage_ms_p50": reconstruct_timing(entries, completers, 2),
         "machine": onnx_machine_info(),
     }

@@ -98,7 +98,9 @@ class FitSettings:
     sigma_2d: 2D noise as a fraction of the box side; robust_2d: Cauchy's c in sigmas.
     sigma_3d: 3D landmark noise, metres; robust_3d: its c; world_weight: lambda_3d.
     pose_prior_weight, shape_prior_weight: lambda_pose, lambda_shape.
-    max_iterations: LM iterations; tolerance: stop when the energy drops by less (relative).
+    max_iterations: LM iterations; tolerance: stop when the energy drops by less (relative);
+    initial_damping: LM's lambda at the first step (x 1/5 after a kept step, x 5 after a
+    rejected one).
     Why pose_prior_weight 0.2 and 16 iterations (were 0.5 and 8): with the learned
     corrections (`handtex.fit_correction`) the landmarks and the model agree better, so the
     prior may step back, and the residual still falls after 8 steps; chosen among a few
@@ -107,6 +109,11 @@ class FitSettings:
     Why tolerance 1e-4 (was 1e-5): half the real photos' fits ran all 16 iterations for
     drops too small to move a keypoint; at 1e-4 the fit takes a third less time with the
     same kinematic error and bench real's PCK within 0.003 (bench/results/fit_tolerance.md).
+    Why tolerance 1e-3 and initial_damping 3e-2 (were 1e-4 and 1e-3; issue 25): at 1e-3 a
+    third of the first LM steps were rejected (too long) and the last iterations moved no
+    keypoint; chosen on a kinematic held-out set no bench reports (1000 hands, seed 777):
+    PA-MPJPE 4.93 mm against 4.99, 9.8 ms per fit against 24.7 on that run's loaded
+    machine (1e-3 / 1e-2: 4.94 mm, 9.7 ms; 1e-3 / 1e-3: 4.95 mm, 13.0 ms).
     Why robust_2d 4 (was 3): on 200 renders of a seed no bench measures (3000041) the fit's
     2D keypoints scored PCK@0.10 0.730 at 3 against the landmarks' own 0.734; 4 gives 0.737
     and PA-MPJPE 11.82 mm (11.85 at 3), 5 gives 0.741 but the kinematic held-out's 5.10 mm
@@ -123,7 +130,8 @@ class FitSettings:
     pose_prior_weight: float = 0.2
     shape_prior_weight: float = 0.2
     max_iterations: int = 16
-    tolerance: float = 1e-4
+    tolerance: float = 1e-3
+    initial_damping: float = 3e-2
     fd_step: float = 1e-6
 
 
@@ -395,11 +403,9 @@ class HandFitter:
             ]
         )
         x = np.clip(x, self.lower, self.upper)
-        before = problem.residual_px(x)
-        x, iterations = problem.solve(x)
+        x, iterations, before, after = problem.solve(x)
         params = problem.params(x)
         out = forward(self.asset, params.global_orient, params.hand_pose, params.betas)
-        after = problem.residual_px(x)
         verts = out.vertices + params.translation
         kps = out.keypoints + params.translation
         moved = self.moved_keypoints(out.keypoints, out.transforms) + params.translation
@@ -557,11 +563,14 @@ class _Problem:
         res = self.weighted_residuals(self.errors(xs), irls2d, irls3d)
         return (res[1:] - res[0]).T / self.s.fd_step
 
-    def solve(self, x: np.ndarray) -> tuple[np.ndarray, int]:
+    def solve(self, x: np.ndarray) -> tuple[np.ndarray, int, float, float]:
+        """LM from x -> (x, iterations, residual_px at the start, residual_px at the end)."""
         s = self.s
         lower, upper = self.f.lower.copy(), self.f.upper.copy()
-        lam = 1e-3
+        lam = s.initial_damping
+        self.evaluations = 0  # trial steps (each one hand evaluation), for the benchmarks
         errs = self.errors(x[None])
+        before = self.residual_px(errs)
         cost = float(self.energy(errs)[0])
         iterations = 0
         while iterations < s.max_iterations:
@@ -585,6 +594,7 @@ class _Problem:
                 x_new = np.clip(x + step, lower, upper)
                 x_new[2] = max(x_new[2], MIN_DEPTH)
                 errs_new = self.errors(x_new[None])
+                self.evaluations += 1
                 cost_new = float(self.energy(errs_new)[0])
                 if cost_new < cost:
                     improved = True
@@ -600,11 +610,12 @@ class _Problem:
             x[3:6] = 0.0
             if drop < s.tolerance:
                 break
-        return x, iterations
+        return x, iterations, before, self.residual_px(errs)
 
-    def residual_px(self, x: np.ndarray) -> float:
-        """Confidence-weighted mean 2D distance (pixels) of the model's keypoints."""
-        e2d = self.errors(x[None]).e2d[0]
+    def residual_px(self, errs: _Errors) -> float:
+        """Confidence-weighted mean 2D distance (pixels) of the model's keypoints, from one
+        parameter vector's `errors`."""
+        e2d = errs.e2d[0]
         dist = np.linalg.norm(e2d, axis=-1) * self.scale_2d
         return float(np.sum(self.w * dist) / max(np.sum(self.w), 1e-12))
 

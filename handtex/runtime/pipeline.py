@@ -74,6 +74,12 @@ AMBIENT, DIFFUSE = 0.55, 0.45
 # the re-encoding of the rows it reached.
 MESH_REACH = 0.35
 BBOX_MAX_SCALE = 8.0  # a box more than this many photo sides across is not a hand box
+# Visible pixels /reconstruct gives the completer (a seeded uniform subsample). Why 3000 (was
+# 4000; issue 25): the completer's time grows faster than its tokens (4000 -> 3000: about a
+# third less on the dev photos' hands, one thread), while the hidden cells' L1 moved by +0.02
+# levels on the dev photos and +0.05 on 40 renders (bench/results/texture_real_samples*.md);
+# the texture returned keeps every observed texel either way.
+TEXTURE_SAMPLES = 3000
 
 
 class StageTimer:
@@ -343,7 +349,7 @@ class Pipeline:
     def __init__(
         self,
         models: Models,
-        texture_samples: int = 4000,
+        texture_samples: int = TEXTURE_SAMPLES,
         render_max_side: int = 1280,
         overlay_alpha: float = 0.8,
         concurrency: int = 2,

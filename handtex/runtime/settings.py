@@ -19,7 +19,7 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from handtex.frontend.pipeline import FrontEndSettings
 from handtex.runtime.models import load_models
-from handtex.runtime.pipeline import Pipeline
+from handtex.runtime.pipeline import TEXTURE_SAMPLES, Pipeline
 
 ENV_PREFIX = "HANDTEX_"
 _CHECKOUT = Path(__file__).resolve().parents[2]
@@ -73,7 +73,7 @@ class RuntimeSettings(BaseSettings):
     max_bytes: int = Field(20_000_000, ge=1, description="largest upload or JSON body, bytes")
     max_pixels: int = Field(50_000_000, ge=1, description="largest decoded image, pixels")
     texture_samples: int = Field(
-        4000,
+        TEXTURE_SAMPLES,
         ge=0,
         description="visible pixels /reconstruct feeds the completer (uniform subsample; "
         "0 = all); the completer was warmed up on 150-6000",
