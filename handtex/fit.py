@@ -585,12 +585,19 @@ class _Problem:
             # Bounds (joint limits, betas): a parameter on its bound that the gradient pushes
             # outwards is held there this iteration (projected steps on it would stall LM).
             free = ~(((x <= lower) & (g > 0)) | ((x >= upper) & (g < 0)))
-            a, g = a[np.ix_(free, free)], g[free]
-            diag = np.diag(a).copy() + 1e-9
+            held = not free.all()
+            if held:
+                a, g = a[np.ix_(free, free)], g[free]
+            diag = a.diagonal() + 1e-9
+            on_diagonal = np.diag_indices_from(a)
             improved = False
             while lam < 1e10:
-                step = np.zeros(NUM_PARAMS)
-                step[free] = np.linalg.solve(a + lam * np.diag(diag), -g)
+                damped = a.copy()
+                damped[on_diagonal] += lam * diag
+                step = np.linalg.solve(damped, -g)
+                if held:  # back to all the parameters, the held ones not moving
+                    step, moved = np.zeros(NUM_PARAMS), step
+                    step[free] = moved
                 x_new = np.clip(x + step, lower, upper)
                 x_new[2] = max(x_new[2], MIN_DEPTH)
                 errs_new = self.errors(x_new[None])

@@ -101,9 +101,12 @@ class KeypointJacobian:
         """
         # A keypoint rides on its frame: a joint i at or above that frame moves it by
         # omega x (x_k - p_i).
-        lever = self.moves * (keypoints[:, None, :] - joints[None])  # (21, 16, 3)
-        axes = self._axes(rot, angles)  # (16, 3 dofs, 3)
-        d_rot = np.cross(axes[None], lever[:, :, None, :])  # (21, 16, 3, 3)
+        lever = (self.moves * (keypoints[:, None, :] - joints[None]))[:, :, None, :]
+        axes = self._axes(rot, angles)[None]  # (1, 16, 3 dofs, 3)
+        # omega x lever, (21, 16, 3 dofs, 3), by components (np.cross costs twice as much)
+        d_rot = np.empty((21, NUM_JOINTS, 3, 3))
+        for c, (i, j) in enumerate(((1, 2), (2, 0), (0, 1))):
+            d_rot[..., c] = axes[..., i] * lever[..., j] - axes[..., j] * lever[..., i]
         jac = np.empty((21, 3, 3 + 45 + NUM_BETAS))
         jac[..., :48] = d_rot.reshape(21, 48, 3).transpose(0, 2, 1)
         jac[..., 48:] = self._shape(rot)
