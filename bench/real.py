@@ -201,27 +201,39 @@ def run(args: argparse.Namespace) -> int:
         detected.append(best.keypoints if best is not None and iou >= MATCH_IOU else None)
     matched = [i for i, d in enumerate(detected) if d is not None]
     # The service's default without a box: the one most present hand (hands=one), whose
-    # second landmark pass goes to the best first pass (`HandFrontEnd.hands_from_palms`);
-    # and the same without the second pass's mirrored crop (what that crop buys).
+    # second landmark pass goes to the best first pass (`HandFrontEnd.hands_from_palms`); the
+    # same without the second pass's mirrored crop, and without the first pass (what each
+    # buys), each to its fitted mesh.
     one_hand = {}
-    plain = dataclasses.replace(pipeline.frontend.settings, mirror_second_pass=False)
-    for name, front in (
-        ("default", pipeline.frontend),
+    for name, settings in (
+        ("default", pipeline.frontend.settings),
         (
             "no mirrored second pass",
-            HandFrontEnd(models.frontend.palm, models.frontend.landmarks, plain),
+            dataclasses.replace(pipeline.frontend.settings, mirror_second_pass=False),
         ),
+        ("no first pass", dataclasses.replace(pipeline.frontend.settings, rect_first_pass=False)),
     ):
-        found, ms = [], []
+        variant = pipeline if name == "default" else Pipeline(models, frontend=settings)
+        found, fitted, ms = [], [], []
         for h in tqdm(hands, desc=f"detector, one hand, {name}"):
-            start = time.perf_counter()
-            best = next(iter(front.detect_hands(h["photo"], wanted=1)), None)
-            ms.append(1000.0 * (time.perf_counter() - start))
-            ok = best is not None and box_iou(best.bbox, h["box"]) >= MATCH_IOU
-            found.append(best.keypoints if ok else None)
+            timer = StageTimer()
+            try:
+                rec = variant.reconstruct_hands(
+                    h["photo"], "auto", None, "one", texture=False, overlay=False, timer=timer
+                ).hands[0]
+            except NoHandFound:
+                rec = None
+            stages = timer.total()
+            ms.append(
+                sum(stages.get(k, 0.0) for k in ("palm_detector", "landmark_network", "frontend"))
+            )
+            ok = rec is not None and box_iou(rec.bbox, h["box"]) >= MATCH_IOU
+            found.append(rec.hand.keypoints if ok else None)
+            fitted.append(rec.keypoints_2d if ok else None)
         one_hand[name] = {
             "found": sum(d is not None for d in found),
             "pck_missed_as_wrong": pck_table(found, hands),
+            "mesh_pck_missed_as_wrong": pck_table(fitted, hands),
             "ms_p50": p50(ms),
         }
     report["detector"] = {
@@ -520,6 +532,14 @@ def markdown(report: dict) -> str:
                 f"{one['ms_p50']} ms (front end, both networks)",
             )
         )
+        if "mesh_pck_missed_as_wrong" in one:
+            lines.append(
+                row(
+                    f"mesh fitted, detector, the one hand /reconstruct keeps, {name} "
+                    "(missed = wrong)",
+                    one["mesh_pck_missed_as_wrong"],
+                )
+            )
     mesh = report["mesh_keypoints"]
     before, after = mesh["fit_residual_box_median_before_after"]
     labels = {

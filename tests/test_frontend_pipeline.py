@@ -6,6 +6,7 @@ presence by how upright the hand stands in the crop and handedness by the crop's
 chirality. The pipeline must hand back the painted keypoints in image pixels.
 """
 
+import dataclasses
 import math
 
 import numpy as np
@@ -218,6 +219,22 @@ def test_detect_hands_from_one_palm(angle_deg):
     np.testing.assert_allclose(h.detection_box, box, atol=1e-3)
     assert h.detection_score == pytest.approx(palms.scores[0])
     assert h.crop_world.shape == (3, 21, 3)  # the palm's first pass and both second passes
+
+
+def test_without_the_first_pass_the_palm_rect_is_cropped_plain_and_mirrored_once():
+    image, pts = paint(rotate(HAND, math.radians(-60.0)))
+    box, kp = _palm_for(pts)
+    palm = FakePalm((640, 480), [box], [kp], [3.0])
+    fake = FakeLandmarks()
+    front = HandFrontEnd(palm, fake, dataclasses.replace(WHOLE_PHOTO, rect_first_pass=False))
+    hands = front.detect_hands(image)
+    assert fake.batches == [2]  # one call: the palm's rect, plain and mirrored
+    assert len(hands) == 1 and hands[0].crops == 2 and hands[0].crop_world.shape == (2, 21, 3)
+    np.testing.assert_allclose(hands[0].keypoints, pts, atol=1.0)
+    # the same with one hand wanted: no first pass to rank the palms by
+    fake = FakeLandmarks()
+    assert len(front.__class__(palm, fake, front.settings).detect_hands(image, wanted=1)) == 1
+    assert fake.batches == [2]
 
 
 def test_detect_hands_merges_duplicates_and_drops_absent_hands():

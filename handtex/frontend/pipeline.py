@@ -106,6 +106,12 @@ class FrontEndSettings:
         second pass; 0 keeps the best first pass as it is.
     mirror_second_pass: each second pass crops its upright rect both plain and mirrored
         (else with the mirroring of the first pass it comes from).
+    rect_first_pass: a palm's (or the body's) hand rect first gets one landmark crop whose
+        keypoints place the upright second pass; False crops the rect itself the way the
+        second pass would (plain and mirrored), one crop and one call fewer per hand,
+        MediaPipe's single pass with the mirrored trial. Why on: on the dev photos the
+        mesh's PCK@0.10 of the one hand /reconstruct keeps is 0.864 with it and 0.835
+        without (bench/results/real.md, issue 25), for about one crop's time.
     detector_mirror: the detector also sees the mirrored photo (in the whole-photo pass).
     detector_tiles: tile grids tried after the whole photo, for small hands, in order: n
         gives square tiles of side 1.5 / n of the photo's longer side spread over the photo
@@ -151,6 +157,7 @@ class FrontEndSettings:
     mirror_first_pass: bool = False
     box_second_passes: int = 1
     mirror_second_pass: bool = True
+    rect_first_pass: bool = True
     detector_mirror: bool = False
     detector_tiles: tuple[int, ...] = (2, 3)
     tiling: str = "auto"
@@ -468,10 +475,10 @@ class HandFrontEnd:
         wanted: int | None = None,
         palms: PalmDetections | None = None,
     ) -> list[Hand]:
-        """The two landmark passes (1 + 2 crops) on hand rects (a palm's, or one from the
-        body, `handtex.frontend.pose`); the hands present above `presence_threshold`
-        (default the settings'), in the rects' order, each marked as `detector_pass`'s and
-        with the box and score of `palms` (one per rect) when given.
+        """The two landmark passes (1 + 2 crops; 2 without `rect_first_pass`) on hand
+        rects (a palm's, or one from the body, `handtex.frontend.pose`); the hands present
+        above `presence_threshold` (default the settings'), in the rects' order, each marked
+        as `detector_pass`'s and with the box and score of `palms` (one per rect) when given.
 
         First pass: every rect, one landmark call. Second pass: with `wanted` (fewer hands
         wanted than there are rects, e.g. 1 for a caller that keeps the best hand), first
@@ -486,11 +493,13 @@ class HandFrontEnd:
             threshold = presence_threshold
         if not len(rects):
             return []
-        first = self._landmarks(image, list(rects), [False] * len(rects))
+        first = None  # without the first pass, the rects themselves are cropped as upright
+        if self.settings.rect_first_pass:
+            first = self._landmarks(image, list(rects), [False] * len(rects))
         flips = (False, True) if self.settings.mirror_second_pass else (False,)
         per_hand = len(flips)
-        if wanted is None or wanted >= len(first):
-            rounds = [list(range(len(first)))]
+        if wanted is None or wanted >= len(rects) or first is None:
+            rounds = [list(range(len(rects)))]
         else:
             order = sorted(range(len(first)), key=lambda i: -first[i].presence)
             rounds = [order[:wanted], order[wanted:]]
@@ -498,7 +507,7 @@ class HandFrontEnd:
         for ids in rounds:
             if wanted is not None and len(found) >= wanted:
                 break
-            upright = [_next_rect(first[i]) for i in ids]
+            upright = [rects[i] if first is None else _next_rect(first[i]) for i in ids]
             second = self._landmarks(
                 image, [r for r in upright for _ in flips], [f for _ in ids for f in flips]
             )
@@ -508,7 +517,8 @@ class HandFrontEnd:
                 if best.presence > threshold:
                     box = None if palms is None else palms.boxes[i]
                     score = None if palms is None else palms.scores[i]
-                    hand = self._hand(best, side, 1 + per_hand, box, score, [first[i], *own])
+                    readings = own if first is None else [first[i], *own]
+                    hand = self._hand(best, side, len(readings), box, score, readings)
                     hand.detector_pass = detector_pass
                     found[i] = hand
         return [found[i] for i in sorted(found)]
