@@ -11,6 +11,7 @@ fast path a fit needs for keypoints.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -24,6 +25,8 @@ from handtex.skeleton import MANO_TO_OPENPOSE, NUM_BETAS, NUM_HAND_POSE_JOINTS
 def axis_angle_to_matrix(axis_angle: np.ndarray) -> np.ndarray:
     """Rodrigues: (..., 3) -> (..., 3, 3), exact near zero (series terms)."""
     aa = np.asarray(axis_angle, np.float64)
+    if aa.size == 3:  # one rotation (the fit's increments, per step): scalars, not arrays
+        return _one_axis_angle(*aa.reshape(3).tolist()).reshape(*aa.shape[:-1], 3, 3)
     theta2 = np.sum(aa * aa, axis=-1)[..., None, None]
     theta = np.sqrt(theta2)
     small = theta2 < 1e-8
@@ -34,6 +37,24 @@ def axis_angle_to_matrix(axis_angle: np.ndarray) -> np.ndarray:
     zero = np.zeros_like(x)
     k = np.stack([zero, -z, y, z, zero, -x, -y, x, zero], axis=-1).reshape(*aa.shape[:-1], 3, 3)
     return np.eye(3) + a * k + b * (k @ k)
+
+
+def _one_axis_angle(x: float, y: float, z: float) -> np.ndarray:
+    """`axis_angle_to_matrix` of one vector, in Python floats (a tenth of the array path's
+    cost at this size), the same formula and series."""
+    theta2 = x * x + y * y + z * z
+    if theta2 < 1e-8:
+        a, b = 1.0 - theta2 / 6.0, 0.5 - theta2 / 24.0
+    else:
+        theta = math.sqrt(theta2)
+        a, b = math.sin(theta) / theta, (1.0 - math.cos(theta)) / theta2
+    return np.array(
+        [
+            [1.0 - b * (y * y + z * z), b * x * y - a * z, b * x * z + a * y],
+            [b * x * y + a * z, 1.0 - b * (x * x + z * z), b * y * z - a * x],
+            [b * x * z - a * y, b * y * z + a * x, 1.0 - b * (x * x + y * y)],
+        ]
+    )
 
 
 def matrix_to_axis_angle(rotmat: np.ndarray) -> np.ndarray:

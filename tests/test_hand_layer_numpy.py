@@ -23,6 +23,15 @@ def test_rodrigues_matches_torch_and_inverts():
     np.testing.assert_allclose(axis_angle_to_matrix(matrix_to_axis_angle(r)), r, atol=1e-10)
 
 
+@pytest.mark.parametrize("scale", [2.0, 1e-5, 0.0])
+def test_one_rotation_takes_the_scalar_path_to_the_same_matrix(scale):
+    aa = np.random.default_rng(5).normal(size=(7, 3)) * scale
+    batched = axis_angle_to_matrix(aa)
+    for v, r in zip(aa, batched, strict=True):
+        np.testing.assert_allclose(axis_angle_to_matrix(v), r, atol=1e-15)
+        assert axis_angle_to_matrix(v[None]).shape == (1, 3, 3)
+
+
 def test_numpy_layer_equals_torch_layer(asset):
     rng = np.random.default_rng(1)
     go = rng.normal(0, 1.0, (4, 3))
