@@ -87,7 +87,7 @@ def rigid_transforms(
     rot[:, 0] = rotmats[:, 0]
     posed[:, 0] = joints[:, 0]
     # Joints at the same depth of the tree move together (a hand: three steps, not fifteen).
-    for ids, par in joint_levels(tuple(int(p) for p in parents)):
+    for ids, par in joint_levels(tuple(np.asarray(parents).tolist())):
         rot[:, ids] = rot[:, par] @ rotmats[:, ids]
         rel = joints[:, ids] - joints[:, par]
         posed[:, ids] = posed[:, par] + (rot[:, par] @ rel[..., None])[..., 0]
