@@ -1,5 +1,5 @@
 stage: warmup
-seed: 2323
+seed: 2324
 init_from: models/texture_completer.pt
 model:
   embed_exp: 6
@@ -54,17 +54,17 @@ data:
     depth: 0.02
     scale: 0.03
 train:
-  steps: 1600
+  steps: 10300
   batch_size: 8
   lr: 0.0005
   weight_decay: 0.01
   warmup_steps: 50
   grad_clip: 1.0
   lambda_freq: 0.5
-  threads: 2
-  log_every: 20
-  eval_every: 800
-  checkpoint_every: 100
+  threads: 1
+  log_every: 50
+  eval_every: 2500
+  checkpoint_every: 200
   keep_checkpoints: 3
-  max_minutes: 14.0
+  max_minutes: 88.0
   train_only: head,coarse,far
