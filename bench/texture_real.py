@@ -571,7 +571,7 @@ def completer_timing(
     hands: list[RealHand], completers: list[Completer], repeat: int, pipeline
 ) -> dict:
     """p50 ms of each completer at its pipeline's `texture_samples` of a hand's samples (or
-    all, if fewer): 4000 for the service's."""
+    all, if fewer)."""
     from handtex.runtime.pipeline import subsample
 
     out = {}
@@ -698,7 +698,7 @@ def markdown(report: dict) -> str:
         ],
         "",
         *truth_lines(report["quality"]),
-        "## Completer time at its samples (the service: 4000; p50 ms, this CPU)",
+        "## Completer time at its samples (the service's `texture_samples`; p50 ms, this CPU)",
         "",
         *[f"- {k}: {v}" for k, v in report["completer_ms_p50"].items()],
         "",

@@ -568,7 +568,6 @@ class _Problem:
         s = self.s
         lower, upper = self.f.lower.copy(), self.f.upper.copy()
         lam = s.initial_damping
-        self.evaluations = 0  # trial steps (each one hand evaluation), for the benchmarks
         errs = self.errors(x[None])
         before = self.residual_px(errs)
         cost = float(self.energy(errs)[0])
@@ -601,7 +600,6 @@ class _Problem:
                 x_new = np.clip(x + step, lower, upper)
                 x_new[2] = max(x_new[2], MIN_DEPTH)
                 errs_new = self.errors(x_new[None])
-                self.evaluations += 1
                 cost_new = float(self.energy(errs_new)[0])
                 if cost_new < cost:
                     improved = True

@@ -75,10 +75,11 @@ AMBIENT, DIFFUSE = 0.55, 0.45
 MESH_REACH = 0.35
 BBOX_MAX_SCALE = 8.0  # a box more than this many photo sides across is not a hand box
 # Visible pixels /reconstruct gives the completer (a seeded uniform subsample). Why 3000 (was
-# 4000; issue 25): the completer's time grows faster than its tokens (4000 -> 3000: about a
-# third less on the dev photos' hands, one thread), while the hidden cells' L1 moved by +0.02
-# levels on the dev photos and +0.05 on 40 renders (bench/results/texture_real_samples*.md);
-# the texture returned keeps every observed texel either way.
+# 4000; issue 25): /reconstruct's completer stage p50 29.1 -> 26.1 ms on the dev photos
+# (bench/results/service.md), while the hidden cells' L1 moved by +0.02 levels on the dev
+# photos and +0.05 on 40 renders (bench/results/texture_real_samples*.md); fewer than 3000
+# saves little more (the decoder and head are most of the graph). The texture returned keeps
+# every observed texel either way.
 TEXTURE_SAMPLES = 3000
 
 
