@@ -552,8 +552,9 @@ def _warmup_batch(cfg) -> str:
     from training.texture.samples import WarmupSampler, build_pool
 
     d = cfg.data
-    lit = len(d.sampling.mix) > 3 and d.sampling.mix[3] > 0  # "lit_view" items
-    pool = build_pool(d.train_seed, 2, d.perturb, progress=False, preset=d.engine_preset, lit=lit)
+    pool = build_pool(
+        d.train_seed, 2, d.perturb, progress=False, preset=d.engine_preset, lit=d.sampling.draws_lit
+    )
     batch = WarmupSampler(pool, d.sampling).batch(
         np.random.default_rng([cfg.seed, 0]), cfg.train.batch_size
     )

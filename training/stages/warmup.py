@@ -200,7 +200,7 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
 
     def pool(seed: int, count: int) -> TexturePool:
         # Lit textures only for a training pool whose mix draws "lit_view" items.
-        lit = seed == d.train_seed and len(d.sampling.mix) > 3 and d.sampling.mix[3] > 0
+        lit = seed == d.train_seed and d.sampling.draws_lit
         path = pool_path(pool_dir, "pool", seed, count, d.engine_preset, lit) if pool_dir else None
         return cached_pool(path, seed, count, d.perturb, preset=d.engine_preset, lit=lit)
 

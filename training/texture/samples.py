@@ -113,6 +113,12 @@ class SampleConfig:
     cell_grid: list[int] = field(default_factory=lambda: [4, 8])
     cell_share: list[float] = field(default_factory=lambda: [0.2, 0.5])
 
+    @property
+    def draws_lit(self) -> bool:
+        """Whether the mix draws "lit_view" items (its pool then needs lit textures)."""
+        i = SOURCES.index("lit_view")
+        return len(self.mix) > i and self.mix[i] > 0
+
 
 class TexelGeometry:
     """Per-asset texel layout: which face and barycentrics hold each valid texel centre."""
@@ -534,7 +540,7 @@ class WarmupSampler:
         self.valid_index = np.flatnonzero(pool.mask)
         mix = np.zeros(len(SOURCES))
         mix[: len(self.config.mix)] = self.config.mix  # a 3-entry mix: no "lit_view"
-        if mix[3] > 0 and not pool.has_lit:
+        if self.config.draws_lit and not pool.has_lit:
             raise ValueError('the mix asks for "lit_view" items but the pool has no lit textures')
         self.mix = mix / mix.sum()
 
