@@ -548,8 +548,10 @@ class WarmupSampler:
         lo, hi = self.config.min_samples, self.config.max_samples
         return int(np.exp(rng.uniform(np.log(lo), np.log(hi))))
 
-    def texture(self, i: int, rng: np.random.Generator) -> np.ndarray:
-        tex = self.pool.textures[i].astype(np.float32) / 255.0
+    def texture(self, i: int, rng: np.random.Generator, lit: bool = False) -> np.ndarray:
+        """Pool texture i (its lit texture with `lit`) in [0, 1], colours randomised at
+        `color_prob`."""
+        tex = (self.pool.lit if lit else self.pool.textures)[i].astype(np.float32) / 255.0
         if rng.random() < self.config.color_prob:
             tex = randomize_colors(tex, rng, mask=self.pool.mask)
         return tex
@@ -581,40 +583,38 @@ class WarmupSampler:
             observed = self.valid_index[
                 subset(len(self.valid_index), int(frac * len(self.valid_index)), rng)
             ]
-        given = observed
-        if source == "view" and rng.random() < cfg.cell_holdout:
-            given = observed[~self.held_cells(observed, rng)]
-        pick = given[subset(len(given), length, rng)]
-        extra = self.valid_index[rng.random(len(self.valid_index)) < cfg.supervise_fraction]
-        target_index = np.union1d(observed, extra)
-        return TextureItem(
-            texel_uv(pick, rng, cfg.uv_jitter), tex[pick], target_index, tex[target_index], source
-        )
+        return self.texel_item(tex, observed, source, rng, length)
 
     def draw_lit(self, rng: np.random.Generator, length: int) -> TextureItem:
         """A "lit_view" item: render j's lit texture (`lit_texture`: its light baked into
         every texel) at the texels its own view sees (so the lit side is the seen side, as in
         a photo), whole UV cells held out at `cell_holdout`; the target is the lit texture at
         the seen texels and at a `supervise_fraction` of all the others."""
-        cfg = self.config
         j = int(rng.integers(len(self.pool)))
-        tex = self.pool.lit[j].astype(np.float32) / 255.0
-        if rng.random() < cfg.color_prob:
-            tex = randomize_colors(tex, rng, mask=self.pool.mask)
-        tex = tex.reshape(-1, 3)
+        tex = self.texture(j, rng, lit=True).reshape(-1, 3)
         observed = np.flatnonzero(self.pool.visible[j] & self.pool.mask)
+        return self.texel_item(tex, observed, "lit_view", rng, length)
+
+    def texel_item(
+        self,
+        tex: np.ndarray,
+        observed: np.ndarray,
+        source: str,
+        rng: np.random.Generator,
+        length: int,
+    ) -> TextureItem:
+        """An item of a texture's texels (tex (S*S, 3)): `length` of the `observed` flat ids
+        given (whole UV cells held out at `cell_holdout` for a view), the target the observed
+        texels and a `supervise_fraction` of all the others."""
+        cfg = self.config
         given = observed
-        if rng.random() < cfg.cell_holdout:
+        if source != "random" and rng.random() < cfg.cell_holdout:
             given = observed[~self.held_cells(observed, rng)]
         pick = given[subset(len(given), length, rng)]
         extra = self.valid_index[rng.random(len(self.valid_index)) < cfg.supervise_fraction]
         target_index = np.union1d(observed, extra)
         return TextureItem(
-            texel_uv(pick, rng, cfg.uv_jitter),
-            tex[pick],
-            target_index,
-            tex[target_index],
-            "lit_view",
+            texel_uv(pick, rng, cfg.uv_jitter), tex[pick], target_index, tex[target_index], source
         )
 
     def held_cells(self, index: np.ndarray, rng: np.random.Generator) -> np.ndarray:
