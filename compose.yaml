@@ -13,6 +13,7 @@ services:
     environment:
       HANDTEX_THREADS: ${HANDTEX_THREADS:-}  # onnxruntime threads (default: all cores)
       HANDTEX_CONCURRENCY: ${HANDTEX_CONCURRENCY:-}  # requests computed at once (2)
+      HANDTEX_SPINNING: ${HANDTEX_SPINNING:-}  # alone (faster when idle) or never (throughput)
       HANDTEX_MAX_BYTES: ${HANDTEX_MAX_BYTES:-}  # upload limit (20 MB)
       HANDTEX_MAX_PIXELS: ${HANDTEX_MAX_PIXELS:-}  # decoded image limit (50 MP)
       HANDTEX_MAX_SAMPLES: ${HANDTEX_MAX_SAMPLES:-}  # /complete-texture limit (100k)

@@ -105,6 +105,7 @@ def main(argv: list[str] | None = None) -> int:
                 settings.frontend_dir,
                 settings.ort_cache_dir,
                 settings.split_crops,
+                spinning=settings.spinning,
             )
             models.warm_up()
         except ModelError as err:

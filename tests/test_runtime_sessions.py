@@ -1,6 +1,8 @@
-"""handtex.runtime.models' onnxruntime sessions: the optimised-graph cache and the landmark
-network's split crops, on the committed MediaPipe graphs (skips without them)."""
+"""handtex.runtime.models' onnxruntime sessions: the optimised-graph cache, the landmark
+network's split crops and the spinning twins of `spinning="alone"`, on the committed
+MediaPipe graphs (skips without them)."""
 
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +13,8 @@ pytest.importorskip("onnxruntime")
 from handtex.runtime.models import (  # noqa: E402
     LANDMARK_FILE,
     PALM_FILE,
+    LoadAwareSession,
+    Traffic,
     cached_graph_path,
     load_frontend,
     onnx_session,
@@ -69,3 +73,76 @@ def test_split_crops_give_the_batched_call_s_outputs():
         for key in a:
             assert a[key].shape == b[key].shape
             np.testing.assert_allclose(b[key], a[key], rtol=1e-5, atol=1e-4, err_msg=key)
+
+
+class _Recorder:
+    """A stand-in session that answers with its own name."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    def run(self, output_names, input_feed, run_options=None):
+        return [self.name]
+
+    def get_inputs(self):
+        return [self.name + " inputs"]
+
+
+def test_load_aware_session_spins_only_while_one_request_computes():
+    traffic = Traffic()
+    session = LoadAwareSession(_Recorder("quiet"), _Recorder("eager"), traffic)
+    assert session.run(None, {}) == ["eager"]  # outside any request (the batch door)
+    with traffic.request():
+        assert session.run(None, {}) == ["eager"]
+        with traffic.request():  # a second request computing: the cores are shared
+            assert session.run(None, {}) == ["quiet"]
+        assert session.run(None, {}) == ["eager"]
+    assert session.get_inputs() == ["quiet inputs"]  # the graph's description: either one's
+
+
+def test_traffic_counts_requests_across_threads():
+    traffic, entered, leave = Traffic(), threading.Event(), threading.Event()
+
+    def other_request():
+        with traffic.request():
+            entered.set()
+            leave.wait(5)
+
+    thread = threading.Thread(target=other_request)
+    thread.start()
+    assert entered.wait(5)
+    with traffic.request():
+        assert not traffic.alone
+    leave.set()
+    thread.join(5)
+    assert traffic.alone
+
+
+def test_spinning_twin_reads_the_cached_graph_and_gives_the_same_outputs(tmp_path):
+    path, traffic = MODELS / PALM_FILE, Traffic()
+    session = onnx_session(path, 2, cache_dir=tmp_path, traffic=traffic)
+    assert isinstance(session, LoadAwareSession)
+    assert len(list(tmp_path.glob("*.ort.onnx"))) == 1 and not list(tmp_path.glob("*.partial"))
+    spins = [
+        s.get_session_options().get_session_config_entry("session.intra_op.allow_spinning")
+        for s in (session.quiet, session.eager)
+    ]
+    assert spins == ["0", "1"]
+    stop = session.eager.get_session_options().get_session_config_entry(
+        "session.force_spinning_stop"
+    )
+    assert stop == "1"  # spin within a run only: idle pools would take the next graph's cores
+    images = _crops(2, 192)
+    alone = session.run(None, {"image": images})
+    with traffic.request(), traffic.request():
+        shared = session.run(None, {"image": images})
+    for a, b in zip(alone, shared, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert dict(session.get_modelmeta().custom_metadata_map)["handtex.model"] == (
+        "palm_detection_full"
+    )
+
+
+def test_one_thread_sessions_get_no_spinning_twin():
+    session = onnx_session(MODELS / PALM_FILE, 1, traffic=Traffic())
+    assert not isinstance(session, LoadAwareSession)

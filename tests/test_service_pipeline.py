@@ -1,9 +1,11 @@
 """handtex.runtime.pipeline on tiny ONNX models: left hands by mirroring, the camera and
 keypoints, back-projection equal to handtex's, window rasterization equal to full-image
-rasterization, the numpy vertex normals equal to torch's, and the GLB."""
+rasterization, the numpy vertex normals equal to torch's, the GLB, and what load_models and
+a pipeline's slots set up."""
 
 import io
 import json
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -21,8 +23,8 @@ from handtex.mesh import vertex_normals
 from handtex.mirror import mirror_axis_angle, mirror_points, mirror_rotmat
 from handtex.raster import project, rasterize
 from handtex.runtime.glb import OPENCV_TO_GLTF, reconstruction_glb, split_seams
-from handtex.runtime.models import load_models
-from handtex.runtime.pipeline import AMBIENT, DIFFUSE, Pipeline, Reconstruction
+from handtex.runtime.models import LoadAwareSession, load_models
+from handtex.runtime.pipeline import AMBIENT, DIFFUSE, Pipeline, Reconstruction, StageTimer
 from training.render.normals import vertex_normals as vertex_normals_torch
 
 DATA = Path(__file__).parent / "data"
@@ -522,3 +524,42 @@ def test_the_fit_meets_the_crops_fused_and_corrected_world_landmarks(models, tmp
     np.testing.assert_array_equal(pipe.fitter.offsets, shipped.definition_offsets)
     fixed = pipe.fit_world(hand, "right")
     np.testing.assert_allclose(fixed, shipped.correct_world(crops[3]))
+
+
+def test_load_models_gives_what_it_is_asked_for(tmp_path_factory):
+    folder = tiny_model_dir(tmp_path_factory)
+    plain = load_models(folder)
+    assert plain.spinning == "never" and not plain.frontend.landmark_halves
+    assert not isinstance(plain.completer_session, LoadAwareSession)
+    # split_crops reaches the front end (it once stopped at load_models' signature)
+    asked = load_models(folder, threads=2, split_crops=True, spinning="alone")
+    assert len(asked.frontend.landmark_halves) == 2
+    for session in (
+        asked.regressor_session,
+        asked.completer_session,
+        asked.frontend.palm_session,
+        asked.frontend.landmark_session,
+    ):
+        assert isinstance(session, LoadAwareSession) and session.traffic is asked.traffic
+    assert asked.describe()["spinning"] == "alone"
+    with pytest.raises(ValueError, match="spinning"):
+        load_models(folder, spinning="sometimes")
+
+
+def test_a_pipeline_slot_counts_its_request_as_computing(models):
+    pipe, inside, leave = Pipeline(models, concurrency=2), threading.Event(), threading.Event()
+
+    def other_request():
+        with pipe.slot(StageTimer()):
+            inside.set()
+            leave.wait(5)
+
+    thread = threading.Thread(target=other_request)
+    thread.start()
+    assert inside.wait(5)
+    assert models.traffic.alone  # the other request alone
+    with pipe.slot(StageTimer()):
+        assert not models.traffic.alone
+    leave.set()
+    thread.join(5)
+    assert models.traffic.alone

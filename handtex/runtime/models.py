@@ -9,7 +9,9 @@ refuses to serve if the asset's hash or vertex count differ from what the regres
 exported with (the mesh would be garbage). Sessions are CPU, `ORT_ENABLE_ALL`, `threads`
 intra-op threads, the optimised graphs optionally cached on disk (`onnx_session`);
 `InferenceSession.run` is thread-safe, so one `Models` serves concurrent
-requests. `warm_up()` runs each graph once so the first request does not pay for
+requests. With `spinning="alone"` each multi-thread graph gets a second session whose pool
+threads spin within a run, taken only while one request computes (`LoadAwareSession`).
+`warm_up()` runs each graph once so the first request does not pay for
 onnxruntime's lazy initialisation.
 
 The real-world front end (ARCHITECTURE.md section 5b) is converted to ONNX and committed
@@ -24,8 +26,11 @@ from __future__ import annotations
 import json
 import logging
 import os
+import threading
 import time
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -90,8 +95,12 @@ class ModelFile:
         }
 
 
-def session_options(threads: int | None):
-    """The options every HandTex session runs with (CPU provider)."""
+SPINNING_CHOICES = ("never", "alone")
+
+
+def session_options(threads: int | None, spin: bool = False):
+    """The options every HandTex session runs with (CPU provider); `spin`: the pool's
+    threads spin-wait between the parallel sections of a run, and stop when it ends."""
     import onnxruntime as ort
 
     opts = ort.SessionOptions()
@@ -104,10 +113,61 @@ def session_options(threads: int | None):
     opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     # A request runs four sessions one after another; a session's pool threads that spin-wait
     # after its run steal the cores from the next one (measured: /reconstruct's models 135 ->
-    # 87 ms on 2 cores without spinning, the regressor alone 36 -> 24 ms).
-    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    # 87 ms on 2 cores without spinning, the regressor alone 36 -> 24 ms). Spinning only
+    # inside a run (force_spinning_stop) saves the wake-ups between its parallel sections.
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "1" if spin else "0")
+    if spin:
+        opts.add_session_config_entry("session.force_spinning_stop", "1")
     opts.log_severity_level = 3  # unused-initializer notices are the exporter's, not ours
     return opts
+
+
+class Traffic:
+    """How many requests are computing at once (`Pipeline.slot` counts them): what a
+    `LoadAwareSession` reads to choose its session."""
+
+    def __init__(self) -> None:
+        self._computing = 0
+        self._lock = threading.Lock()
+
+    @contextmanager
+    def request(self) -> Iterator[None]:
+        """Count one request computing while inside."""
+        with self._lock:
+            self._computing += 1
+        try:
+            yield
+        finally:
+            with self._lock:
+                self._computing -= 1
+
+    @property
+    def alone(self) -> bool:
+        """At most one request computing (none: a caller outside any slot, e.g. the batch
+        door, which runs one photo at a time)."""
+        return self._computing <= 1
+
+
+class LoadAwareSession:
+    """Two sessions of one graph: `eager`, whose pool threads spin within a run, while one
+    request computes alone; `quiet`, which never spins, while several share the cores.
+
+    Why: spinning inside a run saves the pool's wake-ups between a graph's parallel sections,
+    about 5 % of /reconstruct alone (palm detector 8.6 -> 7.5 ms, landmark network 17.1 ->
+    15.9, completer 22.8 -> 21.9 on the dev photos); with four clients the spinning threads
+    take the cores from the other request and throughput fell from 13.3 to 10.7 requests/s
+    (bench/results/issue25.md, fifth session). Attributes other than `run` are `quiet`'s
+    (the inputs, outputs and metadata are the same graph's)."""
+
+    def __init__(self, quiet, eager, traffic: Traffic) -> None:
+        self.quiet, self.eager, self.traffic = quiet, eager, traffic
+
+    def run(self, output_names, input_feed, run_options=None):
+        session = self.eager if self.traffic.alone else self.quiet
+        return session.run(output_names, input_feed, run_options)
+
+    def __getattr__(self, name: str):
+        return getattr(self.quiet, name)
 
 
 def _cpu_key() -> str:
@@ -137,9 +197,15 @@ def cached_graph_path(path: Path, cache_dir: Path) -> Path:
 
 
 def onnx_session(
-    path: Path, threads: int | None, hint: str | None = None, cache_dir: Path | None = None
+    path: Path,
+    threads: int | None,
+    hint: str | None = None,
+    cache_dir: Path | None = None,
+    traffic: Traffic | None = None,
 ):
-    """An onnxruntime CPU session on `path` with `session_options(threads)`.
+    """An onnxruntime CPU session on `path` with `session_options(threads)`; with `traffic`
+    and more than one thread, a `LoadAwareSession` of it and a spinning twin (both from the
+    same cached graph).
 
     With `cache_dir`, the graph onnxruntime optimises (ORT_ENABLE_ALL: constant folding,
     fusions, the NCHWc layout) is saved there on the first load and later loads open the
@@ -150,9 +216,17 @@ def onnx_session(
     Raises:
         ModelError: onnxruntime cannot load the file (the message ends with `hint`).
     """
+    quiet = _open_session(path, session_options(threads), hint, cache_dir)
+    if traffic is None or threads == 1:  # one thread: no pool, nothing to spin
+        return quiet
+    eager = _open_session(path, session_options(threads, spin=True), hint, cache_dir)
+    return LoadAwareSession(quiet, eager, traffic)
+
+
+def _open_session(path: Path, opts, hint: str | None, cache_dir: Path | None):
+    """`onnx_session`'s one session with `opts`, through the graph cache."""
     import onnxruntime as ort
 
-    opts = session_options(threads)
     source, partial = Path(path), None
     if cache_dir is not None:
         cached = cached_graph_path(source, cache_dir)
@@ -295,18 +369,22 @@ POSE_FILES = (POSE_DETECTOR_FILE, POSE_LANDMARK_FILE, HAND_RECROP_FILE)
 
 
 def load_pose_models(
-    frontend_dir: str | Path, threads: int | None = None, cache_dir: Path | None = None
+    frontend_dir: str | Path,
+    threads: int | None = None,
+    cache_dir: Path | None = None,
+    traffic: Traffic | None = None,
 ):
     """MediaPipe Holistic's body networks in `frontend_dir` as `handtex.frontend.pose`'s
     `PoseModels` callables (the front end's hand regions from the body), or None when the
-    folder lacks any of them (a front end without the pose pass)."""
+    folder lacks any of them (a front end without the pose pass); `traffic`: see
+    `onnx_session`."""
     from handtex.frontend.pose import PoseModels
 
     paths = [Path(frontend_dir) / name for name in POSE_FILES]
     if not all(p.is_file() for p in paths):
         return None
     detector, landmarks, recrop = (
-        onnx_session(p, threads, FRONTEND_HINT, cache_dir) for p in paths
+        onnx_session(p, threads, FRONTEND_HINT, cache_dir, traffic) for p in paths
     )
 
     def detect(images: np.ndarray):
@@ -328,11 +406,12 @@ def load_frontend(
     threads: int | None = None,
     cache_dir: Path | None = None,
     split_crops: bool = False,
+    traffic: Traffic | None = None,
 ) -> FrontEndModels:
     """Open the palm detector and the landmark network in `frontend_dir` (optimised graphs
-    cached in `cache_dir`, see `onnx_session`); with `split_crops`, also two one-thread
-    landmark sessions that run the halves of a multi-crop call at once
-    (`FrontEndModels.landmarks`).
+    cached in `cache_dir`, spinning while `traffic` is alone: see `onnx_session`); with
+    `split_crops`, also two one-thread landmark sessions that run the halves of a multi-crop
+    call at once (`FrontEndModels.landmarks`).
 
     Raises:
         ModelError: a file is missing or unreadable, or its metadata is not HandTex's.
@@ -342,7 +421,9 @@ def load_frontend(
     missing = [str(p) for p in paths.values() if not p.is_file()]
     if missing:
         raise ModelError(f"missing front-end model(s): {', '.join(missing)}; {FRONTEND_HINT}")
-    sessions = {n: onnx_session(p, threads, FRONTEND_HINT, cache_dir) for n, p in paths.items()}
+    sessions = {
+        n: onnx_session(p, threads, FRONTEND_HINT, cache_dir, traffic) for n, p in paths.items()
+    }
     files = {n: _describe(paths[n], sessions[n]) for n in paths}
     sizes = {}
     for name, outputs in ((PALM_FILE, PALM_OUTPUTS), (LANDMARK_FILE, LANDMARK_OUTPUTS)):
@@ -401,6 +482,9 @@ class Models:
     keypoint_session: object | None = None
     keypoint_file: ModelFile | None = None
     warmup_ms: dict[str, float] = field(default_factory=dict)
+    # What `Pipeline.slot` counts and the sessions of `spinning="alone"` read.
+    traffic: Traffic = field(default_factory=Traffic)
+    spinning: str = "never"
 
     def regress_keypoints(
         self, keypoints_2d: np.ndarray, world: np.ndarray
@@ -436,13 +520,21 @@ class Models:
         return texture
 
     def warm_up(self) -> dict[str, float]:
-        """Run each graph once (onnxruntime allocates lazily); returns ms per model."""
+        """Run each graph once (onnxruntime allocates lazily); returns ms per model. With
+        `spinning="alone"` the sessions for concurrent requests are warmed up as well."""
+        self.warmup_ms = self._run_each()
+        if self.spinning == "alone":
+            with self.traffic.request(), self.traffic.request():  # as if two computed
+                self._run_each()
+        return self.warmup_ms
+
+    def _run_each(self) -> dict[str, float]:
         start = time.perf_counter()
         self.regress(np.zeros((1, self.crop_size, self.crop_size, 3), np.uint8))
         mid = time.perf_counter()
         self.complete(np.full((1, 64, 2), 0.5), np.full((1, 64, 3), 0.5), np.ones((1, 64), bool))
         end = time.perf_counter()
-        self.warmup_ms = {
+        ms = {
             "regressor": 1000 * (mid - start),
             "completer": 1000 * (end - mid),
             **self.frontend.warm_up(),
@@ -450,8 +542,8 @@ class Models:
         if self.keypoint_session is not None:
             start = time.perf_counter()
             self.regress_keypoints(np.zeros((1, 21, 2)), np.zeros((1, 21, 3)))
-            self.warmup_ms["keypoint_regressor"] = 1000 * (time.perf_counter() - start)
-        return self.warmup_ms
+            ms["keypoint_regressor"] = 1000 * (time.perf_counter() - start)
+        return ms
 
     def describe(self) -> dict:
         """/v1/info's `models` section."""
@@ -474,6 +566,7 @@ class Models:
             "texture_size": self.texture_size,
             "onnxruntime": ort.__version__,
             "threads": self.threads,
+            "spinning": self.spinning,
             "warmup_ms": {k: round(v, 1) for k, v in self.warmup_ms.items()},
         }
 
@@ -485,25 +578,31 @@ def load_models(
     cache_dir: str | Path | None = None,
     split_crops: bool = False,
     pose: bool = False,
+    spinning: str = "never",
 ) -> Models:
     """Open both graphs in `model_dir` and check that they fit together and fit the asset;
     open the front end in `frontend_dir` (default: `default_frontend_dir(model_dir)`); with
     `cache_dir`, every optimised graph is cached there (`onnx_session`); `split_crops`: see
     `load_frontend`; `pose`: also open the body networks there (`load_pose_models`), when
-    present.
+    present; `spinning` (`SPINNING_CHOICES`): "alone" gives every multi-thread graph a
+    spinning twin for the times one request computes alone (`LoadAwareSession`).
 
     Raises:
         ModelError: a file is missing, unreadable, lacks HandTex metadata, or the models
             disagree with each other or with the hand asset.
     """
+    if spinning not in SPINNING_CHOICES:
+        raise ValueError(f"spinning: expected one of {SPINNING_CHOICES}, got {spinning!r}")
     model_dir = Path(model_dir)
     cache_dir = Path(cache_dir) if cache_dir is not None else None
+    traffic = Traffic()
+    spins = traffic if spinning == "alone" else None
     paths = {name: model_dir / name for name in (REGRESSOR_FILE, COMPLETER_FILE)}
     missing = [str(p) for p in paths.values() if not p.is_file()]
     if missing:
         raise ModelError(f"missing model file(s): {', '.join(missing)}; {EXPORT_HINT}")
-    reg_sess = onnx_session(paths[REGRESSOR_FILE], threads, cache_dir=cache_dir)
-    com_sess = onnx_session(paths[COMPLETER_FILE], threads, cache_dir=cache_dir)
+    reg_sess = onnx_session(paths[REGRESSOR_FILE], threads, cache_dir=cache_dir, traffic=spins)
+    com_sess = onnx_session(paths[COMPLETER_FILE], threads, cache_dir=cache_dir, traffic=spins)
     reg = _describe(paths[REGRESSOR_FILE], reg_sess)
     com = _describe(paths[COMPLETER_FILE], com_sess)
     for file, kind in ((reg, "regressor"), (com, "texture_completer")):
@@ -536,7 +635,7 @@ def load_models(
     kp_sess, kp_file = None, None
     kp_path = model_dir / KEYPOINT_REGRESSOR_FILE
     if kp_path.is_file():  # optional: without it the fit starts from the landmarks alone
-        kp_sess = onnx_session(kp_path, threads, cache_dir=cache_dir)
+        kp_sess = onnx_session(kp_path, threads, cache_dir=cache_dir, traffic=spins)
         kp_file = _describe(kp_path, kp_sess)
         if _meta(kp_file, "asset_sha256") != asset.sha256:
             raise ModelError(
@@ -556,13 +655,17 @@ def load_models(
         focal_length=float(_meta(reg, "focal_length")),
         texture_size=texture,
         threads=threads,
-        frontend=load_frontend(frontend_dir or default_frontend_dir(model_dir), threads, cache_dir),
+        frontend=load_frontend(
+            frontend_dir or default_frontend_dir(model_dir), threads, cache_dir, split_crops, spins
+        ),
         keypoint_session=kp_sess,
         keypoint_file=kp_file,
+        traffic=traffic,
+        spinning=spinning,
     )
     if pose:
         models.frontend.pose = load_pose_models(
-            frontend_dir or default_frontend_dir(model_dir), threads, cache_dir
+            frontend_dir or default_frontend_dir(model_dir), threads, cache_dir, spins
         )
     log.info(
         "loaded %s and %s (asset %s, crop %d, texture %d)",

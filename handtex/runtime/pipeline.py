@@ -423,11 +423,13 @@ class Pipeline:
 
     @contextmanager
     def slot(self, timer: StageTimer) -> Iterator[None]:
-        """Hold one of the `concurrency` compute slots (time spent waiting: stage `queue`)."""
+        """Hold one of the `concurrency` compute slots (time spent waiting: stage `queue`),
+        counted as computing in `models.traffic` (what decides whether sessions spin)."""
         with timer.stage("queue"):
             self._slots.acquire()
         try:
-            yield
+            with self.models.traffic.request():
+                yield
         finally:
             self._slots.release()
 

@@ -67,6 +67,15 @@ class RuntimeSettings(BaseSettings):
         "rotations, the second pass's plain and mirrored crop) as two halves at once on two "
         "one-thread sessions instead of one batched call on `threads` threads",
     )
+    spinning: Literal["never", "alone"] = Field(
+        "alone",
+        description="alone: while one request computes, onnxruntime's pool threads spin "
+        "within each network's run instead of sleeping between its parallel sections (about "
+        "5% faster alone, at ~80 MB more memory and 0.4 s more start-up: a second session "
+        "per network); under concurrent requests the sessions that never spin run "
+        "(spinning threads would take the other request's cores); never: no spinning "
+        "sessions (bench/results/issue25.md)",
+    )
     concurrency: int = Field(
         2, ge=1, description="requests computed at once; the others wait their turn"
     )
@@ -134,6 +143,7 @@ def load_pipeline(
         s.ort_cache_dir,
         s.split_crops,
         pose=s.detector_pose != "never",
+        spinning=s.spinning,
     )
     return Pipeline(
         models,
