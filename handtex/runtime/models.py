@@ -152,12 +152,13 @@ class LoadAwareSession:
     """Two sessions of one graph: `eager`, whose pool threads spin within a run, while one
     request computes alone; `quiet`, which never spins, while several share the cores.
 
-    Why: spinning inside a run saves the pool's wake-ups between a graph's parallel sections,
-    about 5 % of /reconstruct alone (palm detector 8.6 -> 7.5 ms, landmark network 17.1 ->
-    15.9, completer 22.8 -> 21.9 on the dev photos); with four clients the spinning threads
-    take the cores from the other request and throughput fell from 13.3 to 10.7 requests/s
-    (bench/results/issue25.md, fifth session). Attributes other than `run` are `quiet`'s
-    (the inputs, outputs and metadata are the same graph's)."""
+    Why: spinning inside a run saves the pool's wake-ups between a graph's parallel sections:
+    /reconstruct alone on the dev photos went 52.4 -> 48.5 ms without a box (palm detector
+    9.7 -> 8.4 ms, landmark network 20.8 -> 18.6, completer 25.1 -> 23.0). Sessions that
+    always spin take the cores from a second request: with four clients, throughput fell
+    from 13.3 to 10.7 requests/s, hence the quiet twin (bench/results/issue25.md, fifth
+    session). Attributes other than `run` are `quiet`'s (the inputs, outputs and metadata
+    are the same graph's)."""
 
     def __init__(self, quiet, eager, traffic: Traffic) -> None:
         self.quiet, self.eager, self.traffic = quiet, eager, traffic

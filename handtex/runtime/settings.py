@@ -70,8 +70,8 @@ class RuntimeSettings(BaseSettings):
     spinning: Literal["never", "alone"] = Field(
         "alone",
         description="alone: while one request computes, onnxruntime's pool threads spin "
-        "within each network's run instead of sleeping between its parallel sections (about "
-        "5% faster alone, at ~80 MB more memory and 0.4 s more start-up: a second session "
+        "within each network's run instead of sleeping between its parallel sections (5-7% "
+        "faster alone, at ~80 MB more memory and 0.4 s more start-up: a second session "
         "per network); under concurrent requests the sessions that never spin run "
         "(spinning threads would take the other request's cores); never: no spinning "
         "sessions (bench/results/issue25.md)",
