@@ -54,17 +54,17 @@ data:
     depth: 0.02
     scale: 0.03
 train:
-  steps: 10300
+  steps: 6000
   batch_size: 8
-  lr: 0.0005
+  lr: 0.0001
   weight_decay: 0.01
   warmup_steps: 50
   grad_clip: 1.0
   lambda_freq: 0.5
   threads: 1
   log_every: 50
-  eval_every: 2500
+  eval_every: 2000
   checkpoint_every: 200
   keep_checkpoints: 3
-  max_minutes: 88.0
-  train_only: head,coarse,far
+  max_minutes: 85.0
+  train_only: ''
