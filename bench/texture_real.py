@@ -17,9 +17,12 @@ Methods: each completer as the service runs it (`Pipeline.complete` on a seeded 
 of `texture_samples` of the given pixels, then the given texels blended in by
 `handtex.observed_texture`, what `/reconstruct` returns) and raw (its network output);
 mean colour, nearest given texel, Telea and Navier-Stokes inpainting (OpenCV), pull-push
-(normalised convolution, `handtex.texture_fill`). Per protocol: the mean, standard
+(normalised convolution, `handtex.texture_fill`): the classical fills; and the surface fill
+(`handtex.surface_fill`: the nearest given texel along the hand's surface, smoothed over
+it), which the completer's surface branch reads. Per protocol: the mean, standard
 deviation and median over hands, and for each completer the share of hands on which it beats
-the best fill (the fill with the lowest mean), and its mean over the best fill's.
+the best classical fill (the one with the lowest mean), its mean over that fill's, and its
+mean over the best of every fill's (the surface fill included).
 Also, on the texture `/reconstruct` returns from all samples: the border jump (mean colour
 difference between each completed texel within `--ring` texels of the seen region and its
 nearest seen texel) and the off-skin share (`handtex.texture_quality`).
@@ -44,7 +47,13 @@ import numpy as np
 from bench.machine import onnx_machine_info
 
 RESULTS = Path(__file__).resolve().parent / "results"
-FILLS = ("mean_color", "nearest", "telea", "navier_stokes", "pull_push")
+# The classical fills: "the best fill" is the best of these.
+CLASSICAL_FILLS = ("mean_color", "nearest", "telea", "navier_stokes", "pull_push")
+# And the fill along the surface (across UV seams, `handtex.surface_fill`) that the
+# completer's surface branch reads: scored beside them, a completer's ratio to it reported
+# too, so that a completer must be seen to beat its own input as well.
+OWN_FILLS = ("surface",)
+FILLS = CLASSICAL_FILLS + OWN_FILLS
 log = logging.getLogger("bench.texture_real")
 
 
@@ -262,6 +271,12 @@ def fill(name: str, texels: Texels, mask: np.ndarray) -> np.ndarray:
         return texture_fill.navier_stokes(index, rgb, mask)
     if name == "pull_push":
         return texture_fill.pull_push(index, rgb, mask)
+    if name == "surface":
+        from handtex.surface_fill import SURFACE_SMOOTHING, default_surface_graph
+
+        graph = default_surface_graph(mask.shape[0])
+        near = graph.nearest(index, rgb, SURFACE_SMOOTHING)[:3]
+        return np.where(mask[..., None], np.moveaxis(near, 0, -1), 0.0).astype(np.float32)
     raise ValueError(name)
 
 
@@ -288,23 +303,24 @@ def open_completer(name: str, path: Path, pipeline, threads: int) -> Completer:
         model = load_completer(path)
 
         def run(uv: np.ndarray, rgb: np.ndarray) -> np.ndarray:
-            from handtex.texture_fill import completer_fills
+            from handtex.completer_inputs import completer_feed
+            from handtex.surface_fill import default_surface_graph
 
             valid = np.ones(len(uv), bool)
             if len(uv) == 0:
                 uv, rgb, valid = np.full((1, 2), 0.5), np.zeros((1, 3)), np.zeros(1, bool)
-            fill = (
-                torch.from_numpy(completer_fills(uv[None], rgb[None], valid[None], 224))
-                if model.takes_fill
-                else None
+            names = model.input_names
+            size = pipeline.models.texture_size
+            feed = completer_feed(
+                names,
+                uv[None],
+                rgb[None],
+                valid[None],
+                size,
+                lambda: default_surface_graph(model.config.surface_size),
             )
             with torch.no_grad():
-                out = model(
-                    torch.as_tensor(uv, dtype=torch.float32)[None],
-                    torch.as_tensor(rgb, dtype=torch.float32)[None],
-                    torch.as_tensor(valid)[None],
-                    fill,
-                )
+                out = model(*(torch.from_numpy(feed[n]) for n in names))
             return np.clip(out[0].permute(1, 2, 0).numpy(), 0.0, 1.0)
 
         return Completer(name, run)
@@ -477,8 +493,10 @@ def summarise(per_hand: list[dict], completers: list[Completer]) -> dict:
                 "median": round(float(np.median(v[ok])), 3) if ok.any() else None,
                 "hands": int(ok.sum()),
             }
-        fills = [f for f in FILLS if table[f]["mean"] is not None]
+        fills = [f for f in CLASSICAL_FILLS if table[f]["mean"] is not None]
         best = min(fills, key=lambda f: table[f]["mean"]) if fills else None
+        every = [f for f in FILLS if table[f]["mean"] is not None]
+        best_any = min(every, key=lambda f: table[f]["mean"]) if every else None
         wins = {}
         for c in completers:
             for name in (c.name, f"{c.name} raw"):
@@ -493,8 +511,16 @@ def summarise(per_hand: list[dict], completers: list[Completer]) -> dict:
                 wins[name] = {
                     "share_of_hands_beating_best_fill": round(float((a[:, 0] < a[:, 1]).mean()), 3),
                     "ratio_to_best_fill": round(table[name]["mean"] / table[best]["mean"], 3),
+                    "ratio_to_best_of_every_fill": round(
+                        table[name]["mean"] / table[best_any]["mean"], 3
+                    ),
                 }
-        report[protocol] = {"methods": table, "best_fill": best, "wins": wins}
+        report[protocol] = {
+            "methods": table,
+            "best_fill": best,
+            "best_of_every_fill": best_any,
+            "wins": wins,
+        }
     return report
 
 
@@ -677,8 +703,10 @@ def markdown(report: dict) -> str:
         lines.append("")
         for name, w in block["wins"].items():
             lines.append(
-                f"- {name}: {w['ratio_to_best_fill']} x the best fill ({block['best_fill']}), "
-                f"better on {w['share_of_hands_beating_best_fill']:.0%} of hands"
+                f"- {name}: {w['ratio_to_best_fill']} x the best classical fill "
+                f"({block['best_fill']}), better on {w['share_of_hands_beating_best_fill']:.0%} "
+                f"of hands; {w['ratio_to_best_of_every_fill']} x the best fill of all "
+                f"({block['best_of_every_fill']})"
             )
         lines.append("")
     lines += [

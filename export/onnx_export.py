@@ -326,13 +326,19 @@ def export_completer(
         "valid": {0: "B", 1: "L"},
         "texture": {0: "B"},
     }
-    inputs, names = (uv, rgb, valid), COMPLETER_INPUT_NAMES
-    if model.takes_fill:  # a residual completer: its classical fill is a fourth input
-        from handtex.texture_fill import COMPLETER_FILL_INPUT, completer_fills
+    # a residual completer's classical fills are inputs after the samples
+    from handtex.completer_inputs import SAMPLE_INPUTS, completer_feed
+    from handtex.surface_fill import default_surface_graph
 
-        fill = completer_fills(uv.numpy(), rgb.numpy(), valid.numpy(), TEXTURE_SIZE)
-        inputs, names = (*inputs, torch.from_numpy(fill)), (*names, COMPLETER_FILL_INPUT)
-        axes[COMPLETER_FILL_INPUT] = {0: "B"}
+    assert SAMPLE_INPUTS == tuple(COMPLETER_INPUT_NAMES)
+    names = model.input_names
+    feed = completer_feed(
+        names, uv.numpy(), rgb.numpy(), valid.numpy(), TEXTURE_SIZE,
+        lambda: default_surface_graph(model.config.surface_size),
+    )
+    inputs = tuple(torch.from_numpy(feed[n]) for n in names)
+    for n in names[len(SAMPLE_INPUTS) :]:
+        axes[n] = {0: "B"}
     return _export(
         model,
         inputs,

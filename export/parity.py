@@ -20,7 +20,8 @@ import torch
 from torch import nn
 
 from handtex.camera import CROP_SIZE
-from handtex.texture_fill import COMPLETER_FILL_INPUT, completer_fills
+from handtex.completer_inputs import completer_feed
+from handtex.surface_fill import default_surface_graph
 from training.texture.completer import TEXTURE_SIZE
 
 log = logging.getLogger(__name__)
@@ -134,31 +135,38 @@ def completer_parity(
     for b in batches:
         for length in lengths:
             uv, rgb, valid, counts = padded_samples(b, length, seed + 7 * b + length)
-            feed = {"uv": uv, "rgb": rgb, "valid": valid}
-            if model.takes_fill:  # a residual completer's fourth input
-                feed[COMPLETER_FILL_INPUT] = completer_fills(uv, rgb, valid, TEXTURE_SIZE)
+            feed = _completer_feed(model, uv, rgb, valid)
             (got,) = sess.run(["texture"], feed)
             with torch.no_grad():
-                want = model(*map(torch.from_numpy, feed.values())).numpy()
+                want = model(*(torch.from_numpy(feed[n]) for n in model.input_names)).numpy()
             if got.shape != want.shape:
                 raise ParityError(f"texture: onnx shape {got.shape} != torch {want.shape}")
             worst["texture"] = max(worst["texture"], _max_abs(got, want))
             for i, n in enumerate(counts):
                 if n == length:
                     continue
-                feed = {
-                    "uv": uv[i : i + 1, :n],
-                    "rgb": rgb[i : i + 1, :n],
-                    "valid": valid[i : i + 1, :n],
-                }
-                if model.takes_fill:
-                    feed[COMPLETER_FILL_INPUT] = completer_fills(*feed.values(), TEXTURE_SIZE)
+                feed = _completer_feed(
+                    model, uv[i : i + 1, :n], rgb[i : i + 1, :n], valid[i : i + 1, :n]
+                )
                 (alone,) = sess.run(["texture"], feed)
                 worst["padding"] = max(worst["padding"], _max_abs(got[i : i + 1], alone))
     log.info("completer parity (B in %s, L in %s): %s", list(batches), list(lengths), worst)
     if check:
         _check(worst, {"texture": TEXTURE_ATOL, "padding": TEXTURE_ATOL}, "completer")
     return worst
+
+
+def _completer_feed(model, uv, rgb, valid) -> dict[str, np.ndarray]:
+    """`model`'s inputs (`TextureCompleter.input_names`) for these samples, on the default
+    asset's layout."""
+    return completer_feed(
+        model.input_names,
+        uv,
+        rgb,
+        valid,
+        TEXTURE_SIZE,
+        lambda: default_surface_graph(model.config.surface_size),
+    )
 
 
 def _check(worst: dict[str, float], atol: dict[str, float], what: str) -> None:

@@ -160,6 +160,11 @@ class UVSurface:
         self.corners = np.asarray(faces, np.int64)[face_id[self.covered]]  # (M, 3)
         self.bary = bary[self.covered]  # (M, 3)
 
+    def texel_points(self, vertices: np.ndarray) -> np.ndarray:
+        """(M, 3) the point of the mesh `vertices` (V, 3) at each covered texel (`flat`'s
+        order): its face's corners blended by the texel's barycentrics."""
+        return np.einsum("mk,mkc->mc", self.bary, np.asarray(vertices, np.float64)[self.corners])
+
     def texel_normals(self, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
         """(T, T, 3) unit normals of the mesh `vertices` (V, 3) with winding `faces` (the
         side's own, for outward normals) at every covered texel; NaN elsewhere."""

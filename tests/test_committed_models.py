@@ -63,11 +63,13 @@ def test_committed_completer_matches_its_checkpoint_and_a_re_export(tmp_path):
     completer_parity(model, COMPLETER, batches=(1, 3), lengths=(1, 37, 1000))
     fresh = export_completer_checkpoint(MODELS / "texture_completer.pt", tmp_path, None, 17, False)
     uv, rgb, valid, _ = padded_samples(2, 500, seed=3)
-    feeds = {"uv": uv, "rgb": rgb, "valid": valid}
-    if model.takes_fill:  # a residual completer (training.texture.completer)
-        from handtex.texture_fill import COMPLETER_FILL_INPUT, completer_fills
+    # a residual completer's fills (training.texture.completer)
+    from handtex.completer_inputs import completer_feed
+    from handtex.surface_fill import default_surface_graph
 
-        feeds[COMPLETER_FILL_INPUT] = completer_fills(uv, rgb, valid, 224)
+    feeds = completer_feed(
+        model.input_names, uv, rgb, valid, 224, lambda: default_surface_graph(model.config.surface_size)
+    )
     a = session(COMPLETER).run(None, feeds)[0]
     b = session(fresh["path"]).run(None, feeds)[0]
     assert a.shape == (2, 3, 224, 224)

@@ -254,3 +254,28 @@ def test_lit_view_items_come_from_the_lit_texture(lit_pool):
         from training.texture.samples import build_pool
 
         WarmupSampler(build_pool(seed=5, count=1, progress=False), cfg)
+
+
+def test_a_surface_branch_starts_as_the_model_it_is_loaded_from():
+    torch.manual_seed(0)
+    base = TextureCompleter(CompleterConfig(**RESIDUAL, head_coarse=8)).eval()
+    torch.nn.init.normal_(base.head[-1].weight, std=0.1)
+    along = TextureCompleter(CompleterConfig(**RESIDUAL, head_coarse=8, surface_fill=4)).eval()
+    missing, unexpected = along.load_state_dict(base.state_dict(), strict=False)
+    assert not unexpected and missing and all(k.startswith("surface.") for k in missing)
+    assert along.input_names == ("uv", "rgb", "valid", "fill", "surface_fill")
+    uv, rgb = torch.rand(2, 300, 2), torch.rand(2, 300, 3)
+    valid = torch.ones(2, 300, dtype=torch.bool)
+    with torch.no_grad():
+        assert torch.equal(along(uv, rgb, valid), base(uv, rgb, valid))
+        torch.nn.init.normal_(along.surface[-1].weight, std=0.1)
+        changed = along(uv, rgb, valid)
+        assert (changed - base(uv, rgb, valid)).abs().max() > 1e-3
+        # the input it computes itself is the one a caller passes (the ONNX graph's)
+        given = along(uv, rgb, valid, None, along.surface_of(uv, rgb, valid))
+        assert torch.equal(given, changed)
+
+
+def test_a_surface_branch_needs_the_residual_mode():
+    with pytest.raises(ValueError, match="surface_fill needs fill: nearest"):
+        TextureCompleter(CompleterConfig(**TINY, surface_fill=4))

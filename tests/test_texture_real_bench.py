@@ -22,6 +22,20 @@ def test_summarise_counts_wins_against_the_best_fill():
     assert out["wins"]["completer"]["share_of_hands_beating_best_fill"] == 0.75
     assert out["wins"]["completer"]["ratio_to_best_fill"] == round(9.5 / 10.0, 3)
     assert out["methods"]["completer"]["std"] == round(float(np.std([9, 9, 9, 11])), 3)
+    assert out["best_of_every_fill"] == "nearest"
+
+
+def test_the_surface_fill_is_reported_beside_the_classical_best_not_instead_of_it():
+    # the bar is against its classical fills; the completer's own input, the
+    # surface fill, gets a ratio of its own
+    names = [*tr.FILLS, "completer", "completer raw"]
+    per_hand = [{"a": {m: 20.0 for m in names} | {"nearest": 10.0, "surface": 8.0}}] * 2
+    for row in per_hand:
+        row["a"]["completer"] = 7.2
+    out = tr.summarise(per_hand, [tr.Completer("completer", None)])["a"]
+    assert out["best_fill"] == "nearest" and out["best_of_every_fill"] == "surface"
+    assert out["wins"]["completer"]["ratio_to_best_fill"] == 0.72
+    assert out["wins"]["completer"]["ratio_to_best_of_every_fill"] == 0.9
 
 
 class _Pipeline:

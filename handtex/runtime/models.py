@@ -39,7 +39,8 @@ import numpy as np
 from handtex.assets import HandAsset, load_asset
 from handtex.files import file_sha256
 from handtex.onnx_format import REGRESSOR_INPUT_NAME, REGRESSOR_OUTPUT_NAMES
-from handtex.texture_fill import COMPLETER_FILL_INPUT, completer_fills
+from handtex.completer_inputs import completer_feed
+from handtex.surface_fill import SURFACE_FILL_INPUT, SurfaceGraph
 
 log = logging.getLogger(__name__)
 
@@ -461,6 +462,19 @@ def load_frontend(
     )
 
 
+_SURFACE_GRAPHS: dict[tuple[str, int], SurfaceGraph] = {}
+_SURFACE_LOCK = threading.Lock()
+
+
+def _surface_graph(asset: HandAsset, size: int) -> SurfaceGraph:
+    """One `SurfaceGraph` per asset and size in the process (requests share it: read-only)."""
+    key = (asset.sha256, size)
+    with _SURFACE_LOCK:
+        if key not in _SURFACE_GRAPHS:
+            _SURFACE_GRAPHS[key] = SurfaceGraph.of_asset(asset, size)
+        return _SURFACE_GRAPHS[key]
+
+
 @dataclass
 class Models:
     """Loaded sessions plus what their metadata says.
@@ -510,15 +524,19 @@ class Models:
 
     def complete(self, uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray) -> np.ndarray:
         """uv (B, L, 2), rgb (B, L, 3) in [0, 1], valid (B, L) -> textures (B, 3, T, T)."""
-        feed = {
-            "uv": np.ascontiguousarray(uv, np.float32),
-            "rgb": np.ascontiguousarray(rgb, np.float32),
-            "valid": np.ascontiguousarray(valid, np.bool_),
-        }
-        if COMPLETER_FILL_INPUT in self.completer_file.inputs:  # a residual completer (issue 23)
-            feed[COMPLETER_FILL_INPUT] = completer_fills(uv, rgb, valid, self.texture_size)
+        # the fills a residual completer declares (issue 23), `handtex.completer_inputs`
+        feed = completer_feed(
+            self.completer_file.inputs, uv, rgb, valid, self.texture_size, self.surface_graph
+        )
         (texture,) = self.completer_session.run(["texture"], feed)
         return texture
+
+    def surface_graph(self) -> SurfaceGraph:
+        """The asset's layout as a `SurfaceGraph` at the side the completer's `surface_fill`
+        input declares (the texture's, or the head's half), built on first use (under a
+        second; the warm-up's completer run builds it for a graph that takes it)."""
+        side = self.completer_file.inputs.get(SURFACE_FILL_INPUT, [None])[-1]
+        return _surface_graph(self.asset, side if isinstance(side, int) else self.texture_size)
 
     def warm_up(self) -> dict[str, float]:
         """Run each graph once (onnxruntime allocates lazily); returns ms per model. With

@@ -101,6 +101,15 @@ class CompleterConfig:
             on the head's inputs pooled 16 x, whose 3-channel output (zero at the start) is
             upsampled and added to the head's correction: a model with it, loaded from one
             without, starts as that model.
+        surface_fill: width of a surface branch (0: none): a fifth input `surface_fill`
+            (B, 4, T, T), the nearest given texel along the hand's surface and the geodesic
+            distance to it (`handtex.surface_fill`, across UV seams, smoothed along the
+            surface), read beside the head's inputs and its correction at half resolution by
+            three convs whose 3-channel correction (zero at the start) is added to the
+            head's: a model with it, loaded from one without, starts as that model.
+        surface_size: the side of the layout the surface fill is computed on: 224 (the
+            texture's), or 112 (the head's half resolution, where the branch reads it: a
+            quarter of the graph, a fraction of the time).
     """
 
     embed_exp: int = 6
@@ -117,6 +126,8 @@ class CompleterConfig:
     head_channels: int = 16
     head_coarse: int = 0
     head_far: int = 0
+    surface_fill: int = 0
+    surface_size: int = TEXTURE_SIZE
 
     @property
     def width(self) -> int:
@@ -225,8 +236,22 @@ class TextureCompleter(nn.Module):
                 # Starts at zero: a model with it, loaded from one without, is that model.
                 nn.init.zeros_(self.far[-1].weight)
                 nn.init.zeros_(self.far[-1].bias)
+            if cfg.surface_fill:
+                hs = cfg.surface_fill
+                # its colour (3) and log distance (1) beside the head's inputs and the
+                # correction so far (3): moving the output towards the surface fill is then
+                # a linear function of what it reads
+                self.surface = nn.Sequential(
+                    *_dilated_branch(c_in + 4 + 3, hs), nn.Conv2d(hs, 3, 3, padding=1)
+                )
+                nn.init.zeros_(self.surface[-1].weight)
+                nn.init.zeros_(self.surface[-1].bias)
         elif cfg.fill != "none":
             raise ValueError(f"fill must be 'none' or 'nearest', got {cfg.fill!r}")
+        if cfg.surface_fill and cfg.fill != "nearest":
+            raise ValueError("surface_fill needs fill: nearest (it corrects the residual head)")
+        if cfg.surface_size not in (TEXTURE_SIZE, TEXTURE_SIZE // 2):
+            raise ValueError(f"surface_size must be {TEXTURE_SIZE} or {TEXTURE_SIZE // 2}")
         if cfg.query_init == "fourier":
             self._fourier_query_init()
         elif cfg.query_init != "random":
@@ -281,6 +306,28 @@ class TextureCompleter(nn.Module):
         """Whether `forward` needs the `fill` input (residual mode)."""
         return self.config.fill != "none"
 
+    @property
+    def input_names(self) -> tuple[str, ...]:
+        """`forward`'s inputs in order, as the ONNX graph names them
+        (`handtex.completer_inputs.completer_feed` builds them)."""
+        from handtex.completer_inputs import completer_input_names
+
+        return completer_input_names(self.takes_fill, bool(self.config.surface_fill))
+
+    def surface_of(self, uv: Tensor, rgb: Tensor, valid: Tensor) -> Tensor:
+        """The surface branch's `surface_fill` input (B, 4, S, S) of the samples, S =
+        `surface_size`, in numpy on the default asset's layout (`handtex.surface_fill`): no
+        gradient flows through it."""
+        from handtex.surface_fill import default_surface_graph, surface_fills
+
+        fill = surface_fills(
+            uv.detach().cpu().numpy(),
+            rgb.detach().cpu().numpy(),
+            valid.detach().cpu().numpy().astype(bool),
+            default_surface_graph(self.config.surface_size),
+        )
+        return torch.from_numpy(fill).to(device=rgb.device, dtype=rgb.dtype)
+
     @staticmethod
     def fill_of(uv: Tensor, rgb: Tensor, valid: Tensor) -> Tensor:
         """The residual mode's `fill` input (B, 4, 224, 224) of the samples, computed in numpy
@@ -296,9 +343,17 @@ class TextureCompleter(nn.Module):
         )
         return torch.from_numpy(fill).to(device=rgb.device, dtype=rgb.dtype)
 
-    def forward(self, uv: Tensor, rgb: Tensor, valid: Tensor, fill: Tensor | None = None) -> Tensor:
-        """(B, 3, 224, 224) texture; `fill` (B, 4, 224, 224) in residual mode only (computed
-        from the samples when not given, `fill_of`; the ONNX graph takes it as an input)."""
+    def forward(
+        self,
+        uv: Tensor,
+        rgb: Tensor,
+        valid: Tensor,
+        fill: Tensor | None = None,
+        surface: Tensor | None = None,
+    ) -> Tensor:
+        """(B, 3, 224, 224) texture; `fill` (B, 4, 224, 224) in residual mode only, `surface`
+        (B, 4, 224, 224) with a surface branch only (each computed from the samples when not
+        given, `fill_of` / `surface_of`; the ONNX graph takes them as inputs)."""
         if self.config.fill == "none":
             z = self.encode(uv, rgb, valid)
             grid = z.transpose(1, 2).reshape(z.shape[0], -1, QUERY_GRID, QUERY_GRID)
@@ -339,6 +394,18 @@ class TextureCompleter(nn.Module):
             far = self.far(F.avg_pool2d(half[:, : inputs.shape[1]], 8))  # 14 x 14
             correction = correction + F.interpolate(
                 far, size=half.shape[-2:], mode="bilinear", align_corners=False
+            )
+        if self.config.surface_fill:
+            if surface is None:
+                surface = self.surface_of(uv, rgb, valid)
+            along = torch.cat(
+                [(surface[:, :3] - mean_map) / scale_map, torch.log1p(surface[:, 3:4])], 1
+            )
+            if along.shape[-1] != half.shape[-1]:  # computed at the texture's side
+                along = F.avg_pool2d(along, along.shape[-1] // half.shape[-1])
+            head_inputs = half[:, : inputs.shape[1]]
+            correction = correction + self.surface(
+                torch.cat([head_inputs, along, correction], 1)
             )
         correction = F.interpolate(correction, size=size, mode="bilinear", align_corners=False)
         out = mean_map + scale_map * (base + correction)

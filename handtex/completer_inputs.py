@@ -1,0 +1,54 @@
+"""The texture completer's inputs beyond its samples, built from the samples in numpy.
+
+A completer graph takes `uv`, `rgb`, `valid` and, by the names it declares:
+- `fill` (B, 4, T, T): a residual completer's nearest fill by UV distance
+  (`handtex.texture_fill.completer_fills`);
+- `surface_fill` (B, 4, T, T): its surface branch's nearest fill along the hand's surface
+  (`handtex.surface_fill.surface_fills`).
+One function builds that feed for every caller (the service, export parity, the benches), so
+they cannot disagree about what a graph is fed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+
+import numpy as np
+
+from handtex.surface_fill import SURFACE_FILL_INPUT, SurfaceGraph, surface_fills
+from handtex.texture_fill import COMPLETER_FILL_INPUT, completer_fills
+
+SAMPLE_INPUTS = ("uv", "rgb", "valid")
+
+
+def completer_input_names(fill: bool, surface: bool) -> tuple[str, ...]:
+    """A completer's inputs in its `forward`'s order."""
+    return (
+        *SAMPLE_INPUTS,
+        *((COMPLETER_FILL_INPUT,) if fill else ()),
+        *((SURFACE_FILL_INPUT,) if surface else ()),
+    )
+
+
+def completer_feed(
+    names: Iterable[str],
+    uv: np.ndarray,
+    rgb: np.ndarray,
+    valid: np.ndarray,
+    size: int,
+    surface: Callable[[], SurfaceGraph],
+) -> dict[str, np.ndarray]:
+    """The feed of a completer declaring `names`: uv (B, L, 2), rgb (B, L, 3) in [0, 1],
+    valid (B, L) bool, plus each fill it declares at texture side `size`. `surface` gives the
+    layout's `SurfaceGraph`, called only for a graph that takes a surface fill."""
+    names = set(names)
+    feed = {
+        "uv": np.ascontiguousarray(uv, np.float32),
+        "rgb": np.ascontiguousarray(rgb, np.float32),
+        "valid": np.ascontiguousarray(valid, np.bool_),
+    }
+    if COMPLETER_FILL_INPUT in names:
+        feed[COMPLETER_FILL_INPUT] = completer_fills(uv, rgb, valid, size)
+    if SURFACE_FILL_INPUT in names:
+        feed[SURFACE_FILL_INPUT] = surface_fills(uv, rgb, valid, surface())
+    return feed

@@ -1,0 +1,95 @@
+"""The nearest given texel along the surface (handtex.surface_fill) and the completer inputs
+built from it (handtex.completer_inputs)."""
+
+import numpy as np
+import pytest
+
+from handtex.completer_inputs import completer_feed, completer_input_names
+from handtex.surface_fill import SURFACE_FILL_INPUT, SurfaceGraph, default_surface_graph
+
+
+def _strip_graph():
+    # A 4 x 4 layout whose first row is one strip on the surface, folded in UV: texel 0 and
+    # texel 3 sit at the strip's two ends in UV but side by side on the surface (a seam).
+    points = np.array([[0.0, 0, 0], [2, 0, 0], [3, 0, 0], [1, 0, 0]]) * 1e-3
+    return SurfaceGraph(points, np.array([0, 1, 2, 3]), size=4, neighbours=2)
+
+
+def test_the_nearest_texel_is_found_along_the_surface_not_across_the_uv_square():
+    graph = _strip_graph()
+    assert graph.pitch == pytest.approx(1e-3)
+    red, blue = [1.0, 0, 0], [0, 0, 1.0]
+    out = graph.nearest(np.array([0, 2]), np.array([red, blue]))
+    assert out.shape == (4, 4, 4) and out.dtype == np.float32
+    colour, dist = out[:3].reshape(3, -1).T, out[3].reshape(-1)
+    # texel 3 is next to texel 0 in UV-far terms but 1 pitch from it on the surface
+    np.testing.assert_allclose(colour[3], red)
+    np.testing.assert_allclose(dist[3], 1.0, rtol=1e-6)
+    # texel 1 is 1 pitch from texel 2 (blue) and 2 from texel 0 (red)
+    np.testing.assert_allclose(colour[1], blue)
+    np.testing.assert_allclose(dist[[0, 2]], 0.0, atol=1e-6)  # given texels: their own
+    np.testing.assert_allclose(colour[[0, 2]], [red, blue])
+    # texels off the layout: grey, at distance T
+    np.testing.assert_allclose(colour[4:], 0.5)
+    np.testing.assert_allclose(dist[4:], 4.0)
+
+
+def test_nothing_given_or_nothing_on_the_layout_is_grey_and_far():
+    graph = _strip_graph()
+    for index in (np.array([], np.int64), np.array([9])):  # 9 is off the layout
+        out = graph.nearest(index, np.ones((len(index), 3)))
+        np.testing.assert_allclose(out[:3], 0.5)
+        np.testing.assert_allclose(out[3], 4.0)
+
+
+def test_the_asset_graph_reaches_the_whole_layout_from_one_texel():
+    graph = default_surface_graph(224)
+    assert graph.graph.shape[0] == len(graph.flat) > 10_000
+    out = graph.nearest(graph.flat[:1], np.array([[0.2, 0.4, 0.6]]))
+    reached = out[3].reshape(-1)[graph.flat] < 224
+    assert reached.mean() > 0.99
+    # the geodesic distance from one texel grows to the far end of the hand (tens of cm of
+    # skin at about a millimetre a pitch), never below the straight line in UV would suggest
+    assert out[3].reshape(-1)[graph.flat][reached].max() > 50
+
+
+def test_the_completer_feed_builds_only_what_a_graph_declares():
+    calls = []
+
+    def surface():
+        calls.append(1)
+        return default_surface_graph(224)
+
+    rng = np.random.default_rng(0)
+    uv, rgb = rng.random((2, 40, 2)), rng.random((2, 40, 3))
+    valid = np.ones((2, 40), bool)
+    valid[1, 20:] = False
+    plain = completer_feed(completer_input_names(False, False), uv, rgb, valid, 224, surface)
+    assert list(plain) == ["uv", "rgb", "valid"] and not calls
+    assert plain["uv"].dtype == np.float32 and plain["valid"].dtype == np.bool_
+    names = completer_input_names(True, True)
+    assert names == ("uv", "rgb", "valid", "fill", SURFACE_FILL_INPUT)
+    full = completer_feed(names, uv, rgb, valid, 224, surface)
+    assert calls and full[SURFACE_FILL_INPUT].shape == (2, 4, 224, 224)
+    # each row from its own valid samples: the padded row equals that row alone
+    alone = completer_feed(names, uv[1:, :20], rgb[1:, :20], valid[1:, :20], 224, surface)
+    np.testing.assert_array_equal(full[SURFACE_FILL_INPUT][1], alone[SURFACE_FILL_INPUT][0])
+    np.testing.assert_array_equal(full["fill"][1], alone["fill"][0])
+
+
+def test_smoothing_holds_the_given_texels_and_tends_to_the_harmonic_fill():
+    # a path of five texels (uneven spacing, so no ties), given at both ends: the harmonic
+    # fill with 1 / length conductances is linear in the length along the path, and
+    # averaging steps from the nearest fill go towards it
+    along = np.array([0.0, 1.0, 2.1, 3.3, 4.6])
+    points = np.stack([along, 0 * along, 0 * along], 1) * 1e-3
+    graph = SurfaceGraph(points, np.arange(5), size=4, neighbours=1)
+    ends = np.array([[0.0, 0, 0], [1.0, 1, 1]])
+    nearest = graph.nearest(np.array([0, 4]), ends)
+    np.testing.assert_allclose(nearest[0].reshape(-1)[:5], [0, 0, 0, 1, 1])
+    metres = nearest[3].reshape(-1)[:5] * graph.pitch
+    np.testing.assert_allclose(metres, np.array([0, 1, 2.1, 1.3, 0]) * 1e-3, atol=1e-9)
+    smooth = graph.nearest(np.array([0, 4]), ends, smoothing=500)[0].reshape(-1)[:5]
+    np.testing.assert_allclose(smooth, along / along[-1], atol=1e-3)
+    few = graph.nearest(np.array([0, 4]), ends, smoothing=2)[0].reshape(-1)[:5]
+    assert np.abs(few - smooth).sum() < np.abs(nearest[0].reshape(-1)[:5] - smooth).sum()
