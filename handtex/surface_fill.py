@@ -6,12 +6,16 @@ islands. A fill by UV distance (`handtex.texture_fill.nearest_with_distance`) th
 fills a hidden region at a seam from the far side of its own island. `SurfaceGraph` links
 every covered texel to its nearest texels on the asset's rest surface (in 3D, so across
 seams) and runs a multi-source Dijkstra from the given texels: each texel gets the colour of
-the given texel nearest *along the surface* and that geodesic distance.
+the given texel nearest *along the surface* and that geodesic distance. A few averaging
+steps over the same graph then smooth the nearest fill's polygon edges along the surface
+(towards the harmonic fill, the given texels held).
 
 On 40 renders of the realistic engine (seed 2323, `bench texture-real`'s UV-cell hold-out,
-scratch measurement 2026-12-24) it scores 20.18 L1 against the UV nearest fill's 21.17 on
-the hidden cells, for 5 ms a texture on this 2-core CPU. The residual completer's surface
-branch (`training.texture.completer`, `surface_fill`) takes it as its `surface_fill` input.
+scratch measurements 2026-12-24, L1 on the hidden cells): the UV nearest fill 21.17,
+pull-push 22.03; along the surface, nearest 20.18 (5 ms a texture on this 2-core CPU), and
+after SURFACE_SMOOTHING steps 18.40 (12 ms). The residual completer's surface branch
+(`training.texture.completer`, `surface_fill`) takes it as its `surface_fill` input, on the
+texture's layout or on the head's half-resolution one (a quarter of the texels).
 
 Units: distances are in texel pitches (the median spacing of neighbouring texel centres on
 the rest surface), so they read like the UV fill's texel distances.
