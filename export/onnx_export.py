@@ -333,7 +333,11 @@ def export_completer(
     assert SAMPLE_INPUTS == tuple(COMPLETER_INPUT_NAMES)
     names = model.input_names
     feed = completer_feed(
-        names, uv.numpy(), rgb.numpy(), valid.numpy(), TEXTURE_SIZE,
+        names,
+        uv.numpy(),
+        rgb.numpy(),
+        valid.numpy(),
+        TEXTURE_SIZE,
         lambda: default_surface_graph(model.config.surface_size),
     )
     inputs = tuple(torch.from_numpy(feed[n]) for n in names)

@@ -1,5 +1,5 @@
 stage: warmup
-seed: 2324
+seed: 2327
 init_from: models/texture_completer.pt
 model:
   embed_exp: 6
@@ -21,6 +21,8 @@ model:
   head_channels: 16
   head_coarse: 16
   head_far: 16
+  surface_fill: 16
+  surface_size: 112
 data:
   train_seed: 0
   train_count: 1200
@@ -54,17 +56,17 @@ data:
     depth: 0.02
     scale: 0.03
 train:
-  steps: 6000
+  steps: 3000
   batch_size: 8
-  lr: 0.0001
+  lr: 0.0005
   weight_decay: 0.01
   warmup_steps: 50
   grad_clip: 1.0
   lambda_freq: 0.5
   threads: 1
   log_every: 50
-  eval_every: 2000
+  eval_every: 3000
   checkpoint_every: 200
   keep_checkpoints: 3
-  max_minutes: 85.0
-  train_only: ''
+  max_minutes: 60.0
+  train_only: surface,head,coarse,far

@@ -68,7 +68,12 @@ def test_committed_completer_matches_its_checkpoint_and_a_re_export(tmp_path):
     from handtex.surface_fill import default_surface_graph
 
     feeds = completer_feed(
-        model.input_names, uv, rgb, valid, 224, lambda: default_surface_graph(model.config.surface_size)
+        model.input_names,
+        uv,
+        rgb,
+        valid,
+        224,
+        lambda: default_surface_graph(model.config.surface_size),
     )
     a = session(COMPLETER).run(None, feeds)[0]
     b = session(fresh["path"]).run(None, feeds)[0]

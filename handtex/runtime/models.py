@@ -37,9 +37,9 @@ from pathlib import Path
 import numpy as np
 
 from handtex.assets import HandAsset, load_asset
+from handtex.completer_inputs import completer_feed
 from handtex.files import file_sha256
 from handtex.onnx_format import REGRESSOR_INPUT_NAME, REGRESSOR_OUTPUT_NAMES
-from handtex.completer_inputs import completer_feed
 from handtex.surface_fill import SURFACE_FILL_INPUT, SurfaceGraph
 
 log = logging.getLogger(__name__)

@@ -404,9 +404,7 @@ class TextureCompleter(nn.Module):
             if along.shape[-1] != half.shape[-1]:  # computed at the texture's side
                 along = F.avg_pool2d(along, along.shape[-1] // half.shape[-1])
             head_inputs = half[:, : inputs.shape[1]]
-            correction = correction + self.surface(
-                torch.cat([head_inputs, along, correction], 1)
-            )
+            correction = correction + self.surface(torch.cat([head_inputs, along, correction], 1))
         correction = F.interpolate(correction, size=size, mode="bilinear", align_corners=False)
         out = mean_map + scale_map * (base + correction)
         return out if self.training else out.clamp(0.0, 1.0)
