@@ -154,19 +154,21 @@ def test_the_residual_head_changes_the_output_and_padding_does_not():
     assert out.min() >= 0 and out.max() <= 1
 
 
-def test_a_far_branch_starts_as_the_model_it_is_loaded_from():
+@pytest.mark.parametrize(("option", "branch"), [("head_far", "far"), ("surface_fill", "surface")])
+def test_a_new_branch_starts_as_the_model_it_is_loaded_from(option, branch):
+    # the far branch, and the surface branch over the fill along the surface (issue 23)
     torch.manual_seed(0)
     base = TextureCompleter(CompleterConfig(**RESIDUAL, head_coarse=8)).eval()
     torch.nn.init.normal_(base.head[-1].weight, std=0.1)
-    far = TextureCompleter(CompleterConfig(**RESIDUAL, head_coarse=8, head_far=8)).eval()
-    missing, unexpected = far.load_state_dict(base.state_dict(), strict=False)
-    assert not unexpected and missing and all(k.startswith("far.") for k in missing)
+    grown = TextureCompleter(CompleterConfig(**RESIDUAL, head_coarse=8, **{option: 8})).eval()
+    missing, unexpected = grown.load_state_dict(base.state_dict(), strict=False)
+    assert not unexpected and missing and all(k.startswith(f"{branch}.") for k in missing)
     uv, rgb = torch.rand(2, 300, 2), torch.rand(2, 300, 3)
     valid = torch.ones(2, 300, dtype=torch.bool)
     with torch.no_grad():
-        assert torch.equal(far(uv, rgb, valid), base(uv, rgb, valid))
-        torch.nn.init.normal_(far.far[-1].weight, std=0.1)
-        assert (far(uv, rgb, valid) - base(uv, rgb, valid)).abs().max() > 1e-3
+        assert torch.equal(grown(uv, rgb, valid), base(uv, rgb, valid))
+        torch.nn.init.normal_(getattr(grown, branch)[-1].weight, std=0.1)
+        assert (grown(uv, rgb, valid) - base(uv, rgb, valid)).abs().max() > 1e-3
 
 
 @pytest.fixture(scope="module")
@@ -256,24 +258,20 @@ def test_lit_view_items_come_from_the_lit_texture(lit_pool):
         WarmupSampler(build_pool(seed=5, count=1, progress=False), cfg)
 
 
-def test_a_surface_branch_starts_as_the_model_it_is_loaded_from():
+@pytest.mark.parametrize("side", [224, 112])
+def test_a_surface_branch_takes_its_fill_as_a_fifth_input(side):
     torch.manual_seed(0)
-    base = TextureCompleter(CompleterConfig(**RESIDUAL, head_coarse=8)).eval()
-    torch.nn.init.normal_(base.head[-1].weight, std=0.1)
-    along = TextureCompleter(CompleterConfig(**RESIDUAL, head_coarse=8, surface_fill=4)).eval()
-    missing, unexpected = along.load_state_dict(base.state_dict(), strict=False)
-    assert not unexpected and missing and all(k.startswith("surface.") for k in missing)
+    cfg = CompleterConfig(**RESIDUAL, surface_fill=4, surface_size=side)
+    along = TextureCompleter(cfg).eval()
+    torch.nn.init.normal_(along.surface[-1].weight, std=0.1)
     assert along.input_names == ("uv", "rgb", "valid", "fill", "surface_fill")
-    uv, rgb = torch.rand(2, 300, 2), torch.rand(2, 300, 3)
-    valid = torch.ones(2, 300, dtype=torch.bool)
+    uv, rgb = torch.rand(1, 300, 2), torch.rand(1, 300, 3)
+    valid = torch.ones(1, 300, dtype=torch.bool)
+    surface = along.surface_of(uv, rgb, valid)
+    assert surface.shape == (1, 4, side, side)
     with torch.no_grad():
-        assert torch.equal(along(uv, rgb, valid), base(uv, rgb, valid))
-        torch.nn.init.normal_(along.surface[-1].weight, std=0.1)
-        changed = along(uv, rgb, valid)
-        assert (changed - base(uv, rgb, valid)).abs().max() > 1e-3
         # the input it computes itself is the one a caller passes (the ONNX graph's)
-        given = along(uv, rgb, valid, None, along.surface_of(uv, rgb, valid))
-        assert torch.equal(given, changed)
+        assert torch.equal(along(uv, rgb, valid, None, surface), along(uv, rgb, valid))
 
 
 def test_a_surface_branch_needs_the_residual_mode():
