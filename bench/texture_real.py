@@ -19,7 +19,8 @@ of `texture_samples` of the given pixels, then the given texels blended in by
 mean colour, nearest given texel, Telea and Navier-Stokes inpainting (OpenCV), pull-push
 (normalised convolution, `handtex.texture_fill`): the classical fills; and the surface fill
 (`handtex.surface_fill`: the nearest given texel along the hand's surface, smoothed over
-it), which the completer's surface branch reads. Per protocol: the mean, standard
+it, on the texture's 224 layout; the completer's surface branch reads the same fill, made
+on the head's 112 layout). Per protocol: the mean, standard
 deviation and median over hands, and for each completer the share of hands on which it beats
 the best classical fill (the one with the lowest mean), its mean over that fill's, and its
 mean over the best of every fill's (the surface fill included).
@@ -49,9 +50,10 @@ from bench.machine import onnx_machine_info
 RESULTS = Path(__file__).resolve().parent / "results"
 # The classical fills: "the best fill" is the best of these.
 CLASSICAL_FILLS = ("mean_color", "nearest", "telea", "navier_stokes", "pull_push")
-# And the fill along the surface (across UV seams, `handtex.surface_fill`) that the
-# completer's surface branch reads: scored beside them, a completer's ratio to it reported
-# too, so that a completer must be seen to beat its own input as well.
+# And the fill along the surface (across UV seams, `handtex.surface_fill`, on the texture's
+# layout; the completer's surface branch reads the same fill made at half its side): scored
+# beside them, a completer's ratio to it reported too, so that a completer must be seen to
+# beat its own kind of input as well.
 OWN_FILLS = ("surface",)
 FILLS = CLASSICAL_FILLS + OWN_FILLS
 log = logging.getLogger("bench.texture_real")

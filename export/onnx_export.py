@@ -45,7 +45,6 @@ log = logging.getLogger(__name__)
 DEFAULT_OPSET = ONNX_OPSET  # the one opset of the project (handtex.onnx_format)
 REGRESSOR_FILE = "regressor.onnx"
 COMPLETER_FILE = "texture_completer.onnx"
-COMPLETER_INPUT_NAMES = ("uv", "rgb", "valid")
 COMPLETER_OUTPUT_NAMES = ("texture",)
 # protobuf's hard limit is 2 GiB; leave room for the graph itself.
 EXTERNAL_DATA_THRESHOLD = 1_800_000_000
@@ -330,7 +329,6 @@ def export_completer(
     from handtex.completer_inputs import SAMPLE_INPUTS, completer_feed
     from handtex.surface_fill import default_surface_graph
 
-    assert SAMPLE_INPUTS == tuple(COMPLETER_INPUT_NAMES)
     names = model.input_names
     feed = completer_feed(
         names,

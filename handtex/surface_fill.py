@@ -135,7 +135,8 @@ def surface_fills(
 @lru_cache(maxsize=4)
 def default_surface_graph(size: int) -> SurfaceGraph:
     """`SurfaceGraph.of_asset` of the default hand asset (`handtex.assets.DEFAULT_ASSET`),
-    built once per process (about 0.1 s): what training and export use."""
+    built once per process and size (0.4 s at 112, 0.9 s at 224 here): what training,
+    export and the benches use."""
     from handtex.assets import load_asset
 
     return SurfaceGraph.of_asset(load_asset(), size)

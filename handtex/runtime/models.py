@@ -32,6 +32,7 @@ from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -462,19 +463,6 @@ def load_frontend(
     )
 
 
-_SURFACE_GRAPHS: dict[tuple[str, int], SurfaceGraph] = {}
-_SURFACE_LOCK = threading.Lock()
-
-
-def _surface_graph(asset: HandAsset, size: int) -> SurfaceGraph:
-    """One `SurfaceGraph` per asset and size in the process (requests share it: read-only)."""
-    key = (asset.sha256, size)
-    with _SURFACE_LOCK:
-        if key not in _SURFACE_GRAPHS:
-            _SURFACE_GRAPHS[key] = SurfaceGraph.of_asset(asset, size)
-        return _SURFACE_GRAPHS[key]
-
-
 @dataclass
 class Models:
     """Loaded sessions plus what their metadata says.
@@ -526,17 +514,26 @@ class Models:
         """uv (B, L, 2), rgb (B, L, 3) in [0, 1], valid (B, L) -> textures (B, 3, T, T)."""
         # the fills a residual completer declares (issue 23), `handtex.completer_inputs`
         feed = completer_feed(
-            self.completer_file.inputs, uv, rgb, valid, self.texture_size, self.surface_graph
+            self.completer_file.inputs,
+            uv,
+            rgb,
+            valid,
+            self.texture_size,
+            lambda: self.surface_graph,
         )
         (texture,) = self.completer_session.run(["texture"], feed)
         return texture
 
+    @cached_property
     def surface_graph(self) -> SurfaceGraph:
         """The asset's layout as a `SurfaceGraph` at the side the completer's `surface_fill`
-        input declares (the texture's, or the head's half), built on first use (under a
-        second; the warm-up's completer run builds it for a graph that takes it)."""
+        input declares (the texture's, or the head's half), built on first use (0.4 s at 112,
+        0.9 s at 224; the warm-up's completer run builds it for a graph that takes it, so
+        requests only read it)."""
         side = self.completer_file.inputs.get(SURFACE_FILL_INPUT, [None])[-1]
-        return _surface_graph(self.asset, side if isinstance(side, int) else self.texture_size)
+        return SurfaceGraph.of_asset(
+            self.asset, side if isinstance(side, int) else self.texture_size
+        )
 
     def warm_up(self) -> dict[str, float]:
         """Run each graph once (onnxruntime allocates lazily); returns ms per model. With

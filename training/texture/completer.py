@@ -352,8 +352,9 @@ class TextureCompleter(nn.Module):
         surface: Tensor | None = None,
     ) -> Tensor:
         """(B, 3, 224, 224) texture; `fill` (B, 4, 224, 224) in residual mode only, `surface`
-        (B, 4, 224, 224) with a surface branch only (each computed from the samples when not
-        given, `fill_of` / `surface_of`; the ONNX graph takes them as inputs)."""
+        (B, 4, S, S), S = `surface_size`, with a surface branch only (each computed from the
+        samples when not given, `fill_of` / `surface_of`; the ONNX graph takes them as
+        inputs)."""
         if self.config.fill == "none":
             z = self.encode(uv, rgb, valid)
             grid = z.transpose(1, 2).reshape(z.shape[0], -1, QUERY_GRID, QUERY_GRID)
