@@ -19,8 +19,10 @@ of `texture_samples` of the given pixels, then the given texels blended in by
 mean colour, nearest given texel, Telea and Navier-Stokes inpainting (OpenCV), pull-push
 (normalised convolution, `handtex.texture_fill`): the classical fills; and the surface fill
 (`handtex.surface_fill`: the nearest given texel along the hand's surface, smoothed over
-it, on the texture's 224 layout; the completer's surface branch reads the same fill, made
-on the head's 112 layout). Per protocol: the mean, standard
+it, on the texture's 224 layout; the first surface branch read the same fill made on the
+head's 112 layout) and the extended surface fill (the same on the 112 layout, extended by
+`SurfaceGraph.extend`, upsampled bilinearly, the given texels held: the input the extended
+surface branch reads). Per protocol: the mean, standard
 deviation and median over hands, and for each completer the share of hands on which it beats
 the best classical fill (the one with the lowest mean), its mean over that fill's, and its
 mean over the best of every fill's (the surface fill included).
@@ -50,11 +52,11 @@ from bench.machine import onnx_machine_info
 RESULTS = Path(__file__).resolve().parent / "results"
 # The issue's classical fills: "the best fill" is the best of these.
 CLASSICAL_FILLS = ("mean_color", "nearest", "telea", "navier_stokes", "pull_push")
-# And the fill along the surface (across UV seams, `handtex.surface_fill`, on the texture's
-# layout; the completer's surface branch reads the same fill made at half its side): scored
-# beside them, a completer's ratio to it reported too, so that a completer must be seen to
-# beat its own kind of input as well.
-OWN_FILLS = ("surface",)
+# And the fills along the surface (across UV seams, `handtex.surface_fill`): smoothed, on the
+# texture's layout, and extended, on the head's half layout as the surface branch reads it;
+# scored beside them, a completer's ratio to the best of every fill reported too, so that a
+# completer must be seen to beat its own kind of input as well.
+OWN_FILLS = ("surface", "surface_extended")
 FILLS = CLASSICAL_FILLS + OWN_FILLS
 log = logging.getLogger("bench.texture_real")
 
@@ -279,7 +281,29 @@ def fill(name: str, texels: Texels, mask: np.ndarray) -> np.ndarray:
         graph = default_surface_graph(mask.shape[0])
         near = graph.nearest(index, rgb, SURFACE_SMOOTHING)[:3]
         return np.where(mask[..., None], np.moveaxis(near, 0, -1), 0.0).astype(np.float32)
+    if name == "surface_extended":
+        return _extended_surface_fill(index, rgb, mask)
     raise ValueError(name)
+
+
+def _extended_surface_fill(index: np.ndarray, rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(T, T, 3) the extended surface fill made on the T/2 layout from the given texels' 2 x 2
+    block means, upsampled bilinearly to T, the given texels held."""
+    import cv2
+
+    from handtex.surface_fill import SURFACE_EXTENSION, SURFACE_SMOOTHING, default_surface_graph
+
+    size = mask.shape[0]
+    half = size // 2
+    rows, cols = np.divmod(index, size)
+    blocks, inverse = np.unique((rows // 2) * half + cols // 2, return_inverse=True)
+    means = np.zeros((len(blocks), 3))
+    np.add.at(means, inverse, rgb)
+    means /= np.bincount(inverse)[:, None]
+    near = default_surface_graph(half).nearest(blocks, means, SURFACE_SMOOTHING, SURFACE_EXTENSION)
+    full = cv2.resize(np.moveaxis(near[:3], 0, -1), (size, size), interpolation=cv2.INTER_LINEAR)
+    full.reshape(-1, 3)[index] = rgb
+    return np.where(mask[..., None], full, 0.0).astype(np.float32)
 
 
 class Completer:

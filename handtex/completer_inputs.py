@@ -3,8 +3,9 @@
 A completer graph takes `uv`, `rgb`, `valid` and, by the names it declares:
 - `fill` (B, 4, T, T): a residual completer's nearest fill by UV distance
   (`handtex.texture_fill.completer_fills`);
-- `surface_fill` (B, 4, T, T): its surface branch's nearest fill along the hand's surface
-  (`handtex.surface_fill.surface_fills`).
+- `surface_fill` or `surface_fill_extended` (B, 4, T, T): its surface branch's nearest fill
+  along the hand's surface, smoothed, and for the second extended
+  (`handtex.surface_fill.surface_fills`, `SURFACE_INPUTS`).
 One function builds that feed for every caller (the service, export parity, the benches), so
 they cannot disagree about what a graph is fed.
 """
@@ -15,18 +16,21 @@ from collections.abc import Callable, Iterable
 
 import numpy as np
 
-from handtex.surface_fill import SURFACE_FILL_INPUT, SurfaceGraph, surface_fills
+from handtex.surface_fill import SURFACE_INPUTS, SurfaceGraph, surface_fills
 from handtex.texture_fill import COMPLETER_FILL_INPUT, completer_fills
 
 SAMPLE_INPUTS = ("uv", "rgb", "valid")
 
 
-def completer_input_names(fill: bool, surface: bool) -> tuple[str, ...]:
-    """A completer's inputs in its `forward`'s order."""
+def completer_input_names(fill: bool, surface: str | None) -> tuple[str, ...]:
+    """A completer's inputs in its `forward`'s order; `surface`: its surface input's name
+    (a key of `SURFACE_INPUTS`), or None."""
+    if surface is not None and surface not in SURFACE_INPUTS:
+        raise ValueError(f"unknown surface input {surface!r}: one of {sorted(SURFACE_INPUTS)}")
     return (
         *SAMPLE_INPUTS,
         *((COMPLETER_FILL_INPUT,) if fill else ()),
-        *((SURFACE_FILL_INPUT,) if surface else ()),
+        *((surface,) if surface else ()),
     )
 
 
@@ -49,6 +53,7 @@ def completer_feed(
     }
     if COMPLETER_FILL_INPUT in names:
         feed[COMPLETER_FILL_INPUT] = completer_fills(uv, rgb, valid, size)
-    if SURFACE_FILL_INPUT in names:
-        feed[SURFACE_FILL_INPUT] = surface_fills(uv, rgb, valid, surface())
+    for name, extension in SURFACE_INPUTS.items():
+        if name in names:
+            feed[name] = surface_fills(uv, rgb, valid, surface(), extension)
     return feed

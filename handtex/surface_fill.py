@@ -8,12 +8,15 @@ every covered texel to its nearest texels on the asset's rest surface (in 3D, so
 seams) and runs a multi-source Dijkstra from the given texels: each texel gets the colour of
 the given texel nearest *along the surface* and that geodesic distance. A few averaging
 steps over the same graph then smooth the nearest fill's polygon edges along the surface
-(towards the harmonic fill, the given texels held).
+(towards the harmonic fill, the given texels held). An extension (`SurfaceGraph.extend`)
+can then carry the seen shading's gradients into the hidden texels: a few steps towards the
+fill of least bending, which continues a ramp where the harmonic fill goes flat.
 
 On 40 renders of the realistic engine (seed 2323, `bench texture-real`'s UV-cell hold-out,
 scratch measurements 2026-12-24, L1 on the hidden cells): the UV nearest fill 21.17,
 pull-push 22.03; along the surface, nearest 20.18 (5 ms a texture on this 2-core CPU), and
-after SURFACE_SMOOTHING steps 18.40 (12 ms). The residual completer's surface branch
+after SURFACE_SMOOTHING steps 18.40 (12 ms); on the 112 layout, upsampled, smoothed 18.60
+and extended by SURFACE_EXTENSION steps 16.35. The residual completer's surface branch
 (`training.texture.completer`, `surface_fill`) takes it as its `surface_fill` input, on the
 texture's layout or on the head's half-resolution one (a quarter of the texels).
 
@@ -33,7 +36,16 @@ SURFACE_NEIGHBOURS = 8  # graph edges per texel (symmetrised): enough to span se
 # hold-out; scratch measurement, 2026-12-24): 0 steps 20.18 L1, 10 steps 18.74, 30 steps
 # 18.23 (the exact harmonic fill, the limit, 18.85); 20 costs about 10 ms here.
 SURFACE_SMOOTHING = 20
+# Conjugate-gradient steps of `SurfaceGraph.extend` after the smoothing, for the extended
+# fill. On the 40 renders of seed 2323 (the UV-cell hold-out, made at 112 and upsampled, as
+# the surface branch reads it; scratch measurement, 2026-12-24): 0 steps 18.60 L1, 50 steps
+# 16.35, 75 16.29, 100 16.45 (the exact least-bending fill 17.31); 50 costs about 4 ms.
+SURFACE_EXTENSION = 50
 SURFACE_FILL_INPUT = "surface_fill"  # the ONNX input name of a completer's surface fill
+SURFACE_EXTENDED_INPUT = "surface_fill_extended"  # the same, extended (`extend`)
+# A completer's surface input names, each with the extension steps its fill takes: a graph
+# says by its input's name which fill it was trained on.
+SURFACE_INPUTS = {SURFACE_FILL_INPUT: 0, SURFACE_EXTENDED_INPUT: SURFACE_EXTENSION}
 
 
 class SurfaceGraph:
@@ -49,7 +61,7 @@ class SurfaceGraph:
     def __init__(
         self, points: np.ndarray, flat: np.ndarray, size: int, neighbours: int = SURFACE_NEIGHBOURS
     ) -> None:
-        from scipy.sparse import csr_matrix
+        from scipy.sparse import csr_matrix, diags, identity
         from scipy.spatial import cKDTree
 
         points = np.asarray(points, np.float64)
@@ -65,8 +77,13 @@ class SurfaceGraph:
         # One averaging step: each texel's neighbours weighted by 1 / edge length.
         conductance = self.graph.copy()
         conductance.data = 1.0 / conductance.data
-        conductance = conductance.multiply(1.0 / np.asarray(conductance.sum(1)).ravel()[:, None])
-        self.average = conductance.tocsr().astype(np.float32)
+        degree = np.asarray(conductance.sum(1)).ravel()
+        average = conductance.multiply(1.0 / degree[:, None]).tocsr()
+        self.average = average.astype(np.float32)
+        # The bending energy ||L x||^2 of the random-walk Laplacian L = I - average, weighted
+        # by the degree, as one symmetric matrix: L^T D L (`extend`).
+        laplacian = (identity(m, format="csr") - average).tocsr()
+        self.bending = (laplacian.T @ diags(degree) @ laplacian).tocsr()
         self.row_of = np.full(size * size, -1, np.int64)  # flat id -> graph row, -1 uncovered
         self.row_of[self.flat] = np.arange(m)
 
@@ -78,13 +95,17 @@ class SurfaceGraph:
         surface = UVSurface(asset.uvs, asset.faces_uv, asset.faces, size)
         return cls(surface.texel_points(asset.vertices), surface.flat, size)
 
-    def nearest(self, index: np.ndarray, rgb: np.ndarray, smoothing: int = 0) -> np.ndarray:
+    def nearest(
+        self, index: np.ndarray, rgb: np.ndarray, smoothing: int = 0, extension: int = 0
+    ) -> np.ndarray:
         """(4, T, T) float32: each covered texel's nearest given texel along the surface, its
         colour and the geodesic distance to it in texel pitches; given texels: their own
         colour at 0. Texels off the layout, or every texel when no given one is covered: grey
         0.5 at distance T (`nearest_with_distance`'s "nothing given"). With `smoothing` > 0,
         the colours then take that many averaging steps over the graph, the given texels held
         at their own (a few Jacobi steps towards the harmonic fill, from the nearest one).
+        With `extension` > 0, `extend` then carries the seen shading's gradients into the
+        hidden texels (that many conjugate-gradient steps).
 
         index: (N,) flat ids of the given texels (each once, `texel_means`); rgb (N, 3)."""
         from scipy.sparse.csgraph import dijkstra
@@ -106,27 +127,87 @@ class SurfaceGraph:
         ids = self.flat[reached]
         out[:3, ids] = rgb[given_of[source[reached]]].T
         out[3, ids] = dist[reached]
-        if smoothing:
-            for c in range(3):  # a vector at a time: scipy's fastest product here
-                colour, given = out[c, self.flat], rgb[:, c]
+        if smoothing or extension:
+            colour = out[:3, self.flat]
+            for c in range(3 if smoothing else 0):  # a vector at a time: scipy's fastest here
+                given = rgb[:, c]
                 for _ in range(smoothing):
-                    colour = self.average @ colour
-                    colour[rows] = given
-                out[c, ids] = colour[reached]
+                    colour[c] = self.average @ colour[c]
+                    colour[c, rows] = given
+            if extension:
+                hidden = reached.copy()
+                hidden[rows] = False
+                colour = self.extend(colour, hidden, extension)
+            out[:3, ids] = colour[:, reached]
         return out.reshape(4, size, size)
+
+    def extend(self, colour: np.ndarray, hidden: np.ndarray, steps: int) -> np.ndarray:
+        """(3, M) `colour` with its `hidden` (M,) bool texels moved towards the fill of least
+        bending (the biharmonic fill: min ||L x||^2, the others held), by `steps` steps of
+        Jacobi-preconditioned conjugate gradients from `colour` itself.
+
+        Why: a harmonic fill (what the smoothing tends to) is flat inside a hole, while lit
+        skin is a ramp of shading across a finger: the least-bending fill continues the
+        seen gradients. Stopped early, it moves the texels near the seen ones and leaves the
+        far ones near the start, which on the renders scores better than either limit
+        (SURFACE_EXTENSION). It acts on the luminance (the mean of the channels) alone, and
+        scales each texel's colour by the luminance's change: a third of the cost, and skin's
+        hue barely varies."""
+        luma = colour.mean(0).astype(np.float64)
+        if not hidden.any() or steps <= 0:
+            return colour
+        rows = self.bending[hidden]
+        a = rows[:, hidden].tocsr()
+        b = -(rows[:, ~hidden] @ luma[~hidden])
+        x = _conjugate_gradients(a, b, luma[hidden], steps)
+        out = colour.copy()
+        ratio = np.maximum(x, 1e-3) / np.maximum(luma[hidden], 1e-3)
+        out[:, hidden] = np.clip(colour[:, hidden] * ratio.astype(np.float32), 0.0, 1.0)
+        return out
+
+
+def _conjugate_gradients(a, b: np.ndarray, x: np.ndarray, steps: int) -> np.ndarray:
+    """`steps` steps of Jacobi-preconditioned conjugate gradients on a x = b (a symmetric
+    positive definite, CSR) from x, in place; one sparse product a step."""
+    from scipy.sparse import _sparsetools
+
+    n = len(b)
+    inverse_diagonal = 1.0 / a.diagonal()
+    residual = b - a @ x
+    z = residual * inverse_diagonal
+    direction, rz = z.copy(), residual @ z
+    done = 1e-24 * rz  # converged to round-off: a further step would divide by ~0
+    product = np.empty_like(x)
+    for _ in range(steps):
+        if rz <= done:
+            break
+        product.fill(0.0)  # csr_matvec adds into its output: no new array a step
+        _sparsetools.csr_matvec(n, n, a.indptr, a.indices, a.data, direction, product)
+        curvature = direction @ product
+        if curvature <= 0.0:
+            break
+        step = rz / curvature
+        x += step * direction
+        residual -= step * product
+        z = residual * inverse_diagonal
+        rz, previous = residual @ z, rz
+        direction *= rz / previous
+        direction += z
+    return x
 
 
 def surface_fills(
-    uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray, graph: SurfaceGraph
+    uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray, graph: SurfaceGraph, extension: int = 0
 ) -> np.ndarray:
     """(B, 4, T, T) `SurfaceGraph.nearest` of each row's valid samples' texel means, smoothed
-    by SURFACE_SMOOTHING steps: uv (B, L, 2), rgb (B, L, 3), valid (B, L) bool; what the
-    service feeds a completer's `surface_fill` input."""
+    by SURFACE_SMOOTHING steps and extended by `extension` steps: uv (B, L, 2), rgb (B, L,
+    3), valid (B, L) bool; what the service feeds a completer's surface input
+    (`SURFACE_INPUTS` gives each input's extension)."""
     from handtex.texture_fill import texel_means
 
     return np.stack(
         [
-            graph.nearest(*texel_means(u[v], c[v], graph.size), SURFACE_SMOOTHING)
+            graph.nearest(*texel_means(u[v], c[v], graph.size), SURFACE_SMOOTHING, extension)
             for u, c, v in zip(uv, rgb, valid, strict=True)
         ]
     )

@@ -258,17 +258,37 @@ def test_lit_view_items_come_from_the_lit_texture(lit_pool):
         WarmupSampler(build_pool(seed=5, count=1, progress=False), cfg)
 
 
-@pytest.mark.parametrize("side", [224, 112])
-def test_a_surface_branch_takes_its_fill_as_a_fifth_input(side):
+@pytest.mark.parametrize(
+    ("side", "extend", "name"),
+    [
+        (224, False, "surface_fill"),
+        (112, False, "surface_fill"),
+        (112, True, "surface_fill_extended"),
+    ],
+)
+def test_a_surface_branch_takes_its_fill_as_a_fifth_input(side, extend, name):
+    from handtex.completer_inputs import completer_feed
+    from handtex.surface_fill import default_surface_graph
+
     torch.manual_seed(0)
-    cfg = CompleterConfig(**RESIDUAL, surface_fill=4, surface_size=side)
+    cfg = CompleterConfig(**RESIDUAL, surface_fill=4, surface_size=side, surface_extend=extend)
     along = TextureCompleter(cfg).eval()
     torch.nn.init.normal_(along.surface[-1].weight, std=0.1)
-    assert along.input_names == ("uv", "rgb", "valid", "fill", "surface_fill")
+    assert along.input_names == ("uv", "rgb", "valid", "fill", name)
     uv, rgb = torch.rand(1, 300, 2), torch.rand(1, 300, 3)
     valid = torch.ones(1, 300, dtype=torch.bool)
     surface = along.surface_of(uv, rgb, valid)
     assert surface.shape == (1, 4, side, side)
+    # the service's feed for that input name is what the model computes for itself
+    feed = completer_feed(
+        along.input_names,
+        uv.numpy(),
+        rgb.numpy(),
+        valid.numpy(),
+        224,
+        lambda: default_surface_graph(side),
+    )
+    np.testing.assert_array_equal(feed[name], surface.numpy())
     with torch.no_grad():
         # the input it computes itself is the one a caller passes (the ONNX graph's)
         assert torch.equal(along(uv, rgb, valid, None, surface), along(uv, rgb, valid))

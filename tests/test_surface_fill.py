@@ -64,10 +64,10 @@ def test_the_completer_feed_builds_only_what_a_graph_declares():
     uv, rgb = rng.random((2, 40, 2)), rng.random((2, 40, 3))
     valid = np.ones((2, 40), bool)
     valid[1, 20:] = False
-    plain = completer_feed(completer_input_names(False, False), uv, rgb, valid, 224, surface)
+    plain = completer_feed(completer_input_names(False, None), uv, rgb, valid, 224, surface)
     assert list(plain) == ["uv", "rgb", "valid"] and not calls
     assert plain["uv"].dtype == np.float32 and plain["valid"].dtype == np.bool_
-    names = completer_input_names(True, True)
+    names = completer_input_names(True, SURFACE_FILL_INPUT)
     assert names == ("uv", "rgb", "valid", "fill", SURFACE_FILL_INPUT)
     full = completer_feed(names, uv, rgb, valid, 224, surface)
     assert calls and full[SURFACE_FILL_INPUT].shape == (2, 4, 224, 224)
@@ -93,3 +93,56 @@ def test_smoothing_holds_the_given_texels_and_tends_to_the_harmonic_fill():
     np.testing.assert_allclose(smooth, along / along[-1], atol=1e-3)
     few = graph.nearest(np.array([0, 4]), ends, smoothing=2)[0].reshape(-1)[:5]
     assert np.abs(few - smooth).sum() < np.abs(nearest[0].reshape(-1)[:5] - smooth).sum()
+
+
+def _path_graph(along):
+    points = np.stack([along, 0 * along, 0 * along], 1) * 1e-3
+    return SurfaceGraph(points, np.arange(len(along)), size=4, neighbours=1)
+
+
+def test_the_extension_converges_to_the_least_bending_fill():
+    # a path given at both ends by two texels each, sloping up then down: the harmonic fill
+    # is flat between the ends; the fill of least bending (a cubic in the path's length)
+    # continues both slopes, so it rises above the ends in the middle
+    along = np.array([0.0, 1.0, 2.1, 3.3, 4.6, 5.8, 6.9, 8.0])
+    graph = _path_graph(along)
+    index = np.array([0, 1, 6, 7])
+    grey = np.array([0.2, 0.3, 0.3, 0.2])[:, None].repeat(3, 1)
+    smooth = graph.nearest(index, grey, smoothing=500)[0].reshape(-1)[:8]
+    np.testing.assert_allclose(smooth[2:6], 0.3, atol=1e-3)  # flat: harmonic
+    out = graph.nearest(index, grey, smoothing=500, extension=50)
+    bent = out[0].reshape(-1)[:8]
+    np.testing.assert_allclose(out[1].reshape(-1)[:8], bent)  # grey stays grey
+    np.testing.assert_allclose(bent[index], grey[:, 0])  # the given texels are held
+    assert bent[2:6].min() > 0.3 + 1e-3
+    # the reference: minimise x^T A x over the hidden texels, A = `bending`, by a dense solve
+    a = graph.bending.toarray()
+    hidden = np.setdiff1d(np.arange(8), index)
+    x = np.zeros(8)
+    x[index] = grey[:, 0]
+    x[hidden] = np.linalg.solve(a[np.ix_(hidden, hidden)], -a[np.ix_(hidden, index)] @ x[index])
+    np.testing.assert_allclose(bent, x, atol=1e-5)
+    # early steps move the hidden texels from the start towards it, never past the limit
+    few = graph.nearest(index, grey, smoothing=500, extension=1)[0].reshape(-1)[:8]
+    assert np.abs(few - x).sum() < np.abs(smooth - x).sum()
+
+
+def test_the_extension_scales_colour_by_the_luminance_and_stays_in_range():
+    along = np.array([0.0, 1.0, 2.1, 3.3, 4.6, 5.8, 6.9, 8.0])
+    graph = _path_graph(along)
+    index = np.array([0, 1, 6, 7])
+    skin = np.array([[0.8, 0.5, 0.4], [0.95, 0.6, 0.5], [0.95, 0.6, 0.5], [0.8, 0.5, 0.4]])
+    plain = graph.nearest(index, skin, smoothing=20)[:3].reshape(3, -1)[:, :8]
+    out = graph.nearest(index, skin, smoothing=20, extension=50)[:3].reshape(3, -1)[:, :8]
+    assert out.max() <= 1.0 and out.min() >= 0.0
+    hidden = [2, 3, 4, 5]
+    ratio = out[:, hidden] / plain[:, hidden]
+    unclipped = out[:, hidden].max(0) < 1.0
+    np.testing.assert_allclose(ratio[:, unclipped], ratio[:1, unclipped].repeat(3, 0), rtol=1e-5)
+    # a graph none of whose texels is given is left grey; one wholly given is unchanged
+    np.testing.assert_allclose(graph.nearest(np.array([9]), skin[:1], 20, 50)[:3], 0.5)
+    everything = np.arange(8)
+    colours = np.linspace(0.1, 0.9, 24).reshape(8, 3)
+    np.testing.assert_allclose(
+        graph.nearest(everything, colours, 20, 50)[:3].reshape(3, -1)[:, :8], colours.T, rtol=1e-6
+    )

@@ -90,3 +90,20 @@ def test_on_true_hand_looks_each_sample_up_in_the_full_photo():
     got = tr.on_true_hand(view, mask)
     assert got.shape == (15,) and got.sum() == 1
     assert got[2 * 4 + 3 - 1]  # row-major, less the dropped first pixel
+
+
+def test_the_extended_surface_fill_holds_the_given_texels_on_the_layout():
+    from handtex.surface_fill import default_surface_graph
+
+    size = 224
+    mask = np.zeros(size * size, bool)
+    mask[default_surface_graph(size).flat] = True
+    rng = np.random.default_rng(1)
+    index = rng.choice(np.flatnonzero(mask), 2000, replace=False)
+    rgb = rng.uniform(0.3, 0.8, (len(index), 3))
+    out = tr.fill("surface_extended", (index, rgb), mask.reshape(size, size))
+    assert out.shape == (size, size, 3) and out.dtype == np.float32
+    np.testing.assert_allclose(out.reshape(-1, 3)[index], rgb, rtol=1e-6)
+    assert np.all(out.reshape(-1, 3)[~mask] == 0.0)
+    assert 0.0 <= out.min() and out.max() <= 1.0
+    assert np.all(out.reshape(-1, 3)[mask].max(1) > 0.0)  # every texel of the layout filled

@@ -41,7 +41,7 @@ from handtex.assets import HandAsset, load_asset
 from handtex.completer_inputs import completer_feed
 from handtex.files import file_sha256
 from handtex.onnx_format import REGRESSOR_INPUT_NAME, REGRESSOR_OUTPUT_NAMES
-from handtex.surface_fill import SURFACE_FILL_INPUT, SurfaceGraph
+from handtex.surface_fill import SURFACE_INPUTS, SurfaceGraph
 
 log = logging.getLogger(__name__)
 
@@ -526,11 +526,14 @@ class Models:
 
     @cached_property
     def surface_graph(self) -> SurfaceGraph:
-        """The asset's layout as a `SurfaceGraph` at the side the completer's `surface_fill`
-        input declares (the texture's, or the head's half), built on first use (0.4 s at 112,
+        """The asset's layout as a `SurfaceGraph` at the side the completer's surface input
+        declares (the texture's, or the head's half), built on first use (0.4 s at 112,
         0.9 s at 224; the warm-up's completer run builds it for a graph that takes it, so
         requests only read it)."""
-        side = self.completer_file.inputs.get(SURFACE_FILL_INPUT, [None])[-1]
+        declared = [
+            self.completer_file.inputs[n] for n in SURFACE_INPUTS if n in self.completer_file.inputs
+        ]
+        side = declared[0][-1] if declared else None
         return SurfaceGraph.of_asset(
             self.asset, side if isinstance(side, int) else self.texture_size
         )

@@ -110,6 +110,9 @@ class CompleterConfig:
         surface_size: the side of the layout the surface fill is computed on: 224 (the
             texture's), or 112 (the head's half resolution, where the branch reads it: a
             quarter of the graph, a fraction of the time).
+        surface_extend: the surface fill also extended (`SurfaceGraph.extend`: the seen
+            shading's gradients carried into the hidden texels), read as the input
+            `surface_fill_extended`; the branch is the same.
     """
 
     embed_exp: int = 6
@@ -128,6 +131,7 @@ class CompleterConfig:
     head_far: int = 0
     surface_fill: int = 0
     surface_size: int = TEXTURE_SIZE
+    surface_extend: bool = False
 
     @property
     def width(self) -> int:
@@ -312,19 +316,30 @@ class TextureCompleter(nn.Module):
         (`handtex.completer_inputs.completer_feed` builds them)."""
         from handtex.completer_inputs import completer_input_names
 
-        return completer_input_names(self.takes_fill, bool(self.config.surface_fill))
+        return completer_input_names(self.takes_fill, self.surface_input)
+
+    @property
+    def surface_input(self) -> str | None:
+        """The name of the surface branch's input (`handtex.surface_fill.SURFACE_INPUTS`),
+        None without a branch."""
+        from handtex.surface_fill import SURFACE_EXTENDED_INPUT, SURFACE_FILL_INPUT
+
+        if not self.config.surface_fill:
+            return None
+        return SURFACE_EXTENDED_INPUT if self.config.surface_extend else SURFACE_FILL_INPUT
 
     def surface_of(self, uv: Tensor, rgb: Tensor, valid: Tensor) -> Tensor:
-        """The surface branch's `surface_fill` input (B, 4, S, S) of the samples, S =
-        `surface_size`, in numpy on the default asset's layout (`handtex.surface_fill`): no
-        gradient flows through it."""
-        from handtex.surface_fill import default_surface_graph, surface_fills
+        """The surface branch's input (B, 4, S, S) of the samples, S = `surface_size`, in
+        numpy on the default asset's layout (`handtex.surface_fill`): no gradient flows
+        through it."""
+        from handtex.surface_fill import SURFACE_INPUTS, default_surface_graph, surface_fills
 
         fill = surface_fills(
             uv.detach().cpu().numpy(),
             rgb.detach().cpu().numpy(),
             valid.detach().cpu().numpy().astype(bool),
             default_surface_graph(self.config.surface_size),
+            SURFACE_INPUTS[self.surface_input],
         )
         return torch.from_numpy(fill).to(device=rgb.device, dtype=rgb.dtype)
 
