@@ -297,3 +297,42 @@ def test_a_surface_branch_takes_its_fill_as_a_fifth_input(side, extend, name):
 def test_a_surface_branch_needs_the_residual_mode():
     with pytest.raises(ValueError, match="surface_fill needs fill: nearest"):
         TextureCompleter(CompleterConfig(**TINY, surface_fill=4))
+
+
+def test_a_surface_blend_starts_as_the_branch_it_is_loaded_from_and_reaches_the_fill():
+    torch.manual_seed(0)
+    cfg = dict(**RESIDUAL, surface_fill=4, surface_size=112, surface_extend=True)
+    branch = TextureCompleter(CompleterConfig(**cfg)).eval()
+    torch.nn.init.normal_(branch.surface[-1].weight, std=0.1)
+    blend = TextureCompleter(CompleterConfig(**cfg, surface_blend=True)).eval()
+    missing, unexpected = blend.load_state_dict(branch.state_dict(), strict=False)
+    assert not unexpected and sorted(missing) == ["surface_gate.bias", "surface_gate.weight"]
+    uv, rgb = torch.rand(1, 300, 2), torch.rand(1, 300, 3)
+    valid = torch.ones(1, 300, dtype=torch.bool)
+    fill = blend.fill_of(uv, rgb, valid)
+    surface = blend.surface_of(uv, rgb, valid)
+    with torch.no_grad():
+        assert torch.equal(
+            blend(uv, rgb, valid, fill, surface), branch(uv, rgb, valid, fill, surface)
+        )
+        # a weight of one everywhere, no correction: the output is the surface fill itself
+        for conv in (
+            blend.head[-1],
+            blend.far[-1] if blend.config.head_far else None,
+            blend.surface[-1],
+        ):
+            if conv is not None:
+                torch.nn.init.zeros_(conv.weight)
+                torch.nn.init.zeros_(conv.bias)
+        torch.nn.init.zeros_(blend.surface_gate.weight)
+        torch.nn.init.ones_(blend.surface_gate.bias)
+        out = blend(uv, rgb, valid, fill, surface)
+    up = torch.nn.functional.interpolate(
+        surface[:, :3], size=224, mode="bilinear", align_corners=False
+    )
+    assert torch.allclose(out, up.clamp(0, 1), atol=1e-5)
+
+
+def test_a_surface_blend_needs_a_surface_branch():
+    with pytest.raises(ValueError, match="surface_blend needs a surface branch"):
+        TextureCompleter(CompleterConfig(**RESIDUAL, surface_blend=True))

@@ -113,6 +113,12 @@ class CompleterConfig:
         surface_extend: the surface fill also extended (`SurfaceGraph.extend`: the seen
             shading's gradients carried into the hidden texels), read as the input
             `surface_fill_extended`; the branch is the same.
+        surface_blend: the surface branch also gives a per-texel weight (one 3 x 3 conv on
+            its features, zero at the start) that blends the output's base, the UV nearest
+            fill, towards the surface fill upsampled to full resolution: the branch's own
+            correction is made at half resolution, so without it the output cannot take the
+            surface fill's full-resolution values. A model with it, loaded from one without,
+            starts as that model.
     """
 
     embed_exp: int = 6
@@ -132,6 +138,7 @@ class CompleterConfig:
     surface_fill: int = 0
     surface_size: int = TEXTURE_SIZE
     surface_extend: bool = False
+    surface_blend: bool = False
 
     @property
     def width(self) -> int:
@@ -250,10 +257,16 @@ class TextureCompleter(nn.Module):
                 )
                 nn.init.zeros_(self.surface[-1].weight)
                 nn.init.zeros_(self.surface[-1].bias)
+                if cfg.surface_blend:
+                    self.surface_gate = nn.Conv2d(hs, 1, 3, padding=1)
+                    nn.init.zeros_(self.surface_gate.weight)
+                    nn.init.zeros_(self.surface_gate.bias)
         elif cfg.fill != "none":
             raise ValueError(f"fill must be 'none' or 'nearest', got {cfg.fill!r}")
         if cfg.surface_fill and cfg.fill != "nearest":
             raise ValueError("surface_fill needs fill: nearest (it corrects the residual head)")
+        if cfg.surface_blend and not cfg.surface_fill:
+            raise ValueError("surface_blend needs a surface branch (surface_fill > 0)")
         if cfg.surface_size not in (TEXTURE_SIZE, TEXTURE_SIZE // 2):
             raise ValueError(f"surface_size must be {TEXTURE_SIZE} or {TEXTURE_SIZE // 2}")
         if cfg.query_init == "fourier":
@@ -420,7 +433,18 @@ class TextureCompleter(nn.Module):
             if along.shape[-1] != half.shape[-1]:  # computed at the texture's side
                 along = F.avg_pool2d(along, along.shape[-1] // half.shape[-1])
             head_inputs = half[:, : inputs.shape[1]]
-            correction = correction + self.surface(torch.cat([head_inputs, along, correction], 1))
+            hidden = self.surface[:-1](torch.cat([head_inputs, along, correction], 1))
+            correction = correction + self.surface[-1](hidden)
+            if self.config.surface_blend:
+                # a linear weight, not a squashed one: zero at the start gives the model
+                # without it exactly, and its gradient does not vanish there
+                weight = F.interpolate(
+                    self.surface_gate(hidden), size=size, mode="bilinear", align_corners=False
+                )
+                along_full = F.interpolate(
+                    along[:, :3], size=size, mode="bilinear", align_corners=False
+                )
+                base = base + weight * (along_full - base)
         correction = F.interpolate(correction, size=size, mode="bilinear", align_corners=False)
         out = mean_map + scale_map * (base + correction)
         return out if self.training else out.clamp(0.0, 1.0)
