@@ -189,16 +189,27 @@ def test_cli_missing_checkpoint(tmp_path):
     )
 
 
-def test_a_surface_branch_exports_with_both_fills_as_inputs(tmp_path):
-    # the residual completer with a surface branch (issue 23): fill and surface_fill come
+@pytest.mark.parametrize(
+    ("options", "surface"),
+    [
+        ({}, "surface_fill"),
+        ({"surface_extend": True, "surface_blend": True}, "surface_fill_extended"),
+    ],
+)
+def test_a_surface_branch_exports_with_both_fills_as_inputs(tmp_path, options, surface):
+    # the residual completer with a surface branch (issue 23): fill and its surface fill come
     # after the samples, and the graph agrees with torch on them (export.parity feeds both)
     torch.manual_seed(0)
-    cfg = CompleterConfig(**TINY_COMPLETER, fill="nearest", head_channels=4, surface_fill=4)
+    cfg = CompleterConfig(
+        **TINY_COMPLETER, fill="nearest", head_channels=4, surface_fill=4, **options
+    )
     model = TextureCompleter(cfg).eval()
     torch.nn.init.normal_(model.surface[-1].weight, std=0.1)
+    if cfg.surface_blend:
+        torch.nn.init.normal_(model.surface_gate.weight, std=0.1)
     path = export_completer(model, tmp_path / COMPLETER_FILE)
     graph = onnx.load(str(path)).graph
-    assert [i.name for i in graph.input] == ["uv", "rgb", "valid", "fill", "surface_fill"]
+    assert [i.name for i in graph.input] == ["uv", "rgb", "valid", "fill", surface]
     assert _dims(graph.input[4]) == ["B", 4, TEXTURE_SIZE, TEXTURE_SIZE]
     worst = completer_parity(model, path, batches=(1, 2), lengths=(1, 300))
     assert worst["texture"] <= TEXTURE_ATOL and worst["padding"] <= TEXTURE_ATOL
