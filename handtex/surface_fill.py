@@ -156,9 +156,10 @@ class SurfaceGraph:
         luma = colour.mean(0).astype(np.float64)
         if not hidden.any() or steps <= 0:
             return colour
-        rows = self.bending[hidden]
-        a = rows[:, hidden].tocsr()
-        b = -(rows[:, ~hidden] @ luma[~hidden])
+        a = self.bending[hidden][:, hidden].tocsr()
+        # the held texels' pull on the hidden ones: one product with the held part of the
+        # luminance (zeros elsewhere add nothing), far cheaper than slicing the held columns
+        b = -(self.bending @ np.where(hidden, 0.0, luma))[hidden]
         x = _conjugate_gradients(a, b, luma[hidden], steps)
         out = colour.copy()
         ratio = np.maximum(x, 1e-3) / np.maximum(luma[hidden], 1e-3)
