@@ -16,8 +16,10 @@ On 40 renders of the realistic engine (seed 2323, `bench texture-real`'s UV-cell
 scratch measurements 2026-12-24, L1 on the hidden cells): the UV nearest fill 21.17,
 pull-push 22.03; along the surface, nearest 20.18 (5 ms a texture on this 2-core CPU), and
 after SURFACE_SMOOTHING steps 18.40 (12 ms); on the 112 layout, upsampled, smoothed 18.60
-and extended by SURFACE_EXTENSION steps 16.35. The residual completer's surface branch
-(`training.texture.completer`, `surface_fill`) takes it as its `surface_fill` input, on the
+and extended by SURFACE_EXTENSION steps 16.35 (a scratch measure: `bench texture-real`,
+which zeroes the texels off the layout, 16.79). The residual completer's surface branch
+(`training.texture.completer`, `surface_fill`) takes it as its `surface_fill` input (extended:
+`surface_fill_extended`), on the
 texture's layout or on the head's half-resolution one (a quarter of the texels).
 
 Units: distances are in texel pitches (the median spacing of neighbouring texel centres on
@@ -39,7 +41,8 @@ SURFACE_SMOOTHING = 20
 # Conjugate-gradient steps of `SurfaceGraph.extend` after the smoothing, for the extended
 # fill. On the 40 renders of seed 2323 (the UV-cell hold-out, made at 112 and upsampled, as
 # the surface branch reads it; scratch measurement, 2026-12-24): 0 steps 18.60 L1, 50 steps
-# 16.35, 75 16.29, 100 16.45 (the exact least-bending fill 17.31); 50 costs about 4 ms.
+# 16.35, 75 16.29, 100 16.45 (the exact least-bending fill 17.31); 50 costs about 5 ms
+# (bench texture-real, which zeroes the texels off the layout, scores the 50-step one 16.79).
 SURFACE_EXTENSION = 50
 SURFACE_FILL_INPUT = "surface_fill"  # the ONNX input name of a completer's surface fill
 SURFACE_EXTENDED_INPUT = "surface_fill_extended"  # the same, extended (`extend`)

@@ -1,5 +1,5 @@
 stage: warmup
-seed: 2327
+seed: 2331
 init_from: models/texture_completer.pt
 model:
   embed_exp: 6
@@ -23,6 +23,8 @@ model:
   head_far: 16
   surface_fill: 16
   surface_size: 112
+  surface_extend: true
+  surface_blend: true
 data:
   train_seed: 0
   train_count: 1200
@@ -69,4 +71,4 @@ train:
   checkpoint_every: 200
   keep_checkpoints: 3
   max_minutes: 60.0
-  train_only: surface,head,coarse,far
+  train_only: surface,surface_gate,head,coarse,far
