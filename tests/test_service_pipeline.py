@@ -563,3 +563,19 @@ def test_a_pipeline_slot_counts_its_request_as_computing(models):
     leave.set()
     thread.join(5)
     assert models.traffic.alone
+
+
+def test_the_completion_is_the_same_with_the_feed_built_first_or_a_caller_s_completer(models):
+    # complete_samples builds its own graph's feed before the helper thread starts (the GIL);
+    # the texture is the one a caller's `complete` (the same graph) gives
+    pipe = Pipeline(models)
+    rng = np.random.default_rng(4)
+    uv, rgb = rng.uniform(0.2, 0.8, (900, 2)), rng.uniform(0.3, 0.7, (900, 3))
+    own = pipe.complete_samples(uv, rgb, seed=1)
+    called = pipe.complete_samples(uv, rgb, seed=1, complete=pipe.complete)
+    np.testing.assert_array_equal(own.raw, called.raw)
+    np.testing.assert_array_equal(own.texture, called.texture)
+    assert np.array_equal(
+        pipe.run_completer(pipe.completer_inputs(uv[:50], rgb[:50])),
+        pipe.complete(uv[:50], rgb[:50]),
+    )

@@ -512,8 +512,14 @@ class Models:
 
     def complete(self, uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray) -> np.ndarray:
         """uv (B, L, 2), rgb (B, L, 3) in [0, 1], valid (B, L) -> textures (B, 3, T, T)."""
-        # the fills a residual completer declares (issue 23), `handtex.completer_inputs`
-        feed = completer_feed(
+        return self.run_completer(self.completer_inputs(uv, rgb, valid))
+
+    def completer_inputs(
+        self, uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray
+    ) -> dict[str, np.ndarray]:
+        """The completer graph's feed for these samples (`complete`'s first half, numpy):
+        the fills a residual completer declares (issue 23), `handtex.completer_inputs`."""
+        return completer_feed(
             self.completer_file.inputs,
             uv,
             rgb,
@@ -521,6 +527,9 @@ class Models:
             self.texture_size,
             lambda: self.surface_graph,
         )
+
+    def run_completer(self, feed: dict[str, np.ndarray]) -> np.ndarray:
+        """(B, 3, T, T) textures of a `completer_inputs` feed (`complete`'s second half)."""
         (texture,) = self.completer_session.run(["texture"], feed)
         return texture
 
