@@ -831,7 +831,8 @@ class Pipeline:
         keep = subsample(len(uv), self.texture_samples, seed)
         with timer.stage("completer"):
             # The graph's own fills are numpy work that holds the GIL: built before the
-            # helper thread starts, or the two take turns (the stage was 5 ms slower so).
+            # helper thread starts, or the two take turns (with the extended surface fill
+            # and spinning "never", the stage's p50 50.3 ms against 47.5 so).
             feed = None if complete is not None else self.completer_inputs(uv[keep], rgb[keep])
             # The photo's own texels (and its lighting) do not depend on the completer:
             # worked out on a helper thread while its graph runs (onnxruntime releases the
