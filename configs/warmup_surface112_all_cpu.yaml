@@ -1,5 +1,6 @@
-# Issue 23, next step (started 2026-12-24 at the end of the sixth session, not yet
-# evaluated): the shipped surface-branch completer (configs/warmup_surface112_head_cpu.yaml)
+# Issue 23 (started 2026-12-24 at the end of the sixth session; resumed and stopped at step
+# 1600 in the seventh: on the renders' (a) 16.765 against the shipped model's 16.777, no
+# gain, not kept): the shipped surface-branch completer (configs/warmup_surface112_head_cpu.yaml)
 # with every parameter trainable at a fifth of its learning rate, as
 # warmup_residual_all4_cpu.yaml did for the model before it. Same data mix, one thread.
 # To be chosen against the shipped model on the renders (bench texture-real --renders 40
