@@ -131,11 +131,18 @@ class SurfaceGraph:
         out[:3, ids] = rgb[given_of[source[reached]]].T
         out[3, ids] = dist[reached]
         if smoothing or extension:
+            from scipy.sparse import _sparsetools
+
             colour = out[:3, self.flat]
+            a, m = self.average, len(self.flat)
+            step = np.empty(m, np.float32)
             for c in range(3 if smoothing else 0):  # a vector at a time: scipy's fastest here
                 given = rgb[:, c]
                 for _ in range(smoothing):
-                    colour[c] = self.average @ colour[c]
+                    # `average @ colour[c]` without its new array and checks a step
+                    step.fill(0.0)
+                    _sparsetools.csr_matvec(m, m, a.indptr, a.indices, a.data, colour[c], step)
+                    colour[c] = step
                     colour[c, rows] = given
             if extension:
                 hidden = reached.copy()
