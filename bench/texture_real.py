@@ -287,20 +287,18 @@ def fill(name: str, texels: Texels, mask: np.ndarray) -> np.ndarray:
 
 
 def _extended_surface_fill(index: np.ndarray, rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """(T, T, 3) the extended surface fill made on the T/2 layout from the given texels' 2 x 2
-    block means, upsampled bilinearly to T, the given texels held."""
+    """(T, T, 3) the extended surface fill made on the T/2 layout from the given texels'
+    means there (each texel's centre falls in its 2 x 2 block), upsampled bilinearly to T,
+    the given texels held."""
     import cv2
 
+    from handtex import texture_fill
     from handtex.surface_fill import SURFACE_EXTENSION, SURFACE_SMOOTHING, default_surface_graph
 
     size = mask.shape[0]
     half = size // 2
-    rows, cols = np.divmod(index, size)
-    blocks, inverse = np.unique((rows // 2) * half + cols // 2, return_inverse=True)
-    means = np.zeros((len(blocks), 3))
-    np.add.at(means, inverse, rgb)
-    means /= np.bincount(inverse)[:, None]
-    near = default_surface_graph(half).nearest(blocks, means, SURFACE_SMOOTHING, SURFACE_EXTENSION)
+    blocks = texture_fill.texel_means(centre_uv(index, size), rgb, half)
+    near = default_surface_graph(half).nearest(*blocks, SURFACE_SMOOTHING, SURFACE_EXTENSION)
     full = cv2.resize(np.moveaxis(near[:3], 0, -1), (size, size), interpolation=cv2.INTER_LINEAR)
     full.reshape(-1, 3)[index] = rgb
     return np.where(mask[..., None], full, 0.0).astype(np.float32)

@@ -131,18 +131,12 @@ class SurfaceGraph:
         out[:3, ids] = rgb[given_of[source[reached]]].T
         out[3, ids] = dist[reached]
         if smoothing or extension:
-            from scipy.sparse import _sparsetools
-
             colour = out[:3, self.flat]
-            a, m = self.average, len(self.flat)
-            step = np.empty(m, np.float32)
+            step = np.empty(len(self.flat), np.float32)
             for c in range(3 if smoothing else 0):  # a vector at a time: scipy's fastest here
                 given = rgb[:, c]
                 for _ in range(smoothing):
-                    # `average @ colour[c]` without its new array and checks a step
-                    step.fill(0.0)
-                    _sparsetools.csr_matvec(m, m, a.indptr, a.indices, a.data, colour[c], step)
-                    colour[c] = step
+                    colour[c] = _product_into(self.average, colour[c], step)
                     colour[c, rows] = given
             if extension:
                 hidden = reached.copy()
@@ -163,9 +157,9 @@ class SurfaceGraph:
         (SURFACE_EXTENSION). It acts on the luminance (the mean of the channels) alone, and
         scales each texel's colour by the luminance's change: a third of the cost, and skin's
         hue barely varies."""
-        luma = colour.mean(0).astype(np.float64)
         if not hidden.any() or steps <= 0:
             return colour
+        luma = colour.mean(0).astype(np.float64)
         a = self.bending[hidden][:, hidden].tocsr()
         # the held texels' pull on the hidden ones: one product with the held part of the
         # luminance (zeros elsewhere add nothing), far cheaper than slicing the held columns
@@ -177,12 +171,20 @@ class SurfaceGraph:
         return out
 
 
+def _product_into(a, x: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """`a @ x` (a CSR, square) written into `out`: scipy's own kernel without the new array
+    and the checks of `@`, which cost more than the product at this size; `out`."""
+    from scipy.sparse import _sparsetools
+
+    n = a.shape[0]
+    out.fill(0.0)  # the kernel adds into its output
+    _sparsetools.csr_matvec(n, n, a.indptr, a.indices, a.data, x, out)
+    return out
+
+
 def _conjugate_gradients(a, b: np.ndarray, x: np.ndarray, steps: int) -> np.ndarray:
     """`steps` steps of Jacobi-preconditioned conjugate gradients on a x = b (a symmetric
     positive definite, CSR) from x, in place; one sparse product a step."""
-    from scipy.sparse import _sparsetools
-
-    n = len(b)
     inverse_diagonal = 1.0 / a.diagonal()
     residual = b - a @ x
     z = residual * inverse_diagonal
@@ -192,8 +194,7 @@ def _conjugate_gradients(a, b: np.ndarray, x: np.ndarray, steps: int) -> np.ndar
     for _ in range(steps):
         if rz <= done:
             break
-        product.fill(0.0)  # csr_matvec adds into its output: no new array a step
-        _sparsetools.csr_matvec(n, n, a.indptr, a.indices, a.data, direction, product)
+        _product_into(a, direction, product)
         curvature = direction @ product
         if curvature <= 0.0:
             break
