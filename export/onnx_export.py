@@ -16,6 +16,10 @@ dynamo exporter needs `onnxscript`, which is not a dependency). Opset `DEFAULT_O
     inputs `uv` float32 (B, L, 2) in [0, 1]^2, `rgb` float32 (B, L, 3) in [0, 1],
     `valid` bool (B, L) (False = padding, ignored); output `texture` float32
     (B, 3, 224, 224) in [0, 1]. L >= 1 (an empty sample set is not part of the graph).
+    A residual completer also takes its classical fills (`handtex.completer_inputs`), and is
+    also written as two parts beside it (`write_completer_parts`): one that reads only the
+    samples and one that reads its outputs and the fills, so that the service computes the
+    fills while the first part runs.
 
 Both graphs have a dynamic batch axis `B` (and `L` for the completer), pass
 `onnx.checker`, and carry metadata properties (`metadata_props`, all strings; lists and
@@ -38,7 +42,14 @@ import torch
 from torch import nn
 
 from handtex.camera import CROP_SIZE, FOCAL_LENGTH, IMAGENET_MEAN, IMAGENET_STD
-from handtex.onnx_format import ONNX_OPSET
+from handtex.onnx_format import (
+    COMPLETER_PART_MODEL,
+    COMPLETER_PARTS,
+    ONNX_OPSET,
+    PART_KEY,
+    WHOLE_SHA256_KEY,
+    completer_part_name,
+)
 
 log = logging.getLogger(__name__)
 
@@ -341,7 +352,7 @@ def export_completer(
     inputs = tuple(torch.from_numpy(feed[n]) for n in names)
     for n in names[len(SAMPLE_INPUTS) :]:
         axes[n] = {0: "B"}
-    return _export(
+    path = _export(
         model,
         inputs,
         Path(path),
@@ -353,3 +364,42 @@ def export_completer(
         {"texture": ["B", 3, TEXTURE_SIZE, TEXTURE_SIZE]},
         drop_softmax_nan_guards,
     )
+    fills = names[len(SAMPLE_INPUTS) :]
+    if fills:  # a residual completer: its fills can be computed while its first part runs
+        write_completer_parts(path, fills)
+    else:  # parts of an earlier export would name another file: none is served, and none kept
+        for stale in completer_part_paths(path).values():
+            stale.unlink(missing_ok=True)
+    return path
+
+
+def completer_part_paths(path: str | Path) -> dict[str, Path]:
+    """The part files of the completer graph `path`, by part (`handtex.onnx_format`)."""
+    path = Path(path)
+    return {part: path.with_name(completer_part_name(path.name, part)) for part in COMPLETER_PARTS}
+
+
+def write_completer_parts(path: str | Path, fills: tuple[str, ...]) -> dict[str, Path]:
+    """Cut the completer graph at `path` before the nodes that read its `fills` inputs
+    (`export.graph_split.split_at_inputs`) and save both parts beside it, each naming the
+    whole file by its sha256 (`handtex.onnx_format.WHOLE_SHA256_KEY`); the part paths."""
+    import onnx
+
+    from export.graph_split import split_at_inputs
+    from handtex.files import file_sha256
+
+    path = Path(path)
+    whole = file_sha256(path)
+    parts = dict(zip(COMPLETER_PARTS, split_at_inputs(onnx.load(str(path)), fills), strict=True))
+    paths = completer_part_paths(path)
+    for part, graph in parts.items():
+        meta = {p.key: p.value for p in graph.metadata_props}
+        meta["handtex.model"] = COMPLETER_PART_MODEL
+        meta[PART_KEY], meta[WHOLE_SHA256_KEY] = part, whole
+        del graph.metadata_props[:]
+        for key, value in meta.items():
+            graph.metadata_props.add(key=key, value=value)
+        onnx.save_model(graph, str(paths[part]))
+        onnx.checker.check_model(str(paths[part]), full_check=True)
+        log.info("wrote %s (the %s part of %s)", paths[part], part, path.name)
+    return paths

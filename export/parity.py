@@ -20,7 +20,7 @@ import torch
 from torch import nn
 
 from handtex.camera import CROP_SIZE
-from handtex.completer_inputs import completer_feed
+from handtex.completer_inputs import SAMPLE_INPUTS, completer_feed
 from handtex.surface_fill import default_surface_graph
 from training.texture.completer import TEXTURE_SIZE
 
@@ -127,11 +127,23 @@ def completer_parity(
     For each B in `batches` and L in `lengths`, a `padded_samples` batch goes through both;
     each padded row is also run alone without its padding through onnxruntime. Returns
     {"texture": max |onnx - torch| (B, 3, 224, 224) over all shapes, "padding": max
-    |padded row - unpadded row|}; raises `ParityError` past `TEXTURE_ATOL` when `check`.
+    |padded row - unpadded row|, and for a residual completer "parts": max |its two parts
+    run in turn - the whole graph|}; raises `ParityError` past `TEXTURE_ATOL` when `check`
+    (or when that completer's parts are missing or stale).
     """
+    from handtex.runtime.models import load_completer_parts, model_file
+
     sess = session(onnx_path)
     model = model.eval()
     worst = {"texture": 0.0, "padding": 0.0}
+    parts = None
+    if len(model.input_names) > len(SAMPLE_INPUTS):  # a residual completer: its two parts
+        parts = load_completer_parts(model_file(Path(onnx_path), sess))
+        if parts is None:
+            raise ParityError(
+                f"{onnx_path}: its two parts are missing or were cut from another file"
+            )
+        worst["parts"] = 0.0
     for b in batches:
         for length in lengths:
             uv, rgb, valid, counts = padded_samples(b, length, seed + 7 * b + length)
@@ -142,6 +154,10 @@ def completer_parity(
             if got.shape != want.shape:
                 raise ParityError(f"texture: onnx shape {got.shape} != torch {want.shape}")
             worst["texture"] = max(worst["texture"], _max_abs(got, want))
+            if parts is not None:  # the parts in turn give the whole graph's texture
+                samples = {n: feed[n] for n in SAMPLE_INPUTS}
+                split = parts.run(samples, lambda feed=feed: feed)
+                worst["parts"] = max(worst["parts"], _max_abs(split, got))
             for i, n in enumerate(counts):
                 if n == length:
                     continue
@@ -152,7 +168,7 @@ def completer_parity(
                 worst["padding"] = max(worst["padding"], _max_abs(got[i : i + 1], alone))
     log.info("completer parity (B in %s, L in %s): %s", list(batches), list(lengths), worst)
     if check:
-        _check(worst, {"texture": TEXTURE_ATOL, "padding": TEXTURE_ATOL}, "completer")
+        _check(worst, dict.fromkeys(worst, TEXTURE_ATOL), "completer")
     return worst
 
 

@@ -7,7 +7,8 @@ A completer graph takes `uv`, `rgb`, `valid` and, by the names it declares:
   along the hand's surface, smoothed, and for the second extended
   (`handtex.surface_fill.surface_fills`, `SURFACE_INPUTS`).
 One function builds that feed for every caller (the service, export parity, the benches), so
-they cannot disagree about what a graph is fed.
+they cannot disagree about what a graph is fed; its two halves (`sample_feed`, `fill_feed`)
+are apart for the service, which computes the fills while the graph's first part runs.
 """
 
 from __future__ import annotations
@@ -45,12 +46,30 @@ def completer_feed(
     """The feed of a completer declaring `names`: uv (B, L, 2), rgb (B, L, 3) in [0, 1],
     valid (B, L) bool, plus each fill it declares at texture side `size`. `surface` gives the
     layout's `SurfaceGraph`, called only for a graph that takes a surface fill."""
-    names = set(names)
-    feed = {
+    return {**sample_feed(uv, rgb, valid), **fill_feed(names, uv, rgb, valid, size, surface)}
+
+
+def sample_feed(uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray) -> dict[str, np.ndarray]:
+    """The samples' part of a completer's feed (SAMPLE_INPUTS, in the graph's dtypes)."""
+    return {
         "uv": np.ascontiguousarray(uv, np.float32),
         "rgb": np.ascontiguousarray(rgb, np.float32),
         "valid": np.ascontiguousarray(valid, np.bool_),
     }
+
+
+def fill_feed(
+    names: Iterable[str],
+    uv: np.ndarray,
+    rgb: np.ndarray,
+    valid: np.ndarray,
+    size: int,
+    surface: Callable[[], SurfaceGraph],
+) -> dict[str, np.ndarray]:
+    """The fills' part of `completer_feed` (empty for a graph that declares none): the numpy
+    work, which the service does while the graph's first part runs (`handtex.runtime.models`)."""
+    names = set(names)
+    feed = {}
     if COMPLETER_FILL_INPUT in names:
         feed[COMPLETER_FILL_INPUT] = completer_fills(uv, rgb, valid, size)
     for name, extension in SURFACE_INPUTS.items():

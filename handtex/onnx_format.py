@@ -26,3 +26,22 @@ REGRESSOR_OUTPUT_NAMES = (
     "hand_pose",
     "betas",
 )
+
+# The texture completer's two parts beside `texture_completer.onnx` (`export.graph_split`): the
+# first reads only the samples (uv, rgb, valid), the second its outputs and the classical
+# fills, so the fills are computed while the first runs (`handtex.runtime.models`). Each part
+# names the whole graph it was cut from by that file's sha256, so a whole graph exported again
+# without its parts is never served with stale ones.
+COMPLETER_PARTS = ("samples", "fills")
+COMPLETER_PART_MODEL = "texture_completer_part"  # their `handtex.model`
+PART_KEY = "handtex.part"  # which part: one of COMPLETER_PARTS
+WHOLE_SHA256_KEY = "handtex.whole_sha256"  # the sha256 of the graph file they were cut from
+
+
+def completer_part_name(completer_file: str, part: str) -> str:
+    """The file name of `part` (one of COMPLETER_PARTS) of the completer graph file
+    `completer_file` ("texture_completer.onnx" -> "texture_completer.samples_part.onnx")."""
+    if part not in COMPLETER_PARTS:
+        raise ValueError(f"part must be one of {COMPLETER_PARTS}, got {part!r}")
+    stem = completer_file.removesuffix(".onnx")
+    return f"{stem}.{part}_part.onnx"

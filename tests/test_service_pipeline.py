@@ -565,8 +565,8 @@ def test_a_pipeline_slot_counts_its_request_as_computing(models):
     assert models.traffic.alone
 
 
-def test_the_completion_is_the_same_with_the_feed_built_first_or_a_caller_s_completer(models):
-    # complete_samples builds its own graph's feed before the helper thread starts (the GIL);
+def test_the_completion_is_the_same_begun_early_or_by_a_caller_s_completer(models):
+    # complete_samples begins its own graph's run before the helper jobs (`start_complete`);
     # the texture is the one a caller's `complete` (the same graph) gives
     pipe = Pipeline(models)
     rng = np.random.default_rng(4)
@@ -576,6 +576,5 @@ def test_the_completion_is_the_same_with_the_feed_built_first_or_a_caller_s_comp
     np.testing.assert_array_equal(own.raw, called.raw)
     np.testing.assert_array_equal(own.texture, called.texture)
     assert np.array_equal(
-        pipe.run_completer(pipe.completer_inputs(uv[:50], rgb[:50])),
-        pipe.complete(uv[:50], rgb[:50]),
+        pipe.start_complete(uv[:50], rgb[:50])(), pipe.complete(uv[:50], rgb[:50])
     )

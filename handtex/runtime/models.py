@@ -28,7 +28,7 @@ import logging
 import os
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -38,9 +38,17 @@ from pathlib import Path
 import numpy as np
 
 from handtex.assets import HandAsset, load_asset
-from handtex.completer_inputs import completer_feed
+from handtex.completer_inputs import completer_feed, fill_feed, sample_feed
 from handtex.files import file_sha256
-from handtex.onnx_format import REGRESSOR_INPUT_NAME, REGRESSOR_OUTPUT_NAMES
+from handtex.onnx_format import (
+    COMPLETER_PART_MODEL,
+    COMPLETER_PARTS,
+    PART_KEY,
+    REGRESSOR_INPUT_NAME,
+    REGRESSOR_OUTPUT_NAMES,
+    WHOLE_SHA256_KEY,
+    completer_part_name,
+)
 from handtex.surface_fill import SURFACE_INPUTS, SurfaceGraph
 
 log = logging.getLogger(__name__)
@@ -259,7 +267,8 @@ def _open_session(path: Path, opts, hint: str | None, cache_dir: Path | None):
     return session
 
 
-def _describe(path: Path, sess) -> ModelFile:
+def model_file(path: Path, sess) -> ModelFile:
+    """The `ModelFile` of `path`, opened as the onnxruntime session `sess`."""
     meta = dict(sess.get_modelmeta().custom_metadata_map)
     return ModelFile(
         path=path,
@@ -279,6 +288,31 @@ def _meta(file: ModelFile, key: str) -> str:
             f"{file.path}: metadata property handtex.{key} is missing; it was not written by "
             f"`python -m export`, {EXPORT_HINT}"
         ) from err
+
+
+@dataclass
+class CompleterParts:
+    """The texture completer cut in two (`handtex.onnx_format.COMPLETER_PARTS`, written by
+    `python -m export`): `samples` reads only uv, rgb and valid; `fills` reads its outputs and
+    the classical fills. Run in turn they give the whole graph's texture (`run`), and the fills
+    can be computed while the first part runs (`Models.start_complete`)."""
+
+    samples: object  # onnxruntime sessions (or anything with their `run`)
+    fills: object
+    samples_file: ModelFile
+    fills_file: ModelFile
+
+    def run(
+        self, samples: dict[str, np.ndarray], fills: Callable[[], dict[str, np.ndarray]]
+    ) -> np.ndarray:
+        """(B, 3, T, T) textures: the first part on the `samples` feed (`sample_feed`), then
+        the second on its outputs and `fills()` (called once the first part is done: a
+        future's `result` waits for fills computed meanwhile)."""
+        first = dict(zip(self.samples_file.outputs, self.samples.run(None, samples), strict=True))
+        rest = {**samples, **fills(), **first}
+        feed = {name: rest[name] for name in self.fills_file.inputs}
+        (texture,) = self.fills.run(["texture"], feed)
+        return texture
 
 
 @dataclass
@@ -427,7 +461,7 @@ def load_frontend(
     sessions = {
         n: onnx_session(p, threads, FRONTEND_HINT, cache_dir, traffic) for n, p in paths.items()
     }
-    files = {n: _describe(paths[n], sessions[n]) for n in paths}
+    files = {n: model_file(paths[n], sessions[n]) for n in paths}
     sizes = {}
     for name, outputs in ((PALM_FILE, PALM_OUTPUTS), (LANDMARK_FILE, LANDMARK_OUTPUTS)):
         file = files[name]
@@ -484,6 +518,10 @@ class Models:
     frontend: FrontEndModels
     keypoint_session: object | None = None
     keypoint_file: ModelFile | None = None
+    # The completer in two parts, when the model folder has them (`load_completer_parts`),
+    # and the threads that compute the fills while the first part runs.
+    completer_parts: CompleterParts | None = None
+    fills_pool: ThreadPoolExecutor | None = None
     warmup_ms: dict[str, float] = field(default_factory=dict)
     # What `Pipeline.slot` counts and the sessions of `spinning="alone"` read.
     traffic: Traffic = field(default_factory=Traffic)
@@ -512,7 +550,41 @@ class Models:
 
     def complete(self, uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray) -> np.ndarray:
         """uv (B, L, 2), rgb (B, L, 3) in [0, 1], valid (B, L) -> textures (B, 3, T, T)."""
-        return self.run_completer(self.completer_inputs(uv, rgb, valid))
+        return self.start_complete(uv, rgb, valid)()
+
+    def start_complete(
+        self, uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray
+    ) -> Callable[[], np.ndarray]:
+        """`complete` begun: returns the call that finishes it, (B, 3, T, T) textures.
+
+        With the completer's parts, the fills are submitted to `fills_pool` now and the call
+        runs the first part meanwhile, then the second. Why: the fills are numpy on one core
+        (the extended surface fill about 10 ms), and onnxruntime's two threads leave the other
+        core idle often enough that, computed beside the first part, they cost almost nothing
+        (`complete` on 10 renders at 4000 samples, scratch timing 2026-12-24: 35.8 -> 29.5 ms
+        p50, the texture the same to the bit; `bench service`, bench/results/). Without the
+        parts, the whole graph's feed is built now, before the caller starts any helper
+        thread (numpy work that holds the GIL: the two would take turns), and the call runs
+        the graph."""
+        if self.completer_parts is None or self.fills_pool is None:
+            feed = self.completer_inputs(uv, rgb, valid)
+            return lambda: self.run_completer(feed)
+        samples = sample_feed(uv, rgb, valid)
+        fills = self.fills_pool.submit(self.completer_fills, uv, rgb, valid)
+        return lambda: self.completer_parts.run(samples, fills.result)
+
+    def completer_fills(
+        self, uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray
+    ) -> dict[str, np.ndarray]:
+        """The fills the completer graph declares for these samples (`fill_feed`)."""
+        return fill_feed(
+            self.completer_file.inputs,
+            uv,
+            rgb,
+            valid,
+            self.texture_size,
+            lambda: self.surface_graph,
+        )
 
     def completer_inputs(
         self, uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray
@@ -631,8 +703,8 @@ def load_models(
         raise ModelError(f"missing model file(s): {', '.join(missing)}; {EXPORT_HINT}")
     reg_sess = onnx_session(paths[REGRESSOR_FILE], threads, cache_dir=cache_dir, traffic=spins)
     com_sess = onnx_session(paths[COMPLETER_FILE], threads, cache_dir=cache_dir, traffic=spins)
-    reg = _describe(paths[REGRESSOR_FILE], reg_sess)
-    com = _describe(paths[COMPLETER_FILE], com_sess)
+    reg = model_file(paths[REGRESSOR_FILE], reg_sess)
+    com = model_file(paths[COMPLETER_FILE], com_sess)
     for file, kind in ((reg, "regressor"), (com, "texture_completer")):
         if _meta(file, "model") != kind:
             raise ModelError(
@@ -664,7 +736,7 @@ def load_models(
     kp_path = model_dir / KEYPOINT_REGRESSOR_FILE
     if kp_path.is_file():  # optional: without it the fit starts from the landmarks alone
         kp_sess = onnx_session(kp_path, threads, cache_dir=cache_dir, traffic=spins)
-        kp_file = _describe(kp_path, kp_sess)
+        kp_file = model_file(kp_path, kp_sess)
         if _meta(kp_file, "asset_sha256") != asset.sha256:
             raise ModelError(
                 f"{kp_path} was exported for a different hand asset; re-export "
@@ -673,6 +745,7 @@ def load_models(
         lacking = sorted(set(KEYPOINT_OUTPUTS) - set(kp_file.outputs))
         if lacking:
             raise ModelError(f"{kp_path}: no {', '.join(lacking)} outputs; re-export it")
+    parts = load_completer_parts(com, threads, cache_dir, spins)
     models = Models(
         regressor_session=reg_sess,
         completer_session=com_sess,
@@ -688,6 +761,9 @@ def load_models(
         ),
         keypoint_session=kp_sess,
         keypoint_file=kp_file,
+        completer_parts=parts,
+        # two: the fills of two concurrent requests (the service's default concurrency)
+        fills_pool=ThreadPoolExecutor(2, "handtex-fills") if parts is not None else None,
         traffic=traffic,
         spinning=spinning,
     )
@@ -704,3 +780,58 @@ def load_models(
         texture,
     )
     return models
+
+
+def load_completer_parts(
+    completer: ModelFile,
+    threads: int | None = None,
+    cache_dir: Path | None = None,
+    traffic: Traffic | None = None,
+) -> CompleterParts | None:
+    """The parts of the `completer` graph beside it (`handtex.onnx_format.COMPLETER_PARTS`),
+    or None: when there are none (a completer without fills, or one exported before them),
+    and, with a warning, when they are incomplete or were cut from another file than this
+    one (the whole graph is then served alone, as correct and slower).
+
+    The first part's session never spins: while it runs, the fills are computed on a helper
+    thread, and pool threads spinning between its parallel sections would take that thread's
+    core (scratch timing, 2026-12-24: 29.5 ms p50 with a quiet first part, 33.8 spinning).
+    The second part spins like every other graph (`onnx_session`'s `traffic`)."""
+    paths = {
+        part: completer.path.with_name(completer_part_name(completer.path.name, part))
+        for part in COMPLETER_PARTS
+    }
+    present = [p for p in paths.values() if p.is_file()]
+    if not present:
+        return None
+    hint = "re-export the completer (python -m export completer) to write both parts anew"
+    if len(present) < len(paths):
+        log.warning("%s: only %s of its parts; serving it whole; %s", completer.path, present, hint)
+        return None
+    sessions, files = {}, {}
+    for part, path in paths.items():
+        sessions[part] = onnx_session(
+            path, threads, cache_dir=cache_dir, traffic=None if part == "samples" else traffic
+        )
+        files[part] = model_file(path, sessions[part])
+        meta = files[part].metadata
+        if (
+            meta.get("handtex.model") != COMPLETER_PART_MODEL
+            or meta.get(PART_KEY) != part
+            or meta.get(WHOLE_SHA256_KEY) != completer.sha256
+        ):
+            log.warning(
+                "%s is not the %s part of this %s (sha256 %s...); serving it whole; %s",
+                path,
+                part,
+                completer.path.name,
+                completer.sha256[:12],
+                hint,
+            )
+            return None
+    if set(files["fills"].inputs) - set(files["samples"].outputs) - set(completer.inputs):
+        log.warning(
+            "%s reads what neither its first part nor the samples give; %s", paths["fills"], hint
+        )
+        return None
+    return CompleterParts(sessions["samples"], sessions["fills"], files["samples"], files["fills"])

@@ -830,10 +830,12 @@ class Pipeline:
                 uv, rgb = kept_uv, kept_rgb = texels(kept_uv, kept_rgb)
         keep = subsample(len(uv), self.texture_samples, seed)
         with timer.stage("completer"):
-            # The graph's own fills are numpy work that holds the GIL: built before the
-            # helper thread starts, or the two take turns (with the extended surface fill
-            # and spinning "never", the stage's p50 50.3 ms against 47.5 so).
-            feed = None if complete is not None else self.completer_inputs(uv[keep], rgb[keep])
+            # Begun before the helper jobs below: the graph's fills go first to their threads
+            # (`Models.start_complete`), or without the completer's parts its feed is built
+            # now, numpy work that holds the GIL (after the helper starts the two would take
+            # turns: with the extended surface fill and spinning "never", the stage's p50
+            # 50.3 ms against 47.5 so).
+            finish = None if complete is not None else self.start_complete(uv[keep], rgb[keep])
             # The photo's own texels (and its lighting) do not depend on the completer:
             # worked out on a helper thread while its graph runs (onnxruntime releases the
             # GIL and leaves a core idle often enough that this hides their ~2 ms).
@@ -847,7 +849,7 @@ class Pipeline:
                 if normals is None
                 else self._helper.submit(self.delit_texels, kept_uv, kept_rgb, normals, seed)
             )
-            raw = complete(uv[keep], rgb[keep]) if feed is None else self.run_completer(feed)
+            raw = complete(uv[keep], rgb[keep]) if finish is None else finish()
         texture, albedo, lighting = raw, None, None
         with timer.stage("keep_observed"):
             if observed is not None:
@@ -1007,24 +1009,24 @@ class Pipeline:
         """(L, 2) uv in [0, 1]^2 and (L, 3) rgb in [0, 1] -> (T, T, 3) texture in [0, 1].
 
         L = 0 sends one padding sample: the completer's null token alone, i.e. its prior."""
-        return self.run_completer(self.completer_inputs(uv, rgb))
+        return self.start_complete(uv, rgb)()
 
-    def completer_inputs(self, uv: np.ndarray, rgb: np.ndarray) -> dict[str, np.ndarray]:
-        """`complete`'s first half: the graph's feed for (L, 2) uv, (L, 3) rgb (numpy)."""
+    def start_complete(self, uv: np.ndarray, rgb: np.ndarray) -> Callable[[], np.ndarray]:
+        """`complete` begun (`Models.start_complete`): returns the call that finishes it."""
         if len(uv) == 0:
             uv, rgb, valid = np.full((1, 2), 0.5), np.zeros((1, 3)), np.zeros(1, bool)
         else:
             valid = np.ones(len(uv), bool)
-        return self.models.completer_inputs(uv[None], rgb[None], valid[None])
+        finish = self.models.start_complete(uv[None], rgb[None], valid[None])
 
-    def run_completer(self, feed: dict[str, np.ndarray]) -> np.ndarray:
-        """`complete`'s second half: the (T, T, 3) texture of a `completer_inputs` feed."""
-        texture = self.models.run_completer(feed)[0]
-        # (T, T, 3) laid out row-major: what follows (keep_observed, the overlay's lookups,
-        # the PNG) runs 2-3x slower on the transposed view of the network's (3, T, T). The
-        # planes are interleaved by OpenCV's merge (8x numpy's transposing copy).
-        texture = cv2.merge(list(texture))
-        return np.clip(texture, 0.0, 1.0, out=texture)
+        def texture() -> np.ndarray:
+            # (T, T, 3) laid out row-major: what follows (keep_observed, the overlay's
+            # lookups, the PNG) runs 2-3x slower on the transposed view of the network's
+            # (3, T, T). The planes are interleaved by OpenCV's merge (8x numpy's copy).
+            out = cv2.merge(list(finish()[0]))
+            return np.clip(out, 0.0, 1.0, out=out)
+
+        return texture
 
     # -- the overlay -------------------------------------------------------------------------
 
