@@ -79,3 +79,19 @@ def test_committed_completer_matches_its_checkpoint_and_a_re_export(tmp_path):
     b = session(fresh["path"]).run(None, feeds)[0]
     assert a.shape == (2, 3, 224, 224)
     assert np.abs(a - b).max() <= TEXTURE_ATOL
+
+
+def test_committed_completer_parts_are_cut_from_the_committed_graph():
+    # the service serves the parts only when they name this very file; stale parts would
+    # silently cost the overlap of the fills (handtex.runtime.models.load_completer_parts)
+    from export.onnx_export import completer_part_paths
+    from handtex.files import file_sha256
+    from handtex.onnx_format import WHOLE_SHA256_KEY
+
+    for part, path in completer_part_paths(COMPLETER).items():
+        assert path.exists(), f"{path}: write it with export.onnx_export.write_completer_parts"
+        meta = read_metadata(path)
+        assert meta[WHOLE_SHA256_KEY] == file_sha256(COMPLETER), f"{path} is stale"
+        assert meta["handtex.part"] == part
+        # the whole graph's provenance travels with each part
+        assert meta["handtex.provenance"] == read_metadata(COMPLETER)["handtex.provenance"]
