@@ -38,6 +38,7 @@ COPY service service
 RUN pip install --no-deps --no-build-isolation .
 RUN useradd --create-home --uid 10001 handtex
 COPY models/regressor.onnx models/texture_completer.onnx models/keypoint_regressor.onnx \
+     models/texture_completer.samples_part.onnx models/texture_completer.fills_part.onnx \
      models/fit_correction.npz \
      models/MODEL_CARD.md models/
 COPY models/mediapipe models/mediapipe/

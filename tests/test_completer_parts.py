@@ -164,6 +164,9 @@ def test_the_service_completes_with_the_parts_and_the_fills_on_their_threads(res
     folder, _ = residual_folder
     models = load_models(folder)
     assert models.completer_parts is not None
+    described = models.describe()["texture_completer_parts"]
+    assert described["samples"]["metadata"]["part"] == "samples"
+    assert "fill" in described["fills"]["inputs"]
     seen = []
     fills = models.completer_fills
 
@@ -214,7 +217,8 @@ def test_stale_or_missing_parts_are_ignored_with_a_warning(residual_folder, tmp_
     caplog.clear()
     paths["fills"].unlink()
     with caplog.at_level(logging.WARNING, logger="handtex.runtime.models"):
-        assert load_models(tmp_path).completer_parts is None
+        models = load_models(tmp_path)
+    assert models.completer_parts is None and models.describe()["texture_completer_parts"] is None
     assert "only" in caplog.text
 
 
@@ -226,4 +230,5 @@ def test_a_completer_without_fills_has_no_parts_and_leaves_none_behind(residual_
     plain = TextureCompleter(CompleterConfig(**TINY_COMPLETER)).eval()
     export_completer(plain, tmp_path / COMPLETER_FILE)
     assert not any(p.exists() for p in completer_part_paths(tmp_path / COMPLETER_FILE).values())
-    assert load_models(tmp_path).completer_parts is None
+    models = load_models(tmp_path)
+    assert models.completer_parts is None and models.describe()["texture_completer_parts"] is None

@@ -654,6 +654,15 @@ class Models:
             "texture_completer": self.completer_file.describe(),
             **self.frontend.describe(),
             "keypoint_regressor": self.keypoint_file.describe() if self.keypoint_file else None,
+            # served in two parts (the fills computed while the first runs), or whole
+            "texture_completer_parts": (
+                {
+                    "samples": self.completer_parts.samples_file.describe(),
+                    "fills": self.completer_parts.fills_file.describe(),
+                }
+                if self.completer_parts is not None
+                else None
+            ),
             "asset": {
                 "name": self.asset.name,
                 "sha256": self.asset.sha256,
