@@ -379,18 +379,26 @@ def completer_part_paths(path: str | Path) -> dict[str, Path]:
     return {part: path.with_name(completer_part_name(path.name, part)) for part in COMPLETER_PARTS}
 
 
-def write_completer_parts(path: str | Path, fills: tuple[str, ...]) -> dict[str, Path]:
+def write_completer_parts(
+    path: str | Path, fills: tuple[str, ...] | None = None
+) -> dict[str, Path]:
     """Cut the completer graph at `path` before the nodes that read its `fills` inputs
-    (`export.graph_split.split_at_inputs`) and save both parts beside it, each naming the
-    whole file by its sha256 (`handtex.onnx_format.WHOLE_SHA256_KEY`); the part paths."""
+    (default: its inputs after the samples; `export.graph_split.split_at_inputs`) and save
+    both parts beside it, each naming the whole file by its sha256
+    (`handtex.onnx_format.WHOLE_SHA256_KEY`); the part paths. The graph file itself is not
+    changed, so the committed one can be given its parts as it is."""
     import onnx
 
     from export.graph_split import split_at_inputs
+    from handtex.completer_inputs import SAMPLE_INPUTS
     from handtex.files import file_sha256
 
     path = Path(path)
     whole = file_sha256(path)
-    parts = dict(zip(COMPLETER_PARTS, split_at_inputs(onnx.load(str(path)), fills), strict=True))
+    model = onnx.load(str(path))
+    if fills is None:
+        fills = tuple(i.name for i in model.graph.input if i.name not in SAMPLE_INPUTS)
+    parts = dict(zip(COMPLETER_PARTS, split_at_inputs(model, fills), strict=True))
     paths = completer_part_paths(path)
     for part, graph in parts.items():
         meta = {p.key: p.value for p in graph.metadata_props}
