@@ -755,6 +755,10 @@ def load_models(
         if lacking:
             raise ModelError(f"{kp_path}: no {', '.join(lacking)} outputs; re-export it")
     parts = load_completer_parts(com, threads, cache_dir, spins)
+    if parts is not None and isinstance(com_sess, LoadAwareSession):
+        # requests run the parts; the whole graph stays for `run_completer` alone, which
+        # needs no spinning twin
+        com_sess = com_sess.quiet
     models = Models(
         regressor_session=reg_sess,
         completer_session=com_sess,
