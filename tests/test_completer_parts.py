@@ -232,3 +232,41 @@ def test_a_completer_without_fills_has_no_parts_and_leaves_none_behind(residual_
     assert not any(p.exists() for p in completer_part_paths(tmp_path / COMPLETER_FILE).values())
     models = load_models(tmp_path)
     assert models.completer_parts is None and models.describe()["texture_completer_parts"] is None
+
+
+def test_parts_never_run_for_another_graph_and_a_bench_swap_takes_its_own(residual_folder):
+    import dataclasses
+
+    from bench.texture_real import open_completer
+    from handtex.runtime.models import ModelError
+
+    folder, _ = residual_folder
+    models = load_models(folder)
+    other = dataclasses.replace(
+        models, completer_file=dataclasses.replace(models.completer_file, sha256="0" * 64)
+    )
+    with pytest.raises(ModelError, match="cut from another graph"):
+        other.complete(np.full((1, 4, 2), 0.5), np.full((1, 4, 3), 0.5), np.ones((1, 4), bool))
+    # bench texture-real's --completer NAME=PATH: a plain graph swapped into models with parts
+    plain = folder / "plain" / COMPLETER_FILE
+    plain.parent.mkdir(exist_ok=True)
+    torch.manual_seed(2)
+    export_completer(TextureCompleter(CompleterConfig(**TINY_COMPLETER)).eval(), plain)
+    swapped = open_completer("plain", plain, Pipeline(models), threads=1)
+    assert swapped.pipeline.models.completer_parts is None
+    rng = np.random.default_rng(6)
+    uv, rgb = rng.uniform(0.2, 0.8, (200, 2)), rng.uniform(0.3, 0.7, (200, 3))
+    want = ort.InferenceSession(str(plain), providers=["CPUExecutionProvider"]).run(
+        None,
+        {
+            "uv": uv[None].astype(np.float32),
+            "rgb": rgb[None].astype(np.float32),
+            "valid": np.ones((1, 200), bool),
+        },
+    )[0][0]
+    np.testing.assert_allclose(
+        swapped.run(uv, rgb), np.clip(want.transpose(1, 2, 0), 0, 1), atol=1e-6
+    )
+    # and a residual graph swapped in brings its own parts
+    again = open_completer("again", folder / COMPLETER_FILE, Pipeline(models), threads=1)
+    assert again.pipeline.models.completer_parts is not None

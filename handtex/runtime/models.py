@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from handtex.assets import HandAsset, load_asset
-from handtex.completer_inputs import completer_feed, fill_feed, sample_feed
+from handtex.completer_inputs import fill_feed, sample_feed
 from handtex.files import file_sha256
 from handtex.onnx_format import (
     COMPLETER_PART_MODEL,
@@ -314,6 +314,12 @@ class CompleterParts:
         (texture,) = self.fills.run(["texture"], feed)
         return texture
 
+    @property
+    def whole_sha256(self) -> str:
+        """The sha256 of the graph file they were cut from (`load_completer_parts` checked
+        both parts name the same)."""
+        return self.samples_file.metadata[WHOLE_SHA256_KEY]
+
 
 @dataclass
 class FrontEndModels:
@@ -560,18 +566,29 @@ class Models:
         With the completer's parts, the fills are submitted to `fills_pool` now and the call
         runs the first part meanwhile, then the second. Why: the fills are numpy on one core
         (the extended surface fill about 10 ms), and onnxruntime's two threads leave the other
-        core idle often enough that, computed beside the first part, they cost almost nothing
-        (`complete` on 10 renders at 4000 samples, scratch timing 2026-12-24: 35.8 -> 29.5 ms
-        p50, the texture the same to the bit; `bench service`, bench/results/). Without the
+        core idle often enough that, computed beside the first part, they cost almost nothing:
+        the same texture (to the bit here), and /reconstruct's completer stage on the dev
+        photos 43.8 -> 35.9 ms p50 with a box, 44.7 -> 39.0 without
+        (bench/results/service_parts_run1.md). Without the
         parts, the whole graph's feed is built now, before the caller starts any helper
         thread (numpy work that holds the GIL: the two would take turns), and the call runs
         the graph."""
-        if self.completer_parts is None or self.fills_pool is None:
+        parts = self.completer_parts
+        # parts of another graph than the one described (a copy of these models with its
+        # completer swapped, as a bench makes) must never run in its place
+        if parts is None or self.fills_pool is None:
+            parts = None
+        elif parts.whole_sha256 != self.completer_file.sha256:
+            raise ModelError(
+                f"the completer parts were cut from another graph than {self.completer_file.path}"
+                " (sha256 differs): give a swapped completer its own parts or none"
+            )
+        if parts is None:
             feed = self.completer_inputs(uv, rgb, valid)
             return lambda: self.run_completer(feed)
         samples = sample_feed(uv, rgb, valid)
         fills = self.fills_pool.submit(self.completer_fills, uv, rgb, valid)
-        return lambda: self.completer_parts.run(samples, fills.result)
+        return lambda: parts.run(samples, fills.result)
 
     def completer_fills(
         self, uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray
@@ -589,16 +606,9 @@ class Models:
     def completer_inputs(
         self, uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray
     ) -> dict[str, np.ndarray]:
-        """The completer graph's feed for these samples (`complete`'s first half, numpy):
-        the fills a residual completer declares (issue 23), `handtex.completer_inputs`."""
-        return completer_feed(
-            self.completer_file.inputs,
-            uv,
-            rgb,
-            valid,
-            self.texture_size,
-            lambda: self.surface_graph,
-        )
+        """The whole completer graph's feed for these samples (numpy): the samples and the
+        fills a residual completer declares (issue 23), `handtex.completer_inputs`."""
+        return {**sample_feed(uv, rgb, valid), **self.completer_fills(uv, rgb, valid)}
 
     def run_completer(self, feed: dict[str, np.ndarray]) -> np.ndarray:
         """(B, 3, T, T) textures of a `completer_inputs` feed (`complete`'s second half)."""
