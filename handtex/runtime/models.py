@@ -568,8 +568,7 @@ class Models:
         (the extended surface fill about 10 ms), and onnxruntime's two threads leave the other
         core idle often enough that, computed beside the first part, they cost almost nothing:
         the same texture (to the bit here), and /reconstruct's completer stage on the dev
-        photos 43.8 -> 35.9 ms p50 with a box, 44.7 -> 39.0 without
-        (bench/results/service_parts_run1.md). Without the
+        photos 3-8 ms shorter in three runs (bench/results/completer_parts.md). Without the
         parts, the whole graph's feed is built now, before the caller starts any helper
         thread (numpy work that holds the GIL: the two would take turns), and the call runs
         the graph."""
@@ -818,7 +817,8 @@ def load_completer_parts(
 
     The first part's session never spins: while it runs, the fills are computed on a helper
     thread, and pool threads spinning between its parallel sections would take that thread's
-    core (scratch timing, 2026-12-24: 29.5 ms p50 with a quiet first part, 33.8 spinning).
+    core (bench/results/completer_parts.md: 29.7 ms p50 with a quiet first part, 33.8
+    spinning, scratch timings).
     The second part spins like every other graph (`onnx_session`'s `traffic`)."""
     paths = {
         part: completer.path.with_name(completer_part_name(completer.path.name, part))
