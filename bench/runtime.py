@@ -149,24 +149,63 @@ def bench_regressor(args, tmp: Path, rows: list[dict]) -> dict:
 
 
 def bench_completer(args, tmp: Path, rows: list[dict]) -> dict:
+    """The completer at each L: the network alone in onnxruntime and in torch on the same
+    feed, and for a residual completer (one that reads classical fills) also its fills alone
+    (numpy), the fills then the whole graph (the service before 2026-12-24) and the fills on
+    a helper thread beside the graph's first part (the service since:
+    `handtex.runtime.models.Models.start_complete`)."""
+    from concurrent.futures import ThreadPoolExecutor
+
     import torch
 
     from export.onnx_export import export_completer
     from export.parity import padded_samples
+    from handtex.completer_inputs import SAMPLE_INPUTS, fill_feed, graph_feed, sample_feed
+    from handtex.runtime.models import load_completer_parts, model_file, onnx_session
+    from handtex.surface_fill import default_surface_graph
     from training.stages.warmup import load_completer
 
     model = load_completer(args.completer)
     path = export_completer(model, tmp / "texture_completer.onnx")
     sess = ort_session(path, args.threads)
+    file = model_file(path, sess)
+    residual = len(file.inputs) > len(SAMPLE_INPUTS)
+    parts = load_completer_parts(file, args.threads) if residual else None
+    pool = ThreadPoolExecutor(1, "bench-fills")
+    # the service's own session options for the two ways it completes (no spinning, as
+    # the parts' first part runs), so the two rows differ only in the overlap
+    whole = onnx_session(path, args.threads)
+    side = model.config.surface_size
+
+    def fills(uv, rgb, valid):
+        return fill_feed(file.inputs, uv, rgb, valid, 224, lambda: default_surface_graph(side))
+
+    def overlapped(uv, rgb, valid):
+        future = pool.submit(fills, uv, rgb, valid)
+        return parts.run(sample_feed(uv, rgb, valid), future.result)
+
     for length in args.lengths:
         uv, rgb, valid, _ = padded_samples(1, length, seed=length)
-        feeds = {"uv": uv, "rgb": rgb, "valid": valid}
-        tensors = [torch.from_numpy(a) for a in (uv, rgb, valid)]
+        feeds = graph_feed(file.inputs, uv, rgb, valid, 224)
+        tensors = [torch.from_numpy(feeds[n]) for n in model.input_names]
         t_ort = time_fn(lambda: sess.run(None, feeds), args.repeats, args.warmup)  # noqa: B023
         rows.append(_row("texture_completer", "onnxruntime", 1, length, t_ort, precision="fp32"))
         with torch.inference_mode():
             t_torch = time_fn(lambda: model(*tensors), args.repeats, args.warmup)  # noqa: B023
         rows.append(_row("texture_completer", "torch", 1, length, t_torch, precision="fp32"))
+        if not residual:
+            continue
+        t = time_fn(lambda: fills(uv, rgb, valid), args.repeats, args.warmup)  # noqa: B023
+        rows.append(_row("texture_completer", "its fills (numpy)", 1, length, t))
+        t = time_fn(
+            lambda: whole.run(None, graph_feed(file.inputs, uv, rgb, valid, 224)),  # noqa: B023
+            args.repeats,
+            args.warmup,
+        )
+        rows.append(_row("texture_completer", "fills, then onnxruntime", 1, length, t))
+        if parts is not None:
+            t = time_fn(lambda: overlapped(uv, rgb, valid), args.repeats, args.warmup)  # noqa: B023
+            rows.append(_row("texture_completer", "fills beside its first part", 1, length, t))
     n_params = sum(p.numel() for p in model.parameters())
     return {"model": model, "path": path, "params": n_params}
 
@@ -324,7 +363,12 @@ def run(args: argparse.Namespace) -> int:
         + "; latency does not depend on the weights",
         "regressor rows include the hand layer (ExportableRegressor in torch, the same graph "
         "exported to ONNX); input uint8 (B, 256, 256, 3)",
-        f"texture_completer: {args.completer}, B = 1, all L samples valid",
+        f"texture_completer: {args.completer}, B = 1, all L samples valid; a residual "
+        "completer's onnxruntime and torch rows time the network alone on a ready feed (its "
+        "classical fills computed before), its other rows include the fills: 'fills, then "
+        "onnxruntime' builds them and runs the whole graph, 'fills beside its first part' "
+        "runs the exported parts with the fills on a helper thread (the service's way; both "
+        "on HandTex's non-spinning sessions)",
         "regressor-hamer-h: random weights, torch eager only, B = 1; ONNX export skipped "
         "(~670M params needs external data and minutes to export)",
         "onnxruntime: CPUExecutionProvider, ORT_ENABLE_ALL, intra_op_num_threads = threads, "

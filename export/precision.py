@@ -122,10 +122,14 @@ def completer_delta(
 ) -> dict[str, float]:
     """Texture difference of `other` against `fp32` in 0-255 units: mean L1 and max abs."""
     from export.parity import padded_samples
+    from handtex.completer_inputs import graph_feed
 
     uv, rgb, valid, _ = padded_samples(batch, length, seed)
-    feeds = {"uv": uv, "rgb": rgb, "valid": valid}
-    a = _session(Path(fp32), threads).run(None, feeds)[0].astype(np.float64)
+    reference = _session(Path(fp32), threads)
+    inputs = {i.name: list(i.shape) for i in reference.get_inputs()}
+    size = int(reference.get_outputs()[0].shape[-1])
+    feeds = graph_feed(inputs, uv, rgb, valid, size)  # a residual completer's fills too
+    a = reference.run(None, feeds)[0].astype(np.float64)
     b = _session(Path(other), threads).run(None, feeds)[0].astype(np.float64)
     diff = np.abs(a - b) * 255.0
     return {

@@ -35,6 +35,28 @@ def completer_input_names(fill: bool, surface: str | None) -> tuple[str, ...]:
     )
 
 
+def surface_side(inputs: dict[str, list], texture_size: int) -> int:
+    """The layout side T of a completer graph's surface input, read from its declared shape
+    (B, 4, T, T) among `inputs` (name -> shape, as onnxruntime lists them); `texture_size`
+    when it declares none or leaves the side symbolic."""
+    for name in SURFACE_INPUTS:
+        if name in inputs and isinstance(inputs[name][-1], int):
+            return inputs[name][-1]
+    return texture_size
+
+
+def graph_feed(
+    inputs: dict[str, list], uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray, size: int
+) -> dict[str, np.ndarray]:
+    """`completer_feed` for a completer graph declaring `inputs` (name -> shape) on the
+    default asset's layout (`default_surface_graph`), texture side `size`: what the export's
+    checks and the benches feed an .onnx file."""
+    from handtex.surface_fill import default_surface_graph
+
+    side = surface_side(inputs, size)
+    return completer_feed(inputs, uv, rgb, valid, size, lambda: default_surface_graph(side))
+
+
 def completer_feed(
     names: Iterable[str],
     uv: np.ndarray,

@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from handtex.assets import HandAsset, load_asset
-from handtex.completer_inputs import fill_feed, sample_feed
+from handtex.completer_inputs import fill_feed, sample_feed, surface_side
 from handtex.files import file_sha256
 from handtex.onnx_format import (
     COMPLETER_PART_MODEL,
@@ -49,7 +49,7 @@ from handtex.onnx_format import (
     WHOLE_SHA256_KEY,
     completer_part_name,
 )
-from handtex.surface_fill import SURFACE_INPUTS, SurfaceGraph
+from handtex.surface_fill import SurfaceGraph
 
 log = logging.getLogger(__name__)
 
@@ -620,13 +620,8 @@ class Models:
         declares (the texture's, or the head's half), built on first use (0.4 s at 112,
         0.9 s at 224; the warm-up's completer run builds it for a graph that takes it, so
         requests only read it)."""
-        declared = [
-            self.completer_file.inputs[n] for n in SURFACE_INPUTS if n in self.completer_file.inputs
-        ]
-        side = declared[0][-1] if declared else None
-        return SurfaceGraph.of_asset(
-            self.asset, side if isinstance(side, int) else self.texture_size
-        )
+        side = surface_side(self.completer_file.inputs, self.texture_size)
+        return SurfaceGraph.of_asset(self.asset, side)
 
     def warm_up(self) -> dict[str, float]:
         """Run each graph once (onnxruntime allocates lazily); returns ms per model. With
