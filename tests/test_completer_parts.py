@@ -270,3 +270,36 @@ def test_parts_never_run_for_another_graph_and_a_bench_swap_takes_its_own(residu
     # and a residual graph swapped in brings its own parts
     again = open_completer("again", folder / COMPLETER_FILE, Pipeline(models), threads=1)
     assert again.pipeline.models.completer_parts is not None
+
+
+def test_the_runtime_bench_times_a_residual_completer_with_its_fills(tmp_path):
+    # `python -m bench runtime` fed the committed (residual) completer only its samples and
+    # failed; it now feeds the fills and times the service's two ways of completing
+    import argparse
+
+    from bench.runtime import bench_completer
+    from training.stages.warmup import save_completer
+
+    checkpoint = tmp_path / "completer.pt"
+    save_completer(checkpoint, _residual_completer(), 1, {})
+    args = argparse.Namespace(completer=checkpoint, threads=1, lengths=[60], repeats=1, warmup=0)
+    rows = []
+    bench_completer(args, tmp_path, rows)
+    assert {r["runtime"] for r in rows} == {
+        "onnxruntime",
+        "torch",
+        "its fills (numpy)",
+        "fills, then onnxruntime",
+        "fills beside its first part",
+    }
+    assert all(r["p50_ms"] > 0 and r["samples"] == 60 for r in rows)
+
+
+def test_a_precision_variant_of_a_residual_completer_is_compared_on_its_fills(residual_folder):
+    from export.precision import completer_delta
+
+    folder, _ = residual_folder
+    # the graph against itself: fed the same fills, no difference (it ran at all before the
+    # fix only for completers without fills)
+    delta = completer_delta(folder / COMPLETER_FILE, folder / COMPLETER_FILE, length=80)
+    assert delta == {"texture_l1_255": 0.0, "texture_max_255": 0.0}
