@@ -45,8 +45,8 @@ def _run(model, feed):
 
 
 def _toy_graph():
-    """y = (x @ W + Shape-derived constant) * f + x_sum: a dynamic shape computation, an
-    initializer, a Constant node only the late half reads, and a sample input read late."""
+    """y = 2 (x @ W + rows(x)) * f * s + sum(x): a dynamic shape computation, an initializer,
+    a Constant node only the late half reads, and an input (s) that only the late half reads."""
     from onnx import TensorProto, helper, numpy_helper
 
     w = numpy_helper.from_array(np.arange(6, dtype=np.float32).reshape(3, 2) / 7, "w")
@@ -58,7 +58,8 @@ def _toy_graph():
         helper.make_node("Cast", ["rows"], ["rows_f"], to=TensorProto.FLOAT),
         helper.make_node("Add", ["h", "rows_f"], ["g"]),
         helper.make_node("Mul", ["g", "f"], ["gf"]),
-        helper.make_node("Mul", ["gf", "two"], ["gf2"]),
+        helper.make_node("Mul", ["gf", "two"], ["gf2s"]),
+        helper.make_node("Mul", ["gf2s", "s"], ["gf2"]),
         helper.make_node("ReduceSum", ["x"], ["x_sum"], keepdims=1),
         helper.make_node("Add", ["gf2", "x_sum"], ["y"]),
     ]
@@ -68,6 +69,7 @@ def _toy_graph():
         "toy",
         [
             helper.make_tensor_value_info("x", TensorProto.FLOAT, ["N", 3]),
+            helper.make_tensor_value_info("s", TensorProto.FLOAT, ["N", 2]),
             helper.make_tensor_value_info("f", TensorProto.FLOAT, ["N", 2]),
         ],
         [helper.make_tensor_value_info("y", TensorProto.FLOAT, ["N", 2])],
@@ -83,8 +85,9 @@ def _toy_graph():
 def test_the_cut_s_parts_in_turn_are_the_whole_graph():
     model = _toy_graph()
     first, second = split_at_inputs(model, ["f"])
-    assert [i.name for i in first.graph.input] == ["x"]
-    assert "f" in [i.name for i in second.graph.input]
+    assert [i.name for i in first.graph.input] == ["x", "s"]
+    assert {"f", "s"} <= {i.name for i in second.graph.input}
+    assert "s" not in {o.name for o in first.graph.output}  # fed to the second directly
     assert [o.name for o in second.graph.output] == ["y"]
     # the late half's nodes only in the second part; the first ends where the fill is read
     assert {n.op_type for n in first.graph.node} >= {"MatMul", "Shape"}
@@ -92,7 +95,7 @@ def test_the_cut_s_parts_in_turn_are_the_whole_graph():
     assert {p.key: p.value for p in second.metadata_props} == {"handtex.model": "toy"}
     rng = np.random.default_rng(0)
     feed = {"x": rng.normal(size=(4, 3)).astype(np.float32)}
-    feed["f"] = rng.normal(size=(4, 2)).astype(np.float32)
+    feed["s"], feed["f"] = rng.normal(size=(2, 4, 2)).astype(np.float32)
     want = _run(model, feed)["y"]
     got = _run(second, {**feed, **_run(first, feed)})["y"]
     np.testing.assert_allclose(got, want, rtol=1e-6)
