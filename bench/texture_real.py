@@ -39,6 +39,7 @@ the rest of the layout dark grey).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import time
@@ -99,6 +100,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="N",
         help="also score the default completer given N of the pixels instead of the "
         "service's texture_samples (one row per N: what fewer samples cost)",
+    )
+    parser.add_argument(
+        "--token-sides",
+        type=int,
+        nargs="+",
+        default=[],
+        metavar="S",
+        help="also score the default completer with the samples its transformer reads merged "
+        "per texel of an S x S layout instead of the service's "
+        "(handtex.completer_inputs.TOKEN_SIDE); 0: every sample its own token",
     )
     parser.add_argument("--threads", type=int, default=1, help="onnxruntime / torch threads")
     parser.add_argument("--grid", type=int, default=6, help="(a): cells per side of the UV square")
@@ -316,8 +327,6 @@ class Completer:
 
 def open_completer(name: str, path: Path, pipeline, threads: int) -> Completer:
     """`--completer NAME=PATH`: an ONNX graph in a copy of `pipeline`, or a .pt file in torch."""
-    import dataclasses
-
     if path.suffix == ".pt":
         import torch
 
@@ -327,7 +336,7 @@ def open_completer(name: str, path: Path, pipeline, threads: int) -> Completer:
         model = load_completer(path)
 
         def run(uv: np.ndarray, rgb: np.ndarray) -> np.ndarray:
-            from handtex.completer_inputs import completer_feed
+            from handtex.completer_inputs import fill_feed, token_feed
             from handtex.surface_fill import default_surface_graph
 
             valid = np.ones(len(uv), bool)
@@ -335,14 +344,19 @@ def open_completer(name: str, path: Path, pipeline, threads: int) -> Completer:
                 uv, rgb, valid = np.full((1, 2), 0.5), np.zeros((1, 3)), np.zeros(1, bool)
             names = model.input_names
             size = pipeline.models.texture_size
-            feed = completer_feed(
-                names,
-                uv[None],
-                rgb[None],
-                valid[None],
-                size,
-                lambda: default_surface_graph(model.config.surface_size),
-            )
+            uv, rgb, valid = uv[None], rgb[None], valid[None]
+            # as the service feeds its own graph: merged tokens, fills from every sample
+            feed = {
+                **token_feed(uv, rgb, valid, pipeline.models.token_side),
+                **fill_feed(
+                    names,
+                    uv,
+                    rgb,
+                    valid,
+                    size,
+                    lambda: default_surface_graph(model.config.surface_size),
+                ),
+            }
             with torch.no_grad():
                 out = model(*(torch.from_numpy(feed[n]) for n in names))
             return np.clip(out[0].permute(1, 2, 0).numpy(), 0.0, 1.0)
@@ -824,6 +838,10 @@ def run(args: argparse.Namespace) -> int:
     for n in args.samples:
         fewer = Pipeline(models, texture_samples=n)
         completers.append(Completer(f"completer at {n} samples", fewer.complete, fewer))
+    for side in args.token_sides:
+        merged = Pipeline(dataclasses.replace(models, token_side=side))
+        name = f"completer, tokens at {side}" if side else "completer, every sample a token"
+        completers.append(Completer(name, merged.complete, merged))
     for spec in args.completer:
         name, _, path = spec.partition("=")
         if not path:

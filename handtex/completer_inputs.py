@@ -71,6 +71,58 @@ def completer_feed(
     return {**sample_feed(uv, rgb, valid), **fill_feed(names, uv, rgb, valid, size, surface)}
 
 
+# The completer's transformer reads the samples merged per texel of this layout side: each
+# covered texel one token, at its samples' mean uv and mean colour (`merge_samples`), while
+# the fills read every sample. Why: the attention integrates over the UV square, and merging
+# keeps every covered region with a denoised colour where a random subsample of as many
+# tokens would drop regions. 4000 samples of a real photo give about 800 tokens, so the
+# transformer (over half of the graph's time) costs a fifth: /reconstruct's completer stage
+# 29.4 -> 26.6 ms in-process on the dev photos (bench/results/completer_parts.md). Chosen on
+# 40 renders of seed 2323 (bench/results/texture_real_tokens_renders.md, every sample a
+# token -> merged at 112): (a) 15.63 -> 15.58, (b) 8.253 / 5.673 / 4.344 / 3.501 -> 8.256 /
+# 5.672 / 4.331 / 3.463, (c) 18.61 / 20.83 -> 18.60 / 20.83; then measured once on the dev
+# photos (texture_real_tokens.md): (a) 15.98 -> 15.96, every (b) level or better, (c)
+# 18.92 / 21.09 -> 18.93 / 21.15, the border jump 5.18 -> 5.28. A random 1000 of the
+# samples instead: (a) 16.16 on the renders (scratch).
+TOKEN_SIDE = 112
+
+
+def merge_samples(
+    uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray, side: int = TOKEN_SIDE
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The valid samples of each row merged per texel of a side x side layout: uv (B, L, 2),
+    rgb (B, L, 3), valid (B, L) bool -> (B, N, 2) mean uv, (B, N, 3) mean colour and (B, N)
+    valid, N the most texels a row covers (the other rows padded; a row without a valid
+    sample keeps one padding sample, as the graph needs L >= 1)."""
+    from handtex.uv import uv_to_index
+
+    rows = []
+    for u, c, v in zip(uv, rgb, valid, strict=True):
+        values = np.concatenate([u, c], 1)[v].astype(np.float64)
+        flat = uv_to_index(values[:, :2], side)
+        count = np.bincount(flat, minlength=side * side)
+        covered = np.flatnonzero(count)
+        sums = [np.bincount(flat, values[:, k], side * side)[covered] for k in range(5)]
+        rows.append(np.stack(sums, -1) / count[covered, None])
+    n = max(1, max(len(r) for r in rows))
+    out = np.zeros((len(rows), n, 5))
+    out[..., :2] = 0.5
+    keep = np.zeros((len(rows), n), bool)
+    for i, r in enumerate(rows):
+        out[i, : len(r)], keep[i, : len(r)] = r, True
+    return out[..., :2], out[..., 2:], keep
+
+
+def token_feed(
+    uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray, side: int = TOKEN_SIDE
+) -> dict[str, np.ndarray]:
+    """The samples' part of the feed as the service gives it: merged per texel at `side`
+    (`merge_samples`; 0: the samples themselves)."""
+    if side:
+        uv, rgb, valid = merge_samples(uv, rgb, valid, side)
+    return sample_feed(uv, rgb, valid)
+
+
 def sample_feed(uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray) -> dict[str, np.ndarray]:
     """The samples' part of a completer's feed (SAMPLE_INPUTS, in the graph's dtypes)."""
     return {

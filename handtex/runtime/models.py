@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from handtex.assets import HandAsset, load_asset
-from handtex.completer_inputs import fill_feed, sample_feed, surface_side
+from handtex.completer_inputs import TOKEN_SIDE, fill_feed, surface_side, token_feed
 from handtex.files import file_sha256
 from handtex.onnx_format import (
     COMPLETER_PART_MODEL,
@@ -528,6 +528,9 @@ class Models:
     # and the threads that compute the fills while the first part runs.
     completer_parts: CompleterParts | None = None
     fills_pool: ThreadPoolExecutor | None = None
+    # The layout side the graph's samples are merged at (`handtex.completer_inputs`'s
+    # TOKEN_SIDE; 0: every sample its own token).
+    token_side: int = TOKEN_SIDE
     warmup_ms: dict[str, float] = field(default_factory=dict)
     # What `Pipeline.slot` counts and the sessions of `spinning="alone"` read.
     traffic: Traffic = field(default_factory=Traffic)
@@ -585,9 +588,15 @@ class Models:
         if parts is None:
             feed = self.completer_inputs(uv, rgb, valid)
             return lambda: self.run_completer(feed)
-        samples = sample_feed(uv, rgb, valid)
+        samples = self.token_feed(uv, rgb, valid)
         fills = self.fills_pool.submit(self.completer_fills, uv, rgb, valid)
         return lambda: parts.run(samples, fills.result)
+
+    def token_feed(
+        self, uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray
+    ) -> dict[str, np.ndarray]:
+        """The samples' part of the graph's feed, merged at `token_side` (`token_feed`)."""
+        return token_feed(uv, rgb, valid, self.token_side)
 
     def completer_fills(
         self, uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray
@@ -605,9 +614,10 @@ class Models:
     def completer_inputs(
         self, uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray
     ) -> dict[str, np.ndarray]:
-        """The whole completer graph's feed for these samples (numpy): the samples and the
-        fills a residual completer declares (issue 23), `handtex.completer_inputs`."""
-        return {**sample_feed(uv, rgb, valid), **self.completer_fills(uv, rgb, valid)}
+        """The whole completer graph's feed for these samples (numpy): its tokens
+        (`token_feed`) and the fills a residual completer declares from every sample (issue
+        23), `handtex.completer_inputs`."""
+        return {**self.token_feed(uv, rgb, valid), **self.completer_fills(uv, rgb, valid)}
 
     def run_completer(self, feed: dict[str, np.ndarray]) -> np.ndarray:
         """(B, 3, T, T) textures of a `completer_inputs` feed (`complete`'s second half)."""
