@@ -108,8 +108,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=[],
         metavar="S",
         help="also score the default completer with the samples its transformer reads merged "
-        "per texel of an S x S layout instead of the service's "
-        "(handtex.completer_inputs.TOKEN_SIDE); 0: every sample its own token",
+        "per texel of an S x S layout instead of the graph's own handtex.token_side "
+        "(handtex.completer_inputs.token_feed); 0: every sample its own token",
     )
     parser.add_argument("--threads", type=int, default=1, help="onnxruntime / torch threads")
     parser.add_argument("--grid", type=int, default=6, help="(a): cells per side of the UV square")

@@ -73,6 +73,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "delta against fp32 (export.precision; fp16 halves the file but runs "
         "somewhat slower than fp32 on onnxruntime's CPU provider)",
     )
+    p.add_argument(
+        "--token-side",
+        type=int,
+        default=0,
+        help="completer: the layout side at which the service merges the samples its "
+        "transformer reads (metadata handtex.token_side; 0, the default: every sample its own "
+        "token, as trained; the committed completer's is 112, models/MODEL_CARD.md)",
+    )
     p.add_argument("--quiet", action="store_true", help="warnings only")
     args = p.parse_args(argv)
     if args.model == "all" and args.checkpoint is not None:
@@ -83,6 +91,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             "completer": DEFAULT_COMPLETER,
             "keypoint-regressor": DEFAULT_KEYPOINT_REGRESSOR,
         }[args.model]
+    if args.token_side < 0:
+        p.error(
+            f"--token-side must be 0 (every sample a token) or a layout side, got {args.token_side}"
+        )
     if args.model == "keypoint-regressor" and args.precision:
         p.error("--precision is for the image-side graphs (the keypoint regressor is 9 MB)")
     return args
@@ -113,7 +125,12 @@ def export_regressor_checkpoint(
 
 
 def export_completer_checkpoint(
-    checkpoint: Path, out: Path, metrics: dict | None, opset: int, parity: bool
+    checkpoint: Path,
+    out: Path,
+    metrics: dict | None,
+    opset: int,
+    parity: bool,
+    token_side: int = 0,
 ) -> dict:
     """Export `save_completer`'s `checkpoint` to `out/texture_completer.onnx`."""
     from training.stages.warmup import load_completer
@@ -121,7 +138,7 @@ def export_completer_checkpoint(
     state = _load(checkpoint)
     model = load_completer(checkpoint)
     prov = provenance(checkpoint, state.get("config"), metrics, state.get("step"))
-    path = export_completer(model, out / COMPLETER_FILE, None, prov, opset)
+    path = export_completer(model, out / COMPLETER_FILE, None, prov, opset, token_side)
     row = {"model": "texture_completer", "path": str(path)}
     if parity:
         row["parity"] = completer_parity(model, path)
@@ -159,7 +176,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     try:
         for fn, ckpt in jobs:
-            rows.append(fn(ckpt, args.out, metrics, args.opset, not args.no_parity))
+            extra = {"token_side": args.token_side} if fn is export_completer_checkpoint else {}
+            rows.append(fn(ckpt, args.out, metrics, args.opset, not args.no_parity, **extra))
             for precision in args.precision:
                 rows[-1].setdefault("variants", []).append(_variant(rows[-1], precision))
     except (FileNotFoundError, ParityError, ValueError) as err:

@@ -47,6 +47,7 @@ from handtex.onnx_format import (
     COMPLETER_PARTS,
     ONNX_OPSET,
     PART_KEY,
+    TOKEN_SIDE_KEY,
     WHOLE_SHA256_KEY,
     completer_part_name,
 )
@@ -311,8 +312,12 @@ def export_completer(
     asset=None,
     prov: dict | None = None,
     opset: int = DEFAULT_OPSET,
+    token_side: int = 0,
 ) -> Path:
-    """Export a `TextureCompleter` to `path` (`texture_completer.onnx`).
+    """Export a `TextureCompleter` to `path` (`texture_completer.onnx`); `token_side`: how
+    the service feeds its transformer (`handtex.onnx_format.TOKEN_SIDE_KEY`; 0: every sample
+    its own token, as it was trained; choose another by measuring it, `bench texture-real
+    --token-sides`).
 
     Args:
         model: a `training.texture.completer.TextureCompleter` (put in eval mode here).
@@ -359,7 +364,7 @@ def export_completer(
         names,
         COMPLETER_OUTPUT_NAMES,
         axes,
-        completer_metadata(model.config, asset, prov),
+        {**completer_metadata(model.config, asset, prov), TOKEN_SIDE_KEY: str(int(token_side))},
         opset,
         {"texture": ["B", 3, TEXTURE_SIZE, TEXTURE_SIZE]},
         drop_softmax_nan_guards,

@@ -71,24 +71,8 @@ def completer_feed(
     return {**sample_feed(uv, rgb, valid), **fill_feed(names, uv, rgb, valid, size, surface)}
 
 
-# The completer's transformer reads the samples merged per texel of this layout side: each
-# covered texel one token, at its samples' mean uv and mean colour (`merge_samples`), while
-# the fills read every sample. Why: the attention integrates over the UV square, and merging
-# keeps every covered region with a denoised colour where a random subsample of as many
-# tokens would drop regions. 4000 samples of a real photo give about 800 tokens, so the
-# transformer (over half of the graph's time) costs a fifth: /reconstruct's completer stage
-# 29.4 -> 26.6 ms in-process on the dev photos (bench/results/completer_parts.md). Chosen on
-# 40 renders of seed 2323 (bench/results/texture_real_tokens_renders.md, every sample a
-# token -> merged at 112): (a) 15.63 -> 15.58, (b) 8.253 / 5.673 / 4.344 / 3.501 -> 8.256 /
-# 5.672 / 4.331 / 3.463, (c) 18.61 / 20.83 -> 18.60 / 20.83; then measured once on the dev
-# photos (texture_real_tokens.md): (a) 15.98 -> 15.96, every (b) level or better, (c)
-# 18.92 / 21.09 -> 18.93 / 21.15, the border jump 5.18 -> 5.28. A random 1000 of the
-# samples instead: (a) 16.16 on the renders (scratch).
-TOKEN_SIDE = 112
-
-
 def merge_samples(
-    uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray, side: int = TOKEN_SIDE
+    uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray, side: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The valid samples of each row merged per texel of a side x side layout: uv (B, L, 2),
     rgb (B, L, 3), valid (B, L) bool -> (B, N, 2) mean uv, (B, N, 3) mean colour and (B, N)
@@ -114,10 +98,17 @@ def merge_samples(
 
 
 def token_feed(
-    uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray, side: int = TOKEN_SIDE
+    uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray, side: int
 ) -> dict[str, np.ndarray]:
     """The samples' part of the feed as the service gives it: merged per texel at `side`
-    (`merge_samples`; 0: the samples themselves)."""
+    (`merge_samples`; 0: the samples themselves).
+
+    Why merge: the transformer's attention integrates over the UV square, and merging keeps
+    every covered region with a denoised colour, where a random subsample of as many tokens
+    drops regions. 4000 samples of a real photo give about 800 tokens at side 112, so the
+    transformer (over half of the graph's time) costs a fifth. The fills read every sample.
+    Measured for the shipped graph (its `handtex.token_side`, models/MODEL_CARD.md):
+    bench/results/texture_real_tokens_renders.md and texture_real_tokens.md."""
     if side:
         uv, rgb, valid = merge_samples(uv, rgb, valid, side)
     return sample_feed(uv, rgb, valid)

@@ -45,3 +45,11 @@ def completer_part_name(completer_file: str, part: str) -> str:
         raise ValueError(f"part must be one of {COMPLETER_PARTS}, got {part!r}")
     stem = completer_file.removesuffix(".onnx")
     return f"{stem}.{part}_part.onnx"
+
+
+# How the service feeds a completer graph's transformer (`handtex.completer_inputs
+# .merge_samples`): its samples merged per texel of this layout side, a string integer; absent
+# or "0": every sample its own token. A property of the exported graph, chosen by measurement
+# for the weights it carries (`python -m export completer --token-side S`), so a graph that
+# was never measured that way is fed as it was trained.
+TOKEN_SIDE_KEY = "handtex.token_side"

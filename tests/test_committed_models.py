@@ -95,3 +95,11 @@ def test_committed_completer_parts_are_cut_from_the_committed_graph():
         assert meta["handtex.part"] == part
         # the whole graph's provenance travels with each part
         assert meta["handtex.provenance"] == read_metadata(COMPLETER)["handtex.provenance"]
+
+
+def test_committed_completer_is_served_merged_tokens():
+    # chosen by measurement for these weights (models/MODEL_CARD.md): a re-export must keep
+    # it (python -m export completer ... --token-side 112)
+    from handtex.onnx_format import TOKEN_SIDE_KEY
+
+    assert read_metadata(COMPLETER)[TOKEN_SIDE_KEY] == "112"

@@ -306,3 +306,36 @@ def test_a_precision_variant_of_a_residual_completer_is_compared_on_its_fills(re
     # fix only for completers without fills)
     delta = completer_delta(folder / COMPLETER_FILE, folder / COMPLETER_FILE, length=80)
     assert delta == {"texture_l1_255": 0.0, "texture_max_255": 0.0}
+
+
+def test_a_graph_is_fed_merged_tokens_only_when_its_metadata_says_so(residual_folder, tmp_path):
+    from handtex.onnx_format import TOKEN_SIDE_KEY
+    from handtex.runtime.models import ModelError
+
+    folder, model = residual_folder
+    assert read_metadata(folder / COMPLETER_FILE)[TOKEN_SIDE_KEY] == "0"  # the default
+    assert load_models(folder).token_side == 0
+    for path in folder.glob("regressor.onnx"):
+        shutil.copy(path, tmp_path / path.name)
+    export_completer(model, tmp_path / COMPLETER_FILE, token_side=56)
+    models = load_models(tmp_path)
+    assert models.token_side == 56 and models.completer_parts is not None
+    feed = models.completer_inputs(
+        np.full((1, 50, 2), 0.5), np.full((1, 50, 3), 0.5), np.ones((1, 50), bool)
+    )
+    assert feed["uv"].shape == (1, 1, 2)  # fifty samples in one texel: one token
+    graph = onnx.load(str(tmp_path / COMPLETER_FILE))
+    for prop in graph.metadata_props:
+        if prop.key == TOKEN_SIDE_KEY:
+            prop.value = "a lot"
+    onnx.save_model(graph, str(tmp_path / COMPLETER_FILE))
+    with pytest.raises(ModelError, match="not a side"):
+        load_models(tmp_path)
+
+
+def test_the_export_cli_refuses_a_negative_token_side():
+    from export.__main__ import parse_args
+
+    with pytest.raises(SystemExit):
+        parse_args(["completer", "--out", "x", "--token-side", "-1"])
+    assert parse_args(["completer", "--out", "x", "--token-side", "112"]).token_side == 112

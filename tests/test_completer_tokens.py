@@ -6,7 +6,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from handtex.completer_inputs import TOKEN_SIDE, merge_samples, token_feed
+from handtex.completer_inputs import merge_samples, token_feed
 from handtex.uv import uv_to_index
 
 
@@ -42,9 +42,9 @@ def test_the_token_feed_merges_only_at_a_side():
     uv, rgb = rng.uniform(0.3, 0.6, (1, 900, 2)), rng.uniform(0, 1, (1, 900, 3))
     valid = np.ones((1, 900), bool)
     raw = token_feed(uv, rgb, valid, 0)
-    merged = token_feed(uv, rgb, valid)
+    merged = token_feed(uv, rgb, valid, 112)
     assert raw["uv"].shape == (1, 900, 2)
-    assert merged["uv"].shape[1] == len(np.unique(uv_to_index(uv[0], TOKEN_SIDE))) < 900
+    assert merged["uv"].shape[1] == len(np.unique(uv_to_index(uv[0], 112))) < 900
     assert merged["uv"].dtype == np.float32 and merged["valid"].dtype == np.bool_
 
 

@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from handtex.assets import HandAsset, load_asset
-from handtex.completer_inputs import TOKEN_SIDE, fill_feed, surface_side, token_feed
+from handtex.completer_inputs import fill_feed, surface_side, token_feed
 from handtex.files import file_sha256
 from handtex.onnx_format import (
     COMPLETER_PART_MODEL,
@@ -46,6 +46,7 @@ from handtex.onnx_format import (
     PART_KEY,
     REGRESSOR_INPUT_NAME,
     REGRESSOR_OUTPUT_NAMES,
+    TOKEN_SIDE_KEY,
     WHOLE_SHA256_KEY,
     completer_part_name,
 )
@@ -528,9 +529,9 @@ class Models:
     # and the threads that compute the fills while the first part runs.
     completer_parts: CompleterParts | None = None
     fills_pool: ThreadPoolExecutor | None = None
-    # The layout side the graph's samples are merged at (`handtex.completer_inputs`'s
-    # TOKEN_SIDE; 0: every sample its own token).
-    token_side: int = TOKEN_SIDE
+    # The layout side the graph's transformer reads the samples merged at (its
+    # `handtex.token_side`; 0: every sample its own token; `handtex.completer_inputs`).
+    token_side: int = 0
     warmup_ms: dict[str, float] = field(default_factory=dict)
     # What `Pipeline.slot` counts and the sessions of `spinning="alone"` read.
     traffic: Traffic = field(default_factory=Traffic)
@@ -768,6 +769,9 @@ def load_models(
         lacking = sorted(set(KEYPOINT_OUTPUTS) - set(kp_file.outputs))
         if lacking:
             raise ModelError(f"{kp_path}: no {', '.join(lacking)} outputs; re-export it")
+    token_side = com.metadata.get(TOKEN_SIDE_KEY, "0")
+    if not token_side.isdigit():
+        raise ModelError(f"{com.path}: {TOKEN_SIDE_KEY} is {token_side!r}, not a side >= 0")
     parts = load_completer_parts(com, threads, cache_dir, spins)
     if parts is not None and isinstance(com_sess, LoadAwareSession):
         # requests run the parts; the whole graph stays for `run_completer` alone, which
@@ -789,6 +793,7 @@ def load_models(
         keypoint_session=kp_sess,
         keypoint_file=kp_file,
         completer_parts=parts,
+        token_side=int(token_side),
         # two: the fills of two concurrent requests (the service's default concurrency)
         fills_pool=ThreadPoolExecutor(2, "handtex-fills") if parts is not None else None,
         traffic=traffic,
