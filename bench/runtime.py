@@ -368,7 +368,10 @@ def run(args: argparse.Namespace) -> int:
         "classical fills computed before), its other rows include the fills: 'fills, then "
         "onnxruntime' builds them and runs the whole graph, 'fills beside its first part' "
         "runs the exported parts with the fills on a helper thread (the service's way; both "
-        "on HandTex's non-spinning sessions)",
+        "on HandTex's non-spinning sessions); every row feeds each sample as a token, where "
+        "the service merges them per texel when the graph's handtex.token_side says so (the "
+        "committed graph: 112, about 800 tokens from 4000 samples; "
+        "bench/results/completer_parts.md)",
         "regressor-hamer-h: random weights, torch eager only, B = 1; ONNX export skipped "
         "(~670M params needs external data and minutes to export)",
         "onnxruntime: CPUExecutionProvider, ORT_ENABLE_ALL, intra_op_num_threads = threads, "
