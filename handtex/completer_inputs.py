@@ -8,7 +8,10 @@ A completer graph takes `uv`, `rgb`, `valid` and, by the names it declares:
   (`handtex.surface_fill.surface_fills`, `SURFACE_INPUTS`).
 One function builds that feed for every caller (the service, export parity, the benches), so
 they cannot disagree about what a graph is fed; its two halves (`sample_feed`, `fill_feed`)
-are apart for the service, which computes the fills while the graph's first part runs.
+are apart for the service, which computes the fills while the graph's first part runs. The
+service feeds a graph's transformer the samples merged per texel when the graph's metadata
+asks for it (`token_feed`, `handtex.onnx_format.TOKEN_SIDE_KEY`); the fills read every
+sample.
 """
 
 from __future__ import annotations
