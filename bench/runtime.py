@@ -154,15 +154,12 @@ def bench_completer(args, tmp: Path, rows: list[dict]) -> dict:
     (numpy), the fills then the whole graph (the service before 2026-12-24) and the fills on
     a helper thread beside the graph's first part (the service since:
     `handtex.runtime.models.Models.start_complete`)."""
-    from concurrent.futures import ThreadPoolExecutor
-
     import torch
 
     from export.onnx_export import export_completer
     from export.parity import padded_samples
-    from handtex.completer_inputs import SAMPLE_INPUTS, fill_feed, graph_feed, sample_feed
+    from handtex.completer_inputs import SAMPLE_INPUTS, graph_feed, graph_fills, sample_feed
     from handtex.runtime.models import load_completer_parts, model_file, onnx_session
-    from handtex.surface_fill import default_surface_graph
     from training.stages.warmup import load_completer
 
     model = load_completer(args.completer)
@@ -171,18 +168,15 @@ def bench_completer(args, tmp: Path, rows: list[dict]) -> dict:
     file = model_file(path, sess)
     residual = len(file.inputs) > len(SAMPLE_INPUTS)
     parts = load_completer_parts(file, args.threads) if residual else None
-    pool = ThreadPoolExecutor(1, "bench-fills")
     # the service's own session options for the two ways it completes (no spinning, as
     # the parts' first part runs), so the two rows differ only in the overlap
     whole = onnx_session(path, args.threads)
-    side = model.config.surface_size
 
     def fills(uv, rgb, valid):
-        return fill_feed(file.inputs, uv, rgb, valid, 224, lambda: default_surface_graph(side))
+        return graph_fills(file.inputs, uv, rgb, valid, 224)
 
     def overlapped(uv, rgb, valid):
-        future = pool.submit(fills, uv, rgb, valid)
-        return parts.run(sample_feed(uv, rgb, valid), future.result)
+        return parts.start(sample_feed(uv, rgb, valid), fills, uv, rgb, valid)()
 
     for length in args.lengths:
         uv, rgb, valid, _ = padded_samples(1, length, seed=length)

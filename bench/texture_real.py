@@ -362,8 +362,6 @@ def open_completer(name: str, path: Path, pipeline, threads: int) -> Completer:
             return np.clip(out[0].permute(1, 2, 0).numpy(), 0.0, 1.0)
 
         return Completer(name, run)
-    from concurrent.futures import ThreadPoolExecutor
-
     import onnxruntime as ort
 
     from handtex.runtime.models import load_completer_parts, model_file
@@ -375,14 +373,11 @@ def open_completer(name: str, path: Path, pipeline, threads: int) -> Completer:
     # the file's inputs say whether it takes a fill (`Models.complete`), and its parts (if
     # any beside it) are its own, never the service's
     file = model_file(Path(path), session)
-    parts = load_completer_parts(file, threads)
-    pool = pipeline.models.fills_pool or (ThreadPoolExecutor(2, "handtex-fills") if parts else None)
     models = dataclasses.replace(
         pipeline.models,
         completer_session=session,
         completer_file=file,
-        completer_parts=parts,
-        fills_pool=pool,
+        completer_parts=load_completer_parts(file, threads),
     )
     other = Pipeline(models)
     return Completer(name, other.complete, other)

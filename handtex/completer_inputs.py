@@ -54,10 +54,18 @@ def graph_feed(
     """`completer_feed` for a completer graph declaring `inputs` (name -> shape) on the
     default asset's layout (`default_surface_graph`), texture side `size`: what the export's
     checks and the benches feed an .onnx file."""
+    return {**sample_feed(uv, rgb, valid), **graph_fills(inputs, uv, rgb, valid, size)}
+
+
+def graph_fills(
+    inputs: dict[str, list], uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray, size: int
+) -> dict[str, np.ndarray]:
+    """The fills' part of `graph_feed` (`fill_feed` on the default asset's layout, at the
+    side the graph's surface input declares)."""
     from handtex.surface_fill import default_surface_graph
 
     side = surface_side(inputs, size)
-    return completer_feed(inputs, uv, rgb, valid, size, lambda: default_surface_graph(side))
+    return fill_feed(inputs, uv, rgb, valid, size, lambda: default_surface_graph(side))
 
 
 def completer_feed(
@@ -81,16 +89,12 @@ def merge_samples(
     rgb (B, L, 3), valid (B, L) bool -> (B, N, 2) mean uv, (B, N, 3) mean colour and (B, N)
     valid, N the most texels a row covers (the other rows padded; a row without a valid
     sample keeps one padding sample, as the graph needs L >= 1)."""
-    from handtex.uv import uv_to_index
+    from handtex.texture_fill import texel_means
 
-    rows = []
-    for u, c, v in zip(uv, rgb, valid, strict=True):
-        values = np.concatenate([u, c], 1)[v].astype(np.float64)
-        flat = uv_to_index(values[:, :2], side)
-        count = np.bincount(flat, minlength=side * side)
-        covered = np.flatnonzero(count)
-        sums = [np.bincount(flat, values[:, k], side * side)[covered] for k in range(5)]
-        rows.append(np.stack(sums, -1) / count[covered, None])
+    rows = [
+        texel_means(u[v], np.concatenate([u, c], 1)[v], side)[1]  # (N, 5): mean uv and rgb
+        for u, c, v in zip(uv, rgb, valid, strict=True)
+    ]
     n = max(1, max(len(r) for r in rows))
     out = np.zeros((len(rows), n, 5))
     out[..., :2] = 0.5

@@ -93,14 +93,17 @@ def navier_stokes(
 
 def texel_means(uv: np.ndarray, rgb: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
     """Samples uv (L, 2), rgb (L, 3) -> the flat ids (N,) of the texels they fall in and
-    each texel's mean colour (N, 3)."""
+    each texel's mean colour (N, 3); `rgb` may be any per-sample values (L, C) (the
+    completer's tokens average their uv too, `handtex.completer_inputs.merge_samples`)."""
     from handtex.uv import uv_to_index
 
     flat = uv_to_index(uv, size)
     count = np.bincount(flat, minlength=size * size)
     index = np.flatnonzero(count)
     rgb = np.asarray(rgb, np.float64)
-    means = np.stack([np.bincount(flat, rgb[:, c], size * size)[index] for c in range(3)], -1)
+    means = np.stack(
+        [np.bincount(flat, rgb[:, c], size * size)[index] for c in range(rgb.shape[1])], -1
+    )
     return index, (means / count[index, None]).astype(np.float32)
 
 

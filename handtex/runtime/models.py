@@ -229,6 +229,19 @@ def onnx_session(
         ModelError: onnxruntime cannot load the file (the message ends with `hint`).
     """
     quiet = _open_session(path, session_options(threads), hint, cache_dir)
+    return with_spinning_twin(quiet, path, threads, hint, cache_dir, traffic)
+
+
+def with_spinning_twin(
+    quiet,
+    path: Path,
+    threads: int | None,
+    hint: str | None = None,
+    cache_dir: Path | None = None,
+    traffic: Traffic | None = None,
+):
+    """`onnx_session`'s second half: the `quiet` session of `path` with its spinning twin
+    (a `LoadAwareSession`), or `quiet` itself without `traffic` or with one thread."""
     if traffic is None or threads == 1:  # one thread: no pool, nothing to spin
         return quiet
     eager = _open_session(path, session_options(threads, spin=True), hint, cache_dir)
@@ -302,6 +315,19 @@ class CompleterParts:
     fills: object
     samples_file: ModelFile
     fills_file: ModelFile
+    # the threads that compute the fills while the first part runs; two: the fills of two
+    # concurrent requests (the service's default concurrency)
+    pool: ThreadPoolExecutor = field(
+        default_factory=lambda: ThreadPoolExecutor(2, thread_name_prefix="handtex-fills")
+    )
+
+    def start(
+        self, samples: dict[str, np.ndarray], fills: Callable[..., dict], *args
+    ) -> Callable[[], np.ndarray]:
+        """`run` begun: `fills(*args)` submitted to `pool` now; returns the call that runs
+        the first part on the `samples` feed meanwhile, then the second."""
+        future = self.pool.submit(fills, *args)
+        return lambda: self.run(samples, future.result)
 
     def run(
         self, samples: dict[str, np.ndarray], fills: Callable[[], dict[str, np.ndarray]]
@@ -525,10 +551,8 @@ class Models:
     frontend: FrontEndModels
     keypoint_session: object | None = None
     keypoint_file: ModelFile | None = None
-    # The completer in two parts, when the model folder has them (`load_completer_parts`),
-    # and the threads that compute the fills while the first part runs.
+    # The completer in two parts, when the model folder has them (`load_completer_parts`).
     completer_parts: CompleterParts | None = None
-    fills_pool: ThreadPoolExecutor | None = None
     # The layout side the graph's transformer reads the samples merged at (its
     # `handtex.token_side`; 0: every sample its own token; `handtex.completer_inputs`).
     token_side: int = 0
@@ -567,7 +591,7 @@ class Models:
     ) -> Callable[[], np.ndarray]:
         """`complete` begun: returns the call that finishes it, (B, 3, T, T) textures.
 
-        With the completer's parts, the fills are submitted to `fills_pool` now and the call
+        With the completer's parts, the fills are submitted to their threads now and the call
         runs the first part meanwhile, then the second. Why: the fills are numpy on one core
         (the extended surface fill about 10 ms), and onnxruntime's two threads leave the other
         core idle often enough that, computed beside the first part, they cost almost nothing:
@@ -577,21 +601,17 @@ class Models:
         thread (numpy work that holds the GIL: the two would take turns), and the call runs
         the graph."""
         parts = self.completer_parts
+        if parts is None:
+            feed = self.completer_inputs(uv, rgb, valid)
+            return lambda: self.run_completer(feed)
         # parts of another graph than the one described (a copy of these models with its
         # completer swapped, as a bench makes) must never run in its place
-        if parts is None or self.fills_pool is None:
-            parts = None
-        elif parts.whole_sha256 != self.completer_file.sha256:
+        if parts.whole_sha256 != self.completer_file.sha256:
             raise ModelError(
                 f"the completer parts were cut from another graph than {self.completer_file.path}"
                 " (sha256 differs): give a swapped completer its own parts or none"
             )
-        if parts is None:
-            feed = self.completer_inputs(uv, rgb, valid)
-            return lambda: self.run_completer(feed)
-        samples = self.token_feed(uv, rgb, valid)
-        fills = self.fills_pool.submit(self.completer_fills, uv, rgb, valid)
-        return lambda: parts.run(samples, fills.result)
+        return parts.start(self.token_feed(uv, rgb, valid), self.completer_fills, uv, rgb, valid)
 
     def token_feed(
         self, uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray
@@ -726,7 +746,9 @@ def load_models(
     if missing:
         raise ModelError(f"missing model file(s): {', '.join(missing)}; {EXPORT_HINT}")
     reg_sess = onnx_session(paths[REGRESSOR_FILE], threads, cache_dir=cache_dir, traffic=spins)
-    com_sess = onnx_session(paths[COMPLETER_FILE], threads, cache_dir=cache_dir, traffic=spins)
+    # the whole completer's spinning twin waits for `load_completer_parts` (below): requests
+    # run the parts when they are there, and the whole graph needs no twin then
+    com_sess = onnx_session(paths[COMPLETER_FILE], threads, cache_dir=cache_dir)
     reg = model_file(paths[REGRESSOR_FILE], reg_sess)
     com = model_file(paths[COMPLETER_FILE], com_sess)
     for file, kind in ((reg, "regressor"), (com, "texture_completer")):
@@ -773,10 +795,10 @@ def load_models(
     if not token_side.isdigit():
         raise ModelError(f"{com.path}: {TOKEN_SIDE_KEY} is {token_side!r}, not a side >= 0")
     parts = load_completer_parts(com, threads, cache_dir, spins)
-    if parts is not None and isinstance(com_sess, LoadAwareSession):
-        # requests run the parts; the whole graph stays for `run_completer` alone, which
-        # needs no spinning twin
-        com_sess = com_sess.quiet
+    if parts is None:
+        com_sess = with_spinning_twin(
+            com_sess, paths[COMPLETER_FILE], threads, None, cache_dir, spins
+        )
     models = Models(
         regressor_session=reg_sess,
         completer_session=com_sess,
@@ -794,8 +816,6 @@ def load_models(
         keypoint_file=kp_file,
         completer_parts=parts,
         token_side=int(token_side),
-        # two: the fills of two concurrent requests (the service's default concurrency)
-        fills_pool=ThreadPoolExecutor(2, "handtex-fills") if parts is not None else None,
         traffic=traffic,
         spinning=spinning,
     )
