@@ -5,7 +5,13 @@ import pytest
 import torch
 
 from training.synth.skin import SkinTextureModel
-from training.texture.completer import CompleterConfig, TextureCompleter, count_parameters
+from training.texture.completer import (
+    CompleterConfig,
+    TextureCompleter,
+    count_parameters,
+    pooled_decoder,
+    subpixel_conv,
+)
 from training.texture.losses import weak_loss
 
 
@@ -152,6 +158,35 @@ def test_the_residual_head_changes_the_output_and_padding_does_not():
     assert (out - fill[:, :3]).abs().max() > 1e-3
     assert torch.allclose(out, padded, atol=1e-5)
     assert out.min() >= 0 and out.max() <= 1
+
+
+def test_a_subpixel_conv_is_the_conv_of_the_shuffled_grid():
+    torch.manual_seed(0)
+    conv = torch.nn.Conv2d(5, 3, 3, padding=1)
+    x = torch.randn(2, 20, 6, 7)
+    with torch.no_grad():
+        fine = conv(torch.nn.functional.pixel_shuffle(x, 2))  # (2, 3, 12, 14)
+        out = subpixel_conv(x, conv)  # (2, 4, 3, 6, 7): sub-pixel 2a + b of each cell
+    for a in range(2):
+        for b in range(2):
+            assert torch.allclose(out[:, 2 * a + b], fine[:, :, a::2, b::2], atol=1e-5)
+    with pytest.raises(ValueError, match="4 x its channels"):
+        subpixel_conv(torch.randn(1, 8, 4, 4), conv)
+
+
+def test_the_pooled_decoder_is_the_decoder_pooled():
+    # the residual head reads the decoder's last stage at half resolution only: computed
+    # there, it must equal the 224 grid pooled (the committed graph's textures unchanged)
+    torch.manual_seed(0)
+    model = TextureCompleter(CompleterConfig(**RESIDUAL)).eval()
+    grid = torch.randn(1, model.config.width, 7, 7)
+    with torch.no_grad():
+        features = model.decoder[:-1](grid)
+        prior = torch.sigmoid(model.decoder[-1](features))
+        pooled_features, pooled_prior = pooled_decoder(model.decoder, grid)
+    assert pooled_features.shape == (1, features.shape[1], 112, 112)
+    assert torch.allclose(pooled_features, torch.nn.functional.avg_pool2d(features, 2), atol=1e-6)
+    assert torch.allclose(pooled_prior, torch.nn.functional.avg_pool2d(prior, 2), atol=1e-6)
 
 
 @pytest.mark.parametrize(("option", "branch"), [("head_far", "far"), ("surface_fill", "surface")])

@@ -50,7 +50,9 @@ tried first: on real photos' UV-cell hold-out it is 1.2-1.9 x worse than nearest
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
@@ -191,6 +193,53 @@ def upsample_decoder(width: int, channels: list[int]) -> nn.Sequential:
         c_in = c_out
     layers.append(nn.Conv2d(c_in, 3, 3, padding=1))
     return nn.Sequential(*layers)
+
+
+@lru_cache(maxsize=1)
+def _subpixel_selection() -> np.ndarray:
+    """(4, 4, 3, 3, 3, 3) 0/1: [s, t, i, j, u, v] = 1 where tap (u, v) of a 3 x 3 conv at
+    output sub-pixel s = 2a + b of a PixelShuffle(2) grid reads sub-pixel t = 2a' + b' of the
+    low-resolution cell at offset (i - 1, j - 1): fine row 2h + a + (u - 1) is coarse row
+    h + di, sub-row a', with a + u - 1 = 2 di + a' (di in -1..1). numpy, so an ONNX export
+    holds it as one constant."""
+    sel = np.zeros((4, 4, 3, 3, 3, 3), np.float32)
+    for a, b, u, v in np.ndindex(2, 2, 3, 3):
+        di, a2 = divmod(a + u - 1, 2)
+        dj, b2 = divmod(b + v - 1, 2)
+        sel[2 * a + b, 2 * a2 + b2, di + 1, dj + 1, u, v] = 1.0
+    return sel
+
+
+def subpixel_conv(x: Tensor, conv: nn.Conv2d) -> Tensor:
+    """`conv` (3 x 3, padding 1) applied to PixelShuffle(2)(x) without forming it:
+    x (B, 4C, H, W) -> (B, 4, O, H, W), the output at fine pixel (2h + a, 2w + b) in
+    [:, 2a + b, :, h, w]. Exact (the same sums, zero padding at the border on both grids)."""
+    o, c = conv.weight.shape[:2]
+    if conv.weight.shape[2:] != (3, 3) or conv.padding != (1, 1) or x.shape[1] != 4 * c:
+        raise ValueError("subpixel_conv needs a 3 x 3 conv, padding 1, on 4 x its channels")
+    # PixelShuffle reads input channel 4c + t as sub-pixel t of fine channel c
+    selection = torch.from_numpy(_subpixel_selection()).to(conv.weight)
+    weight = torch.einsum("stijuv,ocuv->soctij", selection, conv.weight)
+    bias = conv.bias.repeat(4) if conv.bias is not None else None
+    out = F.conv2d(x, weight.reshape(4 * o, 4 * c, 3, 3), bias, padding=1)
+    return out.view(x.shape[0], 4, o, *x.shape[-2:])
+
+
+def pooled_decoder(decoder: nn.Sequential, grid: Tensor) -> tuple[Tensor, Tensor]:
+    """The decoder's last features (B, C, 224, 224) and its RGB prior, sigmoid of its last
+    conv (B, 3, 224, 224), each 2 x 2 average-pooled: ((B, C, 112, 112), (B, 3, 112, 112)),
+    from the last stage's input (B, 4C, 112, 112) without ever forming the 224 grid (the
+    residual head reads them at half resolution only). Exact: PixelShuffle is a permutation
+    and GELU is elementwise, so the pooled features are the mean of the 4 sub-pixel channels;
+    the RGB conv runs as `subpixel_conv`. Why: the 224 x 224 pixel shuffle, GELU and conv
+    were about 2 ms of the service's completer on 2 cores (onnxruntime's profile)."""
+    if not isinstance(decoder[-3], nn.PixelShuffle) or decoder[-3].upscale_factor != 2:
+        raise ValueError("pooled_decoder needs a decoder ending conv, PixelShuffle(2), act, conv")
+    shuffled = decoder[-2](decoder[:-3](grid))  # (B, 4C, 112, 112), the act before the shuffle
+    b, c4, h, w = shuffled.shape
+    features = shuffled.view(b, c4 // 4, 4, h, w).mean(2)
+    prior = torch.sigmoid(subpixel_conv(shuffled, decoder[-1])).mean(1)
+    return features, prior
 
 
 class TextureCompleter(nn.Module):
@@ -395,8 +444,14 @@ class TextureCompleter(nn.Module):
         # the hand's own colour statistics.
         z = self.encode(uv, rgb, valid)
         grid = z.transpose(1, 2).reshape(z.shape[0], -1, QUERY_GRID, QUERY_GRID)
-        features = self.decoder[:-1](grid)  # (B, C, 224, 224), before the RGB conv
-        prior = (torch.sigmoid(self.decoder[-1](features)) - mean_map) / scale_map
+        # The head's inputs are the decoder's features, its RGB prior, the nearest fill, the
+        # samples' pull-push fill, log(1 + distance) and the pull-push weights, each at 224
+        # and 2 x 2 average-pooled: the correction is computed at half resolution (4x
+        # cheaper) and upsampled, and the nearest fill keeps the samples' own detail at full
+        # resolution. Pooled one by one (the same values as pooling their concatenation), so
+        # the decoder's can come from its 112 grid directly (`pooled_decoder`).
+        features, prior = pooled_decoder(self.decoder, grid)  # (B, C, 112, 112), (B, 3, ...)
+        prior = (prior - mean_map) / scale_map
         normal = (rgb - mean[:, None]) / scale[:, None]
         # Empty texels (no level sees a sample) get 0: the hand's mean colour.
         colour_sum, count = splat(uv, normal, valid, TEXTURE_SIZE)
@@ -408,10 +463,9 @@ class TextureCompleter(nn.Module):
         ]
         base = (fill[:, :3] - mean_map) / scale_map
         distance = torch.log1p(fill[:, 3:4])
-        inputs = torch.cat([features, prior, base, smooth, distance, *levels], 1)
-        # The correction is computed at half resolution (4x cheaper) and upsampled: the
-        # nearest fill keeps the samples' own detail at full resolution.
-        half = F.avg_pool2d(inputs, 2)
+        pooled = [F.avg_pool2d(x, 2) for x in (base, smooth, distance, *levels)]
+        half = torch.cat([features, prior, *pooled], 1)
+        n_inputs = half.shape[1]
         if self.config.head_coarse:
             coarse = self.coarse(F.avg_pool2d(half, 4))
             coarse = F.interpolate(
@@ -420,7 +474,7 @@ class TextureCompleter(nn.Module):
             half = torch.cat([half, coarse], 1)
         correction = self.head(half)
         if self.config.head_far:
-            far = self.far(F.avg_pool2d(half[:, : inputs.shape[1]], 8))  # 14 x 14
+            far = self.far(F.avg_pool2d(half[:, :n_inputs], 8))  # 14 x 14
             correction = correction + F.interpolate(
                 far, size=half.shape[-2:], mode="bilinear", align_corners=False
             )
@@ -432,7 +486,7 @@ class TextureCompleter(nn.Module):
             )
             if along.shape[-1] != half.shape[-1]:  # computed at the texture's side
                 along = F.avg_pool2d(along, along.shape[-1] // half.shape[-1])
-            head_inputs = half[:, : inputs.shape[1]]
+            head_inputs = half[:, :n_inputs]
             hidden = self.surface[:-1](torch.cat([head_inputs, along, correction], 1))
             correction = correction + self.surface[-1](hidden)
             if self.config.surface_blend:
