@@ -25,6 +25,7 @@ from handtex.raster import project, rasterize
 from handtex.runtime.glb import OPENCV_TO_GLTF, reconstruction_glb, split_seams
 from handtex.runtime.models import LoadAwareSession, load_models
 from handtex.runtime.pipeline import AMBIENT, DIFFUSE, Pipeline, Reconstruction, StageTimer
+from handtex.runtime.settings import RuntimeSettings, load_pipeline
 from training.render.normals import vertex_normals as vertex_normals_torch
 
 DATA = Path(__file__).parent / "data"
@@ -535,13 +536,21 @@ def test_load_models_gives_what_it_is_asked_for(tmp_path_factory):
     asked = load_models(folder, threads=2, split_crops=True, spinning="alone")
     assert len(asked.frontend.landmark_halves) == 2
     for session in (
-        asked.regressor_session,
         asked.completer_session,
         asked.frontend.palm_session,
         asked.frontend.landmark_session,
     ):
         assert isinstance(session, LoadAwareSession) and session.traffic is asked.traffic
     assert asked.describe()["spinning"] == "alone"
+    # the image regressor spins only when requests make their meshes with it
+    assert not isinstance(asked.regressor_session, LoadAwareSession)
+    regressing = load_models(folder, threads=2, spinning="alone", runs_regressor=True)
+    assert isinstance(regressing.regressor_session, LoadAwareSession)
+    for mesh, twin in (("fit", False), ("regressor", True)):
+        settings = RuntimeSettings(model_dir=folder, threads=2, spinning="alone", mesh=mesh)
+        pipe = load_pipeline(settings)
+        assert pipe.mesh == mesh
+        assert isinstance(pipe.models.regressor_session, LoadAwareSession) is twin
     with pytest.raises(ValueError, match="spinning"):
         load_models(folder, spinning="sometimes")
 

@@ -723,13 +723,18 @@ def load_models(
     split_crops: bool = False,
     pose: bool = False,
     spinning: str = "never",
+    runs_regressor: bool = False,
 ) -> Models:
     """Open both graphs in `model_dir` and check that they fit together and fit the asset;
     open the front end in `frontend_dir` (default: `default_frontend_dir(model_dir)`); with
     `cache_dir`, every optimised graph is cached there (`onnx_session`); `split_crops`: see
     `load_frontend`; `pose`: also open the body networks there (`load_pose_models`), when
     present; `spinning` (`SPINNING_CHOICES`): "alone" gives every multi-thread graph a
-    spinning twin for the times one request computes alone (`LoadAwareSession`).
+    spinning twin for the times one request computes alone (`LoadAwareSession`), except the
+    image regressor unless `runs_regressor` (requests make their meshes with it, the
+    pipeline's `mesh="regressor"`): by default they fit them, and a twin of its 33 MB graph
+    cost about 42 MB of memory and 0.2-0.3 s of start-up for nothing. Without the twin the
+    regressor still runs, on its quiet session.
 
     Raises:
         ModelError: a file is missing, unreadable, lacks HandTex metadata, or the models
@@ -745,7 +750,12 @@ def load_models(
     missing = [str(p) for p in paths.values() if not p.is_file()]
     if missing:
         raise ModelError(f"missing model file(s): {', '.join(missing)}; {EXPORT_HINT}")
-    reg_sess = onnx_session(paths[REGRESSOR_FILE], threads, cache_dir=cache_dir, traffic=spins)
+    reg_sess = onnx_session(
+        paths[REGRESSOR_FILE],
+        threads,
+        cache_dir=cache_dir,
+        traffic=spins if runs_regressor else None,
+    )
     # the whole completer's spinning twin waits for `load_completer_parts` (below): requests
     # run the parts when they are there, and the whole graph needs no twin then
     com_sess = onnx_session(paths[COMPLETER_FILE], threads, cache_dir=cache_dir)

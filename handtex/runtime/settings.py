@@ -71,8 +71,8 @@ class RuntimeSettings(BaseSettings):
         "alone",
         description="alone: while one request computes, onnxruntime's pool threads spin "
         "within each network's run instead of sleeping between its parallel sections (5-7% "
-        "faster alone, at ~80 MB more memory and 0.4 s more start-up: a second session "
-        "per network); under concurrent requests the sessions that never spin run "
+        "faster alone, at 50-65 MB more memory: a second session per network, the image "
+        "regressor's only with mesh=regressor, 35-50 MB more); under concurrent requests the sessions that never spin run "
         "(spinning threads would take the other request's cores); never: no spinning "
         "sessions (bench/results/issue25.md)",
     )
@@ -144,6 +144,7 @@ def load_pipeline(
         s.split_crops,
         pose=s.detector_pose != "never",
         spinning=s.spinning,
+        runs_regressor=s.mesh == "regressor",
     )
     return Pipeline(
         models,
