@@ -72,8 +72,9 @@ class RuntimeSettings(BaseSettings):
         description="alone: while one request computes, onnxruntime's pool threads spin "
         "within each network's run instead of sleeping between its parallel sections (5-7% "
         "faster alone, at 50-65 MB more memory: a second session per network, the image "
-        "regressor's only with mesh=regressor, 35-50 MB more); under concurrent requests the sessions that never spin run "
-        "(spinning threads would take the other request's cores); never: no spinning "
+        "regressor's only with mesh=regressor, 35-50 MB more); under concurrent requests "
+        "the sessions that never spin run (spinning threads would take the other "
+        "request's cores); never: no spinning "
         "sessions (bench/results/issue25.md)",
     )
     concurrency: int = Field(
