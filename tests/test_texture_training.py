@@ -1,4 +1,5 @@
-"""Warm-up retraining: the kept-texel loss weight, pools keyed by the renders, `init_from`."""
+"""Warm-up retraining: the kept-texel loss weight, pools keyed by the renders, `init_from`
+(a narrower head starts fresh), distillation from a trained completer."""
 
 from pathlib import Path
 
@@ -8,7 +9,8 @@ import torch
 import yaml
 
 from training.run import main
-from training.stages.warmup import load_completer
+from training.stages.warmup import TrainConfig, load_completer, load_matching, warmup_losses
+from training.texture.completer import CompleterConfig, TextureCompleter
 from training.texture.samples import (
     TextureItem,
     build_pool,
@@ -76,3 +78,45 @@ def test_init_from_starts_a_fresh_run_from_given_weights(tmp_path):
     fresh = load_completer(tmp_path / "c" / "warmup" / "completer.pt").state_dict()
     assert all(torch.equal(want[k], got[k]) for k in want)
     assert not all(torch.equal(want[k], fresh[k]) for k in want)
+
+
+TINY_RESIDUAL = dict(
+    embed_exp=4, layers=2, heads=2, decoder_channels=[16, 16, 8, 8, 8], fill="nearest"
+)
+
+
+def test_a_narrower_head_starts_fresh_and_shares_the_rest():
+    torch.manual_seed(0)
+    wide = TextureCompleter(CompleterConfig(**TINY_RESIDUAL, head_channels=8))
+    narrow = TextureCompleter(CompleterConfig(**TINY_RESIDUAL, head_channels=4))
+    before = {k: v.clone() for k, v in narrow.state_dict().items()}
+    fresh = load_matching(narrow, wide.state_dict())
+    assert fresh and all(k.startswith("head.") for k in fresh)
+    got, want = narrow.state_dict(), wide.state_dict()
+    assert all(torch.equal(got[k], before[k]) for k in fresh)
+    assert all(torch.equal(got[k], want[k]) for k in got if k not in fresh)
+    with pytest.raises(ValueError, match="lacks"):  # a file of another design
+        load_matching(
+            TextureCompleter(CompleterConfig(**TINY_RESIDUAL, head_coarse=4)),
+            {**wide.state_dict(), "unknown.weight": torch.zeros(1)},
+        )
+
+
+def test_distillation_adds_the_match_to_the_teacher_and_its_gradient():
+    torch.manual_seed(0)
+    teacher = TextureCompleter(CompleterConfig(**TINY_RESIDUAL, head_channels=8))
+    torch.nn.init.normal_(teacher.head[-1].weight, std=0.1)  # not the plain fill
+    student = TextureCompleter(CompleterConfig(**TINY_RESIDUAL, head_channels=4))
+    batch = collate([dense_item(), dense_item()], fill=True)
+    layout = torch.ones(224, 224, dtype=torch.bool)
+    tc = TrainConfig(lambda_distill=2.0)
+    plain = warmup_losses(student, batch, tc)
+    distilled = warmup_losses(student, batch, tc, teacher, layout)
+    assert "distill" not in plain and distilled["distill"] > 0
+    assert torch.allclose(distilled["loss"], plain["loss"] + 2.0 * distilled["distill"])
+    distilled["loss"].backward()
+    assert student.head[-1].weight.grad.abs().sum() > 0
+    assert all(p.grad is None for p in teacher.parameters())
+    # a student that is its teacher has nothing to learn from it
+    same = warmup_losses(teacher, batch, tc, teacher, layout)
+    assert same["distill"].item() == pytest.approx(0.0, abs=1e-7)

@@ -10,6 +10,11 @@ Outputs in the stage dir: `checkpoints/` (resumable, config next to each), `tb/`
 `init_from`: a fresh run (no checkpoint yet) starts from another completer's weights (a
 `save_completer` file of the same architecture) instead of random ones: a retraining on new
 renders or a new loss then costs a fraction of a from-scratch run; a resumed run ignores it.
+Weights whose shapes differ (a narrower head than the file's) start fresh, as do missing
+ones. `distill_from`: another completer (a `save_completer` file) whose textures the model
+also learns to match on the whole layout, weighted by `train.lambda_distill`: its output
+on the same batch is a dense target, so a cheaper design can learn a trained one's
+behaviour in fewer steps than the sparse ground truth alone teaches it.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ from training.checkpoint import resume, seed_everything
 from training.config import to_dict
 from training.step_loop import train_steps
 from training.texture.completer import CompleterConfig, TextureCompleter, count_parameters
-from training.texture.losses import weak_loss
+from training.texture.losses import masked_l1, weak_loss
 from training.texture.samples import (
     PerturbConfig,
     SampleConfig,
@@ -83,14 +88,17 @@ class TrainConfig:
     train_only: str = (
         ""  # train only parameters under these module prefixes ("head,coarse"); "" = all
     )
+    lambda_distill: float = 1.0  # the weight of the match to `distill_from`'s textures
 
 
 @dataclass
 class Config:
-    """The `warmup` section of a run config (`init_from`: module docstring; "" = random)."""
+    """The `warmup` section of a run config (`init_from`, `distill_from`: module docstring;
+    "" = random weights, no teacher)."""
 
     seed: int = 0
     init_from: str = ""
+    distill_from: str = ""
     model: CompleterConfig = field(default_factory=CompleterConfig)
     data: DataConfig = field(default_factory=DataConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
@@ -135,6 +143,40 @@ class ScalarLog:
 def complete(model: TextureCompleter, batch: dict[str, torch.Tensor]) -> torch.Tensor:
     """The model on a `collate` batch (with its `fill` when the model takes one)."""
     return model(batch["uv"], batch["rgb"], batch["valid"], batch.get("fill"))
+
+
+def warmup_losses(
+    model: TextureCompleter,
+    batch: dict[str, torch.Tensor],
+    tc: TrainConfig,
+    teacher: TextureCompleter | None = None,
+    layout: torch.Tensor | None = None,
+) -> dict[str, torch.Tensor]:
+    """The step's losses: `weak_loss` on the batch's targets, plus with a `teacher` the
+    masked L1 to its textures (no gradient) over the `layout` (T, T) bool texels, weighted
+    by `tc.lambda_distill` ("distill", in the loss)."""
+    pred = complete(model, batch)
+    losses = weak_loss(pred, batch["target"], batch["mask"], tc.lambda_freq)
+    if teacher is not None:
+        with torch.no_grad():
+            target = complete(teacher, batch)
+        mask = layout.expand(pred.shape[0], 1, *layout.shape)
+        losses["distill"] = masked_l1(pred, target, mask)
+        losses["loss"] = losses["loss"] + tc.lambda_distill * losses["distill"]
+    return losses
+
+
+def load_matching(model: TextureCompleter, state: dict[str, torch.Tensor]) -> list[str]:
+    """Load the entries of `state` whose names and shapes `model` shares; returns the
+    model's weights left as they were (new, or of another shape). Raises ValueError for a
+    weight `state` has and `model` lacks (a file of another design)."""
+    own = model.state_dict()
+    unexpected = sorted(set(state) - set(own))
+    if unexpected:
+        raise ValueError(f"weights this model lacks: {unexpected}")
+    same = {k: v for k, v in state.items() if v.shape == own[k].shape}
+    model.load_state_dict(same, strict=False)
+    return sorted(set(own) - set(same))
 
 
 @torch.no_grad()
@@ -221,13 +263,19 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
     start = resume(ckpt_dir, model, optimizer, scheduler)
     if start == 0 and cfg.init_from:
         # Non-strict: a residual model (`fill: pullpush`) starts from a plain completer's
-        # weights, its head from zero (the fill itself).
-        missing, unexpected = model.load_state_dict(
-            load_completer(cfg.init_from).state_dict(), strict=False
-        )
-        if unexpected:
-            raise ValueError(f"{cfg.init_from} has weights this model lacks: {unexpected}")
-        log.info("fresh run: weights from %s (new: %s)", cfg.init_from, missing or "none")
+        # weights, its head from zero (the fill itself); a narrower head starts fresh.
+        try:
+            fresh = load_matching(model, load_completer(cfg.init_from).state_dict())
+        except ValueError as err:
+            raise ValueError(f"{cfg.init_from}: {err}") from err
+        log.info("fresh run: weights from %s (new: %s)", cfg.init_from, fresh or "none")
+    teacher = None
+    if cfg.distill_from:
+        teacher = load_completer(cfg.distill_from)
+        for p in teacher.parameters():
+            p.requires_grad_(False)
+        log.info("distilling %s (lambda %g)", cfg.distill_from, tc.lambda_distill)
+    layout = torch.from_numpy(np.asarray(train_pool.mask, bool))
     scalars = ScalarLog(run_dir)
     step, metrics = train_steps(
         desc="warmup",
@@ -241,7 +289,7 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
         resolved=resolved,
         scalars=scalars,
         batch=sampler.batch,
-        losses=lambda b: weak_loss(complete(model, b), b["target"], b["mask"], tc.lambda_freq),
+        losses=lambda b: warmup_losses(model, b, tc, teacher, layout),
         evaluate=lambda: evaluate(model, heldout, [1000, None], cfg.seed),
         save=lambda done, _: save_completer(run_dir / "completer.pt", model, done, resolved),
         postfix=lambda row: {"loss": f"{row['train/loss']:.4f}", "l1": f"{row['train/l1']:.4f}"},
