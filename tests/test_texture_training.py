@@ -87,19 +87,17 @@ TINY_RESIDUAL = dict(
 
 def test_a_narrower_head_starts_fresh_and_shares_the_rest():
     torch.manual_seed(0)
-    wide = TextureCompleter(CompleterConfig(**TINY_RESIDUAL, head_channels=8))
+    wide = TextureCompleter(CompleterConfig(**TINY_RESIDUAL, head_channels=8, head_coarse=4))
     narrow = TextureCompleter(CompleterConfig(**TINY_RESIDUAL, head_channels=4))
     before = {k: v.clone() for k, v in narrow.state_dict().items()}
-    fresh = load_matching(narrow, wide.state_dict())
+    fresh, dropped = load_matching(narrow, wide.state_dict())
     assert fresh and all(k.startswith("head.") for k in fresh)
+    assert dropped and all(k.startswith("coarse.") for k in dropped)  # the branch it drops
     got, want = narrow.state_dict(), wide.state_dict()
     assert all(torch.equal(got[k], before[k]) for k in fresh)
     assert all(torch.equal(got[k], want[k]) for k in got if k not in fresh)
-    with pytest.raises(ValueError, match="lacks"):  # a file of another design
-        load_matching(
-            TextureCompleter(CompleterConfig(**TINY_RESIDUAL, head_coarse=4)),
-            {**wide.state_dict(), "unknown.weight": torch.zeros(1)},
-        )
+    with pytest.raises(ValueError, match="no weight"):  # a file of another design
+        load_matching(narrow, {"unknown.weight": torch.zeros(1)})
 
 
 def test_distillation_adds_the_match_to_the_teacher_and_its_gradient():

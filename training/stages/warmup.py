@@ -11,10 +11,11 @@ Outputs in the stage dir: `checkpoints/` (resumable, config next to each), `tb/`
 `save_completer` file of the same architecture) instead of random ones: a retraining on new
 renders or a new loss then costs a fraction of a from-scratch run; a resumed run ignores it.
 Weights whose shapes differ (a narrower head than the file's) start fresh, as do missing
-ones. `distill_from`: another completer (a `save_completer` file) whose textures the model
-also learns to match on the whole layout, weighted by `train.lambda_distill`: its output
-on the same batch is a dense target, so a cheaper design can learn a trained one's
-behaviour in fewer steps than the sparse ground truth alone teaches it.
+ones; the file's weights the model has no place for (a branch it drops) are left out.
+`distill_from`: another completer (a `save_completer` file) whose textures the model also
+learns to match on the whole layout, weighted by `train.lambda_distill`: its output on the
+same batch is a dense target, so a cheaper design can learn a trained one's behaviour in
+fewer steps than the sparse ground truth alone teaches it.
 """
 
 from __future__ import annotations
@@ -166,17 +167,19 @@ def warmup_losses(
     return losses
 
 
-def load_matching(model: TextureCompleter, state: dict[str, torch.Tensor]) -> list[str]:
-    """Load the entries of `state` whose names and shapes `model` shares; returns the
-    model's weights left as they were (new, or of another shape). Raises ValueError for a
-    weight `state` has and `model` lacks (a file of another design)."""
+def load_matching(
+    model: TextureCompleter, state: dict[str, torch.Tensor]
+) -> tuple[list[str], list[str]]:
+    """Load the entries of `state` whose names and shapes `model` shares; returns (the
+    model's weights left as they were: new, or of another shape; the entries of `state` it
+    has no place for: a branch the model drops). Raises ValueError when none is shared (a
+    file of another design altogether)."""
     own = model.state_dict()
-    unexpected = sorted(set(state) - set(own))
-    if unexpected:
-        raise ValueError(f"weights this model lacks: {unexpected}")
-    same = {k: v for k, v in state.items() if v.shape == own[k].shape}
+    same = {k: v for k, v in state.items() if k in own and v.shape == own[k].shape}
+    if not same:
+        raise ValueError("no weight of this model's names and shapes")
     model.load_state_dict(same, strict=False)
-    return sorted(set(own) - set(same))
+    return sorted(set(own) - set(same)), sorted(set(state) - set(own))
 
 
 @torch.no_grad()
@@ -265,10 +268,15 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
         # Non-strict: a residual model (`fill: pullpush`) starts from a plain completer's
         # weights, its head from zero (the fill itself); a narrower head starts fresh.
         try:
-            fresh = load_matching(model, load_completer(cfg.init_from).state_dict())
+            fresh, dropped = load_matching(model, load_completer(cfg.init_from).state_dict())
         except ValueError as err:
             raise ValueError(f"{cfg.init_from}: {err}") from err
-        log.info("fresh run: weights from %s (new: %s)", cfg.init_from, fresh or "none")
+        log.info(
+            "fresh run: weights from %s (new: %s; not in this model: %s)",
+            cfg.init_from,
+            fresh or "none",
+            dropped or "none",
+        )
     teacher = None
     if cfg.distill_from:
         teacher = load_completer(cfg.distill_from)
