@@ -6,6 +6,8 @@
 # learn the sparse targets and the shipped model's textures on the whole layout
 # (`distill_from`, lambda_distill). Two threads; to be chosen on the renders (bench
 # texture-real --renders 40 --render-seed 2323) against the shipped model.
+# Result (2026-12-24): every row on the renders worse, (a) 15.58 -> 16.25, (c) +5%: not kept
+# (bench/results/completer_parts.md, texture_real_lean_renders.md).
 #   nohup .venv/bin/python -m training.run --config configs/warmup_lean_head_cpu.yaml > runs/warmup_lean_head.log 2>&1 &
 run_dir: runs/warmup_lean_head
 seed: 2341
