@@ -7,7 +7,8 @@
 # (`distill_from`, lambda_distill). Two threads; to be chosen on the renders (bench
 # texture-real --renders 40 --render-seed 2323) against the shipped model.
 # Result (2026-12-24): every row on the renders worse, (a) 15.58 -> 16.25, (c) +5%: not kept
-# (bench/results/completer_parts.md, texture_real_lean_renders.md).
+# (bench/results/completer_parts.md, texture_real_lean_renders.md); resumed to step 5487,
+# (a) 16.23 (texture_real_lean5487_renders.md): more steps do not close the gap.
 #   nohup .venv/bin/python -m training.run --config configs/warmup_lean_head_cpu.yaml > runs/warmup_lean_head.log 2>&1 &
 run_dir: runs/warmup_lean_head
 seed: 2341
