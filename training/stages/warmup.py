@@ -141,9 +141,12 @@ class ScalarLog:
             self.tb.close()
 
 
-def complete(model: TextureCompleter, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-    """The model on a `collate` batch (with its `fill` when the model takes one)."""
-    return model(batch["uv"], batch["rgb"], batch["valid"], batch.get("fill"))
+def complete(
+    model: TextureCompleter, batch: dict[str, torch.Tensor], surface: torch.Tensor | None = None
+) -> torch.Tensor:
+    """The model on a `collate` batch (with its `fill` when the model takes one, and its
+    surface input when given; the model computes it from the samples otherwise)."""
+    return model(batch["uv"], batch["rgb"], batch["valid"], batch.get("fill"), surface)
 
 
 def warmup_losses(
@@ -156,11 +159,19 @@ def warmup_losses(
     """The step's losses: `weak_loss` on the batch's targets, plus with a `teacher` the
     masked L1 to its textures (no gradient) over the `layout` (T, T) bool texels, weighted
     by `tc.lambda_distill` ("distill", in the loss)."""
-    pred = complete(model, batch)
+    # the surface fill (numpy, the step's dearest input) once for both when they read the
+    # same one
+    shared = teacher is not None and model.surface_input is not None
+    shared = shared and (teacher.surface_input, teacher.config.surface_size) == (
+        model.surface_input,
+        model.config.surface_size,
+    )
+    surface = model.surface_of(batch["uv"], batch["rgb"], batch["valid"]) if shared else None
+    pred = complete(model, batch, surface)
     losses = weak_loss(pred, batch["target"], batch["mask"], tc.lambda_freq)
     if teacher is not None:
         with torch.no_grad():
-            target = complete(teacher, batch)
+            target = complete(teacher, batch, surface)
         mask = layout.expand(pred.shape[0], 1, *layout.shape)
         losses["distill"] = masked_l1(pred, target, mask)
         losses["loss"] = losses["loss"] + tc.lambda_distill * losses["distill"]
