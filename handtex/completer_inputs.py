@@ -112,8 +112,8 @@ def token_feed(
 
     Why merge: the transformer's attention integrates over the UV square, and merging keeps
     every covered region with a denoised colour, where a random subsample of as many tokens
-    drops regions. 4000 samples of a real photo give about 800 tokens at side 112, so the
-    transformer (over half of the graph's time) costs a fifth. The fills read every sample.
+    drops regions. The 3000 samples `/reconstruct` takes from a real photo give a median of
+    1345 tokens at side 112 (dev photos with their boxes). The fills read every sample.
     Measured for the shipped graph (its `handtex.token_side`, models/MODEL_CARD.md):
     bench/results/texture_real_tokens_renders.md and texture_real_tokens.md."""
     if side:
