@@ -173,14 +173,14 @@ def bench_completer(args, tmp: Path, rows: list[dict]) -> dict:
     whole = onnx_session(path, args.threads)
 
     def fills(uv, rgb, valid):
-        return graph_fills(file.inputs, uv, rgb, valid, 224)
+        return graph_fills(file.inputs, uv, rgb, valid, 224, file.metadata)
 
     def overlapped(uv, rgb, valid):
         return parts.start(sample_feed(uv, rgb, valid), fills, uv, rgb, valid)()
 
     for length in args.lengths:
         uv, rgb, valid, _ = padded_samples(1, length, seed=length)
-        feeds = graph_feed(file.inputs, uv, rgb, valid, 224)
+        feeds = graph_feed(file.inputs, uv, rgb, valid, 224, file.metadata)
         tensors = [torch.from_numpy(feeds[n]) for n in model.input_names]
         t_ort = time_fn(lambda: sess.run(None, feeds), args.repeats, args.warmup)  # noqa: B023
         rows.append(_row("texture_completer", "onnxruntime", 1, length, t_ort, precision="fp32"))
@@ -192,7 +192,7 @@ def bench_completer(args, tmp: Path, rows: list[dict]) -> dict:
         t = time_fn(lambda: fills(uv, rgb, valid), args.repeats, args.warmup)  # noqa: B023
         rows.append(_row("texture_completer", "its fills (numpy)", 1, length, t))
         t = time_fn(
-            lambda: whole.run(None, graph_feed(file.inputs, uv, rgb, valid, 224)),  # noqa: B023
+            lambda: whole.run(None, graph_feed(file.inputs, uv, rgb, valid, 224, file.metadata)),  # noqa: B023
             args.repeats,
             args.warmup,
         )

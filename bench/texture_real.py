@@ -355,6 +355,7 @@ def open_completer(name: str, path: Path, pipeline, threads: int) -> Completer:
                     valid,
                     size,
                     lambda: default_surface_graph(model.config.surface_size),
+                    model.surface_steps,
                 ),
             }
             with torch.no_grad():
@@ -364,20 +365,22 @@ def open_completer(name: str, path: Path, pipeline, threads: int) -> Completer:
         return Completer(name, run)
     import onnxruntime as ort
 
-    from handtex.runtime.models import load_completer_parts, model_file
+    from handtex.runtime.models import completer_feeding, load_completer_parts, model_file
     from handtex.runtime.pipeline import Pipeline
 
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = threads
     session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
     # the file's inputs say whether it takes a fill (`Models.complete`), and its parts (if
-    # any beside it) are its own, never the service's
+    # any beside it), its token side and its surface fill's steps are its own, never the
+    # service's
     file = model_file(Path(path), session)
     models = dataclasses.replace(
         pipeline.models,
         completer_session=session,
         completer_file=file,
         completer_parts=load_completer_parts(file, threads),
+        **completer_feeding(file),
     )
     other = Pipeline(models)
     return Completer(name, other.complete, other)

@@ -326,7 +326,7 @@ def export_completer(
         prov: `provenance(...)` for the metadata.
         opset: ONNX opset (>= 17).
     """
-    from export.graph_passes import drop_softmax_nan_guards
+    from export.graph_passes import completer_graph_passes
     from training.texture.completer import TEXTURE_SIZE
 
     model = model.eval()
@@ -353,6 +353,7 @@ def export_completer(
         valid.numpy(),
         TEXTURE_SIZE,
         lambda: default_surface_graph(model.config.surface_size),
+        model.surface_steps,
     )
     inputs = tuple(torch.from_numpy(feed[n]) for n in names)
     for n in names[len(SAMPLE_INPUTS) :]:
@@ -367,7 +368,7 @@ def export_completer(
         {**completer_metadata(model.config, asset, prov), TOKEN_SIDE_KEY: str(int(token_side))},
         opset,
         {"texture": ["B", 3, TEXTURE_SIZE, TEXTURE_SIZE]},
-        drop_softmax_nan_guards,
+        completer_graph_passes,
     )
     fills = names[len(SAMPLE_INPUTS) :]
     if fills:  # a residual completer: its fills can be computed while its first part runs

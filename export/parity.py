@@ -182,6 +182,7 @@ def _completer_feed(model, uv, rgb, valid) -> dict[str, np.ndarray]:
         valid,
         TEXTURE_SIZE,
         lambda: default_surface_graph(model.config.surface_size),
+        model.surface_steps,
     )
 
 

@@ -128,7 +128,8 @@ def completer_delta(
     reference = _session(Path(fp32), threads)
     inputs = {i.name: list(i.shape) for i in reference.get_inputs()}
     size = int(reference.get_outputs()[0].shape[-1])
-    feeds = graph_feed(inputs, uv, rgb, valid, size)  # a residual completer's fills too
+    metadata = reference.get_modelmeta().custom_metadata_map  # the surface fill's steps
+    feeds = graph_feed(inputs, uv, rgb, valid, size, metadata)  # a residual completer's fills
     a = reference.run(None, feeds)[0].astype(np.float64)
     b = _session(Path(other), threads).run(None, feeds)[0].astype(np.float64)
     diff = np.abs(a - b) * 255.0

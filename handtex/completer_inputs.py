@@ -4,8 +4,8 @@ A completer graph takes `uv`, `rgb`, `valid` and, by the names it declares:
 - `fill` (B, 4, T, T): a residual completer's nearest fill by UV distance
   (`handtex.texture_fill.completer_fills`);
 - `surface_fill` or `surface_fill_extended` (B, 4, T, T): its surface branch's nearest fill
-  along the hand's surface, smoothed, and for the second extended
-  (`handtex.surface_fill.surface_fills`, `SURFACE_INPUTS`).
+  along the hand's surface, smoothed, and for the second extended, by the steps the graph
+  was trained on (`handtex.surface_fill.surface_fills`, `SurfaceSteps.of_graph`).
 One function builds that feed for every caller (the service, export parity, the benches), so
 they cannot disagree about what a graph is fed; its two halves (`sample_feed`, `fill_feed`)
 are apart for the service, which computes the fills while the graph's first part runs. The
@@ -16,11 +16,11 @@ sample.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 
 import numpy as np
 
-from handtex.surface_fill import SURFACE_INPUTS, SurfaceGraph, surface_fills
+from handtex.surface_fill import SURFACE_INPUTS, SurfaceGraph, SurfaceSteps, surface_fills
 from handtex.texture_fill import COMPLETER_FILL_INPUT, completer_fills
 
 SAMPLE_INPUTS = ("uv", "rgb", "valid")
@@ -49,23 +49,44 @@ def surface_side(inputs: dict[str, list], texture_size: int) -> int:
 
 
 def graph_feed(
-    inputs: dict[str, list], uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray, size: int
+    inputs: dict[str, list],
+    uv: np.ndarray,
+    rgb: np.ndarray,
+    valid: np.ndarray,
+    size: int,
+    metadata: Mapping[str, str] | None = None,
 ) -> dict[str, np.ndarray]:
-    """`completer_feed` for a completer graph declaring `inputs` (name -> shape) on the
-    default asset's layout (`default_surface_graph`), texture side `size`: what the export's
-    checks and the benches feed an .onnx file."""
-    return {**sample_feed(uv, rgb, valid), **graph_fills(inputs, uv, rgb, valid, size)}
+    """`completer_feed` for a completer graph declaring `inputs` (name -> shape) with
+    `metadata` (its properties: the surface fill's steps) on the default asset's layout
+    (`default_surface_graph`), texture side `size`: what the export's checks and the benches
+    feed an .onnx file."""
+    return {**sample_feed(uv, rgb, valid), **graph_fills(inputs, uv, rgb, valid, size, metadata)}
 
 
 def graph_fills(
-    inputs: dict[str, list], uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray, size: int
+    inputs: dict[str, list],
+    uv: np.ndarray,
+    rgb: np.ndarray,
+    valid: np.ndarray,
+    size: int,
+    metadata: Mapping[str, str] | None = None,
 ) -> dict[str, np.ndarray]:
     """The fills' part of `graph_feed` (`fill_feed` on the default asset's layout, at the
-    side the graph's surface input declares)."""
+    side the graph's surface input declares, by the steps its metadata names)."""
     from handtex.surface_fill import default_surface_graph
 
     side = surface_side(inputs, size)
-    return fill_feed(inputs, uv, rgb, valid, size, lambda: default_surface_graph(side))
+    steps = graph_surface_steps(inputs, metadata)
+    return fill_feed(inputs, uv, rgb, valid, size, lambda: default_surface_graph(side), steps)
+
+
+def graph_surface_steps(
+    names: Iterable[str], metadata: Mapping[str, str] | None
+) -> SurfaceSteps | None:
+    """The `SurfaceSteps` of a graph declaring input `names` with `metadata`; None for a
+    graph without a surface input."""
+    surface = [n for n in SURFACE_INPUTS if n in set(names)]
+    return SurfaceSteps.of_graph(surface[0], metadata) if surface else None
 
 
 def completer_feed(
@@ -75,11 +96,14 @@ def completer_feed(
     valid: np.ndarray,
     size: int,
     surface: Callable[[], SurfaceGraph],
+    steps: SurfaceSteps | None = None,
 ) -> dict[str, np.ndarray]:
     """The feed of a completer declaring `names`: uv (B, L, 2), rgb (B, L, 3) in [0, 1],
     valid (B, L) bool, plus each fill it declares at texture side `size`. `surface` gives the
-    layout's `SurfaceGraph`, called only for a graph that takes a surface fill."""
-    return {**sample_feed(uv, rgb, valid), **fill_feed(names, uv, rgb, valid, size, surface)}
+    layout's `SurfaceGraph`, called only for a graph that takes a surface fill, and `steps`
+    how its fill is made (None: the defaults of its input's name)."""
+    fills = fill_feed(names, uv, rgb, valid, size, surface, steps)
+    return {**sample_feed(uv, rgb, valid), **fills}
 
 
 def merge_samples(
@@ -137,14 +161,17 @@ def fill_feed(
     valid: np.ndarray,
     size: int,
     surface: Callable[[], SurfaceGraph],
+    steps: SurfaceSteps | None = None,
 ) -> dict[str, np.ndarray]:
     """The fills' part of `completer_feed` (empty for a graph that declares none): the numpy
-    work, which the service does while the graph's first part runs (`handtex.runtime.models`)."""
+    work, which the service does while the graph's first part runs (`handtex.runtime.models`).
+    `steps`: how the surface fill is made (None: the defaults of its input's name)."""
     names = set(names)
     feed = {}
     if COMPLETER_FILL_INPUT in names:
         feed[COMPLETER_FILL_INPUT] = completer_fills(uv, rgb, valid, size)
-    for name, extension in SURFACE_INPUTS.items():
+    for name in SURFACE_INPUTS:
         if name in names:
-            feed[name] = surface_fills(uv, rgb, valid, surface(), extension)
+            made = steps or SurfaceSteps.of_graph(name)
+            feed[name] = surface_fills(uv, rgb, valid, surface(), made)
     return feed

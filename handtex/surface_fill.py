@@ -20,7 +20,10 @@ and extended by SURFACE_EXTENSION steps 16.35 (a scratch measure: `bench texture
 which zeroes the texels off the layout, 16.79). The residual completer's surface branch
 (`training.texture.completer`, `surface_fill`) takes it as its `surface_fill` input (extended:
 `surface_fill_extended`), on the
-texture's layout or on the head's half-resolution one (a quarter of the texels).
+texture's layout or on the head's half-resolution one (a quarter of the texels), by the
+averaging and extension steps the graph was trained on (`SurfaceSteps`: the committed graph
+takes 5 and 30: 5.7 ms a texture alone against 8.7 ms for the defaults, 3000 samples on
+this 2-core CPU; models/MODEL_CARD.md).
 
 Units: distances are in texel pitches (the median spacing of neighbouring texel centres on
 the rest surface), so they read like the UV fill's texel distances.
@@ -28,6 +31,9 @@ the rest surface), so they read like the UV fill's texel distances.
 
 from __future__ import annotations
 
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -46,9 +52,36 @@ SURFACE_SMOOTHING = 20
 SURFACE_EXTENSION = 50
 SURFACE_FILL_INPUT = "surface_fill"  # the ONNX input name of a completer's surface fill
 SURFACE_EXTENDED_INPUT = "surface_fill_extended"  # the same, extended (`extend`)
-# A completer's surface input names, each with the extension steps its fill takes: a graph
-# says by its input's name which fill it was trained on.
+# A completer's surface input names, each with the extension steps its fill takes unless the
+# graph says otherwise (`SurfaceSteps.of_graph`): a graph says by its input's name which fill
+# it was trained on.
 SURFACE_INPUTS = {SURFACE_FILL_INPUT: 0, SURFACE_EXTENDED_INPUT: SURFACE_EXTENSION}
+# The exported completer's metadata property holding its `CompleterConfig` as JSON
+# (`export.onnx_export.completer_metadata`), where a graph names its fill's steps.
+COMPLETER_CONFIG_KEY = "handtex.completer_config"
+
+
+@dataclass(frozen=True)
+class SurfaceSteps:
+    """How a completer's surface fill is made: `SurfaceGraph.nearest`'s averaging steps and
+    extension steps. They are the fill's cost in the service (numpy, beside the graph's first
+    part) as well as its quality, so a model may be trained on fewer than the defaults; it
+    must then be fed the same (`of_graph` reads them from the exported graph)."""
+
+    smoothing: int = SURFACE_SMOOTHING
+    extension: int = 0
+
+    @classmethod
+    def of_graph(cls, name: str, metadata: Mapping[str, str] | None = None) -> SurfaceSteps:
+        """The steps of a graph whose surface input is `name` (a key of SURFACE_INPUTS): those
+        its `CompleterConfig` in `metadata` names (`surface_smoothing`, and
+        `surface_extension` for the extended input), else the defaults a graph exported before
+        they were options was trained on."""
+        config = json.loads((metadata or {}).get(COMPLETER_CONFIG_KEY, "{}"))
+        extension = SURFACE_INPUTS[name]
+        if extension:
+            extension = int(config.get("surface_extension", extension))
+        return cls(int(config.get("surface_smoothing", SURFACE_SMOOTHING)), extension)
 
 
 class SurfaceGraph:
@@ -209,17 +242,16 @@ def _conjugate_gradients(a, b: np.ndarray, x: np.ndarray, steps: int) -> np.ndar
 
 
 def surface_fills(
-    uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray, graph: SurfaceGraph, extension: int = 0
+    uv: np.ndarray, rgb: np.ndarray, valid: np.ndarray, graph: SurfaceGraph, steps: SurfaceSteps
 ) -> np.ndarray:
     """(B, 4, T, T) `SurfaceGraph.nearest` of each row's valid samples' texel means, smoothed
-    by SURFACE_SMOOTHING steps and extended by `extension` steps: uv (B, L, 2), rgb (B, L,
-    3), valid (B, L) bool; what the service feeds a completer's surface input
-    (`SURFACE_INPUTS` gives each input's extension)."""
+    and extended by `steps`: uv (B, L, 2), rgb (B, L, 3), valid (B, L) bool; what the service
+    feeds a completer's surface input (`SurfaceSteps.of_graph` gives each graph's steps)."""
     from handtex.texture_fill import texel_means
 
     return np.stack(
         [
-            graph.nearest(*texel_means(u[v], c[v], graph.size), SURFACE_SMOOTHING, extension)
+            graph.nearest(*texel_means(u[v], c[v], graph.size), steps.smoothing, steps.extension)
             for u, c, v in zip(uv, rgb, valid, strict=True)
         ]
     )

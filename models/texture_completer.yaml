@@ -1,6 +1,7 @@
 stage: warmup
-seed: 2331
+seed: 2341
 init_from: models/texture_completer.pt
+distill_from: ''
 model:
   embed_exp: 6
   layers: 8
@@ -25,6 +26,8 @@ model:
   surface_size: 112
   surface_extend: true
   surface_blend: true
+  surface_smoothing: 5
+  surface_extension: 30
 data:
   train_seed: 0
   train_count: 1200
@@ -70,5 +73,6 @@ train:
   eval_every: 3000
   checkpoint_every: 200
   keep_checkpoints: 3
-  max_minutes: 60.0
+  max_minutes: 55.0
   train_only: surface,surface_gate,head,coarse,far
+  lambda_distill: 1.0

@@ -74,6 +74,7 @@ def test_committed_completer_matches_its_checkpoint_and_a_re_export(tmp_path):
         valid,
         224,
         lambda: default_surface_graph(model.config.surface_size),
+        model.surface_steps,
     )
     a = session(COMPLETER).run(None, feeds)[0]
     b = session(fresh["path"]).run(None, feeds)[0]
@@ -103,3 +104,16 @@ def test_committed_completer_is_served_merged_tokens():
     from handtex.onnx_format import TOKEN_SIDE_KEY
 
     assert read_metadata(COMPLETER)[TOKEN_SIDE_KEY] == "112"
+
+
+def test_committed_completer_is_fed_the_surface_fill_of_its_checkpoint():
+    # the service makes the surface fill by the steps the graph's metadata names; they must
+    # be the ones its weights were trained on (the checkpoint's config)
+    from handtex.completer_inputs import graph_surface_steps
+    from handtex.runtime.models import load_models
+    from training.stages.warmup import load_completer
+
+    model = load_completer(MODELS / "texture_completer.pt")
+    served = load_models(MODELS, threads=1).surface_steps
+    assert served is not None and served == model.surface_steps
+    assert graph_surface_steps(model.input_names, read_metadata(COMPLETER)) == served

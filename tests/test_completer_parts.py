@@ -339,3 +339,36 @@ def test_the_export_cli_refuses_a_negative_token_side():
     with pytest.raises(SystemExit):
         parse_args(["completer", "--out", "x", "--token-side", "-1"])
     assert parse_args(["completer", "--out", "x", "--token-side", "112"]).token_side == 112
+
+
+def test_a_graph_trained_on_fewer_surface_steps_is_fed_its_own(residual_folder, tmp_path):
+    import dataclasses
+
+    from bench.texture_real import open_completer
+    from handtex.runtime.pipeline import Pipeline
+    from handtex.surface_fill import SURFACE_EXTENDED_INPUT, SurfaceSteps
+    from handtex.texture_fill import texel_means
+
+    folder, model = residual_folder
+    assert load_models(folder).surface_steps == SurfaceSteps(20, 50)  # the defaults
+    cheap = _residual_completer()
+    cheap.config = dataclasses.replace(cheap.config, surface_smoothing=3, surface_extension=7)
+    for path in folder.glob("regressor.onnx"):
+        shutil.copy(path, tmp_path / path.name)
+    export_completer(cheap, tmp_path / COMPLETER_FILE)
+    models = load_models(tmp_path)
+    assert models.surface_steps == SurfaceSteps(3, 7)
+    rng = np.random.default_rng(5)
+    uv, rgb, valid = rng.random((1, 200, 2)), rng.random((1, 200, 3)), np.ones((1, 200), bool)
+    fill = models.completer_fills(uv, rgb, valid)[SURFACE_EXTENDED_INPUT]
+    graph = models.surface_graph
+    want = graph.nearest(*texel_means(uv[0], rgb[0], graph.size), 3, 7)
+    np.testing.assert_array_equal(fill[0], want)
+    # the texture is the torch model's on that same fill (the graph is fed what it learned)
+    feed = models.completer_inputs(uv, rgb, valid)
+    with torch.no_grad():
+        ref = cheap(*(torch.from_numpy(feed[n]) for n in cheap.input_names)).numpy()
+    np.testing.assert_allclose(models.complete(uv, rgb, valid), ref, atol=1e-4)
+    # a bench that swaps this graph into the service's models feeds it by its own steps
+    swapped = open_completer("cheap", tmp_path / COMPLETER_FILE, Pipeline(load_models(folder)), 1)
+    assert swapped.pipeline.models.surface_steps == SurfaceSteps(3, 7)

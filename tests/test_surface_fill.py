@@ -146,3 +146,63 @@ def test_the_extension_scales_colour_by_the_luminance_and_stays_in_range():
     np.testing.assert_allclose(
         graph.nearest(everything, colours, 20, 50)[:3].reshape(3, -1)[:, :8], colours.T, rtol=1e-6
     )
+
+
+def test_a_graph_is_fed_the_surface_fill_steps_it_was_trained_on():
+    import json
+
+    from export.onnx_export import completer_metadata
+    from handtex.completer_inputs import graph_surface_steps
+    from handtex.surface_fill import (
+        SURFACE_EXTENDED_INPUT,
+        SURFACE_EXTENSION,
+        SURFACE_SMOOTHING,
+        SurfaceSteps,
+    )
+    from training.texture.completer import CompleterConfig, TextureCompleter
+
+    # a graph exported before the steps were options: the defaults its input's name implies
+    assert SurfaceSteps.of_graph(SURFACE_EXTENDED_INPUT) == SurfaceSteps(
+        SURFACE_SMOOTHING, SURFACE_EXTENSION
+    )
+    old = {"handtex.completer_config": json.dumps({"surface_extend": True})}
+    assert SurfaceSteps.of_graph(SURFACE_FILL_INPUT, old) == SurfaceSteps(SURFACE_SMOOTHING, 0)
+    # a model trained on fewer steps names them in its exported metadata, and the graph's
+    # declared inputs with that metadata give the model's own steps back
+    for extend in (True, False):
+        config = CompleterConfig(
+            fill="nearest",
+            surface_fill=4,
+            surface_size=112,
+            surface_extend=extend,
+            surface_smoothing=5,
+            surface_extension=30,
+        )
+        model = TextureCompleter(config)
+        meta = completer_metadata(config)
+        assert graph_surface_steps(model.input_names, meta) == model.surface_steps
+        assert model.surface_steps == SurfaceSteps(5, 30 if extend else 0)
+    assert graph_surface_steps(("uv", "rgb", "valid", "fill"), meta) is None
+    assert TextureCompleter(CompleterConfig(fill="nearest")).surface_steps is None
+
+
+def test_the_feed_makes_the_surface_fill_by_the_steps_given():
+    from handtex.surface_fill import SURFACE_EXTENDED_INPUT, SurfaceSteps
+
+    graph = default_surface_graph(112)
+    rng = np.random.default_rng(4)
+    uv, rgb = rng.random((1, 300, 2)), rng.random((1, 300, 3))
+    valid = np.ones((1, 300), bool)
+    names = completer_input_names(True, SURFACE_EXTENDED_INPUT)
+    fills = {
+        steps: completer_feed(names, uv, rgb, valid, 224, lambda: graph, steps)[
+            SURFACE_EXTENDED_INPUT
+        ]
+        for steps in (None, SurfaceSteps(20, 50), SurfaceSteps(5, 30))
+    }
+    np.testing.assert_array_equal(fills[None], fills[SurfaceSteps(20, 50)])
+    assert not np.array_equal(fills[SurfaceSteps(5, 30)], fills[None])
+    from handtex.texture_fill import texel_means
+
+    want = graph.nearest(*texel_means(uv[0], rgb[0], 112), 5, 30)
+    np.testing.assert_array_equal(fills[SurfaceSteps(5, 30)][0], want)

@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from handtex.assets import HandAsset, load_asset
-from handtex.completer_inputs import fill_feed, surface_side, token_feed
+from handtex.completer_inputs import fill_feed, graph_surface_steps, surface_side, token_feed
 from handtex.files import file_sha256
 from handtex.onnx_format import (
     COMPLETER_PART_MODEL,
@@ -50,7 +50,7 @@ from handtex.onnx_format import (
     WHOLE_SHA256_KEY,
     completer_part_name,
 )
-from handtex.surface_fill import SurfaceGraph
+from handtex.surface_fill import SurfaceGraph, SurfaceSteps
 
 log = logging.getLogger(__name__)
 
@@ -556,6 +556,9 @@ class Models:
     # The layout side the graph's transformer reads the samples merged at (its
     # `handtex.token_side`; 0: every sample its own token; `handtex.completer_inputs`).
     token_side: int = 0
+    # How the graph's surface fill is made, as it was trained (`graph_surface_steps`); None:
+    # a graph without a surface input.
+    surface_steps: SurfaceSteps | None = None
     warmup_ms: dict[str, float] = field(default_factory=dict)
     # What `Pipeline.slot` counts and the sessions of `spinning="alone"` read.
     traffic: Traffic = field(default_factory=Traffic)
@@ -630,6 +633,7 @@ class Models:
             valid,
             self.texture_size,
             lambda: self.surface_graph,
+            self.surface_steps,
         )
 
     def completer_inputs(
@@ -713,6 +717,17 @@ class Models:
             "spinning": self.spinning,
             "warmup_ms": {k: round(v, 1) for k, v in self.warmup_ms.items()},
         }
+
+
+def completer_feeding(file: ModelFile) -> dict:
+    """How the service feeds the completer graph `file`, from its metadata, as `Models`
+    fields: `token_side` (`TOKEN_SIDE_KEY`) and `surface_steps` (`graph_surface_steps`). A
+    caller that swaps the completer of a `Models` must swap these with it."""
+    token_side = file.metadata.get(TOKEN_SIDE_KEY, "0")
+    if not token_side.isdigit():
+        raise ModelError(f"{file.path}: {TOKEN_SIDE_KEY} is {token_side!r}, not a side >= 0")
+    steps = graph_surface_steps(file.inputs, file.metadata)
+    return {"token_side": int(token_side), "surface_steps": steps}
 
 
 def load_models(
@@ -801,9 +816,6 @@ def load_models(
         lacking = sorted(set(KEYPOINT_OUTPUTS) - set(kp_file.outputs))
         if lacking:
             raise ModelError(f"{kp_path}: no {', '.join(lacking)} outputs; re-export it")
-    token_side = com.metadata.get(TOKEN_SIDE_KEY, "0")
-    if not token_side.isdigit():
-        raise ModelError(f"{com.path}: {TOKEN_SIDE_KEY} is {token_side!r}, not a side >= 0")
     parts = load_completer_parts(com, threads, cache_dir, spins)
     if parts is None:
         com_sess = with_spinning_twin(
@@ -825,7 +837,7 @@ def load_models(
         keypoint_session=kp_sess,
         keypoint_file=kp_file,
         completer_parts=parts,
-        token_side=int(token_side),
+        **completer_feeding(com),
         traffic=traffic,
         spinning=spinning,
     )

@@ -57,6 +57,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from handtex.surface_fill import SURFACE_EXTENSION, SURFACE_SMOOTHING, SurfaceSteps
 from training.texture.fill import colour_stats, pull_push, splat
 from training.texture.fourier import FourierFeatures
 
@@ -141,6 +142,8 @@ class CompleterConfig:
     surface_size: int = TEXTURE_SIZE
     surface_extend: bool = False
     surface_blend: bool = False
+    surface_smoothing: int = SURFACE_SMOOTHING
+    surface_extension: int = SURFACE_EXTENSION
 
     @property
     def width(self) -> int:
@@ -390,18 +393,28 @@ class TextureCompleter(nn.Module):
             return None
         return SURFACE_EXTENDED_INPUT if self.config.surface_extend else SURFACE_FILL_INPUT
 
+    @property
+    def surface_steps(self) -> SurfaceSteps | None:
+        """How the surface branch's input is made (`surface_smoothing`, and
+        `surface_extension` when extended); None without a branch."""
+        cfg = self.config
+        if not cfg.surface_fill:
+            return None
+        extension = cfg.surface_extension if cfg.surface_extend else 0
+        return SurfaceSteps(cfg.surface_smoothing, extension)
+
     def surface_of(self, uv: Tensor, rgb: Tensor, valid: Tensor) -> Tensor:
         """The surface branch's input (B, 4, S, S) of the samples, S = `surface_size`, in
-        numpy on the default asset's layout (`handtex.surface_fill`): no gradient flows
-        through it."""
-        from handtex.surface_fill import SURFACE_INPUTS, default_surface_graph, surface_fills
+        numpy on the default asset's layout (`handtex.surface_fill`, by `surface_steps`): no
+        gradient flows through it."""
+        from handtex.surface_fill import default_surface_graph, surface_fills
 
         fill = surface_fills(
             uv.detach().cpu().numpy(),
             rgb.detach().cpu().numpy(),
             valid.detach().cpu().numpy().astype(bool),
             default_surface_graph(self.config.surface_size),
-            SURFACE_INPUTS[self.surface_input],
+            self.surface_steps,
         )
         return torch.from_numpy(fill).to(device=rgb.device, dtype=rgb.dtype)
 
