@@ -364,7 +364,8 @@ def run(args: argparse.Namespace) -> int:
         "runs the exported parts with the fills on a helper thread (the service's way; both "
         "on HandTex's non-spinning sessions); every row feeds each sample as a token, where "
         "the service merges them per texel when the graph's handtex.token_side says so (the "
-        "committed graph: 112, about 800 tokens from 4000 samples; "
+        "committed graph: 112, a median of 1345 tokens from the 3000 samples /reconstruct "
+        "gives it on the dev photos; "
         "bench/results/completer_parts.md)",
         "regressor-hamer-h: random weights, torch eager only, B = 1; ONNX export skipped "
         "(~670M params needs external data and minutes to export)",
