@@ -76,12 +76,19 @@ class SurfaceSteps:
         """The steps of a graph whose surface input is `name` (a key of SURFACE_INPUTS): those
         its `CompleterConfig` in `metadata` names (`surface_smoothing`, and
         `surface_extension` for the extended input), else the defaults a graph exported before
-        they were options was trained on."""
+        they were options was trained on. Raises ValueError for a config that is not a JSON
+        object or steps that are not counts >= 0."""
         config = json.loads((metadata or {}).get(COMPLETER_CONFIG_KEY, "{}"))
+        if not isinstance(config, dict):
+            raise ValueError(f"{COMPLETER_CONFIG_KEY} is not a JSON object")
         extension = SURFACE_INPUTS[name]
         if extension:
-            extension = int(config.get("surface_extension", extension))
-        return cls(int(config.get("surface_smoothing", SURFACE_SMOOTHING)), extension)
+            extension = config.get("surface_extension", extension)
+        steps = cls(config.get("surface_smoothing", SURFACE_SMOOTHING), extension)
+        for value in (steps.smoothing, steps.extension):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"surface fill steps must be counts >= 0, got {value!r}")
+        return steps
 
 
 class SurfaceGraph:

@@ -372,3 +372,18 @@ def test_a_graph_trained_on_fewer_surface_steps_is_fed_its_own(residual_folder, 
     # a bench that swaps this graph into the service's models feeds it by its own steps
     swapped = open_completer("cheap", tmp_path / COMPLETER_FILE, Pipeline(load_models(folder)), 1)
     assert swapped.pipeline.models.surface_steps == SurfaceSteps(3, 7)
+
+
+def test_a_completer_graph_naming_bad_steps_does_not_load(residual_folder, tmp_path):
+    from handtex.runtime.models import ModelError
+
+    folder, _ = residual_folder
+    for path in folder.glob("*.onnx"):
+        shutil.copy(path, tmp_path / path.name)
+    graph = onnx.load(str(tmp_path / COMPLETER_FILE))
+    for prop in graph.metadata_props:
+        if prop.key == "handtex.completer_config":
+            prop.value = '{"surface_smoothing": "many"}'
+    onnx.save_model(graph, str(tmp_path / COMPLETER_FILE))
+    with pytest.raises(ModelError, match="surface fill's steps"):
+        load_models(tmp_path)

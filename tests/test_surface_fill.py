@@ -206,3 +206,11 @@ def test_the_feed_makes_the_surface_fill_by_the_steps_given():
 
     want = graph.nearest(*texel_means(uv[0], rgb[0], 112), 5, 30)
     np.testing.assert_array_equal(fills[SurfaceSteps(5, 30)][0], want)
+
+
+def test_a_graph_naming_bad_steps_is_refused_with_a_reason():
+    from handtex.surface_fill import SURFACE_EXTENDED_INPUT, SurfaceSteps
+
+    for config in ("[1, 2]", "not json", '{"surface_smoothing": -1}', '{"surface_extension": 2.5}'):
+        with pytest.raises(ValueError):
+            SurfaceSteps.of_graph(SURFACE_EXTENDED_INPUT, {"handtex.completer_config": config})

@@ -726,7 +726,10 @@ def completer_feeding(file: ModelFile) -> dict:
     token_side = file.metadata.get(TOKEN_SIDE_KEY, "0")
     if not token_side.isdigit():
         raise ModelError(f"{file.path}: {TOKEN_SIDE_KEY} is {token_side!r}, not a side >= 0")
-    steps = graph_surface_steps(file.inputs, file.metadata)
+    try:
+        steps = graph_surface_steps(file.inputs, file.metadata)
+    except ValueError as err:  # json's decode error is a ValueError too
+        raise ModelError(f"{file.path}: its surface fill's steps: {err}; {EXPORT_HINT}") from err
     return {"token_side": int(token_side), "surface_steps": steps}
 
 
