@@ -179,6 +179,11 @@ def test_unknown_top_level_keys_and_stages_are_refused():
         (lambda c: c["finetune"].update(device="cuda:1"), "finetune.device", "CUDA_VISIBLE"),
         (lambda c: c["finetune"]["data"].update(source="webdataset"), "finetune.data.source", ""),
         (lambda c: c["warmup"]["model"].update(heads=5), "warmup.model", "heads=5"),
+        (
+            lambda c: c["warmup"]["model"].update(surface_extension=-5),
+            "warmup.model",
+            "surface_extension",
+        ),
         (lambda c: c["warmup"]["data"].update(engine_preset="+nope"), "warmup.data", "+nope"),
     ],
 )
