@@ -69,13 +69,19 @@ def pad_conv_channels(model: onnx.ModelProto, multiple: int = 8) -> int:
     """Pad the input of every ungrouped Conv whose weight is an initializer and whose input
     channel count C is above `multiple` and not a multiple of it: a `Pad` of zero channels
     on the input and zero weights for them, in place. Returns the number of convs padded."""
+    from collections import Counter
+
     import numpy as np
     from onnx import helper, numpy_helper
 
     inits = {i.name: i for i in model.graph.initializer}
+    # a weight another node also reads stays as it is (padding it would break that reader)
+    readers = Counter(name for n in model.graph.node for name in n.input)
     nodes, padded = [], 0
     for node in model.graph.node:
         weight = inits.get(node.input[1]) if node.op_type == "Conv" else None
+        if weight is not None and readers[weight.name] > 1:
+            weight = None
         group = next((a.i for a in node.attribute if a.name == "group"), 1)
         if weight is not None and group == 1:
             w = numpy_helper.to_array(weight)

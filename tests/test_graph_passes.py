@@ -108,3 +108,8 @@ def test_conv_channels_are_padded_to_a_multiple_of_8_with_the_same_output():
     # grouped convs and narrow inputs are left alone
     assert pad_conv_channels(_conv_model([12, 12], group=3)) == 0
     assert pad_conv_channels(_conv_model([5, 16])) == 0
+    # a weight two convs read is left as it is (padding it would break the other)
+    shared = _conv_model([12, 12, 12])
+    second = shared.graph.node[1]
+    second.input[1] = shared.graph.node[0].input[1]
+    assert pad_conv_channels(shared) == 0
