@@ -43,6 +43,7 @@ from torch import nn
 
 from handtex.camera import CROP_SIZE, FOCAL_LENGTH, IMAGENET_MEAN, IMAGENET_STD
 from handtex.onnx_format import (
+    COMPLETER_CONFIG_KEY,
     COMPLETER_PART_MODEL,
     COMPLETER_PARTS,
     ONNX_OPSET,
@@ -160,7 +161,7 @@ def completer_metadata(config, asset=None, prov: dict | None = None) -> dict[str
         "handtex.focal_length": repr(float(FOCAL_LENGTH)),
         "handtex.imagenet_mean": json.dumps(list(IMAGENET_MEAN)),
         "handtex.imagenet_std": json.dumps(list(IMAGENET_STD)),
-        "handtex.completer_config": json.dumps(to_dict(config), sort_keys=True),
+        COMPLETER_CONFIG_KEY: json.dumps(to_dict(config), sort_keys=True),
     }
     return {**meta, **_common_metadata(prov)}
 

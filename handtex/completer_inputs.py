@@ -85,7 +85,8 @@ def graph_surface_steps(
 ) -> SurfaceSteps | None:
     """The `SurfaceSteps` of a graph declaring input `names` with `metadata`; None for a
     graph without a surface input."""
-    surface = [n for n in SURFACE_INPUTS if n in set(names)]
+    names = set(names)
+    surface = [n for n in SURFACE_INPUTS if n in names]
     return SurfaceSteps.of_graph(surface[0], metadata) if surface else None
 
 

@@ -53,3 +53,7 @@ def completer_part_name(completer_file: str, part: str) -> str:
 # for the weights it carries (`python -m export completer --token-side S`), so a graph that
 # was never measured that way is fed as it was trained.
 TOKEN_SIDE_KEY = "handtex.token_side"
+
+# The completer graph's `CompleterConfig` as JSON (`export.onnx_export.completer_metadata`),
+# where a graph also names its surface fill's steps (`handtex.surface_fill.SurfaceSteps`).
+COMPLETER_CONFIG_KEY = "handtex.completer_config"

@@ -38,6 +38,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from handtex.onnx_format import COMPLETER_CONFIG_KEY
+
 SURFACE_NEIGHBOURS = 8  # graph edges per texel (symmetrised): enough to span seams
 # Averaging steps over the graph after the nearest fill (given texels held): they smooth the
 # nearest fill's polygon edges along the surface. On 40 renders of seed 2323 (the UV-cell
@@ -56,9 +58,6 @@ SURFACE_EXTENDED_INPUT = "surface_fill_extended"  # the same, extended (`extend`
 # graph says otherwise (`SurfaceSteps.of_graph`): a graph says by its input's name which fill
 # it was trained on.
 SURFACE_INPUTS = {SURFACE_FILL_INPUT: 0, SURFACE_EXTENDED_INPUT: SURFACE_EXTENSION}
-# The exported completer's metadata property holding its `CompleterConfig` as JSON
-# (`export.onnx_export.completer_metadata`), where a graph names its fill's steps.
-COMPLETER_CONFIG_KEY = "handtex.completer_config"
 
 
 @dataclass(frozen=True)
@@ -70,6 +69,11 @@ class SurfaceSteps:
 
     smoothing: int = SURFACE_SMOOTHING
     extension: int = 0
+
+    def __post_init__(self) -> None:
+        for value in (self.smoothing, self.extension):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"surface fill steps must be counts >= 0, got {value!r}")
 
     @classmethod
     def of_graph(cls, name: str, metadata: Mapping[str, str] | None = None) -> SurfaceSteps:
@@ -84,11 +88,7 @@ class SurfaceSteps:
         extension = SURFACE_INPUTS[name]
         if extension:
             extension = config.get("surface_extension", extension)
-        steps = cls(config.get("surface_smoothing", SURFACE_SMOOTHING), extension)
-        for value in (steps.smoothing, steps.extension):
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-                raise ValueError(f"surface fill steps must be counts >= 0, got {value!r}")
-        return steps
+        return cls(config.get("surface_smoothing", SURFACE_SMOOTHING), extension)
 
 
 class SurfaceGraph:

@@ -321,10 +321,10 @@ class TextureCompleter(nn.Module):
             raise ValueError("surface_blend needs a surface branch (surface_fill > 0)")
         if cfg.surface_size not in (TEXTURE_SIZE, TEXTURE_SIZE // 2):
             raise ValueError(f"surface_size must be {TEXTURE_SIZE} or {TEXTURE_SIZE // 2}")
-        for name in ("surface_smoothing", "surface_extension"):
-            steps = getattr(cfg, name)
-            if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
-                raise ValueError(f"{name} must be a count of steps >= 0, got {steps!r}")
+        try:
+            SurfaceSteps(cfg.surface_smoothing, cfg.surface_extension)
+        except ValueError as err:
+            raise ValueError(f"surface_smoothing, surface_extension: {err}") from err
         if cfg.query_init == "fourier":
             self._fourier_query_init()
         elif cfg.query_init != "random":
