@@ -7,10 +7,18 @@ axis `a` (joint -> child joint, or fingertip for the last joint), the flexion ax
 `a x n` that turns the bone towards the palm normal n (+y), and the abduction axis
 n. Flexion > 0 curls towards the palm. Limits are typical active ranges of motion
 (degrees), widened a little: a prior, not a biomechanical model.
+
+Angles are zero at the asset's rest pose. The embedded hand's rest pose is curled (its PIPs
+bend 7-12 degrees against their proximal bones, the thumb's IP 13 degrees sideways:
+`rest_angles`), so ranges about 0 are ranges about that curl, and a straight finger lies
+outside them. `PosePrior.from_asset(asset, neutral="straight")` holds the ranges about the
+straight finger instead, and centres its open hand there. The default, "rest", is the prior
+every committed model was trained with (bench/results/fit.md, eleventh session).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,6 +28,7 @@ from handtex.assets import HandAsset
 from handtex.skeleton import FINGERTIP_ORDER, MANO_JOINT_NAMES, MANO_PARENTS, NUM_BETAS
 
 PALM_NORMAL = np.array([0.0, 1.0, 0.0])  # the asset frame's palm direction (right hand)
+NEUTRALS = ("rest", "straight")  # what the joint ranges are about (`PosePrior.from_asset`)
 
 # (flexion, abduction, twist) ranges in degrees per joint level; the thumb has its own.
 FINGER_LIMITS = {
@@ -75,6 +84,27 @@ def anatomical_frames(asset: HandAsset) -> np.ndarray:
     return np.asarray(frames)
 
 
+def rest_angles(asset: HandAsset, prior: PosePrior) -> np.ndarray:
+    """(15, 3) radians, MANO order of joints 1..15: the anatomical (flexion, abduction) of
+    each joint in the asset's rest pose, measured as the bend of its bone against its
+    parent bone (wrist -> MCP for a finger's MCP joint); twist 0. The thumb's CMC gets 0:
+    its parent bone (wrist -> CMC) is no straight neutral for the thumb's metacarpal.
+    Posing a hand at `-rest_angles` (the prior's angles) makes each bone continue its
+    parent's: a straight finger.
+
+    Args:
+        prior: any prior of the asset (only its joint bases are used).
+    """
+    joints = asset.joints.astype(np.float64)
+    parent_bones = joints[1:] - joints[list(MANO_PARENTS[1:])]
+    parent_bones /= np.linalg.norm(parent_bones, axis=-1, keepdims=True)
+    out = np.zeros((15, 3))
+    # minus the (flexion, abduction) that turn each rest bone onto its parent bone
+    out[:, :2] = -prior.bone_direction_angles(parent_bones)
+    out[MANO_JOINT_NAMES.index("thumb1") - 1] = 0.0
+    return out
+
+
 def _stack3(*entries: np.ndarray) -> np.ndarray:
     """Nine (...) arrays, row-major -> (..., 3, 3)."""
     return np.stack(entries, axis=-1).reshape(*entries[0].shape, 3, 3)
@@ -86,17 +116,28 @@ class PosePrior:
 
     Modes: `uniform` (independent angles inside the limits, DIP coupled to PIP),
     `grasp` (one closure per finger with noise, the thumb opposing), `open`
-    (near-flat with noise). `mode_probs` mixes them.
+    (near the neutral, with noise). `mode_probs` mixes them. `neutral` (15, 3) radians:
+    the pose the limits are ranges about and the open hand's centre, in the prior's angles
+    (zero at the asset's rest pose; `from_asset`'s `neutral`).
     """
 
     frames: np.ndarray
     limits: np.ndarray  # (15, 3, 2) radians
     mode_probs: tuple[float, float, float] = (0.4, 0.4, 0.2)
+    neutral: np.ndarray | None = None  # None: the rest pose (zeros)
 
     @classmethod
-    def from_asset(cls, asset: HandAsset, **kw) -> PosePrior:
-        lim = np.stack([joint_limits(MANO_JOINT_NAMES[j]) for j in range(1, 16)])
-        return cls(anatomical_frames(asset), np.deg2rad(lim), **kw)
+    def from_asset(cls, asset: HandAsset, neutral: str = "rest", **kw) -> PosePrior:
+        """The prior of `asset`. neutral: "rest" (the ranges about the asset's rest pose) or
+        "straight" (about the straight finger: `rest_angles`, module docstring)."""
+        if neutral not in NEUTRALS:
+            raise ValueError(f"neutral: expected one of {NEUTRALS}, got {neutral!r}")
+        lim = np.deg2rad(np.stack([joint_limits(MANO_JOINT_NAMES[j]) for j in range(1, 16)]))
+        prior = cls(anatomical_frames(asset), lim, **kw)
+        if neutral == "rest":
+            return prior
+        centre = -rest_angles(asset, prior)
+        return dataclasses.replace(prior, limits=lim + centre[..., None], neutral=centre)
 
     def angles_to_rotmats(self, angles: np.ndarray) -> np.ndarray:
         """Anatomical angles (..., 15, 3) (flex, abd, twist, radians) -> rotations (..., 15, 3, 3).
@@ -180,7 +221,12 @@ class PosePrior:
             ang += rng.normal(0, 0.06, ang.shape)
         else:  # open hand
             ang = rng.normal(0, 0.08, (15, 3))
-            ang[:, 1] += rng.uniform(-0.5, 0.5) * hi[:, 1]  # spread together
+            spread = rng.uniform(-0.5, 0.5)  # spread together, by the abduction ranges
+            if self.neutral is None:
+                ang[:, 1] += spread * hi[:, 1]
+            else:
+                ang += self.neutral
+                ang[:, 1] += spread * (hi[:, 1] - self.neutral[:, 1])
         return np.clip(ang, lo, hi)
 
     def sample(self, rng: np.random.Generator) -> np.ndarray:

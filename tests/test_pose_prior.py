@@ -68,3 +68,61 @@ def test_angles_to_rotmats_composes_twist_abduction_flexion_and_inverts():
     no_twist[..., 2] = 0.0
     bones = np.einsum("bjrc,jc->bjr", prior.angles_to_rotmats(no_twist), -prior.bases[:, :, 2])
     np.testing.assert_allclose(prior.bone_direction_angles(bones), no_twist[..., :2], atol=1e-10)
+
+
+def _bend_degrees(keypoints: np.ndarray, chain: list[int]) -> np.ndarray:
+    """Angles (degrees) between consecutive bones along a chain of keypoint ids."""
+    bones = np.diff(keypoints[chain], axis=0)
+    bones /= np.linalg.norm(bones, axis=-1, keepdims=True)
+    return np.degrees(np.arccos(np.clip((bones[:-1] * bones[1:]).sum(-1), -1.0, 1.0)))
+
+
+def test_the_straight_neutral_straightens_the_curled_rest_pose():
+    from handtex.hand_layer import forward
+
+    asset = load_asset()
+    rest = PosePrior.from_asset(asset)
+    straight = PosePrior.from_asset(asset, neutral="straight")
+    fingers = [[0, 5, 6, 7, 8], [0, 9, 10, 11, 12], [0, 13, 14, 15, 16], [0, 17, 18, 19, 20]]
+    thumb = [2, 3, 4]  # the thumb's MCP, IP and tip (its CMC keeps the rest pose)
+    flat = forward(asset, np.eye(3), np.tile(np.eye(3), (15, 1, 1)), np.zeros(10), skin=False)
+    posed = forward(
+        asset,
+        np.eye(3),
+        straight.angles_to_rotmats(straight.neutral),
+        np.zeros(10),
+        skin=False,
+    )
+    # The asset's rest fingers are curled by several degrees at some joint; the neutral
+    # makes every bone continue its parent's.
+    assert max(_bend_degrees(flat.keypoints, c).max() for c in fingers) > 5.0
+    assert _bend_degrees(flat.keypoints, thumb).max() > 5.0
+    for chain in [*fingers, thumb]:
+        np.testing.assert_allclose(_bend_degrees(posed.keypoints, chain), 0.0, atol=1e-3)
+    # The ranges move with the neutral, which lies inside them; the rest prior is unmoved.
+    assert rest.neutral is None
+    np.testing.assert_allclose(
+        straight.limits - straight.neutral[..., None], rest.limits, atol=1e-12
+    )
+    lo, hi = straight.limits[..., 0], straight.limits[..., 1]
+    assert (straight.neutral >= lo).all() and (straight.neutral <= hi).all()
+
+
+def test_the_straight_prior_samples_inside_its_limits_and_opens_about_the_neutral():
+    asset = load_asset()
+    straight = PosePrior.from_asset(asset, neutral="straight", mode_probs=(0.0, 0.0, 1.0))
+    rng = np.random.default_rng(3)
+    angles = np.stack([straight.sample_angles(rng) for _ in range(300)])
+    lo, hi = straight.limits[..., 0], straight.limits[..., 1]
+    assert (angles >= lo - 1e-12).all() and (angles <= hi + 1e-12).all()
+    # Open hands: the flexions scatter about the straight finger, not the curled rest.
+    np.testing.assert_allclose(
+        np.median(angles[..., 0], 0), straight.neutral[:, 0], atol=np.deg2rad(3)
+    )
+
+
+def test_an_unknown_neutral_is_refused_with_the_choices():
+    import pytest
+
+    with pytest.raises(ValueError, match="rest.*straight"):
+        PosePrior.from_asset(load_asset(), neutral="relaxed")

@@ -104,6 +104,9 @@ class SynthConfig:
             and mask stay as drawn).
         pose_mode_probs: the pose prior's mix of (uniform in the joint limits, grasp, open
             hand); None keeps `PosePrior`'s own.
+        pose_neutral: what the prior's joint ranges are about and its open hand's centre:
+            "rest" (the asset's curled rest pose, every committed model's data) or
+            "straight" (the straight finger; `handtex.pose_prior`).
         skin_corner_cases: overrides of `skin.CORNER_CASE_RATES` (gloves, tattoos, paint...).
         photo_like_backgrounds: share of procedural rooms, desks and outdoor scenes
             (`background.photo_like`) among the backgrounds.
@@ -134,6 +137,7 @@ class SynthConfig:
     forearm: bool = True
     seam_fill: bool = True
     pose_mode_probs: tuple[float, float, float] | None = (0.0, 0.6, 0.4)
+    pose_neutral: str = "rest"
     skin_corner_cases: dict[str, float] | None = field(
         default_factory=lambda: {"glove": 0.015, "tattoo": 0.015, "paint": 0.01}
     )
@@ -224,7 +228,7 @@ class SyntheticHands:
         self.layer = HandLayer(self.asset)
         self.faces = self.layer.faces
         self.neighbours = edge_neighbours(self.faces)
-        self.prior = PosePrior.from_asset(self.asset)
+        self.prior = PosePrior.from_asset(self.asset, neutral=self.config.pose_neutral)
         if self.config.pose_mode_probs is not None:
             self.prior = dataclasses.replace(self.prior, mode_probs=self.config.pose_mode_probs)
         self.skin = SkinTextureModel(self.asset, self.config.skin_corner_cases)

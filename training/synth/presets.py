@@ -69,6 +69,9 @@ VARIANTS: dict[str, dict] = {
     "+held_objects": {**PRESETS[ABLATION[-1]], "held_object_prob": 0.25},
     # Every hand with one.
     "+held_objects_all": {**PRESETS[ABLATION[-1]], "held_object_prob": 1.0},
+    # The pose prior's ranges about the straight finger, not the asset's curled rest pose
+    # (handtex.pose_prior): open hands straight, fingers that may hyperextend a little.
+    "+straight_fingers": {**PRESETS[ABLATION[-1]], "pose_neutral": "straight"},
     # Every hand holding one, none in front.
     "+held_objects_grasp": {
         **PRESETS[ABLATION[-1]],
