@@ -76,6 +76,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--render-seed", type=int, default=RENDER_SEED, help="engine seed of the scored renders"
     )
     parser.add_argument(
+        "--render-preset",
+        default=None,
+        help="engine preset of the scored renders (training.synth.presets, e.g. "
+        "+straight_fingers); default: the engine's default configuration",
+    )
+    parser.add_argument(
         "--real-root",
         type=Path,
         default=None,
@@ -119,9 +125,13 @@ def run(args: argparse.Namespace) -> int:
     from handtex.fit import HandFitter
     from handtex.hand_layer import forward
     from handtex.pose_metrics import pa_mpjpe
+    from handtex.pose_prior import PosePrior
 
     asset = load_asset()
     fitter = HandFitter(asset)
+    # The held-out hands come from the engine's prior (its default neutral), whatever the
+    # fit's bounds are about.
+    held_out_prior = PosePrior.from_asset(asset)
     pipeline = None
     if args.start == "keypoint_regressor":  # the service's own start, through its pipeline
         from handtex.runtime.models import load_models
@@ -150,7 +160,7 @@ def run(args: argparse.Namespace) -> int:
         return float(np.linalg.norm(kp[12] - kp[0]))  # wrist to middle fingertip
 
     for _ in tqdm(range(args.count), desc="fit"):
-        verts, kp, kp2d = held_out_hand(rng, asset, fitter.prior, k)
+        verts, kp, kp2d = held_out_hand(rng, asset, held_out_prior, k)
         box = float(np.ptp(kp2d, axis=0).max())
         noise = rng.normal(0.0, args.sigma_2d * box, (21, 2))
         wild = rng.random(21) < args.outliers
@@ -337,7 +347,13 @@ def score_renders(args: argparse.Namespace, models) -> dict:
     def pa(a: np.ndarray, b: np.ndarray) -> float:
         return float(1000.0 * pa_mpjpe(a[None], b[None])[0])
 
-    for r in tqdm(full_renders(args.render_seed, args.renders), total=args.renders, desc="renders"):
+    config = None
+    if args.render_preset is not None:
+        from training.synth.presets import preset
+
+        config = preset(args.render_preset, count=args.renders)
+    renders = full_renders(args.render_seed, args.renders, config)
+    for r in tqdm(renders, total=args.renders, desc="renders"):
         size = (r.image.shape[1], r.image.shape[0])
         hand = service.find_hands(r.image, r.box)[0]
         side = hand.side
@@ -365,6 +381,7 @@ def score_renders(args: argparse.Namespace, models) -> dict:
     out = {
         "renders": args.renders,
         "seed": args.render_seed,
+        "preset": args.render_preset or "default",
         "pa_mpjpe_mm": {k: _stats(np.asarray(v)) for k, v in err.items() if v},
         "handedness_accuracy": round(float(np.mean(sides_ok)), 4),
         "fit_ms": _stats(np.asarray(fit_ms)),
@@ -390,7 +407,8 @@ def renders_markdown(r: dict) -> list[str]:
         "",
         f"## Realistic renders end to end (`--renders {r['renders']}`, engine seed {r['seed']})",
         "",
-        "Full synthetic photos of the engine's default configuration, every other one mirrored "
+        f"Full synthetic photos of the engine's {r.get('preset', 'default')} configuration, "
+        "every other one mirrored "
         "into a left hand, through the service's front end (given the true keypoints' box, "
         f"side from the landmark network: right {r['handedness_accuracy']:.1%} of the time) "
         "and fit. PA-MPJPE against the render's 3D keypoints (our asset's joint definitions); "

@@ -120,6 +120,13 @@ class FitSettings:
     (over its 5 mm bar; 4.92 at 4, 4.77 at 3). Issue 24's notes, bench/results/fit.md.
     The joint bounds are the prior's limits: widening them by 5 or 10 degrees changed the
     renders' PCK@0.10 by +0.002 / +0.001 (not taken).
+    pose_neutral: what the bounds are ranges about, `PosePrior.from_asset`'s neutral ("rest",
+    the asset's curled rest pose, or "straight"); the prior's ridge stays centred on the rest
+    pose either way. Why "straight" (was "rest"): about the rest pose, a straight index
+    finger, ring finger or thumb was out of the fit's reach. The straight bounds are lower in
+    3D on renders of either prior; with the corrections learned on straight-finger renders
+    (the renders MediaPipe reads most like photos) bench real's mesh PCK@0.10 is 0.882
+    against 0.871 (bench/results/fit.md, eleventh session).
     """
 
     sigma_2d: float = 0.01
@@ -133,6 +140,7 @@ class FitSettings:
     tolerance: float = 1e-3
     initial_damping: float = 3e-2
     fd_step: float = 1e-6
+    pose_neutral: str = "straight"
 
 
 @dataclass
@@ -286,7 +294,7 @@ class HandFitter:
             else np.asarray(definition_offsets, np.float64).reshape(21, 3)
         )
         self.bone_frames = keypoint_bone_frames(asset.parents)
-        self.prior = PosePrior.from_asset(asset)
+        self.prior = PosePrior.from_asset(asset, neutral=self.settings.pose_neutral)
         # The analytic Jacobian where it is exact (no pose correctives, each keypoint on one
         # bone: `handtex.fit_jacobian`), else forward differences.
         frames = keypoint_frames(asset, self.bone_frames)

@@ -175,3 +175,32 @@ def test_hand_keypoints_2d_of_a_fits_parameters_are_its_keypoints(fitter, side):
     np.testing.assert_allclose(
         hand_keypoints_2d(fitter.asset, fit.params, K, side), fit.keypoints_2d, atol=1e-9
     )
+
+
+def test_bounds_about_the_straight_finger_reach_a_straight_hand_that_the_rest_bounds_do_not(
+    asset,
+):
+    rest = HandFitter(asset, FitSettings(pose_neutral="rest"))
+    straight = HandFitter(asset)  # the default
+    np.testing.assert_allclose(straight.lower[6:51], straight.prior.limits[..., 0].reshape(-1))
+    # A flat, straight hand (every finger bone continues its parent's) seen from the front.
+    hp = straight.prior.angles_to_rotmats(straight.prior.neutral)
+    go = axis_angle_to_matrix(np.array([np.pi / 2, 0.0, 0.0]))
+    out = forward(asset, go, hp, np.zeros(10))
+    t = np.array([0.0, 0.0, 3.5])
+    kp2d = project(out.keypoints + t, K)
+    world = out.keypoints - out.keypoints.mean(0)
+    errors = {}
+    for name, f in (("rest", rest), ("straight", straight)):
+        res = f.fit(kp2d, K, world=world)
+        errors[name] = 1000.0 * float(pa_mpjpe(res.keypoints[None], out.keypoints[None])[0])
+    # The rest bounds hold the index PIP 7 degrees short of straight (and the ring finger
+    # and the thumb's IP sideways); the straight bounds let the fit reach the hand (0.19 mm
+    # against 0.81 when measured).
+    assert errors["straight"] < 0.5
+    assert errors["rest"] > 3.0 * errors["straight"]
+
+
+def test_an_unknown_pose_neutral_is_refused(asset):
+    with pytest.raises(ValueError, match="neutral"):
+        HandFitter(asset, FitSettings(pose_neutral="bent"))

@@ -90,3 +90,38 @@ def test_ridge_recovers_an_affine_map():
     a = rng.normal(0, 0.1, (64, 63))
     y = x + np.c_[x, np.ones(400)] @ a
     np.testing.assert_allclose(ridge(x, y, 1e-12), a, atol=1e-6)
+
+
+def test_the_command_reads_renders_of_the_preset_it_names_and_records_it(
+    planted, tmp_path, monkeypatch
+):
+    import training.keypoints.fit_correction as fc
+    from handtex.fit_correction import FitCorrection
+
+    _, _, reads = planted
+    asked = {}
+
+    def fake_read(seed, count, model_dir, preset_name=None):
+        asked.update(seed=seed, count=count, preset=preset_name)
+        return reads
+
+    monkeypatch.setattr(fc, "read_renders", fake_read)
+    out = tmp_path / "fit_correction.npz"
+    argv = ["--count", "60", "--seed", "5", "--output", str(out)]
+    assert (
+        fc.main([*argv, "--preset", "+straight_fingers", "--cache", str(tmp_path / "r.npz")]) == 0
+    )
+    assert asked == {"seed": 5, "count": 60, "preset": "+straight_fingers"}
+    info = FitCorrection.load(out).info
+    assert info["command"].endswith("--preset +straight_fingers")
+    assert "+straight_fingers configuration" in info["data"]
+
+
+def test_an_unknown_preset_is_refused_before_any_render(tmp_path, monkeypatch, capsys):
+    import training.keypoints.fit_correction as fc
+
+    monkeypatch.setattr(fc, "read_renders", lambda *a, **k: pytest.fail("rendered"))
+    with pytest.raises(SystemExit) as err:
+        fc.main(["--preset", "+nope", "--output", str(tmp_path / "x.npz")])
+    assert err.value.code == 2
+    assert "+straight_fingers" in capsys.readouterr().err

@@ -49,8 +49,11 @@ READ_FIELDS = (
 )
 
 
-def read_renders(seed: int, count: int, model_dir: Path) -> dict[str, np.ndarray]:
-    """Render and read `count` photos (see the module docstring): arrays over renders."""
+def read_renders(
+    seed: int, count: int, model_dir: Path, preset_name: str | None = None
+) -> dict[str, np.ndarray]:
+    """Render and read `count` photos (see the module docstring): arrays over renders.
+    preset_name: an engine preset (`training.synth.presets`); None: the engine's default."""
     from tqdm import tqdm
 
     from handtex.frontend.pipeline import HandFrontEnd
@@ -60,7 +63,13 @@ def read_renders(seed: int, count: int, model_dir: Path) -> dict[str, np.ndarray
     models = load_models(model_dir, threads=1)
     frontend = HandFrontEnd(models.frontend.palm, models.frontend.landmarks)
     rows = {k: [] for k in READ_FIELDS}
-    for r in tqdm(full_renders(seed, count), total=count, desc=f"renders seed {seed}"):
+    config = None
+    if preset_name is not None:
+        from training.synth.presets import preset
+
+        config = preset(preset_name, count=count)
+    renders = full_renders(seed, count, config)
+    for r in tqdm(renders, total=count, desc=f"renders seed {seed}"):
         hand = frontend.landmarks_in_box(r.image, r.box)
         for k, v in (
             ("keypoints_2d", r.keypoints_2d),
@@ -197,6 +206,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--count", type=int, default=800, help="renders")
     parser.add_argument("--seed", type=int, default=SEED, help="engine seed of the renders")
     parser.add_argument("--model-dir", type=Path, default=Path("models"))
+    parser.add_argument(
+        "--preset",
+        default=None,
+        help="engine preset of the renders (training.synth.presets, e.g. +straight_fingers); "
+        "default: the engine's default configuration",
+    )
     parser.add_argument("--cache", type=Path, default=None, help="readings .npz (made once)")
     parser.add_argument("--validation", type=float, default=0.2, help="share to choose ridge")
     parser.add_argument("--output", type=Path, default=Path("models/fit_correction.npz"))
@@ -204,21 +219,29 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     from handtex.assets import load_asset
 
-    cache = args.cache or Path(f"runs/fit_correction/reads_s{args.seed}_n{args.count}.npz")
+    if args.preset is not None:
+        from training.synth.presets import preset
+
+        try:
+            preset(args.preset)
+        except KeyError as err:
+            parser.error(str(err.args[0]))
+    tag = "" if args.preset is None else "_" + args.preset.lstrip("+")
+    cache = args.cache or Path(f"runs/fit_correction/reads_s{args.seed}_n{args.count}{tag}.npz")
     if cache.is_file():
         with np.load(cache) as z:
             reads = {k: z[k] for k in READ_FIELDS}
     else:
-        reads = read_renders(args.seed, args.count, args.model_dir)
+        reads = read_renders(args.seed, args.count, args.model_dir, args.preset)
         cache.parent.mkdir(parents=True, exist_ok=True)
         np.savez(cache, **reads)
     correction, figures = learn(reads, load_asset(), args.validation)
     correction.info.update(
         {
-            "data": f"synthetic engine renders (default configuration), seed {args.seed}, "
-            f"{args.count} full photos, half mirrored into left hands",
+            "data": f"synthetic engine renders ({args.preset or 'default'} configuration), "
+            f"seed {args.seed}, {args.count} full photos, half mirrored into left hands",
             "command": f"python -m training.keypoints.fit_correction --count {args.count} "
-            f"--seed {args.seed}",
+            f"--seed {args.seed}" + ("" if args.preset is None else f" --preset {args.preset}"),
         }
     )
     args.output.parent.mkdir(parents=True, exist_ok=True)
