@@ -307,8 +307,8 @@ def score_renders(args: argparse.Namespace, models) -> dict:
     service = Pipeline(models)
     correction = service.fit_correction
     offsets = correction.definition_offsets
-    # before issue 24 (its robust 2D loss too; the stopping rule is today's)
-    old = FitSettings(pose_prior_weight=0.5, max_iterations=8, robust_2d=3.0)
+    # before issue 24 (its robust 2D loss and its bounds too; the stopping rule is today's)
+    old = FitSettings(pose_prior_weight=0.5, max_iterations=8, robust_2d=3.0, pose_neutral="rest")
 
     def fused(h, side):
         return fuse_world_landmarks(h.crop_world, h.crop_presence)
@@ -465,8 +465,8 @@ def real_levers(root: Path, models) -> dict:
 
     service = Pipeline(models)
     corr = service.fit_correction
-    # before issue 24 (its robust 2D loss too; the stopping rule is today's)
-    old = FitSettings(pose_prior_weight=0.5, max_iterations=8, robust_2d=3.0)
+    # before issue 24 (its robust 2D loss and its bounds too; the stopping rule is today's)
+    old = FitSettings(pose_prior_weight=0.5, max_iterations=8, robust_2d=3.0, pose_neutral="rest")
     new = FitSettings()
     robust3 = dataclasses.replace(new, robust_2d=3.0)
 
