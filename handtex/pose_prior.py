@@ -221,12 +221,10 @@ class PosePrior:
             ang += rng.normal(0, 0.06, ang.shape)
         else:  # open hand
             ang = rng.normal(0, 0.08, (15, 3))
-            spread = rng.uniform(-0.5, 0.5)  # spread together, by the abduction ranges
-            if self.neutral is None:
-                ang[:, 1] += spread * hi[:, 1]
-            else:
-                ang += self.neutral
-                ang[:, 1] += spread * (hi[:, 1] - self.neutral[:, 1])
+            centre = np.zeros((15, 3)) if self.neutral is None else self.neutral
+            ang += centre
+            # spread together, by the abduction ranges' upper halves about the centre
+            ang[:, 1] += rng.uniform(-0.5, 0.5) * (hi[:, 1] - centre[:, 1])
         return np.clip(ang, lo, hi)
 
     def sample(self, rng: np.random.Generator) -> np.ndarray:
