@@ -115,6 +115,17 @@ def held_out_hand(rng: np.random.Generator, asset, prior, k: np.ndarray):
     return out.vertices + t, keypoints, project(keypoints, k)
 
 
+def render_config(args: argparse.Namespace):
+    """The engine's `SynthConfig` of the scored renders (`--render-preset`, else the engine's
+    default); an unknown preset ends the run with the known ones."""
+    from training.synth.presets import preset
+
+    try:
+        return preset(args.render_preset, count=args.renders)
+    except KeyError as err:
+        raise SystemExit(f"--render-preset: {err.args[0]}") from err
+
+
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     from tqdm import tqdm
@@ -127,6 +138,8 @@ def run(args: argparse.Namespace) -> int:
     from handtex.pose_metrics import pa_mpjpe
     from handtex.pose_prior import PosePrior
 
+    # The renders' engine first, so that a wrong preset stops the run before the held-out.
+    config = render_config(args) if args.renders else None
     asset = load_asset()
     fitter = HandFitter(asset)
     # The held-out hands come from the engine's prior (its default neutral), whatever the
@@ -214,8 +227,10 @@ def run(args: argparse.Namespace) -> int:
         from handtex.runtime.models import load_models
 
         models = pipeline.models if pipeline is not None else load_models(args.model_dir)
-        report["renders"] = score_renders(args, models)
+        report["renders"] = score_renders(args, models, config)
         report["command"] += f" --renders {args.renders}"
+        if args.render_preset is not None:
+            report["command"] += f" --render-preset {args.render_preset}"
         report["machine"]["loadavg_1_5_15"] = load_average()
     if args.real_root is not None:
         from handtex.runtime.models import load_models
@@ -288,12 +303,13 @@ def truth_on_landmark_definitions(render, asset, offsets: np.ndarray) -> np.ndar
     return render.keypoints_3d + move
 
 
-def score_renders(args: argparse.Namespace, models) -> dict:
-    """`args.renders` realistic renders (seed `args.render_seed`, half mirrored into left
-    hands) through the service's front end (given the true keypoints' box, side from the
-    landmark network) and fit; PA-MPJPE (mm) of the fitted mesh's keypoints against the
-    render's 3D truth, beside MediaPipe's world landmarks of the same crops (the kept crop's,
-    and the crops' fused), and the fit's levers one at a time."""
+def score_renders(args: argparse.Namespace, models, config=None) -> dict:
+    """`args.renders` realistic renders (seed `args.render_seed`, engine `config`:
+    `render_config`; half mirrored into left hands) through the service's front end (given
+    the true keypoints' box, side from the landmark network) and fit; PA-MPJPE (mm) of the
+    fitted mesh's keypoints against the render's 3D truth, beside MediaPipe's world
+    landmarks of the same crops (the kept crop's, and the crops' fused), and the fit's levers
+    one at a time."""
     import dataclasses
 
     from tqdm import tqdm
@@ -347,11 +363,6 @@ def score_renders(args: argparse.Namespace, models) -> dict:
     def pa(a: np.ndarray, b: np.ndarray) -> float:
         return float(1000.0 * pa_mpjpe(a[None], b[None])[0])
 
-    config = None
-    if args.render_preset is not None:
-        from training.synth.presets import preset
-
-        config = preset(args.render_preset, count=args.renders)
     renders = full_renders(args.render_seed, args.renders, config)
     for r in tqdm(renders, total=args.renders, desc="renders"):
         size = (r.image.shape[1], r.image.shape[0])

@@ -101,8 +101,8 @@ def test_the_command_reads_renders_of_the_preset_it_names_and_records_it(
     _, _, reads = planted
     asked = {}
 
-    def fake_read(seed, count, model_dir, preset_name=None):
-        asked.update(seed=seed, count=count, preset=preset_name)
+    def fake_read(seed, count, model_dir, synth_config=None):
+        asked.update(seed=seed, count=count, config=synth_config)
         return reads
 
     monkeypatch.setattr(fc, "read_renders", fake_read)
@@ -111,7 +111,9 @@ def test_the_command_reads_renders_of_the_preset_it_names_and_records_it(
     assert (
         fc.main([*argv, "--preset", "+straight_fingers", "--cache", str(tmp_path / "r.npz")]) == 0
     )
-    assert asked == {"seed": 5, "count": 60, "preset": "+straight_fingers"}
+    from training.synth.presets import preset
+
+    assert asked == {"seed": 5, "count": 60, "config": preset("+straight_fingers", count=60)}
     info = FitCorrection.load(out).info
     assert info["command"].endswith("--preset +straight_fingers")
     assert "+straight_fingers configuration" in info["data"]

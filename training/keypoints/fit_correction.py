@@ -50,10 +50,10 @@ READ_FIELDS = (
 
 
 def read_renders(
-    seed: int, count: int, model_dir: Path, preset_name: str | None = None
+    seed: int, count: int, model_dir: Path, synth_config=None
 ) -> dict[str, np.ndarray]:
     """Render and read `count` photos (see the module docstring): arrays over renders.
-    preset_name: an engine preset (`training.synth.presets`); None: the engine's default."""
+    synth_config: the engine's `SynthConfig` (None: its default)."""
     from tqdm import tqdm
 
     from handtex.frontend.pipeline import HandFrontEnd
@@ -63,12 +63,7 @@ def read_renders(
     models = load_models(model_dir, threads=1)
     frontend = HandFrontEnd(models.frontend.palm, models.frontend.landmarks)
     rows = {k: [] for k in READ_FIELDS}
-    config = None
-    if preset_name is not None:
-        from training.synth.presets import preset
-
-        config = preset(preset_name, count=count)
-    renders = full_renders(seed, count, config)
+    renders = full_renders(seed, count, synth_config)
     for r in tqdm(renders, total=count, desc=f"renders seed {seed}"):
         hand = frontend.landmarks_in_box(r.image, r.box)
         for k, v in (
@@ -218,21 +213,19 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     from handtex.assets import load_asset
+    from training.synth.presets import preset
 
-    if args.preset is not None:
-        from training.synth.presets import preset
-
-        try:
-            preset(args.preset)
-        except KeyError as err:
-            parser.error(str(err.args[0]))
+    try:
+        config = preset(args.preset, count=args.count)
+    except KeyError as err:
+        parser.error(str(err.args[0]))
     tag = "" if args.preset is None else "_" + args.preset.lstrip("+")
     cache = args.cache or Path(f"runs/fit_correction/reads_s{args.seed}_n{args.count}{tag}.npz")
     if cache.is_file():
         with np.load(cache) as z:
             reads = {k: z[k] for k in READ_FIELDS}
     else:
-        reads = read_renders(args.seed, args.count, args.model_dir, args.preset)
+        reads = read_renders(args.seed, args.count, args.model_dir, config)
         cache.parent.mkdir(parents=True, exist_ok=True)
         np.savez(cache, **reads)
     correction, figures = learn(reads, load_asset(), args.validation)

@@ -22,13 +22,10 @@ def init_worker(
     """Build this process's engine once (`preset_name`: a `training.synth.presets` name,
     None for the engine's defaults)."""
     global _engine
-    from training.synth.engine import SynthConfig, SyntheticHands
+    from training.synth.engine import SyntheticHands
     from training.synth.presets import preset
 
-    if preset_name is None:
-        config = SynthConfig(count=count, background_folder=background_folder)
-    else:
-        config = preset(preset_name, count=count, background_folder=background_folder)
+    config = preset(preset_name, count=count, background_folder=background_folder)
     _engine = SyntheticHands(config, seed)
 
 

@@ -81,8 +81,11 @@ VARIANTS: dict[str, dict] = {
 }
 
 
-def preset(name: str, **overrides) -> SynthConfig:
-    """The `SynthConfig` of preset `name`, with `overrides` (e.g. count) on top."""
+def preset(name: str | None, **overrides) -> SynthConfig:
+    """The `SynthConfig` of preset `name` (None: the engine's defaults), with `overrides`
+    (e.g. count) on top."""
+    if name is None:
+        return dataclasses.replace(SynthConfig(), **overrides)
     known = {**PRESETS, **VARIANTS}
     if name not in known:
         raise KeyError(f"unknown engine preset {name!r}; known: {', '.join(known)}")
