@@ -103,3 +103,24 @@ def test_ray_frame_is_the_camera_frame_turned_to_the_hand():
     )
     d = centre / centre.norm(dim=-1, keepdim=True)
     assert torch.allclose(r[:, :, 2], d, atol=1e-6)
+
+
+def test_the_pose_neutral_reaches_the_prior_and_the_stage_config():
+    """`pose_neutral` holds the sampler's joint ranges about the straight finger (the fit's
+    bounds) or the curled rest pose, and the keypoint stage's config carries it."""
+    from training.config import from_dict
+    from training.stages.keypoints import DataConfig
+
+    asset = load_asset()
+    rest = KinematicSampler(asset, NoiseConfig(), CameraConfig())
+    straight = KinematicSampler(asset, NoiseConfig(), CameraConfig(), pose_neutral="straight")
+    assert rest.prior.neutral is None  # the rest pose: the ranges about zero
+    assert straight.prior.neutral is not None and np.abs(straight.prior.neutral).max() > 0.1
+    assert not np.allclose(rest.prior.limits, straight.prior.limits)
+    angles = np.stack([straight.prior.sample_angles(np.random.default_rng(i)) for i in range(50)])
+    lo, hi = straight.prior.limits[..., 0], straight.prior.limits[..., 1]
+    assert np.all(angles >= lo - 1e-9) and np.all(angles <= hi + 1e-9)
+    assert from_dict(DataConfig, {"pose_neutral": "straight"}).pose_neutral == "straight"
+    assert DataConfig().pose_neutral == "rest"  # the committed regressor's data until retrained
+    with pytest.raises(ValueError, match="straight"):
+        KinematicSampler(asset, NoiseConfig(), CameraConfig(), pose_neutral="flat")

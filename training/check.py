@@ -572,7 +572,12 @@ def _keypoint_batch(cfg) -> str:
     from handtex.assets import load_asset
     from training.keypoints.data import KinematicSampler
 
-    sampler = KinematicSampler(load_asset(cfg.data.asset), cfg.data.noise, cfg.data.camera)
+    sampler = KinematicSampler(
+        load_asset(cfg.data.asset),
+        cfg.data.noise,
+        cfg.data.camera,
+        pose_neutral=cfg.data.pose_neutral,
+    )
     batch = sampler.batch(np.random.default_rng(cfg.seed), cfg.train.batch_size)
     return f"one batch of {len(batch['keypoints_2d'])} kinematic hands"
 

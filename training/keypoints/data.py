@@ -66,10 +66,14 @@ class KinematicSampler:
         noise: NoiseConfig,
         camera: CameraConfig,
         layer: HandLayer | None = None,
+        pose_neutral: str = "rest",
     ) -> None:
+        """`pose_neutral`: what the prior's joint ranges are about (`PosePrior.from_asset`:
+        "rest", the asset's curled rest pose, or "straight", the straight finger the fit's
+        bounds are about)."""
         self.noise, self.camera = noise, camera
         self.layer = layer if layer is not None else HandLayer(asset)
-        self.prior = PosePrior.from_asset(asset)
+        self.prior = PosePrior.from_asset(asset, neutral=pose_neutral)
 
     @torch.no_grad()
     def batch(

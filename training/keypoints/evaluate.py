@@ -48,6 +48,7 @@ def kinematic(model, state: dict, count: int, seed: int, data: dict | None = Non
         load_asset(state["asset"]),
         from_dict(NoiseConfig, data.get("noise")),
         from_dict(CameraConfig, data.get("camera")),
+        pose_neutral=data.get("pose_neutral", "rest"),
     )
     b = sampler.batch(np.random.default_rng(seed), count, vertices=True)
     with torch.no_grad():

@@ -41,11 +41,13 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class DataConfig:
-    """The asset, the camera/placement draws, the noise model and the held-out set."""
+    """The asset, the camera/placement draws, the noise model, the pose prior's neutral
+    (`KinematicSampler`'s `pose_neutral`) and the held-out set."""
 
     asset: str = "anny_right"
     camera: CameraConfig = field(default_factory=CameraConfig)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
+    pose_neutral: str = "rest"
     heldout_seed: int = 1_000_003
     heldout_count: int = 1000
 
@@ -147,7 +149,9 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
     torch.set_num_threads(tc.threads)
     seed_everything(cfg.seed)
     asset = load_asset(cfg.data.asset)
-    sampler = KinematicSampler(asset, cfg.data.noise, cfg.data.camera)
+    sampler = KinematicSampler(
+        asset, cfg.data.noise, cfg.data.camera, pose_neutral=cfg.data.pose_neutral
+    )
     layer = sampler.layer
     heldout = sampler.batch(np.random.default_rng(cfg.data.heldout_seed), cfg.data.heldout_count)
     model = KeypointRegressor(cfg.model)
