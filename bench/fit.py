@@ -91,6 +91,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--output", default="fit", help="results file stem")
 
 
+def command_line(args: argparse.Namespace) -> str:
+    """The command that reproduces `args`: the held-out's size, seed and start always, then
+    every option that differs from its default, in the parser's order."""
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    defaults = vars(parser.parse_args([]))
+    parts = ["python -m bench fit"]
+    for key, default in defaults.items():
+        value = getattr(args, key)
+        if key in ("count", "seed", "start") or value != default:
+            parts += [f"--{key.replace('_', '-')}", str(value)]
+    return " ".join(parts)
+
+
 def held_out_hand(rng: np.random.Generator, asset, prior, k: np.ndarray):
     """One hand from the prior, placed in front of the camera `k`.
 
@@ -199,8 +213,7 @@ def run(args: argparse.Namespace) -> int:
     a = {key: np.asarray(v, np.float64) for key, v in rows.items()}
     report = {
         "what": __doc__.strip().splitlines()[0],
-        "command": f"python -m bench fit --count {args.count} --seed {args.seed} --start "
-        f"{args.start}",
+        "command": command_line(args),
         "start": args.start,
         "noise": {
             "sigma_2d_box": args.sigma_2d,
@@ -228,16 +241,12 @@ def run(args: argparse.Namespace) -> int:
 
         models = pipeline.models if pipeline is not None else load_models(args.model_dir)
         report["renders"] = score_renders(args, models, config)
-        report["command"] += f" --renders {args.renders}"
-        if args.render_preset is not None:
-            report["command"] += f" --render-preset {args.render_preset}"
         report["machine"]["loadavg_1_5_15"] = load_average()
     if args.real_root is not None:
         from handtex.runtime.models import load_models
 
         models = pipeline.models if pipeline is not None else load_models(args.model_dir)
         report["real_levers"] = real_levers(args.real_root, models)
-        report["command"] += f" --real-root {args.real_root}"
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / f"{args.output}.json").write_text(json.dumps(report, indent=1))
     (RESULTS / f"{args.output}.md").write_text(markdown(report))
