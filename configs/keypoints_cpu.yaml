@@ -28,6 +28,10 @@ keypoints:
     use_world: true
   data:
     asset: anny_right
+    # What the pose prior's joint ranges are about: the asset's curled rest pose (this model's
+    # data) or "straight" (the fit's bounds since 2026-12-24). Trained on "straight" it is a
+    # better start on straight-finger hands, and the fit ends the same (MODEL_CARD.md).
+    pose_neutral: rest
     camera:
       fov_scale: [0.7, 1.6]
       hand_fraction: [0.12, 0.6]
