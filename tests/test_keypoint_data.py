@@ -120,7 +120,11 @@ def test_the_pose_neutral_reaches_the_prior_and_the_stage_config():
     angles = np.stack([straight.prior.sample_angles(np.random.default_rng(i)) for i in range(50)])
     lo, hi = straight.prior.limits[..., 0], straight.prior.limits[..., 1]
     assert np.all(angles >= lo - 1e-9) and np.all(angles <= hi + 1e-9)
-    assert from_dict(DataConfig, {"pose_neutral": "straight"}).pose_neutral == "straight"
-    assert DataConfig().pose_neutral == "rest"  # the committed regressor's data until retrained
+    assert DataConfig().pose_neutral == "rest"  # the committed regressor's data
+    configured = KinematicSampler.from_config(from_dict(DataConfig, {"pose_neutral": "straight"}))
+    np.testing.assert_array_equal(configured.prior.limits, straight.prior.limits)
+    np.testing.assert_array_equal(
+        KinematicSampler.from_config(DataConfig(), asset).prior.limits, rest.prior.limits
+    )
     with pytest.raises(ValueError, match="straight"):
         KinematicSampler(asset, NoiseConfig(), CameraConfig(), pose_neutral="flat")

@@ -569,15 +569,9 @@ def _warmup_batch(cfg) -> str:
 def _keypoint_batch(cfg) -> str:
     import numpy as np
 
-    from handtex.assets import load_asset
     from training.keypoints.data import KinematicSampler
 
-    sampler = KinematicSampler(
-        load_asset(cfg.data.asset),
-        cfg.data.noise,
-        cfg.data.camera,
-        pose_neutral=cfg.data.pose_neutral,
-    )
+    sampler = KinematicSampler.from_config(cfg.data)
     batch = sampler.batch(np.random.default_rng(cfg.seed), cfg.train.batch_size)
     return f"one batch of {len(batch['keypoints_2d'])} kinematic hands"
 

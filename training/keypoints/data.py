@@ -75,6 +75,15 @@ class KinematicSampler:
         self.layer = layer if layer is not None else HandLayer(asset)
         self.prior = PosePrior.from_asset(asset, neutral=pose_neutral)
 
+    @classmethod
+    def from_config(cls, data, asset: HandAsset | None = None) -> KinematicSampler:
+        """The sampler of a keypoint stage's data config (`training.stages.keypoints.DataConfig`:
+        its asset, noise, camera and pose neutral); `asset` overrides the config's by name."""
+        from handtex.assets import load_asset
+
+        asset = asset if asset is not None else load_asset(data.asset)
+        return cls(asset, data.noise, data.camera, pose_neutral=data.pose_neutral)
+
     @torch.no_grad()
     def batch(
         self, rng: np.random.Generator, size: int, noisy: bool = True, vertices: bool = False

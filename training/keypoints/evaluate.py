@@ -38,18 +38,13 @@ def kinematic(model, state: dict, count: int, seed: int, data: dict | None = Non
     from handtex.assets import load_asset
     from handtex.pose_metrics import pa_mpjpe
     from training.config import from_dict
-    from training.keypoints.data import CameraConfig, KinematicSampler
+    from training.keypoints.data import KinematicSampler
     from training.keypoints.model import crop_normalise, project_crop
-    from training.keypoints.noise import NoiseConfig
+    from training.stages.keypoints import DataConfig
 
     if data is None:
         data = (state.get("config") or {}).get("data") or {}
-    sampler = KinematicSampler(
-        load_asset(state["asset"]),
-        from_dict(NoiseConfig, data.get("noise")),
-        from_dict(CameraConfig, data.get("camera")),
-        pose_neutral=data.get("pose_neutral", "rest"),
-    )
+    sampler = KinematicSampler.from_config(from_dict(DataConfig, data), load_asset(state["asset"]))
     b = sampler.batch(np.random.default_rng(seed), count, vertices=True)
     with torch.no_grad():
         p = model(b["keypoints_2d"], b["world_landmarks"])

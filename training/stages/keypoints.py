@@ -149,9 +149,7 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
     torch.set_num_threads(tc.threads)
     seed_everything(cfg.seed)
     asset = load_asset(cfg.data.asset)
-    sampler = KinematicSampler(
-        asset, cfg.data.noise, cfg.data.camera, pose_neutral=cfg.data.pose_neutral
-    )
+    sampler = KinematicSampler.from_config(cfg.data, asset)
     layer = sampler.layer
     heldout = sampler.batch(np.random.default_rng(cfg.data.heldout_seed), cfg.data.heldout_count)
     model = KeypointRegressor(cfg.model)
