@@ -30,6 +30,14 @@ from handtex.skeleton import FINGERTIP_ORDER, MANO_JOINT_NAMES, MANO_PARENTS, NU
 PALM_NORMAL = np.array([0.0, 1.0, 0.0])  # the asset frame's palm direction (right hand)
 NEUTRALS = ("rest", "straight")  # what the joint ranges are about (`PosePrior.from_asset`)
 
+
+def check_neutral(value: str, name: str = "neutral") -> str:
+    """`value` if it is one of `NEUTRALS`, else a ValueError naming `name` (a config's key)."""
+    if value not in NEUTRALS:
+        raise ValueError(f"{name}: expected one of {NEUTRALS}, got {value!r}")
+    return value
+
+
 # (flexion, abduction, twist) ranges in degrees per joint level; the thumb has its own.
 FINGER_LIMITS = {
     1: ((-25.0, 95.0), (-22.0, 22.0), (-8.0, 8.0)),  # MCP
@@ -130,8 +138,7 @@ class PosePrior:
     def from_asset(cls, asset: HandAsset, neutral: str = "rest", **kw) -> PosePrior:
         """The prior of `asset`. neutral: "rest" (the ranges about the asset's rest pose) or
         "straight" (about the straight finger: `rest_angles`, module docstring)."""
-        if neutral not in NEUTRALS:
-            raise ValueError(f"neutral: expected one of {NEUTRALS}, got {neutral!r}")
+        check_neutral(neutral)
         lim = np.deg2rad(np.stack([joint_limits(MANO_JOINT_NAMES[j]) for j in range(1, 16)]))
         prior = cls(anatomical_frames(asset), lim, **kw)
         if neutral == "rest":

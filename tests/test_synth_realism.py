@@ -174,3 +174,16 @@ def test_generation_takes_a_preset_by_name():
     assert same_bytes(first, want)
     default = next(iter_samples(4, 2, desc="test"))
     assert not np.array_equal(default.image, first.image)  # the default is not the baseline
+
+
+def test_an_unknown_pose_neutral_is_refused_when_the_config_is_made():
+    """A config names the key and the choices before any engine is built (also the keypoint
+    stage's data config)."""
+    from training.config import from_dict
+    from training.stages.keypoints import DataConfig
+
+    with pytest.raises(ValueError, match=r"pose_neutral: expected one of \('rest', 'straight'\)"):
+        SynthConfig(pose_neutral="flat")
+    with pytest.raises(ValueError, match="pose_neutral.*'bent'"):
+        from_dict(DataConfig, {"pose_neutral": "bent"})
+    assert preset("+straight_fingers").pose_neutral == "straight"

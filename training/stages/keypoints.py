@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from handtex.assets import load_asset
+from handtex.pose_prior import check_neutral
 from training.checkpoint import resume, seed_everything
 from training.config import to_dict
 from training.keypoints.data import CameraConfig, KinematicSampler
@@ -50,6 +51,9 @@ class DataConfig:
     pose_neutral: str = "rest"
     heldout_seed: int = 1_000_003
     heldout_count: int = 1000
+
+    def __post_init__(self) -> None:
+        check_neutral(self.pose_neutral, "pose_neutral")
 
 
 @dataclass

@@ -40,7 +40,7 @@ from scipy import ndimage
 from handtex import raster
 from handtex.assets import HandAsset, load_asset
 from handtex.camera import BBOX_RESCALE, CROP_SIZE, crop_matrix
-from handtex.pose_prior import PosePrior, sample_betas, sample_global_orient
+from handtex.pose_prior import PosePrior, check_neutral, sample_betas, sample_global_orient
 from handtex.skeleton import MANO_PARENTS, MANO_TO_OPENPOSE
 from training.data.sample import HandSample
 from training.data.shards import dequantize_texture, quantize_texture
@@ -148,6 +148,9 @@ class SynthConfig:
     held_object_front: float = 0.25
     asset: str = "anny_right"
     extra: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        check_neutral(self.pose_neutral, "pose_neutral")
 
 
 @dataclass
