@@ -105,6 +105,14 @@ def command_line(args: argparse.Namespace) -> str:
     return " ".join(parts)
 
 
+def settings_before_issue_24():
+    """The fit's `FitSettings` before issue 24, for its "before" levers: its prior weight,
+    iterations, robust 2D loss and bounds (about the rest pose); the stopping rule is today's."""
+    from handtex.fit import FitSettings
+
+    return FitSettings(pose_prior_weight=0.5, max_iterations=8, robust_2d=3.0, pose_neutral="rest")
+
+
 def held_out_hand(rng: np.random.Generator, asset, prior, k: np.ndarray):
     """One hand from the prior, placed in front of the camera `k`.
 
@@ -332,8 +340,7 @@ def score_renders(args: argparse.Namespace, models, config=None) -> dict:
     service = Pipeline(models)
     correction = service.fit_correction
     offsets = correction.definition_offsets
-    # before issue 24 (its robust 2D loss and its bounds too; the stopping rule is today's)
-    old = FitSettings(pose_prior_weight=0.5, max_iterations=8, robust_2d=3.0, pose_neutral="rest")
+    old = settings_before_issue_24()
 
     def fused(h, side):
         return fuse_world_landmarks(h.crop_world, h.crop_presence)
@@ -485,8 +492,7 @@ def real_levers(root: Path, models) -> dict:
 
     service = Pipeline(models)
     corr = service.fit_correction
-    # before issue 24 (its robust 2D loss and its bounds too; the stopping rule is today's)
-    old = FitSettings(pose_prior_weight=0.5, max_iterations=8, robust_2d=3.0, pose_neutral="rest")
+    old = settings_before_issue_24()
     new = FitSettings()
     robust3 = dataclasses.replace(new, robust_2d=3.0)
 
