@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from handtex.assets import HandAsset
+from handtex.assets import HandAsset, load_asset
 from training.hand import HandLayer
 from training.keypoints.noise import NoiseConfig, corrupt, definition_offset
 from training.rotations import axis_angle_to_matrix
@@ -79,8 +79,6 @@ class KinematicSampler:
     def from_config(cls, data, asset: HandAsset | None = None) -> KinematicSampler:
         """The sampler of a keypoint stage's data config (`training.stages.keypoints.DataConfig`:
         its asset, noise, camera and pose neutral); `asset` overrides the config's by name."""
-        from handtex.assets import load_asset
-
         asset = asset if asset is not None else load_asset(data.asset)
         return cls(asset, data.noise, data.camera, pose_neutral=data.pose_neutral)
 

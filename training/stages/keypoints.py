@@ -20,7 +20,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from handtex.assets import load_asset
 from handtex.pose_prior import check_neutral
 from training.checkpoint import resume, seed_everything
 from training.config import to_dict
@@ -152,8 +151,7 @@ def run(cfg: Config, run_dir: Path) -> dict[str, float]:
     tc = cfg.train
     torch.set_num_threads(tc.threads)
     seed_everything(cfg.seed)
-    asset = load_asset(cfg.data.asset)
-    sampler = KinematicSampler.from_config(cfg.data, asset)
+    sampler = KinematicSampler.from_config(cfg.data)
     layer = sampler.layer
     heldout = sampler.batch(np.random.default_rng(cfg.data.heldout_seed), cfg.data.heldout_count)
     model = KeypointRegressor(cfg.model)
