@@ -93,16 +93,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def command_line(args: argparse.Namespace) -> str:
     """The command that reproduces `args`: the held-out's size, seed and start always, then
-    every option that differs from its default, in the parser's order."""
-    parser = argparse.ArgumentParser()
-    add_arguments(parser)
-    defaults = vars(parser.parse_args([]))
-    parts = ["python -m bench fit"]
-    for key, default in defaults.items():
-        value = getattr(args, key)
-        if key in ("count", "seed", "start") or value != default:
-            parts += [f"--{key.replace('_', '-')}", str(value)]
-    return " ".join(parts)
+    every option that differs from its default (`handtex.command_line`)."""
+    from handtex.command_line import reproducing_command
+
+    return reproducing_command(
+        "python -m bench fit", add_arguments, args, ("count", "seed", "start")
+    )
 
 
 def settings_before_issue_24():
@@ -145,7 +141,7 @@ def render_config(args: argparse.Namespace):
     try:
         return preset(args.render_preset, count=args.renders)
     except KeyError as err:
-        raise SystemExit(f"--render-preset: {err.args[0]}") from err
+        raise SystemExit(f"--render-preset: {err}") from err
 
 
 def run(args: argparse.Namespace) -> int:
@@ -161,6 +157,8 @@ def run(args: argparse.Namespace) -> int:
     from handtex.pose_prior import PosePrior
 
     # The renders' engine first, so that a wrong preset stops the run before the held-out.
+    if args.render_preset is not None and not args.renders:
+        raise SystemExit("--render-preset sets the engine of the scored renders: add --renders N")
     config = render_config(args) if args.renders else None
     asset = load_asset()
     fitter = HandFitter(asset)

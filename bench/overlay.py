@@ -46,6 +46,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     from PIL import Image
 
+    from handtex.command_line import reproducing_command
     from handtex.runtime.models import load_models
     from handtex.runtime.pipeline import Pipeline, StageTimer
     from training.synth.engine import SynthConfig, SyntheticHands
@@ -89,7 +90,9 @@ def run(args: argparse.Namespace) -> int:
                 "model_dir": str(args.model_dir),
                 "seed": args.seed,
                 "photos": report,
-                "command": f"python -m bench overlay --count {args.count} --seed {args.seed}",
+                "command": reproducing_command(
+                    "python -m bench overlay", add_arguments, args, ("count", "seed")
+                ),
             },
             indent=1,
         )

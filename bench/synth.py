@@ -26,6 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from bench.machine import machine_info
+    from handtex.command_line import reproducing_command
     from training.synth.generate import iter_samples
     from training.synth.skin import relative_luminance
 
@@ -52,7 +53,9 @@ def run(args: argparse.Namespace) -> int:
     lum = [float(relative_luminance(s.texture[s.texture_mask]).mean()) for s in samples]
     result = {
         "machine": machine_info(),
-        "command": f"python -m bench synth --count {args.count} --workers {args.workers}",
+        "command": reproducing_command(
+            "python -m bench synth", add_arguments, args, ("count", "workers")
+        ),
         "throughput": rows,
         "note": "startup: engine construction (and worker spawn) before the first sample",
         "keypoint_visible_rate": round(float(visible.mean()), 4),

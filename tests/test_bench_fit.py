@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import shlex
 
+import pytest
+
 from bench.fit import add_arguments, command_line
 
 
@@ -37,3 +39,14 @@ def test_the_defaults_record_the_held_out_and_nothing_else():
         "python -m bench fit --count 1000 --seed 123 --start keypoint_regressor --renders 200 "
         "--real-root ../shared/realhands-dev"
     )  # the command of bench/results/fit.md
+
+
+def test_a_render_preset_is_checked_before_any_work(tmp_path):
+    from bench.fit import run
+
+    out = ["--count", "1", "--output", str(tmp_path / "fit")]
+    with pytest.raises(SystemExit, match="add --renders N"):
+        run(_parse(["--render-preset", "+straight_fingers", *out]))
+    with pytest.raises(SystemExit, match="--render-preset: unknown engine preset 'nope'; known"):
+        run(_parse(["--renders", "2", "--render-preset", "nope", *out]))
+    assert not list(tmp_path.iterdir())  # nothing written

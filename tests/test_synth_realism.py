@@ -38,8 +38,9 @@ def test_presets_add_one_step_each_and_end_at_the_default():
         changed = {k for k in PRESETS[after] if PRESETS[after][k] != PRESETS[before].get(k)}
         assert changed, f"{after} changes nothing over {before}"
     assert preset(ABLATION[-1]) == SynthConfig()
-    with pytest.raises(KeyError, match="unknown engine preset"):
+    with pytest.raises(KeyError, match="unknown engine preset") as err:
         preset("nope")
+    assert str(err.value).startswith("unknown engine preset 'nope'; known: ")  # not repr-quoted
 
 
 def test_realistic_samples_are_deterministic_per_seed_and_index(realistic):

@@ -163,7 +163,7 @@ def _check_engine_preset(key: str, name: str) -> None:
     try:
         preset(name)
     except KeyError as err:
-        raise ValueError(f"{key}: {err.args[0]}") from err
+        raise ValueError(f"{key}: {err}") from err
 
 
 def _validate(name: str, cfg) -> str:

@@ -213,12 +213,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     from handtex.assets import load_asset
+    from handtex.command_line import reproducing_command
     from training.synth.presets import preset
 
     try:
         config = preset(args.preset, count=args.count)
     except KeyError as err:
-        parser.error(str(err.args[0]))
+        parser.error(str(err))
     tag = "" if args.preset is None else "_" + args.preset.lstrip("+")
     cache = args.cache or Path(f"runs/fit_correction/reads_s{args.seed}_n{args.count}{tag}.npz")
     if cache.is_file():
@@ -233,8 +234,9 @@ def main(argv: list[str] | None = None) -> int:
         {
             "data": f"synthetic engine renders ({args.preset or 'default'} configuration), "
             f"seed {args.seed}, {args.count} full photos, half mirrored into left hands",
-            "command": f"python -m training.keypoints.fit_correction --count {args.count} "
-            f"--seed {args.seed}" + ("" if args.preset is None else f" --preset {args.preset}"),
+            "command": reproducing_command(
+                "python -m training.keypoints.fit_correction", parser, args, ("count", "seed")
+            ),
         }
     )
     args.output.parent.mkdir(parents=True, exist_ok=True)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 
+from training.config import ConfigKeyError
 from training.synth.engine import SynthConfig
 
 # The realistic values are `SynthConfig`'s defaults; each step turns some of them on.
@@ -83,10 +84,11 @@ VARIANTS: dict[str, dict] = {
 
 def preset(name: str | None, **overrides) -> SynthConfig:
     """The `SynthConfig` of preset `name` (None: the engine's defaults), with `overrides`
-    (e.g. count) on top."""
+    (e.g. count) on top. An unknown name raises `ConfigKeyError` (a KeyError whose `str()`
+    is the message, so a CLI can print it as it is)."""
     if name is None:
         return dataclasses.replace(SynthConfig(), **overrides)
     known = {**PRESETS, **VARIANTS}
     if name not in known:
-        raise KeyError(f"unknown engine preset {name!r}; known: {', '.join(known)}")
+        raise ConfigKeyError(f"unknown engine preset {name!r}; known: {', '.join(known)}")
     return dataclasses.replace(SynthConfig(), **{**known[name], **overrides})
