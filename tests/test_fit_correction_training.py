@@ -115,7 +115,11 @@ def test_the_command_reads_renders_of_the_preset_it_names_and_records_it(
 
     assert asked == {"seed": 5, "count": 60, "config": preset("+straight_fingers", count=60)}
     info = FitCorrection.load(out).info
-    assert info["command"].endswith("--preset +straight_fingers")
+    cache = tmp_path / "r.npz"
+    assert info["command"] == (  # every option given, so the command reproduces the file
+        f"python -m training.keypoints.fit_correction --count 60 --seed 5 "
+        f"--preset +straight_fingers --cache {cache} --output {out}"
+    )
     assert "+straight_fingers configuration" in info["data"]
 
 
