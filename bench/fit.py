@@ -330,7 +330,7 @@ def score_renders(args: argparse.Namespace, models, config=None) -> dict:
     from tqdm import tqdm
 
     from handtex.fit import FitSettings, HandFitter
-    from handtex.fit_correction import fuse_world_landmarks
+    from handtex.fit_correction import blend_screen_depth, fuse_world_landmarks
     from handtex.pose_metrics import pa_mpjpe, pck
     from handtex.runtime.pipeline import Pipeline
     from training.keypoints.renders import full_renders
@@ -350,10 +350,7 @@ def score_renders(args: argparse.Namespace, models, config=None) -> dict:
         ),
         "+ fused world landmarks": (HandFitter(models.asset, old), fused),
         "+ fused + definition offsets": (HandFitter(models.asset, old, offsets), fused),
-        "+ fused + world correction": (
-            HandFitter(models.asset, old),
-            lambda h, side: correction.correct_world(fused(h, side), side),
-        ),
+        "+ fused + world correction": (HandFitter(models.asset, old), service.fit_world),
         ROBUST3_FIT: (
             HandFitter(models.asset, dataclasses.replace(FitSettings(), robust_2d=3.0), offsets),
             service.fit_world,
@@ -364,6 +361,7 @@ def score_renders(args: argparse.Namespace, models, config=None) -> dict:
         "mediapipe_world": [],
         "mediapipe_world_on_its_definitions": [],
         "mediapipe_world_fused": [],
+        "mediapipe_world_fused_with_screen_depth": [],
         "world_corrected": [],
         **{name: [] for name in levers},
     }
@@ -389,6 +387,10 @@ def score_renders(args: argparse.Namespace, models, config=None) -> dict:
             moved = truth_on_landmark_definitions(r, models.asset, offsets)
             err["mediapipe_world_on_its_definitions"].append(pa(hand.world_landmarks, moved))
         err["mediapipe_world_fused"].append(pa(fused(hand, side), truth))
+        blended = blend_screen_depth(hand.crop_world, hand.crop_landmarks)
+        err["mediapipe_world_fused_with_screen_depth"].append(
+            pa(fuse_world_landmarks(blended, hand.crop_presence), truth)
+        )
         err["world_corrected"].append(pa(service.fit_world(hand, side), truth))
         focal, _, k = service.full_camera(size)
         init = service.keypoint_init(hand, side, size, focal)
@@ -484,7 +486,7 @@ def real_levers(root: Path, models) -> dict:
 
     from bench.real import pck_table
     from handtex.fit import FitSettings, HandFitter
-    from handtex.fit_correction import agreement_weights, fuse_world_landmarks
+    from handtex.fit_correction import agreement_weights
     from handtex.runtime.pipeline import Pipeline
     from handtex.runtime.real_photos import annotated, load_index, read_photo, source_of
 
@@ -497,8 +499,8 @@ def real_levers(root: Path, models) -> dict:
     def raw(h, side):
         return h.world_landmarks
 
-    def fused_corrected(h, side):
-        return corr.correct_world(fuse_world_landmarks(h.crop_world, h.crop_presence), side)
+    def fused_corrected(h, side):  # the correction's own input (fused, perhaps blended)
+        return service.fit_world(h, side)
 
     def fitter(settings, offsets=None):
         return HandFitter(models.asset, settings, offsets)

@@ -23,9 +23,9 @@ def reproducing_command(
 
     An option is written when its value differs from its default, or when its dest is in
     `always` (e.g. a held-out set's size and seed, which a reader compares runs by). Flags
-    (`store_true` and the like) are written bare; positionals come first (so an option of
-    several values cannot take them in); every value is
-    shell-quoted, so `shlex.split` of the result parses back to `args`.
+    (`store_true` and the like) are written bare, `--no-x` for a `BooleanOptionalAction`
+    turned off; positionals come first (so an option of several values cannot take them
+    in); every value is shell-quoted, so `shlex.split` of the result parses back to `args`.
 
     Args:
         program: how the CLI is started, e.g. "python -m bench fit".
@@ -57,7 +57,10 @@ def reproducing_command(
         flag = next(
             (o for o in action.option_strings if o.startswith("--")), action.option_strings[0]
         )
-        if action.nargs == 0:  # a flag: its presence is the value
+        if isinstance(action, argparse.BooleanOptionalAction):  # --x / --no-x
+            if value != action.default:
+                options.append(flag if value else f"--no-{flag[2:]}")
+        elif action.nargs == 0:  # a flag: its presence is the value
             if value != action.default:
                 options.append(flag)
         else:

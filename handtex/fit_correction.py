@@ -19,6 +19,14 @@ per hand (rotations, mirror: `handtex.frontend.pipeline.Hand.crop_world`) into o
 crop's centred landmarks rotated onto the most present one's (Kabsch), averaged with their
 presences as weights. The crops disagree mostly by their rotation (the network reads the
 hand's 3D orientation less well than its shape), so the shape is averaged after it.
+
+`blend_screen_depth` is the depth order from the 2D evidence: the landmark network reads
+each keypoint's depth twice, in its metric world landmarks and as the relative depth z of
+its image landmarks (`handtex.frontend.landmarks`). The second, in metres through the ratio
+of the two readings' spreads across the image, is the better depth on renders, and its
+errors are only partly shared with the world's (correlation 0.63), so their mean is better
+still (`bench/results/fit.md`, thirteenth session). A correction with `screen_depth` set
+blends it into every crop before fusing, and was learned on landmarks blended so.
 """
 
 from __future__ import annotations
@@ -58,6 +66,22 @@ def fuse_world_landmarks(
     return np.average(aligned, axis=0, weights=presence[keep])
 
 
+def blend_screen_depth(world: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
+    """World landmarks (..., 21, 3), centred, with each depth the mean of their own and the
+    image landmarks' (..., 21, 3): x, y pixels, z relative depth at the pixels' scale. The
+    image depth goes into metres by the ratio of the two readings' RMS spreads in x, y (on
+    renders that scale meets the true depth within 3%: a least-squares factor of 0.975)."""
+    w = np.asarray(world, np.float64)
+    w = w - w.mean(-2, keepdims=True)
+    lm = np.asarray(landmarks, np.float64)
+    lm = lm - lm.mean(-2, keepdims=True)
+    spread_w = np.sqrt((w[..., :2] ** 2).sum((-2, -1)))
+    spread_lm = np.maximum(np.sqrt((lm[..., :2] ** 2).sum((-2, -1))), 1e-9)
+    out = w.copy()
+    out[..., 2] = 0.5 * (w[..., 2] + lm[..., 2] * (spread_w / spread_lm)[..., None])
+    return out
+
+
 def palm_frame(world: np.ndarray, template: np.ndarray) -> np.ndarray:
     """Rotation R (3, 3) taking the palm template (5, 3) onto `world`'s palm: world @ R is
     the landmarks (21, 3) in the template's frame."""
@@ -70,14 +94,41 @@ class FitCorrection:
 
     definition_offsets: (21, 3) metres, bone frames. world_matrix: (64, 63) the linear
     correction in the palm frame (the last row is the bias), or None. palm_template: (5, 3)
-    the palm frame's points (the rest hand's wrist and MCPs, centred). info: provenance
-    (data, seeds, command, figures).
+    the palm frame's points (the rest hand's wrist and MCPs, centred). screen_depth: whether
+    the world landmarks' depth is blended with the image landmarks' (`blend_screen_depth`)
+    before fusing and correcting; a file without it predates the blend (False). info:
+    provenance (data, seeds, command, figures).
     """
 
     definition_offsets: np.ndarray | None = None
     world_matrix: np.ndarray | None = None
     palm_template: np.ndarray | None = None
+    screen_depth: bool = False
     info: dict = field(default_factory=dict)
+
+    def fused_world(
+        self,
+        world: np.ndarray | None = None,
+        landmarks: np.ndarray | None = None,
+        *,
+        crop_world: np.ndarray | None = None,
+        crop_landmarks: np.ndarray | None = None,
+        crop_presence: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """A hand's world landmarks (21, 3), centred, as the correction takes them: its
+        crops' (C, 21, 3) fused when it has them (`fuse_world_landmarks`), else its final
+        crop's `world` (21, 3); with `screen_depth`, each blended with its image landmarks
+        first (`landmarks` (21, 3), `crop_landmarks` (C, 21, 3); skipped where absent)."""
+        if crop_world is not None and crop_presence is not None:
+            if self.screen_depth and crop_landmarks is not None:
+                crop_world = blend_screen_depth(crop_world, crop_landmarks)
+            return fuse_world_landmarks(crop_world, crop_presence)
+        if world is None:
+            raise ValueError("fused_world: give the hand's world landmarks or its crops'")
+        if self.screen_depth and landmarks is not None:
+            return blend_screen_depth(world, landmarks)
+        w = np.asarray(world, np.float64).reshape(21, 3)
+        return w - w.mean(0)
 
     def correct_world(self, world: np.ndarray, side: str = "right") -> np.ndarray:
         """World landmarks (21, 3) metres (any centre) -> corrected, centred (21, 3); the
@@ -104,14 +155,21 @@ class FitCorrection:
             )
             if v is not None
         }
-        np.savez(path, **arrays, info=np.asarray(json.dumps(self.info)))
+        np.savez(
+            path,
+            **arrays,
+            screen_depth=np.asarray(self.screen_depth),
+            info=np.asarray(json.dumps(self.info)),
+        )
 
     @classmethod
     def load(cls, path: str | Path) -> FitCorrection:
         with np.load(path) as z:
-            arrays = {k: z[k].astype(np.float64) for k in z.files if k != "info"}
+            flags = ("info", "screen_depth")
+            arrays = {k: z[k].astype(np.float64) for k in z.files if k not in flags}
             info = json.loads(str(z["info"])) if "info" in z.files else {}
-        return cls(**arrays, info=info)
+            screen_depth = bool(z["screen_depth"]) if "screen_depth" in z.files else False
+        return cls(**arrays, screen_depth=screen_depth, info=info)
 
 
 def load_fit_correction(model_dir: str | Path, asset_sha256: str | None = None) -> FitCorrection:

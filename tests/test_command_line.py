@@ -19,6 +19,7 @@ def _options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sizes", nargs="*", type=int, default=[])
     parser.add_argument("--fast", action="store_true")
     parser.add_argument("--no-progress", dest="progress", action="store_false")
+    parser.add_argument("--blend", action=argparse.BooleanOptionalAction, default=True)
 
 
 def _parse(argv: list[str]) -> argparse.Namespace:
@@ -30,7 +31,7 @@ def _parse(argv: list[str]) -> argparse.Namespace:
 def test_every_non_default_option_is_recorded_and_parses_back():
     argv = [
         "--sizes", "3", "4", "--output", "my dir/run 1", "--fast", "--no-progress",
-        "--preset", "+straight_fingers", "--mode", "b", "a.jpg", "b c.jpg",
+        "--preset", "+straight_fingers", "--mode", "b", "--no-blend", "a.jpg", "b c.jpg",
     ]  # fmt: skip
     args = _parse(argv)
     command = reproducing_command("python -m tool", _options, args)
@@ -39,6 +40,7 @@ def test_every_non_default_option_is_recorded_and_parses_back():
     assert "--count" not in command and "--seed" not in command  # at their defaults
     assert "--output 'my dir/run 1'" in command  # the long form, quoted
     assert " --fast" in command and " --no-progress" in command  # flags bare
+    assert " --no-blend" in command and " --blend" not in command
 
 
 def test_defaults_give_the_program_the_positionals_and_the_options_always_shown():

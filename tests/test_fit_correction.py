@@ -13,6 +13,7 @@ from handtex.fit import FitSettings, HandFitter, keypoint_bone_frames, project
 from handtex.fit_correction import (
     PALM_KEYPOINTS,
     FitCorrection,
+    blend_screen_depth,
     fuse_world_landmarks,
     load_fit_correction,
 )
@@ -99,8 +100,53 @@ def test_a_correction_file_round_trips_and_belongs_to_its_asset(asset, tmp_path)
     np.testing.assert_array_equal(back.world_matrix, corr.world_matrix)
     np.testing.assert_array_equal(back.definition_offsets, corr.definition_offsets)
     assert back.info == corr.info
+    assert back.screen_depth is False
     with pytest.raises(ValueError, match="asset"):
         load_fit_correction(tmp_path, "another-asset")
+    FitCorrection(screen_depth=True).save(tmp_path / "fit_correction.npz")
+    assert load_fit_correction(tmp_path).screen_depth is True
+    # A file written before the flag existed reads as the world landmarks alone.
+    np.savez(tmp_path / "fit_correction.npz", world_matrix=corr.world_matrix)
+    assert load_fit_correction(tmp_path).screen_depth is False
+
+
+def _image_landmarks(world: np.ndarray, pixels_per_metre: float) -> np.ndarray:
+    """What the landmark network's image landmarks would be for an orthographic view of
+    `world` (21, 3): pixels in x, y around (300, 200), depth at the same scale."""
+    return world * pixels_per_metre + np.array([300.0, 200.0, 0.0])
+
+
+def test_the_screen_depth_blend_keeps_an_agreeing_depth_and_halves_a_missing_one(hand):
+    lm = _image_landmarks(hand, 2500.0)
+    np.testing.assert_allclose(blend_screen_depth(hand + 0.2, lm), hand, atol=1e-12)
+    flat = hand * np.array([1.0, 1.0, 0.0])  # a world reading with no depth at all
+    blended = blend_screen_depth(flat, lm)
+    np.testing.assert_allclose(blended[:, :2], hand[:, :2], atol=1e-12)
+    np.testing.assert_allclose(blended[:, 2], 0.5 * (hand[:, 2] - hand[:, 2].mean()), atol=1e-12)
+    # A batch of crops: each blended with its own image landmarks.
+    crops = np.stack([hand, flat])
+    np.testing.assert_allclose(
+        blend_screen_depth(crops, np.stack([lm, lm])), np.stack([hand, blended]), atol=1e-12
+    )
+
+
+def test_the_correction_blends_the_screen_depth_only_when_it_says_so(hand):
+    lm = _image_landmarks(hand, 2500.0)
+    flat = hand * np.array([1.0, 1.0, 0.0])
+    centred = flat - flat.mean(0)
+    plain, blended = FitCorrection(), FitCorrection(screen_depth=True)
+    np.testing.assert_allclose(plain.fused_world(flat, lm), centred, atol=1e-12)
+    np.testing.assert_allclose(blended.fused_world(flat, lm), blend_screen_depth(flat, lm))
+    np.testing.assert_allclose(blended.fused_world(flat), centred, atol=1e-12)  # no landmarks
+    crops, presence = np.stack([flat, flat]), np.array([0.9, 0.8])
+    np.testing.assert_allclose(
+        blended.fused_world(flat, crop_world=crops, crop_landmarks=np.stack([lm, lm]),
+                            crop_presence=presence),
+        fuse_world_landmarks(blend_screen_depth(crops, np.stack([lm, lm])), presence),
+        atol=1e-12,
+    )  # fmt: skip
+    with pytest.raises(ValueError, match="world landmarks"):
+        blended.fused_world()
 
 
 def test_each_keypoint_is_carried_by_the_bone_that_ends_there():

@@ -7,7 +7,6 @@ import pytest
 from handtex.assets import load_asset
 from handtex.camera import intrinsics
 from handtex.fit import HandFitter, project
-from handtex.fit_correction import fuse_world_landmarks
 from handtex.hand_layer import axis_angle_to_matrix, forward, matrix_to_axis_angle
 from handtex.pose_metrics import pa_mpjpe
 from handtex.pose_prior import sample_betas, sample_global_orient
@@ -40,6 +39,10 @@ def planted():
         centred = kp3d - kp3d.mean(0)
         seen = centred + world_bias @ axis_angle_to_matrix(go).T
         crops = np.stack([0.85 * seen + rng.normal(0, 0.002, (21, 3)) for _ in range(3)])
+        # The image landmarks: the truth's pixels, and its depth at the pixels' scale.
+        depth_px = (kp3d[:, 2] - kp3d[:, 2].mean()) * K[0, 0] / kp3d[:, 2].mean()
+        image_lm = np.c_[kp2d, depth_px]
+        crop_lm = np.stack([image_lm + rng.normal(0, 0.5, (21, 3)) for _ in range(3)])
         values = {
             "keypoints_2d": kp2d,
             "keypoints_3d": kp3d,
@@ -54,6 +57,7 @@ def planted():
             "crop_presence": np.array([0.9, 0.95, 0.99]),
             "presence": 0.99,
             "lm_right": True,
+            "crop_landmarks": crop_lm,
         }
         for k in READ_FIELDS:
             reads[k].append(np.asarray(values[k]))
@@ -76,7 +80,12 @@ def test_the_learned_world_correction_undoes_a_shrunken_biased_world(planted):
         < (figures["validation_pa_mpjpe_mm_fused"])
     )
     # The corrected world has the truth's size (PA-MPJPE ignores size; the fit does not).
-    fused = fuse_world_landmarks(reads["crop_world"][0], reads["crop_presence"][0])
+    assert correction.screen_depth  # the default: the image landmarks' depth blended in
+    fused = correction.fused_world(
+        crop_world=reads["crop_world"][0],
+        crop_landmarks=reads["crop_landmarks"][0],
+        crop_presence=reads["crop_presence"][0],
+    )
     fixed = correction.correct_world(fused)
     truth = reads["keypoints_3d"][0] - reads["keypoints_3d"][0].mean(0)
     size = np.linalg.norm(fixed, axis=1).mean() / np.linalg.norm(truth, axis=1).mean()

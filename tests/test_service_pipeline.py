@@ -511,6 +511,7 @@ def test_the_fit_meets_the_crops_fused_and_corrected_world_landmarks(models, tmp
     hand = type("H", (), {})()
     hand.world_landmarks, hand.crop_world = crops[3], crops
     hand.crop_presence = np.linspace(0.6, 0.99, 6)
+    hand.landmarks = hand.crop_landmarks = None  # a correction without screen_depth reads none
     np.testing.assert_allclose(
         pipe.fit_world(hand, "right"), fuse_world_landmarks(crops, hand.crop_presence)
     )

@@ -34,7 +34,7 @@ from handtex.camera import (
     warp_crop,
 )
 from handtex.fit import FitResult, HandFitter, HandParams
-from handtex.fit_correction import FitCorrection, fuse_world_landmarks, load_fit_correction
+from handtex.fit_correction import FitCorrection, load_fit_correction
 from handtex.frontend.pipeline import FrontEndSettings, Hand, HandFrontEnd
 from handtex.hand_layer import matrix_to_axis_angle
 from handtex.lighting import (
@@ -589,13 +589,20 @@ class Pipeline:
             )
 
     def fit_world(self, hand: Hand, side: str) -> np.ndarray:
-        """The world landmarks (21, 3) the fit matches: the hand's crops' fused
-        (`fuse_world_landmarks`) and corrected (`FitCorrection.correct_world`), centred; the
-        final crop's alone for a hand without its crops' readings (e.g. a caller's `Hand`)."""
-        world = hand.world_landmarks
-        if hand.crop_world is not None and hand.crop_presence is not None:
-            world = fuse_world_landmarks(hand.crop_world, hand.crop_presence)
-        return self.fit_correction.correct_world(world, side)
+        """The world landmarks (21, 3) the fit matches: the hand's crops' fused, their depth
+        blended with the image landmarks' where the correction says so
+        (`FitCorrection.fused_world`), and corrected (`FitCorrection.correct_world`),
+        centred; the final crop's alone for a hand without its crops' readings (e.g. a
+        caller's `Hand`)."""
+        corr = self.fit_correction
+        world = corr.fused_world(
+            hand.world_landmarks,
+            hand.landmarks,
+            crop_world=hand.crop_world,
+            crop_landmarks=hand.crop_landmarks,
+            crop_presence=hand.crop_presence,
+        )
+        return corr.correct_world(world, side)
 
     def fitted_hand(
         self,

@@ -46,6 +46,7 @@ READ_FIELDS = (
     "crop_presence",
     "presence",
     "lm_right",
+    "crop_landmarks",
 )
 
 
@@ -80,6 +81,7 @@ def read_renders(
             ("crop_presence", hand.crop_presence),
             ("presence", hand.presence),
             ("lm_right", hand.side == "right"),
+            ("crop_landmarks", hand.crop_landmarks),
         ):
             rows[k].append(v)
     return {k: np.stack([np.asarray(x) for x in v]) for k, v in rows.items()}
@@ -130,16 +132,22 @@ def definition_offsets(reads: dict[str, np.ndarray], asset) -> tuple[np.ndarray,
 
 
 def world_pairs(
-    reads: dict[str, np.ndarray], template: np.ndarray
+    reads: dict[str, np.ndarray], template: np.ndarray, screen_depth: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(N, 63) fused world landmarks and (N, 63) true keypoints, both centred, right-hand
-    space, in the palm frame of the fused landmarks."""
-    from handtex.fit_correction import fuse_world_landmarks, palm_frame
+    """(N, 63) fused world landmarks (`FitCorrection.fused_world`, with the image landmarks'
+    depth blended in when `screen_depth`) and (N, 63) true keypoints, both centred,
+    right-hand space, in the palm frame of the fused landmarks."""
+    from handtex.fit_correction import FitCorrection, palm_frame
     from handtex.mirror import mirror_points
 
+    inputs = FitCorrection(screen_depth=screen_depth)
     xs, ys = [], []
     for i in range(len(reads["box"])):
-        w = fuse_world_landmarks(reads["crop_world"][i], reads["crop_presence"][i])
+        w = inputs.fused_world(
+            crop_world=reads["crop_world"][i],
+            crop_landmarks=reads["crop_landmarks"][i] if screen_depth else None,
+            crop_presence=reads["crop_presence"][i],
+        )
         t = reads["keypoints_3d"][i] - reads["keypoints_3d"][i].mean(0)
         if not reads["right"][i]:
             w, t = mirror_points(w), mirror_points(t)
@@ -162,15 +170,19 @@ def pa_error_mm(x: np.ndarray, y: np.ndarray) -> float:
     return float(1000.0 * pa_mpjpe(x.reshape(-1, 21, 3), y.reshape(-1, 21, 3)).mean())
 
 
-def learn(reads: dict[str, np.ndarray], asset, validation: float = 0.2) -> tuple:
-    """(FitCorrection, figures) from the readings."""
+def learn(
+    reads: dict[str, np.ndarray], asset, validation: float = 0.2, screen_depth: bool = True
+) -> tuple:
+    """(FitCorrection, figures) from the readings; `screen_depth`: the world landmarks'
+    depth blended with the image landmarks' (`handtex.fit_correction.blend_screen_depth`)
+    before fusing, here and in the service."""
     from handtex.fit_correction import PALM_KEYPOINTS, FitCorrection
     from handtex.hand_layer import forward
 
     offsets, used = definition_offsets(reads, asset)
     rest = forward(asset, np.eye(3), np.zeros((15, 3)), None, skin=False).keypoints
     template = rest[list(PALM_KEYPOINTS)] - rest[list(PALM_KEYPOINTS)].mean(0)
-    x, y = world_pairs(reads, template)
+    x, y = world_pairs(reads, template, screen_depth)
     cut = int(round(len(x) * (1.0 - validation)))
     scores = {}
     for strength in RIDGE:
@@ -191,6 +203,7 @@ def learn(reads: dict[str, np.ndarray], asset, validation: float = 0.2) -> tuple
         definition_offsets=offsets,
         world_matrix=ridge(x, y, best),
         palm_template=template,
+        screen_depth=screen_depth,
         info={"asset_sha256": asset.sha256, **figures},
     )
     return correction, figures
@@ -209,6 +222,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--cache", type=Path, default=None, help="readings .npz (made once)")
     parser.add_argument("--validation", type=float, default=0.2, help="share to choose ridge")
+    parser.add_argument(
+        "--screen-depth",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="blend the image landmarks' relative depth into the world landmarks' before "
+        "fusing (handtex.fit_correction.blend_screen_depth); --no-screen-depth: the world "
+        "landmarks alone, as before 2026-12-24",
+    )
     parser.add_argument("--output", type=Path, default=Path("models/fit_correction.npz"))
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
@@ -224,12 +245,18 @@ def main(argv: list[str] | None = None) -> int:
     cache = args.cache or Path(f"runs/fit_correction/reads_s{args.seed}_n{args.count}{tag}.npz")
     if cache.is_file():
         with np.load(cache) as z:
+            missing = [k for k in READ_FIELDS if k not in z.files]
+            if missing:
+                raise SystemExit(
+                    f"{cache} lacks {', '.join(missing)} (made by an older version): delete it "
+                    "to read the renders again, or name another --cache"
+                )
             reads = {k: z[k] for k in READ_FIELDS}
     else:
         reads = read_renders(args.seed, args.count, args.model_dir, config)
         cache.parent.mkdir(parents=True, exist_ok=True)
         np.savez(cache, **reads)
-    correction, figures = learn(reads, load_asset(), args.validation)
+    correction, figures = learn(reads, load_asset(), args.validation, args.screen_depth)
     correction.info.update(
         {
             "data": f"synthetic engine renders ({args.preset or 'default'} configuration), "
