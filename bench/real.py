@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.machine import onnx_machine_info
+from bench.paths import shown_path
 
 RESULTS = Path(__file__).resolve().parent / "results"
 THRESHOLDS = (0.05, 0.10, 0.15)
@@ -469,7 +470,7 @@ def write_sheets(pipeline, unlabelled, photos, hands, hand_landmarks, meshes, ar
             path = RESULTS / f"{args.output}_{name}.png"
             RESULTS.mkdir(exist_ok=True)
             Image.fromarray(_rows(tiles)).save(path)
-            out[name] = str(path.relative_to(RESULTS.parent.parent))
+            out[name] = shown_path(path)
     out["found_on_unlabelled"] = found
     out["mesh_reach"] = reach
     return out

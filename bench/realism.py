@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.machine import onnx_machine_info
+from bench.paths import shown_path
 
 RESULTS = Path(__file__).resolve().parent / "results"
 # A seed that no training stage uses (warm-up 0 and 1_000_003, base 0, evaluate 2_000_003).
@@ -383,7 +384,7 @@ def run(args: argparse.Namespace) -> int:
             **summarise(reads, hands),
             "renders": args.count,
             "seconds": round(time.perf_counter() - start, 1),
-            "sheet": str(sheet.relative_to(RESULTS.parent.parent)),
+            "sheet": shown_path(sheet),
         }
         d = rows[name]["default"]
         log.info(

@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.machine import onnx_machine_info
+from bench.paths import shown_path
 
 RESULTS = Path(__file__).resolve().parent / "results"
 VISIBLE = Path(__file__).resolve().parent / "data" / "visible_hands.json"
@@ -542,7 +543,7 @@ def write_sheet(unlabelled, photos, found, visible, args) -> dict:
     path = RESULTS / f"{args.output}_detected.png"
     RESULTS.mkdir(exist_ok=True)
     Image.fromarray(_rows(tiles)).save(path)
-    return {"detected": str(path.relative_to(RESULTS.parent.parent))}
+    return {"detected": shown_path(path)}
 
 
 def markdown(report: dict) -> str:
