@@ -13,9 +13,12 @@ true keypoints' box), and learns:
 - the world-landmark correction: ridge regression, in the rest palm's frame and right-hand
   space, from the crops' fused world landmarks to the true keypoints (our asset's
   definitions), centred; the ridge strength is chosen on the last `--validation` share of the
-  renders, then the map is refitted on all of them.
+  renders, then the map is refitted on all of them. With `--screen-depth` (the default since
+  2026-12-24) each crop's world depth is first blended with its image landmarks' relative
+  depth (`handtex.fit_correction.blend_screen_depth`), as the service then does.
 
-The readings are cached (`--cache`, an .npz) so the learning can be rerun without rendering.
+The readings are cached (`--cache`, an .npz; the crops' image landmarks since 2026-12-24, so
+an older cache is refused with what to do) so the learning can be rerun without rendering.
 Writes `--output` (default models/fit_correction.npz) with its provenance and figures.
 """
 
