@@ -330,7 +330,7 @@ def score_renders(args: argparse.Namespace, models, config=None) -> dict:
     from tqdm import tqdm
 
     from handtex.fit import FitSettings, HandFitter
-    from handtex.fit_correction import blend_screen_depth, fuse_world_landmarks
+    from handtex.fit_correction import FitCorrection, fuse_world_landmarks
     from handtex.pose_metrics import pa_mpjpe, pck
     from handtex.runtime.pipeline import Pipeline
     from training.keypoints.renders import full_renders
@@ -342,6 +342,8 @@ def score_renders(args: argparse.Namespace, models, config=None) -> dict:
 
     def fused(h, side):
         return fuse_world_landmarks(h.crop_world, h.crop_presence)
+
+    screen_depth = FitCorrection(screen_depth=True)  # the crops fused after the blend, uncorrected
 
     levers = {  # name -> (fitter, world landmarks it fits to)
         "fit before issue 24 (kept crop's world landmarks, no corrections)": (
@@ -387,10 +389,12 @@ def score_renders(args: argparse.Namespace, models, config=None) -> dict:
             moved = truth_on_landmark_definitions(r, models.asset, offsets)
             err["mediapipe_world_on_its_definitions"].append(pa(hand.world_landmarks, moved))
         err["mediapipe_world_fused"].append(pa(fused(hand, side), truth))
-        blended = blend_screen_depth(hand.crop_world, hand.crop_landmarks)
-        err["mediapipe_world_fused_with_screen_depth"].append(
-            pa(fuse_world_landmarks(blended, hand.crop_presence), truth)
+        blended = screen_depth.fused_world(
+            crop_world=hand.crop_world,
+            crop_landmarks=hand.crop_landmarks,
+            crop_presence=hand.crop_presence,
         )
+        err["mediapipe_world_fused_with_screen_depth"].append(pa(blended, truth))
         err["world_corrected"].append(pa(service.fit_world(hand, side), truth))
         focal, _, k = service.full_camera(size)
         init = service.keypoint_init(hand, side, size, focal)
@@ -499,8 +503,7 @@ def real_levers(root: Path, models) -> dict:
     def raw(h, side):
         return h.world_landmarks
 
-    def fused_corrected(h, side):  # the correction's own input (fused, perhaps blended)
-        return service.fit_world(h, side)
+    fused_corrected = service.fit_world  # the correction's own input, fused and corrected
 
     def fitter(settings, offsets=None):
         return HandFitter(models.asset, settings, offsets)

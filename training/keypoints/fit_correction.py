@@ -148,7 +148,7 @@ def world_pairs(
     for i in range(len(reads["box"])):
         w = inputs.fused_world(
             crop_world=reads["crop_world"][i],
-            crop_landmarks=reads["crop_landmarks"][i] if screen_depth else None,
+            crop_landmarks=reads["crop_landmarks"][i],
             crop_presence=reads["crop_presence"][i],
         )
         t = reads["keypoints_3d"][i] - reads["keypoints_3d"][i].mean(0)
